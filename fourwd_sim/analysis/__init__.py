@@ -1,0 +1,1 @@
+"""Offline analysis: reports, identification and cornering limits from bags/CSV."""

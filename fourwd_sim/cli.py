@@ -1,0 +1,96 @@
+"""``fourwd-sim``: offline simulation, linear steady states, analysis tools.
+
+Bad inputs end with a one-line ``fourwd-sim: error: ...`` and exit code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from .core.errors import FourWDError
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .core.params import load_params
+    from .core.scenario import load_scenario, simulate, write_csv
+
+    params = load_params(args.params)
+    scenario = load_scenario(args.scenario)
+    tr = simulate(params, scenario, dt_s=args.dt)
+    try:
+        write_csv(tr, args.out)
+    except OSError as exc:
+        raise FourWDError(f"{args.out}: cannot write ({exc.strerror})") from None
+    if tr.stats[4]:
+        print(f"fourwd-sim: warning: {int(tr.stats[4])} steps did not converge",
+              file=sys.stderr)
+    return 0
+
+
+def _cmd_linear_steady_state(args: argparse.Namespace) -> int:
+    from .core.params import load_params
+    from .core.reference import LinearModel
+
+    params = load_params(args.params)
+    ss = LinearModel.from_params(params).steady_state(args.speed, math.radians(args.steering_deg))
+    out = {"beta_deg": math.degrees(ss.beta_rad), "yaw_rate": ss.yaw_rate_rad_s,
+           "alpha_front_deg": math.degrees(ss.alpha_front_rad),
+           "alpha_rear_deg": math.degrees(ss.alpha_rear_rad)}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"{k:16s} {v:.6g}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (also used for --help in the README)."""
+    from . import config_path
+
+    default = str(config_path("model_car.yaml"))
+    ap = argparse.ArgumentParser(prog="fourwd-sim", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("simulate", help="run a scenario offline and write a CSV trajectory")
+    s.add_argument("--params", default=default, help="ROS 2 parameters file")
+    s.add_argument("--scenario", required=True, help="scenario YAML or JSON")
+    s.add_argument("--out", required=True, type=Path, help="output CSV")
+    s.add_argument("--dt", type=float, default=1e-3, help="fixed step, s (default 1e-3)")
+    s.set_defaults(func=_cmd_simulate)
+
+    s = sub.add_parser("linear-steady-state", help="steady cornering of the chapter 3 model")
+    s.add_argument("--params", default=default)
+    s.add_argument("--speed", type=float, required=True, help="m/s")
+    s.add_argument("--steering-deg", type=float, required=True, help="front wheel angle, deg")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=_cmd_linear_steady_state)
+
+    try:
+        from .analysis import commands
+    except ImportError:  # pragma: no cover - analysis extras missing
+        commands = None
+    if commands is not None:
+        commands.add_subcommands(sub, default)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``fourwd-sim`` console script."""
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except FourWDError as exc:
+        print(f"fourwd-sim: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,350 @@
+"""Fixed-step, L-stable integrator for the stiff nonlinear model.
+
+The wheel-spin modes have eigenvalues near -Fz c r^2/(J_w v) (about -6800/v
+1/s for the default car), and near standstill the regularised tyre law is a
+stiff viscous coupling of body and wheels. Explicit schemes at 1 ms are
+unstable there. We use the two-stage, second-order, L-stable, stiffly accurate
+SDIRK method of Alexander (1977), gamma = 1 - 1/sqrt(2):
+
+    Z1 = y0 + h gamma f(Z1)
+    Z2 = y0 + h (1 - gamma) f(Z1) + h gamma f(Z2),   y1 = Z2
+
+on the seven force-generating states, solved by Newton with one LU of
+(I - h gamma J) per step (J by finite differences at y0, refreshed when
+Newton stalls, with step halving as a last resort). The pose does not feed
+back into the forces, so its stage values follow explicitly from each solved
+stage: the 10-state scheme is solved exactly, not split. L-stability means
+stiff modes are damped, not ringing: no chattering at rest. Everything is
+preallocated; a step allocates nothing.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import InputError
+from .jit import njit, prange
+from .params import NP, ModelParams
+from .vehicle import NU, NX, NX_DYN, X, YAW, YAW_RATE, VX, VY, ND, dynamics
+
+GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
+
+# Rows of the per-vehicle scratch array ``ws`` (NWS x NX).
+_W_Y0, _W_Z, _W_K1, _W_F, _W_G, _W_D, _W_XP, _W_F0, _W_PK1, _W_SAVE, _W_RHS = range(11)
+_W_DIAG = 11  # four rows of per-wheel diagnostics scratch
+NWS = 15
+
+_NEWTON_MAX = 12
+_RTOL = 1e-10
+_ATOL = 1e-10
+
+# Newton statistics slots (``stats`` array of int64).
+S_STEPS, S_NEWTON_ITERS, S_JAC_EVALS, S_SUBSTEPS, S_FAILURES = 0, 1, 2, 3, 4
+NSTATS = 5
+
+
+@njit
+def _lu_factor(a: np.ndarray, piv: np.ndarray, n: int) -> bool:
+    for k in range(n):
+        pmax = k
+        vmax = abs(a[k, k])
+        for i in range(k + 1, n):
+            if abs(a[i, k]) > vmax:
+                vmax = abs(a[i, k])
+                pmax = i
+        piv[k] = pmax
+        if vmax == 0.0:
+            return False
+        if pmax != k:
+            for j in range(n):
+                tmp = a[k, j]
+                a[k, j] = a[pmax, j]
+                a[pmax, j] = tmp
+        inv = 1.0 / a[k, k]
+        for i in range(k + 1, n):
+            a[i, k] *= inv
+            lik = a[i, k]
+            for j in range(k + 1, n):
+                a[i, j] -= lik * a[k, j]
+    return True
+
+
+@njit
+def _lu_solve(a: np.ndarray, piv: np.ndarray, b: np.ndarray, n: int) -> None:
+    for k in range(n):
+        pk = piv[k]
+        if pk != k:
+            tmp = b[k]
+            b[k] = b[pk]
+            b[pk] = tmp
+    for i in range(1, n):
+        acc = b[i]
+        for j in range(i):
+            acc -= a[i, j] * b[j]
+        b[i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = b[i]
+        for j in range(i + 1, n):
+            acc -= a[i, j] * b[j]
+        b[i] = acc / a[i, i]
+
+
+@njit
+def _jacobian(y: np.ndarray, u: np.ndarray, p: np.ndarray, f0: np.ndarray,
+              jac: np.ndarray, xp: np.ndarray, fp: np.ndarray, diag: np.ndarray) -> None:
+    """Forward-difference Jacobian of the NX_DYN force states at y (f0 = f(y))."""
+    for k in range(NX_DYN):
+        xp[k] = y[k]
+    for k in range(NX_DYN):
+        eps = 1e-7 * max(1.0, abs(y[k]))
+        xp[k] = y[k] + eps
+        dynamics(xp, u, p, fp, diag, False)
+        inv = 1.0 / eps
+        for i in range(NX_DYN):
+            jac[i, k] = (fp[i] - f0[i]) * inv
+        xp[k] = y[k]
+
+
+@njit
+def _newton_matrix(jac: np.ndarray, m: np.ndarray, piv: np.ndarray, hg: float) -> bool:
+    for i in range(NX_DYN):
+        for j in range(NX_DYN):
+            m[i, j] = -hg * jac[i, j]
+        m[i, i] += 1.0
+    return _lu_factor(m, piv, NX_DYN)
+
+
+@njit
+def _solve_stage(rhs: np.ndarray, z: np.ndarray, u: np.ndarray, p: np.ndarray, hg: float,
+                 ws: np.ndarray, jac: np.ndarray, m: np.ndarray, piv: np.ndarray,
+                 stats: np.ndarray) -> bool:
+    """Newton on z = rhs + hg f(z) (dynamic states only); z holds the guess."""
+    fz = ws[_W_F]
+    g = ws[_W_G]
+    d = ws[_W_D]
+    diag = ws[_W_DIAG:_W_DIAG + 4, :ND]
+    last = 1e300
+    refreshed = False
+    for it in range(_NEWTON_MAX):
+        dynamics(z, u, p, fz, diag, False)
+        for i in range(NX_DYN):
+            g[i] = -(z[i] - rhs[i] - hg * fz[i])
+            d[i] = g[i]
+        _lu_solve(m, piv, d, NX_DYN)
+        err = 0.0
+        for i in range(NX_DYN):
+            z[i] += d[i]
+            e = abs(d[i]) / (_ATOL + _RTOL * abs(z[i]))
+            if e > err:
+                err = e
+        stats[S_NEWTON_ITERS] += 1
+        if not math.isfinite(err):
+            return False
+        if err <= 1.0:
+            return True
+        if err > 0.5 * last and it >= 1:
+            if refreshed:
+                return False
+            # Newton stalls on a stale Jacobian (e.g. across the friction
+            # peak): refresh it at the current iterate once.
+            dynamics(z, u, p, fz, diag, False)
+            _jacobian(z, u, p, fz, jac, ws[_W_XP], ws[_W_G], diag)
+            stats[S_JAC_EVALS] += 1
+            if not _newton_matrix(jac, m, piv, hg):
+                return False
+            refreshed = True
+            last = 1e300
+            continue
+        last = err
+    return False
+
+
+@njit
+def _sdirk_once(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.ndarray,
+                jac: np.ndarray, m: np.ndarray, piv: np.ndarray, stats: np.ndarray) -> bool:
+    """One SDIRK step of size h; x is overwritten only on success."""
+    y0 = ws[_W_Y0]
+    z = ws[_W_Z]
+    k1 = ws[_W_K1]
+    f0 = ws[_W_F0]
+    pk1 = ws[_W_PK1]
+    diag = ws[_W_DIAG:_W_DIAG + 4, :ND]
+    hg = h * GAMMA
+    for i in range(NX):
+        y0[i] = x[i]
+    dynamics(y0, u, p, f0, diag, False)
+    _jacobian(y0, u, p, f0, jac, ws[_W_XP], ws[_W_G], diag)
+    stats[S_JAC_EVALS] += 1
+    if not _newton_matrix(jac, m, piv, hg):
+        return False
+    # Stage 1: Z1 = y0 + h g f(Z1), guess y0 + h g f(y0).
+    for i in range(NX_DYN):
+        z[i] = y0[i] + hg * f0[i]
+    if not _solve_stage(y0, z, u, p, hg, ws, jac, m, piv, stats):
+        return False
+    for i in range(NX_DYN):
+        k1[i] = (z[i] - y0[i]) / hg   # f(Z1) without re-amplifying Newton error
+    # Pose of stage 1 (explicit given Z1).
+    yaw1 = y0[YAW] + hg * z[YAW_RATE]
+    c, s = math.cos(yaw1), math.sin(yaw1)
+    pk1[X] = z[VX] * c - z[VY] * s
+    pk1[X + 1] = z[VX] * s + z[VY] * c
+    pk1[YAW] = z[YAW_RATE]
+    # Stage 2: Z2 = y0 + h (1-g) K1 + h g f(Z2).
+    rhs = ws[_W_RHS]
+    a21 = h * (1.0 - GAMMA)
+    for i in range(NX_DYN):
+        rhs[i] = y0[i] + a21 * k1[i]
+        z[i] = y0[i] + h * k1[i]
+    if not _solve_stage(rhs, z, u, p, hg, ws, jac, m, piv, stats):
+        return False
+    yaw2 = y0[YAW] + a21 * pk1[YAW] + hg * z[YAW_RATE]
+    c, s = math.cos(yaw2), math.sin(yaw2)
+    x[X] = y0[X] + a21 * pk1[X] + hg * (z[VX] * c - z[VY] * s)
+    x[X + 1] = y0[X + 1] + a21 * pk1[X + 1] + hg * (z[VX] * s + z[VY] * c)
+    x[YAW] = yaw2
+    for i in range(NX_DYN):
+        x[i] = z[i]
+    return True
+
+
+@njit
+def step(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.ndarray,
+         jac: np.ndarray, m: np.ndarray, piv: np.ndarray, stats: np.ndarray) -> bool:
+    """Advance x (in place) by h; halves the step (deterministically) if Newton fails."""
+    stats[S_STEPS] += 1
+    if _sdirk_once(x, u, p, h, ws, jac, m, piv, stats):
+        return True
+    n = 2
+    while n <= 64:
+        stats[S_SUBSTEPS] += 1
+        ok = True
+        for i in range(NX):
+            ws[_W_SAVE, i] = x[i]   # keep x to retry from
+        for _ in range(n):
+            if not _sdirk_once(x, u, p, h / n, ws, jac, m, piv, stats):
+                ok = False
+                break
+        if ok:
+            return True
+        for i in range(NX):
+            x[i] = ws[_W_SAVE, i]
+        n *= 2
+    stats[S_FAILURES] += 1
+    return False
+
+
+@njit
+def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
+        ws: np.ndarray, jac: np.ndarray, m: np.ndarray, piv: np.ndarray,
+        stats: np.ndarray) -> bool:
+    """n_steps fixed steps with a constant (zero-order-held) input."""
+    ok = True
+    for _ in range(n_steps):
+        if not step(x, u, p, h, ws, jac, m, piv, stats):
+            ok = False
+    return ok
+
+
+@njit(parallel=True)
+def run_batch(xs: np.ndarray, us: np.ndarray, ps: np.ndarray, h: float, n_steps: int,
+              ws: np.ndarray, jac: np.ndarray, m: np.ndarray, piv: np.ndarray,
+              stats: np.ndarray) -> None:
+    """n_steps for each of N vehicles (rows), in parallel over vehicles."""
+    for k in prange(xs.shape[0]):
+        for _ in range(n_steps):
+            step(xs[k], us[k], ps[k], h, ws[k], jac[k], m[k], piv[k], stats[k])
+
+
+class Workspace:
+    """Preallocated scratch of one vehicle (or N with ``n``)."""
+
+    def __init__(self, n: int | None = None) -> None:
+        lead = () if n is None else (n,)
+        self.ws = np.zeros(lead + (NWS, NX))
+        self.jac = np.zeros(lead + (NX_DYN, NX_DYN))
+        self.m = np.zeros(lead + (NX_DYN, NX_DYN))
+        self.piv = np.zeros(lead + (NX_DYN,), dtype=np.int64)
+        self.stats = np.zeros(lead + (NSTATS,), dtype=np.int64)
+
+
+def check_step(dt_s: float) -> float:
+    """Validate a fixed step size (s)."""
+    if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and 0.0 < dt_s <= 0.05):
+        raise InputError(f"dt_s: must be in (0, 0.05] s, got {dt_s!r}")
+    return float(dt_s)
+
+
+class Integrator:
+    """Fixed-step simulation of one car: ``integ.step(u)`` advances ``dt_s``.
+
+    Deterministic: the same initial state and inputs give bit-identical states.
+    """
+
+    def __init__(self, params: ModelParams, x0: np.ndarray, dt_s: float = 1e-3) -> None:
+        self.dt_s = check_step(dt_s)
+        self.set_params(params)
+        self.x = np.array(x0, dtype=np.float64)
+        if self.x.shape != (NX,) or not np.all(np.isfinite(self.x)):
+            raise InputError(f"x0: expected {NX} finite values, got {x0!r}")
+        self.u = np.zeros(NU)
+        self.t = 0.0
+        self.steps = 0
+        self._work = Workspace()
+
+    @property
+    def stats(self) -> np.ndarray:
+        """Counters: steps, Newton iterations, Jacobians, step halvings, failures."""
+        return self._work.stats
+
+    def set_params(self, params: ModelParams) -> None:
+        """Swap parameters (e.g. the surface) between steps."""
+        self.params = params
+        self.p = params.to_array()
+
+    def set_input(self, u: np.ndarray) -> None:
+        """Set the held input [steering, tau_fl, tau_fr, tau_rl, tau_rr]."""
+        u = np.asarray(u, dtype=np.float64)
+        if u.shape != (NU,) or not np.all(np.isfinite(u)):
+            raise InputError(f"input: expected {NU} finite values, got {u!r}")
+        self.u[:] = u
+
+    def advance(self, n_steps: int = 1) -> bool:
+        """n fixed steps with the held input; False if a step could not converge."""
+        w = self._work
+        ok = run(self.x, self.u, self.p, self.dt_s, n_steps, w.ws, w.jac, w.m, w.piv, w.stats)
+        self.steps += n_steps
+        self.t = self.steps * self.dt_s
+        return bool(ok)
+
+
+class BatchIntegrator:
+    """N independent cars stepped together (sweeps, identification)."""
+
+    def __init__(self, params: list[ModelParams] | ModelParams, x0: np.ndarray,
+                 dt_s: float = 1e-3) -> None:
+        self.dt_s = check_step(dt_s)
+        self.x = np.array(x0, dtype=np.float64)
+        if self.x.ndim != 2 or self.x.shape[1] != NX:
+            raise InputError(f"x0: expected shape (N, {NX}), got {self.x.shape}")
+        n = self.x.shape[0]
+        if isinstance(params, ModelParams):
+            self.p = np.tile(params.to_array(), (n, 1))
+        else:
+            if len(params) != n:
+                raise InputError(f"params: expected {n} entries, got {len(params)}")
+            self.p = np.stack([q.to_array() for q in params])
+        assert self.p.shape == (n, NP)
+        self.u = np.zeros((n, NU))
+        self._work = Workspace(n)
+
+    @property
+    def stats(self) -> np.ndarray:
+        """Per-vehicle counters (see :class:`Integrator`)."""
+        return self._work.stats
+
+    def advance(self, n_steps: int = 1) -> None:
+        """n fixed steps for every vehicle with its held input row."""
+        w = self._work
+        run_batch(self.x, self.u, self.p, self.dt_s, n_steps, w.ws, w.jac, w.m, w.piv, w.stats)

@@ -1,0 +1,45 @@
+"""Optional numba compilation with one source of the physics.
+
+Every kernel is written once in plain Python and decorated with :func:`njit`.
+With numba installed it is compiled (and cached on disk); with
+``NUMBA_DISABLE_JIT=1`` or without numba the very same Python runs, which is
+the "pure path" the tests compare against.
+"""
+from __future__ import annotations
+
+import os
+from typing import Any, Callable
+
+# numba reads its configuration at import time; an installed (read-only)
+# site-packages has no writable __pycache__, so give the cache a home.
+os.environ.setdefault(
+    "NUMBA_CACHE_DIR",
+    os.path.join(os.path.expanduser("~"), ".cache", "fourwd_sim", "numba"),
+)
+
+try:  # pragma: no cover - exercised by whichever path is installed
+    import numba as _numba
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover
+    _numba = None
+    HAVE_NUMBA = False
+
+JIT_ENABLED = HAVE_NUMBA and os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0")
+
+
+def njit(*args: Any, **kwargs: Any) -> Callable[..., Any]:
+    """``numba.njit(cache=True)`` when available, identity otherwise."""
+    kwargs.setdefault("cache", True)
+    if not HAVE_NUMBA:
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+    return _numba.njit(*args, **kwargs)
+
+
+def prange(*args: int) -> range:
+    """``numba.prange`` inside compiled code, ``range`` otherwise."""
+    if HAVE_NUMBA:
+        return _numba.prange(*args)
+    return range(*args)

@@ -1,0 +1,120 @@
+"""Linearised single-track-like reference model of report chapter 3.
+
+States ``[v, beta, r]`` (m/s, rad, rad/s); inputs ``[delta, Fx_FL, Fx_FR,
+Fx_RL, Fx_RR]`` (rad, N). Note: the report orders the forces FR, FL, RR, RL
+(Eq. 3.30-3.31); this module keeps the project-wide order FL, FR, RL, RR.
+
+With axle cornering stiffnesses C_f = 2 c Fz_f and C_r = 2 c Fz_r (Eq.
+3.22-3.28), Eq. 3.27-3.28 are the classical linear bicycle model. With one c
+for both axles and static loads Fz_f l_f = Fz_r l_r, so C_r l_r - C_f l_f = 0:
+the printed reference model is exactly neutral-steer, whatever the geometry.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .params import ModelParams
+
+# Indices of the linear state and input.
+V, BETA, R = 0, 1, 2
+U_DELTA, U_FX_FL, U_FX_FR, U_FX_RL, U_FX_RR = 0, 1, 2, 3, 4
+
+MIN_SPEED_M_S = 0.05  # the linear model has 1/v terms; below this it is undefined
+
+
+@dataclass(frozen=True)
+class SteadyState:
+    """Steady cornering of the linear model (Eq. 3.27-3.28 with zero derivatives)."""
+
+    beta_rad: float
+    yaw_rate_rad_s: float
+    alpha_front_rad: float   # Eq. 3.8-3.9
+    alpha_rear_rad: float    # Eq. 3.10-3.11
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """Chapter 3 model; stiffnesses in N/rad, lengths in m, SI otherwise."""
+
+    mass: float
+    yaw_inertia: float
+    cog_to_front_axle: float
+    cog_to_rear_axle: float
+    track_width: float
+    front_axle_cornering_stiffness: float
+    rear_axle_cornering_stiffness: float
+
+    @classmethod
+    def from_params(cls, p: ModelParams) -> "LinearModel":
+        """The reference model of a car (stiffnesses explicit or 2 c Fz)."""
+        v = p.vehicle
+        return cls(v.mass, v.yaw_inertia, v.cog_to_front_axle, v.cog_to_rear_axle,
+                   v.track_width, p.front_axle_cornering_stiffness,
+                   p.rear_axle_cornering_stiffness)
+
+    @staticmethod
+    def _speed(v: float) -> float:
+        if not (math.isfinite(v) and abs(v) >= MIN_SPEED_M_S):
+            raise InputError(
+                f"speed_m_s: the linear model needs |v| >= {MIN_SPEED_M_S} m/s, got {v!r}")
+        return float(v)
+
+    def lateral_matrices(self, speed_m_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """A (2x2) and B (2x5) of Eq. 3.31 for x = [beta, r].
+
+        Deviation: the printed A22 lacks the 1/v that Eq. 3.28 has; it is
+        restored here: A22 = -(C_r l_r^2 + C_f l_f^2) / (J_z v).
+        """
+        v = self._speed(speed_m_s)
+        m, jz = self.mass, self.yaw_inertia
+        lf, lr = self.cog_to_front_axle, self.cog_to_rear_axle
+        cf, cr = self.front_axle_cornering_stiffness, self.rear_axle_cornering_stiffness
+        a = np.array([
+            [-(cf + cr) / (m * v), -1.0 + (cr * lr - cf * lf) / (m * v * v)],
+            [(cr * lr - cf * lf) / jz, -(cr * lr * lr + cf * lf * lf) / (jz * v)],
+        ])
+        k = self.track_width / (2.0 * jz)
+        b = np.array([
+            [cf / (m * v), 0.0, 0.0, 0.0, 0.0],
+            [cf * lf / jz, -k, k, -k, k],       # FL, FR, RL, RR
+        ])
+        return a, b
+
+    def matrices(self, speed_m_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """A (3x3) and B (3x5) for x = [v, beta, r] (Eq. 3.29-3.31)."""
+        a2, b2 = self.lateral_matrices(speed_m_s)
+        a = np.zeros((3, 3))
+        b = np.zeros((3, 5))
+        a[1:, 1:] = a2
+        b[1:, :] = b2
+        b[V, U_FX_FL:] = 1.0 / self.mass                 # Eq. 3.30
+        return a, b
+
+    def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """dx/dt of Eq. 3.26-3.28 at x = [v, beta, r], u = [delta, Fx x4]."""
+        x = np.asarray(x, dtype=np.float64)
+        u = np.asarray(u, dtype=np.float64)
+        a, b = self.matrices(float(x[V]))
+        return a @ x + b @ u
+
+    def steady_state(self, speed_m_s: float, steering_angle_rad: float) -> SteadyState:
+        """beta, r (A x = -B delta) and the axle slip angles of Eq. 3.8-3.11."""
+        if not math.isfinite(steering_angle_rad):
+            raise InputError(f"steering_angle_rad: must be finite, got {steering_angle_rad!r}")
+        a, b = self.lateral_matrices(speed_m_s)
+        beta, r = np.linalg.solve(a, -b[:, U_DELTA] * steering_angle_rad)
+        v = speed_m_s
+        alpha_f = steering_angle_rad - beta - r * self.cog_to_front_axle / v
+        alpha_r = -beta + r * self.cog_to_rear_axle / v
+        return SteadyState(float(beta), float(r), float(alpha_f), float(alpha_r))
+
+    @property
+    def understeer_gradient(self) -> float:
+        """K = m (C_r l_r - C_f l_f) / (C_f C_r L), rad/(m/s^2); 0 = neutral."""
+        lf, lr = self.cog_to_front_axle, self.cog_to_rear_axle
+        cf, cr = self.front_axle_cornering_stiffness, self.rear_axle_cornering_stiffness
+        return self.mass * (cr * lr - cf * lf) / (cf * cr * (lf + lr))

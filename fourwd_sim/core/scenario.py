@@ -1,0 +1,193 @@
+"""Offline scenarios: zero-order-held inputs, fixed-step simulation, sampled output."""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .integrator import Workspace, check_step, run
+from .jit import njit
+from .params import ModelParams
+from .vehicle import (ND, NU, NX, OMEGA_FL, VX, VY, X, Y, YAW, YAW_RATE, dynamics,
+                      free_rolling_state)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A driving scenario: inputs are held from each ``t`` until the next one."""
+
+    initial_speed: float          # m/s along +x
+    duration: float               # s
+    output_rate: float            # Hz
+    times: np.ndarray             # s, strictly increasing, first 0 if given
+    inputs: np.ndarray            # (len(times), NU): steering rad, torques N m
+
+
+def _num(where: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"{where}: must be a finite number, got {value!r}")
+    return float(value)
+
+
+def parse_scenario(doc: Any, where: str = "scenario") -> Scenario:
+    """Validate a scenario mapping (from YAML or JSON)."""
+    if not isinstance(doc, dict):
+        raise InputError(f"{where}: expected a mapping with initial_speed, duration, "
+                         "output_rate, inputs")
+    known = {"initial_speed", "duration", "output_rate", "inputs"}
+    for k in doc:
+        if k not in known:
+            raise InputError(f"{where}: unknown key {k!r} (known: {', '.join(sorted(known))})")
+    v0 = _num(f"{where}.initial_speed", doc.get("initial_speed", 0.0))
+    if abs(v0) > 50.0:
+        raise InputError(f"{where}.initial_speed: |v| must be <= 50 m/s, got {v0!r}")
+    if "duration" not in doc:
+        raise InputError(f"{where}.duration: missing")
+    duration = _num(f"{where}.duration", doc["duration"])
+    if not 0.0 < duration <= 3600.0:
+        raise InputError(f"{where}.duration: must be in (0, 3600] s, got {duration!r}")
+    rate = _num(f"{where}.output_rate", doc.get("output_rate", 100.0))
+    if not 0.0 < rate <= 1000.0:
+        raise InputError(f"{where}.output_rate: must be in (0, 1000] Hz, got {rate!r}")
+    raw = doc.get("inputs", [])
+    if not isinstance(raw, list):
+        raise InputError(f"{where}.inputs: expected a list of {{t, steering, torques}}")
+    times, rows = [], []
+    for i, item in enumerate(raw):
+        w = f"{where}.inputs[{i}]"
+        if not isinstance(item, dict):
+            raise InputError(f"{w}: expected a mapping {{t, steering, torques}}")
+        extra = set(item) - {"t", "steering", "torques"}
+        if extra:
+            raise InputError(f"{w}: unknown key {sorted(extra)[0]!r}")
+        t = _num(f"{w}.t", item.get("t"))
+        if t < 0.0 or (times and t <= times[-1]):
+            raise InputError(f"{w}.t: times must be >= 0 and strictly increasing, got {t!r}")
+        steer = _num(f"{w}.steering", item.get("steering", 0.0))
+        if abs(steer) >= math.pi / 2:
+            raise InputError(f"{w}.steering: |steering| must be < pi/2 rad, got {steer!r}")
+        tq = item.get("torques", [0.0, 0.0, 0.0, 0.0])
+        if not isinstance(tq, list) or len(tq) != 4:
+            raise InputError(f"{w}.torques: expected 4 values [fl, fr, rl, rr], got {tq!r}")
+        tq = [_num(f"{w}.torques[{j}]", q) for j, q in enumerate(tq)]
+        times.append(t)
+        rows.append([steer] + tq)
+    return Scenario(v0, duration, rate, np.array(times, dtype=float),
+                    np.array(rows, dtype=float).reshape(-1, NU))
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read a scenario file (YAML, or JSON by extension)."""
+    import yaml
+
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read scenario ({exc.strerror})") from None
+    try:
+        doc = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
+    except (json.JSONDecodeError, yaml.YAMLError) as exc:
+        raise InputError(f"{path}: not valid YAML/JSON ({str(exc).splitlines()[0]})") from None
+    return parse_scenario(doc, str(path))
+
+
+@njit
+def _simulate_kernel(x: np.ndarray, p: np.ndarray, h: float, change_steps: np.ndarray,
+                     change_inputs: np.ndarray, steps_per_out: int, n_out: int,
+                     out_x: np.ndarray, out_u: np.ndarray, out_d: np.ndarray,
+                     ws: np.ndarray, jac: np.ndarray, m: np.ndarray, piv: np.ndarray,
+                     stats: np.ndarray, u: np.ndarray, xdot: np.ndarray) -> None:
+    k_change = 0
+    n_change = change_steps.shape[0]
+    step_i = 0
+    for k in range(n_out):
+        target = k * steps_per_out
+        while step_i < target:
+            # apply every input change due at or before this step
+            while k_change < n_change and change_steps[k_change] <= step_i:
+                for j in range(NU):
+                    u[j] = change_inputs[k_change, j]
+                k_change += 1
+            nxt = target
+            if k_change < n_change and change_steps[k_change] < nxt:
+                nxt = change_steps[k_change]
+            run(x, u, p, h, nxt - step_i, ws, jac, m, piv, stats)
+            step_i = nxt
+        while k_change < n_change and change_steps[k_change] <= step_i:
+            for j in range(NU):
+                u[j] = change_inputs[k_change, j]
+            k_change += 1
+        for j in range(NX):
+            out_x[k, j] = x[j]
+        for j in range(NU):
+            out_u[k, j] = u[j]
+        dynamics(x, u, p, xdot, out_d[k], True)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Sampled simulation output."""
+
+    t: np.ndarray        # (n,) s
+    x: np.ndarray        # (n, NX) states
+    u: np.ndarray        # (n, NU) inputs held at each sample
+    diag: np.ndarray     # (n, 4, ND) per-wheel diagnostics
+    stats: np.ndarray    # integrator counters
+
+
+def simulate(params: ModelParams, scenario: Scenario, dt_s: float = 1e-3,
+             x0: np.ndarray | None = None) -> Trajectory:
+    """Run a scenario with the fixed-step integrator."""
+    h = check_step(dt_s)
+    ratio = 1.0 / (scenario.output_rate * h)
+    steps_per_out = int(round(ratio))
+    if steps_per_out < 1 or abs(ratio - steps_per_out) > 1e-6 * ratio:
+        raise InputError(f"output_rate: {scenario.output_rate!r} Hz is not a whole divisor "
+                         f"of the physics rate {1.0 / h:g} Hz")
+    n_out = int(math.floor(scenario.duration * scenario.output_rate + 1e-9)) + 1
+    x = (free_rolling_state(params, scenario.initial_speed) if x0 is None
+         else np.array(x0, dtype=float))
+    # an input given at t acts from the first step starting at or after t
+    change_steps = np.ceil(scenario.times / h - 1e-9).astype(np.int64)
+    work = Workspace()
+    out_x = np.empty((n_out, NX))
+    out_u = np.empty((n_out, NU))
+    out_d = np.empty((n_out, 4, ND))
+    _simulate_kernel(x, params.to_array(), h, change_steps,
+                     np.ascontiguousarray(scenario.inputs), steps_per_out, n_out,
+                     out_x, out_u, out_d, work.ws, work.jac, work.m, work.piv, work.stats,
+                     np.zeros(NU), np.empty(NX))
+    t = np.arange(n_out) * steps_per_out * h
+    return Trajectory(t, out_x, out_u, out_d, work.stats.copy())
+
+
+CSV_HEADER = ("t,x,y,yaw,v,beta,yaw_rate,omega_fl,omega_fr,omega_rl,omega_rr,vx,vy,"
+              "steering,tau_fl,tau_fr,tau_rl,tau_rr,"
+              + ",".join(f"{q}_{w}" for q in ("slip", "slip_angle", "mu", "fx", "fy", "fz")
+                         for w in ("fl", "fr", "rl", "rr")))
+
+
+def trajectory_table(tr: Trajectory) -> np.ndarray:
+    """Columns of :data:`CSV_HEADER`."""
+    x = tr.x
+    v = np.hypot(x[:, VX], x[:, VY])
+    beta = np.where(v > 0.0, np.arctan2(x[:, VY], x[:, VX]), 0.0)
+    cols = [tr.t, x[:, X], x[:, Y], x[:, YAW], v, beta, x[:, YAW_RATE],
+            *(x[:, OMEGA_FL + i] for i in range(4)), x[:, VX], x[:, VY],
+            *(tr.u[:, j] for j in range(NU))]
+    for q in range(ND):
+        for w in range(4):
+            cols.append(tr.diag[:, w, q])
+    return np.column_stack(cols)
+
+
+def write_csv(tr: Trajectory, path: str | Path) -> None:
+    """Write the trajectory as CSV with :data:`CSV_HEADER`."""
+    np.savetxt(path, trajectory_table(tr), delimiter=",", header=CSV_HEADER, comments="",
+               fmt="%.10g")

@@ -1,0 +1,85 @@
+"""Burckhardt combined-slip tyre model (report Eq. 2.17-2.25), in vector form.
+
+With the wheel-centre velocity ``v_w`` and the rotational equivalent velocity
+``v_R = omega r_stat`` (Eq. 2.11) both in the wheel frame, the contact patch
+slides over the road with ``v_s = v_w - v_R``. Eq. 2.21 is then
+
+    s_res = |v_s| / max(|v_w|, v_R . v_w / |v_w|)
+
+(the denominator is ``|v_w| max(1, lambda cos alpha)``), and Eq. 2.24-2.25 are
+
+    (F_x, F_y) = -F_z mu(s_res) v_s / |v_s|,
+
+i.e. the friction force opposes the sliding velocity with magnitude mu Fz.
+This is the printed model exactly for forward motion, and it needs no
+``atan``, no case split on driving/braking (Table 1) and works unchanged in
+reverse (where the printed alpha would be near pi).
+"""
+from __future__ import annotations
+
+import math
+
+from .jit import njit
+
+
+@njit
+def mu_over_slip(s: float, c1: float, c2: float, c3: float) -> float:
+    """mu_b(s) / s of the bounded Burckhardt law, finite at s = 0.
+
+    Eq. 2.23 is mu(s) = c1 (1 - exp(-c2 s)) - c3 s. Deviation: printed as is,
+    it turns negative at large slip (dry asphalt: s > 2.46), where a tyre
+    would push *along* its sliding velocity and create energy. s_res = 1 is a
+    locked wheel, i.e. full sliding; beyond it the contact patch cannot slide
+    "more", so mu is held at its full-sliding value mu(1) (and never below 0):
+    mu_b(s) = max(mu(min(s, 1)), 0). All seven Table 2 surfaces have mu(1) > 0.
+    """
+    if s < 1e-9:
+        # limit of mu(s)/s at 0 is c1 c2 - c3 (chapter 3's "c")
+        return c1 * c2 * (1.0 - 0.5 * c2 * s) - c3
+    if s <= 1.0:
+        mu = -c1 * math.expm1(-c2 * s) - c3 * s
+    else:
+        mu = -c1 * math.expm1(-c2) - c3
+    if mu < 0.0:
+        mu = 0.0
+    return mu / s
+
+
+@njit
+def wheel_force(vxw: float, vyw: float, omega: float, r_stat: float, fz: float,
+                c1: float, c2: float, c3: float, v_reg: float) -> tuple:
+    """Tyre force of one wheel in its own frame.
+
+    Parameters
+    ----------
+    vxw, vyw : wheel-centre velocity in the wheel frame, m/s
+    omega : wheel angular speed, rad/s
+    r_stat : static radius, m (Eq. 2.12)
+    fz : wheel load, N
+    c1, c2, c3 : Burckhardt coefficients
+    v_reg : regularisation speed, m/s
+
+    Returns
+    -------
+    (fx_n, fy_n, slip, mu) : longitudinal and lateral force in the wheel frame
+    (N), resultant slip s_res and the friction coefficient used.
+    """
+    v_r = omega * r_stat                      # Eq. 2.11
+    sx = vxw - v_r                            # sliding velocity of the patch
+    sy = vyw
+    vw = math.sqrt(vxw * vxw + vyw * vyw)
+    # Deviation (standstill): Eq. 2.17-2.21 divide by |v_w|. Below v_reg the
+    # divisor is replaced by the C1 blend v_reg/2 + |v_w|^2/(2 v_reg) >= v_reg/2,
+    # so that near rest the force becomes a smooth, bounded viscous law
+    # F = -Fz c v_s / den instead of a 0/0. At |v_w| >= v_reg nothing changes.
+    if vw >= v_reg:
+        vw_r = vw
+    else:
+        vw_r = 0.5 * (v_reg + vw * vw / v_reg)
+    proj = v_r * vxw / vw_r                   # v_R cos(alpha) (Table 1)
+    den = vw_r if vw_r > proj else proj       # |v_w| max(1, lambda cos alpha)
+    sn = math.sqrt(sx * sx + sy * sy)
+    s = sn / den                              # Eq. 2.21
+    g = mu_over_slip(s, c1, c2, c3)           # mu(s)/s, Eq. 2.23 bounded
+    k = fz * g / den
+    return -k * sx, -k * sy, s, g * s         # Eq. 2.24, 2.25

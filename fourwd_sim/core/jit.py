@@ -38,8 +38,7 @@ def njit(*args: Any, **kwargs: Any) -> Callable[..., Any]:
     return _numba.njit(*args, **kwargs)
 
 
-def prange(*args: int) -> range:
-    """``numba.prange`` inside compiled code, ``range`` otherwise."""
-    if HAVE_NUMBA:
-        return _numba.prange(*args)
-    return range(*args)
+if HAVE_NUMBA:
+    prange = _numba.prange
+else:  # pragma: no cover
+    prange = range

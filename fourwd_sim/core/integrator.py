@@ -31,17 +31,24 @@ from .vehicle import NU, NX, NX_DYN, X, YAW, YAW_RATE, VX, VY, ND, dynamics
 GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
 
 # Rows of the per-vehicle scratch array ``ws`` (NWS x NX).
-_W_Y0, _W_Z, _W_K1, _W_F, _W_G, _W_D, _W_XP, _W_F0, _W_PK1, _W_SAVE, _W_RHS = range(11)
-_W_DIAG = 11  # four rows of per-wheel diagnostics scratch
-NWS = 15
+_W_Y0, _W_Z, _W_K1, _W_F, _W_G, _W_D, _W_XP, _W_F0, _W_PK1, _W_SAVE, _W_RHS, _W_UH = range(12)
+_W_DIAG = 12  # four rows of per-wheel diagnostics scratch
+NWS = 16
 
 _NEWTON_MAX = 12
 _RTOL = 1e-10
 _ATOL = 1e-10
 
-# Newton statistics slots (``stats`` array of int64).
-S_STEPS, S_NEWTON_ITERS, S_JAC_EVALS, S_SUBSTEPS, S_FAILURES = 0, 1, 2, 3, 4
-NSTATS = 5
+# Newton statistics slots (``stats`` array of int64). S_JAC_AGE is state:
+# steps since the Jacobian (and the LU of I - h gamma J) was formed.
+S_STEPS, S_NEWTON_ITERS, S_JAC_EVALS, S_SUBSTEPS, S_FAILURES, S_JAC_AGE = 0, 1, 2, 3, 4, 5
+NSTATS = 6
+# The Jacobian is reused across steps, as stiff solvers do (Hairer & Wanner,
+# IV.8): simplified Newton converges to the same tolerance with a stale
+# matrix, so accuracy does not depend on it. It is rebuilt after this many
+# steps, when the input or step size changes, or when Newton was slow.
+_JAC_MAX_AGE = 16
+_SLOW_NEWTON = 3
 
 
 @njit
@@ -142,6 +149,8 @@ def _solve_stage(rhs: np.ndarray, z: np.ndarray, u: np.ndarray, p: np.ndarray, h
         if not math.isfinite(err):
             return False
         if err <= 1.0:
+            if it + 1 >= _SLOW_NEWTON:
+                stats[S_JAC_AGE] = _JAC_MAX_AGE   # rebuild at the next step
             return True
         if err > 0.5 * last and it >= 1:
             if refreshed:
@@ -154,6 +163,7 @@ def _solve_stage(rhs: np.ndarray, z: np.ndarray, u: np.ndarray, p: np.ndarray, h
             if not _newton_matrix(jac, m, piv, hg):
                 return False
             refreshed = True
+            stats[S_JAC_AGE] = 0
             last = 1e300
             continue
         last = err
@@ -171,13 +181,25 @@ def _sdirk_once(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.nd
     pk1 = ws[_W_PK1]
     diag = ws[_W_DIAG:_W_DIAG + 4, :ND]
     hg = h * GAMMA
+    uh = ws[_W_UH]
     for i in range(NX):
         y0[i] = x[i]
     dynamics(y0, u, p, f0, diag, False)
-    _jacobian(y0, u, p, f0, jac, ws[_W_XP], ws[_W_G], diag)
-    stats[S_JAC_EVALS] += 1
-    if not _newton_matrix(jac, m, piv, hg):
-        return False
+    fresh = stats[S_JAC_AGE] >= _JAC_MAX_AGE or uh[NU] != h
+    for j in range(NU):
+        if uh[j] != u[j]:
+            fresh = True
+    if fresh:
+        _jacobian(y0, u, p, f0, jac, ws[_W_XP], ws[_W_G], diag)
+        stats[S_JAC_EVALS] += 1
+        stats[S_JAC_AGE] = 0
+        for j in range(NU):
+            uh[j] = u[j]
+        uh[NU] = h
+        if not _newton_matrix(jac, m, piv, hg):
+            uh[NU] = -1.0
+            return False
+    stats[S_JAC_AGE] += 1
     # Stage 1: Z1 = y0 + h g f(Z1), guess y0 + h g f(y0).
     for i in range(NX_DYN):
         z[i] = y0[i] + hg * f0[i]
@@ -216,6 +238,7 @@ def step(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.ndarray,
     stats[S_STEPS] += 1
     if _sdirk_once(x, u, p, h, ws, jac, m, piv, stats):
         return True
+    stats[S_JAC_AGE] = _JAC_MAX_AGE
     n = 2
     while n <= 64:
         stats[S_SUBSTEPS] += 1
@@ -224,6 +247,7 @@ def step(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.ndarray,
             ws[_W_SAVE, i] = x[i]   # keep x to retry from
         for _ in range(n):
             if not _sdirk_once(x, u, p, h / n, ws, jac, m, piv, stats):
+                stats[S_JAC_AGE] = _JAC_MAX_AGE
                 ok = False
                 break
         if ok:
@@ -267,6 +291,7 @@ class Workspace:
         self.m = np.zeros(lead + (NX_DYN, NX_DYN))
         self.piv = np.zeros(lead + (NX_DYN,), dtype=np.int64)
         self.stats = np.zeros(lead + (NSTATS,), dtype=np.int64)
+        self.stats[..., S_JAC_AGE] = _JAC_MAX_AGE
 
 
 def check_step(dt_s: float) -> float:

@@ -7,14 +7,28 @@ the "pure path" the tests compare against.
 """
 from __future__ import annotations
 
+import hashlib
 import os
+from pathlib import Path
 from typing import Any, Callable
 
-# numba reads its configuration at import time; an installed (read-only)
-# site-packages has no writable __pycache__, so give the cache a home.
+
+def _source_digest() -> str:
+    h = hashlib.sha256()
+    for path in sorted(Path(__file__).resolve().parent.glob("*.py")):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+# numba reads its configuration at import time. An installed (read-only)
+# site-packages has no writable __pycache__, so the cache gets a home; and
+# numba only invalidates a cached kernel when its *own* file changes, not a
+# kernel it calls in another module, so the directory is keyed by a digest of
+# all core sources: any change to the physics recompiles everything.
 os.environ.setdefault(
     "NUMBA_CACHE_DIR",
-    os.path.join(os.path.expanduser("~"), ".cache", "fourwd_sim", "numba"),
+    os.path.join(os.path.expanduser("~"), ".cache", "fourwd_sim", "numba", _source_digest()),
 )
 
 try:  # pragma: no cover - exercised by whichever path is installed

@@ -110,10 +110,13 @@ def main() -> None:
     sc = parse_scenario(doc)
     t_cli = time_cli(doc)
     simulate(params, sc)                           # warm
-    t0 = time.perf_counter()
-    simulate(params, sc)
-    t_core = time.perf_counter() - t0
-    t_lsoda, nfev = time_lsoda(params, sc)
+    t_core = t_lsoda = float("inf")
+    for _ in range(3):                             # best of 3, interleaved
+        t0 = time.perf_counter()
+        simulate(params, sc)
+        t_core = min(t_core, time.perf_counter() - t0)
+        t, nfev = time_lsoda(params, sc)
+        t_lsoda = min(t_lsoda, t)
     vsps = time_batch(params)
     rtf_pure = time_pure()
     print(f"scenario: {DURATION:.0f} s of driving, {len(sc.times)} input changes, 1 ms steps")

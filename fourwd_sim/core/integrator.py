@@ -36,8 +36,8 @@ _W_DIAG = 12  # four rows of per-wheel diagnostics scratch
 NWS = 16
 
 _NEWTON_MAX = 12
-_RTOL = 1e-10
-_ATOL = 1e-10
+_RTOL = 1e-9
+_ATOL = 1e-9
 
 # Newton statistics slots (``stats`` array of int64). S_JAC_AGE is state:
 # steps since the Jacobian (and the LU of I - h gamma J) was formed.
@@ -125,14 +125,18 @@ def _newton_matrix(jac: np.ndarray, m: np.ndarray, piv: np.ndarray, hg: float) -
 @njit
 def _solve_stage(rhs: np.ndarray, z: np.ndarray, u: np.ndarray, p: np.ndarray, hg: float,
                  ws: np.ndarray, jac: np.ndarray, m: np.ndarray, piv: np.ndarray,
-                 stats: np.ndarray) -> bool:
-    """Newton on z = rhs + hg f(z) (dynamic states only); z holds the guess."""
-    fz = ws[_W_F]
+                 stats: np.ndarray, fz: np.ndarray) -> bool:
+    """Newton on z = rhs + hg f(z) (dynamic states only); z holds the guess.
+
+    On success ``fz`` holds f at the accepted iterate's predecessor and z the
+    solution. Stops by Hairer & Wanner's rate estimate eta * |dz| <= tol.
+    """
     g = ws[_W_G]
     d = ws[_W_D]
     diag = ws[_W_DIAG:_W_DIAG + 4, :ND]
     last = 1e300
     refreshed = False
+    eta = max(ws[_W_UH, NU + 1], 1e-16) ** 0.8
     for it in range(_NEWTON_MAX):
         dynamics(z, u, p, fz, diag, False)
         for i in range(NX_DYN):
@@ -148,11 +152,18 @@ def _solve_stage(rhs: np.ndarray, z: np.ndarray, u: np.ndarray, p: np.ndarray, h
         stats[S_NEWTON_ITERS] += 1
         if not math.isfinite(err):
             return False
-        if err <= 1.0:
+        if it > 0:
+            theta = err / last
+            if theta < 0.9:
+                eta = theta / (1.0 - theta)
+            else:
+                eta = 1e300
+        if eta * err <= 1.0 or err <= 1e-3:
+            ws[_W_UH, NU + 1] = eta
             if it + 1 >= _SLOW_NEWTON:
                 stats[S_JAC_AGE] = _JAC_MAX_AGE   # rebuild at the next step
             return True
-        if err > 0.5 * last and it >= 1:
+        if it >= 1 and eta >= 1e300:
             if refreshed:
                 return False
             # Newton stalls on a stale Jacobian (e.g. across the friction
@@ -164,6 +175,7 @@ def _solve_stage(rhs: np.ndarray, z: np.ndarray, u: np.ndarray, p: np.ndarray, h
                 return False
             refreshed = True
             stats[S_JAC_AGE] = 0
+            eta = 1.0
             last = 1e300
             continue
         last = err
@@ -179,16 +191,20 @@ def _sdirk_once(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.nd
     k1 = ws[_W_K1]
     f0 = ws[_W_F0]
     pk1 = ws[_W_PK1]
+    uh = ws[_W_UH]
     diag = ws[_W_DIAG:_W_DIAG + 4, :ND]
     hg = h * GAMMA
-    uh = ws[_W_UH]
     for i in range(NX):
         y0[i] = x[i]
-    dynamics(y0, u, p, f0, diag, False)
-    fresh = stats[S_JAC_AGE] >= _JAC_MAX_AGE or uh[NU] != h
+    same_input = uh[NU] == h
     for j in range(NU):
         if uh[j] != u[j]:
-            fresh = True
+            same_input = False
+    # f(y0) is the last stage derivative of the previous step (the method is
+    # stiffly accurate), kept in f0 when x was not changed from outside.
+    fresh = stats[S_JAC_AGE] >= _JAC_MAX_AGE or not same_input
+    if fresh or uh[NU + 2] != 1.0:
+        dynamics(y0, u, p, f0, diag, False)
     if fresh:
         _jacobian(y0, u, p, f0, jac, ws[_W_XP], ws[_W_G], diag)
         stats[S_JAC_EVALS] += 1
@@ -200,10 +216,11 @@ def _sdirk_once(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.nd
             uh[NU] = -1.0
             return False
     stats[S_JAC_AGE] += 1
+    uh[NU + 2] = 0.0
     # Stage 1: Z1 = y0 + h g f(Z1), guess y0 + h g f(y0).
     for i in range(NX_DYN):
         z[i] = y0[i] + hg * f0[i]
-    if not _solve_stage(y0, z, u, p, hg, ws, jac, m, piv, stats):
+    if not _solve_stage(y0, z, u, p, hg, ws, jac, m, piv, stats, ws[_W_F]):
         return False
     for i in range(NX_DYN):
         k1[i] = (z[i] - y0[i]) / hg   # f(Z1) without re-amplifying Newton error
@@ -219,7 +236,7 @@ def _sdirk_once(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.nd
     for i in range(NX_DYN):
         rhs[i] = y0[i] + a21 * k1[i]
         z[i] = y0[i] + h * k1[i]
-    if not _solve_stage(rhs, z, u, p, hg, ws, jac, m, piv, stats):
+    if not _solve_stage(rhs, z, u, p, hg, ws, jac, m, piv, stats, ws[_W_F]):
         return False
     yaw2 = y0[YAW] + a21 * pk1[YAW] + hg * z[YAW_RATE]
     c, s = math.cos(yaw2), math.sin(yaw2)
@@ -228,6 +245,8 @@ def _sdirk_once(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.nd
     x[YAW] = yaw2
     for i in range(NX_DYN):
         x[i] = z[i]
+        f0[i] = (z[i] - rhs[i]) / hg     # f(y1), the next step's f(y0)
+    uh[NU + 2] = 1.0
     return True
 
 

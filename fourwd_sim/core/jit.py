@@ -45,6 +45,9 @@ JIT_ENABLED = HAVE_NUMBA and os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0
 def njit(*args: Any, **kwargs: Any) -> Callable[..., Any]:
     """``numba.njit(cache=True)`` when available, identity otherwise."""
     kwargs.setdefault("cache", True)
+    # IEEE semantics for x/0 (inf/nan, caught by the finiteness checks)
+    # instead of a ZeroDivisionError branch on every division.
+    kwargs.setdefault("error_model", "numpy")
     if not HAVE_NUMBA:
         if args and callable(args[0]):
             return args[0]

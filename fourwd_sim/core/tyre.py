@@ -22,7 +22,7 @@ import math
 from .jit import njit
 
 
-@njit
+@njit(inline="always")
 def mu_over_slip(s: float, c1: float, c2: float, c3: float) -> float:
     """mu_b(s) / s of the bounded Burckhardt law, finite at s = 0.
 
@@ -45,7 +45,7 @@ def mu_over_slip(s: float, c1: float, c2: float, c3: float) -> float:
     return mu / s
 
 
-@njit
+@njit(inline="always")
 def wheel_force(vxw: float, vyw: float, omega: float, r_stat: float, fz: float,
                 c1: float, c2: float, c3: float, v_reg: float) -> tuple:
     """Tyre force of one wheel in its own frame.

@@ -56,7 +56,7 @@ DIAG_NAMES = ("slip", "slip_angle", "mu", "fx", "fy", "fz")
 _ROLL_OMEGA_EPS = 0.5  # rad/s
 
 
-@njit
+@njit(inline="always")
 def _wheel_geometry(i: int, p: np.ndarray) -> tuple:
     """(px, py, r_stat, fz) of wheel i relative to the CoG."""
     if i < 2:

@@ -151,3 +151,15 @@ def test_wheel_spin_is_limited_by_friction(car) -> None:
     assert integ.x[OMEGA_FL] * ice.front_static_radius > 2 * integ.x[VX]   # spinning
     assert integ.x[VX] <= 0.05 * 9.81 * 1.0 * 1.001
     assert integ.x[VX] > 0.3
+
+
+@pytest.mark.parametrize("v0", [0.0, 0.05, 0.3])
+def test_launch_from_rest_converges_with_step_size(car, v0) -> None:
+    """Hard launch, tiny wheel inertia: 1 ms agrees with 0.25 ms (no spurious solution)."""
+    stiff = replace(car, vehicle=replace(car.vehicle, wheel_inertia=1e-5))
+    u = u_of(0.03, 0.1, 0.1, 0.1, 0.1)
+    coarse = drive(stiff, free_rolling_state(stiff, v0), u, 1.0, dt=1e-3)
+    fine = drive(stiff, free_rolling_state(stiff, v0), u, 1.0, dt=2.5e-4)
+    assert_allclose(coarse.x[[VX, YAW_RATE, X]], fine.x[[VX, YAW_RATE, X]], rtol=5e-3)
+    # at most the torque-limited acceleration 4 tau / (r m)
+    assert v0 + 1.5 < coarse.x[VX] <= v0 + 4 * 0.1 / stiff.front_static_radius / 3.5

@@ -128,15 +128,18 @@ def _solve_stage(rhs: np.ndarray, z: np.ndarray, u: np.ndarray, p: np.ndarray, h
                  stats: np.ndarray, fz: np.ndarray) -> bool:
     """Newton on z = rhs + hg f(z) (dynamic states only); z holds the guess.
 
-    On success ``fz`` holds f at the accepted iterate's predecessor and z the
-    solution. Stops by Hairer & Wanner's rate estimate eta * |dz| <= tol.
+    Stops when the last correction is within tolerance, or when it is close
+    (<= 10 tol) and the observed contraction rate theta says the remaining
+    error theta / (1 - theta) |dz| is (Hairer & Wanner IV.8). The rate rule
+    alone is not trusted further: across the kinks of the friction law a
+    sudden drop in |dz| does not mean linear convergence.
     """
     g = ws[_W_G]
     d = ws[_W_D]
     diag = ws[_W_DIAG:_W_DIAG + 4, :ND]
     last = 1e300
     refreshed = False
-    eta = max(ws[_W_UH, NU + 1], 1e-16) ** 0.8
+    eta = 1e300
     for it in range(_NEWTON_MAX):
         dynamics(z, u, p, fz, diag, False)
         for i in range(NX_DYN):
@@ -154,16 +157,15 @@ def _solve_stage(rhs: np.ndarray, z: np.ndarray, u: np.ndarray, p: np.ndarray, h
             return False
         if it > 0:
             theta = err / last
-            if theta < 0.9:
+            if theta < 0.5:
                 eta = theta / (1.0 - theta)
             else:
-                eta = 1e300
-        if eta * err <= 1.0 or err <= 1e-3:
-            ws[_W_UH, NU + 1] = eta
+                eta = 1e301   # diverging or stalling
+        if err <= 1.0 or (err <= 10.0 and eta * err <= 1.0):
             if it + 1 >= _SLOW_NEWTON:
                 stats[S_JAC_AGE] = _JAC_MAX_AGE   # rebuild at the next step
             return True
-        if it >= 1 and eta >= 1e300:
+        if it >= 1 and eta > 1e300:
             if refreshed:
                 return False
             # Newton stalls on a stale Jacobian (e.g. across the friction
@@ -175,7 +177,7 @@ def _solve_stage(rhs: np.ndarray, z: np.ndarray, u: np.ndarray, p: np.ndarray, h
                 return False
             refreshed = True
             stats[S_JAC_AGE] = 0
-            eta = 1.0
+            eta = 1e300
             last = 1e300
             continue
         last = err

@@ -118,3 +118,90 @@ class LinearModel:
         lf, lr = self.cog_to_front_axle, self.cog_to_rear_axle
         cf, cr = self.front_axle_cornering_stiffness, self.rear_axle_cornering_stiffness
         return self.mass * (cr * lr - cf * lf) / (cf * cr * (lf + lr))
+
+
+def with_understeer(lin: LinearModel, understeer_gradient: float) -> LinearModel:
+    """The model with its front axle softened so that its understeer gradient is >= K.
+
+    K = m (C_r l_r - C_f l_f) / (C_f C_r L) (rad per m/s^2 of lateral
+    acceleration). Solving for C_f keeps the rear axle and gives
+    C_f = m C_r l_r / (m l_f + K C_r L), positive for every K >= 0.
+    """
+    if not (math.isfinite(understeer_gradient) and understeer_gradient >= 0.0):
+        raise InputError(f"understeer_gradient: must be >= 0, got {understeer_gradient!r}")
+    if understeer_gradient == 0.0:
+        return lin
+    from dataclasses import replace
+
+    m, lf, lr = lin.mass, lin.cog_to_front_axle, lin.cog_to_rear_axle
+    cr = lin.rear_axle_cornering_stiffness
+    if lin.understeer_gradient >= understeer_gradient:
+        return lin
+    k = understeer_gradient
+    cf = m * cr * lr / (m * lf + k * cr * (lf + lr))
+    return replace(lin, front_axle_cornering_stiffness=cf)
+
+
+class ReferenceGenerator:
+    """x_r = [v_r, beta_r, r_r] from the driver's steering and acceleration demand.
+
+    v_r integrates the demand (never below 0). beta_r, r_r follow Eq. 3.27-3.28
+    of the understeering model, discretised exactly (zero-order hold) at each
+    step's speed. Below ``MIN_DYNAMIC_SPEED_M_S`` the 1/v terms make no sense;
+    there beta_r, r_r take their steady values, r scaled with v. The result is
+    bounded to what the surface can give: |v_r r_r| <= margin mu_peak g and
+    |beta_r| <= max_side_slip.
+    """
+
+    MIN_DYNAMIC_SPEED_M_S = 0.5
+
+    def __init__(self, params: ModelParams, initial_speed_m_s: float = 0.0) -> None:
+        self.set_params(params)
+        self.state = np.array([max(float(initial_speed_m_s), 0.0), 0.0, 0.0])
+
+    def set_params(self, params: ModelParams) -> None:
+        """Rebuild from parameters (e.g. a new surface changes c and mu_peak)."""
+        self.params = params
+        self.model = with_understeer(LinearModel.from_params(params),
+                                     params.reference.understeer_gradient)
+        self.max_lateral_accel = (params.reference.friction_margin * params.tyre.peak_mu
+                                  * params.vehicle.gravity)
+        self.max_side_slip = params.reference.max_side_slip
+
+    def steady(self, speed_m_s: float, steering_rad: float) -> tuple[float, float]:
+        """Bounded steady (beta_r, r_r) at this speed and steering."""
+        v = max(speed_m_s, 0.0)
+        vd = max(v, self.MIN_DYNAMIC_SPEED_M_S)
+        ss = self.model.steady_state(vd, steering_rad)
+        beta, r = ss.beta_rad, ss.yaw_rate_rad_s * (v / vd)
+        return self._bound(v, beta, r)
+
+    def _bound(self, v: float, beta: float, r: float) -> tuple[float, float]:
+        r_max = self.max_lateral_accel / max(v, 1e-3)
+        return (min(max(beta, -self.max_side_slip), self.max_side_slip),
+                min(max(r, -r_max), r_max))
+
+    def step(self, dt_s: float, steering_rad: float, accel_m_s2: float) -> np.ndarray:
+        """Advance by dt_s with held inputs; returns the new [v_r, beta_r, r_r]."""
+        from scipy.linalg import expm
+
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise InputError(f"dt_s: must be > 0, got {dt_s!r}")
+        for name, val in (("steering_rad", steering_rad), ("accel_m_s2", accel_m_s2)):
+            if not math.isfinite(val):
+                raise InputError(f"{name}: must be finite, got {val!r}")
+        v0 = float(self.state[V])
+        v1 = max(v0 + accel_m_s2 * dt_s, 0.0)            # Eq. 3.26 with Fx = m a_x
+        vm = 0.5 * (v0 + v1)
+        if vm < self.MIN_DYNAMIC_SPEED_M_S:
+            beta, r = self.steady(v1, steering_rad)
+        else:
+            a, b = self.model.lateral_matrices(vm)
+            aug = np.zeros((3, 3))
+            aug[:2, :2] = a * dt_s
+            aug[:2, 2] = b[:, U_DELTA] * dt_s
+            phi = expm(aug)
+            xb = phi[:2, :2] @ self.state[1:] + phi[:2, 2] * steering_rad
+            beta, r = self._bound(v1, float(xb[0]), float(xb[1]))
+        self.state[:] = (v1, beta, r)
+        return self.state.copy()

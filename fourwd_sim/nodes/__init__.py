@@ -1,0 +1,1 @@
+"""rclpy nodes: thin shells that convert messages and keep time; the core does the physics."""

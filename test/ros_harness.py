@@ -1,0 +1,121 @@
+"""Start nodes as processes and talk to them over real Fast DDS (no mocks).
+
+Each harness has its own ROS_DOMAIN_ID; the whole test run is inside
+tools/loopback-only, so nothing leaves the machine.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+ROOT = Path(__file__).resolve().parent.parent
+PARAMS = ROOT / "config" / "model_car.yaml"
+BIN = Path(sys.executable).parent
+RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+_domains = itertools.count(int(os.environ.get("FOURWD_TEST_DOMAIN_BASE", "1")))
+
+
+def require_loopback_namespace() -> None:
+    """Node tests must run inside tools/loopback-only (make test does that)."""
+    assert os.environ.get("FOURWD_IN_LOOPBACK_NS") == "1", (
+        "run node tests through tools/loopback-only (make test)")
+
+
+class Harness:
+    """Processes under test plus an in-process probe node on the same domain."""
+
+    def __init__(self, name: str = "probe") -> None:
+        require_loopback_namespace()
+        self.domain_id = next(_domains) % 100 + 1
+        name = f"{name}_{self.domain_id}"
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id), PYTHONUNBUFFERED="1")
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=self.domain_id)
+        self.node = rclpy.create_node(name, context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.logs: dict[str, Path] = {}
+        self._files: list = []
+
+    # -- processes ----------------------------------------------------------
+    def start(self, exe: str, *ros_args: str, key: str | None = None,
+              params: Path | None = PARAMS, log_dir: Path | None = None) -> subprocess.Popen:
+        key = key or exe
+        cmd = [str(BIN / exe), "--ros-args"]
+        if params is not None:
+            cmd += ["--params-file", str(params)]
+        cmd += list(ros_args)
+        log = (log_dir or Path(os.environ.get("TMPDIR", "/tmp"))) / (
+            f"fourwd_{self.domain_id}_{key.replace('/', '_')}.log")
+        self.logs[key] = log
+        fh = open(log, "w")
+        self._files.append(fh)
+        self.procs[key] = subprocess.Popen(cmd, env=self.env, stdout=fh, stderr=subprocess.STDOUT)
+        return self.procs[key]
+
+    def log(self, key: str) -> str:
+        return self.logs[key].read_text()
+
+    def stop(self, key: str, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
+        p = self.procs[key]
+        if p.poll() is None:
+            p.send_signal(sig)
+            try:
+                p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+        return p.returncode
+
+    # -- probe --------------------------------------------------------------
+    def collect(self, msg_type: Any, topic: str, qos: QoSProfile = RELIABLE) -> list:
+        """Subscribe; received (monotonic time, msg) pairs accumulate in the list."""
+        box: list = []
+        self.node.create_subscription(msg_type, topic,
+                                      lambda m: box.append((time.monotonic(), m)), qos)
+        return box
+
+    def publisher(self, msg_type: Any, topic: str, qos: QoSProfile = RELIABLE):
+        return self.node.create_publisher(msg_type, topic, qos)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.01, max(end - time.monotonic(), 0.0)))
+
+    def spin_until(self, pred: Callable[[], bool], timeout: float,
+                   every: Callable[[], None] | None = None) -> bool:
+        """Spin until pred() is true or timeout (s); ``every`` runs each turn."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if every is not None:
+                every()
+            if pred():
+                return True
+            self.executor.spin_once(timeout_sec=0.005)
+        return pred()
+
+    def wait_for_subscribers(self, pub, n: int = 1, timeout: float = 20.0) -> None:
+        assert self.spin_until(lambda: pub.get_subscription_count() >= n, timeout), (
+            f"no subscriber on {pub.topic_name} after {timeout} s")
+
+    def close(self) -> None:
+        for key in list(self.procs):
+            self.stop(key)
+        for fh in self._files:
+            fh.close()
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)

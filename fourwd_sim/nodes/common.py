@@ -47,7 +47,7 @@ class Spec:
     def descriptor(self) -> ParameterDescriptor:
         d = ParameterDescriptor(name=self.name, description=self.description,
                                 read_only=self.read_only)
-        if isinstance(self.default, bool) or isinstance(self.default, str):
+        if isinstance(self.default, (bool, str, list)):
             return d
         # "mass: 3" in YAML is an integer; accept it for a double and check
         # the number ourselves rather than fail on the type.
@@ -163,7 +163,9 @@ def _coerce(spec: Spec, value: Any) -> Any:
 
 def _type_error(spec: Spec, value: Any) -> str:
     d = spec.default
-    if isinstance(d, bool):
+    if isinstance(d, list):
+        ok = isinstance(value, list) and all(isinstance(x, str) for x in value)
+    elif isinstance(d, bool):
         ok = isinstance(value, bool)
     elif isinstance(d, str):
         ok = isinstance(value, str)

@@ -1,0 +1,98 @@
+"""Time series from a bag: arrays per quantity, on the bag's receive-time axis."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..bag.reader import BagError, read_bag
+
+
+def _ns_to_s(t: list[int], t0: int) -> np.ndarray:
+    return (np.asarray(t, dtype=np.int64) - t0) * 1e-9
+
+
+@dataclass
+class RunSeries:
+    """Everything the analyses use; missing topics give empty arrays."""
+
+    t_odom: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+    yaw_rate: np.ndarray
+    t_ref: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    v_ref: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    beta_ref: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    r_ref: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    t_joint: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    omega: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    torque: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    steering: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    t_tyre: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    tyre: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 6)))
+    t_err: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    err: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    @property
+    def v(self) -> np.ndarray:
+        return np.hypot(self.vx, self.vy)
+
+    @property
+    def beta(self) -> np.ndarray:
+        return np.where(self.v > 1e-3, np.arctan2(self.vy, self.vx), 0.0)
+
+
+def _ns(topic: str, names: list[str]) -> str | None:
+    """The bag topic whose name ends with /topic (any namespace)."""
+    for n in names:
+        if n == topic or n.endswith("/" + topic):
+            return n
+    return None
+
+
+def load_series(bag: str | Path) -> RunSeries:
+    """Read a bag into :class:`RunSeries`; it must contain odometry."""
+    data = read_bag(bag)
+    names = list(data)
+    odom_topic = _ns("odom", names)
+    if odom_topic is None or not data[odom_topic]:
+        raise BagError(f"{bag}: bag has no odom messages (topics: {', '.join(sorted(names))})")
+    t0 = min(v[0][0] for v in data.values() if v)
+    od = data[odom_topic]
+    yaw = [2 * math.atan2(m.pose.pose.orientation.z, m.pose.pose.orientation.w) for _, m in od]
+    s = RunSeries(
+        t_odom=_ns_to_s([t for t, _ in od], t0),
+        x=np.array([m.pose.pose.position.x for _, m in od]),
+        y=np.array([m.pose.pose.position.y for _, m in od]),
+        yaw=np.unwrap(np.array(yaw)),
+        vx=np.array([m.twist.twist.linear.x for _, m in od]),
+        vy=np.array([m.twist.twist.linear.y for _, m in od]),
+        yaw_rate=np.array([m.twist.twist.angular.z for _, m in od]))
+    if (ref := _ns("reference", names)) and data[ref]:
+        r = data[ref]
+        s.t_ref = _ns_to_s([t for t, _ in r], t0)
+        lx = np.array([m.twist.linear.x for _, m in r])
+        ly = np.array([m.twist.linear.y for _, m in r])
+        s.v_ref = np.hypot(lx, ly)
+        s.beta_ref = np.where(s.v_ref > 1e-6, np.arctan2(ly, lx), 0.0)
+        s.r_ref = np.array([m.twist.angular.z for _, m in r])
+    if (js := _ns("joint_states", names)) and data[js]:
+        j = [m for _, m in data[js] if len(m.velocity) >= 4]
+        s.t_joint = _ns_to_s([t for t, m in data[js] if len(m.velocity) >= 4], t0)
+        s.omega = np.array([m.velocity[:4] for m in j]).reshape(-1, 4)
+        s.torque = np.array([m.effort[:4] for m in j]).reshape(-1, 4)
+        s.steering = np.array([m.position[4] if len(m.position) > 4 else 0.0 for m in j])
+    if (ty := _ns("tyre_states", names)) and data[ty]:
+        rows = [(t, m.data) for t, m in data[ty] if len(m.data) == 24]
+        s.t_tyre = _ns_to_s([t for t, _ in rows], t0)
+        s.tyre = np.array([d for _, d in rows]).reshape(-1, 4, 6)
+    if (te := _ns("tracking_error", names)) and data[te]:
+        e = data[te]
+        s.t_err = _ns_to_s([t for t, _ in e], t0)
+        s.err = np.array([(m.vector.x, m.vector.y, m.vector.z) for _, m in e]).reshape(-1, 3)
+    return s

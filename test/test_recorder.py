@@ -1,0 +1,109 @@
+"""Recorder: nothing lost at 6 x 100 Hz for 60 s, clean on SIGINT/SIGTERM, SIGKILL readable."""
+from __future__ import annotations
+
+import signal
+import time
+
+import pytest
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+
+from ros_harness import Harness
+
+from fourwd_sim.bag.reader import read_bag
+
+TOPICS = {
+    "odom": Odometry, "joint_states": JointState, "tyre_states": Float64MultiArray,
+    "reference": TwistStamped, "cmd/steering": Float64, "cmd/wheel_torques": Float64MultiArray,
+}
+
+
+def _numbered(cls, i: int):
+    m = cls()
+    if cls is Odometry:
+        m.pose.pose.position.x = float(i)
+    elif cls is JointState:
+        m.position = [float(i)]
+    elif cls is TwistStamped:
+        m.twist.linear.x = float(i)
+    elif cls is Float64:
+        m.data = float(i)
+    else:
+        m.data = [float(i)] * 4
+    return m
+
+
+def _number(topic: str, m) -> int:
+    if topic == "odom":
+        return int(m.pose.pose.position.x)
+    if topic == "joint_states":
+        return int(m.position[0])
+    if topic == "reference":
+        return int(m.twist.linear.x)
+    if topic == "cmd/steering":
+        return int(m.data)
+    return int(m.data[0])
+
+
+def record(tmp_path, seconds: float, stop_signal: int):
+    h = Harness()
+    try:
+        bag = tmp_path / "bag"
+        h.start("recorder", "-p", f"output:={bag}", "-p", "flush_period_s:=0.2")
+        pubs = {t: h.publisher(cls, t) for t, cls in TOPICS.items()}
+        for p in pubs.values():
+            h.wait_for_subscribers(p)
+        h.spin_for(0.5)
+        n = int(seconds * 100)
+        t0 = time.monotonic()
+        for i in range(n):
+            for t, p in pubs.items():
+                p.publish(_numbered(TOPICS[t], i))
+            delay = t0 + (i + 1) * 0.01 - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        h.spin_for(1.0)             # let the last ones arrive
+        code = h.stop("recorder", stop_signal)
+        return bag, n, code
+    finally:
+        h.close()
+
+
+def test_no_message_lost_over_60_s_and_sigint_closes(tmp_path) -> None:
+    bag, n, code = record(tmp_path, 60.0, signal.SIGINT)
+    assert code == 0
+    assert (bag / "metadata.yaml").is_file()
+    data = read_bag(bag)
+    for t in TOPICS:
+        got = [_number(t, m) for _, m in data["/" + t]]
+        assert got == list(range(n)), f"{t}: {len(got)} of {n} recorded"
+
+
+def test_sigterm_closes_bag_cleanly(tmp_path) -> None:
+    bag, n, code = record(tmp_path, 3.0, signal.SIGTERM)
+    assert code == 0 and (bag / "metadata.yaml").is_file()
+    from rosbags.rosbag2 import Reader
+    with Reader(bag) as r:
+        assert r.message_count == 6 * n
+
+
+def test_sigkill_leaves_a_readable_bag_up_to_the_last_flush(tmp_path) -> None:
+    bag, n, code = record(tmp_path, 3.0, signal.SIGKILL)
+    assert code == -signal.SIGKILL
+    assert not (bag / "metadata.yaml").exists()
+    data = read_bag(bag)
+    for t in TOPICS:
+        got = [_number(t, m) for _, m in data["/" + t]]
+        # everything up to the last 0.2 s flush (+1 s idle before the kill): all of it
+        assert got == list(range(len(got))) and len(got) == n, (t, len(got), n)
+
+
+def test_bad_bag_paths_are_one_line_errors(tmp_path) -> None:
+    from fourwd_sim.bag.reader import BagError
+    with pytest.raises(BagError, match="no such bag"):
+        read_bag(tmp_path / "nope")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(BagError, match="not a bag"):
+        read_bag(tmp_path / "empty")

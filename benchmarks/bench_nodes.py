@@ -1,0 +1,184 @@
+"""Node performance, measured over real DDS (run inside tools/loopback-only).
+
+1. Wall-clock mode, all three nodes, seeded random driver input: odometry
+   rate and inter-message gaps (p50/p99/max) at a subscriber, CPU per node.
+2. Sim-time mode with real_time_factor 0 (lockstep): simulated seconds per
+   wall second of the three-node loop.
+3. Latency from a torque command to the first joint_states/odometry tick
+   that carries it (the simulator alone).
+
+    tools/loopback-only .venv/bin/python benchmarks/bench_nodes.py [--seconds 60]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fourwd_sim import config_path
+from fourwd_sim.launch_util import NodeProcess
+
+PARAMS = str(config_path("model_car.yaml"))
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def start(names, extra: dict[str, list[str]], logdir: Path, domain: int) -> list[NodeProcess]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    return [NodeProcess(n, ["--params-file", PARAMS, *extra.get(n, [])],
+                        logdir / f"{n}_{domain}.log", env) for n in names]
+
+
+def probe(domain: int):
+    import rclpy
+    from rclpy.context import Context
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node(f"bench_probe_{domain}", context=ctx)
+    return rclpy, ctx, node
+
+
+def wall_mode(seconds: float, logdir: Path) -> dict:
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64
+
+    domain = 61
+    procs = start(("simulator", "reference_model", "controller"), {}, logdir, domain)
+    rclpy, ctx, node = probe(domain)
+    arrivals: list[float] = []
+    node.create_subscription(Odometry, "odom", lambda m: arrivals.append(time.monotonic()),
+                             QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    pa = node.create_publisher(Float64, "driver/acceleration", 10)
+    ps = node.create_publisher(Float64, "driver/steering", 10)
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    while not (arrivals and pa.get_subscription_count() >= 2):
+        ex.spin_once(timeout_sec=0.05)
+    rng = np.random.default_rng(11)
+    cpu0 = {p.name: cpu_seconds(p.pid) for p in procs}
+    n0 = len(arrivals)
+    t0 = time.monotonic()
+    next_change, a, s = t0, 0.0, 0.0
+    next_pub = t0
+    while (now := time.monotonic()) - t0 < seconds:
+        if now >= next_change:
+            a, s = float(rng.uniform(-1.0, 1.5)), float(rng.uniform(-0.2, 0.2))
+            next_change += 2.0
+        if now >= next_pub:
+            pa.publish(Float64(data=a))
+            ps.publish(Float64(data=s))
+            next_pub += 0.02
+        ex.spin_once(timeout_sec=0.002)
+    wall = time.monotonic() - t0
+    cpu = {p.name: (cpu_seconds(p.pid) - cpu0[p.name]) / wall for p in procs}
+    gaps = np.diff(np.array(arrivals[n0:])) * 1e3
+    for p in procs:
+        p.stop()
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    return {"rate_hz": gaps.size / wall, "gap_p50_ms": float(np.percentile(gaps, 50)),
+            "gap_p99_ms": float(np.percentile(gaps, 99)), "gap_max_ms": float(gaps.max()),
+            "cpu": cpu}
+
+
+def sim_mode(seconds: float, logdir: Path) -> dict:
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+
+    domain = 62
+    procs = start(("simulator", "reference_model", "controller"),
+                  {"simulator": ["-p", "publish_clock:=true", "-p", "real_time_factor:=0.0"],
+                   "reference_model": ["-p", "use_sim_time:=true"],
+                   "controller": ["-p", "use_sim_time:=true"]}, logdir, domain)
+    rclpy, ctx, node = probe(domain)
+    clock: list[float] = []
+    node.create_subscription(Clock, "/clock",
+                             lambda m: clock.append(m.clock.sec + m.clock.nanosec * 1e-9), 10)
+    pa = node.create_publisher(Float64, "driver/acceleration", 10)
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    while not (clock and pa.get_subscription_count() >= 2):
+        ex.spin_once(timeout_sec=0.05)
+    pa.publish(Float64(data=0.5))
+    t_sim0, t0 = clock[-1], time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        ex.spin_once(timeout_sec=0.05)
+    rtf = (clock[-1] - t_sim0) / (time.monotonic() - t0)
+    for p in procs:
+        p.stop()
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    return {"real_time_factor": rtf}
+
+
+def latency(n: int, logdir: Path) -> dict:
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    domain = 63
+    procs = start(("simulator",), {"simulator": ["-p", "command_timeout_s:=30.0"]}, logdir,
+                  domain)
+    rclpy, ctx, node = probe(domain)
+    seen: list[tuple[float, float]] = []
+    node.create_subscription(JointState, "joint_states",
+                             lambda m: seen.append((time.monotonic(), m.effort[0])), 100)
+    pt = node.create_publisher(Float64MultiArray, "cmd/wheel_torques", 10)
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    while not (seen and pt.get_subscription_count() >= 1):
+        ex.spin_once(timeout_sec=0.05)
+    lat = []
+    for k in range(n):
+        value = 0.01 * (k % 5 + 1) * (1 if k % 2 else -1)
+        n0 = len(seen)
+        t_send = time.monotonic()
+        pt.publish(Float64MultiArray(data=[value] * 4))
+        while time.monotonic() - t_send < 1.0:
+            ex.spin_once(timeout_sec=0.001)
+            hit = [t for t, e in seen[n0:] if abs(e - value) < 1e-12]
+            if hit:
+                lat.append((hit[0] - t_send) * 1e3)
+                break
+        time.sleep(0.013 * (k % 3 + 1))   # de-phase from the 100 Hz tick
+    for p in procs:
+        p.stop()
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    lat_a = np.array(lat)
+    return {"n": lat_a.size, "p50_ms": float(np.median(lat_a)),
+            "p99_ms": float(np.percentile(lat_a, 99)), "max_ms": float(lat_a.max())}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=60.0, help="wall-mode duration")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as d:
+        logdir = Path(d)
+        w = wall_mode(args.seconds, logdir)
+        print(f"wall clock, 3 nodes, {args.seconds:.0f} s: odom {w['rate_hz']:.1f} Hz, gaps "
+              f"p50 {w['gap_p50_ms']:.2f} ms, p99 {w['gap_p99_ms']:.2f} ms, "
+              f"max {w['gap_max_ms']:.2f} ms")
+        print("  CPU per node (fraction of one core): "
+              + ", ".join(f"{k} {v:.2f}" for k, v in w["cpu"].items()))
+        s = sim_mode(min(args.seconds, 20.0), logdir)
+        print(f"sim time, real_time_factor 0 (lockstep), 3 nodes: "
+              f"{s['real_time_factor']:.2f}x real time")
+        lat = latency(60, logdir)
+        print(f"torque command -> first joint_states/odom carrying it: p50 {lat['p50_ms']:.2f} ms, "
+              f"p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.2f} ms ({lat['n']} samples)")
+
+
+if __name__ == "__main__":
+    main()

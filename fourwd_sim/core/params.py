@@ -116,9 +116,13 @@ class ReferenceParams:
 
     front_axle_cornering_stiffness: float | None = None
     rear_axle_cornering_stiffness: float | None = None
-    understeer_gradient: float = 0.0   # rad/(m/s^2); 0 = the printed model
+    # rad/(m/s^2). The printed model is exactly neutral (K = 0); the
+    # reference is made understeering by design: r_r = v delta / (L + K v^2).
+    understeer_gradient: float = 0.005
     friction_margin: float = 0.85      # fraction of mu_peak g the reference may use
     max_side_slip: float = math.radians(6.0)  # rad, bound on beta_r
+    # "torque_only": bound r_r to what torque vectoring with delta = 0 can hold
+    steering_mode: str = "steer"
 
 
 @dataclass(frozen=True)
@@ -259,6 +263,9 @@ def validate(p: ModelParams) -> None:
            low_open=False)
     _check("reference.friction_margin", r.friction_margin, low=0.0, high=1.0)
     _check("reference.max_side_slip", r.max_side_slip, low=0.0, high=math.pi / 4)
+    if r.steering_mode not in ("steer", "torque_only"):
+        raise ParameterError(f"reference.steering_mode: expected 'steer' or 'torque_only', "
+                             f"got {r.steering_mode!r}")
 
 
 # ---------------------------------------------------------------------------
@@ -284,7 +291,7 @@ def from_flat(values: Mapping[str, Any]) -> ModelParams:
     a parameters file is never silently dropped.
     """
     veh: dict[str, float] = {}
-    ref: dict[str, float | None] = {}
+    ref: dict[str, Any] = {}
     tyre: dict[str, Any] = {}
     for key, value in values.items():
         group, _, name = key.partition(".")
@@ -295,7 +302,12 @@ def from_flat(values: Mapping[str, Any]) -> ModelParams:
         elif group == "reference":
             if name not in _REFERENCE_KEYS:
                 raise ParameterError(f"{key}: unknown parameter")
-            ref[name] = _number(key, value)
+            if name == "steering_mode":
+                if not isinstance(value, str):
+                    raise ParameterError(f"{key}: must be a string, got {value!r}")
+                ref[name] = value
+            else:
+                ref[name] = _number(key, value)
         elif group == "tyre":
             if name not in _TYRE_KEYS:
                 raise ParameterError(f"{key}: unknown parameter")

@@ -12,7 +12,7 @@ the printed reference model is exactly neutral-steer, whatever the geometry.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -131,8 +131,6 @@ def with_understeer(lin: LinearModel, understeer_gradient: float) -> LinearModel
         raise InputError(f"understeer_gradient: must be >= 0, got {understeer_gradient!r}")
     if understeer_gradient == 0.0:
         return lin
-    from dataclasses import replace
-
     m, lf, lr = lin.mass, lin.cog_to_front_axle, lin.cog_to_rear_axle
     cr = lin.rear_axle_cornering_stiffness
     if lin.understeer_gradient >= understeer_gradient:
@@ -140,6 +138,37 @@ def with_understeer(lin: LinearModel, understeer_gradient: float) -> LinearModel
     k = understeer_gradient
     cf = m * cr * lr / (m * lf + k * cr * (lf + lr))
     return replace(lin, front_axle_cornering_stiffness=cf)
+
+
+def torque_vectoring_yaw_rate_limit(params: ModelParams, speed_m_s: float,
+                                    margin: float = 0.7) -> float:
+    """Largest steady |r| (rad/s) that wheel-torque differences alone can hold, delta = 0.
+
+    On the plant's linear model, steady cornering with delta = 0 needs a yaw
+    moment M = g(v) r. Torque vectoring gives at most M_max = (l_w / 2) sum_i
+    F_i with each wheel's F_i limited by its torque limit and by the friction
+    its lateral force leaves (friction circle, a_y = v r). ``margin`` keeps
+    the reference inside that.
+    """
+    v = max(speed_m_s, MIN_SPEED_M_S)
+    lin = LinearModel.from_params(replace(params, reference=replace(
+        params.reference, front_axle_cornering_stiffness=None,
+        rear_axle_cornering_stiffness=None)))
+    a, b = lin.lateral_matrices(v)
+    jz = params.vehicle.yaw_inertia
+    mat = np.column_stack([a[:, 0], [0.0, 1.0 / jz]])
+    g = abs(float(np.linalg.solve(mat, -a[:, 1])[1]))     # M per unit r
+    fz = np.array([params.front_wheel_load] * 2 + [params.rear_wheel_load] * 2)
+    radius = np.array([params.front_static_radius] * 2 + [params.rear_static_radius] * 2)
+    mu, grav = params.tyre.peak_mu, params.vehicle.gravity
+    r = 0.0
+    for _ in range(30):   # fixed point: the lateral force uses friction too
+        lat = min(v * r / (mu * grav), 0.999)
+        f_max = np.minimum(params.vehicle.max_wheel_torque / radius,
+                           mu * fz * math.sqrt(1.0 - lat * lat))
+        m_max = 0.5 * params.vehicle.track_width * float(np.sum(f_max))
+        r = 0.5 * r + 0.5 * (m_max / g)
+    return margin * r
 
 
 class ReferenceGenerator:
@@ -167,6 +196,7 @@ class ReferenceGenerator:
         self.max_lateral_accel = (params.reference.friction_margin * params.tyre.peak_mu
                                   * params.vehicle.gravity)
         self.max_side_slip = params.reference.max_side_slip
+        self.torque_only = params.reference.steering_mode == "torque_only"
 
     def steady(self, speed_m_s: float, steering_rad: float) -> tuple[float, float]:
         """Bounded steady (beta_r, r_r) at this speed and steering."""
@@ -178,8 +208,14 @@ class ReferenceGenerator:
 
     def _bound(self, v: float, beta: float, r: float) -> tuple[float, float]:
         r_max = self.max_lateral_accel / max(v, 1e-3)
-        return (min(max(beta, -self.max_side_slip), self.max_side_slip),
-                min(max(r, -r_max), r_max))
+        if self.torque_only:
+            r_max = min(r_max, torque_vectoring_yaw_rate_limit(self.params, v))
+        if abs(r) > r_max:
+            # keep (beta, r) a steady pair of the linear model: at a given
+            # speed beta_ss is proportional to r_ss, so scale both
+            beta *= r_max / abs(r)
+            r = math.copysign(r_max, r)
+        return min(max(beta, -self.max_side_slip), self.max_side_slip), r
 
     def step(self, dt_s: float, steering_rad: float, accel_m_s2: float) -> np.ndarray:
         """Advance by dt_s with held inputs; returns the new [v_r, beta_r, r_r]."""

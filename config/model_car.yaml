@@ -19,3 +19,7 @@
       rolling_resistance: 0.015      # 1, f_r
     tyre:
       surface: dry_asphalt           # one of Table 2, or give c1, c2, c3
+    reference:
+      understeer_gradient: 0.005     # rad/(m/s^2): the reference understeers by design
+      friction_margin: 0.85          # |v_r r_r| <= 0.85 mu_peak g
+    steering_mode: steer             # steer | torque_only (reference and controller)

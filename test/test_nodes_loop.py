@@ -120,3 +120,46 @@ def test_sim_time_three_node_loop(ros) -> None:
     r_r = ref[-1][1].twist.angular.z
     assert speed(last) > 2.0
     assert last.twist.twist.angular.z == pytest.approx(r_r, rel=0.1)
+
+
+def test_sim_time_loop_meets_step_steer_metric_within_twice_tolerance(ros) -> None:
+    """Metric 1 (step steer 0.1 rad at 3 m/s) over DDS: yaw RMS <= 10 %, |beta err| <= 1 deg."""
+    odom = ros.collect(Odometry, "odom")
+    ref = ros.collect(TwistStamped, "reference")
+    clock = ros.collect(Clock, "/clock")
+    ros.start("simulator", "-p", "publish_clock:=true", "-p", "real_time_factor:=0.0",
+              "-p", "initial_speed:=3.0", "-p", "lockstep_timeout_s:=0.05")
+    ros.start("reference_model", "-p", "use_sim_time:=true", "-p", "initial_speed:=3.0")
+    ros.start("controller", "-p", "use_sim_time:=true")
+    accel = ros.publisher(Float64, "driver/acceleration")
+    steer = ros.publisher(Float64, "driver/steering")
+    ros.wait_for_subscribers(accel, 2)
+    ros.wait_for_subscribers(steer, 2)
+    assert ros.spin_until(lambda: clock and odom and ref, 30)
+    now = lambda: stamp_to_seconds(clock[-1][1].clock)  # noqa: E731
+    t_step = now() + 1.0
+
+    def feed() -> None:
+        accel.publish(Float64(data=0.0))
+        steer.publish(Float64(data=0.1 if now() >= t_step else 0.0))
+
+    assert ros.spin_until(lambda: now() > t_step + 3.0, 120, every=feed)
+    refs = {stamp_to_seconds(m.header.stamp): m.twist for _, m in ref}
+    rows = []
+    for _, m in odom:
+        t = stamp_to_seconds(m.header.stamp)
+        key = min(refs, key=lambda s: abs(s - t))
+        if t < t_step + 0.5 or abs(key - t) > 0.011:
+            continue
+        r_tw = refs[key]
+        tw = m.twist.twist
+        rows.append((tw.angular.z, r_tw.angular.z, math.atan2(tw.linear.y, tw.linear.x),
+                     math.atan2(r_tw.linear.y, r_tw.linear.x)))
+    a = np.array(rows)
+    assert a.shape[0] > 200
+    r_ss = a[-1, 1]
+    assert r_ss > 0.5
+    yaw_rms_pct = 100 * np.sqrt(np.mean((a[:, 0] - a[:, 1]) ** 2)) / r_ss
+    beta_err = np.degrees(np.max(np.abs(a[:, 2] - a[:, 3])))
+    print(f"DDS sim-time step steer: yaw RMS {yaw_rms_pct:.2f} %, max |beta err| {beta_err:.3f} deg")
+    assert yaw_rms_pct <= 10.0 and beta_err <= 1.0

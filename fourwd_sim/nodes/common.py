@@ -84,8 +84,9 @@ def _model_specs() -> list[Spec]:
              "C_f of the reference model, N/rad (0 = 2 c Fz_f of the surface)", 0.0, 1e7),
         Spec("reference.rear_axle_cornering_stiffness", 0.0,
              "C_r of the reference model, N/rad (0 = 2 c Fz_r of the surface)", 0.0, 1e7),
-        Spec("reference.understeer_gradient", 0.0,
-             "understeer gradient K of the reference, rad/(m/s^2)", 0.0, 1.0),
+        Spec("reference.understeer_gradient", 0.005,
+             "understeer gradient K of the reference, rad/(m/s^2) (0 = the printed, "
+             "neutral-steer model)", 0.0, 1.0),
         Spec("reference.friction_margin", 0.85,
              "fraction of mu_peak g the reference may ask for", 0.05, 1.0),
         Spec("reference.max_side_slip", 0.1047, "bound on the reference side slip, rad",
@@ -96,9 +97,16 @@ def _model_specs() -> list[Spec]:
 MODEL_SPECS: tuple[Spec, ...] = tuple(_model_specs())
 
 
+STEERING_MODE_SPEC = Spec(
+    "steering_mode", "steer", "steer: steering and torque vectoring; torque_only: steering "
+    "held at 0, the car turns by wheel torques alone (the reference is bounded to match)")
+
+
 def model_from_values(values: dict[str, Any]) -> ModelParams:
     """ModelParams from node parameter values (0 stiffness means 'default')."""
     flat = {k: v for k, v in values.items() if k.startswith(MODEL_PREFIXES)}
+    if "steering_mode" in values:
+        flat["reference.steering_mode"] = values["steering_mode"]
     for key in ("reference.front_axle_cornering_stiffness",
                 "reference.rear_axle_cornering_stiffness"):
         if flat.get(key) in (0, 0.0):

@@ -4,46 +4,79 @@ Subscribes ``reference`` (TwistStamped), ``odom``, ``joint_states``,
 ``driver/steering`` and ``driver/acceleration``; publishes ``cmd/steering``,
 ``cmd/wheel_torques`` and ``tracking_error`` (geometry_msgs/Vector3Stamped:
 x = v_r - v (m/s), y = beta_r - beta (rad), z = r_r - r (rad/s)).
-The law runs once per odometry message (at most ``control_rate_hz``), so in
-sim time it is tied to the simulated clock, not to scheduling.
+The law (:class:`fourwd_sim.core.controller.TrackingController`) runs once
+per odometry message, at most at ``control_rate_hz``, so in sim time it is
+tied to the simulated clock, not to scheduling.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 from typing import Any
 
+import numpy as np
 from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
-from ..core.controller import ControllerGains, SpeedController
-from .common import (COMMAND_QOS, MODEL_SPECS, STATE_QOS, RejectionLog, Spec,
-                     ValidatedParameters, model_from_values, spin_node)
+from ..core.controller import ControllerConfig, TrackingController
+from ..core.errors import InputError
+from .common import (COMMAND_QOS, MODEL_SPECS, STATE_QOS, STEERING_MODE_SPEC, RejectionLog,
+                     Spec, ValidatedParameters, model_from_values, spin_node)
 from .messages import stamp_to_seconds
 
+_D = ControllerConfig()
+#: ControllerConfig fields exposed as parameters: (description, low, high).
+_GAINS = {
+    "speed_kp": ("speed loop proportional gain, N/(m/s)", 0.0, 1e4),
+    "speed_ki": ("speed loop integral gain, N/m", 0.0, 1e4),
+    "speed_integral_limit": ("speed integrator clamp, N", 1e-3, 1e4),
+    "beta_error_scale": ("LQR: acceptable side-slip error, rad", 1e-4, 1.0),
+    "yaw_rate_error_scale": ("LQR: acceptable yaw-rate error, rad/s", 1e-4, 10.0),
+    "integral_beta_scale": ("LQR: acceptable integrated side-slip error, rad s", 1e-4, 10.0),
+    "integral_yaw_rate_scale": ("LQR: acceptable integrated yaw-rate error, rad", 1e-4, 10.0),
+    "steering_scale": ("LQR: acceptable steering effort, rad", 1e-4, 1.0),
+    "yaw_moment_scale": ("LQR: acceptable yaw-moment effort, N m", 1e-4, 100.0),
+    "max_steering_rate": ("steering rate limit, rad/s", 1e-3, 100.0),
+    "max_side_slip": ("stability limit on |beta|, rad", 1e-3, 1.0),
+    "stability_yaw_damping": ("yaw damping while stabilising, 1/s", 1e-3, 1e3),
+    "slip_margin": ("traction control: allowed fraction of the peak slip", 0.05, 1.0),
+    "friction_margin": ("fraction of mu_peak Fz a wheel may use", 0.05, 1.0),
+    "traction_gain": ("traction control cap reduction rate", 1e-3, 1e4),
+    "traction_recovery": ("traction control cap recovery rate, 1/s", 1e-3, 1e3),
+    "friction_recovery": ("friction estimate recovery rate, 1/s", 1e-3, 1e3),
+}
 CTRL_SPECS = (
-    Spec("control_rate_hz", 100.0, "control law rate (at most the odom rate), Hz", 1.0, 1000.0),
+    STEERING_MODE_SPEC,
+    Spec("control_rate_hz", 100.0, "control law rate (at most the odom rate), Hz", 1.0, 1000.0,
+         read_only=True),
     Spec("reference_timeout_s", 0.3, "without a fresh reference for this long: coast safely, s",
          0.01, 60.0),
-    Spec("speed_kp", 8.0, "speed loop proportional gain, N/(m/s)", 0.0, 1e4),
-    Spec("speed_ki", 10.0, "speed loop integral gain, N/m", 0.0, 1e4),
-)
+) + tuple(Spec(name, float(getattr(_D, name)), d, lo, hi) for name, (d, lo, hi) in _GAINS.items())
+
+
+def config_from_values(values: dict[str, Any]) -> ControllerConfig:
+    """ControllerConfig from node parameters (raises InputError naming the field)."""
+    kw = {f.name: values[f.name] for f in fields(ControllerConfig) if f.name in values}
+    kw["control_period_s"] = 1.0 / values["control_rate_hz"]
+    return ControllerConfig(**kw)
 
 
 class ControllerNode(Node):
-    """Thin shell around :class:`fourwd_sim.core.controller.SpeedController`."""
+    """Thin shell: messages to arrays, one ``update`` per odometry, arrays to messages."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("controller", **kwargs)
         self._params = ValidatedParameters(self, MODEL_SPECS + CTRL_SPECS, self._validate,
                                            self._on_params)
-        self._law = SpeedController(model_from_values(self._params.values),
-                                    self._gains(self._params.values))
+        v = self._params.values
+        self._law = TrackingController(model_from_values(v), config_from_values(v))
         self._rejections = RejectionLog(self)
-        self._ref = None            # (stamp s, v_r, beta_r, r_r)
-        self._ref_wall = None
+        self._ref = np.zeros(3)
+        self._ref_time = None
+        self._omega = None
         self._driver_steering = 0.0
         self._driver_accel = 0.0
         self._last_control = -math.inf
@@ -62,38 +95,47 @@ class ControllerNode(Node):
         self._torque_msg = Float64MultiArray()
 
     @staticmethod
-    def _gains(values: dict[str, Any]) -> ControllerGains:
-        return ControllerGains(speed_kp=values["speed_kp"], speed_ki=values["speed_ki"])
-
-    def _validate(self, values: dict[str, Any]) -> None:
+    def _validate(values: dict[str, Any]) -> None:
         model_from_values(values)
-        self._gains(values)
+        config_from_values(values)
 
     def _on_params(self, values: dict[str, Any]) -> None:
-        self._law.params = model_from_values(values)
-        self._law.gains = self._gains(values)
+        self._law.set_params(model_from_values(values))
+        config = config_from_values(values)
+        if config != self._law.config:
+            self._law.set_config(config)
 
     def _on_reference(self, msg: TwistStamped) -> None:
         t = msg.twist
-        vals = (t.linear.x, t.linear.y, t.angular.z)
-        if not all(math.isfinite(v) for v in vals):
+        if not all(math.isfinite(x) for x in (t.linear.x, t.linear.y, t.angular.z)):
             self._rejections.reject("reference", "non-finite reference")
             return
-        self._ref = (stamp_to_seconds(msg.header.stamp), math.hypot(t.linear.x, t.linear.y),
-                     math.atan2(t.linear.y, t.linear.x) if t.linear.x or t.linear.y else 0.0,
-                     t.angular.z)
-        self._ref_wall = self.get_clock().now()
+        v_r = math.hypot(t.linear.x, t.linear.y)
+        self._ref[:] = (v_r, math.atan2(t.linear.y, t.linear.x) if v_r > 0 else 0.0,
+                        t.angular.z)
+        self._ref_time = self.get_clock().now()
 
     def _on_joints(self, msg: JointState) -> None:
-        self._joints = msg   # wheel speeds for traction control (tracking controller)
+        if len(msg.velocity) >= 4 and all(math.isfinite(w) for w in msg.velocity[:4]):
+            self._omega = np.array(msg.velocity[:4])
 
     def _on_driver_steering(self, msg: Float64) -> None:
         if math.isfinite(msg.data):
             self._driver_steering = msg.data
+        else:
+            self._rejections.reject("driver/steering", "non-finite steering")
 
     def _on_driver_accel(self, msg: Float64) -> None:
         if math.isfinite(msg.data):
             self._driver_accel = msg.data
+        else:
+            self._rejections.reject("driver/acceleration", "non-finite acceleration")
+
+    def _reference_fresh(self) -> bool:
+        if self._ref_time is None:
+            return False
+        age = (self.get_clock().now() - self._ref_time).nanoseconds * 1e-9
+        return age <= self._params.values["reference_timeout_s"]
 
     def _on_odom(self, msg: Odometry) -> None:
         t = stamp_to_seconds(msg.header.stamp)
@@ -102,30 +144,26 @@ class ControllerNode(Node):
             return
         dt = min(t - self._last_control, 0.1) if math.isfinite(self._last_control) else period
         self._last_control = t
-        vx, vy = msg.twist.twist.linear.x, msg.twist.twist.linear.y
-        v = math.hypot(vx, vy)
-        beta = math.atan2(vy, vx) if v > 1e-3 else 0.0
-        r = msg.twist.twist.angular.z
-        fresh = (self._ref is not None and self._ref_wall is not None
-                 and (self.get_clock().now() - self._ref_wall).nanoseconds * 1e-9
-                 <= self._params.values["reference_timeout_s"])
-        if fresh:
-            _, v_r, beta_r, r_r = self._ref
-            steer, torques = self._law.command(dt, v_r, v, self._driver_accel,
-                                               self._driver_steering)
+        tw = msg.twist.twist
+        vx, vy, r = tw.linear.x, tw.linear.y, tw.angular.z
+        if self._reference_fresh() and self._omega is not None:
+            try:
+                out = self._law.update(self._ref, self._driver_accel, vx, vy, r, self._omega, dt)
+            except InputError as exc:
+                self._rejections.reject("odom", str(exc))
+                return
+            steer, torques, err = out.steering_rad, out.torques_nm, out.error
         else:
-            # no reference: hold the driver's steering, no drive torque (coast)
-            v_r, beta_r, r_r = v, beta, r
+            # no reference (or wheel speeds): hold the driver's steering, no torque
             self._law.reset()
-            steer, torques = self._driver_steering, [0.0] * 4
             limit = self._law.params.vehicle.max_steering_angle
-            steer = min(max(steer, -limit), limit)
+            steer, torques, err = min(max(self._driver_steering, -limit), limit), np.zeros(4), \
+                np.zeros(3)
         self._pub_steer.publish(Float64(data=float(steer)))
         self._torque_msg.data = [float(q) for q in torques]
         self._pub_torque.publish(self._torque_msg)
         self._err.header.stamp = msg.header.stamp
-        self._err.vector.x, self._err.vector.y, self._err.vector.z = (
-            v_r - v, beta_r - beta, r_r - r)
+        self._err.vector.x, self._err.vector.y, self._err.vector.z = (float(e) for e in err)
         self._pub_err.publish(self._err)
 
 

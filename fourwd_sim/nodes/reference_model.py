@@ -16,10 +16,11 @@ from std_msgs.msg import Float64
 
 from ..core.errors import InputError
 from ..core.reference import ReferenceGenerator
-from .common import (COMMAND_QOS, MODEL_SPECS, STATE_QOS, RejectionLog, Spec,
-                     ValidatedParameters, model_from_values, spin_node)
+from .common import (COMMAND_QOS, MODEL_SPECS, STATE_QOS, STEERING_MODE_SPEC, RejectionLog,
+                     Spec, ValidatedParameters, model_from_values, spin_node)
 
 REF_SPECS = (
+    STEERING_MODE_SPEC,
     Spec("publish_rate_hz", 100.0, "reference rate, Hz", 1.0, 1000.0, read_only=True),
     Spec("initial_speed", 0.0, "v_r at start, m/s", 0.0, 30.0),
     Spec("max_acceleration", 20.0, "driver acceleration demands are clamped to +-this, m/s^2",

@@ -13,6 +13,40 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_identify(args: argparse.Namespace) -> int:
+    import math
+
+    from ..core.errors import FourWDError
+    from ..core.params import load_params
+    from .identify import fit_cornering, identify_series, write_params
+
+    params = load_params(args.params)
+    if args.report_tables:
+        from .report_tables import ALL_TABLES
+        t = ALL_TABLES[ALL_TABLES[:, 1] != 0]
+        est = fit_cornering(t[:, 0], [math.radians(d) for d in t[:, 1]],
+                            [math.radians(b) for b in t[:, 2]], t[:, 3], params.vehicle.mass)
+    elif args.data is None:
+        raise FourWDError("identify: give a bag or CSV, or --report-tables")
+    else:
+        est = identify_series(_load_run(args.data), params, fit_arms=args.lever_arms)
+    for k, e in est.items():
+        if not k.startswith("_"):
+            print(f"{k:34s} {e.value:12.6g} +- {e.ci95:.3g} (95 %)")
+    write_params(est, params, args.out)
+    print(args.out)
+    return 0
+
+
+def _load_run(path: Path):
+    """A bag directory, or a CSV from ``fourwd-sim simulate``."""
+    from .series import load_series, series_from_csv
+
+    if path.suffix.lower() == ".csv":
+        return series_from_csv(path)
+    return load_series(path)
+
+
 def add_subcommands(sub: "argparse._SubParsersAction[argparse.ArgumentParser]",
                     default_params: str) -> None:
     """Register analysis subcommands on the CLI parser."""
@@ -20,3 +54,13 @@ def add_subcommands(sub: "argparse._SubParsersAction[argparse.ArgumentParser]",
     s.add_argument("bag", type=Path, help="rosbag2 directory (or its .mcap file)")
     s.add_argument("--out", type=Path, required=True, help="output directory")
     s.set_defaults(func=_cmd_analyze)
+
+    s = sub.add_parser("identify", help="fit cornering stiffnesses (and lever arms) and the "
+                       "friction slope c from a bag or CSV")
+    s.add_argument("data", type=Path, nargs="?", help="bag directory or simulate CSV")
+    s.add_argument("--params", default=default_params, help="the car's parameters file")
+    s.add_argument("--out", type=Path, required=True, help="parameters file to write")
+    s.add_argument("--lever-arms", action="store_true", help="also fit l_f and l_r")
+    s.add_argument("--report-tables", action="store_true",
+                   help="fit the report's Tables 3-5 (stiffnesses and lever arms)")
+    s.set_defaults(func=_cmd_identify)

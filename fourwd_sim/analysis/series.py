@@ -96,3 +96,33 @@ def load_series(bag: str | Path) -> RunSeries:
         s.t_err = _ns_to_s([t for t, _ in e], t0)
         s.err = np.array([(m.vector.x, m.vector.y, m.vector.z) for _, m in e]).reshape(-1, 3)
     return s
+
+
+def series_from_csv(path: str | Path) -> RunSeries:
+    """A ``fourwd-sim simulate`` CSV as a :class:`RunSeries`."""
+    from ..core.errors import FourWDError
+
+    try:
+        with open(path) as fh:
+            header = fh.readline().strip().split(",")
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise FourWDError(f"{path}: not a readable simulate CSV ({exc})") from None
+    col = {name: i for i, name in enumerate(header)}
+    need = ("t", "x", "y", "yaw", "vx", "vy", "yaw_rate", "steering")
+    missing = [n for n in need if n not in col]
+    if missing or data.shape[0] < 2:
+        raise FourWDError(f"{path}: not a simulate CSV (missing {missing or 'rows'})")
+    g = lambda n: data[:, col[n]]  # noqa: E731
+    wheels = ("fl", "fr", "rl", "rr")
+    s = RunSeries(g("t"), g("x"), g("y"), g("yaw"), g("vx"), g("vy"), g("yaw_rate"))
+    s.t_joint = g("t")
+    s.omega = np.column_stack([g(f"omega_{w}") for w in wheels])
+    s.torque = np.column_stack([g(f"tau_{w}") for w in wheels])
+    s.steering = g("steering")
+    if all(f"fz_{w}" in col for w in wheels):
+        s.t_tyre = g("t")
+        s.tyre = np.stack([np.column_stack([g(f"{q}_{w}") for q in
+                                            ("slip", "slip_angle", "mu", "fx", "fy", "fz")])
+                           for w in wheels], axis=1)
+    return s

@@ -1,0 +1,177 @@
+"""``fourwd-sim identify``: the linear model's axle cornering stiffnesses (and
+lever arms) from steady-state cornering, and the friction curve's initial
+slope c from straight acceleration, with confidence intervals."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..core.errors import FourWDError
+from ..core.params import ModelParams
+
+Z95 = 1.959963984540054
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A fitted value with its 95 % confidence half-width."""
+
+    value: float
+    ci95: float
+
+
+def _steady(v: np.ndarray, delta: np.ndarray, a: float, b: float, lf: float, lr: float):
+    """beta, r of Eq. 3.27-3.28 (a = C_f/m, b = C_r/m; J_z cancels)."""
+    a11 = -(a + b) / v
+    a12 = -1.0 + (b * lr - a * lf) / v ** 2
+    a21 = b * lr - a * lf
+    a22 = -(b * lr ** 2 + a * lf ** 2) / v
+    b1, b2 = a / v * delta, a * lf * delta
+    det = a11 * a22 - a12 * a21
+    beta = (-b1 * a22 + a12 * b2) / det
+    r = (-a11 * b2 + a21 * b1) / det
+    return beta, r
+
+
+def fit_cornering(v, delta, beta, r, mass: float, lf: float | None = None,
+                  lr: float | None = None) -> dict[str, Estimate]:
+    """Least squares on relative errors of beta and r; lever arms fitted if not given."""
+    v, delta, beta, r = (np.asarray(x, dtype=float) for x in (v, delta, beta, r))
+    keep = np.abs(delta) > 1e-6
+    v, delta, beta, r = v[keep], delta[keep], beta[keep], r[keep]
+    if v.size < 2:
+        raise FourWDError("identify: need at least 2 steady-state cornering points")
+    fit_arms = lf is None or lr is None
+    sb = np.maximum(np.abs(beta), 1e-3 * np.max(np.abs(beta)))
+    sr = np.maximum(np.abs(r), 1e-3 * np.max(np.abs(r)))
+
+    def unpack(q):
+        return (q[0], q[1], q[2], q[3]) if fit_arms else (q[0], q[1], lf, lr)
+
+    def res(q):
+        bb, rr = _steady(v, delta, *unpack(q))
+        return np.concatenate([(bb - beta) / sb, (rr - r) / sr])
+
+    best = None
+    starts = ([(x, y, p, s) for x in (50, 300, 2000) for y in (50, 300, 2000)
+               for p in (0.1, 0.5) for s in (0.1, 0.5)] if fit_arms
+              else [(x, y) for x in (30, 300, 3000) for y in (30, 300, 3000)])
+    for q0 in starts:
+        try:
+            sol = least_squares(res, q0, bounds=(1e-6, np.inf), x_scale="jac")
+        except ValueError:
+            continue
+        if best is None or sol.cost < best.cost:
+            best = sol
+    assert best is not None
+    dof = max(best.fun.size - best.x.size, 1)
+    s2 = 2 * best.cost / dof
+    try:
+        cov = np.linalg.inv(best.jac.T @ best.jac) * s2
+        ci = Z95 * np.sqrt(np.maximum(np.diag(cov), 0.0))
+    except np.linalg.LinAlgError:
+        ci = np.full(best.x.size, np.inf)
+    out = {"front_axle_cornering_stiffness": Estimate(best.x[0] * mass, ci[0] * mass),
+           "rear_axle_cornering_stiffness": Estimate(best.x[1] * mass, ci[1] * mass)}
+    if fit_arms:
+        out["cog_to_front_axle"] = Estimate(best.x[2], ci[2])
+        out["cog_to_rear_axle"] = Estimate(best.x[3], ci[3])
+    out["_max_rel_residual"] = Estimate(float(np.max(np.abs(best.fun))), 0.0)
+    return out
+
+
+def fit_friction_slope(slip: np.ndarray, force_over_load: np.ndarray) -> Estimate:
+    """c = dmu/ds at 0 from Fx/Fz = c s + k s^2 through the origin (small slips).
+
+    The quadratic term absorbs the curvature of mu(s) (-c1 c2^2 s^2 / 2 for
+    Burckhardt), so c is the initial slope, not a secant.
+    """
+    s = np.asarray(slip, dtype=float)
+    y = np.asarray(force_over_load, dtype=float)
+    if s.size < 3 or np.ptp(s) == 0:
+        raise FourWDError("identify: no straight-line acceleration samples with wheel slip")
+    x = np.column_stack([s, s * np.abs(s)])
+    coef, *_ = np.linalg.lstsq(x, y, rcond=None)
+    resid = y - x @ coef
+    s2 = float(np.dot(resid, resid)) / max(s.size - 2, 1)
+    cov = np.linalg.pinv(x.T @ x) * s2
+    return Estimate(float(coef[0]), Z95 * math.sqrt(max(float(cov[0, 0]), 0.0)))
+
+
+def identify_series(series, params: ModelParams, fit_arms: bool = False) -> dict:
+    """Both fits from a run (bag series); parts without data are left out."""
+    from .report import steady_segments
+
+    out: dict[str, Estimate] = {}
+    rows = [r for r in steady_segments(series) if abs(r["delta_deg"]) > 0.05]
+    veh = params.vehicle
+    if len(rows) >= 2:
+        out.update(fit_cornering([r["v"] for r in rows], [math.radians(r["delta_deg"])
+                                                          for r in rows],
+                                 [math.radians(r["beta_deg"]) for r in rows],
+                                 [r["r"] for r in rows], veh.mass,
+                                 None if fit_arms else veh.cog_to_front_axle,
+                                 None if fit_arms else veh.cog_to_rear_axle))
+    s_all, y_all = _straight_slip_samples(series, params)
+    if s_all.size >= 3:
+        out["tyre_initial_slope"] = fit_friction_slope(s_all, y_all)
+    if not out:
+        raise FourWDError("identify: the data has neither steady cornering (>= 2 segments) "
+                          "nor straight acceleration with wheel slip")
+    return out
+
+
+def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.ndarray]:
+    """(slip, Fx/Fz) of driven wheels while going straight with small slip."""
+    if series.t_joint.size < 3:
+        return np.zeros(0), np.zeros(0)
+    omega = series.omega
+    tq = series.torque
+    t = series.t_joint
+    vx = np.interp(t, series.t_odom, series.vx)
+    r = np.interp(t, series.t_odom, series.yaw_rate)
+    radius = np.array([params.front_static_radius] * 2 + [params.rear_static_radius] * 2)
+    fz = np.array([params.front_wheel_load] * 2 + [params.rear_wheel_load] * 2)
+    jw = params.vehicle.wheel_inertia
+    domega = np.gradient(omega, t, axis=0)
+    fx = (tq - jw * domega) / radius                      # Eq. 2.29 solved for Fx
+    v_roll = omega * radius
+    slip = (v_roll - vx[:, None]) / np.maximum(np.abs(v_roll), 0.5)
+    straight = (np.abs(r) < 1e-3)[:, None] & (np.abs(series.steering) < 1e-6)[:, None]
+    # small slips only (a tenth of the assumed peak): the initial slope
+    keep = straight & (np.abs(slip) > 1e-5) & (np.abs(slip) < 0.1 * params.tyre.peak_slip) \
+        & (vx[:, None] > 0.5)
+    return slip[keep], (fx / fz)[keep]
+
+
+def write_params(est: dict[str, Estimate], params: ModelParams, path: Path) -> None:
+    """A parameters file with the estimates (and their CIs as comments)."""
+    import yaml
+
+    ros: dict = {"vehicle": {}, "reference": {}, "tyre": {}}
+    v = params.vehicle
+    ros["vehicle"].update({"mass": v.mass, "yaw_inertia": v.yaw_inertia,
+                           "cog_to_front_axle": v.cog_to_front_axle,
+                           "cog_to_rear_axle": v.cog_to_rear_axle,
+                           "track_width": v.track_width, "wheel_radius": v.wheel_radius,
+                           "tyre_vertical_stiffness": v.tyre_vertical_stiffness,
+                           "wheel_inertia": v.wheel_inertia})
+    ros["tyre"]["surface"] = params.tyre.surface
+    lines = ["# identified by fourwd-sim identify (95 % confidence half-widths):"]
+    for k, e in est.items():
+        if k.startswith("_"):
+            continue
+        lines.append(f"#   {k}: {e.value:.6g} +- {e.ci95:.3g}")
+        if k in ("cog_to_front_axle", "cog_to_rear_axle"):
+            ros["vehicle"][k] = float(e.value)
+        elif k.endswith("cornering_stiffness"):
+            ros["reference"][k] = float(e.value)
+    if not ros["reference"]:
+        del ros["reference"]
+    text = "\n".join(lines) + "\n" + yaml.safe_dump({"/**": {"ros__parameters": ros}},
+                                                     sort_keys=False)
+    path.write_text(text)

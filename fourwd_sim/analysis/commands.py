@@ -38,6 +38,21 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_limits(args: argparse.Namespace) -> int:
+    from ..core.params import load_params, surface
+    from .limits import run_limits
+
+    params = load_params(args.params)
+    surfaces = None
+    if args.surface:
+        surface(args.surface)   # validates the name
+        surfaces = [args.surface]
+    for f in run_limits(params, args.out, surfaces, args.max_side_slip_deg, args.max_speed,
+                        args.speeds):
+        print(f)
+    return 0
+
+
 def _load_run(path: Path):
     """A bag directory, or a CSV from ``fourwd-sim simulate``."""
     from .series import load_series, series_from_csv
@@ -64,3 +79,12 @@ def add_subcommands(sub: "argparse._SubParsersAction[argparse.ArgumentParser]",
     s.add_argument("--report-tables", action="store_true",
                    help="fit the report's Tables 3-5 (stiffnesses and lever arms)")
     s.set_defaults(func=_cmd_identify)
+
+    s = sub.add_parser("limits", help="cornering limits per surface (batch nonlinear model)")
+    s.add_argument("--params", default=default_params)
+    s.add_argument("--surface", help="one Table 2 surface (default: all seven)")
+    s.add_argument("--max-side-slip-deg", type=float, default=5.0)
+    s.add_argument("--max-speed", type=float, default=10.0, help="m/s (default 10)")
+    s.add_argument("--speeds", type=int, default=12, help="number of speeds (default 12)")
+    s.add_argument("--out", type=Path, required=True)
+    s.set_defaults(func=_cmd_limits)

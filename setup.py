@@ -3,36 +3,36 @@ from glob import glob
 
 from setuptools import find_packages, setup
 
-PACKAGE = "fourwd_sim"
+PACKAGE = 'fourwd_sim'
 
 setup(
     name=PACKAGE,
-    version="0.1.0",
-    packages=find_packages(exclude=["test", "test.*"]),
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
     data_files=[
-        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
-        (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+        ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
+        (f'share/{PACKAGE}', ['package.xml']),
+        (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml'))),
     ],
-    python_requires=">=3.10",
+    python_requires='>=3.10',
     # ROS packages (rclpy, message packages) are deliberately not listed: on a
     # ROS install they come from apt, in a plain venv from requirements-ros.txt.
-    install_requires=["numpy>=1.24", "scipy>=1.10", "PyYAML>=6", "numba>=0.58",
-                      "matplotlib>=3.6", "rosbags>=0.10"],
-    extras_require={"test": ["pytest>=7", "mypy>=1.5", "flake8>=6"]},
+    install_requires=['numpy>=1.24', 'scipy>=1.10', 'PyYAML>=6', 'numba>=0.58',
+                      'matplotlib>=3.6', 'rosbags>=0.10'],
+    extras_require={'test': ['pytest>=7', 'mypy>=1.5', 'flake8>=6']},
     zip_safe=True,
-    maintainer="fourwd_sim developers",
-    maintainer_email="fourwd-sim@example.com",
-    description="Real-time 1:10 4WD model car simulator for ROS 2 Jazzy",
-    license="Apache-2.0",
-    tests_require=["pytest"],
+    maintainer='fourwd_sim developers',
+    maintainer_email='fourwd-sim@example.com',
+    description='Real-time 1:10 4WD model car simulator for ROS 2 Jazzy',
+    license='Apache-2.0',
+    tests_require=['pytest'],
     entry_points={
-        "console_scripts": [
-            "fourwd-sim = fourwd_sim.cli:main",
-            "simulator = fourwd_sim.nodes.simulator:main",
-            "reference_model = fourwd_sim.nodes.reference_model:main",
-            "controller = fourwd_sim.nodes.controller:main",
-            "recorder = fourwd_sim.nodes.recorder:main",
+        'console_scripts': [
+            'fourwd-sim = fourwd_sim.cli:main',
+            'simulator = fourwd_sim.nodes.simulator:main',
+            'reference_model = fourwd_sim.nodes.reference_model:main',
+            'controller = fourwd_sim.nodes.controller:main',
+            'recorder = fourwd_sim.nodes.recorder:main',
         ],
     },
 )

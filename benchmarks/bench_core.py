@@ -1,4 +1,5 @@
-"""Core speed, side by side in one run (no timed assertions anywhere else).
+"""
+Core speed, side by side in one run (no timed assertions anywhere else).
 
 1. ``fourwd-sim simulate`` as a whole command on 120 s of driving at 1 ms:
    real-time factor.
@@ -13,19 +14,18 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
-
-import numpy as np
-from scipy.integrate import solve_ivp
 
 from fourwd_sim.core.integrator import BatchIntegrator
 from fourwd_sim.core.params import default_params
 from fourwd_sim.core.scenario import parse_scenario, simulate
-from fourwd_sim.core.vehicle import ND, NX, dynamics, free_rolling_state
+from fourwd_sim.core.vehicle import dynamics, free_rolling_state, ND, NX
+import numpy as np
+from scipy.integrate import solve_ivp
 
 DURATION = 120.0
 
@@ -37,19 +37,19 @@ def scenario_doc(seed: int = 7) -> dict:
     for k in range(int(DURATION / 0.5)):
         tq = float(rng.uniform(-0.05, 0.08))
         diff = float(rng.uniform(-0.02, 0.02))
-        inputs.append({"t": 0.5 * k, "steering": float(rng.uniform(-0.15, 0.15)),
-                       "torques": [tq - diff, tq + diff, tq - diff, tq + diff]})
-    return {"initial_speed": 3.0, "duration": DURATION, "output_rate": 100, "inputs": inputs}
+        inputs.append({'t': 0.5 * k, 'steering': float(rng.uniform(-0.15, 0.15)),
+                       'torques': [tq - diff, tq + diff, tq - diff, tq + diff]})
+    return {'initial_speed': 3.0, 'duration': DURATION, 'output_rate': 100, 'inputs': inputs}
 
 
 def time_cli(doc: dict) -> float:
     with tempfile.TemporaryDirectory() as d:
-        sc = Path(d) / "s.json"
+        sc = Path(d) / 's.json'
         sc.write_text(json.dumps(doc))
-        cmd = [sys.executable, "-m", "fourwd_sim.cli", "simulate", "--scenario", str(sc),
-               "--out", str(Path(d) / "o.csv")]
+        cmd = [sys.executable, '-m', 'fourwd_sim.cli', 'simulate', '--scenario', str(sc),
+               '--out', str(Path(d) / 'o.csv')]
         subprocess.run(cmd, check=True)          # warm the numba cache
-        best = float("inf")
+        best = float('inf')
         for _ in range(3):
             t0 = time.perf_counter()
             subprocess.run(cmd, check=True)
@@ -71,10 +71,10 @@ def time_lsoda(params, sc) -> tuple[float, int]:
             xd = np.empty(NX)
             dynamics(y, u, p, xd, diag, False)
             return xd
-        sol = solve_ivp(rhs, (bounds[k], bounds[k + 1]), x, method="LSODA", rtol=1e-6,
+        sol = solve_ivp(rhs, (bounds[k], bounds[k + 1]), x, method='LSODA', rtol=1e-6,
                         atol=1e-8, t_eval=np.arange(bounds[k], bounds[k + 1] - 1e-12, 0.01))
         x = sol.y[:, -1] if sol.t[-1] == bounds[k + 1] else solve_ivp(
-            rhs, (sol.t[-1], bounds[k + 1]), sol.y[:, -1], method="LSODA", rtol=1e-6,
+            rhs, (sol.t[-1], bounds[k + 1]), sol.y[:, -1], method='LSODA', rtol=1e-6,
             atol=1e-8).y[:, -1]
         n_f += sol.nfev
     return time.perf_counter() - t0, n_f
@@ -93,14 +93,14 @@ def time_batch(params, n: int = 2000, steps: int = 500) -> float:
 
 
 def time_pure(seconds: float = 1.0) -> float:
-    code = ("import time\nfrom fourwd_sim.core.params import default_params\n"
-            "from fourwd_sim.core.integrator import Integrator\n"
-            "from fourwd_sim.core.vehicle import free_rolling_state\n"
-            "p = default_params(); i = Integrator(p, free_rolling_state(p, 3.0))\n"
-            "i.set_input([0.1, 0.03, 0.03, 0.03, 0.03]); t0 = time.perf_counter()\n"
-            f"i.advance({int(seconds * 1000)}); print(time.perf_counter() - t0)\n")
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
-                         text=True, env=dict(os.environ, NUMBA_DISABLE_JIT="1")).stdout
+    code = ('import time\nfrom fourwd_sim.core.params import default_params\n'
+            'from fourwd_sim.core.integrator import Integrator\n'
+            'from fourwd_sim.core.vehicle import free_rolling_state\n'
+            'p = default_params(); i = Integrator(p, free_rolling_state(p, 3.0))\n'
+            'i.set_input([0.1, 0.03, 0.03, 0.03, 0.03]); t0 = time.perf_counter()\n'
+            f'i.advance({int(seconds * 1000)}); print(time.perf_counter() - t0)\n')
+    out = subprocess.run([sys.executable, '-c', code], check=True, capture_output=True,
+                         text=True, env=dict(os.environ, NUMBA_DISABLE_JIT='1')).stdout
     return seconds / float(out)
 
 
@@ -110,7 +110,7 @@ def main() -> None:
     sc = parse_scenario(doc)
     t_cli = time_cli(doc)
     simulate(params, sc)                           # warm
-    t_core = t_lsoda = float("inf")
+    t_core = t_lsoda = float('inf')
     for _ in range(3):                             # best of 3, interleaved
         t0 = time.perf_counter()
         simulate(params, sc)
@@ -119,14 +119,16 @@ def main() -> None:
         t_lsoda = min(t_lsoda, t)
     vsps = time_batch(params)
     rtf_pure = time_pure()
-    print(f"scenario: {DURATION:.0f} s of driving, {len(sc.times)} input changes, 1 ms steps")
-    print(f"fourwd-sim simulate (whole command):  {t_cli:7.3f} s  -> {DURATION / t_cli:7.1f}x real time")
-    print(f"core simulate() in process:           {t_core:7.3f} s  -> {DURATION / t_core:7.1f}x real time")
-    print(f"scipy LSODA rtol 1e-6, restarted:     {t_lsoda:7.3f} s  ({nfev} f-evals)")
-    print(f"  speed-up of the fixed-step core over LSODA: {t_lsoda / t_core:6.1f}x")
-    print(f"batch integrator (2000 cars):         {vsps:10.3e} vehicle-steps/s")
-    print(f"pure-Python path (NUMBA_DISABLE_JIT): {rtf_pure:7.2f}x real time")
+    print(f'scenario: {DURATION:.0f} s of driving, {len(sc.times)} input changes, 1 ms steps')
+    print(f'fourwd-sim simulate (whole command):  {t_cli:7.3f} s  -> '
+          f'{DURATION / t_cli:7.1f}x real time')
+    print(f'core simulate() in process:           {t_core:7.3f} s  -> '
+          f'{DURATION / t_core:7.1f}x real time')
+    print(f'scipy LSODA rtol 1e-6, restarted:     {t_lsoda:7.3f} s  ({nfev} f-evals)')
+    print(f'  speed-up of the fixed-step core over LSODA: {t_lsoda / t_core:6.1f}x')
+    print(f'batch integrator (2000 cars):         {vsps:10.3e} vehicle-steps/s')
+    print(f'pure-Python path (NUMBA_DISABLE_JIT): {rtf_pure:7.2f}x real time')
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

@@ -1,4 +1,5 @@
-"""Node performance, measured over real DDS (run inside tools/loopback-only).
+"""
+Node performance, measured over real DDS (run inside tools/loopback-only).
 
 1. Wall-clock mode, all three nodes, seeded random driver input: odometry
    rate and inter-message gaps (p50/p99/max) at a subscriber, CPU per node.
@@ -13,27 +14,26 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import tempfile
 import time
-from pathlib import Path
-
-import numpy as np
 
 from fourwd_sim import config_path
 from fourwd_sim.launch_util import NodeProcess
+import numpy as np
 
-PARAMS = str(config_path("model_car.yaml"))
+PARAMS = str(config_path('model_car.yaml'))
 
 
 def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def start(names, extra: dict[str, list[str]], logdir: Path, domain: int) -> list[NodeProcess]:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
-    return [NodeProcess(n, ["--params-file", PARAMS, *extra.get(n, [])],
-                        logdir / f"{n}_{domain}.log", env) for n in names]
+    return [NodeProcess(n, ['--params-file', PARAMS, *extra.get(n, [])],
+                        logdir / f'{n}_{domain}.log', env) for n in names]
 
 
 def probe(domain: int):
@@ -41,7 +41,7 @@ def probe(domain: int):
     from rclpy.context import Context
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node(f"bench_probe_{domain}", context=ctx)
+    node = rclpy.create_node(f'bench_probe_{domain}', context=ctx)
     return rclpy, ctx, node
 
 
@@ -51,13 +51,13 @@ def wall_mode(seconds: float, logdir: Path) -> dict:
     from std_msgs.msg import Float64
 
     domain = 61
-    procs = start(("simulator", "reference_model", "controller"), {}, logdir, domain)
+    procs = start(('simulator', 'reference_model', 'controller'), {}, logdir, domain)
     rclpy, ctx, node = probe(domain)
     arrivals: list[float] = []
-    node.create_subscription(Odometry, "odom", lambda m: arrivals.append(time.monotonic()),
+    node.create_subscription(Odometry, 'odom', lambda m: arrivals.append(time.monotonic()),
                              QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-    pa = node.create_publisher(Float64, "driver/acceleration", 10)
-    ps = node.create_publisher(Float64, "driver/steering", 10)
+    pa = node.create_publisher(Float64, 'driver/acceleration', 10)
+    ps = node.create_publisher(Float64, 'driver/steering', 10)
     from rclpy.executors import SingleThreadedExecutor
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -85,9 +85,9 @@ def wall_mode(seconds: float, logdir: Path) -> dict:
         p.stop()
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)
-    return {"rate_hz": gaps.size / wall, "gap_p50_ms": float(np.percentile(gaps, 50)),
-            "gap_p99_ms": float(np.percentile(gaps, 99)), "gap_max_ms": float(gaps.max()),
-            "cpu": cpu}
+    return {'rate_hz': gaps.size / wall, 'gap_p50_ms': float(np.percentile(gaps, 50)),
+            'gap_p99_ms': float(np.percentile(gaps, 99)), 'gap_max_ms': float(gaps.max()),
+            'cpu': cpu}
 
 
 def sim_mode(seconds: float, logdir: Path) -> dict:
@@ -95,15 +95,15 @@ def sim_mode(seconds: float, logdir: Path) -> dict:
     from std_msgs.msg import Float64
 
     domain = 62
-    procs = start(("simulator", "reference_model", "controller"),
-                  {"simulator": ["-p", "publish_clock:=true", "-p", "real_time_factor:=0.0"],
-                   "reference_model": ["-p", "use_sim_time:=true"],
-                   "controller": ["-p", "use_sim_time:=true"]}, logdir, domain)
+    procs = start(('simulator', 'reference_model', 'controller'),
+                  {'simulator': ['-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0'],
+                   'reference_model': ['-p', 'use_sim_time:=true'],
+                   'controller': ['-p', 'use_sim_time:=true']}, logdir, domain)
     rclpy, ctx, node = probe(domain)
     clock: list[float] = []
-    node.create_subscription(Clock, "/clock",
+    node.create_subscription(Clock, '/clock',
                              lambda m: clock.append(m.clock.sec + m.clock.nanosec * 1e-9), 10)
-    pa = node.create_publisher(Float64, "driver/acceleration", 10)
+    pa = node.create_publisher(Float64, 'driver/acceleration', 10)
     from rclpy.executors import SingleThreadedExecutor
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -118,7 +118,7 @@ def sim_mode(seconds: float, logdir: Path) -> dict:
         p.stop()
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)
-    return {"real_time_factor": rtf}
+    return {'real_time_factor': rtf}
 
 
 def latency(n: int, logdir: Path) -> dict:
@@ -126,13 +126,13 @@ def latency(n: int, logdir: Path) -> dict:
     from std_msgs.msg import Float64MultiArray
 
     domain = 63
-    procs = start(("simulator",), {"simulator": ["-p", "command_timeout_s:=30.0"]}, logdir,
+    procs = start(('simulator',), {'simulator': ['-p', 'command_timeout_s:=30.0']}, logdir,
                   domain)
     rclpy, ctx, node = probe(domain)
     seen: list[tuple[float, float]] = []
-    node.create_subscription(JointState, "joint_states",
+    node.create_subscription(JointState, 'joint_states',
                              lambda m: seen.append((time.monotonic(), m.effort[0])), 100)
-    pt = node.create_publisher(Float64MultiArray, "cmd/wheel_torques", 10)
+    pt = node.create_publisher(Float64MultiArray, 'cmd/wheel_torques', 10)
     from rclpy.executors import SingleThreadedExecutor
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -156,13 +156,13 @@ def latency(n: int, logdir: Path) -> dict:
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)
     lat_a = np.array(lat)
-    return {"n": lat_a.size, "p50_ms": float(np.median(lat_a)),
-            "p99_ms": float(np.percentile(lat_a, 99)), "max_ms": float(lat_a.max())}
+    return {'n': lat_a.size, 'p50_ms': float(np.median(lat_a)),
+            'p99_ms': float(np.percentile(lat_a, 99)), 'max_ms': float(lat_a.max())}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--seconds", type=float, default=60.0, help="wall-mode duration")
+    ap.add_argument('--seconds', type=float, default=60.0, help='wall-mode duration')
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         logdir = Path(d)
@@ -170,15 +170,16 @@ def main() -> None:
         print(f"wall clock, 3 nodes, {args.seconds:.0f} s: odom {w['rate_hz']:.1f} Hz, gaps "
               f"p50 {w['gap_p50_ms']:.2f} ms, p99 {w['gap_p99_ms']:.2f} ms, "
               f"max {w['gap_max_ms']:.2f} ms")
-        print("  CPU per node (fraction of one core): "
-              + ", ".join(f"{k} {v:.2f}" for k, v in w["cpu"].items()))
+        print('  CPU per node (fraction of one core): '
+              + ', '.join(f'{k} {v:.2f}' for k, v in w['cpu'].items()))
         s = sim_mode(min(args.seconds, 20.0), logdir)
-        print(f"sim time, real_time_factor 0 (lockstep), 3 nodes: "
+        print(f'sim time, real_time_factor 0 (lockstep), 3 nodes: '
               f"{s['real_time_factor']:.2f}x real time")
         lat = latency(60, logdir)
-        print(f"torque command -> first joint_states/odom carrying it: p50 {lat['p50_ms']:.2f} ms, "
+        print('torque command -> first joint_states/odom carrying it: '
+              f"p50 {lat['p50_ms']:.2f} ms, "
               f"p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.2f} ms ({lat['n']} samples)")
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

@@ -1,4 +1,5 @@
-"""``fourwd-sim``: offline simulation, linear steady states, analysis tools.
+"""
+``fourwd-sim``: offline simulation, linear steady states, analysis tools.
 
 Bad inputs end with a one-line ``fourwd-sim: error: ...`` and exit code 2.
 """
@@ -7,8 +8,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from pathlib import Path
+import sys
 from typing import Sequence
 
 from .core.errors import FourWDError
@@ -24,9 +25,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     try:
         write_csv(tr, args.out)
     except OSError as exc:
-        raise FourWDError(f"{args.out}: cannot write ({exc.strerror})") from None
+        raise FourWDError(f'{args.out}: cannot write ({exc.strerror})') from None
     if tr.stats[4]:
-        print(f"fourwd-sim: warning: {int(tr.stats[4])} steps did not converge",
+        print(f'fourwd-sim: warning: {int(tr.stats[4])} steps did not converge',
               file=sys.stderr)
     return 0
 
@@ -37,37 +38,37 @@ def _cmd_linear_steady_state(args: argparse.Namespace) -> int:
 
     params = load_params(args.params)
     ss = LinearModel.from_params(params).steady_state(args.speed, math.radians(args.steering_deg))
-    out = {"beta_deg": math.degrees(ss.beta_rad), "yaw_rate": ss.yaw_rate_rad_s,
-           "alpha_front_deg": math.degrees(ss.alpha_front_rad),
-           "alpha_rear_deg": math.degrees(ss.alpha_rear_rad)}
+    out = {'beta_deg': math.degrees(ss.beta_rad), 'yaw_rate': ss.yaw_rate_rad_s,
+           'alpha_front_deg': math.degrees(ss.alpha_front_rad),
+           'alpha_rear_deg': math.degrees(ss.alpha_rear_rad)}
     if args.json:
         print(json.dumps(out))
     else:
         for k, v in out.items():
-            print(f"{k:16s} {v:.6g}")
+            print(f'{k:16s} {v:.6g}')
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (also used for --help in the README)."""
+    """Build the argument parser."""
     from . import config_path
 
-    default = str(config_path("model_car.yaml"))
-    ap = argparse.ArgumentParser(prog="fourwd-sim", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True)
+    default = str(config_path('model_car.yaml'))
+    ap = argparse.ArgumentParser(prog='fourwd-sim', description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest='command', required=True)
 
-    s = sub.add_parser("simulate", help="run a scenario offline and write a CSV trajectory")
-    s.add_argument("--params", default=default, help="ROS 2 parameters file")
-    s.add_argument("--scenario", required=True, help="scenario YAML or JSON")
-    s.add_argument("--out", required=True, type=Path, help="output CSV")
-    s.add_argument("--dt", type=float, default=1e-3, help="fixed step, s (default 1e-3)")
+    s = sub.add_parser('simulate', help='run a scenario offline and write a CSV trajectory')
+    s.add_argument('--params', default=default, help='ROS 2 parameters file')
+    s.add_argument('--scenario', required=True, help='scenario YAML or JSON')
+    s.add_argument('--out', required=True, type=Path, help='output CSV')
+    s.add_argument('--dt', type=float, default=1e-3, help='fixed step, s (default 1e-3)')
     s.set_defaults(func=_cmd_simulate)
 
-    s = sub.add_parser("linear-steady-state", help="steady cornering of the chapter 3 model")
-    s.add_argument("--params", default=default)
-    s.add_argument("--speed", type=float, required=True, help="m/s")
-    s.add_argument("--steering-deg", type=float, required=True, help="front wheel angle, deg")
-    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s = sub.add_parser('linear-steady-state', help='steady cornering of the chapter 3 model')
+    s.add_argument('--params', default=default)
+    s.add_argument('--speed', type=float, required=True, help='m/s')
+    s.add_argument('--steering-deg', type=float, required=True, help='front wheel angle, deg')
+    s.add_argument('--json', action='store_true', help='print one JSON object')
     s.set_defaults(func=_cmd_linear_steady_state)
 
     try:
@@ -86,11 +87,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except FourWDError as exc:
-        print(f"fourwd-sim: error: {exc}", file=sys.stderr)
+        print(f'fourwd-sim: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
 
 
-if __name__ == "__main__":  # pragma: no cover
+if __name__ == '__main__':  # pragma: no cover
     sys.exit(main())

@@ -1,4 +1,5 @@
-"""The main job: the three nodes in closed loop, a scripted drive, a summary.
+"""
+The main job: the three nodes in closed loop, a scripted drive, a summary.
 
 ``python -m fourwd_sim.demo --out DIR`` (``make demo``): starts simulator,
 reference_model and controller with ``config/model_car.yaml``, drives a
@@ -12,9 +13,9 @@ import argparse
 import json
 import math
 import os
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -44,29 +45,29 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
     from std_msgs.msg import Float64
 
     out.mkdir(parents=True, exist_ok=True)
-    logs = out / "logs"
+    logs = out / 'logs'
     logs.mkdir(exist_ok=True)
     env = dict(os.environ)
-    env.setdefault("ROS_DOMAIN_ID", "42")
-    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
-    ros_args = ["--params-file", str(params)]
-    procs = [NodeProcess(n, ros_args, logs / f"{n}.log", env)
-             for n in ("simulator", "reference_model", "controller")]
-    bag_dir = out / "bag"
+    env.setdefault('ROS_DOMAIN_ID', '42')
+    os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
+    ros_args = ['--params-file', str(params)]
+    procs = [NodeProcess(n, ros_args, logs / f'{n}.log', env)
+             for n in ('simulator', 'reference_model', 'controller')]
+    bag_dir = out / 'bag'
     if record:
         import shutil
         shutil.rmtree(bag_dir, ignore_errors=True)
-        procs.append(NodeProcess("recorder", ros_args + ["-p", f"output:={bag_dir}"],
-                                 logs / "recorder.log", env))
+        procs.append(NodeProcess('recorder', ros_args + ['-p', f'output:={bag_dir}'],
+                                 logs / 'recorder.log', env))
     rclpy.init()
-    node = rclpy.create_node("demo_driver")
+    node = rclpy.create_node('demo_driver')
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     odom, ref, err = [], [], []
-    node.create_subscription(Odometry, "odom", odom.append, qos)
-    node.create_subscription(TwistStamped, "reference", ref.append, qos)
-    node.create_subscription(Vector3Stamped, "tracking_error", err.append, qos)
-    pub_s = node.create_publisher(Float64, "driver/steering", 10)
-    pub_a = node.create_publisher(Float64, "driver/acceleration", 10)
+    node.create_subscription(Odometry, 'odom', odom.append, qos)
+    node.create_subscription(TwistStamped, 'reference', ref.append, qos)
+    node.create_subscription(Vector3Stamped, 'tracking_error', err.append, qos)
+    pub_s = node.create_publisher(Float64, 'driver/steering', 10)
+    pub_a = node.create_publisher(Float64, 'driver/acceleration', 10)
     try:
         # wait until the loop is connected: driver inputs reach both consumers
         deadline = time.monotonic() + 60.0
@@ -76,9 +77,9 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
             rclpy.spin_once(node, timeout_sec=0.05)
             dead = [p.name for p in procs if not p.alive()]
             if dead:
-                raise RuntimeError(f"node(s) exited early: {dead}; see {logs}")
+                raise RuntimeError(f'node(s) exited early: {dead}; see {logs}')
         if time.monotonic() >= deadline:
-            raise RuntimeError(f"nodes did not connect within 60 s; see {logs}")
+            raise RuntimeError(f'nodes did not connect within 60 s; see {logs}')
         if record:
             time.sleep(1.0)   # let the recorder discover every topic
         n_odom0, n_err0 = len(odom), len(err)
@@ -101,39 +102,39 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
     r = np.array([m.twist.twist.angular.z for m in o])
     xy = np.array([(m.pose.pose.position.x, m.pose.pose.position.y) for m in o])
     summary = {
-        "duration_s": DURATION_S,
-        "odometry_messages": len(o),
-        "final_speed_m_s": float(v[-1]),
-        "max_speed_m_s": float(v.max()),
-        "final_yaw_rate_rad_s": float(r[-1]),
-        "distance_m": float(np.sum(np.hypot(*np.diff(xy, axis=0).T))),
-        "final_position_m": [float(xy[-1, 0]), float(xy[-1, 1])],
-        "speed_error_rms_m_s": float(np.sqrt(np.mean(e[:, 0] ** 2))),
-        "side_slip_error_rms_rad": float(np.sqrt(np.mean(e[:, 1] ** 2))),
-        "yaw_rate_error_rms_rad_s": float(np.sqrt(np.mean(e[:, 2] ** 2))),
-        "exit_codes": codes,
+        'duration_s': DURATION_S,
+        'odometry_messages': len(o),
+        'final_speed_m_s': float(v[-1]),
+        'max_speed_m_s': float(v.max()),
+        'final_yaw_rate_rad_s': float(r[-1]),
+        'distance_m': float(np.sum(np.hypot(*np.diff(xy, axis=0).T))),
+        'final_position_m': [float(xy[-1, 0]), float(xy[-1, 1])],
+        'speed_error_rms_m_s': float(np.sqrt(np.mean(e[:, 0] ** 2))),
+        'side_slip_error_rms_rad': float(np.sqrt(np.mean(e[:, 1] ** 2))),
+        'yaw_rate_error_rms_rad_s': float(np.sqrt(np.mean(e[:, 2] ** 2))),
+        'exit_codes': codes,
     }
     if record:
-        summary["bag"] = str(bag_dir)
+        summary['bag'] = str(bag_dir)
         from .analysis.report import write_report
-        summary["report"] = str(write_report(bag_dir, out / "report"))
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        summary['report'] = str(write_report(bag_dir, out / 'report'))
+    (out / 'summary.json').write_text(json.dumps(summary, indent=2))
     return summary
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m fourwd_sim.demo``."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("demo_output"))
-    ap.add_argument("--params", type=Path, default=config_path("model_car.yaml"))
-    ap.add_argument("--no-record", action="store_true", help="skip the bag and the report")
+    ap.add_argument('--out', type=Path, default=Path('demo_output'))
+    ap.add_argument('--params', type=Path, default=config_path('model_car.yaml'))
+    ap.add_argument('--no-record', action='store_true', help='skip the bag and the report')
     args = ap.parse_args(argv)
     try:
         s = run(args.out, args.params, record=not args.no_record)
     except RuntimeError as exc:
-        print(f"demo: error: {exc}", file=sys.stderr)
+        print(f'demo: error: {exc}', file=sys.stderr)
         return 1
-    print("closed-loop demo: accelerate to 3 m/s, then a 0.1 rad step steer")
+    print('closed-loop demo: accelerate to 3 m/s, then a 0.1 rad step steer')
     print(f"  odometry messages     {s['odometry_messages']}")
     print(f"  final speed           {s['final_speed_m_s']:.3f} m/s (max {s['max_speed_m_s']:.3f})")
     print(f"  final yaw rate        {s['final_yaw_rate_rad_s']:.3f} rad/s")
@@ -142,16 +143,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  tracking RMS errors   v {s['speed_error_rms_m_s']:.4f} m/s, "
           f"beta {math.degrees(s['side_slip_error_rms_rad']):.3f} deg, "
           f"r {s['yaw_rate_error_rms_rad_s']:.4f} rad/s")
-    if "report" in s:
+    if 'report' in s:
         print(f"  bag                   {s['bag']}")
         print(f"  report                {s['report']}")
     print(f"  summary               {args.out / 'summary.json'}")
-    bad = {k: c for k, c in s["exit_codes"].items() if c not in (0, -2)}
+    bad = {k: c for k, c in s['exit_codes'].items() if c not in (0, -2)}
     if bad:
-        print(f"demo: error: nodes exited uncleanly: {bad}", file=sys.stderr)
+        print(f'demo: error: nodes exited uncleanly: {bad}', file=sys.stderr)
         return 1
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -1,21 +1,22 @@
-"""Start the package's nodes as processes (the demo, benchmarks and tests use this).
+"""
+Start the package's nodes as processes (the demo, benchmarks and tests use this).
 
 ``ros2 launch`` is not available from PyPI; this is the small part of it we need.
 """
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
-from pathlib import Path
 from typing import Sequence
 
 NODE_MODULES = {
-    "simulator": "fourwd_sim.nodes.simulator",
-    "reference_model": "fourwd_sim.nodes.reference_model",
-    "controller": "fourwd_sim.nodes.controller",
-    "recorder": "fourwd_sim.nodes.recorder",
+    'simulator': 'fourwd_sim.nodes.simulator',
+    'reference_model': 'fourwd_sim.nodes.reference_model',
+    'controller': 'fourwd_sim.nodes.controller',
+    'recorder': 'fourwd_sim.nodes.recorder',
 }
 
 
@@ -26,11 +27,11 @@ class NodeProcess:
                  env: dict[str, str] | None = None) -> None:
         self.name = exe
         self.log_path = log_path
-        self._fh = open(log_path, "w")
-        cmd = [sys.executable, "-m", NODE_MODULES[exe], "--ros-args", *ros_args]
+        self._fh = open(log_path, 'w')
+        cmd = [sys.executable, '-m', NODE_MODULES[exe], '--ros-args', *ros_args]
         self.proc = subprocess.Popen(cmd, stdout=self._fh, stderr=subprocess.STDOUT,
                                      env=dict(os.environ if env is None else env,
-                                              PYTHONUNBUFFERED="1"))
+                                              PYTHONUNBUFFERED='1'))
 
     @property
     def pid(self) -> int:

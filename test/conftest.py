@@ -1,28 +1,27 @@
-"""Shared fixtures: the default car, seeded RNG, per-test ROS_DOMAIN_ID."""
+"""Shared fixtures: the default car, a seeded RNG, the config directory."""
 from __future__ import annotations
 
-import os
-import sys
 from pathlib import Path
+import sys
 
+from fourwd_sim.core.params import default_params, ModelParams
 import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "test"))
+# the DDS test harness (test/ros_harness.py) is imported by the node tests
+sys.path.insert(0, str(ROOT / 'test'))
 
-from fourwd_sim.core.params import ModelParams, default_params  # noqa: E402
 
-
-@pytest.fixture(scope="session")
+@pytest.fixture(scope='session')
 def car() -> ModelParams:
-    """The default car of config/model_car.yaml."""
+    """Load the default car of config/model_car.yaml."""
     return default_params()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope='session')
 def chapter2_car(car: ModelParams) -> ModelParams:
-    """The default car with the optional extras off: the chapter 2 model exactly."""
+    """Return the default car with the extras off: the chapter 2 model exactly."""
     from dataclasses import replace
 
     return replace(car, vehicle=replace(car.vehicle, rolling_resistance=0.0))
@@ -34,7 +33,7 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(20261213)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope='session')
 def config_dir() -> Path:
-    """The source tree's config/."""
-    return ROOT / "config"
+    """Return the source tree's config/."""
+    return ROOT / 'config'

@@ -1,4 +1,5 @@
-"""Start nodes as processes and talk to them over real Fast DDS (no mocks).
+"""
+Start nodes as processes and talk to them over real Fast DDS (no mocks).
 
 Each harness has its own ROS_DOMAIN_ID; the whole test run is inside
 tools/loopback-only, so nothing leaves the machine.
@@ -7,11 +8,11 @@ from __future__ import annotations
 
 import itertools
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 from typing import Any, Callable
 
 import rclpy
@@ -20,26 +21,26 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 ROOT = Path(__file__).resolve().parent.parent
-PARAMS = ROOT / "config" / "model_car.yaml"
+PARAMS = ROOT / 'config' / 'model_car.yaml'
 BIN = Path(sys.executable).parent
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-_domains = itertools.count(int(os.environ.get("FOURWD_TEST_DOMAIN_BASE", "1")))
+_domains = itertools.count(int(os.environ.get('FOURWD_TEST_DOMAIN_BASE', '1')))
 
 
 def require_loopback_namespace() -> None:
     """Node tests must run inside tools/loopback-only (make test does that)."""
-    assert os.environ.get("FOURWD_IN_LOOPBACK_NS") == "1", (
-        "run node tests through tools/loopback-only (make test)")
+    assert os.environ.get('FOURWD_IN_LOOPBACK_NS') == '1', (
+        'run node tests through tools/loopback-only (make test)')
 
 
 class Harness:
     """Processes under test plus an in-process probe node on the same domain."""
 
-    def __init__(self, name: str = "probe") -> None:
+    def __init__(self, name: str = 'probe') -> None:
         require_loopback_namespace()
         self.domain_id = next(_domains) % 100 + 1
-        name = f"{name}_{self.domain_id}"
-        self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id), PYTHONUNBUFFERED="1")
+        name = f'{name}_{self.domain_id}'
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id), PYTHONUNBUFFERED='1')
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=self.domain_id)
         self.node = rclpy.create_node(name, context=self.ctx)
@@ -53,14 +54,14 @@ class Harness:
     def start(self, exe: str, *ros_args: str, key: str | None = None,
               params: Path | None = PARAMS, log_dir: Path | None = None) -> subprocess.Popen:
         key = key or exe
-        cmd = [str(BIN / exe), "--ros-args"]
+        cmd = [str(BIN / exe), '--ros-args']
         if params is not None:
-            cmd += ["--params-file", str(params)]
+            cmd += ['--params-file', str(params)]
         cmd += list(ros_args)
-        log = (log_dir or Path(os.environ.get("TMPDIR", "/tmp"))) / (
+        log = (log_dir or Path(os.environ.get('TMPDIR', '/tmp'))) / (
             f"fourwd_{self.domain_id}_{key.replace('/', '_')}.log")
         self.logs[key] = log
-        fh = open(log, "w")
+        fh = open(log, 'w')
         self._files.append(fh)
         self.procs[key] = subprocess.Popen(cmd, env=self.env, stdout=fh, stderr=subprocess.STDOUT)
         return self.procs[key]
@@ -109,7 +110,7 @@ class Harness:
 
     def wait_for_subscribers(self, pub, n: int = 1, timeout: float = 20.0) -> None:
         assert self.spin_until(lambda: pub.get_subscription_count() >= n, timeout), (
-            f"no subscriber on {pub.topic_name} after {timeout} s")
+            f'no subscriber on {pub.topic_name} after {timeout} s')
 
     def close(self) -> None:
         for key in list(self.procs):

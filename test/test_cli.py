@@ -8,29 +8,29 @@ import sys
 import numpy as np
 from numpy.testing import assert_allclose
 
-HEADER = "t,x,y,yaw,v,beta,yaw_rate,omega_fl,omega_fr,omega_rl,omega_rr"
+HEADER = 't,x,y,yaw,v,beta,yaw_rate,omega_fl,omega_fr,omega_rl,omega_rr'
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "fourwd_sim.cli", *args],
+    return subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', *args],
                           capture_output=True, text=True, timeout=120)
 
 
 def test_simulate_yaml_and_json(tmp_path) -> None:
-    sc = {"initial_speed": 2.0, "duration": 2.0, "output_rate": 50,
-          "inputs": [{"t": 0.0, "steering": 0.0, "torques": [0.05] * 4},
-                     {"t": 1.0, "steering": 0.1, "torques": [0.05] * 4}]}
-    (tmp_path / "s.json").write_text(json.dumps(sc))
+    sc = {'initial_speed': 2.0, 'duration': 2.0, 'output_rate': 50,
+          'inputs': [{'t': 0.0, 'steering': 0.0, 'torques': [0.05] * 4},
+                     {'t': 1.0, 'steering': 0.1, 'torques': [0.05] * 4}]}
+    (tmp_path / 's.json').write_text(json.dumps(sc))
     import yaml
-    (tmp_path / "s.yaml").write_text(yaml.safe_dump(sc))
+    (tmp_path / 's.yaml').write_text(yaml.safe_dump(sc))
     outs = []
-    for name in ("s.json", "s.yaml"):
-        res = cli("simulate", "--scenario", str(tmp_path / name), "--out",
-                  str(tmp_path / f"{name}.csv"))
+    for name in ('s.json', 's.yaml'):
+        res = cli('simulate', '--scenario', str(tmp_path / name), '--out',
+                  str(tmp_path / f'{name}.csv'))
         assert res.returncode == 0, res.stderr
-        text = (tmp_path / f"{name}.csv").read_text()
-        assert text.startswith(HEADER + ",vx,vy,steering,")
-        outs.append(np.loadtxt(tmp_path / f"{name}.csv", delimiter=",", skiprows=1))
+        text = (tmp_path / f'{name}.csv').read_text()
+        assert text.startswith(HEADER + ',vx,vy,steering,')
+        outs.append(np.loadtxt(tmp_path / f'{name}.csv', delimiter=',', skiprows=1))
     a = outs[0]
     assert a.shape[0] == 101
     assert_allclose(a[:, 0], np.arange(101) * 0.02, atol=1e-12)
@@ -39,33 +39,33 @@ def test_simulate_yaml_and_json(tmp_path) -> None:
 
 
 def test_linear_steady_state_json(config_dir) -> None:
-    res = cli("linear-steady-state", "--params", str(config_dir / "seed_tables.yaml"),
-              "--speed", "10", "--steering-deg", "10", "--json")
+    res = cli('linear-steady-state', '--params', str(config_dir / 'seed_tables.yaml'),
+              '--speed', '10', '--steering-deg', '10', '--json')
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
-    assert set(out) == {"beta_deg", "yaw_rate", "alpha_front_deg", "alpha_rear_deg"}
-    assert_allclose([out["beta_deg"], out["yaw_rate"]], [3.608, 1.341], rtol=5e-3)
+    assert set(out) == {'beta_deg', 'yaw_rate', 'alpha_front_deg', 'alpha_rear_deg'}
+    assert_allclose([out['beta_deg'], out['yaw_rate']], [3.608, 1.341], rtol=5e-3)
 
 
 def test_bad_files_give_one_line_and_exit_2(tmp_path) -> None:
-    bad = tmp_path / "bad.yaml"
+    bad = tmp_path / 'bad.yaml'
     cases = {
-        "duration: -1\n": "duration",
-        "duration: 1\ninputs: [{t: 0, torques: [1, 2]}]\n": "torques",
-        "[unclosed\n": "not valid YAML",
-        "duration: 1\nspeed: 3\n": "unknown key 'speed'",
+        'duration: -1\n': 'duration',
+        'duration: 1\ninputs: [{t: 0, torques: [1, 2]}]\n': 'torques',
+        '[unclosed\n': 'not valid YAML',
+        'duration: 1\nspeed: 3\n': "unknown key 'speed'",
     }
     for body, needle in cases.items():
         bad.write_text(body)
-        res = cli("simulate", "--scenario", str(bad), "--out", str(tmp_path / "o.csv"))
+        res = cli('simulate', '--scenario', str(bad), '--out', str(tmp_path / 'o.csv'))
         assert res.returncode == 2
         lines = res.stderr.strip().splitlines()
-        assert len(lines) == 1 and needle in lines[0] and "Traceback" not in res.stderr
-    params = tmp_path / "p.yaml"
+        assert len(lines) == 1 and needle in lines[0] and 'Traceback' not in res.stderr
+    params = tmp_path / 'p.yaml'
     from fourwd_sim import config_path
-    params.write_text(config_path("model_car.yaml").read_text().replace("mass: 3.5", "mass: -3"))
-    bad.write_text("duration: 1\n")
-    res = cli("simulate", "--params", str(params), "--scenario", str(bad), "--out",
-              str(tmp_path / "o.csv"))
-    assert res.returncode == 2 and "vehicle.mass" in res.stderr
+    params.write_text(config_path('model_car.yaml').read_text().replace('mass: 3.5', 'mass: -3'))
+    bad.write_text('duration: 1\n')
+    res = cli('simulate', '--params', str(params), '--scenario', str(bad), '--out',
+              str(tmp_path / 'o.csv'))
+    assert res.returncode == 2 and 'vehicle.mass' in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1

@@ -3,15 +3,14 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-import pytest
-
 from fourwd_sim.analysis.acceptance import (metric_acceleration, metric_sine_steer,
                                             metric_step_steer, metric_surface_jump,
                                             metric_torque_only)
 from fourwd_sim.core.controller import ControllerConfig, TrackingController
 from fourwd_sim.core.errors import InputError
 from fourwd_sim.core.reference import LinearModel, ReferenceGenerator, with_understeer
+import numpy as np
+import pytest
 
 
 def test_reference_understeers_and_is_friction_limited(car) -> None:
@@ -23,68 +22,68 @@ def test_reference_understeers_and_is_friction_limited(car) -> None:
     assert r < 3.0 * 0.1 / car.vehicle.wheelbase        # never oversteers
     lin = with_understeer(LinearModel.from_params(car), k)
     assert lin.understeer_gradient == pytest.approx(k)
-    snow = ReferenceGenerator(car.with_surface("snow"))
+    snow = ReferenceGenerator(car.with_surface('snow'))
     beta_s, r_s = snow.steady(3.0, 0.1)
     assert 3.0 * r_s == pytest.approx(car.reference.friction_margin
-                                      * car.with_surface("snow").tyre.peak_mu * 9.81, rel=1e-9)
+                                      * car.with_surface('snow').tyre.peak_mu * 9.81, rel=1e-9)
     beta_lin, r_lin = snow.steady(3.0, 0.01)                  # unclamped, linear range
     assert beta_s / r_s == pytest.approx(beta_lin / r_lin, rel=1e-9)   # a steady pair
-    gen.set_params(car.with_surface("ice"))                      # follows the surface
+    gen.set_params(car.with_surface('ice'))                      # follows the surface
     assert abs(gen.steady(3.0, 0.1)[1]) < 0.2
 
 
 def test_step_steer(car) -> None:
-    closed = metric_step_steer(car, "closed")
-    opened = metric_step_steer(car, "open")
-    assert closed["yaw_rms_pct"] <= 5.0
-    assert closed["beta_err_max_deg"] <= 0.5
-    assert opened["yaw_rms_pct"] > closed["yaw_rms_pct"]
+    closed = metric_step_steer(car, 'closed')
+    opened = metric_step_steer(car, 'open')
+    assert closed['yaw_rms_pct'] <= 5.0
+    assert closed['beta_err_max_deg'] <= 0.5
+    assert opened['yaw_rms_pct'] > closed['yaw_rms_pct']
 
 
 def test_acceleration_from_rest(car) -> None:
-    m = metric_acceleration(car, "closed")
-    assert m["speed_err_max"] <= 0.05
-    assert m["slip_over_peak"] < 1.0
-    assert m["v_end"] == pytest.approx(4.0, abs=0.05)
-    assert metric_acceleration(car, "open")["speed_err_max"] > 0.05
+    m = metric_acceleration(car, 'closed')
+    assert m['speed_err_max'] <= 0.05
+    assert m['slip_over_peak'] < 1.0
+    assert m['v_end'] == pytest.approx(4.0, abs=0.05)
+    assert metric_acceleration(car, 'open')['speed_err_max'] > 0.05
 
 
 def test_sine_steer(car) -> None:
-    assert metric_sine_steer(car, "closed")["yaw_rms_pct_of_amp"] <= 10.0
+    assert metric_sine_steer(car, 'closed')['yaw_rms_pct_of_amp'] <= 10.0
 
 
-@pytest.mark.parametrize("surface", ["wet_asphalt", "snow"])
+@pytest.mark.parametrize('surface', ['wet_asphalt', 'snow'])
 def test_step_steer_on_low_friction_is_stable_and_limited(car, surface) -> None:
-    m = metric_step_steer(car, "closed", surface)
-    assert m["beta_max_deg"] <= 5.0
+    m = metric_step_steer(car, 'closed', surface)
+    assert m['beta_max_deg'] <= 5.0
     peak = car.with_surface(surface).tyre.peak_mu
-    assert m["lat_acc_ref"] <= car.reference.friction_margin * peak * 9.81 + 1e-9
-    assert m["yaw_rms_pct"] <= 10.0                           # bounded error
+    assert m['lat_acc_ref'] <= car.reference.friction_margin * peak * 9.81 + 1e-9
+    assert m['yaw_rms_pct'] <= 10.0                           # bounded error
 
 
 def test_torque_only_turns_without_steering(car) -> None:
-    m = metric_torque_only(car, "closed")
-    assert m["steer_max"] == 0.0
-    assert m["yaw_err_pct"] <= 10.0
-    assert m["r"] > 0.1
+    m = metric_torque_only(car, 'closed')
+    assert m['steer_max'] == 0.0
+    assert m['yaw_err_pct'] <= 10.0
+    assert m['r'] > 0.1
 
 
 def test_surface_jump_to_ice_does_not_spin(car) -> None:
-    closed = metric_surface_jump(car, "closed")
-    opened = metric_surface_jump(car, "open")
-    assert opened["beta_max_deg"] > 60.0                 # uncontrolled: it spins
-    assert closed["beta_max_deg"] <= 20.0
-    res = closed["result"]
+    closed = metric_surface_jump(car, 'closed')
+    opened = metric_surface_jump(car, 'open')
+    assert opened['beta_max_deg'] > 60.0                 # uncontrolled: it spins
+    assert closed['beta_max_deg'] <= 20.0
+    res = closed['result']
     assert abs(math.degrees(res.beta[-1])) < 5.0 and abs(res.yaw_rate[-1]) < 0.5
 
 
 def test_controller_rejects_bad_config_and_input(car) -> None:
-    with pytest.raises(InputError, match="steering_mode"):
-        ControllerConfig(steering_mode="fly")
-    with pytest.raises(InputError, match="speed_kp"):
+    with pytest.raises(InputError, match='steering_mode'):
+        ControllerConfig(steering_mode='fly')
+    with pytest.raises(InputError, match='speed_kp'):
         ControllerConfig(speed_kp=-1.0)
     ctrl = TrackingController(car)
-    with pytest.raises(InputError, match="finite"):
+    with pytest.raises(InputError, match='finite'):
         ctrl.update(np.array([1.0, 0.0, np.nan]), 0.0, 1.0, 0.0, 0.0, np.zeros(4))
     out = ctrl.update(np.array([3.0, 0.0, 0.5]), 0.0, 3.0, 0.0, 0.0, np.full(4, 60.0))
     assert np.all(np.abs(out.torques_nm) <= car.vehicle.max_wheel_torque)

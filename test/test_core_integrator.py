@@ -6,22 +6,21 @@ import os
 import subprocess
 import sys
 
-import numpy as np
-import pytest
-from numpy.testing import assert_allclose, assert_array_equal
-from scipy.integrate import solve_ivp
-
 from fourwd_sim.core.errors import InputError
 from fourwd_sim.core.integrator import BatchIntegrator, Integrator
 from fourwd_sim.core.scenario import parse_scenario, simulate
-from fourwd_sim.core.vehicle import (NU, NX, ND, OMEGA_FL, VX, VY, X, Y, YAW_RATE, dynamics,
-                                     free_rolling_state)
+from fourwd_sim.core.vehicle import (dynamics, free_rolling_state, ND, NU, NX, OMEGA_FL, VX, VY, X,
+                                     Y, YAW_RATE)
+import numpy as np
+from numpy.testing import assert_allclose, assert_array_equal
+import pytest
+from scipy.integrate import solve_ivp
 
 # In-range manoeuvre: moderate drive torque, a step steer, a counter-steer.
-SCENARIO = {"initial_speed": 3.0, "duration": 5.0, "output_rate": 100, "inputs": [
-    {"t": 0.0, "steering": 0.0, "torques": [0.03, 0.03, 0.03, 0.03]},
-    {"t": 1.0, "steering": 0.1, "torques": [0.02, 0.04, 0.02, 0.04]},
-    {"t": 3.0, "steering": -0.05, "torques": [0.0, 0.0, 0.0, 0.0]},
+SCENARIO = {'initial_speed': 3.0, 'duration': 5.0, 'output_rate': 100, 'inputs': [
+    {'t': 0.0, 'steering': 0.0, 'torques': [0.03, 0.03, 0.03, 0.03]},
+    {'t': 1.0, 'steering': 0.1, 'torques': [0.02, 0.04, 0.02, 0.04]},
+    {'t': 3.0, 'steering': -0.05, 'torques': [0.0, 0.0, 0.0, 0.0]},
 ]}
 
 
@@ -44,17 +43,17 @@ def radau_reference(params, sc, t_out):
         sel = t_out[(t_out >= t0 - 1e-12) & (t_out < t1 - 1e-12)]
         if k == len(sc.times) - 1:
             sel = t_out[t_out >= t0 - 1e-12]
-        sol = solve_ivp(rhs_for(sc.inputs[k].copy()), (t0, t1), x, method="Radau",
+        sol = solve_ivp(rhs_for(sc.inputs[k].copy()), (t0, t1), x, method='Radau',
                         rtol=1e-10, atol=1e-10, t_eval=sel, dense_output=False)
         assert sol.success
         out.append(sol.y.T)
-        x = solve_ivp(rhs_for(sc.inputs[k].copy()), (t0, t1), x, method="Radau",
+        x = solve_ivp(rhs_for(sc.inputs[k].copy()), (t0, t1), x, method='Radau',
                       rtol=1e-10, atol=1e-10).y[:, -1] if sel.size == 0 or sel[-1] != t1 \
             else sol.y[:, -1]
     return np.vstack(out)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def reference(chapter2_car):
     sc = parse_scenario(SCENARIO)
     t_out = np.arange(0, 501) * 0.01
@@ -78,7 +77,7 @@ def test_agrees_with_radau(chapter2_car, reference) -> None:
 
 def test_second_order_convergence(chapter2_car, reference) -> None:
     _, _, ref = reference
-    sc = parse_scenario(SCENARIO | {"output_rate": 50})
+    sc = parse_scenario(SCENARIO | {'output_rate': 50})
     errs = []
     for h in (4e-3, 2e-3, 1e-3):
         tr = simulate(chapter2_car, sc, dt_s=h)
@@ -99,14 +98,14 @@ def test_batch_equals_single(car, rng) -> None:
     x0 = np.stack([free_rolling_state(car, v) for v in rng.uniform(0.0, 5.0, n)])
     u = np.column_stack([rng.uniform(-0.2, 0.2, n), rng.uniform(-0.1, 0.2, (n, 4))])
     batch = BatchIntegrator([car.with_surface(s) for s in
-                             ("dry_asphalt", "wet_asphalt", "snow", "ice", "dry_concrete",
-                              "wet_cobblestones")], x0)
+                             ('dry_asphalt', 'wet_asphalt', 'snow', 'ice', 'dry_concrete',
+                              'wet_cobblestones')], x0)
     batch.u[:] = u
     batch.advance(500)
     for k in range(n):
         single = Integrator(batch_params := car.with_surface(
-            ("dry_asphalt", "wet_asphalt", "snow", "ice", "dry_concrete",
-             "wet_cobblestones")[k]), x0[k])
+            ('dry_asphalt', 'wet_asphalt', 'snow', 'ice', 'dry_concrete',
+             'wet_cobblestones')[k]), x0[k])
         assert batch_params.tyre.surface
         single.set_input(u[k])
         single.advance(500)
@@ -114,32 +113,32 @@ def test_batch_equals_single(car, rng) -> None:
 
 
 def test_bad_step_and_state_are_rejected(car) -> None:
-    with pytest.raises(InputError, match="dt_s"):
+    with pytest.raises(InputError, match='dt_s'):
         Integrator(car, np.zeros(NX), dt_s=0.0)
-    with pytest.raises(InputError, match="x0"):
+    with pytest.raises(InputError, match='x0'):
         Integrator(car, np.full(NX, np.nan))
-    with pytest.raises(InputError, match="input"):
+    with pytest.raises(InputError, match='input'):
         Integrator(car, np.zeros(NX)).set_input(np.zeros(3))
 
 
 def test_pure_python_path_matches_compiled(car) -> None:
     """NUMBA_DISABLE_JIT=1 runs the same source uncompiled: results agree."""
     code = (
-        "import json, numpy as np\n"
-        "from fourwd_sim.core.params import default_params\n"
-        "from fourwd_sim.core.integrator import Integrator\n"
-        "from fourwd_sim.core.vehicle import free_rolling_state\n"
-        "from fourwd_sim.core import jit\n"
-        "p = default_params(); i = Integrator(p, free_rolling_state(p, 2.0))\n"
-        "i.set_input([0.1, 0.05, 0.1, 0.05, 0.1]); i.advance(200)\n"
+        'import json, numpy as np\n'
+        'from fourwd_sim.core.params import default_params\n'
+        'from fourwd_sim.core.integrator import Integrator\n'
+        'from fourwd_sim.core.vehicle import free_rolling_state\n'
+        'from fourwd_sim.core import jit\n'
+        'p = default_params(); i = Integrator(p, free_rolling_state(p, 2.0))\n'
+        'i.set_input([0.1, 0.05, 0.1, 0.05, 0.1]); i.advance(200)\n'
         "print(json.dumps({'jit': jit.JIT_ENABLED, 'x': i.x.tolist()}))\n")
-    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
-    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+    env = dict(os.environ, NUMBA_DISABLE_JIT='1')
+    res = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
                          text=True, check=True)
     pure = json.loads(res.stdout)
-    assert pure["jit"] is False
+    assert pure['jit'] is False
     integ = Integrator(car, free_rolling_state(car, 2.0))
     integ.set_input(np.array([0.1, 0.05, 0.1, 0.05, 0.1]))
     integ.advance(200)
-    assert_allclose(pure["x"], integ.x, rtol=1e-10, atol=1e-12)
+    assert_allclose(pure['x'], integ.x, rtol=1e-10, atol=1e-12)
     assert integ.x[OMEGA_FL] > 0 and NU == 5

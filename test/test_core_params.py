@@ -2,25 +2,23 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
-
-import pytest
-from numpy.testing import assert_allclose
 
 from fourwd_sim.core.errors import ParameterError
-from fourwd_sim.core.params import (SURFACES, from_flat, load_params, read_params_file,
-                                    to_flat)
+from fourwd_sim.core.params import from_flat, load_params, read_params_file, SURFACES, to_flat
+from numpy.testing import assert_allclose
+import pytest
 
 
 def test_core_import_loads_no_rclpy() -> None:
-    code = ("import sys; import fourwd_sim.core, fourwd_sim.core.integrator, "
-            "fourwd_sim.core.reference, fourwd_sim.core.scenario, fourwd_sim.core.vehicle; "
-            "import fourwd_sim.cli; "
+    code = ('import sys; import fourwd_sim.core, fourwd_sim.core.integrator, '
+            'fourwd_sim.core.reference, fourwd_sim.core.scenario, fourwd_sim.core.vehicle; '
+            'import fourwd_sim.cli; '
             "bad = [m for m in sys.modules if m.startswith(('rclpy', 'rosidl', 'std_msgs'))]; "
-            "print(bad); sys.exit(1 if bad else 0)")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+            'print(bad); sys.exit(1 if bad else 0)')
+    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
     assert res.returncode == 0, res.stdout + res.stderr
 
 
@@ -33,21 +31,21 @@ def test_default_car_values(car) -> None:
     assert_allclose(2 * car.front_wheel_load + 2 * car.rear_wheel_load, 3.5 * 9.81)
     assert_allclose(car.front_wheel_load, 3.5 * 9.81 * 0.17 / 0.66)
     assert_allclose(car.front_static_radius, 0.05 - car.front_wheel_load / 2e4)  # Eq. 2.12
-    assert car.tyre.surface == "dry_asphalt"
+    assert car.tyre.surface == 'dry_asphalt'
 
 
 def test_table2_uses_burckhardts_published_values() -> None:
-    assert SURFACES["dry_concrete"].c3 == 0.5373   # printed .05373
-    assert SURFACES["snow"].c1 == 0.1946           # printed 0.11946
+    assert SURFACES['dry_concrete'].c3 == 0.5373   # printed .05373
+    assert SURFACES['snow'].c1 == 0.1946           # printed 0.11946
     assert len(SURFACES) == 7
     for t in SURFACES.values():
         assert t.mu(1.0) > 0.0, t.surface            # full sliding keeps friction
         assert 0.0 < t.peak_slip <= 1.0
-    assert_allclose(SURFACES["dry_asphalt"].peak_mu, 1.1695, rtol=1e-3)
+    assert_allclose(SURFACES['dry_asphalt'].peak_mu, 1.1695, rtol=1e-3)
 
 
 def _write(tmp_path: Path, body: str) -> Path:
-    p = tmp_path / "p.yaml"
+    p = tmp_path / 'p.yaml'
     p.write_text(body)
     return p
 
@@ -68,43 +66,43 @@ BASE = """/**:
 """
 
 
-@pytest.mark.parametrize("kw, match", [
-    ({"mass": -1.0}, r"vehicle\.mass: must be > 0"),
-    ({"mass": ".nan"}, r"vehicle\.mass: must be finite"),
-    ({"mass": '"heavy"'}, r"vehicle\.mass: must be a number"),
-    ({"lf": 0.0, "lr": 0.0}, r"cog_to_front_axle \+ vehicle\.cog_to_rear_axle"),
-    ({"lf": -0.1}, r"vehicle\.cog_to_front_axle: must be >= 0"),
-    ({"surface": "lava"}, r"tyre\.surface: unknown surface 'lava'"),
+@pytest.mark.parametrize('kw, match', [
+    ({'mass': -1.0}, r'vehicle\.mass: must be > 0'),
+    ({'mass': '.nan'}, r'vehicle\.mass: must be finite'),
+    ({'mass': '"heavy"'}, r'vehicle\.mass: must be a number'),
+    ({'lf': 0.0, 'lr': 0.0}, r'cog_to_front_axle \+ vehicle\.cog_to_rear_axle'),
+    ({'lf': -0.1}, r'vehicle\.cog_to_front_axle: must be >= 0'),
+    ({'surface': 'lava'}, r"tyre\.surface: unknown surface 'lava'"),
 ])
 def test_bad_parameter_files_are_rejected_naming_the_key(tmp_path, kw, match) -> None:
-    args = {"mass": 3.5, "lf": 0.16, "lr": 0.17, "surface": "dry_asphalt"} | kw
+    args = {'mass': 3.5, 'lf': 0.16, 'lr': 0.17, 'surface': 'dry_asphalt'} | kw
     with pytest.raises(ParameterError, match=match):
         load_params(_write(tmp_path, BASE.format(**args)))
 
 
 def test_unknown_and_missing_keys(tmp_path) -> None:
-    body = BASE.format(mass=3.5, lf=0.16, lr=0.17, surface="ice") + "      c9: 1.0\n"
-    with pytest.raises(ParameterError, match=r"tyre\.c9: unknown parameter"):
+    body = BASE.format(mass=3.5, lf=0.16, lr=0.17, surface='ice') + '      c9: 1.0\n'
+    with pytest.raises(ParameterError, match=r'tyre\.c9: unknown parameter'):
         load_params(_write(tmp_path, body))
-    body = BASE.format(mass=3.5, lf=0.16, lr=0.17, surface="ice").replace(
-        "      wheel_inertia: 0.0001\n", "")
-    with pytest.raises(ParameterError, match=r"vehicle\.wheel_inertia: missing"):
+    body = BASE.format(mass=3.5, lf=0.16, lr=0.17, surface='ice').replace(
+        '      wheel_inertia: 0.0001\n', '')
+    with pytest.raises(ParameterError, match=r'vehicle\.wheel_inertia: missing'):
         load_params(_write(tmp_path, body))
     with pytest.raises(ParameterError, match="no '/\\*\\*' section"):
-        load_params(_write(tmp_path, "sim:\n  ros__parameters: {}\n"))
-    with pytest.raises(ParameterError, match="cannot read"):
-        load_params(tmp_path / "absent.yaml")
+        load_params(_write(tmp_path, 'sim:\n  ros__parameters: {}\n'))
+    with pytest.raises(ParameterError, match='cannot read'):
+        load_params(tmp_path / 'absent.yaml')
 
 
 def test_explicit_friction_coefficients_and_round_trip(car) -> None:
     flat = to_flat(car)
-    flat.pop("tyre.surface")
-    flat["tyre.c1"], flat["tyre.c2"], flat["tyre.c3"] = 1.0, 20.0, 0.3
+    flat.pop('tyre.surface')
+    flat['tyre.c1'], flat['tyre.c2'], flat['tyre.c3'] = 1.0, 20.0, 0.3
     p = from_flat(flat)
     assert (p.tyre.c1, p.tyre.c2, p.tyre.c3) == (1.0, 20.0, 0.3)
     assert_allclose(p.tyre.initial_slope, 19.7)
-    del flat["tyre.c3"]
-    with pytest.raises(ParameterError, match=r"tyre\.c3: missing"):
+    del flat['tyre.c3']
+    with pytest.raises(ParameterError, match=r'tyre\.c3: missing'):
         from_flat(flat)
     assert from_flat(to_flat(car)) == car
 
@@ -113,16 +111,16 @@ def test_cornering_stiffness_defaults_and_overrides(car) -> None:
     c = car.tyre.c1 * car.tyre.c2 - car.tyre.c3
     assert_allclose(car.front_axle_cornering_stiffness, 2 * c * car.front_wheel_load)
     assert_allclose(car.rear_axle_cornering_stiffness, 2 * c * car.rear_wheel_load)
-    flat = to_flat(car) | {"reference.front_axle_cornering_stiffness": 100.0}
+    flat = to_flat(car) | {'reference.front_axle_cornering_stiffness': 100.0}
     assert from_flat(flat).front_axle_cornering_stiffness == 100.0
-    with pytest.raises(ParameterError, match="reference.rear_axle_cornering_stiffness"):
-        from_flat(to_flat(car) | {"reference.rear_axle_cornering_stiffness": -5.0})
+    with pytest.raises(ParameterError, match='reference.rear_axle_cornering_stiffness'):
+        from_flat(to_flat(car) | {'reference.rear_axle_cornering_stiffness': -5.0})
 
 
 def test_node_sections_override_wildcard(tmp_path) -> None:
-    body = BASE.format(mass=3.5, lf=0.16, lr=0.17, surface="ice") + (
-        "simulator:\n  ros__parameters:\n    vehicle:\n      mass: 4.0\n")
+    body = BASE.format(mass=3.5, lf=0.16, lr=0.17, surface='ice') + (
+        'simulator:\n  ros__parameters:\n    vehicle:\n      mass: 4.0\n')
     p = _write(tmp_path, body)
-    assert read_params_file(p)["vehicle.mass"] == 3.5
-    assert read_params_file(p, "simulator")["vehicle.mass"] == 4.0
+    assert read_params_file(p)['vehicle.mass'] == 3.5
+    assert read_params_file(p, 'simulator')['vehicle.mass'] == 4.0
     assert math.isinf(load_params(p).vehicle.max_wheel_torque)   # extras off by default

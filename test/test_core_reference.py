@@ -3,20 +3,20 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-import pytest
-from numpy.testing import assert_allclose
-
 from fourwd_sim.analysis.report_tables import ALL_TABLES
 from fourwd_sim.core.errors import InputError
 from fourwd_sim.core.params import load_params
-from fourwd_sim.core.reference import U_DELTA, LinearModel
-from fourwd_sim.core.vehicle import (NU, OMEGA_FL, STEERING, VX, VY, YAW_RATE, diagnostics,
-                                     f, free_rolling_state)
+from fourwd_sim.core.reference import LinearModel, U_DELTA
+from fourwd_sim.core.vehicle import (diagnostics, f, free_rolling_state, NU, OMEGA_FL, STEERING,
+                                     VX, VY, YAW_RATE)
+import numpy as np
+from numpy.testing import assert_allclose
+import pytest
 
 
 def lateral_rates(params, v, beta, r, delta):
-    """beta-dot and r-dot of the nonlinear model at (v, beta, r).
+    """
+    beta-dot and r-dot of the nonlinear model at (v, beta, r).
 
     Chapter 3 takes the longitudinal forces as inputs (Eq. 3.4), so here
     every wheel is free-rolling in its own frame (Fx = 0): the fast wheel
@@ -41,7 +41,7 @@ def lateral_rates(params, v, beta, r, delta):
     return np.array([beta_dot, xd[YAW_RATE]])
 
 
-@pytest.mark.parametrize("v", [2.0, 5.0, 10.0])
+@pytest.mark.parametrize('v', [2.0, 5.0, 10.0])
 def test_linearisation_of_nonlinear_model_matches_eq_3_31(chapter2_car, v) -> None:
     p = chapter2_car
     lin = LinearModel.from_params(p)
@@ -71,7 +71,7 @@ def test_force_inputs_match_nonlinear_yaw_moment(chapter2_car) -> None:
 
 
 def test_printed_reference_is_exactly_neutral_steer(car) -> None:
-    for name in ("dry_asphalt", "snow"):
+    for name in ('dry_asphalt', 'snow'):
         lin = LinearModel.from_params(car.with_surface(name))
         assert abs(lin.understeer_gradient) < 1e-15
         ss = lin.steady_state(4.0, 0.05)
@@ -79,7 +79,7 @@ def test_printed_reference_is_exactly_neutral_steer(car) -> None:
 
 
 def test_tables_3_to_5_reproduced(config_dir) -> None:
-    lin = LinearModel.from_params(load_params(config_dir / "seed_tables.yaml"))
+    lin = LinearModel.from_params(load_params(config_dir / 'seed_tables.yaml'))
     for v, d, beta_deg, r, _, _ in ALL_TABLES:
         ss = lin.steady_state(v, math.radians(d))
         if d == 0:
@@ -97,7 +97,7 @@ def test_full_matrices_and_bad_speed(car) -> None:
     assert_allclose(a[2, 2], -(lin.rear_axle_cornering_stiffness * 0.17 ** 2
                                + lin.front_axle_cornering_stiffness * 0.16 ** 2)
                     / (car.vehicle.yaw_inertia * 3.0))   # A22 with its 1/v
-    with pytest.raises(InputError, match="speed_m_s"):
+    with pytest.raises(InputError, match='speed_m_s'):
         lin.lateral_matrices(0.0)
-    with pytest.raises(InputError, match="steering_angle_rad"):
-        lin.steady_state(3.0, float("nan"))
+    with pytest.raises(InputError, match='steering_angle_rad'):
+        lin.steady_state(3.0, float('nan'))

@@ -3,12 +3,11 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-import pytest
-from numpy.testing import assert_allclose
-
 from fourwd_sim.core.params import SURFACES
 from fourwd_sim.core.tyre import mu_over_slip, wheel_force
+import numpy as np
+from numpy.testing import assert_allclose
+import pytest
 
 
 def printed_forces(vw, alpha, lam, fz, c1, c2, c3):
@@ -21,7 +20,7 @@ def printed_forces(vw, alpha, lam, fz, c1, c2, c3):
     return fx, fy, s_res
 
 
-@pytest.mark.parametrize("surface", sorted(SURFACES))
+@pytest.mark.parametrize('surface', sorted(SURFACES))
 def test_vector_form_equals_printed_equations(surface, rng) -> None:
     t = SURFACES[surface]
     r_stat, fz = 0.0495, 8.8
@@ -40,7 +39,7 @@ def test_vector_form_equals_printed_equations(surface, rng) -> None:
 
 
 def test_friction_is_bounded_and_never_pushes_along_sliding() -> None:
-    t = SURFACES["dry_asphalt"]
+    t = SURFACES['dry_asphalt']
     s = np.linspace(0.0, 10.0, 2001)
     mu = np.array([mu_over_slip(x, t.c1, t.c2, t.c3) * x for x in s])
     assert np.all(mu >= 0.0)
@@ -52,7 +51,7 @@ def test_friction_is_bounded_and_never_pushes_along_sliding() -> None:
 
 
 def test_force_opposes_sliding_velocity_everywhere(rng) -> None:
-    t = SURFACES["wet_asphalt"]
+    t = SURFACES['wet_asphalt']
     for _ in range(2000):
         vxw, vyw = rng.uniform(-3, 3), rng.uniform(-3, 3)
         omega = rng.uniform(-80, 80)
@@ -64,7 +63,7 @@ def test_force_opposes_sliding_velocity_everywhere(rng) -> None:
 
 
 def test_standstill_is_force_free_and_reverse_mirrors_forward() -> None:
-    t = SURFACES["dry_asphalt"]
+    t = SURFACES['dry_asphalt']
     assert wheel_force(0.0, 0.0, 0.0, 0.05, 8.0, t.c1, t.c2, t.c3, 0.5)[:2] == (-0.0, -0.0)
     fwd = wheel_force(2.0, 0.1, 41.0, 0.05, 8.0, t.c1, t.c2, t.c3, 0.5)
     rev = wheel_force(-2.0, -0.1, -41.0, 0.05, 8.0, t.c1, t.c2, t.c3, 0.5)

@@ -1,19 +1,17 @@
 """Nonlinear model physics: symmetry, signs, energy, standstill, reverse."""
 from __future__ import annotations
 
-import math
 from dataclasses import replace
-
-import numpy as np
-import pytest
-from numpy.testing import assert_allclose
+import math
 
 from fourwd_sim.core.errors import InputError
 from fourwd_sim.core.integrator import Integrator
-from fourwd_sim.core.vehicle import (NU, NX, OMEGA_FL, OMEGA_RR, STEERING, TAU_FL, TAU_FR,
-                                     TAU_RL, TAU_RR, VX, VY, X, Y, YAW, YAW_RATE,
-                                     diagnostics, f, free_rolling_state, kinetic_energy,
-                                     speed_and_side_slip)
+from fourwd_sim.core.vehicle import (diagnostics, f, free_rolling_state, kinetic_energy, NU, NX,
+                                     OMEGA_FL, OMEGA_RR, speed_and_side_slip, STEERING, TAU_FL,
+                                     TAU_FR, TAU_RL, TAU_RR, VX, VY, X, Y, YAW, YAW_RATE)
+import numpy as np
+from numpy.testing import assert_allclose
+import pytest
 
 
 def drive(params, x0, u, seconds, dt=1e-3):
@@ -30,9 +28,9 @@ def u_of(steer=0.0, fl=0.0, fr=0.0, rl=0.0, rr=0.0):
 
 
 def test_contract_validates_inputs(car) -> None:
-    with pytest.raises(InputError, match="state: expected shape"):
+    with pytest.raises(InputError, match='state: expected shape'):
         f(0.0, np.zeros(3), np.zeros(NU), car)
-    with pytest.raises(InputError, match="input: contains non-finite"):
+    with pytest.raises(InputError, match='input: contains non-finite'):
         f(0.0, np.zeros(NX), np.array([0, np.nan, 0, 0, 0]), car)
 
 
@@ -146,14 +144,14 @@ def test_tiny_wheel_inertia_is_stable_at_every_speed(car) -> None:
 
 def test_wheel_spin_is_limited_by_friction(car) -> None:
     """Full torque on ice from rest: wheels spin up, the car accelerates at <= mu g."""
-    ice = car.with_surface("ice")
+    ice = car.with_surface('ice')
     integ = drive(ice, np.zeros(NX), u_of(0.0, 0.5, 0.5, 0.5, 0.5), 1.0)
     assert integ.x[OMEGA_FL] * ice.front_static_radius > 2 * integ.x[VX]   # spinning
     assert integ.x[VX] <= 0.05 * 9.81 * 1.0 * 1.001
     assert integ.x[VX] > 0.3
 
 
-@pytest.mark.parametrize("v0", [0.0, 0.05, 0.3])
+@pytest.mark.parametrize('v0', [0.0, 0.05, 0.3])
 def test_launch_from_rest_converges_with_step_size(car, v0) -> None:
     """Hard launch, tiny wheel inertia: 1 ms agrees with 0.25 ms (no spurious solution)."""
     stiff = replace(car, vehicle=replace(car.vehicle, wheel_inertia=1e-5))

@@ -4,40 +4,39 @@ from __future__ import annotations
 import subprocess
 import sys
 
-import pytest
-import yaml
-
 from fourwd_sim.analysis.identify import identify_series
 from fourwd_sim.analysis.series import load_series, series_from_csv
 from fourwd_sim.bag.from_trajectory import write_trajectory_bag
 from fourwd_sim.core.params import load_params
 from fourwd_sim.core.scenario import parse_scenario, simulate, write_csv
+import pytest
+import yaml
 
-SCENARIO = {"initial_speed": 2.0, "duration": 26.0, "output_rate": 100, "inputs": [
-    {"t": 0.0, "steering": 0.0, "torques": [0.004] * 4},
-    {"t": 2.0, "steering": 0.0, "torques": [0.012] * 4},
-    {"t": 4.0, "steering": 0.0, "torques": [0.02] * 4},
-    {"t": 6.0, "steering": 0.0, "torques": [0.0] * 4},
-    {"t": 8.0, "steering": 0.004, "torques": [0.0] * 4},
-    {"t": 12.0, "steering": -0.008, "torques": [0.0] * 4},
-    {"t": 16.0, "steering": 0.006, "torques": [0.0] * 4},
-    {"t": 20.0, "steering": 0.0, "torques": [0.03] * 4},
-    {"t": 22.0, "steering": 0.006, "torques": [0.0] * 4},
+SCENARIO = {'initial_speed': 2.0, 'duration': 26.0, 'output_rate': 100, 'inputs': [
+    {'t': 0.0, 'steering': 0.0, 'torques': [0.004] * 4},
+    {'t': 2.0, 'steering': 0.0, 'torques': [0.012] * 4},
+    {'t': 4.0, 'steering': 0.0, 'torques': [0.02] * 4},
+    {'t': 6.0, 'steering': 0.0, 'torques': [0.0] * 4},
+    {'t': 8.0, 'steering': 0.004, 'torques': [0.0] * 4},
+    {'t': 12.0, 'steering': -0.008, 'torques': [0.0] * 4},
+    {'t': 16.0, 'steering': 0.006, 'torques': [0.0] * 4},
+    {'t': 20.0, 'steering': 0.0, 'torques': [0.03] * 4},
+    {'t': 22.0, 'steering': 0.006, 'torques': [0.0] * 4},
 ]}
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def run(chapter2_car, tmp_path_factory):
     tr = simulate(chapter2_car, parse_scenario(SCENARIO))
-    d = tmp_path_factory.mktemp("ident")
-    write_csv(tr, d / "run.csv")
-    return write_trajectory_bag(tr, d / "bag"), d / "run.csv"
+    d = tmp_path_factory.mktemp('ident')
+    write_csv(tr, d / 'run.csv')
+    return write_trajectory_bag(tr, d / 'bag'), d / 'run.csv'
 
 
 def truth(p):
-    return {"front_axle_cornering_stiffness": p.front_axle_cornering_stiffness,
-            "rear_axle_cornering_stiffness": p.rear_axle_cornering_stiffness,
-            "tyre_initial_slope": p.tyre.initial_slope}
+    return {'front_axle_cornering_stiffness': p.front_axle_cornering_stiffness,
+            'rear_axle_cornering_stiffness': p.rear_axle_cornering_stiffness,
+            'tyre_initial_slope': p.tyre.initial_slope}
 
 
 def test_recovers_nonlinear_simulator_parameters_within_5_percent(chapter2_car, run) -> None:
@@ -50,27 +49,27 @@ def test_recovers_nonlinear_simulator_parameters_within_5_percent(chapter2_car, 
 
 
 def test_identify_cli_on_report_tables_finds_seed_set(config_dir, tmp_path) -> None:
-    out = tmp_path / "p.yaml"
-    res = subprocess.run([sys.executable, "-m", "fourwd_sim.cli", "identify", "--report-tables",
-                          "--out", str(out)], capture_output=True, text=True, timeout=120)
+    out = tmp_path / 'p.yaml'
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify', '--report-tables',
+                          '--out', str(out)], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     got = load_params(out)
-    seed = load_params(config_dir / "seed_tables.yaml")
+    seed = load_params(config_dir / 'seed_tables.yaml')
     assert got.front_axle_cornering_stiffness == pytest.approx(
         seed.front_axle_cornering_stiffness, rel=1e-3)
     assert got.rear_axle_cornering_stiffness == pytest.approx(
         seed.rear_axle_cornering_stiffness, rel=1e-3)
     assert got.vehicle.cog_to_front_axle == pytest.approx(seed.vehicle.cog_to_front_axle, rel=1e-3)
     assert got.vehicle.cog_to_rear_axle == pytest.approx(seed.vehicle.cog_to_rear_axle, rel=1e-3)
-    assert "+-" in out.read_text()
+    assert '+-' in out.read_text()
     doc = yaml.safe_load(out.read_text())
-    assert "ros__parameters" in doc["/**"]
+    assert 'ros__parameters' in doc['/**']
 
 
 def test_identify_cli_bad_input(tmp_path) -> None:
-    (tmp_path / "x.csv").write_text("a,b\n1,2\n")
-    res = subprocess.run([sys.executable, "-m", "fourwd_sim.cli", "identify",
-                          str(tmp_path / "x.csv"), "--out", str(tmp_path / "o.yaml")],
+    (tmp_path / 'x.csv').write_text('a,b\n1,2\n')
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify',
+                          str(tmp_path / 'x.csv'), '--out', str(tmp_path / 'o.yaml')],
                          capture_output=True, text=True, timeout=120)
-    assert res.returncode == 2 and "not a simulate CSV" in res.stderr
+    assert res.returncode == 2 and 'not a simulate CSV' in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1

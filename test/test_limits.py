@@ -5,13 +5,12 @@ import math
 import subprocess
 import sys
 
+from fourwd_sim.analysis.limits import compute_limits
 import numpy as np
 import pytest
 
-from fourwd_sim.analysis.limits import compute_limits
 
-
-@pytest.mark.parametrize("surface", ["dry_asphalt", "snow"])
+@pytest.mark.parametrize('surface', ['dry_asphalt', 'snow'])
 def test_limits_respect_friction_and_side_slip(car, surface) -> None:
     p = car.with_surface(surface)
     lim = compute_limits(p, math.radians(5.0), np.array([1.0, 3.0, 6.0]), n_steer=10,
@@ -28,14 +27,14 @@ def test_limits_respect_friction_and_side_slip(car, surface) -> None:
 
 
 def test_limits_cli(tmp_path) -> None:
-    res = subprocess.run([sys.executable, "-m", "fourwd_sim.cli", "limits", "--surface", "ice",
-                          "--speeds", "3", "--max-speed", "4", "--out", str(tmp_path)],
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'limits', '--surface', 'ice',
+                          '--speeds', '3', '--max-speed', '4', '--out', str(tmp_path)],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
-    data = np.loadtxt(tmp_path / "limits_ice.csv", delimiter=",", skiprows=1)
+    data = np.loadtxt(tmp_path / 'limits_ice.csv', delimiter=',', skiprows=1)
     assert data.shape == (3, 6)
-    assert (tmp_path / "limits_ice.png").stat().st_size > 5000
-    assert "100%" in res.stderr
-    bad = subprocess.run([sys.executable, "-m", "fourwd_sim.cli", "limits", "--surface", "lava",
-                          "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 2 and "unknown surface" in bad.stderr
+    assert (tmp_path / 'limits_ice.png').stat().st_size > 5000
+    assert '100%' in res.stderr
+    bad = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'limits', '--surface', 'lava',
+                          '--out', str(tmp_path)], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and 'unknown surface' in bad.stderr

@@ -5,17 +5,15 @@ import math
 import signal
 import time
 
-import numpy as np
-import pytest
+from fourwd_sim.nodes.messages import stamp_to_seconds
 from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from ros_harness import Harness
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
-
-from ros_harness import Harness
-
-from fourwd_sim.nodes.messages import stamp_to_seconds
 
 
 @pytest.fixture
@@ -30,14 +28,14 @@ def speed(m: Odometry) -> float:
 
 
 def test_loop_tracks_and_survives_killing_controller_and_reference(ros) -> None:
-    odom = ros.collect(Odometry, "odom")
-    joints = ros.collect(JointState, "joint_states")
-    ref = ros.collect(TwistStamped, "reference")
-    err = ros.collect(Vector3Stamped, "tracking_error")
-    for exe in ("simulator", "reference_model", "controller"):
+    odom = ros.collect(Odometry, 'odom')
+    joints = ros.collect(JointState, 'joint_states')
+    ref = ros.collect(TwistStamped, 'reference')
+    err = ros.collect(Vector3Stamped, 'tracking_error')
+    for exe in ('simulator', 'reference_model', 'controller'):
         ros.start(exe)
-    accel = ros.publisher(Float64, "driver/acceleration")
-    steer = ros.publisher(Float64, "driver/steering")
+    accel = ros.publisher(Float64, 'driver/acceleration')
+    steer = ros.publisher(Float64, 'driver/steering')
     ros.wait_for_subscribers(accel, 2)
     ros.wait_for_subscribers(steer, 2)
     assert ros.spin_until(lambda: odom and ref and err, 30)
@@ -59,7 +57,7 @@ def test_loop_tracks_and_survives_killing_controller_and_reference(ros) -> None:
     assert abs(err[-1][1].vector.x) < 0.1
 
     # kill the controller: the simulator keeps publishing, torque times out, it coasts
-    ros.stop("controller", signal.SIGKILL)
+    ros.stop('controller', signal.SIGKILL)
     n = len(odom)
     drive(0.0, 0.0, 1.5)
     assert len(odom) - n > 100
@@ -69,7 +67,7 @@ def test_loop_tracks_and_survives_killing_controller_and_reference(ros) -> None:
     assert vs[-1] < vs[0] and np.all(np.diff(vs) <= 1e-9)
 
     # restart it: tracking resumes
-    ros.start("controller", key="controller2")
+    ros.start('controller', key='controller2')
     n_err = len(err)
     assert ros.spin_until(lambda: len(err) > n_err + 20, 30,
                           every=lambda: (accel.publish(Float64(data=0.0)),
@@ -78,24 +76,24 @@ def test_loop_tracks_and_survives_killing_controller_and_reference(ros) -> None:
     assert abs(err[-1][1].vector.x) < 0.1
 
     # kill the reference model: the controller holds a safe command (no torque)
-    ros.stop("reference_model", signal.SIGKILL)
+    ros.stop('reference_model', signal.SIGKILL)
     drive(0.0, 0.0, 1.0)
     np.testing.assert_allclose(joints[-1][1].effort[:4], 0.0)
-    assert ros.procs["simulator"].poll() is None
-    assert ros.procs["controller2"].poll() is None
+    assert ros.procs['simulator'].poll() is None
+    assert ros.procs['controller2'].poll() is None
 
 
 def test_sim_time_three_node_loop(ros) -> None:
     """/clock from the simulator; the others on use_sim_time; the car follows r_r."""
-    odom = ros.collect(Odometry, "odom")
-    clock = ros.collect(Clock, "/clock")
-    ref = ros.collect(TwistStamped, "reference")
-    ros.start("simulator", "-p", "publish_clock:=true", "-p", "real_time_factor:=0.0",
-              "-p", "lockstep_timeout_s:=0.05")
-    ros.start("reference_model", "-p", "use_sim_time:=true")
-    ros.start("controller", "-p", "use_sim_time:=true")
-    accel = ros.publisher(Float64, "driver/acceleration")
-    steer = ros.publisher(Float64, "driver/steering")
+    odom = ros.collect(Odometry, 'odom')
+    clock = ros.collect(Clock, '/clock')
+    ref = ros.collect(TwistStamped, 'reference')
+    ros.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
+              '-p', 'lockstep_timeout_s:=0.05')
+    ros.start('reference_model', '-p', 'use_sim_time:=true')
+    ros.start('controller', '-p', 'use_sim_time:=true')
+    accel = ros.publisher(Float64, 'driver/acceleration')
+    steer = ros.publisher(Float64, 'driver/steering')
     ros.wait_for_subscribers(accel, 2)
     ros.wait_for_subscribers(steer, 2)
     assert ros.spin_until(lambda: clock and odom and ref, 30)
@@ -112,7 +110,7 @@ def test_sim_time_three_node_loop(ros) -> None:
 
     wall0 = time.monotonic()
     assert ros.spin_until(lambda: sim_now() - t_start > 8.0, 120, every=feed)
-    print(f"sim-time loop: 8 s simulated in {time.monotonic() - wall0:.2f} s wall")
+    print(f'sim-time loop: 8 s simulated in {time.monotonic() - wall0:.2f} s wall')
     # stamps follow /clock, 10 ms apart
     st = np.array([stamp_to_seconds(m.header.stamp) for _, m in odom[-100:]])
     np.testing.assert_allclose(np.diff(st), 0.01, atol=1e-6)
@@ -124,15 +122,15 @@ def test_sim_time_three_node_loop(ros) -> None:
 
 def test_sim_time_loop_meets_step_steer_metric_within_twice_tolerance(ros) -> None:
     """Metric 1 (step steer 0.1 rad at 3 m/s) over DDS: yaw RMS <= 10 %, |beta err| <= 1 deg."""
-    odom = ros.collect(Odometry, "odom")
-    ref = ros.collect(TwistStamped, "reference")
-    clock = ros.collect(Clock, "/clock")
-    ros.start("simulator", "-p", "publish_clock:=true", "-p", "real_time_factor:=0.0",
-              "-p", "initial_speed:=3.0", "-p", "lockstep_timeout_s:=0.05")
-    ros.start("reference_model", "-p", "use_sim_time:=true", "-p", "initial_speed:=3.0")
-    ros.start("controller", "-p", "use_sim_time:=true")
-    accel = ros.publisher(Float64, "driver/acceleration")
-    steer = ros.publisher(Float64, "driver/steering")
+    odom = ros.collect(Odometry, 'odom')
+    ref = ros.collect(TwistStamped, 'reference')
+    clock = ros.collect(Clock, '/clock')
+    ros.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
+              '-p', 'initial_speed:=3.0', '-p', 'lockstep_timeout_s:=0.05')
+    ros.start('reference_model', '-p', 'use_sim_time:=true', '-p', 'initial_speed:=3.0')
+    ros.start('controller', '-p', 'use_sim_time:=true')
+    accel = ros.publisher(Float64, 'driver/acceleration')
+    steer = ros.publisher(Float64, 'driver/steering')
     ros.wait_for_subscribers(accel, 2)
     ros.wait_for_subscribers(steer, 2)
     assert ros.spin_until(lambda: clock and odom and ref, 30)
@@ -161,5 +159,6 @@ def test_sim_time_loop_meets_step_steer_metric_within_twice_tolerance(ros) -> No
     assert r_ss > 0.5
     yaw_rms_pct = 100 * np.sqrt(np.mean((a[:, 0] - a[:, 1]) ** 2)) / r_ss
     beta_err = np.degrees(np.max(np.abs(a[:, 2] - a[:, 3])))
-    print(f"DDS sim-time step steer: yaw RMS {yaw_rms_pct:.2f} %, max |beta err| {beta_err:.3f} deg")
+    print(f'DDS sim-time step steer: yaw RMS {yaw_rms_pct:.2f} %, '
+          f'max |beta err| {beta_err:.3f} deg')
     assert yaw_rms_pct <= 10.0 and beta_err <= 1.0

@@ -4,21 +4,19 @@ from __future__ import annotations
 import math
 import signal
 
+from diagnostic_msgs.msg import DiagnosticArray
+from fourwd_sim.nodes.messages import stamp_to_seconds
+from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
-from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from ros_harness import Harness
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
-
-from ros_harness import Harness
-
-from fourwd_sim.nodes.messages import stamp_to_seconds
 
 
 @pytest.fixture
@@ -34,9 +32,9 @@ def torques(*vals: float) -> Float64MultiArray:
 
 def call(h: Harness, srv_type, name: str, request, timeout: float = 10.0):
     cli = h.node.create_client(srv_type, name)
-    assert h.spin_until(cli.service_is_ready, timeout), f"service {name} not available"
+    assert h.spin_until(cli.service_is_ready, timeout), f'service {name} not available'
     fut = cli.call_async(request)
-    assert h.spin_until(fut.done, timeout), f"service {name} did not answer"
+    assert h.spin_until(fut.done, timeout), f'service {name} did not answer'
     return fut.result()
 
 
@@ -48,23 +46,23 @@ def set_param(h: Harness, node: str, name: str, value) -> tuple[bool, str]:
         pv.type, pv.bool_value = ParameterType.PARAMETER_BOOL, value
     else:
         pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
-    res = call(h, SetParameters, f"{node}/set_parameters",
+    res = call(h, SetParameters, f'{node}/set_parameters',
                SetParameters.Request(parameters=[ParameterMsg(name=name, value=pv)]))
     return res.results[0].successful, res.results[0].reason
 
 
 def started(h: Harness, odom: list, timeout: float = 30.0) -> None:
-    assert h.spin_until(lambda: len(odom) > 0, timeout), "no odometry from the simulator"
+    assert h.spin_until(lambda: len(odom) > 0, timeout), 'no odometry from the simulator'
 
 
 def test_odometry_rate_left_turn_clamping_and_timeout(ros) -> None:
-    odom = ros.collect(Odometry, "odom")
-    joints = ros.collect(JointState, "joint_states")
-    tyres = ros.collect(Float64MultiArray, "tyre_states")
-    ros.start("simulator")
+    odom = ros.collect(Odometry, 'odom')
+    joints = ros.collect(JointState, 'joint_states')
+    tyres = ros.collect(Float64MultiArray, 'tyre_states')
+    ros.start('simulator')
     started(ros, odom)
-    steer = ros.publisher(Float64, "cmd/steering")
-    tq = ros.publisher(Float64MultiArray, "cmd/wheel_torques")
+    steer = ros.publisher(Float64, 'cmd/steering')
+    tq = ros.publisher(Float64MultiArray, 'cmd/wheel_torques')
     ros.wait_for_subscribers(tq)
     ros.wait_for_subscribers(steer)
     # rate: stamps 10 ms apart, about 100 messages per second of wall time
@@ -75,7 +73,7 @@ def test_odometry_rate_left_turn_clamping_and_timeout(ros) -> None:
     assert_rate = len(window) / (window[-1][0] - window[0][0])
     assert 80.0 < assert_rate < 120.0, assert_rate
     assert np.median(np.diff(stamps)) == pytest.approx(0.01, abs=1e-3)
-    assert odom[-1][1].header.frame_id == "odom" and odom[-1][1].child_frame_id == "base_link"
+    assert odom[-1][1].header.frame_id == 'odom' and odom[-1][1].child_frame_id == 'base_link'
     # a left steer with drive torque yaws left; commands beyond limits are clamped
     steer.publish(Float64(data=1.0))               # limit 0.4 rad
     ros.spin_until(lambda: False, 0.05)
@@ -83,8 +81,8 @@ def test_odometry_rate_left_turn_clamping_and_timeout(ros) -> None:
         tq.publish(torques(5.0, 5.0, 5.0, 5.0))    # limit 0.6 N m
         ros.spin_for(0.01)
     last = joints[-1][1]
-    assert last.name[:4] == ["wheel_fl_joint", "wheel_fr_joint", "wheel_rl_joint",
-                             "wheel_rr_joint"]
+    assert last.name[:4] == ['wheel_fl_joint', 'wheel_fr_joint', 'wheel_rl_joint',
+                             'wheel_rr_joint']
     np.testing.assert_allclose(last.effort[:4], [0.6] * 4)
     assert last.position[4] == pytest.approx(0.4)
     o = odom[-1][1]
@@ -96,13 +94,13 @@ def test_odometry_rate_left_turn_clamping_and_timeout(ros) -> None:
 
 
 def test_bad_input_is_rejected_and_nothing_breaks(ros) -> None:
-    odom = ros.collect(Odometry, "odom")
-    joints = ros.collect(JointState, "joint_states")
-    diag = ros.collect(DiagnosticArray, "diagnostics")
-    ros.start("simulator", "-p", "command_timeout_s:=30.0")
+    odom = ros.collect(Odometry, 'odom')
+    joints = ros.collect(JointState, 'joint_states')
+    diag = ros.collect(DiagnosticArray, 'diagnostics')
+    ros.start('simulator', '-p', 'command_timeout_s:=30.0')
     started(ros, odom)
-    steer = ros.publisher(Float64, "cmd/steering")
-    tq = ros.publisher(Float64MultiArray, "cmd/wheel_torques")
+    steer = ros.publisher(Float64, 'cmd/steering')
+    tq = ros.publisher(Float64MultiArray, 'cmd/wheel_torques')
     ros.wait_for_subscribers(tq)
     ros.wait_for_subscribers(steer)
     tq.publish(torques(0.1, 0.2, 0.3, 0.4))
@@ -120,35 +118,35 @@ def test_bad_input_is_rejected_and_nothing_breaks(ros) -> None:
     assert j.position[4] == pytest.approx(0.1)
     assert all(np.isfinite([m.twist.twist.linear.x, m.pose.pose.position.x]).all()
                for _, m in odom)
-    assert ros.procs["simulator"].poll() is None
+    assert ros.procs['simulator'].poll() is None
     assert ros.spin_until(lambda: diag and any(
-        kv.key == "rejected_total" and int(kv.value) == 9 for kv in diag[-1][1].status[0].values),
+        kv.key == 'rejected_total' and int(kv.value) == 9 for kv in diag[-1][1].status[0].values),
         5.0)
-    log = ros.log("simulator")
+    log = ros.log('simulator')
     assert "rejected message on 'cmd/wheel_torques'" in log
     assert "rejected message on 'cmd/steering'" in log
-    assert "expected 4 wheel torques" in log and "not finite" in log
+    assert 'expected 4 wheel torques' in log and 'not finite' in log
 
 
 def test_parameters_validated_surface_switch_and_reset(ros) -> None:
-    odom = ros.collect(Odometry, "odom")
-    tyres = ros.collect(Float64MultiArray, "tyre_states")
-    ros.start("simulator", "-p", "command_timeout_s:=30.0")
+    odom = ros.collect(Odometry, 'odom')
+    tyres = ros.collect(Float64MultiArray, 'tyre_states')
+    ros.start('simulator', '-p', 'command_timeout_s:=30.0')
     started(ros, odom)
-    ok, reason = set_param(ros, "simulator", "vehicle.mass", -1.0)
-    assert not ok and "vehicle.mass" in reason
-    ok, reason = set_param(ros, "simulator", "tyre.surface", "lava")
+    ok, reason = set_param(ros, 'simulator', 'vehicle.mass', -1.0)
+    assert not ok and 'vehicle.mass' in reason
+    ok, reason = set_param(ros, 'simulator', 'tyre.surface', 'lava')
     assert not ok and "unknown surface 'lava'" in reason
-    ok, reason = set_param(ros, "simulator", "physics_rate_hz", 50)
+    ok, reason = set_param(ros, 'simulator', 'physics_rate_hz', 50)
     assert not ok
-    tq = ros.publisher(Float64MultiArray, "cmd/wheel_torques")
+    tq = ros.publisher(Float64MultiArray, 'cmd/wheel_torques')
     ros.wait_for_subscribers(tq)
     tq.publish(torques(0.3, 0.3, 0.3, 0.3))
     ros.spin_for(1.0)
     slip_dry = max(m.data[0] for _, m in tyres[-20:])
     v_dry = odom[-1][1].twist.twist.linear.x
     assert v_dry > 1.0 and slip_dry < 0.2
-    ok, _ = set_param(ros, "simulator", "tyre.surface", "ice")
+    ok, _ = set_param(ros, 'simulator', 'tyre.surface', 'ice')
     assert ok
     n = len(odom)
     ros.spin_for(1.0)
@@ -156,26 +154,26 @@ def test_parameters_validated_surface_switch_and_reset(ros) -> None:
     # on ice the same torque spins the wheels and the car gains at most mu g
     assert max(m.data[0] for _, m in tyres[-20:]) > 0.5
     assert (v_ice[-1] - v_ice[0]) / ((len(v_ice) - 1) * 0.01) < 0.06 * 9.81
-    res = call(ros, Trigger, "reset", Trigger.Request())
+    res = call(ros, Trigger, 'reset', Trigger.Request())
     assert res.success
     assert ros.spin_until(lambda: abs(odom[-1][1].pose.pose.position.x) < 1e-6, 5.0)
 
 
 def test_invalid_parameter_file_fails_at_start_with_reason(ros, tmp_path) -> None:
-    bad = tmp_path / "bad.yaml"
-    bad.write_text("/**:\n  ros__parameters:\n    vehicle:\n      mass: -2.0\n")
-    p = ros.start("simulator", params=bad)
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/**:\n  ros__parameters:\n    vehicle:\n      mass: -2.0\n')
+    p = ros.start('simulator', params=bad)
     assert p.wait(30) == 2
-    assert "vehicle.mass" in ros.log("simulator")
+    assert 'vehicle.mass' in ros.log('simulator')
 
 
 def test_namespaces_run_two_cars(ros) -> None:
-    o1 = ros.collect(Odometry, "/car1/odom")
-    o2 = ros.collect(Odometry, "/car2/odom")
-    ros.start("simulator", "-r", "__ns:=/car1", key="car1")
-    ros.start("simulator", "-r", "__ns:=/car2", key="car2")
+    o1 = ros.collect(Odometry, '/car1/odom')
+    o2 = ros.collect(Odometry, '/car2/odom')
+    ros.start('simulator', '-r', '__ns:=/car1', key='car1')
+    ros.start('simulator', '-r', '__ns:=/car2', key='car2')
     assert ros.spin_until(lambda: o1 and o2, 30)
-    tq = ros.publisher(Float64MultiArray, "/car1/cmd/wheel_torques")
+    tq = ros.publisher(Float64MultiArray, '/car1/cmd/wheel_torques')
     ros.wait_for_subscribers(tq)
     for _ in range(50):
         tq.publish(torques(0.2, 0.2, 0.2, 0.2))
@@ -188,19 +186,19 @@ def run_lockstep(steps: int = 150) -> list[tuple]:
     """Sim-time lockstep: the probe answers each odom with a command."""
     h = Harness()
     try:
-        odom = h.collect(Odometry, "odom")
-        clock = h.collect(Clock, "/clock")
-        h.start("simulator", "-p", "publish_clock:=true", "-p", "real_time_factor:=0.0",
-                "-p", "lockstep_timeout_s:=2.0")
-        steer = h.publisher(Float64, "cmd/steering")
-        tq = h.publisher(Float64MultiArray, "cmd/wheel_torques")
+        odom = h.collect(Odometry, 'odom')
+        clock = h.collect(Clock, '/clock')
+        h.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
+                '-p', 'lockstep_timeout_s:=2.0')
+        steer = h.publisher(Float64, 'cmd/steering')
+        tq = h.publisher(Float64MultiArray, 'cmd/wheel_torques')
         h.wait_for_subscribers(tq)
         h.wait_for_subscribers(steer)
         assert h.spin_until(lambda: odom, 30)
         answered = 0
         out = []
         while len(out) < steps:
-            assert h.spin_until(lambda: len(odom) > answered, 10), "lockstep stalled"
+            assert h.spin_until(lambda: len(odom) > answered, 10), 'lockstep stalled'
             _, m = odom[answered]
             answered += 1
             t = stamp_to_seconds(m.header.stamp)
@@ -224,11 +222,11 @@ def test_sim_time_lockstep_is_deterministic() -> None:
 
 
 def test_coasts_to_rest_when_commands_stop(ros) -> None:
-    odom = ros.collect(Odometry, "odom")
-    ros.start("simulator", "-p", "initial_speed:=1.0", "-p", "vehicle.rolling_resistance:=0.2")
+    odom = ros.collect(Odometry, 'odom')
+    ros.start('simulator', '-p', 'initial_speed:=1.0', '-p', 'vehicle.rolling_resistance:=0.2')
     started(ros, odom)
     ros.spin_for(3.0)
     v = [m.twist.twist.linear.x for _, m in odom]
     assert v[0] == pytest.approx(1.0, abs=0.05) and v[-1] < 0.05
     assert np.all(np.diff(v) <= 1e-9)                # monotone coast-down, no chatter
-    assert ros.stop("simulator", signal.SIGINT) == 0
+    assert ros.stop('simulator', signal.SIGINT) == 0

@@ -4,19 +4,17 @@ from __future__ import annotations
 import signal
 import time
 
-import pytest
+from fourwd_sim.bag.reader import read_bag
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
+import pytest
+from ros_harness import Harness
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
-from ros_harness import Harness
-
-from fourwd_sim.bag.reader import read_bag
-
 TOPICS = {
-    "odom": Odometry, "joint_states": JointState, "tyre_states": Float64MultiArray,
-    "reference": TwistStamped, "cmd/steering": Float64, "cmd/wheel_torques": Float64MultiArray,
+    'odom': Odometry, 'joint_states': JointState, 'tyre_states': Float64MultiArray,
+    'reference': TwistStamped, 'cmd/steering': Float64, 'cmd/wheel_torques': Float64MultiArray,
 }
 
 
@@ -36,13 +34,13 @@ def _numbered(cls, i: int):
 
 
 def _number(topic: str, m) -> int:
-    if topic == "odom":
+    if topic == 'odom':
         return int(m.pose.pose.position.x)
-    if topic == "joint_states":
+    if topic == 'joint_states':
         return int(m.position[0])
-    if topic == "reference":
+    if topic == 'reference':
         return int(m.twist.linear.x)
-    if topic == "cmd/steering":
+    if topic == 'cmd/steering':
         return int(m.data)
     return int(m.data[0])
 
@@ -50,8 +48,8 @@ def _number(topic: str, m) -> int:
 def record(tmp_path, seconds: float, stop_signal: int):
     h = Harness()
     try:
-        bag = tmp_path / "bag"
-        h.start("recorder", "-p", f"output:={bag}", "-p", "flush_period_s:=0.2")
+        bag = tmp_path / 'bag'
+        h.start('recorder', '-p', f'output:={bag}', '-p', 'flush_period_s:=0.2')
         pubs = {t: h.publisher(cls, t) for t, cls in TOPICS.items()}
         for p in pubs.values():
             h.wait_for_subscribers(p)
@@ -65,7 +63,7 @@ def record(tmp_path, seconds: float, stop_signal: int):
             if delay > 0:
                 time.sleep(delay)
         h.spin_for(1.0)             # let the last ones arrive
-        code = h.stop("recorder", stop_signal)
+        code = h.stop('recorder', stop_signal)
         return bag, n, code
     finally:
         h.close()
@@ -74,16 +72,16 @@ def record(tmp_path, seconds: float, stop_signal: int):
 def test_no_message_lost_over_60_s_and_sigint_closes(tmp_path) -> None:
     bag, n, code = record(tmp_path, 60.0, signal.SIGINT)
     assert code == 0
-    assert (bag / "metadata.yaml").is_file()
+    assert (bag / 'metadata.yaml').is_file()
     data = read_bag(bag)
     for t in TOPICS:
-        got = [_number(t, m) for _, m in data["/" + t]]
-        assert got == list(range(n)), f"{t}: {len(got)} of {n} recorded"
+        got = [_number(t, m) for _, m in data['/' + t]]
+        assert got == list(range(n)), f'{t}: {len(got)} of {n} recorded'
 
 
 def test_sigterm_closes_bag_cleanly(tmp_path) -> None:
     bag, n, code = record(tmp_path, 3.0, signal.SIGTERM)
-    assert code == 0 and (bag / "metadata.yaml").is_file()
+    assert code == 0 and (bag / 'metadata.yaml').is_file()
     from rosbags.rosbag2 import Reader
     with Reader(bag) as r:
         assert r.message_count == 6 * n
@@ -92,18 +90,18 @@ def test_sigterm_closes_bag_cleanly(tmp_path) -> None:
 def test_sigkill_leaves_a_readable_bag_up_to_the_last_flush(tmp_path) -> None:
     bag, n, code = record(tmp_path, 3.0, signal.SIGKILL)
     assert code == -signal.SIGKILL
-    assert not (bag / "metadata.yaml").exists()
+    assert not (bag / 'metadata.yaml').exists()
     data = read_bag(bag)
     for t in TOPICS:
-        got = [_number(t, m) for _, m in data["/" + t]]
+        got = [_number(t, m) for _, m in data['/' + t]]
         # everything up to the last 0.2 s flush (+1 s idle before the kill): all of it
         assert got == list(range(len(got))) and len(got) == n, (t, len(got), n)
 
 
 def test_bad_bag_paths_are_one_line_errors(tmp_path) -> None:
     from fourwd_sim.bag.reader import BagError
-    with pytest.raises(BagError, match="no such bag"):
-        read_bag(tmp_path / "nope")
-    (tmp_path / "empty").mkdir()
-    with pytest.raises(BagError, match="not a bag"):
-        read_bag(tmp_path / "empty")
+    with pytest.raises(BagError, match='no such bag'):
+        read_bag(tmp_path / 'nope')
+    (tmp_path / 'empty').mkdir()
+    with pytest.raises(BagError, match='not a bag'):
+        read_bag(tmp_path / 'empty')

@@ -27,12 +27,12 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         est = fit_cornering(t[:, 0], [math.radians(d) for d in t[:, 1]],
                             [math.radians(b) for b in t[:, 2]], t[:, 3], params.vehicle.mass)
     elif args.data is None:
-        raise FourWDError("identify: give a bag or CSV, or --report-tables")
+        raise FourWDError('identify: give a bag or CSV, or --report-tables')
     else:
         est = identify_series(_load_run(args.data), params, fit_arms=args.lever_arms)
     for k, e in est.items():
-        if not k.startswith("_"):
-            print(f"{k:34s} {e.value:12.6g} +- {e.ci95:.3g} (95 %)")
+        if not k.startswith('_'):
+            print(f'{k:34s} {e.value:12.6g} +- {e.ci95:.3g} (95 %)')
     write_params(est, params, args.out)
     print(args.out)
     return 0
@@ -54,37 +54,37 @@ def _cmd_limits(args: argparse.Namespace) -> int:
 
 
 def _load_run(path: Path):
-    """A bag directory, or a CSV from ``fourwd-sim simulate``."""
+    """Load a bag directory, or a CSV from ``fourwd-sim simulate``."""
     from .series import load_series, series_from_csv
 
-    if path.suffix.lower() == ".csv":
+    if path.suffix.lower() == '.csv':
         return series_from_csv(path)
     return load_series(path)
 
 
-def add_subcommands(sub: "argparse._SubParsersAction[argparse.ArgumentParser]",
+def add_subcommands(sub: 'argparse._SubParsersAction[argparse.ArgumentParser]',
                     default_params: str) -> None:
     """Register analysis subcommands on the CLI parser."""
-    s = sub.add_parser("analyze", help="plots and report.md from a bag")
-    s.add_argument("bag", type=Path, help="rosbag2 directory (or its .mcap file)")
-    s.add_argument("--out", type=Path, required=True, help="output directory")
+    s = sub.add_parser('analyze', help='plots and report.md from a bag')
+    s.add_argument('bag', type=Path, help='rosbag2 directory (or its .mcap file)')
+    s.add_argument('--out', type=Path, required=True, help='output directory')
     s.set_defaults(func=_cmd_analyze)
 
-    s = sub.add_parser("identify", help="fit cornering stiffnesses (and lever arms) and the "
-                       "friction slope c from a bag or CSV")
-    s.add_argument("data", type=Path, nargs="?", help="bag directory or simulate CSV")
-    s.add_argument("--params", default=default_params, help="the car's parameters file")
-    s.add_argument("--out", type=Path, required=True, help="parameters file to write")
-    s.add_argument("--lever-arms", action="store_true", help="also fit l_f and l_r")
-    s.add_argument("--report-tables", action="store_true",
+    s = sub.add_parser('identify', help='fit cornering stiffnesses (and lever arms) and the '
+                       'friction slope c from a bag or CSV')
+    s.add_argument('data', type=Path, nargs='?', help='bag directory or simulate CSV')
+    s.add_argument('--params', default=default_params, help="the car's parameters file")
+    s.add_argument('--out', type=Path, required=True, help='parameters file to write')
+    s.add_argument('--lever-arms', action='store_true', help='also fit l_f and l_r')
+    s.add_argument('--report-tables', action='store_true',
                    help="fit the report's Tables 3-5 (stiffnesses and lever arms)")
     s.set_defaults(func=_cmd_identify)
 
-    s = sub.add_parser("limits", help="cornering limits per surface (batch nonlinear model)")
-    s.add_argument("--params", default=default_params)
-    s.add_argument("--surface", help="one Table 2 surface (default: all seven)")
-    s.add_argument("--max-side-slip-deg", type=float, default=5.0)
-    s.add_argument("--max-speed", type=float, default=10.0, help="m/s (default 10)")
-    s.add_argument("--speeds", type=int, default=12, help="number of speeds (default 12)")
-    s.add_argument("--out", type=Path, required=True)
+    s = sub.add_parser('limits', help='cornering limits per surface (batch nonlinear model)')
+    s.add_argument('--params', default=default_params)
+    s.add_argument('--surface', help='one Table 2 surface (default: all seven)')
+    s.add_argument('--max-side-slip-deg', type=float, default=5.0)
+    s.add_argument('--max-speed', type=float, default=10.0, help='m/s (default 10)')
+    s.add_argument('--speeds', type=int, default=12, help='number of speeds (default 12)')
+    s.add_argument('--out', type=Path, required=True)
     s.set_defaults(func=_cmd_limits)

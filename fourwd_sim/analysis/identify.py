@@ -1,10 +1,14 @@
-"""``fourwd-sim identify``: the linear model's axle cornering stiffnesses (and
-lever arms) from steady-state cornering, and the friction curve's initial
-slope c from straight acceleration, with confidence intervals."""
+"""
+``fourwd-sim identify``: fit the linear model and the friction slope.
+
+The axle cornering stiffnesses (and lever arms) come from steady-state
+cornering, the friction curve's initial slope c from straight acceleration,
+each with a 95 % confidence interval.
+"""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +48,7 @@ def fit_cornering(v, delta, beta, r, mass: float, lf: float | None = None,
     keep = np.abs(delta) > 1e-6
     v, delta, beta, r = v[keep], delta[keep], beta[keep], r[keep]
     if v.size < 2:
-        raise FourWDError("identify: need at least 2 steady-state cornering points")
+        raise FourWDError('identify: need at least 2 steady-state cornering points')
     fit_arms = lf is None or lr is None
     sb = np.maximum(np.abs(beta), 1e-3 * np.max(np.abs(beta)))
     sr = np.maximum(np.abs(r), 1e-3 * np.max(np.abs(r)))
@@ -62,7 +66,7 @@ def fit_cornering(v, delta, beta, r, mass: float, lf: float | None = None,
               else [(x, y) for x in (30, 300, 3000) for y in (30, 300, 3000)])
     for q0 in starts:
         try:
-            sol = least_squares(res, q0, bounds=(1e-6, np.inf), x_scale="jac")
+            sol = least_squares(res, q0, bounds=(1e-6, np.inf), x_scale='jac')
         except ValueError:
             continue
         if best is None or sol.cost < best.cost:
@@ -75,17 +79,18 @@ def fit_cornering(v, delta, beta, r, mass: float, lf: float | None = None,
         ci = Z95 * np.sqrt(np.maximum(np.diag(cov), 0.0))
     except np.linalg.LinAlgError:
         ci = np.full(best.x.size, np.inf)
-    out = {"front_axle_cornering_stiffness": Estimate(best.x[0] * mass, ci[0] * mass),
-           "rear_axle_cornering_stiffness": Estimate(best.x[1] * mass, ci[1] * mass)}
+    out = {'front_axle_cornering_stiffness': Estimate(best.x[0] * mass, ci[0] * mass),
+           'rear_axle_cornering_stiffness': Estimate(best.x[1] * mass, ci[1] * mass)}
     if fit_arms:
-        out["cog_to_front_axle"] = Estimate(best.x[2], ci[2])
-        out["cog_to_rear_axle"] = Estimate(best.x[3], ci[3])
-    out["_max_rel_residual"] = Estimate(float(np.max(np.abs(best.fun))), 0.0)
+        out['cog_to_front_axle'] = Estimate(best.x[2], ci[2])
+        out['cog_to_rear_axle'] = Estimate(best.x[3], ci[3])
+    out['_max_rel_residual'] = Estimate(float(np.max(np.abs(best.fun))), 0.0)
     return out
 
 
 def fit_friction_slope(slip: np.ndarray, force_over_load: np.ndarray) -> Estimate:
-    """c = dmu/ds at 0 from Fx/Fz = c s + k s^2 through the origin (small slips).
+    """
+    Fit c = dmu/ds at 0 from Fx/Fz = c s + k s^2 through the origin (small slips).
 
     The quadratic term absorbs the curvature of mu(s) (-c1 c2^2 s^2 / 2 for
     Burckhardt), so c is the initial slope, not a secant.
@@ -93,7 +98,7 @@ def fit_friction_slope(slip: np.ndarray, force_over_load: np.ndarray) -> Estimat
     s = np.asarray(slip, dtype=float)
     y = np.asarray(force_over_load, dtype=float)
     if s.size < 3 or np.ptp(s) == 0:
-        raise FourWDError("identify: no straight-line acceleration samples with wheel slip")
+        raise FourWDError('identify: no straight-line acceleration samples with wheel slip')
     x = np.column_stack([s, s * np.abs(s)])
     coef, *_ = np.linalg.lstsq(x, y, rcond=None)
     resid = y - x @ coef
@@ -107,21 +112,21 @@ def identify_series(series, params: ModelParams, fit_arms: bool = False) -> dict
     from .report import steady_segments
 
     out: dict[str, Estimate] = {}
-    rows = [r for r in steady_segments(series) if abs(r["delta_deg"]) > 0.05]
+    rows = [r for r in steady_segments(series) if abs(r['delta_deg']) > 0.05]
     veh = params.vehicle
     if len(rows) >= 2:
-        out.update(fit_cornering([r["v"] for r in rows], [math.radians(r["delta_deg"])
+        out.update(fit_cornering([r['v'] for r in rows], [math.radians(r['delta_deg'])
                                                           for r in rows],
-                                 [math.radians(r["beta_deg"]) for r in rows],
-                                 [r["r"] for r in rows], veh.mass,
+                                 [math.radians(r['beta_deg']) for r in rows],
+                                 [r['r'] for r in rows], veh.mass,
                                  None if fit_arms else veh.cog_to_front_axle,
                                  None if fit_arms else veh.cog_to_rear_axle))
     s_all, y_all = _straight_slip_samples(series, params)
     if s_all.size >= 3:
-        out["tyre_initial_slope"] = fit_friction_slope(s_all, y_all)
+        out['tyre_initial_slope'] = fit_friction_slope(s_all, y_all)
     if not out:
-        raise FourWDError("identify: the data has neither steady cornering (>= 2 segments) "
-                          "nor straight acceleration with wheel slip")
+        raise FourWDError('identify: the data has neither steady cornering (>= 2 segments) '
+                          'nor straight acceleration with wheel slip')
     return out
 
 
@@ -149,29 +154,29 @@ def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.
 
 
 def write_params(est: dict[str, Estimate], params: ModelParams, path: Path) -> None:
-    """A parameters file with the estimates (and their CIs as comments)."""
+    """Write a parameters file with the estimates (and their CIs as comments)."""
     import yaml
 
-    ros: dict = {"vehicle": {}, "reference": {}, "tyre": {}}
+    ros: dict = {'vehicle': {}, 'reference': {}, 'tyre': {}}
     v = params.vehicle
-    ros["vehicle"].update({"mass": v.mass, "yaw_inertia": v.yaw_inertia,
-                           "cog_to_front_axle": v.cog_to_front_axle,
-                           "cog_to_rear_axle": v.cog_to_rear_axle,
-                           "track_width": v.track_width, "wheel_radius": v.wheel_radius,
-                           "tyre_vertical_stiffness": v.tyre_vertical_stiffness,
-                           "wheel_inertia": v.wheel_inertia})
-    ros["tyre"]["surface"] = params.tyre.surface
-    lines = ["# identified by fourwd-sim identify (95 % confidence half-widths):"]
+    ros['vehicle'].update({'mass': v.mass, 'yaw_inertia': v.yaw_inertia,
+                           'cog_to_front_axle': v.cog_to_front_axle,
+                           'cog_to_rear_axle': v.cog_to_rear_axle,
+                           'track_width': v.track_width, 'wheel_radius': v.wheel_radius,
+                           'tyre_vertical_stiffness': v.tyre_vertical_stiffness,
+                           'wheel_inertia': v.wheel_inertia})
+    ros['tyre']['surface'] = params.tyre.surface
+    lines = ['# identified by fourwd-sim identify (95 % confidence half-widths):']
     for k, e in est.items():
-        if k.startswith("_"):
+        if k.startswith('_'):
             continue
-        lines.append(f"#   {k}: {e.value:.6g} +- {e.ci95:.3g}")
-        if k in ("cog_to_front_axle", "cog_to_rear_axle"):
-            ros["vehicle"][k] = float(e.value)
-        elif k.endswith("cornering_stiffness"):
-            ros["reference"][k] = float(e.value)
-    if not ros["reference"]:
-        del ros["reference"]
-    text = "\n".join(lines) + "\n" + yaml.safe_dump({"/**": {"ros__parameters": ros}},
-                                                     sort_keys=False)
+        lines.append(f'#   {k}: {e.value:.6g} +- {e.ci95:.3g}')
+        if k in ('cog_to_front_axle', 'cog_to_rear_axle'):
+            ros['vehicle'][k] = float(e.value)
+        elif k.endswith('cornering_stiffness'):
+            ros['reference'][k] = float(e.value)
+    if not ros['reference']:
+        del ros['reference']
+    body = yaml.safe_dump({'/**': {'ros__parameters': ros}}, sort_keys=False)
+    text = '\n'.join(lines) + '\n' + body
     path.write_text(text)

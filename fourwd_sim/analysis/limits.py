@@ -1,4 +1,5 @@
-"""``fourwd-sim limits``: the report's research questions on the nonlinear model.
+"""
+``fourwd-sim limits``: the report's research questions on the nonlinear model.
 
 For each surface and speed (batch simulator, steady states reached from a
 step input with the speed held by a simple torque law):
@@ -11,16 +12,16 @@ step input with the speed held by a simple torque law):
 """
 from __future__ import annotations
 
-import math
-import sys
 from dataclasses import dataclass
+import math
 from pathlib import Path
+import sys
 
 import numpy as np
 
 from ..core.integrator import BatchIntegrator
-from ..core.params import SURFACES, ModelParams
-from ..core.vehicle import STEERING, TAU_FL, VX, VY, YAW_RATE, f, free_rolling_state
+from ..core.params import ModelParams, SURFACES
+from ..core.vehicle import f, free_rolling_state, STEERING, TAU_FL, VX, VY, YAW_RATE
 
 CHUNK_STEPS = 10        # torque law update every 10 ms
 SETTLE_S = 3.0
@@ -32,7 +33,7 @@ class Progress:
     def __init__(self, total: int, label: str, stream=sys.stderr) -> None:
         self.total, self.label, self.stream, self.done = total, label, stream, 0
         self._shown = -1
-        self._tty = hasattr(stream, "isatty") and stream.isatty()
+        self._tty = hasattr(stream, 'isatty') and stream.isatty()
 
     def step(self, n: int = 1) -> None:
         self.done = min(self.done + n, self.total)
@@ -41,9 +42,9 @@ class Progress:
         # redraw in 2 % steps on a terminal; in a log, one line per surface
         if (self._tty and pct >= self._shown + 2) or finished:
             self._shown = pct
-            bar = "#" * (30 * pct // 100)
-            end = "\n" if finished else ""
-            self.stream.write(f"\r{self.label:20s} [{bar:30s}] {pct:3d}%{end}")
+            bar = '#' * (30 * pct // 100)
+            end = '\n' if finished else ''
+            self.stream.write(f'\r{self.label:20s} [{bar:30s}] {pct:3d}%{end}')
             self.stream.flush()
 
 
@@ -70,8 +71,12 @@ def _hold_speed(b: BatchIntegrator, v_target: np.ndarray, base: np.ndarray, tau_
 
 def _run_steady(params: ModelParams, v: np.ndarray, steer: np.ndarray, diff: np.ndarray,
                 progress: Progress | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(max |beta| late, final lateral acceleration v r, steady flag) of cars held at
-    speed v with a steering angle and a left/right torque difference."""
+    """
+    Run cars held at speed v with a steering angle and a torque difference.
+
+    Returns the late max |beta|, the final acceleration normal to the path
+    and a steady flag per car.
+    """
     x0 = np.stack([free_rolling_state(params, float(s)) for s in v])
     b = BatchIntegrator(params, x0)
     b.u[:, STEERING] = steer
@@ -128,7 +133,7 @@ def compute_limits(params: ModelParams, max_side_slip_rad: float, speeds: np.nda
     prog = Progress(2 * chunks + 1, label) if show_progress else None
 
     # question 1: steering sweep, speed held
-    vv, dd = np.meshgrid(speeds, steers, indexing="ij")
+    vv, dd = np.meshgrid(speeds, steers, indexing='ij')
     beta_max, ay_end, steady = _run_steady(params, vv.ravel(), dd.ravel(), np.zeros(vv.size),
                                            prog)
     ok = (steady & (beta_max <= max_side_slip_rad)).reshape(nv, n_steer)
@@ -146,7 +151,7 @@ def compute_limits(params: ModelParams, max_side_slip_rad: float, speeds: np.nda
             max_ay[i] = float(np.max(np.abs(ay_grid[i, idx])))
 
     # question 2: torque difference, delta = 0, speed held
-    vv, tt = np.meshgrid(speeds, diffs, indexing="ij")
+    vv, tt = np.meshgrid(speeds, diffs, indexing='ij')
     beta_max, ay_end, steady = _run_steady(params, vv.ravel(), np.zeros(vv.size), tt.ravel(),
                                            prog)
     ok = (steady & (beta_max <= max_side_slip_rad)).reshape(nv, n_torque)
@@ -157,7 +162,7 @@ def compute_limits(params: ModelParams, max_side_slip_rad: float, speeds: np.nda
 
     # longitudinal: equal torques, mean acceleration over 0.2-0.5 s
     taus = np.linspace(tau_max / n_torque, tau_max, n_torque)
-    vv, tt = np.meshgrid(speeds, taus, indexing="ij")
+    vv, tt = np.meshgrid(speeds, taus, indexing='ij')
     x0 = np.stack([free_rolling_state(params, float(s)) for s in vv.ravel()])
     b = BatchIntegrator(params, x0)
     b.u[:, TAU_FL:TAU_FL + 4] = tt.ravel()[:, None]
@@ -175,31 +180,31 @@ def compute_limits(params: ModelParams, max_side_slip_rad: float, speeds: np.nda
 def write_limits(lim: Limits, out: Path) -> tuple[Path, Path]:
     """CSV and PNG of one surface's limits."""
     import matplotlib
-    matplotlib.use("Agg")
+    matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    csv = out / f"limits_{lim.surface}.csv"
+    csv = out / f'limits_{lim.surface}.csv'
     cols = np.column_stack([lim.speed, lim.max_steering, lim.max_lateral_accel,
                             np.degrees(lim.beta_at_max), lim.max_longitudinal_accel,
                             lim.max_torque_only_yaw_rate])
-    np.savetxt(csv, cols, delimiter=",", fmt="%.6g", comments="",
-               header="speed,max_steering_rad,max_lateral_accel,beta_at_max_deg,"
-                      "max_longitudinal_accel,max_torque_only_yaw_rate")
+    np.savetxt(csv, cols, delimiter=',', fmt='%.6g', comments='',
+               header='speed,max_steering_rad,max_lateral_accel,beta_at_max_deg,'
+                      'max_longitudinal_accel,max_torque_only_yaw_rate')
     fig, ax = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
-    ax[0, 0].plot(lim.speed, np.degrees(lim.max_steering), "o-")
-    ax[0, 0].set_ylabel("max steady steering (deg)")
-    ax[0, 1].plot(lim.speed, lim.max_lateral_accel, "o-")
-    ax[0, 1].set_ylabel("max lateral acceleration (m/s^2)")
-    ax[1, 0].plot(lim.speed, lim.max_longitudinal_accel, "o-")
-    ax[1, 0].set_ylabel("max longitudinal acceleration (m/s^2)")
-    ax[1, 1].plot(lim.speed, lim.max_torque_only_yaw_rate, "o-")
-    ax[1, 1].set_ylabel("max yaw rate, delta = 0 (rad/s)")
+    ax[0, 0].plot(lim.speed, np.degrees(lim.max_steering), 'o-')
+    ax[0, 0].set_ylabel('max steady steering (deg)')
+    ax[0, 1].plot(lim.speed, lim.max_lateral_accel, 'o-')
+    ax[0, 1].set_ylabel('max lateral acceleration (m/s^2)')
+    ax[1, 0].plot(lim.speed, lim.max_longitudinal_accel, 'o-')
+    ax[1, 0].set_ylabel('max longitudinal acceleration (m/s^2)')
+    ax[1, 1].plot(lim.speed, lim.max_torque_only_yaw_rate, 'o-')
+    ax[1, 1].set_ylabel('max yaw rate, delta = 0 (rad/s)')
     for a in ax.ravel():
         a.grid(True)
     for a in ax[1]:
-        a.set_xlabel("speed (m/s)")
-    fig.suptitle(f"Cornering limits on {lim.surface}")
-    png = out / f"limits_{lim.surface}.png"
+        a.set_xlabel('speed (m/s)')
+    fig.suptitle(f'Cornering limits on {lim.surface}')
+    png = out / f'limits_{lim.surface}.png'
     fig.savefig(png, dpi=80)
     plt.close(fig)
     return csv, png
@@ -211,9 +216,9 @@ def run_limits(params: ModelParams, out: Path, surfaces: list[str] | None,
     from ..core.errors import FourWDError
 
     if not (0.0 < max_side_slip_deg < 45.0):
-        raise FourWDError(f"--max-side-slip-deg: must be in (0, 45), got {max_side_slip_deg!r}")
+        raise FourWDError(f'--max-side-slip-deg: must be in (0, 45), got {max_side_slip_deg!r}')
     if not (0.5 < max_speed <= 50.0):
-        raise FourWDError(f"--max-speed: must be in (0.5, 50] m/s, got {max_speed!r}")
+        raise FourWDError(f'--max-speed: must be in (0.5, 50] m/s, got {max_speed!r}')
     out.mkdir(parents=True, exist_ok=True)
     files = []
     speeds = np.linspace(0.5, max_speed, n_speeds)
@@ -221,4 +226,3 @@ def run_limits(params: ModelParams, out: Path, surfaces: list[str] | None,
         lim = compute_limits(params.with_surface(name), math.radians(max_side_slip_deg), speeds)
         files.extend(write_limits(lim, out))
     return files
-

@@ -6,12 +6,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .series import load_series, RunSeries
 from ..core.params import SURFACES
-from .series import RunSeries, load_series
 
 
 def steady_segments(s: RunSeries, min_duration_s: float = 1.0) -> list[dict]:
-    """Segments with (nearly) constant speed, yaw rate and steering.
+    """
+    Segments with (nearly) constant speed, yaw rate and steering.
 
     Returns one row per segment in the form of the report's Tables 3-5:
     v (m/s), delta, beta (deg), r (rad/s), alpha_f, alpha_r (deg).
@@ -25,8 +26,8 @@ def steady_segments(s: RunSeries, min_duration_s: float = 1.0) -> list[dict]:
     dd = np.abs(np.gradient(steer) / np.maximum(dt, 1e-6))
     k = 25   # smooth over 0.25 s at 100 Hz
     kern = np.ones(k) / k
-    calm = ((np.convolve(dv, kern, "same") < 0.05) & (np.convolve(dr, kern, "same") < 0.05)
-            & (np.convolve(dd, kern, "same") < 1e-3) & (s.v > 0.3))
+    calm = ((np.convolve(dv, kern, 'same') < 0.05) & (np.convolve(dr, kern, 'same') < 0.05)
+            & (np.convolve(dd, kern, 'same') < 1e-3) & (s.v > 0.3))
     rows = []
     i = 0
     n = calm.size
@@ -39,16 +40,16 @@ def steady_segments(s: RunSeries, min_duration_s: float = 1.0) -> list[dict]:
             j += 1
         if s.t_odom[j - 1] - s.t_odom[i] >= min_duration_s:
             sel = slice(i + (j - i) // 4, j)        # skip the settling part
-            row = {"v": float(np.mean(s.v[sel])),
-                   "delta_deg": math.degrees(float(np.mean(steer[sel]))),
-                   "beta_deg": math.degrees(float(np.mean(s.beta[sel]))),
-                   "r": float(np.mean(s.yaw_rate[sel])),
-                   "t0": float(s.t_odom[i]), "t1": float(s.t_odom[j - 1])}
+            row = {'v': float(np.mean(s.v[sel])),
+                   'delta_deg': math.degrees(float(np.mean(steer[sel]))),
+                   'beta_deg': math.degrees(float(np.mean(s.beta[sel]))),
+                   'r': float(np.mean(s.yaw_rate[sel])),
+                   't0': float(s.t_odom[i]), 't1': float(s.t_odom[j - 1])}
             if s.t_tyre.size:
                 m = (s.t_tyre >= s.t_odom[sel][0]) & (s.t_tyre <= s.t_odom[sel][-1])
                 if m.any():
-                    row["alpha_f_deg"] = math.degrees(float(np.mean(s.tyre[m, :2, 1])))
-                    row["alpha_r_deg"] = math.degrees(float(np.mean(s.tyre[m, 2:, 1])))
+                    row['alpha_f_deg'] = math.degrees(float(np.mean(s.tyre[m, :2, 1])))
+                    row['alpha_r_deg'] = math.degrees(float(np.mean(s.tyre[m, 2:, 1])))
             rows.append(row)
         i = j
     return rows
@@ -61,79 +62,79 @@ def tracking_metrics(s: RunSeries) -> dict[str, float]:
     lo, hi = s.t_ref[0], s.t_ref[-1]
     m = (s.t_odom >= lo) & (s.t_odom <= hi)
     out = {}
-    for name, ref, act in (("v", s.v_ref, s.v), ("beta", s.beta_ref, s.beta),
-                           ("r", s.r_ref, s.yaw_rate)):
+    for name, ref, act in (('v', s.v_ref, s.v), ('beta', s.beta_ref, s.beta),
+                           ('r', s.r_ref, s.yaw_rate)):
         e = np.interp(s.t_odom[m], s.t_ref, ref) - act[m]
-        out[f"{name}_rms"] = float(np.sqrt(np.mean(e ** 2))) if e.size else float("nan")
-        out[f"{name}_max"] = float(np.max(np.abs(e))) if e.size else float("nan")
+        out[f'{name}_rms'] = float(np.sqrt(np.mean(e ** 2))) if e.size else float('nan')
+        out[f'{name}_max'] = float(np.max(np.abs(e))) if e.size else float('nan')
     return out
 
 
 def _plots(s: RunSeries, out: Path) -> list[tuple[str, str]]:
     import matplotlib
-    matplotlib.use("Agg")
+    matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
     figs = []
     fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    ax[0].plot(s.t_odom, s.v, label="v")
-    ax[1].plot(s.t_odom, np.degrees(s.beta), label="beta")
-    ax[2].plot(s.t_odom, s.yaw_rate, label="r")
+    ax[0].plot(s.t_odom, s.v, label='v')
+    ax[1].plot(s.t_odom, np.degrees(s.beta), label='beta')
+    ax[2].plot(s.t_odom, s.yaw_rate, label='r')
     if s.t_ref.size:
-        ax[0].plot(s.t_ref, s.v_ref, "--", label="v_r")
-        ax[1].plot(s.t_ref, np.degrees(s.beta_ref), "--", label="beta_r")
-        ax[2].plot(s.t_ref, s.r_ref, "--", label="r_r")
-    for a, lab in zip(ax, ("speed (m/s)", "side slip (deg)", "yaw rate (rad/s)")):
+        ax[0].plot(s.t_ref, s.v_ref, '--', label='v_r')
+        ax[1].plot(s.t_ref, np.degrees(s.beta_ref), '--', label='beta_r')
+        ax[2].plot(s.t_ref, s.r_ref, '--', label='r_r')
+    for a, lab in zip(ax, ('speed (m/s)', 'side slip (deg)', 'yaw rate (rad/s)')):
         a.set_ylabel(lab)
         a.grid(True)
-        a.legend(loc="best")
-    ax[-1].set_xlabel("time (s)")
-    fig.suptitle("State against the reference")
-    figs.append(("tracking.png", "Speed, side slip and yaw rate against the reference"))
+        a.legend(loc='best')
+    ax[-1].set_xlabel('time (s)')
+    fig.suptitle('State against the reference')
+    figs.append(('tracking.png', 'Speed, side slip and yaw rate against the reference'))
     fig.savefig(out / figs[-1][0], dpi=90)
     plt.close(fig)
 
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     if s.t_joint.size:
         ax[0].plot(s.t_joint, s.steering)
-        for i, w in enumerate(("FL", "FR", "RL", "RR")):
+        for i, w in enumerate(('FL', 'FR', 'RL', 'RR')):
             ax[1].plot(s.t_joint, s.torque[:, i], label=w)
-    ax[0].set_ylabel("steering (rad)")
-    ax[1].set_ylabel("wheel torque (N m)")
-    ax[1].set_xlabel("time (s)")
-    ax[1].legend(loc="best")
+    ax[0].set_ylabel('steering (rad)')
+    ax[1].set_ylabel('wheel torque (N m)')
+    ax[1].set_xlabel('time (s)')
+    ax[1].legend(loc='best')
     for a in ax:
         a.grid(True)
-    figs.append(("inputs.png", "Steering angle and the four wheel torques"))
+    figs.append(('inputs.png', 'Steering angle and the four wheel torques'))
     fig.savefig(out / figs[-1][0], dpi=90)
     plt.close(fig)
 
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     if s.t_tyre.size:
-        for i, w in enumerate(("FL", "FR", "RL", "RR")):
+        for i, w in enumerate(('FL', 'FR', 'RL', 'RR')):
             ax[0].plot(s.t_tyre, s.tyre[:, i, 0], label=w)
             fz = np.maximum(s.tyre[:, i, 5], 1e-9)
             ax[1].plot(s.t_tyre, np.hypot(s.tyre[:, i, 3], s.tyre[:, i, 4]) / fz, label=w)
-    ax[0].set_ylabel("resultant slip s")
-    ax[1].set_ylabel("friction used |F|/Fz")
-    ax[1].set_xlabel("time (s)")
+    ax[0].set_ylabel('resultant slip s')
+    ax[1].set_ylabel('friction used |F|/Fz')
+    ax[1].set_xlabel('time (s)')
     for a in ax:
         a.grid(True)
-        a.legend(loc="best")
-    figs.append(("tyres.png", "Wheel slips and friction use per wheel"))
+        a.legend(loc='best')
+    figs.append(('tyres.png', 'Wheel slips and friction use per wheel'))
     fig.savefig(out / figs[-1][0], dpi=90)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(7, 7))
     ax.plot(s.x, s.y)
-    ax.plot(s.x[:1], s.y[:1], "go", label="start")
-    ax.plot(s.x[-1:], s.y[-1:], "rs", label="end")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+    ax.plot(s.x[:1], s.y[:1], 'go', label='start')
+    ax.plot(s.x[-1:], s.y[-1:], 'rs', label='end')
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.set_xlabel('x (m)')
+    ax.set_ylabel('y (m)')
     ax.grid(True)
     ax.legend()
-    figs.append(("path.png", "Path of the centre of gravity in odom"))
+    figs.append(('path.png', 'Path of the centre of gravity in odom'))
     fig.savefig(out / figs[-1][0], dpi=90)
     plt.close(fig)
     return figs
@@ -145,42 +146,43 @@ def write_report(bag: str | Path, out: str | Path) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     figs = _plots(s, out)
-    lines = [f"# fourwd_sim run report", "", f"Bag: `{bag}`", "",
-             f"- duration {s.t_odom[-1] - s.t_odom[0]:.2f} s, {s.t_odom.size} odometry messages",
-             f"- distance {float(np.sum(np.hypot(np.diff(s.x), np.diff(s.y)))):.2f} m, "
-             f"max speed {float(s.v.max()):.3f} m/s, max |r| {float(np.abs(s.yaw_rate).max()):.3f} rad/s",
-             ""]
+    lines = ['# fourwd_sim run report', '', f'Bag: `{bag}`', '',
+             f'- duration {s.t_odom[-1] - s.t_odom[0]:.2f} s, {s.t_odom.size} odometry messages',
+             f'- distance {float(np.sum(np.hypot(np.diff(s.x), np.diff(s.y)))):.2f} m, '
+             f'max speed {float(s.v.max()):.3f} m/s, '
+             f'max |r| {float(np.abs(s.yaw_rate).max()):.3f} rad/s',
+             '']
     met = tracking_metrics(s)
-    lines += ["## Tracking", ""]
+    lines += ['## Tracking', '']
     if met:
-        lines += ["| quantity | RMS error | max error |", "| --- | --- | --- |",
+        lines += ['| quantity | RMS error | max error |', '| --- | --- | --- |',
                   f"| speed (m/s) | {met['v_rms']:.4f} | {met['v_max']:.4f} |",
                   f"| side slip (deg) | {math.degrees(met['beta_rms']):.4f} | "
                   f"{math.degrees(met['beta_max']):.4f} |",
-                  f"| yaw rate (rad/s) | {met['r_rms']:.4f} | {met['r_max']:.4f} |", ""]
+                  f"| yaw rate (rad/s) | {met['r_rms']:.4f} | {met['r_max']:.4f} |", '']
     else:
-        lines += ["No reference in this bag.", ""]
+        lines += ['No reference in this bag.', '']
     if s.t_tyre.size:
         peak = max(t.peak_mu for t in SURFACES.values())
         used = np.hypot(s.tyre[:, :, 3], s.tyre[:, :, 4]) / np.maximum(s.tyre[:, :, 5], 1e-9)
-        lines += [f"Max friction used per wheel (FL, FR, RL, RR): "
-                  + ", ".join(f"{u:.3f}" for u in used.max(axis=0))
-                  + f" (the highest peak of any surface is {peak:.3f}).", ""]
+        lines += ['Max friction used per wheel (FL, FR, RL, RR): '
+                  + ', '.join(f'{u:.3f}' for u in used.max(axis=0))
+                  + f' (the highest peak of any surface is {peak:.3f}).', '']
     rows = steady_segments(s)
-    lines += ["## Steady-state segments (as the report's Tables 3-5)", ""]
+    lines += ["## Steady-state segments (as the report's Tables 3-5)", '']
     if rows:
-        lines += ["| v (m/s) | delta (deg) | beta (deg) | r (rad/s) | alpha_f (deg) | "
-                  "alpha_r (deg) | from-to (s) |", "| --- | --- | --- | --- | --- | --- | --- |"]
+        lines += ['| v (m/s) | delta (deg) | beta (deg) | r (rad/s) | alpha_f (deg) | '
+                  'alpha_r (deg) | from-to (s) |', '| --- | --- | --- | --- | --- | --- | --- |']
         for r in rows:
             lines.append(f"| {r['v']:.3f} | {r['delta_deg']:.3f} | {r['beta_deg']:.4f} | "
                          f"{r['r']:.4f} | {r.get('alpha_f_deg', float('nan')):.4f} | "
                          f"{r.get('alpha_r_deg', float('nan')):.4f} | "
                          f"{r['t0']:.1f}-{r['t1']:.1f} |")
     else:
-        lines.append("No steady-state segment of at least 1 s.")
-    lines += ["", "## Plots", ""]
+        lines.append('No steady-state segment of at least 1 s.')
+    lines += ['', '## Plots', '']
     for name, caption in figs:
-        lines += [f"### {caption}", "", f"![{caption}]({name})", ""]
-    path = out / "report.md"
-    path.write_text("\n".join(lines))
+        lines += [f'### {caption}', '', f'![{caption}]({name})', '']
+    path = out / 'report.md'
+    path.write_text('\n'.join(lines))
     return path

@@ -1,4 +1,5 @@
-"""Tables 3-5 of the report (linear model steady states), as printed.
+"""
+Tables 3-5 of the report (linear model steady states), as printed.
 
 Columns: speed (m/s), steering (deg), beta (deg), r (rad/s), alpha_f (deg),
 alpha_r (deg). The v = 5 m/s, delta = 20 deg and v = 10 m/s, delta = 20 deg

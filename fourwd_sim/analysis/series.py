@@ -1,8 +1,8 @@
 """Time series from a bag: arrays per quantity, on the bag's receive-time axis."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 from pathlib import Path
 
 import numpy as np
@@ -48,9 +48,9 @@ class RunSeries:
 
 
 def _ns(topic: str, names: list[str]) -> str | None:
-    """The bag topic whose name ends with /topic (any namespace)."""
+    """Find the bag topic whose name ends with /topic (any namespace)."""
     for n in names:
-        if n == topic or n.endswith("/" + topic):
+        if n == topic or n.endswith('/' + topic):
             return n
     return None
 
@@ -59,7 +59,7 @@ def load_series(bag: str | Path) -> RunSeries:
     """Read a bag into :class:`RunSeries`; it must contain odometry."""
     data = read_bag(bag)
     names = list(data)
-    odom_topic = _ns("odom", names)
+    odom_topic = _ns('odom', names)
     if odom_topic is None or not data[odom_topic]:
         raise BagError(f"{bag}: bag has no odom messages (topics: {', '.join(sorted(names))})")
     t0 = min(v[0][0] for v in data.values() if v)
@@ -73,7 +73,7 @@ def load_series(bag: str | Path) -> RunSeries:
         vx=np.array([m.twist.twist.linear.x for _, m in od]),
         vy=np.array([m.twist.twist.linear.y for _, m in od]),
         yaw_rate=np.array([m.twist.twist.angular.z for _, m in od]))
-    if (ref := _ns("reference", names)) and data[ref]:
+    if (ref := _ns('reference', names)) and data[ref]:
         r = data[ref]
         s.t_ref = _ns_to_s([t for t, _ in r], t0)
         lx = np.array([m.twist.linear.x for _, m in r])
@@ -81,17 +81,17 @@ def load_series(bag: str | Path) -> RunSeries:
         s.v_ref = np.hypot(lx, ly)
         s.beta_ref = np.where(s.v_ref > 1e-6, np.arctan2(ly, lx), 0.0)
         s.r_ref = np.array([m.twist.angular.z for _, m in r])
-    if (js := _ns("joint_states", names)) and data[js]:
+    if (js := _ns('joint_states', names)) and data[js]:
         j = [m for _, m in data[js] if len(m.velocity) >= 4]
         s.t_joint = _ns_to_s([t for t, m in data[js] if len(m.velocity) >= 4], t0)
         s.omega = np.array([m.velocity[:4] for m in j]).reshape(-1, 4)
         s.torque = np.array([m.effort[:4] for m in j]).reshape(-1, 4)
         s.steering = np.array([m.position[4] if len(m.position) > 4 else 0.0 for m in j])
-    if (ty := _ns("tyre_states", names)) and data[ty]:
+    if (ty := _ns('tyre_states', names)) and data[ty]:
         rows = [(t, m.data) for t, m in data[ty] if len(m.data) == 24]
         s.t_tyre = _ns_to_s([t for t, _ in rows], t0)
         s.tyre = np.array([d for _, d in rows]).reshape(-1, 4, 6)
-    if (te := _ns("tracking_error", names)) and data[te]:
+    if (te := _ns('tracking_error', names)) and data[te]:
         e = data[te]
         s.t_err = _ns_to_s([t for t, _ in e], t0)
         s.err = np.array([(m.vector.x, m.vector.y, m.vector.z) for _, m in e]).reshape(-1, 3)
@@ -99,30 +99,30 @@ def load_series(bag: str | Path) -> RunSeries:
 
 
 def series_from_csv(path: str | Path) -> RunSeries:
-    """A ``fourwd-sim simulate`` CSV as a :class:`RunSeries`."""
+    """Read a ``fourwd-sim simulate`` CSV as a :class:`RunSeries`."""
     from ..core.errors import FourWDError
 
     try:
         with open(path) as fh:
-            header = fh.readline().strip().split(",")
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+            header = fh.readline().strip().split(',')
+        data = np.loadtxt(path, delimiter=',', skiprows=1, ndmin=2)
     except (OSError, ValueError) as exc:
-        raise FourWDError(f"{path}: not a readable simulate CSV ({exc})") from None
+        raise FourWDError(f'{path}: not a readable simulate CSV ({exc})') from None
     col = {name: i for i, name in enumerate(header)}
-    need = ("t", "x", "y", "yaw", "vx", "vy", "yaw_rate", "steering")
+    need = ('t', 'x', 'y', 'yaw', 'vx', 'vy', 'yaw_rate', 'steering')
     missing = [n for n in need if n not in col]
     if missing or data.shape[0] < 2:
         raise FourWDError(f"{path}: not a simulate CSV (missing {missing or 'rows'})")
     g = lambda n: data[:, col[n]]  # noqa: E731
-    wheels = ("fl", "fr", "rl", "rr")
-    s = RunSeries(g("t"), g("x"), g("y"), g("yaw"), g("vx"), g("vy"), g("yaw_rate"))
-    s.t_joint = g("t")
-    s.omega = np.column_stack([g(f"omega_{w}") for w in wheels])
-    s.torque = np.column_stack([g(f"tau_{w}") for w in wheels])
-    s.steering = g("steering")
-    if all(f"fz_{w}" in col for w in wheels):
-        s.t_tyre = g("t")
-        s.tyre = np.stack([np.column_stack([g(f"{q}_{w}") for q in
-                                            ("slip", "slip_angle", "mu", "fx", "fy", "fz")])
+    wheels = ('fl', 'fr', 'rl', 'rr')
+    s = RunSeries(g('t'), g('x'), g('y'), g('yaw'), g('vx'), g('vy'), g('yaw_rate'))
+    s.t_joint = g('t')
+    s.omega = np.column_stack([g(f'omega_{w}') for w in wheels])
+    s.torque = np.column_stack([g(f'tau_{w}') for w in wheels])
+    s.steering = g('steering')
+    if all(f'fz_{w}' in col for w in wheels):
+        s.t_tyre = g('t')
+        s.tyre = np.stack([np.column_stack([g(f'{q}_{w}') for q in
+                                            ('slip', 'slip_angle', 'mu', 'fx', 'fy', 'fz')])
                            for w in wheels], axis=1)
     return s

@@ -1,4 +1,5 @@
-"""Write an offline core trajectory as a bag with the simulator's topics.
+"""
+Write an offline core trajectory as a bag with the simulator's topics.
 
 Lets analyses and identification be validated on the nonlinear model without
 DDS; the messages are the ones the simulator node publishes.
@@ -7,8 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..core.scenario import Trajectory
 from .writer import BagWriter
+from ..core.scenario import Trajectory
 
 
 def write_trajectory_bag(tr: Trajectory, path: str | Path, wheel_angle_zero: bool = True) -> Path:
@@ -19,16 +20,17 @@ def write_trajectory_bag(tr: Trajectory, path: str | Path, wheel_angle_zero: boo
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from ..nodes.messages import (STEERING_JOINT, WHEEL_JOINTS, fill_joint_state,
-                                  fill_odometry, stamp, tyre_layout_dims)
+    from ..nodes.messages import (STEERING_JOINT, WHEEL_JOINTS,
+                                  fill_joint_state, fill_odometry, stamp,
+                                  tyre_layout_dims)
 
     bag = BagWriter(path)
-    topics = {"/odom": "nav_msgs/msg/Odometry", "/joint_states": "sensor_msgs/msg/JointState",
-              "/tyre_states": "std_msgs/msg/Float64MultiArray"}
+    topics = {'/odom': 'nav_msgs/msg/Odometry', '/joint_states': 'sensor_msgs/msg/JointState',
+              '/tyre_states': 'std_msgs/msg/Float64MultiArray'}
     for t, ty in topics.items():
         bag.add_topic(t, ty)
     odom = Odometry()
-    odom.header.frame_id, odom.child_frame_id = "odom", "base_link"
+    odom.header.frame_id, odom.child_frame_id = 'odom', 'base_link'
     js = JointState(name=list(WHEEL_JOINTS) + [STEERING_JOINT])
     ty_msg = Float64MultiArray()
     ty_msg.layout.dim = tyre_layout_dims()
@@ -40,8 +42,8 @@ def write_trajectory_bag(tr: Trajectory, path: str | Path, wheel_angle_zero: boo
         fill_odometry(odom, tr.x[k])
         fill_joint_state(js, tr.x[k], zeros, tr.u[k, 1:], float(tr.u[k, 0]))
         ty_msg.data = tr.diag[k].ravel().tolist()
-        bag.write("/odom", ns, serialize_message(odom))
-        bag.write("/joint_states", ns, serialize_message(js))
-        bag.write("/tyre_states", ns, serialize_message(ty_msg))
+        bag.write('/odom', ns, serialize_message(odom))
+        bag.write('/joint_states', ns, serialize_message(js))
+        bag.write('/tyre_states', ns, serialize_message(ty_msg))
     bag.close()
     return Path(path)

@@ -1,12 +1,12 @@
 """Reading bags: rosbags for complete bags, a scan for ones cut short by SIGKILL."""
 from __future__ import annotations
 
-import struct
 from pathlib import Path
-from typing import Any, Iterable
+import struct
+from typing import Iterable
 
-from ..core.errors import FourWDError
 from .writer import TYPESTORE
+from ..core.errors import FourWDError
 
 
 class BagError(FourWDError):
@@ -14,15 +14,15 @@ class BagError(FourWDError):
 
 
 def _u16(b: bytes, o: int) -> tuple[int, int]:
-    return struct.unpack_from("<H", b, o)[0], o + 2
+    return struct.unpack_from('<H', b, o)[0], o + 2
 
 
 def _u32(b: bytes, o: int) -> tuple[int, int]:
-    return struct.unpack_from("<I", b, o)[0], o + 4
+    return struct.unpack_from('<I', b, o)[0], o + 4
 
 
 def _u64(b: bytes, o: int) -> tuple[int, int]:
-    return struct.unpack_from("<Q", b, o)[0], o + 8
+    return struct.unpack_from('<Q', b, o)[0], o + 8
 
 
 def _str(b: bytes, o: int) -> tuple[str, int]:
@@ -31,15 +31,16 @@ def _str(b: bytes, o: int) -> tuple[str, int]:
 
 
 def scan_mcap(path: Path) -> tuple[dict[int, tuple[str, str]], list[tuple[int, int, bytes]]]:
-    """Channels {id: (topic, msgtype)} and messages [(channel, log_time, data)].
+    """
+    Channels {id: (topic, msgtype)} and messages [(channel, log_time, data)].
 
     Reads records from the start and stops at the first incomplete one, so a
     file whose writer was killed yields everything up to its last flush.
     Only uncompressed chunks are read (the recorder writes those).
     """
     data = path.read_bytes()
-    if not data.startswith(b"\x89MCAP0\r\n"):
-        raise BagError(f"{path}: not an MCAP file")
+    if not data.startswith(b'\x89MCAP0\r\n'):
+        raise BagError(f'{path}: not an MCAP file')
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, str]] = {}
     messages: list[tuple[int, int, bytes]] = []
@@ -48,7 +49,7 @@ def scan_mcap(path: Path) -> tuple[dict[int, tuple[str, str]], list[tuple[int, i
         o = start
         while o + 9 <= len(buf):
             op = buf[o]
-            (n,) = struct.unpack_from("<Q", buf, o + 1)
+            (n,) = struct.unpack_from('<Q', buf, o + 1)
             if o + 9 + n > len(buf):
                 return              # truncated record: the writer died here
             yield op, buf[o + 9:o + 9 + n]
@@ -63,7 +64,7 @@ def scan_mcap(path: Path) -> tuple[dict[int, tuple[str, str]], list[tuple[int, i
             cid, o = _u16(rec, 0)
             sid, o = _u16(rec, o)
             topic, o = _str(rec, o)
-            channels[cid] = (topic, schemas.get(sid, ""))
+            channels[cid] = (topic, schemas.get(sid, ''))
         elif op == 0x05:                                # Message
             cid, o = _u16(rec, 0)
             _, o = _u32(rec, o)
@@ -86,7 +87,8 @@ def scan_mcap(path: Path) -> tuple[dict[int, tuple[str, str]], list[tuple[int, i
 
 
 def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> dict[str, list]:
-    """{topic: [(receive time ns, message), ...]} in time order.
+    """
+    {topic: [(receive time ns, message), ...]} in time order.
 
     Messages are rosbags objects with the ROS field names. Raises
     :class:`BagError` (one line) for anything that is not a readable bag.
@@ -94,13 +96,13 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> dict[str,
     path = Path(path)
     wanted = set(topics) if topics is not None else None
     if not path.exists():
-        raise BagError(f"{path}: no such bag")
-    if path.is_file() and path.suffix == ".mcap":
+        raise BagError(f'{path}: no such bag')
+    if path.is_file() and path.suffix == '.mcap':
         path = path.parent
     if not path.is_dir():
-        raise BagError(f"{path}: not a bag directory")
+        raise BagError(f'{path}: not a bag directory')
     out: dict[str, list] = {}
-    if (path / "metadata.yaml").is_file():
+    if (path / 'metadata.yaml').is_file():
         from rosbags.rosbag2 import Reader
         try:
             with Reader(path) as reader:
@@ -111,20 +113,20 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> dict[str,
         except BagError:
             raise
         except Exception as exc:  # noqa: BLE001 - any reader failure: one line
-            raise BagError(f"{path}: cannot read bag ({type(exc).__name__}: {exc})") from None
+            raise BagError(f'{path}: cannot read bag ({type(exc).__name__}: {exc})') from None
     else:
-        files = sorted(path.glob("*.mcap"))
+        files = sorted(path.glob('*.mcap'))
         if not files:
-            raise BagError(f"{path}: not a bag (no metadata.yaml and no .mcap file)")
+            raise BagError(f'{path}: not a bag (no metadata.yaml and no .mcap file)')
         for f in files:
             channels, messages = scan_mcap(f)
             for cid, t, raw in messages:
-                topic, msgtype = channels.get(cid, ("", ""))
+                topic, msgtype = channels.get(cid, ('', ''))
                 if not msgtype or (wanted is not None and topic not in wanted):
                     continue
                 out.setdefault(topic, []).append((t, TYPESTORE.deserialize_cdr(raw, msgtype)))
         for v in out.values():
             v.sort(key=lambda item: item[0])
     if not out:
-        raise BagError(f"{path}: bag is empty" + (f" (no {sorted(wanted)})" if wanted else ""))
+        raise BagError(f'{path}: bag is empty' + (f' (no {sorted(wanted)})' if wanted else ''))
     return out

@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
 
 from ..core.errors import FourWDError
 
@@ -12,7 +12,8 @@ TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
 class BagWriter:
-    """Append raw CDR messages to a new rosbag2 directory.
+    """
+    Append raw CDR messages to a new rosbag2 directory.
 
     ``flush()`` closes the pending MCAP chunk and flushes the file, so a
     process killed with SIGKILL leaves everything up to its last flush
@@ -20,13 +21,13 @@ class BagWriter:
     writes the summary and ``metadata.yaml``.
     """
 
-    def __init__(self, path: str | Path, storage: str = "mcap") -> None:
-        plugins = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+    def __init__(self, path: str | Path, storage: str = 'mcap') -> None:
+        plugins = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
         if storage not in plugins:
-            raise FourWDError(f"storage: expected one of {sorted(plugins)}, got {storage!r}")
+            raise FourWDError(f'storage: expected one of {sorted(plugins)}, got {storage!r}')
         self.path = Path(path)
         if self.path.exists():
-            raise FourWDError(f"{self.path}: exists already; a bag is never overwritten")
+            raise FourWDError(f'{self.path}: exists already; a bag is never overwritten')
         self._writer = Writer(self.path, version=9, storage_plugin=plugins[storage])
         self._writer.open()
         self._connections: dict[str, object] = {}
@@ -47,11 +48,11 @@ class BagWriter:
     def flush(self) -> None:
         """Make everything written so far durable on disk (MCAP storage)."""
         storage = self._writer.storage
-        close_chunk = getattr(storage, "close_chunk", None)
-        chunk = getattr(storage, "chunk", None)
+        close_chunk = getattr(storage, 'close_chunk', None)
+        chunk = getattr(storage, 'chunk', None)
         if close_chunk is not None and chunk is not None and chunk.bio.tell():
             close_chunk()
-        bio = getattr(storage, "bio", None)
+        bio = getattr(storage, 'bio', None)
         if bio is not None:
             bio.flush()
 

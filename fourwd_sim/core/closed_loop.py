@@ -1,9 +1,13 @@
-"""The report's Figure 1 loop on the core, without ROS: driver -> reference ->
-controller -> nonlinear car, with the ROS loop's one-period command delay."""
+"""
+The report's Figure 1 loop on the core, without ROS.
+
+Driver -> reference -> controller -> nonlinear car, with the ROS loop's
+one-period command delay.
+"""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
+import math
 from typing import Callable
 
 import numpy as np
@@ -12,8 +16,8 @@ from .controller import ControllerConfig, TrackingController
 from .integrator import Integrator
 from .params import ModelParams, surface
 from .reference import ReferenceGenerator
-from .vehicle import NU, OMEGA_FL, STEERING, TAU_FL, VX, VY, X, Y, YAW_RATE, diagnostics, \
-    free_rolling_state
+from .vehicle import (diagnostics, free_rolling_state, NU, OMEGA_FL, STEERING, TAU_FL, VX, VY, X,
+                      Y, YAW_RATE)
 
 
 @dataclass(frozen=True)
@@ -44,11 +48,15 @@ class LoopResult:
     peak_slip: np.ndarray    # (n,) the road's peak slip at that time
 
 
-def run(params: ModelParams, man: Manoeuvre, mode: str = "closed",
+def run(params: ModelParams, man: Manoeuvre, mode: str = 'closed',
         config: ControllerConfig | None = None, delay_periods: int = 1,
         physics_dt_s: float = 1e-3) -> LoopResult:
-    """Simulate; ``mode`` 'closed' (controller) or 'open' (driver steering,
-    equal torques m a_x r / 4, as an uncontrolled car would get)."""
+    """
+    Simulate a manoeuvre in closed or open loop.
+
+    ``mode`` is 'closed' (the controller) or 'open' (driver steering passed
+    through, equal torques m a_x r / 4, as an uncontrolled car would get).
+    """
     config = config or ControllerConfig()
     period = config.control_period_s
     n_sub = int(round(period / physics_dt_s))
@@ -57,7 +65,7 @@ def run(params: ModelParams, man: Manoeuvre, mode: str = "closed",
     plant_params = params
     integ = Integrator(plant_params, free_rolling_state(params, man.initial_speed), physics_dt_s)
     n = int(math.floor(man.duration_s / period + 1e-9)) + 1
-    out = {k: np.zeros(n) for k in ("t", "v", "beta", "r", "x", "y", "steer", "pk")}
+    out = {k: np.zeros(n) for k in ('t', 'v', 'beta', 'r', 'x', 'y', 'steer', 'pk')}
     ref = np.zeros((n, 3))
     tq = np.zeros((n, 4))
     slip = np.zeros((n, 4))
@@ -74,7 +82,7 @@ def run(params: ModelParams, man: Manoeuvre, mode: str = "closed",
         steer_d, acc_d = man.steering(t), man.accel(t)
         r_state = refgen.step(period, steer_d, acc_d) if k else refgen.state.copy()
         u = np.zeros(NU)
-        if mode == "open":
+        if mode == 'open':
             u[STEERING] = min(max(steer_d, -params.vehicle.max_steering_angle),
                               params.vehicle.max_steering_angle)
             u[TAU_FL:TAU_FL + 4] = np.clip(params.vehicle.mass * acc_d * radius / 4.0,
@@ -86,17 +94,17 @@ def run(params: ModelParams, man: Manoeuvre, mode: str = "closed",
             u[STEERING] = cmd.steering_rad
             u[TAU_FL:TAU_FL + 4] = cmd.torques_nm
         v = math.hypot(x[VX], x[VY])
-        out["t"][k], out["v"][k] = t, v
-        out["beta"][k] = math.atan2(x[VY], x[VX]) if v > 1e-3 else 0.0
-        out["r"][k], out["x"][k], out["y"][k] = x[YAW_RATE], x[X], x[Y]
-        out["pk"][k] = plant_params.tyre.peak_slip
+        out['t'][k], out['v'][k] = t, v
+        out['beta'][k] = math.atan2(x[VY], x[VX]) if v > 1e-3 else 0.0
+        out['r'][k], out['x'][k], out['y'][k] = x[YAW_RATE], x[X], x[Y]
+        out['pk'][k] = plant_params.tyre.peak_slip
         ref[k] = r_state
         pending.append(u)
         applied = pending.pop(0) if delay_periods else u
-        out["steer"][k] = applied[STEERING]
+        out['steer'][k] = applied[STEERING]
         tq[k] = applied[TAU_FL:TAU_FL + 4]
         slip[k] = diagnostics(x, applied, plant_params)[:, 0]
         integ.set_input(applied)
         integ.advance(n_sub)
-    return LoopResult(out["t"], out["v"], out["beta"], out["r"], out["x"], out["y"], ref,
-                      out["steer"], tq, slip, out["pk"])
+    return LoopResult(out['t'], out['v'], out['beta'], out['r'], out['x'], out['y'], ref,
+                      out['steer'], tq, slip, out['pk'])

@@ -1,4 +1,5 @@
-"""Validation and limiting of actuator commands (shared by nodes and tests).
+"""
+Validation and limiting of actuator commands (shared by nodes and tests).
 
 A command is *rejected* (``InputError`` with the reason) when it is malformed
 or absurd, and *clamped* when it is merely beyond the actuator's limits.
@@ -19,22 +20,22 @@ ABSURD_STEERING_RAD = math.pi / 2
 
 
 def check_steering(value: float, max_steering_angle_rad: float) -> float:
-    """Validated steering angle, clamped to +-max_steering_angle_rad."""
+    """Validate a steering angle and clamp it to +-max_steering_angle_rad."""
     if not math.isfinite(value):
-        raise InputError(f"steering is not finite ({value!r})")
+        raise InputError(f'steering is not finite ({value!r})')
     if abs(value) > ABSURD_STEERING_RAD:
-        raise InputError(f"steering {value:.6g} rad is beyond +-pi/2")
+        raise InputError(f'steering {value:.6g} rad is beyond +-pi/2')
     return min(max(value, -max_steering_angle_rad), max_steering_angle_rad)
 
 
 def check_torques(values: Sequence[float], max_wheel_torque_nm: float) -> np.ndarray:
-    """Validated [FL, FR, RL, RR] torques, each clamped to +-max_wheel_torque_nm."""
+    """Validate [FL, FR, RL, RR] torques and clamp each to +-max_wheel_torque_nm."""
     arr = np.asarray(values, dtype=np.float64)
     if arr.shape != (4,):
-        raise InputError(f"expected 4 wheel torques [FL, FR, RL, RR], got {arr.size}")
+        raise InputError(f'expected 4 wheel torques [FL, FR, RL, RR], got {arr.size}')
     if not np.all(np.isfinite(arr)):
-        raise InputError(f"wheel torques not finite ({arr.tolist()})")
+        raise InputError(f'wheel torques not finite ({arr.tolist()})')
     if np.any(np.abs(arr) > ABSURD_TORQUE_NM):
-        raise InputError(f"wheel torque {float(np.max(np.abs(arr))):.6g} N m is absurd "
-                         f"(> {ABSURD_TORQUE_NM:g})")
+        raise InputError(f'wheel torque {float(np.max(np.abs(arr))):.6g} N m is absurd '
+                         f'(> {ABSURD_TORQUE_NM:g})')
     return np.clip(arr, -max_wheel_torque_nm, max_wheel_torque_nm)

@@ -1,5 +1,8 @@
-"""Tracking controller (no ROS): steering and four wheel torques so that the
-nonlinear car follows x_r = [v_r, beta_r, r_r] (the report's Figure 1).
+"""
+Tracking controller (no ROS) for steering and four wheel torques.
+
+It makes the nonlinear car follow x_r = [v_r, beta_r, r_r] (the report's
+Figure 1).
 
 Structure, per control period:
 
@@ -31,8 +34,8 @@ Structure, per control period:
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
+import math
 
 import numpy as np
 
@@ -40,14 +43,14 @@ from .errors import InputError
 from .params import ModelParams
 from .reference import LinearModel
 
-STEERING_MODES = ("steer", "torque_only")
+STEERING_MODES = ('steer', 'torque_only')
 
 
 @dataclass(frozen=True)
 class ControllerConfig:
     """Gains and limits (SI). LQR weights are Bryson-style inverse squares."""
 
-    steering_mode: str = "steer"
+    steering_mode: str = 'steer'
     control_period_s: float = 0.01
     speed_kp: float = 30.0            # N/(m/s)
     speed_ki: float = 60.0            # N/m
@@ -69,16 +72,16 @@ class ControllerConfig:
 
     def __post_init__(self) -> None:
         if self.steering_mode not in STEERING_MODES:
-            raise InputError(f"steering_mode: expected one of {STEERING_MODES}, "
-                             f"got {self.steering_mode!r}")
+            raise InputError(f'steering_mode: expected one of {STEERING_MODES}, '
+                             f'got {self.steering_mode!r}')
         for f in self.__dataclass_fields__:
-            if f == "steering_mode":
+            if f == 'steering_mode':
                 continue
             v = getattr(self, f)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
-                raise InputError(f"{f}: must be finite and > 0, got {v!r}")
+                raise InputError(f'{f}: must be finite and > 0, got {v!r}')
         if not (0.0 < self.slip_margin <= 1.0 and 0.0 < self.friction_margin <= 1.0):
-            raise InputError("slip_margin, friction_margin: must be in (0, 1]")
+            raise InputError('slip_margin, friction_margin: must be in (0, 1]')
 
 
 @dataclass
@@ -135,13 +138,13 @@ class TrackingController:
         self._schedule()
 
     def set_config(self, config: ControllerConfig) -> None:
-        """New gains/modes (rebuilds the schedule)."""
+        """Set new gains/modes (rebuilds the schedule)."""
         self.config = config
         self._schedule()
         self.reset()
 
     def _lateral(self, speed: float) -> tuple[np.ndarray, np.ndarray]:
-        """A (2x2) and B (2x2: delta, M_z) of the plant at speed."""
+        """Return A (2x2) and B (2x2: delta, M_z) of the plant at speed."""
         a, b5 = self.plant.lateral_matrices(speed)
         b = np.column_stack([b5[:, 0], [0.0, 1.0 / self.params.vehicle.yaw_inertia]])
         return a, b
@@ -151,7 +154,7 @@ class TrackingController:
 
         c = self.config
         dt = c.control_period_s
-        torque_only = c.steering_mode == "torque_only"
+        torque_only = c.steering_mode == 'torque_only'
         gains = []
         for v in self.SPEEDS:
             a, b = self._lateral(float(v))
@@ -183,7 +186,7 @@ class TrackingController:
     def reset(self) -> None:
         """Clear integrators and filters."""
         self.speed_integral = 0.0
-        n = 3 if self.config.steering_mode == "torque_only" else 4
+        n = 3 if self.config.steering_mode == 'torque_only' else 4
         self.lat_integral = np.zeros(n - 2)
         self.last_steering = 0.0
         self.traction_scale = np.ones(4)
@@ -206,7 +209,7 @@ class TrackingController:
         """[delta, M_z] that make (beta_r, r_r) an equilibrium of the plant model."""
         a, b = self._lateral(max(speed, self.MIN_LATERAL_SPEED))
         x = np.array([beta_r, r_r])
-        if self.config.steering_mode == "torque_only":
+        if self.config.steering_mode == 'torque_only':
             # delta = 0: beta settles where the plant puts it; solve for (beta, M)
             mat = np.column_stack([a[:, 0], b[:, 1]])
             _, m_z = np.linalg.solve(mat, -a[:, 1] * r_r)
@@ -221,7 +224,7 @@ class TrackingController:
         dt = c.control_period_s if dt is None else dt
         vals = (ref[0], ref[1], ref[2], accel_demand, vx, vy, yaw_rate, dt)
         if not all(math.isfinite(float(x)) for x in vals) or not np.all(np.isfinite(omega)):
-            raise InputError("controller inputs must be finite")
+            raise InputError('controller inputs must be finite')
         v_r, beta_r, r_r = (float(x) for x in ref)
         v = math.hypot(vx, vy)
         beta = math.atan2(vy, vx) if v > 0.1 else 0.0
@@ -259,7 +262,7 @@ class TrackingController:
         lat_scale = min(max((v - 0.2) / (self.MIN_LATERAL_SPEED - 0.2), 0.0), 1.0)
         e_beta, e_r = beta - beta_r, yaw_rate - r_r
         if stabilising:
-            delta_cmd = 0.0 if c.steering_mode == "torque_only" else front_align
+            delta_cmd = 0.0 if c.steering_mode == 'torque_only' else front_align
             # the path's curvature r = a_y / v, with a_y bounded by the friction seen
             a_y = 0.0 if self._a_y is None else self._a_y
             a_lim = self.mu_estimate * p.vehicle.gravity
@@ -269,7 +272,7 @@ class TrackingController:
         else:
             delta_ff, m_ff = self.feed_forward(v, beta_r, r_r)
             k = self.gain(v)
-            if c.steering_mode == "torque_only":
+            if c.steering_mode == 'torque_only':
                 z = np.array([e_beta, e_r, self.lat_integral[0]])
                 delta_cmd, m_z = 0.0, m_ff + lat_scale * float(-(k @ z)[0])
             else:
@@ -279,7 +282,7 @@ class TrackingController:
                 m_z = m_ff + lat_scale * float(u_fb[1])
         # steering limits: front slip angle below the friction peak, angle, rate
         steer_sat = False
-        if lateral_ok and c.steering_mode != "torque_only":
+        if lateral_ok and c.steering_mode != 'torque_only':
             lo, hi = front_align - alpha_max, front_align + alpha_max
             steer_sat = not lo <= delta_cmd <= hi
             delta_cmd = min(max(delta_cmd, lo), hi)
@@ -292,11 +295,11 @@ class TrackingController:
         # -- allocation -----------------------------------------------------
         torques, sat = self._allocate(force, m_z, v, yaw_rate, vx, vy, omega, delta_cmd, dt)
         # -- integrators with anti-windup (conditional integration) --------
-        if not (sat["force"] and math.copysign(1.0, e_v) == math.copysign(1.0, force)):
+        if not (sat['force'] and math.copysign(1.0, e_v) == math.copysign(1.0, force)):
             self.speed_integral = min(max(self.speed_integral + c.speed_ki * e_v * dt,
                                           -c.speed_integral_limit), c.speed_integral_limit)
-        if lat_scale > 0.0 and not stabilising and not (steer_sat or sat["moment"]):
-            if c.steering_mode == "torque_only":
+        if lat_scale > 0.0 and not stabilising and not (steer_sat or sat['moment']):
+            if c.steering_mode == 'torque_only':
                 self.lat_integral[0] += e_r * dt
             else:
                 self.lat_integral[0] += e_beta * dt
@@ -306,7 +309,7 @@ class TrackingController:
                              self.traction_scale.copy())
 
     def _measured_acceleration(self, vx: float, vy: float, r: float, dt: float) -> float | None:
-        """|a| of the CoG from consecutive body velocities (None on the first call)."""
+        """Estimate |a| of the CoG from consecutive body velocities (None at first)."""
         prev, self._prev_v = self._prev_v, (vx, vy)
         if prev is None or dt <= 0.0:
             return None
@@ -350,6 +353,6 @@ class TrackingController:
         cap = np.minimum(p.vehicle.max_wheel_torque / self.radius, f_cap) * self.traction_scale
         f_lim = np.clip(f, -cap, cap)
         clipped = np.abs(f) > cap + 1e-12
-        sat = {"force": bool(np.any(clipped)),
-               "moment": bool(np.any(clipped & (np.sign(f) == np.sign(side * m_z))))}
+        sat = {'force': bool(np.any(clipped)),
+               'moment': bool(np.any(clipped & (np.sign(f) == np.sign(side * m_z))))}
         return f_lim * self.radius, sat

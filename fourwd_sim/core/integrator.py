@@ -1,4 +1,5 @@
-"""Fixed-step, L-stable integrator for the stiff nonlinear model.
+"""
+Fixed-step, L-stable integrator for the stiff nonlinear model.
 
 The wheel-spin modes have eigenvalues near -Fz c r^2/(J_w v) (about -6800/v
 1/s for the default car), and near standstill the regularised tyre law is a
@@ -25,8 +26,8 @@ import numpy as np
 
 from .errors import InputError
 from .jit import njit, prange
-from .params import NP, ModelParams
-from .vehicle import NU, NX, NX_DYN, X, YAW, YAW_RATE, VX, VY, ND, dynamics
+from .params import ModelParams, NP
+from .vehicle import dynamics, ND, NU, NX, NX_DYN, VX, VY, X, YAW, YAW_RATE
 
 GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
 
@@ -126,7 +127,8 @@ def _newton_matrix(jac: np.ndarray, m: np.ndarray, piv: np.ndarray, hg: float) -
 def _solve_stage(rhs: np.ndarray, z: np.ndarray, u: np.ndarray, p: np.ndarray, hg: float,
                  ws: np.ndarray, jac: np.ndarray, m: np.ndarray, piv: np.ndarray,
                  stats: np.ndarray, fz: np.ndarray) -> bool:
-    """Newton on z = rhs + hg f(z) (dynamic states only); z holds the guess.
+    """
+    Newton on z = rhs + hg f(z) (dynamic states only); z holds the guess.
 
     Stops when the last correction is within tolerance, or when it is close
     (<= 10 tol) and the observed contraction rate theta says the remaining
@@ -255,7 +257,7 @@ def _sdirk_once(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.nd
 @njit
 def step(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.ndarray,
          jac: np.ndarray, m: np.ndarray, piv: np.ndarray, stats: np.ndarray) -> bool:
-    """Advance x (in place) by h; halves the step (deterministically) if Newton fails."""
+    """Advance the state in place by h, halving the step if Newton fails."""
     stats[S_STEPS] += 1
     if _sdirk_once(x, u, p, h, ws, jac, m, piv, stats):
         return True
@@ -318,12 +320,13 @@ class Workspace:
 def check_step(dt_s: float) -> float:
     """Validate a fixed step size (s)."""
     if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and 0.0 < dt_s <= 0.05):
-        raise InputError(f"dt_s: must be in (0, 0.05] s, got {dt_s!r}")
+        raise InputError(f'dt_s: must be in (0, 0.05] s, got {dt_s!r}')
     return float(dt_s)
 
 
 class Integrator:
-    """Fixed-step simulation of one car: ``integ.step(u)`` advances ``dt_s``.
+    """
+    Fixed-step simulation of one car: ``integ.step(u)`` advances ``dt_s``.
 
     Deterministic: the same initial state and inputs give bit-identical states.
     """
@@ -333,7 +336,7 @@ class Integrator:
         self.set_params(params)
         self.x = np.array(x0, dtype=np.float64)
         if self.x.shape != (NX,) or not np.all(np.isfinite(self.x)):
-            raise InputError(f"x0: expected {NX} finite values, got {x0!r}")
+            raise InputError(f'x0: expected {NX} finite values, got {x0!r}')
         self.u = np.zeros(NU)
         self.t = 0.0
         self.steps = 0
@@ -353,11 +356,11 @@ class Integrator:
         """Set the held input [steering, tau_fl, tau_fr, tau_rl, tau_rr]."""
         u = np.asarray(u, dtype=np.float64)
         if u.shape != (NU,) or not np.all(np.isfinite(u)):
-            raise InputError(f"input: expected {NU} finite values, got {u!r}")
+            raise InputError(f'input: expected {NU} finite values, got {u!r}')
         self.u[:] = u
 
     def advance(self, n_steps: int = 1) -> bool:
-        """n fixed steps with the held input; False if a step could not converge."""
+        """Take n fixed steps with the held input; False if a step could not converge."""
         w = self._work
         ok = run(self.x, self.u, self.p, self.dt_s, n_steps, w.ws, w.jac, w.m, w.piv, w.stats)
         self.steps += n_steps
@@ -373,13 +376,13 @@ class BatchIntegrator:
         self.dt_s = check_step(dt_s)
         self.x = np.array(x0, dtype=np.float64)
         if self.x.ndim != 2 or self.x.shape[1] != NX:
-            raise InputError(f"x0: expected shape (N, {NX}), got {self.x.shape}")
+            raise InputError(f'x0: expected shape (N, {NX}), got {self.x.shape}')
         n = self.x.shape[0]
         if isinstance(params, ModelParams):
             self.p = np.tile(params.to_array(), (n, 1))
         else:
             if len(params) != n:
-                raise InputError(f"params: expected {n} entries, got {len(params)}")
+                raise InputError(f'params: expected {n} entries, got {len(params)}')
             self.p = np.stack([q.to_array() for q in params])
         assert self.p.shape == (n, NP)
         self.u = np.zeros((n, NU))
@@ -391,6 +394,6 @@ class BatchIntegrator:
         return self._work.stats
 
     def advance(self, n_steps: int = 1) -> None:
-        """n fixed steps for every vehicle with its held input row."""
+        """Take n fixed steps for every vehicle with its held input row."""
         w = self._work
         run_batch(self.x, self.u, self.p, self.dt_s, n_steps, w.ws, w.jac, w.m, w.piv, w.stats)

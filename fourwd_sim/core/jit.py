@@ -1,4 +1,5 @@
-"""Optional numba compilation with one source of the physics.
+"""
+Optional numba compilation with one source of the physics.
 
 Every kernel is written once in plain Python and decorated with :func:`njit`.
 With numba installed it is compiled (and cached on disk); with
@@ -15,7 +16,7 @@ from typing import Any, Callable
 
 def _source_digest() -> str:
     h = hashlib.sha256()
-    for path in sorted(Path(__file__).resolve().parent.glob("*.py")):
+    for path in sorted(Path(__file__).resolve().parent.glob('*.py')):
         h.update(path.name.encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:16]
@@ -27,10 +28,11 @@ def _source_digest() -> str:
 # kernel it calls in another module, so the directory is keyed by a digest of
 # all core sources: any change to the physics recompiles everything.
 os.environ.setdefault(
-    "NUMBA_CACHE_DIR",
-    os.path.join(os.path.expanduser("~"), ".cache", "fourwd_sim", "numba", _source_digest()),
+    'NUMBA_CACHE_DIR',
+    os.path.join(os.path.expanduser('~'), '.cache', 'fourwd_sim', 'numba', _source_digest()),
 )
 
+_numba: Any
 try:  # pragma: no cover - exercised by whichever path is installed
     import numba as _numba
 
@@ -39,15 +41,15 @@ except ImportError:  # pragma: no cover
     _numba = None
     HAVE_NUMBA = False
 
-JIT_ENABLED = HAVE_NUMBA and os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0")
+JIT_ENABLED = HAVE_NUMBA and os.environ.get('NUMBA_DISABLE_JIT', '0') in ('', '0')
 
 
 def njit(*args: Any, **kwargs: Any) -> Callable[..., Any]:
-    """``numba.njit(cache=True)`` when available, identity otherwise."""
-    kwargs.setdefault("cache", True)
+    """Compile with numba (cached) when available, else return the function."""
+    kwargs.setdefault('cache', True)
     # IEEE semantics for x/0 (inf/nan, caught by the finiteness checks)
     # instead of a ZeroDivisionError branch on every division.
-    kwargs.setdefault("error_model", "numpy")
+    kwargs.setdefault('error_model', 'numpy')
     if not HAVE_NUMBA:
         if args and callable(args[0]):
             return args[0]
@@ -55,7 +57,4 @@ def njit(*args: Any, **kwargs: Any) -> Callable[..., Any]:
     return _numba.njit(*args, **kwargs)
 
 
-if HAVE_NUMBA:
-    prange = _numba.prange
-else:  # pragma: no cover
-    prange = range
+prange: Any = _numba.prange if HAVE_NUMBA else range

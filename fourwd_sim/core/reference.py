@@ -1,4 +1,5 @@
-"""Linearised single-track-like reference model of report chapter 3.
+"""
+Linearised single-track-like reference model of report chapter 3.
 
 States ``[v, beta, r]`` (m/s, rad, rad/s); inputs ``[delta, Fx_FL, Fx_FR,
 Fx_RL, Fx_RR]`` (rad, N). Note: the report orders the forces FR, FL, RR, RL
@@ -11,8 +12,8 @@ the printed reference model is exactly neutral-steer, whatever the geometry.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
+import math
 
 import numpy as np
 
@@ -49,8 +50,8 @@ class LinearModel:
     rear_axle_cornering_stiffness: float
 
     @classmethod
-    def from_params(cls, p: ModelParams) -> "LinearModel":
-        """The reference model of a car (stiffnesses explicit or 2 c Fz)."""
+    def from_params(cls, p: ModelParams) -> 'LinearModel':
+        """Build the reference model of a car (stiffnesses explicit or 2 c Fz)."""
         v = p.vehicle
         return cls(v.mass, v.yaw_inertia, v.cog_to_front_axle, v.cog_to_rear_axle,
                    v.track_width, p.front_axle_cornering_stiffness,
@@ -60,11 +61,12 @@ class LinearModel:
     def _speed(v: float) -> float:
         if not (math.isfinite(v) and abs(v) >= MIN_SPEED_M_S):
             raise InputError(
-                f"speed_m_s: the linear model needs |v| >= {MIN_SPEED_M_S} m/s, got {v!r}")
+                f'speed_m_s: the linear model needs |v| >= {MIN_SPEED_M_S} m/s, got {v!r}')
         return float(v)
 
     def lateral_matrices(self, speed_m_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """A (2x2) and B (2x5) of Eq. 3.31 for x = [beta, r].
+        """
+        Return A (2x2) and B (2x5) of Eq. 3.31 for x = [beta, r].
 
         Deviation: the printed A22 lacks the 1/v that Eq. 3.28 has; it is
         restored here: A22 = -(C_r l_r^2 + C_f l_f^2) / (J_z v).
@@ -85,7 +87,7 @@ class LinearModel:
         return a, b
 
     def matrices(self, speed_m_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """A (3x3) and B (3x5) for x = [v, beta, r] (Eq. 3.29-3.31)."""
+        """Return A (3x3) and B (3x5) for x = [v, beta, r] (Eq. 3.29-3.31)."""
         a2, b2 = self.lateral_matrices(speed_m_s)
         a = np.zeros((3, 3))
         b = np.zeros((3, 5))
@@ -104,7 +106,7 @@ class LinearModel:
     def steady_state(self, speed_m_s: float, steering_angle_rad: float) -> SteadyState:
         """beta, r (A x = -B delta) and the axle slip angles of Eq. 3.8-3.11."""
         if not math.isfinite(steering_angle_rad):
-            raise InputError(f"steering_angle_rad: must be finite, got {steering_angle_rad!r}")
+            raise InputError(f'steering_angle_rad: must be finite, got {steering_angle_rad!r}')
         a, b = self.lateral_matrices(speed_m_s)
         beta, r = np.linalg.solve(a, -b[:, U_DELTA] * steering_angle_rad)
         v = speed_m_s
@@ -121,14 +123,15 @@ class LinearModel:
 
 
 def with_understeer(lin: LinearModel, understeer_gradient: float) -> LinearModel:
-    """The model with its front axle softened so that its understeer gradient is >= K.
+    """
+    Soften the front axle so that the understeer gradient is at least K.
 
     K = m (C_r l_r - C_f l_f) / (C_f C_r L) (rad per m/s^2 of lateral
     acceleration). Solving for C_f keeps the rear axle and gives
     C_f = m C_r l_r / (m l_f + K C_r L), positive for every K >= 0.
     """
     if not (math.isfinite(understeer_gradient) and understeer_gradient >= 0.0):
-        raise InputError(f"understeer_gradient: must be >= 0, got {understeer_gradient!r}")
+        raise InputError(f'understeer_gradient: must be >= 0, got {understeer_gradient!r}')
     if understeer_gradient == 0.0:
         return lin
     m, lf, lr = lin.mass, lin.cog_to_front_axle, lin.cog_to_rear_axle
@@ -142,7 +145,8 @@ def with_understeer(lin: LinearModel, understeer_gradient: float) -> LinearModel
 
 def torque_vectoring_yaw_rate_limit(params: ModelParams, speed_m_s: float,
                                     margin: float = 0.7) -> float:
-    """Largest steady |r| (rad/s) that wheel-torque differences alone can hold, delta = 0.
+    """
+    Largest steady |r| (rad/s) that wheel-torque differences alone can hold, delta = 0.
 
     On the plant's linear model, steady cornering with delta = 0 needs a yaw
     moment M = g(v) r. Torque vectoring gives at most M_max = (l_w / 2) sum_i
@@ -172,7 +176,8 @@ def torque_vectoring_yaw_rate_limit(params: ModelParams, speed_m_s: float,
 
 
 class ReferenceGenerator:
-    """x_r = [v_r, beta_r, r_r] from the driver's steering and acceleration demand.
+    """
+    x_r = [v_r, beta_r, r_r] from the driver's steering and acceleration demand.
 
     v_r integrates the demand (never below 0). beta_r, r_r follow Eq. 3.27-3.28
     of the understeering model, discretised exactly (zero-order hold) at each
@@ -196,10 +201,10 @@ class ReferenceGenerator:
         self.max_lateral_accel = (params.reference.friction_margin * params.tyre.peak_mu
                                   * params.vehicle.gravity)
         self.max_side_slip = params.reference.max_side_slip
-        self.torque_only = params.reference.steering_mode == "torque_only"
+        self.torque_only = params.reference.steering_mode == 'torque_only'
 
     def steady(self, speed_m_s: float, steering_rad: float) -> tuple[float, float]:
-        """Bounded steady (beta_r, r_r) at this speed and steering."""
+        """Return the bounded steady state (beta_r, r_r) at a speed and steering."""
         v = max(speed_m_s, 0.0)
         vd = max(v, self.MIN_DYNAMIC_SPEED_M_S)
         ss = self.model.steady_state(vd, steering_rad)
@@ -222,10 +227,10 @@ class ReferenceGenerator:
         from scipy.linalg import expm
 
         if not (math.isfinite(dt_s) and dt_s > 0.0):
-            raise InputError(f"dt_s: must be > 0, got {dt_s!r}")
-        for name, val in (("steering_rad", steering_rad), ("accel_m_s2", accel_m_s2)):
+            raise InputError(f'dt_s: must be > 0, got {dt_s!r}')
+        for name, val in (('steering_rad', steering_rad), ('accel_m_s2', accel_m_s2)):
             if not math.isfinite(val):
-                raise InputError(f"{name}: must be finite, got {val!r}")
+                raise InputError(f'{name}: must be finite, got {val!r}')
         v0 = float(self.state[V])
         v1 = max(v0 + accel_m_s2 * dt_s, 0.0)            # Eq. 3.26 with Fx = m a_x
         vm = 0.5 * (v0 + v1)

@@ -1,20 +1,20 @@
 """Offline scenarios: zero-order-held inputs, fixed-step simulation, sampled output."""
 from __future__ import annotations
 
+from dataclasses import dataclass
 import json
 import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .errors import InputError
-from .integrator import Workspace, check_step, run
+from .integrator import check_step, run, Workspace
 from .jit import njit
 from .params import ModelParams
-from .vehicle import (ND, NU, NX, OMEGA_FL, VX, VY, X, Y, YAW, YAW_RATE, dynamics,
-                      free_rolling_state)
+from .vehicle import (dynamics, free_rolling_state, ND, NU, NX, OMEGA_FL, VX, VY, X, Y, YAW,
+                      YAW_RATE)
 
 
 @dataclass(frozen=True)
@@ -30,51 +30,52 @@ class Scenario:
 
 def _num(where: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise InputError(f"{where}: must be a finite number, got {value!r}")
+        raise InputError(f'{where}: must be a finite number, got {value!r}')
     return float(value)
 
 
-def parse_scenario(doc: Any, where: str = "scenario") -> Scenario:
+def parse_scenario(doc: Any, where: str = 'scenario') -> Scenario:
     """Validate a scenario mapping (from YAML or JSON)."""
     if not isinstance(doc, dict):
-        raise InputError(f"{where}: expected a mapping with initial_speed, duration, "
-                         "output_rate, inputs")
-    known = {"initial_speed", "duration", "output_rate", "inputs"}
+        raise InputError(f'{where}: expected a mapping with initial_speed, duration, '
+                         'output_rate, inputs')
+    known = {'initial_speed', 'duration', 'output_rate', 'inputs'}
     for k in doc:
         if k not in known:
             raise InputError(f"{where}: unknown key {k!r} (known: {', '.join(sorted(known))})")
-    v0 = _num(f"{where}.initial_speed", doc.get("initial_speed", 0.0))
+    v0 = _num(f'{where}.initial_speed', doc.get('initial_speed', 0.0))
     if abs(v0) > 50.0:
-        raise InputError(f"{where}.initial_speed: |v| must be <= 50 m/s, got {v0!r}")
-    if "duration" not in doc:
-        raise InputError(f"{where}.duration: missing")
-    duration = _num(f"{where}.duration", doc["duration"])
+        raise InputError(f'{where}.initial_speed: |v| must be <= 50 m/s, got {v0!r}')
+    if 'duration' not in doc:
+        raise InputError(f'{where}.duration: missing')
+    duration = _num(f'{where}.duration', doc['duration'])
     if not 0.0 < duration <= 3600.0:
-        raise InputError(f"{where}.duration: must be in (0, 3600] s, got {duration!r}")
-    rate = _num(f"{where}.output_rate", doc.get("output_rate", 100.0))
+        raise InputError(f'{where}.duration: must be in (0, 3600] s, got {duration!r}')
+    rate = _num(f'{where}.output_rate', doc.get('output_rate', 100.0))
     if not 0.0 < rate <= 1000.0:
-        raise InputError(f"{where}.output_rate: must be in (0, 1000] Hz, got {rate!r}")
-    raw = doc.get("inputs", [])
+        raise InputError(f'{where}.output_rate: must be in (0, 1000] Hz, got {rate!r}')
+    raw = doc.get('inputs', [])
     if not isinstance(raw, list):
-        raise InputError(f"{where}.inputs: expected a list of {{t, steering, torques}}")
-    times, rows = [], []
+        raise InputError(f'{where}.inputs: expected a list of {{t, steering, torques}}')
+    times: list[float] = []
+    rows: list[list[float]] = []
     for i, item in enumerate(raw):
-        w = f"{where}.inputs[{i}]"
+        w = f'{where}.inputs[{i}]'
         if not isinstance(item, dict):
-            raise InputError(f"{w}: expected a mapping {{t, steering, torques}}")
-        extra = set(item) - {"t", "steering", "torques"}
+            raise InputError(f'{w}: expected a mapping {{t, steering, torques}}')
+        extra = set(item) - {'t', 'steering', 'torques'}
         if extra:
-            raise InputError(f"{w}: unknown key {sorted(extra)[0]!r}")
-        t = _num(f"{w}.t", item.get("t"))
+            raise InputError(f'{w}: unknown key {sorted(extra)[0]!r}')
+        t = _num(f'{w}.t', item.get('t'))
         if t < 0.0 or (times and t <= times[-1]):
-            raise InputError(f"{w}.t: times must be >= 0 and strictly increasing, got {t!r}")
-        steer = _num(f"{w}.steering", item.get("steering", 0.0))
+            raise InputError(f'{w}.t: times must be >= 0 and strictly increasing, got {t!r}')
+        steer = _num(f'{w}.steering', item.get('steering', 0.0))
         if abs(steer) >= math.pi / 2:
-            raise InputError(f"{w}.steering: |steering| must be < pi/2 rad, got {steer!r}")
-        tq = item.get("torques", [0.0, 0.0, 0.0, 0.0])
+            raise InputError(f'{w}.steering: |steering| must be < pi/2 rad, got {steer!r}')
+        tq = item.get('torques', [0.0, 0.0, 0.0, 0.0])
         if not isinstance(tq, list) or len(tq) != 4:
-            raise InputError(f"{w}.torques: expected 4 values [fl, fr, rl, rr], got {tq!r}")
-        tq = [_num(f"{w}.torques[{j}]", q) for j, q in enumerate(tq)]
+            raise InputError(f'{w}.torques: expected 4 values [fl, fr, rl, rr], got {tq!r}')
+        tq = [_num(f'{w}.torques[{j}]', q) for j, q in enumerate(tq)]
         times.append(t)
         rows.append([steer] + tq)
     return Scenario(v0, duration, rate, np.array(times, dtype=float),
@@ -89,11 +90,11 @@ def load_scenario(path: str | Path) -> Scenario:
     try:
         text = path.read_text()
     except OSError as exc:
-        raise InputError(f"{path}: cannot read scenario ({exc.strerror})") from None
+        raise InputError(f'{path}: cannot read scenario ({exc.strerror})') from None
     try:
-        doc = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
+        doc = json.loads(text) if path.suffix.lower() == '.json' else yaml.safe_load(text)
     except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise InputError(f"{path}: not valid YAML/JSON ({str(exc).splitlines()[0]})") from None
+        raise InputError(f'{path}: not valid YAML/JSON ({str(exc).splitlines()[0]})') from None
     return parse_scenario(doc, str(path))
 
 
@@ -148,8 +149,8 @@ def simulate(params: ModelParams, scenario: Scenario, dt_s: float = 1e-3,
     ratio = 1.0 / (scenario.output_rate * h)
     steps_per_out = int(round(ratio))
     if steps_per_out < 1 or abs(ratio - steps_per_out) > 1e-6 * ratio:
-        raise InputError(f"output_rate: {scenario.output_rate!r} Hz is not a whole divisor "
-                         f"of the physics rate {1.0 / h:g} Hz")
+        raise InputError(f'output_rate: {scenario.output_rate!r} Hz is not a whole divisor '
+                         f'of the physics rate {1.0 / h:g} Hz')
     n_out = int(math.floor(scenario.duration * scenario.output_rate + 1e-9)) + 1
     x = (free_rolling_state(params, scenario.initial_speed) if x0 is None
          else np.array(x0, dtype=float))
@@ -167,10 +168,10 @@ def simulate(params: ModelParams, scenario: Scenario, dt_s: float = 1e-3,
     return Trajectory(t, out_x, out_u, out_d, work.stats.copy())
 
 
-CSV_HEADER = ("t,x,y,yaw,v,beta,yaw_rate,omega_fl,omega_fr,omega_rl,omega_rr,vx,vy,"
-              "steering,tau_fl,tau_fr,tau_rl,tau_rr,"
-              + ",".join(f"{q}_{w}" for q in ("slip", "slip_angle", "mu", "fx", "fy", "fz")
-                         for w in ("fl", "fr", "rl", "rr")))
+CSV_HEADER = ('t,x,y,yaw,v,beta,yaw_rate,omega_fl,omega_fr,omega_rl,omega_rr,vx,vy,'
+              'steering,tau_fl,tau_fr,tau_rl,tau_rr,'
+              + ','.join(f'{q}_{w}' for q in ('slip', 'slip_angle', 'mu', 'fx', 'fy', 'fz')
+                         for w in ('fl', 'fr', 'rl', 'rr')))
 
 
 def trajectory_table(tr: Trajectory) -> np.ndarray:
@@ -189,5 +190,5 @@ def trajectory_table(tr: Trajectory) -> np.ndarray:
 
 def write_csv(tr: Trajectory, path: str | Path) -> None:
     """Write the trajectory as CSV with :data:`CSV_HEADER`."""
-    np.savetxt(path, trajectory_table(tr), delimiter=",", header=CSV_HEADER, comments="",
-               fmt="%.10g")
+    np.savetxt(path, trajectory_table(tr), delimiter=',', header=CSV_HEADER, comments='',
+               fmt='%.10g')

@@ -1,4 +1,5 @@
-"""A running simulation with held commands, timeout and wheel angles (no ROS).
+"""
+A running simulation with held commands, timeout and wheel angles (no ROS).
 
 The simulator node is a shell around this: message callbacks call
 ``set_steering`` / ``set_torques``, its timer calls ``advance_to`` once.
@@ -13,12 +14,12 @@ from .commands import check_steering, check_torques
 from .errors import InputError
 from .integrator import Integrator
 from .params import ModelParams
-from .vehicle import (NU, ND, NX, OMEGA_FL, STEERING, TAU_FL, diagnostics,
-                      free_rolling_state)
+from .vehicle import diagnostics, free_rolling_state, NU, OMEGA_FL, STEERING, TAU_FL
 
 
 class Session:
-    """Fixed-step simulation driven by commands that arrive at arbitrary times.
+    """
+    Fixed-step simulation driven by commands that arrive at arbitrary times.
 
     Times are seconds on the session's own time line (0 at start/reset).
     """
@@ -26,7 +27,7 @@ class Session:
     def __init__(self, params: ModelParams, dt_s: float = 1e-3, initial_speed_m_s: float = 0.0,
                  command_timeout_s: float = 0.5) -> None:
         if not (math.isfinite(command_timeout_s) and command_timeout_s > 0.0):
-            raise InputError(f"command_timeout_s: must be > 0, got {command_timeout_s!r}")
+            raise InputError(f'command_timeout_s: must be > 0, got {command_timeout_s!r}')
         self.params = params
         self.dt_s = dt_s
         self.initial_speed_m_s = initial_speed_m_s
@@ -47,12 +48,12 @@ class Session:
 
     @property
     def time_s(self) -> float:
-        """Simulated time, s."""
+        """Return the simulated time, s."""
         return self.integ.t
 
     @property
     def state(self) -> np.ndarray:
-        """Current state vector (see ``vehicle`` indices); do not modify."""
+        """Return the current state vector (``vehicle`` indices); do not modify."""
         return self.integ.x
 
     def set_params(self, params: ModelParams) -> None:
@@ -99,4 +100,3 @@ class Session:
     def tyre_diagnostics(self) -> np.ndarray:
         """(4, ND) slip, slip angle, mu, Fx, Fy, Fz per wheel at the current state."""
         return diagnostics(self.integ.x, self._u, self.params)
-

@@ -1,4 +1,5 @@
-"""Burckhardt combined-slip tyre model (report Eq. 2.17-2.25), in vector form.
+"""
+Burckhardt combined-slip tyre model (report Eq. 2.17-2.25), in vector form.
 
 With the wheel-centre velocity ``v_w`` and the rotational equivalent velocity
 ``v_R = omega r_stat`` (Eq. 2.11) both in the wheel frame, the contact patch
@@ -22,9 +23,10 @@ import math
 from .jit import njit
 
 
-@njit(inline="always")
+@njit(inline='always')
 def mu_over_slip(s: float, c1: float, c2: float, c3: float) -> float:
-    """mu_b(s) / s of the bounded Burckhardt law, finite at s = 0.
+    """
+    mu_b(s) / s of the bounded Burckhardt law, finite at s = 0.
 
     Eq. 2.23 is mu(s) = c1 (1 - exp(-c2 s)) - c3 s. Deviation: printed as is,
     it turns negative at large slip (dry asphalt: s > 2.46), where a tyre
@@ -45,24 +47,39 @@ def mu_over_slip(s: float, c1: float, c2: float, c3: float) -> float:
     return mu / s
 
 
-@njit(inline="always")
+@njit(inline='always')
 def wheel_force(vxw: float, vyw: float, omega: float, r_stat: float, fz: float,
                 c1: float, c2: float, c3: float, v_reg: float) -> tuple:
-    """Tyre force of one wheel in its own frame.
+    """
+    Compute the tyre force of one wheel in its own frame.
 
     Parameters
     ----------
-    vxw, vyw : wheel-centre velocity in the wheel frame, m/s
-    omega : wheel angular speed, rad/s
-    r_stat : static radius, m (Eq. 2.12)
-    fz : wheel load, N
-    c1, c2, c3 : Burckhardt coefficients
-    v_reg : regularisation speed, m/s
+    vxw : float
+        Wheel-centre velocity along the wheel plane, m/s.
+    vyw : float
+        Wheel-centre velocity across the wheel plane (left), m/s.
+    omega : float
+        Wheel angular speed, rad/s.
+    r_stat : float
+        Static radius, m (Eq. 2.12).
+    fz : float
+        Wheel load, N.
+    c1 : float
+        Burckhardt coefficient c1.
+    c2 : float
+        Burckhardt coefficient c2.
+    c3 : float
+        Burckhardt coefficient c3.
+    v_reg : float
+        Regularisation speed, m/s.
 
     Returns
     -------
-    (fx_n, fy_n, slip, mu) : longitudinal and lateral force in the wheel frame
-    (N), resultant slip s_res and the friction coefficient used.
+    tuple
+        (fx_n, fy_n, slip, mu): longitudinal and lateral force in the wheel
+        frame (N), resultant slip s_res and the friction coefficient used.
+
     """
     v_r = omega * r_stat                      # Eq. 2.11
     sx = vxw - v_r                            # sliding velocity of the patch

@@ -1,4 +1,5 @@
-"""Nonlinear two-track model of report chapter 2 (corrected), f(t, x, u, p).
+"""
+Nonlinear two-track model of report chapter 2 (corrected), f(t, x, u, p).
 
 State (named indices, SI): body-frame velocity of the centre of gravity
 ``VX, VY`` (m/s), ``YAW_RATE`` (rad/s), wheel speeds ``OMEGA_FL..OMEGA_RR``
@@ -25,8 +26,8 @@ import numpy as np
 
 from .errors import InputError
 from .jit import njit
-from .params import (P_C1, P_C2, P_C3, P_FZ_F, P_FZ_R, P_HALF_TRACK, P_JW, P_JZ, P_LF,
-                     P_LR, P_MASS, P_ROLL, P_RSTAT_F, P_RSTAT_R, P_V_REG, ModelParams)
+from .params import (ModelParams, P_C1, P_C2, P_C3, P_FZ_F, P_FZ_R, P_HALF_TRACK, P_JW, P_JZ, P_LF,
+                     P_LR, P_MASS, P_ROLL, P_RSTAT_F, P_RSTAT_R, P_V_REG)
 from .tyre import wheel_force
 
 # State indices. The first NX_DYN states are the force-generating dynamics;
@@ -36,27 +37,27 @@ OMEGA_FL, OMEGA_FR, OMEGA_RL, OMEGA_RR = 3, 4, 5, 6
 X, Y, YAW = 7, 8, 9
 NX_DYN = 7
 NX = 10
-STATE_NAMES = ("vx", "vy", "yaw_rate", "omega_fl", "omega_fr", "omega_rl", "omega_rr",
-               "x", "y", "yaw")
+STATE_NAMES = ('vx', 'vy', 'yaw_rate', 'omega_fl', 'omega_fr', 'omega_rl', 'omega_rr',
+               'x', 'y', 'yaw')
 
 # Input indices.
 STEERING, TAU_FL, TAU_FR, TAU_RL, TAU_RR = 0, 1, 2, 3, 4
 NU = 5
-INPUT_NAMES = ("steering", "tau_fl", "tau_fr", "tau_rl", "tau_rr")
+INPUT_NAMES = ('steering', 'tau_fl', 'tau_fr', 'tau_rl', 'tau_rr')
 
-WHEEL_NAMES = ("fl", "fr", "rl", "rr")
+WHEEL_NAMES = ('fl', 'fr', 'rl', 'rr')
 
 # Per-wheel diagnostics columns (see :func:`diagnostics`).
 D_SLIP, D_ALPHA, D_MU, D_FX, D_FY, D_FZ = 0, 1, 2, 3, 4, 5
 ND = 6
-DIAG_NAMES = ("slip", "slip_angle", "mu", "fx", "fy", "fz")
+DIAG_NAMES = ('slip', 'slip_angle', 'mu', 'fx', 'fy', 'fz')
 
 # Rolling-resistance torque uses a smooth sign omega/sqrt(omega^2 + eps^2) so
 # that a car at rest is an exact, chatter-free equilibrium.
 _ROLL_OMEGA_EPS = 0.5  # rad/s
 
 
-@njit(inline="always")
+@njit(inline='always')
 def _wheel_geometry(i: int, p: np.ndarray) -> tuple:
     """(px, py, r_stat, fz) of wheel i relative to the CoG."""
     if i < 2:
@@ -70,7 +71,8 @@ def _wheel_geometry(i: int, p: np.ndarray) -> tuple:
 @njit
 def dynamics(x: np.ndarray, u: np.ndarray, p: np.ndarray, xdot: np.ndarray,
              diag: np.ndarray, want_diag: bool) -> None:
-    """Kernel: write dx/dt into ``xdot`` (length >= NX_DYN, pose if >= NX).
+    """
+    Kernel: write dx/dt into ``xdot`` (length >= NX_DYN, pose if >= NX).
 
     ``diag`` (4 x ND) receives per-wheel diagnostics when ``want_diag``.
     """
@@ -141,16 +143,16 @@ def dynamics(x: np.ndarray, u: np.ndarray, p: np.ndarray, xdot: np.ndarray,
 def _as_vector(name: str, a: np.ndarray | list[float], n: int) -> np.ndarray:
     arr = np.asarray(a, dtype=np.float64)
     if arr.shape != (n,):
-        raise InputError(f"{name}: expected shape ({n},), got {arr.shape}")
+        raise InputError(f'{name}: expected shape ({n},), got {arr.shape}')
     if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name}: contains non-finite values {arr.tolist()}")
+        raise InputError(f'{name}: contains non-finite values {arr.tolist()}')
     return arr
 
 
 def f(t: float, x: np.ndarray, u: np.ndarray, params: ModelParams) -> np.ndarray:
-    """The model contract: dx/dt of the nonlinear model (t unused: time-invariant)."""
-    x = _as_vector("state", x, NX)
-    u = _as_vector("input", u, NU)
+    """Return dx/dt of the nonlinear model: the model contract (time-invariant)."""
+    x = _as_vector('state', x, NX)
+    u = _as_vector('input', u, NU)
     xdot = np.empty(NX)
     dynamics(x, u, params.to_array(), xdot, np.empty((4, ND)), False)
     return xdot
@@ -158,8 +160,8 @@ def f(t: float, x: np.ndarray, u: np.ndarray, params: ModelParams) -> np.ndarray
 
 def diagnostics(x: np.ndarray, u: np.ndarray, params: ModelParams) -> np.ndarray:
     """Per-wheel (4 x ND) slip, slip angle (rad), mu, Fx, Fy (wheel frame, N), Fz."""
-    x = _as_vector("state", x, NX)
-    u = _as_vector("input", u, NU)
+    x = _as_vector('state', x, NX)
+    u = _as_vector('input', u, NU)
     diag = np.empty((4, ND))
     dynamics(x, u, params.to_array(), np.empty(NX), diag, True)
     return diag
@@ -168,7 +170,7 @@ def diagnostics(x: np.ndarray, u: np.ndarray, params: ModelParams) -> np.ndarray
 def free_rolling_state(params: ModelParams, speed_m_s: float = 0.0) -> np.ndarray:
     """Straight driving at ``speed_m_s`` along +x, wheels free-rolling."""
     if not math.isfinite(speed_m_s):
-        raise InputError(f"initial_speed: must be finite, got {speed_m_s!r}")
+        raise InputError(f'initial_speed: must be finite, got {speed_m_s!r}')
     x = np.zeros(NX)
     x[VX] = speed_m_s
     x[OMEGA_FL] = x[OMEGA_FR] = speed_m_s / params.front_static_radius
@@ -177,14 +179,14 @@ def free_rolling_state(params: ModelParams, speed_m_s: float = 0.0) -> np.ndarra
 
 
 def speed_and_side_slip(x: np.ndarray) -> tuple[float, float]:
-    """v = |(vx, vy)| (m/s) and beta = atan2(vy, vx) (rad), 0 at rest."""
+    """Return v = |(vx, vy)| (m/s) and beta = atan2(vy, vx) (rad), 0 at rest."""
     vx, vy = float(x[VX]), float(x[VY])
     v = math.hypot(vx, vy)
     return v, (math.atan2(vy, vx) if v > 0.0 else 0.0)
 
 
 def kinetic_energy(x: np.ndarray, params: ModelParams) -> float:
-    """Translational + yaw + wheel spin kinetic energy, J."""
+    """Return the translational + yaw + wheel spin kinetic energy, J."""
     v = params.vehicle
     return 0.5 * (v.mass * (x[VX] ** 2 + x[VY] ** 2) + v.yaw_inertia * x[YAW_RATE] ** 2
                   + v.wheel_inertia * float(np.sum(x[OMEGA_FL:OMEGA_RR + 1] ** 2)))

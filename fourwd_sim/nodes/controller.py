@@ -1,4 +1,5 @@
-"""``controller``: makes the simulated car follow the reference (report Figure 1).
+"""
+``controller``: makes the simulated car follow the reference (report Figure 1).
 
 Subscribes ``reference`` (TwistStamped), ``odom``, ``joint_states``,
 ``driver/steering`` and ``driver/acceleration``; publishes ``cmd/steering``,
@@ -10,57 +11,57 @@ tied to the simulated clock, not to scheduling.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import fields
+import math
 from typing import Any
 
-import numpy as np
 from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
+import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
+from .common import (COMMAND_QOS, model_from_values, MODEL_SPECS, RejectionLog, Spec, spin_node,
+                     STATE_QOS, STEERING_MODE_SPEC, ValidatedParameters)
+from .messages import stamp_to_seconds
 from ..core.controller import ControllerConfig, TrackingController
 from ..core.errors import InputError
-from .common import (COMMAND_QOS, MODEL_SPECS, STATE_QOS, STEERING_MODE_SPEC, RejectionLog,
-                     Spec, ValidatedParameters, model_from_values, spin_node)
-from .messages import stamp_to_seconds
 
 _D = ControllerConfig()
 #: ControllerConfig fields exposed as parameters: (description, low, high).
 _GAINS = {
-    "speed_kp": ("speed loop proportional gain, N/(m/s)", 0.0, 1e4),
-    "speed_ki": ("speed loop integral gain, N/m", 0.0, 1e4),
-    "speed_integral_limit": ("speed integrator clamp, N", 1e-3, 1e4),
-    "beta_error_scale": ("LQR: acceptable side-slip error, rad", 1e-4, 1.0),
-    "yaw_rate_error_scale": ("LQR: acceptable yaw-rate error, rad/s", 1e-4, 10.0),
-    "integral_beta_scale": ("LQR: acceptable integrated side-slip error, rad s", 1e-4, 10.0),
-    "integral_yaw_rate_scale": ("LQR: acceptable integrated yaw-rate error, rad", 1e-4, 10.0),
-    "steering_scale": ("LQR: acceptable steering effort, rad", 1e-4, 1.0),
-    "yaw_moment_scale": ("LQR: acceptable yaw-moment effort, N m", 1e-4, 100.0),
-    "max_steering_rate": ("steering rate limit, rad/s", 1e-3, 100.0),
-    "max_side_slip": ("stability limit on |beta|, rad", 1e-3, 1.0),
-    "stability_yaw_damping": ("yaw damping while stabilising, 1/s", 1e-3, 1e3),
-    "slip_margin": ("traction control: allowed fraction of the peak slip", 0.05, 1.0),
-    "friction_margin": ("fraction of mu_peak Fz a wheel may use", 0.05, 1.0),
-    "traction_gain": ("traction control cap reduction rate", 1e-3, 1e4),
-    "traction_recovery": ("traction control cap recovery rate, 1/s", 1e-3, 1e3),
-    "friction_recovery": ("friction estimate recovery rate, 1/s", 1e-3, 1e3),
+    'speed_kp': ('speed loop proportional gain, N/(m/s)', 0.0, 1e4),
+    'speed_ki': ('speed loop integral gain, N/m', 0.0, 1e4),
+    'speed_integral_limit': ('speed integrator clamp, N', 1e-3, 1e4),
+    'beta_error_scale': ('LQR: acceptable side-slip error, rad', 1e-4, 1.0),
+    'yaw_rate_error_scale': ('LQR: acceptable yaw-rate error, rad/s', 1e-4, 10.0),
+    'integral_beta_scale': ('LQR: acceptable integrated side-slip error, rad s', 1e-4, 10.0),
+    'integral_yaw_rate_scale': ('LQR: acceptable integrated yaw-rate error, rad', 1e-4, 10.0),
+    'steering_scale': ('LQR: acceptable steering effort, rad', 1e-4, 1.0),
+    'yaw_moment_scale': ('LQR: acceptable yaw-moment effort, N m', 1e-4, 100.0),
+    'max_steering_rate': ('steering rate limit, rad/s', 1e-3, 100.0),
+    'max_side_slip': ('stability limit on |beta|, rad', 1e-3, 1.0),
+    'stability_yaw_damping': ('yaw damping while stabilising, 1/s', 1e-3, 1e3),
+    'slip_margin': ('traction control: allowed fraction of the peak slip', 0.05, 1.0),
+    'friction_margin': ('fraction of mu_peak Fz a wheel may use', 0.05, 1.0),
+    'traction_gain': ('traction control cap reduction rate', 1e-3, 1e4),
+    'traction_recovery': ('traction control cap recovery rate, 1/s', 1e-3, 1e3),
+    'friction_recovery': ('friction estimate recovery rate, 1/s', 1e-3, 1e3),
 }
 CTRL_SPECS = (
     STEERING_MODE_SPEC,
-    Spec("control_rate_hz", 100.0, "control law rate (at most the odom rate), Hz", 1.0, 1000.0,
+    Spec('control_rate_hz', 100.0, 'control law rate (at most the odom rate), Hz', 1.0, 1000.0,
          read_only=True),
-    Spec("reference_timeout_s", 0.3, "without a fresh reference for this long: coast safely, s",
+    Spec('reference_timeout_s', 0.3, 'without a fresh reference for this long: coast safely, s',
          0.01, 60.0),
 ) + tuple(Spec(name, float(getattr(_D, name)), d, lo, hi) for name, (d, lo, hi) in _GAINS.items())
 
 
 def config_from_values(values: dict[str, Any]) -> ControllerConfig:
-    """ControllerConfig from node parameters (raises InputError naming the field)."""
+    """Build the ControllerConfig from node parameters (InputError names the field)."""
     kw = {f.name: values[f.name] for f in fields(ControllerConfig) if f.name in values}
-    kw["control_period_s"] = 1.0 / values["control_rate_hz"]
+    kw['control_period_s'] = 1.0 / values['control_rate_hz']
     return ControllerConfig(**kw)
 
 
@@ -68,7 +69,7 @@ class ControllerNode(Node):
     """Thin shell: messages to arrays, one ``update`` per odometry, arrays to messages."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("controller", **kwargs)
+        super().__init__('controller', **kwargs)
         self._params = ValidatedParameters(self, MODEL_SPECS + CTRL_SPECS, self._validate,
                                            self._on_params)
         v = self._params.values
@@ -80,16 +81,16 @@ class ControllerNode(Node):
         self._driver_steering = 0.0
         self._driver_accel = 0.0
         self._last_control = -math.inf
-        self._pub_steer = self.create_publisher(Float64, "cmd/steering", COMMAND_QOS)
-        self._pub_torque = self.create_publisher(Float64MultiArray, "cmd/wheel_torques",
+        self._pub_steer = self.create_publisher(Float64, 'cmd/steering', COMMAND_QOS)
+        self._pub_torque = self.create_publisher(Float64MultiArray, 'cmd/wheel_torques',
                                                  COMMAND_QOS)
-        self._pub_err = self.create_publisher(Vector3Stamped, "tracking_error", STATE_QOS)
-        self.create_subscription(TwistStamped, "reference", self._on_reference, STATE_QOS)
-        self.create_subscription(Odometry, "odom", self._on_odom, STATE_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_joints, STATE_QOS)
-        self.create_subscription(Float64, "driver/steering", self._on_driver_steering,
+        self._pub_err = self.create_publisher(Vector3Stamped, 'tracking_error', STATE_QOS)
+        self.create_subscription(TwistStamped, 'reference', self._on_reference, STATE_QOS)
+        self.create_subscription(Odometry, 'odom', self._on_odom, STATE_QOS)
+        self.create_subscription(JointState, 'joint_states', self._on_joints, STATE_QOS)
+        self.create_subscription(Float64, 'driver/steering', self._on_driver_steering,
                                  COMMAND_QOS)
-        self.create_subscription(Float64, "driver/acceleration", self._on_driver_accel,
+        self.create_subscription(Float64, 'driver/acceleration', self._on_driver_accel,
                                  COMMAND_QOS)
         self._err = Vector3Stamped()
         self._torque_msg = Float64MultiArray()
@@ -108,7 +109,7 @@ class ControllerNode(Node):
     def _on_reference(self, msg: TwistStamped) -> None:
         t = msg.twist
         if not all(math.isfinite(x) for x in (t.linear.x, t.linear.y, t.angular.z)):
-            self._rejections.reject("reference", "non-finite reference")
+            self._rejections.reject('reference', 'non-finite reference')
             return
         v_r = math.hypot(t.linear.x, t.linear.y)
         self._ref[:] = (v_r, math.atan2(t.linear.y, t.linear.x) if v_r > 0 else 0.0,
@@ -123,23 +124,23 @@ class ControllerNode(Node):
         if math.isfinite(msg.data):
             self._driver_steering = msg.data
         else:
-            self._rejections.reject("driver/steering", "non-finite steering")
+            self._rejections.reject('driver/steering', 'non-finite steering')
 
     def _on_driver_accel(self, msg: Float64) -> None:
         if math.isfinite(msg.data):
             self._driver_accel = msg.data
         else:
-            self._rejections.reject("driver/acceleration", "non-finite acceleration")
+            self._rejections.reject('driver/acceleration', 'non-finite acceleration')
 
     def _reference_fresh(self) -> bool:
         if self._ref_time is None:
             return False
         age = (self.get_clock().now() - self._ref_time).nanoseconds * 1e-9
-        return age <= self._params.values["reference_timeout_s"]
+        return age <= self._params.values['reference_timeout_s']
 
     def _on_odom(self, msg: Odometry) -> None:
         t = stamp_to_seconds(msg.header.stamp)
-        period = 1.0 / self._params.values["control_rate_hz"]
+        period = 1.0 / self._params.values['control_rate_hz']
         if t < self._last_control + period - 1e-6:
             return
         dt = min(t - self._last_control, 0.1) if math.isfinite(self._last_control) else period
@@ -150,7 +151,7 @@ class ControllerNode(Node):
             try:
                 out = self._law.update(self._ref, self._driver_accel, vx, vy, r, self._omega, dt)
             except InputError as exc:
-                self._rejections.reject("odom", str(exc))
+                self._rejections.reject('odom', str(exc))
                 return
             steer, torques, err = out.steering_rad, out.torques_nm, out.error
         else:
@@ -172,5 +173,5 @@ def main(args: list[str] | None = None) -> None:
     spin_node(ControllerNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

@@ -3,16 +3,16 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from builtin_interfaces.msg import Time
+import numpy as np
 from std_msgs.msg import MultiArrayDimension
 
 from ..core.vehicle import DIAG_NAMES, OMEGA_FL, VX, VY, WHEEL_NAMES, X, Y, YAW, YAW_RATE
 
-WHEEL_JOINTS = tuple(f"wheel_{w}_joint" for w in WHEEL_NAMES)
-STEERING_JOINT = "steering_joint"
+WHEEL_JOINTS = tuple(f'wheel_{w}_joint' for w in WHEEL_NAMES)
+STEERING_JOINT = 'steering_joint'
 #: Layout of the ``tyre_states`` Float64MultiArray: 4 wheels x 6 quantities, row-major.
-TYRE_LAYOUT = (("wheel", WHEEL_NAMES), ("quantity", DIAG_NAMES))
+TYRE_LAYOUT = (('wheel', WHEEL_NAMES), ('quantity', DIAG_NAMES))
 
 
 def stamp(seconds: float) -> Time:
@@ -55,7 +55,7 @@ def fill_joint_state(msg, x: np.ndarray, wheel_angle: np.ndarray, torques: np.nd
 
 
 def tyre_layout_dims() -> list[MultiArrayDimension]:
-    """MultiArray layout of ``tyre_states`` (labels carry the names)."""
+    """Return the MultiArray layout of ``tyre_states`` (labels carry the names)."""
     (n0, l0), (n1, l1) = TYRE_LAYOUT
     return [MultiArrayDimension(label=f"{n0}:{','.join(l0)}", size=len(l0),
                                 stride=len(l0) * len(l1)),

@@ -1,4 +1,5 @@
-"""``recorder``: records the project's topics into a rosbag2 (MCAP) directory.
+"""
+``recorder``: records the project's topics into a rosbag2 (MCAP) directory.
 
 Messages are stored as the CDR bytes rclpy receives (raw subscriptions), with
 the node clock's receive time (sim time under ``use_sim_time``). The pending
@@ -7,75 +8,75 @@ SIGINT/SIGTERM close the bag cleanly.
 """
 from __future__ import annotations
 
+from datetime import datetime
 import importlib
 import sys
-from datetime import datetime
 from typing import Any
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from .common import Spec, spin_node, ValidatedParameters
 from ..bag.writer import BagWriter
-from .common import Spec, ValidatedParameters, spin_node
 
 #: Topic (relative to the namespace) -> type of everything the project publishes.
 PROJECT_TOPICS = {
-    "odom": "nav_msgs/msg/Odometry",
-    "joint_states": "sensor_msgs/msg/JointState",
-    "tyre_states": "std_msgs/msg/Float64MultiArray",
-    "reference": "geometry_msgs/msg/TwistStamped",
-    "tracking_error": "geometry_msgs/msg/Vector3Stamped",
-    "cmd/steering": "std_msgs/msg/Float64",
-    "cmd/wheel_torques": "std_msgs/msg/Float64MultiArray",
-    "driver/steering": "std_msgs/msg/Float64",
-    "driver/acceleration": "std_msgs/msg/Float64",
-    "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-    "/clock": "rosgraph_msgs/msg/Clock",
+    'odom': 'nav_msgs/msg/Odometry',
+    'joint_states': 'sensor_msgs/msg/JointState',
+    'tyre_states': 'std_msgs/msg/Float64MultiArray',
+    'reference': 'geometry_msgs/msg/TwistStamped',
+    'tracking_error': 'geometry_msgs/msg/Vector3Stamped',
+    'cmd/steering': 'std_msgs/msg/Float64',
+    'cmd/wheel_torques': 'std_msgs/msg/Float64MultiArray',
+    'driver/steering': 'std_msgs/msg/Float64',
+    'driver/acceleration': 'std_msgs/msg/Float64',
+    'diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/clock': 'rosgraph_msgs/msg/Clock',
 }
 
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 REC_SPECS = (
-    Spec("output", "", "bag directory to create (default: fourwd_<date>_<time>)",
+    Spec('output', '', 'bag directory to create (default: fourwd_<date>_<time>)',
          read_only=True),
-    Spec("topics", [""], "topics to record; [''] = all project topics", read_only=True),
-    Spec("storage", "mcap", "rosbag2 storage: mcap or sqlite3", read_only=True),
-    Spec("flush_period_s", 1.0, "flush to disk this often, s (bounds SIGKILL loss)",
+    Spec('topics', [''], "topics to record; [''] = all project topics", read_only=True),
+    Spec('storage', 'mcap', 'rosbag2 storage: mcap or sqlite3', read_only=True),
+    Spec('flush_period_s', 1.0, 'flush to disk this often, s (bounds SIGKILL loss)',
          0.05, 60.0),
 )
 
 
 def _message_class(msgtype: str) -> Any:
-    pkg, kind, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    pkg, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
 
 class RecorderNode(Node):
     """Raw subscriptions straight into a bag; topics appearing later are picked up."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("recorder", **kwargs)
+        super().__init__('recorder', **kwargs)
         self._params = ValidatedParameters(self, REC_SPECS, self._validate)
         v = self._params.values
-        out = v["output"] or datetime.now().strftime("fourwd_%Y%m%d_%H%M%S")
-        self._bag = BagWriter(out, v["storage"])
-        wanted = [t for t in v["topics"] if t] or list(PROJECT_TOPICS)
+        out = v['output'] or datetime.now().strftime('fourwd_%Y%m%d_%H%M%S')
+        self._bag = BagWriter(out, v['storage'])
+        wanted = [t for t in v['topics'] if t] or list(PROJECT_TOPICS)
         self._pending = {self.resolve_topic_name(t): PROJECT_TOPICS.get(t) for t in wanted}
         self._subs: dict[str, Any] = {}
         n_topics = len(self._pending)
         self._subscribe_known()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.5, self._subscribe_known, clock=steady)
-        self.create_timer(v["flush_period_s"], self._bag.flush, clock=steady)
-        self.get_logger().info(f"recording {n_topics} topics into {out}")
+        self.create_timer(v['flush_period_s'], self._bag.flush, clock=steady)
+        self.get_logger().info(f'recording {n_topics} topics into {out}')
 
     @staticmethod
     def _validate(values: dict[str, Any]) -> None:
-        if values["storage"] not in ("mcap", "sqlite3"):
+        if values['storage'] not in ('mcap', 'sqlite3'):
             raise ValueError(f"storage: expected mcap or sqlite3, got {values['storage']!r}")
-        if not isinstance(values["topics"], list):
-            raise ValueError("topics: expected a list of topic names")
+        if not isinstance(values['topics'], list):
+            raise ValueError('topics: expected a list of topic names')
 
     def _subscribe_known(self) -> None:
         if not self._pending:
@@ -102,10 +103,10 @@ class RecorderNode(Node):
         # after a signal the context is gone (no rosout): report on stderr
         try:
             self._bag.close()
-            counts = ", ".join(f"{t} {n}" for t, n in self._bag.counts.items() if n)
-            print(f"[recorder] bag {self._bag.path} closed: {counts}", file=sys.stderr)
+            counts = ', '.join(f'{t} {n}' for t, n in self._bag.counts.items() if n)
+            print(f'[recorder] bag {self._bag.path} closed: {counts}', file=sys.stderr)
         except Exception as exc:  # noqa: BLE001 - report, never hide the shutdown
-            print(f"[recorder] closing the bag failed: {exc}", file=sys.stderr)
+            print(f'[recorder] closing the bag failed: {exc}', file=sys.stderr)
         super().destroy_node()
 
 
@@ -114,5 +115,5 @@ def main(args: list[str] | None = None) -> None:
     spin_node(RecorderNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

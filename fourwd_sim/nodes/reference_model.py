@@ -1,4 +1,5 @@
-"""``reference_model``: the linearised model of report chapter 3 as a ROS 2 node.
+"""
+``reference_model``: the linearised model of report chapter 3 as a ROS 2 node.
 
 Subscribes ``driver/steering`` (std_msgs/Float64, rad) and
 ``driver/acceleration`` (std_msgs/Float64, m/s^2); publishes ``reference``
@@ -14,16 +15,16 @@ from geometry_msgs.msg import TwistStamped
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
+from .common import (COMMAND_QOS, model_from_values, MODEL_SPECS, RejectionLog, Spec, spin_node,
+                     STATE_QOS, STEERING_MODE_SPEC, ValidatedParameters)
 from ..core.errors import InputError
 from ..core.reference import ReferenceGenerator
-from .common import (COMMAND_QOS, MODEL_SPECS, STATE_QOS, STEERING_MODE_SPEC, RejectionLog,
-                     Spec, ValidatedParameters, model_from_values, spin_node)
 
 REF_SPECS = (
     STEERING_MODE_SPEC,
-    Spec("publish_rate_hz", 100.0, "reference rate, Hz", 1.0, 1000.0, read_only=True),
-    Spec("initial_speed", 0.0, "v_r at start, m/s", 0.0, 30.0),
-    Spec("max_acceleration", 20.0, "driver acceleration demands are clamped to +-this, m/s^2",
+    Spec('publish_rate_hz', 100.0, 'reference rate, Hz', 1.0, 1000.0, read_only=True),
+    Spec('initial_speed', 0.0, 'v_r at start, m/s', 0.0, 30.0),
+    Spec('max_acceleration', 20.0, 'driver acceleration demands are clamped to +-this, m/s^2',
          0.1, 100.0),
 )
 
@@ -32,20 +33,20 @@ class ReferenceModelNode(Node):
     """Integrates the chapter 3 model from the driver's inputs."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("reference_model", **kwargs)
+        super().__init__('reference_model', **kwargs)
         self._params = ValidatedParameters(self, MODEL_SPECS + REF_SPECS,
                                            lambda v: model_from_values(v), self._on_params)
         v = self._params.values
-        self._gen = ReferenceGenerator(model_from_values(v), v["initial_speed"])
+        self._gen = ReferenceGenerator(model_from_values(v), v['initial_speed'])
         self._steering = 0.0
         self._accel = 0.0
         self._rejections = RejectionLog(self)
         self._msg = TwistStamped()
-        self._msg.header.frame_id = "base_link"
-        self._pub = self.create_publisher(TwistStamped, "reference", STATE_QOS)
-        self.create_subscription(Float64, "driver/steering", self._on_steering, COMMAND_QOS)
-        self.create_subscription(Float64, "driver/acceleration", self._on_accel, COMMAND_QOS)
-        self._dt = 1.0 / v["publish_rate_hz"]
+        self._msg.header.frame_id = 'base_link'
+        self._pub = self.create_publisher(TwistStamped, 'reference', STATE_QOS)
+        self.create_subscription(Float64, 'driver/steering', self._on_steering, COMMAND_QOS)
+        self.create_subscription(Float64, 'driver/acceleration', self._on_accel, COMMAND_QOS)
+        self._dt = 1.0 / v['publish_rate_hz']
         self._last = None
         self.create_timer(self._dt, self._on_timer)
 
@@ -54,18 +55,18 @@ class ReferenceModelNode(Node):
 
     def _on_steering(self, msg: Float64) -> None:
         if not math.isfinite(msg.data) or abs(msg.data) > math.pi / 2:
-            self._rejections.reject("driver/steering", f"steering {msg.data!r} rad is not "
-                                    "a finite angle within +-pi/2")
+            self._rejections.reject('driver/steering', f'steering {msg.data!r} rad is not '
+                                    'a finite angle within +-pi/2')
             return
         limit = self._gen.params.vehicle.max_steering_angle
         self._steering = min(max(msg.data, -limit), limit)
 
     def _on_accel(self, msg: Float64) -> None:
         if not math.isfinite(msg.data) or abs(msg.data) > 1e3:
-            self._rejections.reject("driver/acceleration",
-                                    f"acceleration {msg.data!r} m/s^2 is not finite/sane")
+            self._rejections.reject('driver/acceleration',
+                                    f'acceleration {msg.data!r} m/s^2 is not finite/sane')
             return
-        limit = self._params.values["max_acceleration"]
+        limit = self._params.values['max_acceleration']
         self._accel = min(max(msg.data, -limit), limit)
 
     def _on_timer(self) -> None:
@@ -78,7 +79,7 @@ class ReferenceModelNode(Node):
         try:
             v, beta, r = self._gen.step(min(dt, 0.1), self._steering, self._accel)
         except InputError as exc:   # cannot happen with validated inputs; never crash
-            self.get_logger().error(f"reference step failed: {exc}")
+            self.get_logger().error(f'reference step failed: {exc}')
             return
         self._msg.header.stamp = now.to_msg()
         self._msg.twist.linear.x = v * math.cos(beta)
@@ -92,5 +93,5 @@ def main(args: list[str] | None = None) -> None:
     spin_node(ReferenceModelNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

@@ -1,4 +1,5 @@
-"""``simulator``: the nonlinear car (report chapter 2) as a ROS 2 node.
+"""
+``simulator``: the nonlinear car (report chapter 2) as a ROS 2 node.
 
 Subscribes ``cmd/steering`` (std_msgs/Float64, rad) and ``cmd/wheel_torques``
 (std_msgs/Float64MultiArray, [FL, FR, RL, RR] N m). Publishes ``odom``,
@@ -7,7 +8,6 @@ mode. Service ``reset`` (std_srvs/Trigger).
 """
 from __future__ import annotations
 
-import math
 import time
 from typing import Any
 
@@ -20,28 +20,28 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
+from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, model_from_values, MODEL_SPECS,
+                     RejectionLog, Spec, spin_node, STATE_QOS, ValidatedParameters)
+from .messages import (fill_joint_state, fill_odometry, stamp, STEERING_JOINT, tyre_layout_dims,
+                       WHEEL_JOINTS)
 from ..core.errors import FourWDError, InputError
 from ..core.session import Session
-from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, MODEL_SPECS, STATE_QOS,
-                     RejectionLog, Spec, ValidatedParameters, model_from_values, spin_node)
-from .messages import (STEERING_JOINT, WHEEL_JOINTS, fill_joint_state, fill_odometry, stamp,
-                       tyre_layout_dims)
 
 SIM_SPECS = (
-    Spec("physics_rate_hz", 1000, "fixed integration rate, Hz", 10, 20000, read_only=True),
-    Spec("publish_rate_hz", 100, "odom/joint_states/tyre_states rate, Hz (divides "
-         "physics_rate_hz)", 1, 1000, read_only=True),
-    Spec("command_timeout_s", 0.5, "zero torque when no torque command for this long, s",
+    Spec('physics_rate_hz', 1000, 'fixed integration rate, Hz', 10, 20000, read_only=True),
+    Spec('publish_rate_hz', 100, 'odom/joint_states/tyre_states rate, Hz (divides '
+         'physics_rate_hz)', 1, 1000, read_only=True),
+    Spec('command_timeout_s', 0.5, 'zero torque when no torque command for this long, s',
          1e-3, 3600.0),
-    Spec("initial_speed", 0.0, "speed along +x at start and after reset, m/s", -30.0, 30.0),
-    Spec("publish_clock", False, "sim-time mode: publish /clock and run at real_time_factor",
+    Spec('initial_speed', 0.0, 'speed along +x at start and after reset, m/s', -30.0, 30.0),
+    Spec('publish_clock', False, 'sim-time mode: publish /clock and run at real_time_factor',
          read_only=True),
-    Spec("real_time_factor", 1.0, "sim-time mode speed; 0 = as fast as the command loop "
-         "allows (lockstep)", 0.0, 1000.0),
-    Spec("lockstep_timeout_s", 0.05, "real_time_factor 0: advance without a fresh command "
-         "after this wall time, s", 1e-4, 10.0),
-    Spec("odom_frame_id", "odom", "frame of the odometry pose", read_only=True),
-    Spec("base_frame_id", "base_link", "child frame of the odometry", read_only=True),
+    Spec('real_time_factor', 1.0, 'sim-time mode speed; 0 = as fast as the command loop '
+         'allows (lockstep)', 0.0, 1000.0),
+    Spec('lockstep_timeout_s', 0.05, 'real_time_factor 0: advance without a fresh command '
+         'after this wall time, s', 1e-4, 10.0),
+    Spec('odom_frame_id', 'odom', 'frame of the odometry pose', read_only=True),
+    Spec('base_frame_id', 'base_link', 'child frame of the odometry', read_only=True),
 )
 
 
@@ -49,51 +49,51 @@ class SimulatorNode(Node):
     """Thin shell: messages in, one core call per tick, messages out."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("simulator", **kwargs)
+        super().__init__('simulator', **kwargs)
         self._params = ValidatedParameters(self, MODEL_SPECS + SIM_SPECS, self._validate,
                                            self._on_params)
         v = self._params.values
-        self._period_s = 1.0 / v["publish_rate_hz"]
-        self._session = Session(model_from_values(v), 1.0 / v["physics_rate_hz"],
-                                v["initial_speed"], v["command_timeout_s"])
+        self._period_s = 1.0 / v['publish_rate_hz']
+        self._session = Session(model_from_values(v), 1.0 / v['physics_rate_hz'],
+                                v['initial_speed'], v['command_timeout_s'])
         self._rejections = RejectionLog(self)
-        self._sim_mode = bool(v["publish_clock"])
+        self._sim_mode = bool(v['publish_clock'])
         self._time_offset_s = 0.0        # keeps /clock monotonic across resets
         self._fresh_steering = self._fresh_torques = False
 
         self._odom = Odometry()
-        self._odom.header.frame_id = v["odom_frame_id"]
-        self._odom.child_frame_id = v["base_frame_id"]
+        self._odom.header.frame_id = v['odom_frame_id']
+        self._odom.child_frame_id = v['base_frame_id']
         self._joints = JointState(name=list(WHEEL_JOINTS) + [STEERING_JOINT])
         self._tyres = Float64MultiArray()
         self._tyres.layout.dim = tyre_layout_dims()
-        self._pub_odom = self.create_publisher(Odometry, "odom", STATE_QOS)
-        self._pub_joints = self.create_publisher(JointState, "joint_states", STATE_QOS)
-        self._pub_tyres = self.create_publisher(Float64MultiArray, "tyre_states", STATE_QOS)
-        self._pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
-        self._pub_clock = (self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
+        self._pub_odom = self.create_publisher(Odometry, 'odom', STATE_QOS)
+        self._pub_joints = self.create_publisher(JointState, 'joint_states', STATE_QOS)
+        self._pub_tyres = self.create_publisher(Float64MultiArray, 'tyre_states', STATE_QOS)
+        self._pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_QOS)
+        self._pub_clock = (self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
                            if self._sim_mode else None)
-        self.create_subscription(Float64, "cmd/steering", self._on_steering, COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, "cmd/wheel_torques", self._on_torques,
+        self.create_subscription(Float64, 'cmd/steering', self._on_steering, COMMAND_QOS)
+        self.create_subscription(Float64MultiArray, 'cmd/wheel_torques', self._on_torques,
                                  COMMAND_QOS)
-        self.create_service(Trigger, "reset", self._on_reset)
+        self.create_service(Trigger, 'reset', self._on_reset)
 
         # Pacing runs on the steady clock: wall-time jumps must not move physics.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wall0 = time.monotonic()
         self._last_tick_wall = self._wall0
-        rtf = v["real_time_factor"]
+        rtf = v['real_time_factor']
         if not self._sim_mode:
             tick = self._period_s
         elif rtf > 0.0:
             tick = self._period_s / rtf
         else:
-            tick = v["lockstep_timeout_s"]
+            tick = v['lockstep_timeout_s']
         self.create_timer(tick, self._on_timer, clock=steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self._publish()  # the initial state (and /clock = 0) right away
-        mode = ("wall clock" if not self._sim_mode else
-                f"sim time, real_time_factor {rtf:g}" + (" (lockstep)" if rtf == 0 else ""))
+        mode = ('wall clock' if not self._sim_mode else
+                f'sim time, real_time_factor {rtf:g}' + (' (lockstep)' if rtf == 0 else ''))
         self.get_logger().info(
             f"simulating at {v['physics_rate_hz']} Hz, publishing at {v['publish_rate_hz']} Hz, "
             f"{mode}, surface {v['tyre.surface']}")
@@ -102,7 +102,7 @@ class SimulatorNode(Node):
     @staticmethod
     def _validate(values: dict[str, Any]) -> None:
         model_from_values(values)
-        ratio = values["physics_rate_hz"] / values["publish_rate_hz"]
+        ratio = values['physics_rate_hz'] / values['publish_rate_hz']
         if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
             raise FourWDError(
                 f"publish_rate_hz: {values['publish_rate_hz']} must divide physics_rate_hz "
@@ -112,15 +112,15 @@ class SimulatorNode(Node):
         params = model_from_values(values)
         if params != self._session.params:
             self._session.set_params(params)
-            self.get_logger().info(f"parameters changed; surface {params.tyre.surface}")
-        self._session.command_timeout_s = values["command_timeout_s"]
+            self.get_logger().info(f'parameters changed; surface {params.tyre.surface}')
+        self._session.command_timeout_s = values['command_timeout_s']
 
     # -- commands -----------------------------------------------------------
     def _on_steering(self, msg: Float64) -> None:
         try:
             self._session.set_steering(msg.data)
         except InputError as exc:
-            self._rejections.reject("cmd/steering", str(exc))
+            self._rejections.reject('cmd/steering', str(exc))
             return
         self._fresh_steering = True
         self._maybe_lockstep()
@@ -129,13 +129,13 @@ class SimulatorNode(Node):
         try:
             self._session.set_torques(msg.data, self._session.time_s)
         except InputError as exc:
-            self._rejections.reject("cmd/wheel_torques", str(exc))
+            self._rejections.reject('cmd/wheel_torques', str(exc))
             return
         self._fresh_torques = True
         self._maybe_lockstep()
 
     def _maybe_lockstep(self) -> None:
-        if (self._sim_mode and self._params.values["real_time_factor"] == 0.0
+        if (self._sim_mode and self._params.values['real_time_factor'] == 0.0
                 and self._fresh_steering and self._fresh_torques):
             self._tick_one_period()
 
@@ -147,9 +147,9 @@ class SimulatorNode(Node):
             self._session.advance_to(now - self._wall0)
             self._publish()
             return
-        rtf = self._params.values["real_time_factor"]
+        rtf = self._params.values['real_time_factor']
         if rtf == 0.0:
-            if now - self._last_tick_wall >= self._params.values["lockstep_timeout_s"]:
+            if now - self._last_tick_wall >= self._params.values['lockstep_timeout_s']:
                 self._tick_one_period()   # no fresh command in time: go on without
             return
         self._tick_one_period()
@@ -179,14 +179,14 @@ class SimulatorNode(Node):
 
     def _publish_diagnostics(self) -> None:
         s = self._session
-        st = DiagnosticStatus(name=f"{self.get_name()}: simulation", hardware_id="fourwd_sim")
+        st = DiagnosticStatus(name=f'{self.get_name()}: simulation', hardware_id='fourwd_sim')
         st.level = DiagnosticStatus.WARN if s.timed_out else DiagnosticStatus.OK
-        st.message = "command timeout: zero torque" if s.timed_out else "ok"
-        kv = {"sim_time_s": f"{s.time_s:.3f}", "steps": str(s.integ.steps),
-              "newton_failures": str(int(s.integ.stats[4])),
-              "rejected_total": str(self._rejections.total),
-              "surface": s.params.tyre.surface}
-        kv.update({f"rejected[{k}]": str(n) for k, n in self._rejections.counts.items()})
+        st.message = 'command timeout: zero torque' if s.timed_out else 'ok'
+        kv = {'sim_time_s': f'{s.time_s:.3f}', 'steps': str(s.integ.steps),
+              'newton_failures': str(int(s.integ.stats[4])),
+              'rejected_total': str(self._rejections.total),
+              'surface': s.params.tyre.surface}
+        kv.update({f'rejected[{k}]': str(n) for k, n in self._rejections.counts.items()})
         st.values = [KeyValue(key=k, value=val) for k, val in kv.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
@@ -198,7 +198,7 @@ class SimulatorNode(Node):
         self._wall0 = time.monotonic()
         self._publish()
         response.success = True
-        response.message = "simulation reset to the initial state"
+        response.message = 'simulation reset to the initial state'
         return response
 
 
@@ -207,5 +207,5 @@ def main(args: list[str] | None = None) -> None:
     spin_node(SimulatorNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

@@ -49,6 +49,16 @@ def _cmd_linear_steady_state(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_info(args: argparse.Namespace) -> int:
+    from . import __version__, config_path
+    from .core import jit
+
+    print(json.dumps({'version': __version__, 'package': str(Path(__file__).resolve().parent),
+                      'default_params': str(config_path('model_car.yaml')),
+                      'numba': jit.JIT_ENABLED}))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser."""
     from . import config_path
@@ -63,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--out', required=True, type=Path, help='output CSV')
     s.add_argument('--dt', type=float, default=1e-3, help='fixed step, s (default 1e-3)')
     s.set_defaults(func=_cmd_simulate)
+
+    s = sub.add_parser('info', help='print version, install paths and the default params file')
+    s.set_defaults(func=_cmd_info)
 
     s = sub.add_parser('linear-steady-state', help='steady cornering of the chapter 3 model')
     s.add_argument('--params', default=default)

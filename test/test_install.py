@@ -30,14 +30,14 @@ def colcon_ws(tmp_path_factory) -> Path:
 
 
 def sourced_env(ws: Path) -> dict[str, str]:
-    """What `source install/setup.bash` sets for this package."""
+    """Return the environment `source install/setup.bash` sets for this package."""
     prefix = ws / 'install' / 'fourwd_sim'
     env = dict(os.environ)
-    env['AMENT_PREFIX_PATH'] = os.pathsep.join(
-        [str(prefix)] + [p for p in [env.get('AMENT_PREFIX_PATH')] if p])
-    env['PYTHONPATH'] = os.pathsep.join(
-        [str(prefix / 'lib' / PYVER / 'site-packages')] + [p for p in [env.get('PYTHONPATH')]
-                                                          if p])
+    ament = [str(prefix)] + [p for p in [env.get('AMENT_PREFIX_PATH')] if p]
+    pypath = [str(prefix / 'lib' / PYVER / 'site-packages')]
+    pypath += [p for p in [env.get('PYTHONPATH')] if p]
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join(ament)
+    env['PYTHONPATH'] = os.pathsep.join(pypath)
     return env
 
 

@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     from . import config_path
 
     default = str(config_path('model_car.yaml'))
-    ap = argparse.ArgumentParser(prog='fourwd-sim', description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog='fourwd-sim', description=__doc__.strip().splitlines()[0])
     sub = ap.add_subparsers(dest='command', required=True)
 
     s = sub.add_parser('simulate', help='run a scenario offline and write a CSV trajectory')

@@ -124,7 +124,7 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m fourwd_sim.demo``."""
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--out', type=Path, default=Path('demo_output'))
     ap.add_argument('--params', type=Path, default=config_path('model_car.yaml'))
     ap.add_argument('--no-record', action='store_true', help='skip the bag and the report')

@@ -57,6 +57,7 @@ class SimulatorNode(Node):
         self._session = Session(model_from_values(v), 1.0 / v['physics_rate_hz'],
                                 v['initial_speed'], v['command_timeout_s'])
         self._rejections = RejectionLog(self)
+        self._received = {'cmd/steering': 0, 'cmd/wheel_torques': 0}
         self._sim_mode = bool(v['publish_clock'])
         self._time_offset_s = 0.0        # keeps /clock monotonic across resets
         self._fresh_steering = self._fresh_torques = False
@@ -117,6 +118,7 @@ class SimulatorNode(Node):
 
     # -- commands -----------------------------------------------------------
     def _on_steering(self, msg: Float64) -> None:
+        self._received['cmd/steering'] += 1
         try:
             self._session.set_steering(msg.data)
         except InputError as exc:
@@ -126,6 +128,7 @@ class SimulatorNode(Node):
         self._maybe_lockstep()
 
     def _on_torques(self, msg: Float64MultiArray) -> None:
+        self._received['cmd/wheel_torques'] += 1
         try:
             self._session.set_torques(msg.data, self._session.time_s)
         except InputError as exc:
@@ -186,6 +189,7 @@ class SimulatorNode(Node):
               'newton_failures': str(int(s.integ.stats[4])),
               'rejected_total': str(self._rejections.total),
               'surface': s.params.tyre.surface}
+        kv.update({f'received[{k}]': str(n) for k, n in self._received.items()})
         kv.update({f'rejected[{k}]': str(n) for k, n in self._rejections.counts.items()})
         st.values = [KeyValue(key=k, value=val) for k, val in kv.items()]
         arr = DiagnosticArray(status=[st])

@@ -1,0 +1,163 @@
+"""
+Fault injection on the running loop (wall clock); prints figures, exit 1 on failure.
+
+1. Kill the controller (SIGKILL) mid-run: the simulator keeps publishing and
+   the car coasts (zero torque after command_timeout_s).
+2. Restart it: tracking resumes.
+3. Kill and restart the reference model: meanwhile the controller holds a safe
+   command (zero torque).
+4. SIGTERM the recorder: its bag is complete (closed, every topic readable).
+5. 10,000 malformed commands in a burst: no crash, no NaN, all rejections counted.
+
+    tools/loopback-only .venv/bin/python benchmarks/faults.py
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+import signal
+import sys
+import tempfile
+import time
+
+from _common import Probe, start_car
+
+
+def main() -> int:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Vector3Stamped
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, Float64MultiArray
+
+    from fourwd_sim.bag.reader import read_bag
+
+    domain = 72
+    checks: list[tuple[str, bool, str]] = []
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    with tempfile.TemporaryDirectory() as d:
+        logdir = Path(d)
+        bag = logdir / 'bag'
+        sim, ref, ctl = start_car(logdir, domain)
+        (rec,) = start_car(logdir, domain, names=('recorder',),
+                           extra={'recorder': ['-p', f'output:={bag}']})
+        p = Probe(domain, 'faults')
+        odom: list = []
+        joints: list = []
+        err: list = []
+        diag: list = []
+        p.node.create_subscription(Odometry, 'odom', odom.append, qos)
+        p.node.create_subscription(JointState, 'joint_states', joints.append, qos)
+        p.node.create_subscription(Vector3Stamped, 'tracking_error', err.append, qos)
+        p.node.create_subscription(DiagnosticArray, 'diagnostics', diag.append, qos)
+        pa = p.node.create_publisher(Float64, 'driver/acceleration', 10)
+        ps = p.node.create_publisher(Float64, 'driver/steering', 10)
+        pt = p.node.create_publisher(Float64MultiArray, 'cmd/wheel_torques', 1000)
+        assert p.spin_until(lambda: odom and err and pa.get_subscription_count() >= 3, 60)
+        drive = {'a': 1.5}
+
+        def feed() -> None:
+            pa.publish(Float64(data=drive['a']))
+            ps.publish(Float64(data=0.05))
+
+        def run(seconds: float) -> None:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                feed()
+                p.spin_until(lambda: False, 0.02)
+
+        run(1.5)
+        drive['a'] = 0.0
+        run(1.0)
+        v0 = math.hypot(odom[-1].twist.twist.linear.x, odom[-1].twist.twist.linear.y)
+
+        # 1. kill the controller
+        ctl.stop(signal.SIGKILL)
+        n = len(odom)
+        run(2.0)
+        v1 = math.hypot(odom[-1].twist.twist.linear.x, odom[-1].twist.twist.linear.y)
+        rate = (len(odom) - n) / 2.0
+        zero = all(abs(e) < 1e-12 for e in joints[-1].effort[:4])
+        checks.append(('controller killed: simulator keeps publishing', rate > 90,
+                       f'{rate:.1f} Hz'))
+        checks.append(('controller killed: zero torque, coasting', zero and v1 < v0,
+                       f'v {v0:.3f} -> {v1:.3f} m/s'))
+
+        # 2. restart the controller
+        (ctl2,) = start_car(logdir, domain, names=('controller',))
+        ne = len(err)
+        p.spin_until(lambda: len(err) > ne + 50, 60, every=feed)
+        run(2.0)
+        e_v = abs(err[-1].vector.x)
+        checks.append(('controller restarted: tracking resumes', e_v < 0.1,
+                       f'|v error| {e_v:.4f} m/s'))
+
+        # 3. kill / restart the reference model
+        ref.stop(signal.SIGKILL)
+        run(1.0)
+        zero = all(abs(e) < 1e-12 for e in joints[-1].effort[:4])
+        checks.append(('reference killed: controller holds a safe (zero-torque) command', zero,
+                       f'effort {[round(float(e), 4) for e in joints[-1].effort[:4]]}'))
+        (ref2,) = start_car(logdir, domain, names=('reference_model',))
+        ne = len(err)
+        p.spin_until(lambda: len(err) > ne + 50 and abs(err[-1].vector.z) < 0.2, 60,
+                     every=feed)
+        checks.append(('reference restarted: tracking resumes', abs(err[-1].vector.z) < 0.2,
+                       f'|r error| {abs(err[-1].vector.z):.4f} rad/s'))
+
+        # 5. a burst of 10,000 malformed commands. The command subscription
+        # keeps the latest 10 (KEEP_LAST: a newer command supersedes older
+        # ones), so not all of a burst is delivered; every delivered one must
+        # be rejected and counted.
+        def diag_value(key: str) -> int:
+            for m in reversed(diag):
+                for kv in m.status[0].values:
+                    if kv.key == key:
+                        return int(kv.value)
+            return 0
+        ctl2.stop()       # only the burst publishes commands now
+        p.spin_until(lambda: False, 1.2, every=feed)
+        recv0 = diag_value('received[cmd/wheel_torques]')
+        rej0 = diag_value('rejected_total')
+        bad = [Float64MultiArray(data=[math.nan, 0.0, 0.0, 0.0]),
+               Float64MultiArray(data=[1.0, 2.0]),
+               Float64MultiArray(data=[1e9, 0.0, 0.0, 0.0]),
+               Float64MultiArray(data=[math.inf] * 4)]
+        for i in range(10000):
+            pt.publish(bad[i % 4])
+            if i % 500 == 0:
+                p.ex.spin_once(timeout_sec=0.0)
+        t_burst = time.monotonic()
+
+        p.spin_until(lambda: time.monotonic() - t_burst > 2.5, 30, every=feed)
+        delivered = diag_value('received[cmd/wheel_torques]') - recv0
+        rejected = diag_value('rejected_total') - rej0
+        finite = all(math.isfinite(m.twist.twist.linear.x) and math.isfinite(
+            m.pose.pose.position.x) for m in odom)
+        checks.append(('10,000 malformed commands: no crash, no NaN, every one counted',
+                       sim.alive() and finite and rejected == delivered > 0,
+                       f'{delivered} delivered (KEEP_LAST 10), {rejected} rejected, '
+                       f'simulator alive {sim.alive()}'))
+
+        # 4. SIGTERM the recorder
+        code = rec.stop(signal.SIGTERM)
+        data = read_bag(bag)
+        complete = (bag / 'metadata.yaml').is_file() and len(data.get('/odom', [])) > 500
+        checks.append(('recorder SIGTERM: bag closed and complete',
+                       code == 0 and complete,
+                       f'exit {code}, /odom {len(data.get("/odom", []))} messages, '
+                       f'{len(data)} topics'))
+        p.close()
+        for proc in (sim, ref2):
+            proc.stop()
+    width = max(len(c[0]) for c in checks)
+    for name, ok, detail in checks:
+        print(f'{"PASS" if ok else "FAIL"}  {name:{width}s}  {detail}')
+    ok = all(c[1] for c in checks)
+    print('faults: ' + ('PASS' if ok else 'FAIL'))
+    return 0 if ok else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,111 @@
+"""
+Load: N cars in N namespaces on one machine, each with its three nodes (wall clock).
+
+Reports per car the odometry rate, the p99 inter-message gap and the CPU of
+its three processes; with ``--find-max`` it adds cars until one no longer
+holds 100 Hz with p99 <= 15 ms and reports how many this machine holds.
+
+    tools/loopback-only .venv/bin/python benchmarks/load.py --cars 4 [--find-max]
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+import sys
+import tempfile
+import time
+
+from _common import cpu_seconds, Probe, start_car
+import numpy as np
+
+
+def run(n_cars: int, seconds: float, domain: int) -> list[dict]:
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64
+
+    with tempfile.TemporaryDirectory() as d:
+        logdir = Path(d)
+        cars = {f'/car{i + 1}': start_car(logdir, domain, f'/car{i + 1}')
+                for i in range(n_cars)}
+        p = Probe(domain, 'load')
+        arrivals: dict[str, list[float]] = {ns: [] for ns in cars}
+        pubs = {}
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        for ns in cars:
+            p.node.create_subscription(Odometry, f'{ns}/odom',
+                                       lambda m, ns=ns: arrivals[ns].append(time.monotonic()),
+                                       qos)
+            pubs[ns] = (p.node.create_publisher(Float64, f'{ns}/driver/acceleration', 10),
+                        p.node.create_publisher(Float64, f'{ns}/driver/steering', 10))
+        assert p.spin_until(lambda: all(arrivals.values()) and all(
+            a.get_subscription_count() >= 2 for a, _ in pubs.values()), 120), 'cars not up'
+        rng = np.random.default_rng(3)
+        cmd = {ns: (0.5, 0.0) for ns in cars}
+        state = {'next': time.monotonic(), 'change': time.monotonic()}
+
+        def drive() -> None:
+            now = time.monotonic()
+            if now >= state['change']:
+                for ns in cars:
+                    cmd[ns] = (float(rng.uniform(-0.5, 0.8)), float(rng.uniform(-0.2, 0.2)))
+                state['change'] += 2.0
+            if now >= state['next']:
+                for ns, (pa, ps) in pubs.items():
+                    pa.publish(Float64(data=cmd[ns][0]))
+                    ps.publish(Float64(data=cmd[ns][1]))
+                state['next'] += 0.05
+        p.spin_until(lambda: False, 3.0, every=drive)     # settle
+        n0 = {ns: len(a) for ns, a in arrivals.items()}
+        cpu0 = {ns: sum(cpu_seconds(q.pid) for q in procs) for ns, procs in cars.items()}
+        t0 = time.monotonic()
+        p.spin_until(lambda: False, seconds, every=drive)
+        wall = time.monotonic() - t0
+        out = []
+        for ns, procs in cars.items():
+            a = np.array(arrivals[ns][n0[ns]:])
+            gaps = np.diff(a) * 1e3
+            out.append({'car': ns, 'rate_hz': gaps.size / wall,
+                        'p99_ms': float(np.percentile(gaps, 99)),
+                        'cpu': (sum(cpu_seconds(q.pid) for q in procs) - cpu0[ns]) / wall})
+        p.close()
+        for procs in cars.values():
+            for q in procs:
+                q.stop()
+    return out
+
+
+def holds(rows: list[dict]) -> bool:
+    return all(r['rate_hz'] >= 99.0 and r['p99_ms'] <= 15.0 for r in rows)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    ap.add_argument('--cars', type=int, default=4)
+    ap.add_argument('--seconds', type=float, default=20.0)
+    ap.add_argument('--find-max', action='store_true')
+    args = ap.parse_args()
+    rows = run(args.cars, args.seconds, 73)
+    print(f'{args.cars} cars, {args.seconds:.0f} s, wall clock:')
+    for r in rows:
+        print(f"  {r['car']}: odom {r['rate_hz']:6.1f} Hz, gap p99 {r['p99_ms']:6.2f} ms, "
+              f"CPU {r['cpu']:.2f} core (3 nodes)")
+    print(f"  total CPU {sum(r['cpu'] for r in rows):.2f} of 2 cores; holds 100 Hz: "
+          f'{holds(rows)}')
+    if args.find_max:
+        best = 0
+        for n in range(1, 9):
+            r = run(n, args.seconds, 74 + n)
+            ok = holds(r)
+            worst = max(x['p99_ms'] for x in r)
+            print(f'  {n} cars: min rate {min(x["rate_hz"] for x in r):.1f} Hz, worst p99 '
+                  f'{worst:.2f} ms -> {"holds" if ok else "does not hold"}')
+            if not ok:
+                break
+            best = n
+        print(f'this machine holds {best} cars at 100 Hz (p99 <= 15 ms)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -117,7 +117,8 @@ def main() -> int:
                         return int(kv.value)
             return 0
         ctl2.stop()       # only the burst publishes commands now
-        p.spin_until(lambda: False, 1.2, every=feed)
+        # two diagnostics periods (1 Hz), so the counts include the last valid command
+        p.spin_until(lambda: False, 2.2, every=feed)
         recv0 = diag_value('received[cmd/wheel_torques]')
         rej0 = diag_value('rejected_total')
         bad = [Float64MultiArray(data=[math.nan, 0.0, 0.0, 0.0]),

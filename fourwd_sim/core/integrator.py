@@ -138,7 +138,7 @@ def _solve_stage(rhs: np.ndarray, z: np.ndarray, u: np.ndarray, p: np.ndarray, h
     """
     g = ws[_W_G]
     d = ws[_W_D]
-    diag = ws[_W_DIAG:_W_DIAG + 4, :ND]
+    diag = ws[_W_DIAG:_W_DIAG + 4]
     last = 1e300
     refreshed = False
     eta = 1e300
@@ -196,7 +196,7 @@ def _sdirk_once(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.nd
     f0 = ws[_W_F0]
     pk1 = ws[_W_PK1]
     uh = ws[_W_UH]
-    diag = ws[_W_DIAG:_W_DIAG + 4, :ND]
+    diag = ws[_W_DIAG:_W_DIAG + 4]
     hg = h * GAMMA
     for i in range(NX):
         y0[i] = x[i]

@@ -50,6 +50,10 @@ def njit(*args: Any, **kwargs: Any) -> Callable[..., Any]:
     # IEEE semantics for x/0 (inf/nan, caught by the finiteness checks)
     # instead of a ZeroDivisionError branch on every division.
     kwargs.setdefault('error_model', 'numpy')
+    # Fast-math without 'nnan'/'ninf': NaN and inf keep their IEEE meaning, so
+    # the finiteness checks still work; reassociation and FMA contraction
+    # change results only in the last bits (still bit-reproducible here).
+    kwargs.setdefault('fastmath', {'nsz', 'arcp', 'contract', 'afn', 'reassoc'})
     if not HAVE_NUMBA:
         if args and callable(args[0]):
             return args[0]

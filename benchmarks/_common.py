@@ -3,11 +3,9 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-import time
-from typing import Any, Callable
 
 from fourwd_sim import config_path
-from fourwd_sim.launch_util import NodeProcess
+from fourwd_sim.launch_util import NodeProcess, Probe  # noqa: F401 - re-exported
 
 PARAMS = str(config_path('model_car.yaml'))
 
@@ -38,35 +36,3 @@ def start_car(logdir: Path, domain: int, ns: str = '', extra: dict[str, list[str
         tag = (ns.strip('/') + '_' if ns else '') + n
         out.append(NodeProcess(n, args, logdir / f'{tag}.log', env))
     return out
-
-
-class Probe:
-    """An rclpy node in this process on its own context and domain."""
-
-    def __init__(self, domain: int, name: str = 'probe') -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-
-        self.rclpy = rclpy
-        self.ctx = Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node(f'{name}_{domain}', context=self.ctx)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
-
-    def spin_until(self, pred: Callable[[], bool], timeout: float,
-                   every: Callable[[], Any] | None = None) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if every is not None:
-                every()
-            if pred():
-                return True
-            self.ex.spin_once(timeout_sec=0.002)
-        return pred()
-
-    def close(self) -> None:
-        self.ex.shutdown()
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.ctx)

@@ -128,7 +128,7 @@ def main() -> int:
         for i in range(10000):
             pt.publish(bad[i % 4])
             if i % 500 == 0:
-                p.ex.spin_once(timeout_sec=0.0)
+                p.executor.spin_once(timeout_sec=0.0)
         t_burst = time.monotonic()
 
         p.spin_until(lambda: time.monotonic() - t_burst > 2.5, 30, every=feed)

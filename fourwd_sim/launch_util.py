@@ -10,7 +10,8 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-from typing import Sequence
+import time
+from typing import Any, Callable, Sequence
 
 NODE_MODULES = {
     'simulator': 'fourwd_sim.nodes.simulator',
@@ -51,3 +52,47 @@ class NodeProcess:
                 self.proc.wait(5)
         self._fh.close()
         return self.proc.returncode
+
+
+class Probe:
+    """
+    An rclpy node in this process, on its own context and ROS domain.
+
+    Tests, benchmarks and the demo use it to talk to the node processes over
+    real DDS; waits are bounded loops, never fixed sleeps.
+    """
+
+    def __init__(self, domain_id: int, name: str = 'probe') -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self._rclpy = rclpy
+        self.domain_id = domain_id
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = rclpy.create_node(f'{name}_{domain_id}', context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, pred: Callable[[], bool], timeout: float,
+                   every: Callable[[], Any] | None = None) -> bool:
+        """Spin until pred() is true or timeout (s); ``every`` runs each turn."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if every is not None:
+                every()
+            if pred():
+                return True
+            self.executor.spin_once(timeout_sec=0.002)
+        return bool(pred())
+
+    def spin_for(self, seconds: float) -> None:
+        """Spin for a while (processing callbacks)."""
+        self.spin_until(lambda: False, seconds)
+
+    def close(self) -> None:
+        """Destroy the node and shut its context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.ctx)

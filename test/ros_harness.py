@@ -13,11 +13,9 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Any, Callable
+from typing import Any
 
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from fourwd_sim.launch_util import Probe
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -39,13 +37,12 @@ class Harness:
     def __init__(self, name: str = 'probe') -> None:
         require_loopback_namespace()
         self.domain_id = next(_domains) % 100 + 1
-        name = f'{name}_{self.domain_id}'
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id), PYTHONUNBUFFERED='1')
-        self.ctx = Context()
-        rclpy.init(context=self.ctx, domain_id=self.domain_id)
-        self.node = rclpy.create_node(name, context=self.ctx)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
+        self.probe = Probe(self.domain_id, name)
+        self.node = self.probe.node
+        self.executor = self.probe.executor
+        self.spin_until = self.probe.spin_until
+        self.spin_for = self.probe.spin_for
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
         self._files: list = []
@@ -91,23 +88,6 @@ class Harness:
     def publisher(self, msg_type: Any, topic: str, qos: QoSProfile = RELIABLE):
         return self.node.create_publisher(msg_type, topic, qos)
 
-    def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=min(0.01, max(end - time.monotonic(), 0.0)))
-
-    def spin_until(self, pred: Callable[[], bool], timeout: float,
-                   every: Callable[[], None] | None = None) -> bool:
-        """Spin until pred() is true or timeout (s); ``every`` runs each turn."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if every is not None:
-                every()
-            if pred():
-                return True
-            self.executor.spin_once(timeout_sec=0.005)
-        return pred()
-
     def wait_for_subscribers(self, pub, n: int = 1, timeout: float = 20.0) -> None:
         assert self.spin_until(lambda: pub.get_subscription_count() >= n, timeout), (
             f'no subscriber on {pub.topic_name} after {timeout} s')
@@ -117,6 +97,4 @@ class Harness:
             self.stop(key)
         for fh in self._files:
             fh.close()
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
+        self.probe.close()

@@ -83,20 +83,27 @@ def test_loop_tracks_and_survives_killing_controller_and_reference(ros) -> None:
     assert ros.procs['controller2'].poll() is None
 
 
-def test_sim_time_three_node_loop(ros) -> None:
-    """/clock from the simulator; the others on use_sim_time; the car follows r_r."""
+def start_sim_time_loop(ros, initial_speed: float = 0.0):
+    """Three nodes on sim time in lockstep; returns (odom, clock, ref, accel, steer)."""
     odom = ros.collect(Odometry, 'odom')
     clock = ros.collect(Clock, '/clock')
     ref = ros.collect(TwistStamped, 'reference')
     ros.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
-              '-p', 'lockstep_timeout_s:=0.05')
-    ros.start('reference_model', '-p', 'use_sim_time:=true')
+              '-p', 'lockstep_timeout_s:=0.05', '-p', f'initial_speed:={initial_speed}')
+    ros.start('reference_model', '-p', 'use_sim_time:=true', '-p',
+              f'initial_speed:={initial_speed}')
     ros.start('controller', '-p', 'use_sim_time:=true')
     accel = ros.publisher(Float64, 'driver/acceleration')
     steer = ros.publisher(Float64, 'driver/steering')
     ros.wait_for_subscribers(accel, 2)
     ros.wait_for_subscribers(steer, 2)
     assert ros.spin_until(lambda: clock and odom and ref, 30)
+    return odom, clock, ref, accel, steer
+
+
+def test_sim_time_three_node_loop(ros) -> None:
+    """/clock from the simulator; the others on use_sim_time; the car follows r_r."""
+    odom, clock, ref, accel, steer = start_sim_time_loop(ros)
 
     def sim_now() -> float:
         return stamp_to_seconds(clock[-1][1].clock)
@@ -122,18 +129,7 @@ def test_sim_time_three_node_loop(ros) -> None:
 
 def test_sim_time_loop_meets_step_steer_metric_within_twice_tolerance(ros) -> None:
     """Metric 1 (step steer 0.1 rad at 3 m/s) over DDS: yaw RMS <= 10 %, |beta err| <= 1 deg."""
-    odom = ros.collect(Odometry, 'odom')
-    ref = ros.collect(TwistStamped, 'reference')
-    clock = ros.collect(Clock, '/clock')
-    ros.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
-              '-p', 'initial_speed:=3.0', '-p', 'lockstep_timeout_s:=0.05')
-    ros.start('reference_model', '-p', 'use_sim_time:=true', '-p', 'initial_speed:=3.0')
-    ros.start('controller', '-p', 'use_sim_time:=true')
-    accel = ros.publisher(Float64, 'driver/acceleration')
-    steer = ros.publisher(Float64, 'driver/steering')
-    ros.wait_for_subscribers(accel, 2)
-    ros.wait_for_subscribers(steer, 2)
-    assert ros.spin_until(lambda: clock and odom and ref, 30)
+    odom, clock, ref, accel, steer = start_sim_time_loop(ros, initial_speed=3.0)
     now = lambda: stamp_to_seconds(clock[-1][1].clock)  # noqa: E731
     t_step = now() + 1.0
 

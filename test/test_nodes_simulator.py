@@ -197,16 +197,21 @@ def run_lockstep(steps: int = 150) -> list[tuple]:
         assert h.spin_until(lambda: odom, 30)
         answered = 0
         out = []
+        last_t = -1.0
         while len(out) < steps:
             assert h.spin_until(lambda: len(odom) > answered, 10), 'lockstep stalled'
             _, m = odom[answered]
             answered += 1
             t = stamp_to_seconds(m.header.stamp)
+            if t <= last_t:
+                continue   # the initial state, re-published until we answer
+            last_t = t
             out.append((t, m.pose.pose.position.x, m.pose.pose.position.y,
                         m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.angular.z))
             steer.publish(Float64(data=0.15 if t >= 0.5 else 0.0))
             tq.publish(torques(*([0.2] * 4 if t < 1.0 else [0.05] * 4)))
-        assert clock and stamp_to_seconds(clock[-1][1].clock) >= out[-1][0]
+        assert h.spin_until(lambda: clock and stamp_to_seconds(clock[-1][1].clock)
+                            >= out[-1][0], 10)
         return out
     finally:
         h.close()
@@ -217,6 +222,7 @@ def test_sim_time_lockstep_is_deterministic() -> None:
     b = run_lockstep()
     assert a == b                                   # bitwise the same states
     t = np.array([r[0] for r in a])
+    assert t[0] == 0.0                              # the run is seen from its start
     np.testing.assert_allclose(np.diff(t), 0.01, atol=1e-9)
     assert a[-1][5] > 0.1                           # it did turn left
 
@@ -225,8 +231,12 @@ def test_coasts_to_rest_when_commands_stop(ros) -> None:
     odom = ros.collect(Odometry, 'odom')
     ros.start('simulator', '-p', 'initial_speed:=1.0', '-p', 'vehicle.rolling_resistance:=0.2')
     started(ros, odom)
+    # discovery may take longer than the coast-down: start again from 1 m/s now
+    assert call(ros, Trigger, 'reset', Trigger.Request()).success
+    n = len(odom)
     ros.spin_for(3.0)
-    v = [m.twist.twist.linear.x for _, m in odom]
+    v = [m.twist.twist.linear.x for _, m in odom[n:]]
+    v = v[next(i for i, x in enumerate(v) if x > 0.99):]   # from the reset on
     assert v[0] == pytest.approx(1.0, abs=0.05) and v[-1] < 0.05
     assert np.all(np.diff(v) <= 1e-9)                # monotone coast-down, no chatter
     assert ros.stop('simulator', signal.SIGINT) == 0

@@ -27,7 +27,7 @@ import numpy as np
 from .errors import InputError
 from .jit import njit, prange
 from .params import ModelParams, NP
-from .vehicle import dynamics, ND, NU, NX, NX_DYN, VX, VY, X, YAW, YAW_RATE
+from .vehicle import dynamics, NU, NX, NX_DYN, VX, VY, X, YAW, YAW_RATE
 
 GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
 

@@ -13,11 +13,13 @@ from __future__ import annotations
 
 from dataclasses import fields
 import math
+import time
 from typing import Any
 
 from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
@@ -55,6 +57,8 @@ CTRL_SPECS = (
          read_only=True),
     Spec('reference_timeout_s', 0.3, 'without a fresh reference for this long: coast safely, s',
          0.01, 60.0),
+    Spec('reference_wait_s', 0.02, 'on sim time, wait up to this wall time for the reference '
+         'of an odometry stamp before using the latest, s', 0.0, 1.0),
 ) + tuple(Spec(name, float(getattr(_D, name)), d, lo, hi) for name, (d, lo, hi) in _GAINS.items())
 
 
@@ -94,6 +98,12 @@ class ControllerNode(Node):
                                  COMMAND_QOS)
         self._err = Vector3Stamped()
         self._torque_msg = Float64MultiArray()
+        # On sim time the reference for an odometry stamp may arrive just after
+        # it: the law waits for it (bounded), so the loop is tied to sim time.
+        self._ref_stamp = -math.inf
+        self._pending = None          # (odom message, steady time it arrived)
+        self.create_timer(0.005, self._flush_pending,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     @staticmethod
     def _validate(values: dict[str, Any]) -> None:
@@ -115,6 +125,8 @@ class ControllerNode(Node):
         self._ref[:] = (v_r, math.atan2(t.linear.y, t.linear.x) if v_r > 0 else 0.0,
                         t.angular.z)
         self._ref_time = self.get_clock().now()
+        self._ref_stamp = stamp_to_seconds(msg.header.stamp)
+        self._flush_pending()
 
     def _on_joints(self, msg: JointState) -> None:
         if len(msg.velocity) >= 4 and all(math.isfinite(w) for w in msg.velocity[:4]):
@@ -139,6 +151,23 @@ class ControllerNode(Node):
         return age <= self._params.values['reference_timeout_s']
 
     def _on_odom(self, msg: Odometry) -> None:
+        if self._pending is not None:
+            self._control(self._pending[0])   # a newer state: do not wait any longer
+        self._pending = (msg, time.monotonic())
+        self._flush_pending()
+
+    def _flush_pending(self) -> None:
+        if self._pending is None:
+            return
+        msg, arrived = self._pending
+        use_sim = self.get_parameter('use_sim_time').value
+        ready = (not use_sim or self._ref_stamp >= stamp_to_seconds(msg.header.stamp) - 1e-6
+                 or time.monotonic() - arrived >= self._params.values['reference_wait_s'])
+        if ready:
+            self._pending = None
+            self._control(msg)
+
+    def _control(self, msg: Odometry) -> None:
         t = stamp_to_seconds(msg.header.stamp)
         period = 1.0 / self._params.values['control_rate_hz']
         if t < self._last_control + period - 1e-6:

@@ -71,13 +71,16 @@ class ReferenceModelNode(Node):
 
     def _on_timer(self) -> None:
         now = self.get_clock().now()
-        # integrate over the elapsed node-clock time (sim or wall), one step
-        dt = self._dt if self._last is None else (now - self._last).nanoseconds * 1e-9
+        elapsed = self._dt if self._last is None else (now - self._last).nanoseconds * 1e-9
         self._last = now
-        if dt <= 0.0:
-            return
+        if elapsed <= 0.0:
+            return    # clock went back (sim reset) or did not move: just re-base
+        # integrate exactly the elapsed node-clock time (sim or wall), in steps
+        # of at most one period, so a late timer never loses reference time
+        n = min(max(int(math.ceil(elapsed / self._dt - 1e-9)), 1), 1000)
         try:
-            v, beta, r = self._gen.step(min(dt, 0.1), self._steering, self._accel)
+            for _ in range(n):
+                v, beta, r = self._gen.step(elapsed / n, self._steering, self._accel)
         except InputError as exc:   # cannot happen with validated inputs; never crash
             self.get_logger().error(f'reference step failed: {exc}')
             return

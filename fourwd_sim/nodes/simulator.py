@@ -61,6 +61,10 @@ class SimulatorNode(Node):
         self._sim_mode = bool(v['publish_clock'])
         self._time_offset_s = 0.0        # keeps /clock monotonic across resets
         self._fresh_steering = self._fresh_torques = False
+        # lockstep (real_time_factor 0) starts with the first command: until
+        # then the initial state is re-published, so a command source that
+        # connects late still sees the run from t = 0 (determinism)
+        self._lockstep_started = False
 
         self._odom = Odometry()
         self._odom.header.frame_id = v['odom_frame_id']
@@ -140,6 +144,7 @@ class SimulatorNode(Node):
     def _maybe_lockstep(self) -> None:
         if (self._sim_mode and self._params.values['real_time_factor'] == 0.0
                 and self._fresh_steering and self._fresh_torques):
+            self._lockstep_started = True
             self._tick_one_period()
 
     # -- time ---------------------------------------------------------------
@@ -153,7 +158,11 @@ class SimulatorNode(Node):
         rtf = self._params.values['real_time_factor']
         if rtf == 0.0:
             if now - self._last_tick_wall >= self._params.values['lockstep_timeout_s']:
-                self._tick_one_period()   # no fresh command in time: go on without
+                if self._lockstep_started:
+                    self._tick_one_period()   # no fresh command in time: go on without
+                else:
+                    self._last_tick_wall = now
+                    self._publish()           # not started: show the initial state again
             return
         self._tick_one_period()
 
@@ -199,6 +208,7 @@ class SimulatorNode(Node):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self._time_offset_s += self._session.time_s
         self._session.reset()
+        self._lockstep_started = False
         self._wall0 = time.monotonic()
         self._publish()
         response.success = True

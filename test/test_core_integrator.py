@@ -142,3 +142,27 @@ def test_pure_python_path_matches_compiled(car) -> None:
     integ.advance(200)
     assert_allclose(pure['x'], integ.x, rtol=1e-10, atol=1e-12)
     assert integ.x[OMEGA_FL] > 0 and NU == 5
+
+
+def test_hot_path_allocates_nothing_per_step() -> None:
+    """numba's runtime counts every allocation: stepping must not add any."""
+    code = (
+        'import json\n'
+        'from numba.core.runtime import rtsys\n'
+        'from fourwd_sim.core.params import default_params\n'
+        'from fourwd_sim.core.integrator import Integrator\n'
+        'from fourwd_sim.core.vehicle import free_rolling_state\n'
+        'p = default_params(); i = Integrator(p, free_rolling_state(p, 2.0))\n'
+        'i.set_input([0.1, 0.05, 0.1, 0.05, 0.1]); i.advance(10)\n'
+        'counts = []\n'
+        'for n in (10, 10000):\n'
+        '    a = rtsys.get_allocation_stats().alloc\n'
+        '    i.advance(n)\n'
+        '    counts.append(rtsys.get_allocation_stats().alloc - a)\n'
+        'print(json.dumps(counts))\n')
+    env = dict(os.environ, NUMBA_NRT_STATS='1')
+    res = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
+                         check=True)
+    few, many = json.loads(res.stdout)
+    # the call itself boxes its arguments (a constant); 10,000 steps add nothing
+    assert many == few, (few, many)

@@ -145,7 +145,7 @@ def test_pure_python_path_matches_compiled(car) -> None:
 
 
 def test_hot_path_allocates_nothing_per_step() -> None:
-    """numba's runtime counts every allocation: stepping must not add any."""
+    """Count allocations with numba's runtime: stepping must add none."""
     code = (
         'import json\n'
         'from numba.core.runtime import rtsys\n'

@@ -30,14 +30,14 @@ from scipy.integrate import solve_ivp
 DURATION = 120.0
 
 
-def scenario_doc(seed: int = 7) -> dict:
-    """Seeded driving: a new steering/torque command every 0.5 s, in range."""
+def scenario_doc(seed: int = 7, period_s: float = 0.5) -> dict:
+    """Seeded driving: a new steering/torque command every period_s, in range."""
     rng = np.random.default_rng(seed)
     inputs = []
-    for k in range(int(DURATION / 0.5)):
+    for k in range(int(round(DURATION / period_s))):
         tq = float(rng.uniform(-0.05, 0.08))
         diff = float(rng.uniform(-0.02, 0.02))
-        inputs.append({'t': 0.5 * k, 'steering': float(rng.uniform(-0.15, 0.15)),
+        inputs.append({'t': period_s * k, 'steering': float(rng.uniform(-0.15, 0.15)),
                        'torques': [tq - diff, tq + diff, tq - diff, tq + diff]})
     return {'initial_speed': 3.0, 'duration': DURATION, 'output_rate': 100, 'inputs': inputs}
 
@@ -117,6 +117,17 @@ def main() -> None:
         t_core = min(t_core, time.perf_counter() - t0)
         t, nfev = time_lsoda(params, sc)
         t_lsoda = min(t_lsoda, t)
+    # the same comparison when the inputs change at 20 Hz (a driver or a
+    # planner at 20 Hz): LSODA restarts 2400 times
+    sc20 = parse_scenario(scenario_doc(period_s=0.05))
+    simulate(params, sc20)
+    t_core20 = t_lsoda20 = float('inf')
+    for _ in range(3):
+        t0 = time.perf_counter()
+        simulate(params, sc20)
+        t_core20 = min(t_core20, time.perf_counter() - t0)
+        t, nfev20 = time_lsoda(params, sc20)
+        t_lsoda20 = min(t_lsoda20, t)
     vsps = time_batch(params)
     rtf_pure = time_pure()
     print(f'scenario: {DURATION:.0f} s of driving, {len(sc.times)} input changes, 1 ms steps')
@@ -126,6 +137,8 @@ def main() -> None:
           f'{DURATION / t_core:7.1f}x real time')
     print(f'scipy LSODA rtol 1e-6, restarted:     {t_lsoda:7.3f} s  ({nfev} f-evals)')
     print(f'  speed-up of the fixed-step core over LSODA: {t_lsoda / t_core:6.1f}x')
+    print(f'inputs at 20 Hz ({len(sc20.times)} changes): core {t_core20:.3f} s, LSODA '
+          f'{t_lsoda20:.3f} s ({nfev20} f-evals) -> {t_lsoda20 / t_core20:.1f}x')
     print(f'batch integrator (2000 cars):         {vsps:10.3e} vehicle-steps/s')
     print(f'pure-Python path (NUMBA_DISABLE_JIT): {rtf_pure:7.2f}x real time')
 

@@ -102,8 +102,10 @@ class ControllerNode(Node):
         # it: the law waits for it (bounded), so the loop is tied to sim time.
         self._ref_stamp = -math.inf
         self._pending = None          # (odom message, steady time it arrived)
-        self.create_timer(0.005, self._flush_pending,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        if self.get_parameter('use_sim_time').value:
+            # bounds the wait when the reference does not come (wall mode never waits)
+            self.create_timer(0.005, self._flush_pending,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     @staticmethod
     def _validate(values: dict[str, Any]) -> None:

@@ -21,6 +21,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- rosbags is on PyPI (pip install rosbags); if your rosdep database has
+       no key for it, install it with pip before running the recorder. -->
   <exec_depend>python3-rosbags</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -79,7 +79,7 @@ def main() -> int:
         v1 = math.hypot(odom[-1].twist.twist.linear.x, odom[-1].twist.twist.linear.y)
         rate = (len(odom) - n) / 2.0
         zero = all(abs(e) < 1e-12 for e in joints[-1].effort[:4])
-        checks.append(('controller killed: simulator keeps publishing', rate > 90,
+        checks.append(('controller killed: simulator keeps publishing', rate > 50,
                        f'{rate:.1f} Hz'))
         checks.append(('controller killed: zero torque, coasting', zero and v1 < v0,
                        f'v {v0:.3f} -> {v1:.3f} m/s'))

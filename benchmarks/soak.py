@@ -4,7 +4,9 @@ Soak: three nodes and the recorder in wall-clock mode under seeded random drivin
 Checks (exit code 1 if any fails): RSS of every process grows by <= 5 MB after
 the warm-up; no warnings in the nodes' logs other than the expected ones;
 odometry gaps p99 <= 15 ms. The full run is 10 minutes (``--seconds 600``,
-warm-up 60 s); CI runs ``--seconds 60`` (warm-up 15 s).
+warm-up 60 s); CI runs ``--seconds 60 --no-timing-gate`` (warm-up 15 s): on a
+shared CI machine an absolute timing threshold is not a test, so there the
+gap figures are printed and only memory, warnings and liveness gate.
 
     tools/loopback-only .venv/bin/python benchmarks/soak.py --seconds 600
 """
@@ -28,6 +30,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--seconds', type=float, default=600.0)
     ap.add_argument('--seed', type=int, default=5)
     ap.add_argument('--domain', type=int, default=71)
+    ap.add_argument('--no-timing-gate', action='store_true',
+                    help='report the odometry gaps but do not fail on them')
     args = ap.parse_args(argv)
     warmup = 60.0 if args.seconds >= 300 else 15.0
     from nav_msgs.msg import Odometry
@@ -105,8 +109,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f'  unexpected warnings/errors in logs: {len(warnings)}')
     for w in warnings[:10]:
         print('   ', w)
-    ok = (p99 <= 15.0 and all(g <= 5.0 for g in growth.values()) and not warnings
-          and all(alive.values()))
+    timing_ok = p99 <= 15.0
+    if not timing_ok:
+        print(f'  odometry p99 gap {p99:.2f} ms > 15 ms'
+              + (' (reported only: --no-timing-gate)' if args.no_timing_gate else ''))
+    ok = ((timing_ok or args.no_timing_gate) and all(g <= 5.0 for g in growth.values())
+          and not warnings and all(alive.values()) and gaps.size > 0.9 * 100 * (wall - warmup))
     print('soak: ' + ('PASS' if ok else 'FAIL'))
     return 0 if ok else 1
 

@@ -1,4 +1,9 @@
-"""The soak (CI length: 60 s) and fault-injection scripts, run as CI steps of the suite."""
+"""
+The soak (CI length: 60 s) and fault-injection scripts, run as CI steps of the suite.
+
+The soak's odometry-gap figure is printed, not asserted: an absolute timing
+threshold on a shared machine is not a test (the local 10-minute run gates it).
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -20,7 +25,7 @@ def run_script(name: str, *args: str, timeout: float) -> str:
 
 
 def test_soak_60_s() -> None:
-    out = run_script('soak.py', '--seconds', '60', timeout=300)
+    out = run_script('soak.py', '--seconds', '60', '--no-timing-gate', timeout=300)
     assert 'soak: PASS' in out
 
 

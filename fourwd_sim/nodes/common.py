@@ -224,10 +224,17 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
     from rclpy.exceptions import InvalidParameterValueException
     from rclpy.executors import ExternalShutdownException
 
+    import gc
+
     rclpy.init(args=args)
     node = None
     try:
         node = node_factory()
+        # Everything allocated so far (modules, the node, numba kernels) lives
+        # for the whole run: keep it out of the collector, so that periodic
+        # collections stay short and do not show up as gaps in the 100 Hz output.
+        gc.collect()
+        gc.freeze()
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

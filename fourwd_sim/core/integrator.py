@@ -220,10 +220,15 @@ def _sdirk_once(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.nd
             uh[NU] = -1.0
             return False
     stats[S_JAC_AGE] += 1
-    uh[NU + 2] = 0.0
-    # Stage 1: Z1 = y0 + h g f(Z1), guess y0 + h g f(y0).
+    # Stage 1: Z1 = y0 + h g f(Z1). Guess: f at t + g h extrapolated from the
+    # previous step's stage-1 derivative (at t - h + g h) and f(y0) (at t),
+    # when those belong to this input and step size.
+    reuse = uh[NU + 2] == 1.0 and same_input
+    ext = GAMMA / (1.0 - GAMMA)
     for i in range(NX_DYN):
-        z[i] = y0[i] + hg * f0[i]
+        fg = f0[i] + ext * (f0[i] - k1[i]) if reuse else f0[i]
+        z[i] = y0[i] + hg * fg
+    uh[NU + 2] = 0.0
     if not _solve_stage(y0, z, u, p, hg, ws, jac, m, piv, stats, ws[_W_F]):
         return False
     for i in range(NX_DYN):
@@ -239,7 +244,8 @@ def _sdirk_once(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.nd
     a21 = h * (1.0 - GAMMA)
     for i in range(NX_DYN):
         rhs[i] = y0[i] + a21 * k1[i]
-        z[i] = y0[i] + h * k1[i]
+        # f at t + h extrapolated linearly from f(y0) (t) and K1 (t + g h)
+        z[i] = rhs[i] + hg * (f0[i] + (k1[i] - f0[i]) / GAMMA)
     if not _solve_stage(rhs, z, u, p, hg, ws, jac, m, piv, stats, ws[_W_F]):
         return False
     yaw2 = y0[YAW] + a21 * pk1[YAW] + hg * z[YAW_RATE]

@@ -14,7 +14,7 @@ from .commands import check_steering, check_torques
 from .errors import InputError
 from .integrator import Integrator
 from .params import ModelParams
-from .vehicle import diagnostics, free_rolling_state, NU, OMEGA_FL, STEERING, TAU_FL
+from .vehicle import dynamics, free_rolling_state, ND, NU, NX, OMEGA_FL, STEERING, TAU_FL
 
 
 class Session:
@@ -45,6 +45,8 @@ class Session:
         self.last_torque_time = -math.inf
         self.timed_out = True
         self._u = np.zeros(NU)
+        self._xdot = np.zeros(NX)
+        self._diag = np.zeros((4, ND))
 
     @property
     def time_s(self) -> float:
@@ -99,4 +101,7 @@ class Session:
 
     def tyre_diagnostics(self) -> np.ndarray:
         """(4, ND) slip, slip angle, mu, Fx, Fy, Fz per wheel at the current state."""
-        return diagnostics(self.integ.x, self._u, self.params)
+        # the kernel directly, on the integrator's parameter vector: no per-call
+        # validation or parameter packing at the publish rate
+        dynamics(self.integ.x, self._u, self.integ.p, self._xdot, self._diag, True)
+        return self._diag

@@ -4,19 +4,36 @@ Fixed-step, L-stable integrator for the stiff nonlinear model.
 The wheel-spin modes have eigenvalues near -Fz c r^2/(J_w v) (about -6800/v
 1/s for the default car), and near standstill the regularised tyre law is a
 stiff viscous coupling of body and wheels. Explicit schemes at 1 ms are
-unstable there. We use the two-stage, second-order, L-stable, stiffly accurate
-SDIRK method of Alexander (1977), gamma = 1 - 1/sqrt(2):
+unstable there. Two implicit methods, both second order and L-stable, share
+one Newton solver:
 
-    Z1 = y0 + h gamma f(Z1)
-    Z2 = y0 + h (1 - gamma) f(Z1) + h gamma f(Z2),   y1 = Z2
+* BDF2, the main method (one implicit stage per step)::
 
-on the seven force-generating states, solved by Newton with one LU of
-(I - h gamma J) per step (J by finite differences at y0, refreshed when
-Newton stalls, with step halving as a last resort). The pose does not feed
-back into the forces, so its stage values follow explicitly from each solved
-stage: the 10-state scheme is solved exactly, not split. L-stability means
-stiff modes are damped, not ringing: no chattering at rest. Everything is
-preallocated; a step allocates nothing.
+      y1 = (4 y0 - y_-1) / 3 + (2/3) h f(y1)
+
+* the two-stage, stiffly accurate SDIRK of Alexander (1977),
+  gamma = 1 - 1/sqrt(2), as the one-step starter::
+
+      Z1 = y0 + h gamma f(Z1)
+      Z2 = y0 + h (1 - gamma) f(Z1) + h gamma f(Z2),   y1 = Z2
+
+  It takes the first step, every step after an input change (so the BDF2
+  history never straddles a discontinuity of the zero-order-held input),
+  after the state was set from outside, and the halved sub-steps of the
+  fallback when Newton fails at the full step.
+
+Each implicit stage z = rhs + hg f(z) is solved on the seven force states by
+simplified Newton with an LU of (I - hg J); J comes from finite differences
+and is reused across steps (refreshed after an input change, when Newton was
+slow or stalled, and every few steps). The pose does not feed back into the
+forces, so its stage values follow explicitly from each solved stage: the
+10-state scheme is solved exactly, not split. L-stability means stiff modes
+are damped, not ringing: no chattering at rest.
+
+Speed: everything is preallocated (a step allocates nothing) and the hot path
+is one compiled function per step: the physics is called with scalars
+(:func:`vehicle.rates`), never with array views, so the step does no
+reference counting.
 """
 from __future__ import annotations
 
@@ -27,21 +44,35 @@ import numpy as np
 from .errors import InputError
 from .jit import njit, prange
 from .params import ModelParams, NP
-from .vehicle import dynamics, NU, NX, NX_DYN, VX, VY, X, YAW, YAW_RATE
+from .vehicle import (NU, NX, NX_DYN, OMEGA_FL, OMEGA_FR, OMEGA_RL, OMEGA_RR, param_tuple, rates,
+                      STEERING, TAU_FL, TAU_FR, TAU_RL, TAU_RR, VX, VY, X, Y, YAW, YAW_RATE)
 
 GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
+_BDF2_G = 2.0 / 3.0
 
 # Rows of the per-vehicle scratch array ``ws`` (NWS x NX).
-_W_Y0, _W_Z, _W_K1, _W_F, _W_G, _W_D, _W_XP, _W_F0, _W_PK1, _W_SAVE, _W_RHS, _W_UH = range(12)
-_W_DIAG = 12  # four rows of per-wheel diagnostics scratch
-NWS = 16
+(_W_Y0, _W_Z, _W_RHS, _W_D, _W_F0, _W_K1, _W_PK1, _W_XP, _W_FP, _W_SAVE, _W_YN, _W_YN1, _W_YN2,
+ _W_UH, _W_META) = range(15)
+NWS = 15
+# Columns of the _W_UH row: the input the cached cos/sin(steering) and the
+# Jacobian belong to, then these.
+_U_HG = NU          # h * gamma of the factored Newton matrix, -1 if none
+_U_CD = NU + 1      # cos(steering)
+_U_SD = NU + 2      # sin(steering)
+_U_F0 = NU + 3      # 1 if the _W_F0 row holds f(x) for the current x and input
+# Columns of the _W_META row: BDF2 history.
+_M_COUNT = 0        # consecutive states spaced by _M_H ending at _W_YN (capped)
+_M_H = 1
+# BDF2 takes over after this many SDIRK steps from a restart (>= 2, so that
+# three states are there for its predictor).
+_SDIRK_START = 2
 
 _NEWTON_MAX = 12
 _RTOL = 1e-9
 _ATOL = 1e-9
 
 # Newton statistics slots (``stats`` array of int64). S_JAC_AGE is state:
-# steps since the Jacobian (and the LU of I - h gamma J) was formed.
+# steps since the Jacobian was formed.
 S_STEPS, S_NEWTON_ITERS, S_JAC_EVALS, S_SUBSTEPS, S_FAILURES, S_JAC_AGE = 0, 1, 2, 3, 4, 5
 NSTATS = 6
 # The Jacobian is reused across steps, as stiff solvers do (Hairer & Wanner,
@@ -54,6 +85,7 @@ _SLOW_NEWTON = 3
 
 @njit
 def _lu_factor(a: np.ndarray, piv: np.ndarray, n: int) -> bool:
+    """LU with partial pivoting in place; the diagonal keeps 1 / U_kk."""
     for k in range(n):
         pmax = k
         vmax = abs(a[k, k])
@@ -75,43 +107,37 @@ def _lu_factor(a: np.ndarray, piv: np.ndarray, n: int) -> bool:
             lik = a[i, k]
             for j in range(k + 1, n):
                 a[i, j] -= lik * a[k, j]
+        a[k, k] = inv   # the solve multiplies instead of dividing
     return True
 
 
 @njit
-def _lu_solve(a: np.ndarray, piv: np.ndarray, b: np.ndarray, n: int) -> None:
-    for k in range(n):
-        pk = piv[k]
-        if pk != k:
-            tmp = b[k]
-            b[k] = b[pk]
-            b[pk] = tmp
-    for i in range(1, n):
-        acc = b[i]
-        for j in range(i):
-            acc -= a[i, j] * b[j]
-        b[i] = acc
-    for i in range(n - 1, -1, -1):
-        acc = b[i]
-        for j in range(i + 1, n):
-            acc -= a[i, j] * b[j]
-        b[i] = acc / a[i, i]
+def _eval_row(ws: np.ndarray, row: int, out: int, u: np.ndarray, cd: float, sd: float,
+              pt: tuple) -> None:
+    """ws[out, :NX_DYN] = f(ws[row]) (force states only)."""
+    fz = rates(ws[row, VX], ws[row, VY], ws[row, YAW_RATE], ws[row, OMEGA_FL],
+               ws[row, OMEGA_FR], ws[row, OMEGA_RL], ws[row, OMEGA_RR], cd, sd,
+               u[TAU_FL], u[TAU_FR], u[TAU_RL], u[TAU_RR], pt)
+    for i in range(NX_DYN):
+        ws[out, i] = fz[i]
 
 
 @njit
-def _jacobian(y: np.ndarray, u: np.ndarray, p: np.ndarray, f0: np.ndarray,
-              jac: np.ndarray, xp: np.ndarray, fp: np.ndarray, diag: np.ndarray) -> None:
-    """Forward-difference Jacobian of the NX_DYN force states at y (f0 = f(y))."""
+def _jacobian(ws: np.ndarray, row: int, out: int, u: np.ndarray, cd: float, sd: float,
+              pt: tuple, jac: np.ndarray) -> None:
+    """Forward-difference Jacobian of the force states at ws[row]; f there into ws[out]."""
+    _eval_row(ws, row, out, u, cd, sd, pt)
     for k in range(NX_DYN):
-        xp[k] = y[k]
+        ws[_W_XP, k] = ws[row, k]
     for k in range(NX_DYN):
-        eps = 1e-7 * max(1.0, abs(y[k]))
-        xp[k] = y[k] + eps
-        dynamics(xp, u, p, fp, diag, False)
+        yk = ws[row, k]
+        eps = 1e-7 * max(1.0, abs(yk))
+        ws[_W_XP, k] = yk + eps
+        _eval_row(ws, _W_XP, _W_FP, u, cd, sd, pt)
         inv = 1.0 / eps
         for i in range(NX_DYN):
-            jac[i, k] = (fp[i] - f0[i]) * inv
-        xp[k] = y[k]
+            jac[i, k] = (ws[_W_FP, i] - ws[out, i]) * inv
+        ws[_W_XP, k] = yk
 
 
 @njit
@@ -124,180 +150,233 @@ def _newton_matrix(jac: np.ndarray, m: np.ndarray, piv: np.ndarray, hg: float) -
 
 
 @njit
-def _solve_stage(rhs: np.ndarray, z: np.ndarray, u: np.ndarray, p: np.ndarray, hg: float,
-                 ws: np.ndarray, jac: np.ndarray, m: np.ndarray, piv: np.ndarray,
-                 stats: np.ndarray, fz: np.ndarray) -> bool:
-    """
-    Newton on z = rhs + hg f(z) (dynamic states only); z holds the guess.
-
-    Stops when the last correction is within tolerance, or when it is close
-    (<= 10 tol) and the observed contraction rate theta says the remaining
-    error theta / (1 - theta) |dz| is (Hairer & Wanner IV.8). The rate rule
-    alone is not trusted further: across the kinks of the friction law a
-    sudden drop in |dz| does not mean linear convergence.
-    """
-    g = ws[_W_G]
-    d = ws[_W_D]
-    diag = ws[_W_DIAG:_W_DIAG + 4]
-    last = 1e300
-    refreshed = False
-    eta = 1e300
-    for it in range(_NEWTON_MAX):
-        dynamics(z, u, p, fz, diag, False)
-        for i in range(NX_DYN):
-            g[i] = -(z[i] - rhs[i] - hg * fz[i])
-            d[i] = g[i]
-        _lu_solve(m, piv, d, NX_DYN)
-        err = 0.0
-        for i in range(NX_DYN):
-            z[i] += d[i]
-            e = abs(d[i]) / (_ATOL + _RTOL * abs(z[i]))
-            if e > err:
-                err = e
-        stats[S_NEWTON_ITERS] += 1
-        if not math.isfinite(err):
-            return False
-        if it > 0:
-            theta = err / last
-            if theta < 0.5:
-                eta = theta / (1.0 - theta)
-            else:
-                eta = 1e301   # diverging or stalling
-        if err <= 1.0 or (err <= 10.0 and eta * err <= 1.0):
-            if it + 1 >= _SLOW_NEWTON:
-                stats[S_JAC_AGE] = _JAC_MAX_AGE   # rebuild at the next step
-            return True
-        if it >= 1 and eta > 1e300:
-            if refreshed:
-                return False
-            # Newton stalls on a stale Jacobian (e.g. across the friction
-            # peak): refresh it at the current iterate once.
-            dynamics(z, u, p, fz, diag, False)
-            _jacobian(z, u, p, fz, jac, ws[_W_XP], ws[_W_G], diag)
-            stats[S_JAC_EVALS] += 1
-            if not _newton_matrix(jac, m, piv, hg):
-                return False
-            refreshed = True
-            stats[S_JAC_AGE] = 0
-            eta = 1e300
-            last = 1e300
-            continue
-        last = err
-    return False
-
-
-@njit
-def _sdirk_once(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.ndarray,
-                jac: np.ndarray, m: np.ndarray, piv: np.ndarray, stats: np.ndarray) -> bool:
-    """One SDIRK step of size h; x is overwritten only on success."""
-    y0 = ws[_W_Y0]
-    z = ws[_W_Z]
-    k1 = ws[_W_K1]
-    f0 = ws[_W_F0]
-    pk1 = ws[_W_PK1]
-    uh = ws[_W_UH]
-    diag = ws[_W_DIAG:_W_DIAG + 4]
-    hg = h * GAMMA
-    for i in range(NX):
-        y0[i] = x[i]
-    same_input = uh[NU] == h
-    for j in range(NU):
-        if uh[j] != u[j]:
-            same_input = False
-    # f(y0) is the last stage derivative of the previous step (the method is
-    # stiffly accurate), kept in f0 when x was not changed from outside.
-    fresh = stats[S_JAC_AGE] >= _JAC_MAX_AGE or not same_input
-    if fresh or uh[NU + 2] != 1.0:
-        dynamics(y0, u, p, f0, diag, False)
-    if fresh:
-        _jacobian(y0, u, p, f0, jac, ws[_W_XP], ws[_W_G], diag)
-        stats[S_JAC_EVALS] += 1
-        stats[S_JAC_AGE] = 0
-        for j in range(NU):
-            uh[j] = u[j]
-        uh[NU] = h
-        if not _newton_matrix(jac, m, piv, hg):
-            uh[NU] = -1.0
-            return False
-    stats[S_JAC_AGE] += 1
-    # Stage 1: Z1 = y0 + h g f(Z1). Guess: f at t + g h extrapolated from the
-    # previous step's stage-1 derivative (at t - h + g h) and f(y0) (at t),
-    # when those belong to this input and step size.
-    reuse = uh[NU + 2] == 1.0 and same_input
-    ext = GAMMA / (1.0 - GAMMA)
-    for i in range(NX_DYN):
-        fg = f0[i] + ext * (f0[i] - k1[i]) if reuse else f0[i]
-        z[i] = y0[i] + hg * fg
-    uh[NU + 2] = 0.0
-    if not _solve_stage(y0, z, u, p, hg, ws, jac, m, piv, stats, ws[_W_F]):
-        return False
-    for i in range(NX_DYN):
-        k1[i] = (z[i] - y0[i]) / hg   # f(Z1) without re-amplifying Newton error
-    # Pose of stage 1 (explicit given Z1).
-    yaw1 = y0[YAW] + hg * z[YAW_RATE]
-    c, s = math.cos(yaw1), math.sin(yaw1)
-    pk1[X] = z[VX] * c - z[VY] * s
-    pk1[X + 1] = z[VX] * s + z[VY] * c
-    pk1[YAW] = z[YAW_RATE]
-    # Stage 2: Z2 = y0 + h (1-g) K1 + h g f(Z2).
-    rhs = ws[_W_RHS]
-    a21 = h * (1.0 - GAMMA)
-    for i in range(NX_DYN):
-        rhs[i] = y0[i] + a21 * k1[i]
-        # f at t + h extrapolated linearly from f(y0) (t) and K1 (t + g h)
-        z[i] = rhs[i] + hg * (f0[i] + (k1[i] - f0[i]) / GAMMA)
-    if not _solve_stage(rhs, z, u, p, hg, ws, jac, m, piv, stats, ws[_W_F]):
-        return False
-    yaw2 = y0[YAW] + a21 * pk1[YAW] + hg * z[YAW_RATE]
-    c, s = math.cos(yaw2), math.sin(yaw2)
-    x[X] = y0[X] + a21 * pk1[X] + hg * (z[VX] * c - z[VY] * s)
-    x[X + 1] = y0[X + 1] + a21 * pk1[X + 1] + hg * (z[VX] * s + z[VY] * c)
-    x[YAW] = yaw2
-    for i in range(NX_DYN):
-        x[i] = z[i]
-        f0[i] = (z[i] - rhs[i]) / hg     # f(y1), the next step's f(y0)
-    uh[NU + 2] = 1.0
-    return True
-
-
-@njit
-def step(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, ws: np.ndarray,
-         jac: np.ndarray, m: np.ndarray, piv: np.ndarray, stats: np.ndarray) -> bool:
-    """Advance the state in place by h, halving the step if Newton fails."""
-    stats[S_STEPS] += 1
-    if _sdirk_once(x, u, p, h, ws, jac, m, piv, stats):
-        return True
-    stats[S_JAC_AGE] = _JAC_MAX_AGE
-    n = 2
-    while n <= 64:
-        stats[S_SUBSTEPS] += 1
-        ok = True
-        for i in range(NX):
-            ws[_W_SAVE, i] = x[i]   # keep x to retry from
-        for _ in range(n):
-            if not _sdirk_once(x, u, p, h / n, ws, jac, m, piv, stats):
-                stats[S_JAC_AGE] = _JAC_MAX_AGE
-                ok = False
-                break
-        if ok:
-            return True
-        for i in range(NX):
-            x[i] = ws[_W_SAVE, i]
-        n *= 2
-    stats[S_FAILURES] += 1
-    return False
-
-
-@njit
 def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
         ws: np.ndarray, jac: np.ndarray, m: np.ndarray, piv: np.ndarray,
         stats: np.ndarray) -> bool:
-    """n_steps fixed steps with a constant (zero-order-held) input."""
-    ok = True
+    """
+    Take n_steps fixed steps of size h with a constant (zero-order-held) input.
+
+    False if a step failed to converge even in 64 sub-steps (x is then left
+    at its value before that step). The whole step is written out in this one
+    function on purpose: an array passed to a compiled helper costs atomic
+    reference counting on every call, which was a third of the step time.
+    Only rare work (Jacobian, LU factorisation) is in separate functions.
+    """
+    pt = param_tuple(p)
+    all_ok = True
     for _ in range(n_steps):
-        if not step(x, u, p, h, ws, jac, m, piv, stats):
-            ok = False
-    return ok
+        stats[S_STEPS] += 1
+        # -- bookkeeping: input, step size, state set from outside ----------
+        history = int(ws[_W_META, _M_COUNT])
+        same_input = True
+        for j in range(NU):
+            if ws[_W_UH, j] != u[j]:
+                same_input = False
+        if not same_input:
+            for j in range(NU):
+                ws[_W_UH, j] = u[j]
+            ws[_W_UH, _U_CD] = math.cos(u[STEERING])
+            ws[_W_UH, _U_SD] = math.sin(u[STEERING])
+            ws[_W_UH, _U_F0] = 0.0
+            stats[S_JAC_AGE] = _JAC_MAX_AGE
+            history = 1           # restart: BDF2 never straddles an input step
+        if ws[_W_META, _M_H] != h:
+            history = 1
+        for i in range(NX):
+            if x[i] != ws[_W_YN, i]:
+                history = 1
+                ws[_W_UH, _U_F0] = 0.0
+        if history < 1:
+            history = 1
+        cd = ws[_W_UH, _U_CD]
+        sd = ws[_W_UH, _U_SD]
+        for i in range(NX):
+            ws[_W_SAVE, i] = x[i]
+        n_sub = 1
+        while True:
+            ok = True
+            for _sub in range(n_sub):
+                # -- one BDF2 or SDIRK step of size hs from x ---------------
+                hs = h / n_sub
+                bdf = n_sub == 1 and history > _SDIRK_START
+                for i in range(NX):
+                    ws[_W_Y0, i] = x[i]
+                if stats[S_JAC_AGE] >= _JAC_MAX_AGE:
+                    _jacobian(ws, _W_Y0, _W_F0, u, cd, sd, pt, jac)
+                    stats[S_JAC_EVALS] += 1
+                    stats[S_JAC_AGE] = 0
+                    ws[_W_UH, _U_F0] = 1.0
+                    ws[_W_UH, _U_HG] = -1.0
+                hg = hs * (_BDF2_G if bdf else GAMMA)
+                if ws[_W_UH, _U_HG] != hg:
+                    if not _newton_matrix(jac, m, piv, hg):
+                        ws[_W_UH, _U_HG] = -1.0
+                        ok = False
+                        break
+                    ws[_W_UH, _U_HG] = hg
+                stats[S_JAC_AGE] += 1
+                if not bdf and ws[_W_UH, _U_F0] != 1.0:
+                    _eval_row(ws, _W_Y0, _W_F0, u, cd, sd, pt)
+                ws[_W_UH, _U_F0] = 0.0
+                for stage in range(1 if bdf else 2):
+                    if bdf:
+                        # y1 = (4 y0 - y_-1)/3 + hg f(y1); guess: the parabola
+                        # through the last three states, at t + h
+                        for i in range(NX_DYN):
+                            y0 = ws[_W_Y0, i]
+                            ym1 = ws[_W_YN1, i]
+                            ws[_W_RHS, i] = (4.0 * y0 - ym1) / 3.0
+                            ws[_W_Z, i] = 3.0 * (y0 - ym1) + ws[_W_YN2, i]
+                    elif stage == 0:
+                        # Z1 = y0 + hg f(Z1); guess y0 + hg f(y0)
+                        for i in range(NX_DYN):
+                            ws[_W_RHS, i] = ws[_W_Y0, i]
+                            ws[_W_Z, i] = ws[_W_Y0, i] + hg * ws[_W_F0, i]
+                    else:
+                        # Z2 = y0 + h (1-g) K1 + hg f(Z2); guess: f at t + h
+                        # extrapolated from f(y0) (at t) and K1 (at t + g h)
+                        a21 = hs * (1.0 - GAMMA)
+                        for i in range(NX_DYN):
+                            k1 = ws[_W_K1, i]
+                            ws[_W_RHS, i] = ws[_W_Y0, i] + a21 * k1
+                            ws[_W_Z, i] = ws[_W_RHS, i] + hg * (
+                                ws[_W_F0, i] + (k1 - ws[_W_F0, i]) / GAMMA)
+                    # -- simplified Newton on z = rhs + hg f(z) --------------
+                    # Stops when the last correction is within tolerance, or
+                    # when it is close (<= 10 tol) and the observed rate theta
+                    # says the remaining error theta/(1 - theta)|dz| is
+                    # (Hairer & Wanner IV.8). The rate rule alone is not
+                    # trusted further: across the kinks of the friction law a
+                    # sudden drop in |dz| does not mean linear convergence.
+                    converged = False
+                    last = 1e300
+                    refreshed = False
+                    eta = 1e300
+                    it = 0
+                    while it < _NEWTON_MAX:
+                        fz = rates(ws[_W_Z, VX], ws[_W_Z, VY], ws[_W_Z, YAW_RATE],
+                                   ws[_W_Z, OMEGA_FL], ws[_W_Z, OMEGA_FR], ws[_W_Z, OMEGA_RL],
+                                   ws[_W_Z, OMEGA_RR], cd, sd, u[TAU_FL], u[TAU_FR],
+                                   u[TAU_RL], u[TAU_RR], pt)
+                        for i in range(NX_DYN):
+                            ws[_W_D, i] = ws[_W_RHS, i] + hg * fz[i] - ws[_W_Z, i]
+                        # LU solve of (I - hg J) d = residual, in place
+                        for k in range(NX_DYN):
+                            pk = piv[k]
+                            if pk != k:
+                                tmp = ws[_W_D, k]
+                                ws[_W_D, k] = ws[_W_D, pk]
+                                ws[_W_D, pk] = tmp
+                        for i in range(1, NX_DYN):
+                            acc = ws[_W_D, i]
+                            for j in range(i):
+                                acc -= m[i, j] * ws[_W_D, j]
+                            ws[_W_D, i] = acc
+                        for i in range(NX_DYN - 1, -1, -1):
+                            acc = ws[_W_D, i]
+                            for j in range(i + 1, NX_DYN):
+                                acc -= m[i, j] * ws[_W_D, j]
+                            ws[_W_D, i] = acc * m[i, i]   # the diagonal holds 1/U_ii
+                        err = 0.0
+                        for i in range(NX_DYN):
+                            zi = ws[_W_Z, i] + ws[_W_D, i]
+                            ws[_W_Z, i] = zi
+                            e = abs(ws[_W_D, i]) / (_ATOL + _RTOL * abs(zi))
+                            if e > err:
+                                err = e
+                        stats[S_NEWTON_ITERS] += 1
+                        if not math.isfinite(err):
+                            break
+                        if last < 1e300:
+                            theta = err / last
+                            eta = theta / (1.0 - theta) if theta < 0.5 else 1e301
+                        if err <= 1.0 or (err <= 10.0 and eta * err <= 1.0):
+                            if it + 1 >= _SLOW_NEWTON:
+                                stats[S_JAC_AGE] = _JAC_MAX_AGE   # rebuild next step
+                            converged = True
+                            break
+                        if eta > 1e300:
+                            if refreshed:
+                                break
+                            # Newton stalls on a stale Jacobian (e.g. across
+                            # the friction peak): refresh it here, once.
+                            _jacobian(ws, _W_Z, _W_FP, u, cd, sd, pt, jac)
+                            stats[S_JAC_EVALS] += 1
+                            stats[S_JAC_AGE] = 0
+                            ws[_W_UH, _U_HG] = -1.0
+                            if not _newton_matrix(jac, m, piv, hg):
+                                break
+                            ws[_W_UH, _U_HG] = hg
+                            refreshed = True
+                            eta = 1e300
+                            last = 1e300   # no rate known on the new matrix
+                            it += 1
+                            continue
+                        last = err
+                        it += 1
+                    if not converged:
+                        ok = False
+                        break
+                    if not bdf and stage == 0:
+                        for i in range(NX_DYN):
+                            # f(Z1) from the stage equation: Newton error not amplified
+                            ws[_W_K1, i] = (ws[_W_Z, i] - ws[_W_Y0, i]) / hg
+                        # pose derivative of stage 1 (explicit given Z1)
+                        yaw1 = ws[_W_Y0, YAW] + hg * ws[_W_Z, YAW_RATE]
+                        c, s = math.cos(yaw1), math.sin(yaw1)
+                        ws[_W_PK1, X] = ws[_W_Z, VX] * c - ws[_W_Z, VY] * s
+                        ws[_W_PK1, Y] = ws[_W_Z, VX] * s + ws[_W_Z, VY] * c
+                        ws[_W_PK1, YAW] = ws[_W_Z, YAW_RATE]
+                if not ok:
+                    break
+                # -- the pose of the new state, explicit given the solved z ----
+                vx1 = ws[_W_Z, VX]
+                vy1 = ws[_W_Z, VY]
+                if bdf:
+                    yaw = (4.0 * ws[_W_Y0, YAW] - ws[_W_YN1, YAW]) / 3.0 + hg * ws[_W_Z, YAW_RATE]
+                    c, s = math.cos(yaw), math.sin(yaw)
+                    x[X] = (4.0 * ws[_W_Y0, X] - ws[_W_YN1, X]) / 3.0 + hg * (vx1 * c - vy1 * s)
+                    x[Y] = (4.0 * ws[_W_Y0, Y] - ws[_W_YN1, Y]) / 3.0 + hg * (vx1 * s + vy1 * c)
+                else:
+                    a21 = hs * (1.0 - GAMMA)
+                    yaw = ws[_W_Y0, YAW] + a21 * ws[_W_PK1, YAW] + hg * ws[_W_Z, YAW_RATE]
+                    c, s = math.cos(yaw), math.sin(yaw)
+                    x[X] = ws[_W_Y0, X] + a21 * ws[_W_PK1, X] + hg * (vx1 * c - vy1 * s)
+                    x[Y] = ws[_W_Y0, Y] + a21 * ws[_W_PK1, Y] + hg * (vx1 * s + vy1 * c)
+                x[YAW] = yaw
+                inv_hg = 1.0 / hg
+                for i in range(NX_DYN):
+                    x[i] = ws[_W_Z, i]
+                    # f(y1) from the last stage equation (both methods are
+                    # stiffly accurate): the next SDIRK step's predictor
+                    ws[_W_F0, i] = (ws[_W_Z, i] - ws[_W_RHS, i]) * inv_hg
+                ws[_W_UH, _U_F0] = 1.0
+            if ok:
+                break
+            # -- fallback: retry from the start in halved SDIRK sub-steps ------
+            stats[S_JAC_AGE] = _JAC_MAX_AGE
+            ws[_W_UH, _U_F0] = 0.0
+            for i in range(NX):
+                x[i] = ws[_W_SAVE, i]
+            n_sub *= 2
+            if n_sub > 64:
+                break
+            stats[S_SUBSTEPS] += 1
+        if not ok:
+            stats[S_FAILURES] += 1
+            all_ok = False
+            for i in range(NX):
+                ws[_W_YN, i] = x[i]
+            ws[_W_META, _M_COUNT] = 1.0
+            continue
+        # -- history for BDF2: states at t - h, t and t + h ------------------
+        for i in range(NX):
+            ws[_W_YN2, i] = ws[_W_YN1, i]
+            ws[_W_YN1, i] = ws[_W_SAVE, i]
+            ws[_W_YN, i] = x[i]
+        ws[_W_META, _M_COUNT] = float(min(history + 1, _SDIRK_START + 1))
+        ws[_W_META, _M_H] = h
+    return all_ok
 
 
 @njit(parallel=True)
@@ -306,8 +385,7 @@ def run_batch(xs: np.ndarray, us: np.ndarray, ps: np.ndarray, h: float, n_steps:
               stats: np.ndarray) -> None:
     """n_steps for each of N vehicles (rows), in parallel over vehicles."""
     for k in prange(xs.shape[0]):
-        for _ in range(n_steps):
-            step(xs[k], us[k], ps[k], h, ws[k], jac[k], m[k], piv[k], stats[k])
+        run(xs[k], us[k], ps[k], h, n_steps, ws[k], jac[k], m[k], piv[k], stats[k])
 
 
 class Workspace:
@@ -316,11 +394,20 @@ class Workspace:
     def __init__(self, n: int | None = None) -> None:
         lead = () if n is None else (n,)
         self.ws = np.zeros(lead + (NWS, NX))
+        # no input seen yet: the first step computes cos/sin and a Jacobian
+        self.ws[..., _W_UH, :NU] = np.nan
+        self.ws[..., _W_UH, _U_HG] = -1.0
         self.jac = np.zeros(lead + (NX_DYN, NX_DYN))
         self.m = np.zeros(lead + (NX_DYN, NX_DYN))
         self.piv = np.zeros(lead + (NX_DYN,), dtype=np.int64)
         self.stats = np.zeros(lead + (NSTATS,), dtype=np.int64)
         self.stats[..., S_JAC_AGE] = _JAC_MAX_AGE
+
+    def invalidate(self) -> None:
+        """Forget the Jacobian and the history (after a change of parameters)."""
+        self.stats[..., S_JAC_AGE] = _JAC_MAX_AGE
+        self.ws[..., _W_META, _M_COUNT] = 0.0
+        self.ws[..., _W_UH, _U_F0] = 0.0
 
 
 def check_step(dt_s: float) -> float:
@@ -339,6 +426,7 @@ class Integrator:
 
     def __init__(self, params: ModelParams, x0: np.ndarray, dt_s: float = 1e-3) -> None:
         self.dt_s = check_step(dt_s)
+        self._work = Workspace()
         self.set_params(params)
         self.x = np.array(x0, dtype=np.float64)
         if self.x.shape != (NX,) or not np.all(np.isfinite(self.x)):
@@ -346,7 +434,6 @@ class Integrator:
         self.u = np.zeros(NU)
         self.t = 0.0
         self.steps = 0
-        self._work = Workspace()
 
     @property
     def stats(self) -> np.ndarray:
@@ -357,6 +444,7 @@ class Integrator:
         """Swap parameters (e.g. the surface) between steps."""
         self.params = params
         self.p = params.to_array()
+        self._work.invalidate()
 
     def set_input(self, u: np.ndarray) -> None:
         """Set the held input [steering, tau_fl, tau_fr, tau_rl, tau_rr]."""

@@ -26,8 +26,8 @@ import numpy as np
 
 from .errors import InputError
 from .jit import njit
-from .params import (ModelParams, P_C1, P_C2, P_C3, P_FZ_F, P_FZ_R, P_HALF_TRACK, P_JW, P_JZ, P_LF,
-                     P_LR, P_MASS, P_ROLL, P_RSTAT_F, P_RSTAT_R, P_V_REG)
+from .params import (ModelParams, NP, P_C1, P_C2, P_C3, P_FZ_F, P_FZ_R, P_HALF_TRACK, P_JW, P_JZ,
+                     P_LF, P_LR, P_MASS, P_ROLL, P_RSTAT_F, P_RSTAT_R, P_V_REG)
 from .tyre import wheel_force
 
 # State indices. The first NX_DYN states are the force-generating dynamics;
@@ -52,13 +52,27 @@ D_SLIP, D_ALPHA, D_MU, D_FX, D_FY, D_FZ = 0, 1, 2, 3, 4, 5
 ND = 6
 DIAG_NAMES = ('slip', 'slip_angle', 'mu', 'fx', 'fy', 'fz')
 
+assert NP == 15, 'param_tuple lists every P_* slot'
+
 # Rolling-resistance torque uses a smooth sign omega/sqrt(omega^2 + eps^2) so
 # that a car at rest is an exact, chatter-free equilibrium.
 _ROLL_OMEGA_EPS = 0.5  # rad/s
 
 
 @njit(inline='always')
-def _wheel_geometry(i: int, p: np.ndarray) -> tuple:
+def param_tuple(p: np.ndarray) -> tuple:
+    """
+    Return the flat parameter vector (``P_*``) as a tuple of floats.
+
+    The kernels take parameters as a tuple: a value, where an array argument
+    of an inlined compiled function costs an atomic reference count per call.
+    """
+    return (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11], p[12],
+            p[13], p[14])
+
+
+@njit(inline='always')
+def _wheel_geometry(i: int, p: tuple) -> tuple:
     """(px, py, r_stat, fz) of wheel i relative to the CoG."""
     if i < 2:
         px, r_stat, fz = p[P_LF], p[P_RSTAT_F], p[P_FZ_F]
@@ -66,6 +80,79 @@ def _wheel_geometry(i: int, p: np.ndarray) -> tuple:
         px, r_stat, fz = -p[P_LR], p[P_RSTAT_R], p[P_FZ_R]
     py = p[P_HALF_TRACK] if (i % 2) == 0 else -p[P_HALF_TRACK]
     return px, py, r_stat, fz
+
+
+@njit(inline='always')
+def _wheel(i: int, vx: float, vy: float, r: float, cd: float, sd: float, omega: float,
+           p: tuple) -> tuple:
+    """
+    Tyre force of wheel i in its own frame: (fxw, fyw, slip, mu, vxw, vyw).
+
+    ``cd, sd`` are cos and sin of the steering angle (only used for i < 2).
+    """
+    px, py, r_stat, fz = _wheel_geometry(i, p)
+    # Eq. 2.7-2.10: wheel-centre velocity = v_cog + r x p (body frame).
+    vbx = vx - r * py
+    vby = vy + r * px
+    if i < 2:
+        # Deviation (Eq. 2.13-2.14): the report forms the slip angle with
+        # small-angle terms (v*beta, v instead of v sin, v cos beta). Here
+        # the exact velocity is rotated into the steered wheel's frame.
+        vxw = vbx * cd + vby * sd
+        vyw = -vbx * sd + vby * cd
+    else:
+        vxw = vbx
+        vyw = vby
+    fxw, fyw, s, mu = wheel_force(vxw, vyw, omega, r_stat, fz, p[P_C1], p[P_C2], p[P_C3],
+                                  p[P_V_REG])
+    return fxw, fyw, s, mu, vxw, vyw
+
+
+@njit(inline='always')
+def _wheel_loads(i: int, vx: float, vy: float, r: float, cd: float, sd: float, omega: float,
+                 tau: float, p: tuple) -> tuple:
+    """Body-frame force, yaw moment and spin acceleration of wheel i."""
+    px, py, r_stat, fz = _wheel_geometry(i, p)
+    fxw, fyw, _, _, _, _ = _wheel(i, vx, vy, r, cd, sd, omega, p)
+    if i < 2:
+        # Eq. 2.4-2.5, wheel forces rotated by delta into the body frame.
+        # Deviation (Eq. 2.5): the printed "- (Fx_FL + Fx_FR) sin(delta)"
+        # has the wrong sign; a forward force on a left-steered wheel
+        # pushes the body left: + Fx sin(delta).
+        fbx = fxw * cd - fyw * sd
+        fby = fxw * sd + fyw * cd
+    else:
+        fbx = fxw
+        fby = fyw
+    if p[P_ROLL] > 0.0:
+        tau -= p[P_ROLL] * fz * r_stat * omega / math.sqrt(
+            omega * omega + _ROLL_OMEGA_EPS * _ROLL_OMEGA_EPS)
+    # Eq. 2.6 (l_w = track width) and Eq. 2.29 divided by J_w
+    return fbx, fby, px * fby - py * fbx, (tau - fxw * r_stat) / p[P_JW]
+
+
+@njit(inline='always')
+def rates(vx: float, vy: float, r: float, w_fl: float, w_fr: float, w_rl: float, w_rr: float,
+          cd: float, sd: float, t_fl: float, t_fr: float, t_rl: float, t_rr: float,
+          p: tuple) -> tuple:
+    """
+    Time derivatives of the NX_DYN force states, from scalars.
+
+    The one source of the chapter-2 physics: :func:`dynamics` and the
+    integrator's Newton loop both call it. Scalars in and a tuple out keep the
+    compiled hot path free of array views. ``cd, sd``: cos and sin of the
+    steering angle; ``t_*``: drive torques, N m; ``p``: :func:`param_tuple`.
+    """
+    fx0, fy0, mz0, wd0 = _wheel_loads(0, vx, vy, r, cd, sd, w_fl, t_fl, p)
+    fx1, fy1, mz1, wd1 = _wheel_loads(1, vx, vy, r, cd, sd, w_fr, t_fr, p)
+    fx2, fy2, mz2, wd2 = _wheel_loads(2, vx, vy, r, cd, sd, w_rl, t_rl, p)
+    fx3, fy3, mz3, wd3 = _wheel_loads(3, vx, vy, r, cd, sd, w_rr, t_rr, p)
+    m = p[P_MASS]
+    # Eq. 2.1-2.2 in vx, vy; Eq. 2.3
+    return ((fx0 + fx1 + fx2 + fx3) / m + r * vy,
+            (fy0 + fy1 + fy2 + fy3) / m - r * vx,
+            (mz0 + mz1 + mz2 + mz3) / p[P_JZ],
+            wd0, wd1, wd2, wd3)
 
 
 @njit
@@ -79,58 +166,22 @@ def dynamics(x: np.ndarray, u: np.ndarray, p: np.ndarray, xdot: np.ndarray,
     vx = x[VX]
     vy = x[VY]
     r = x[YAW_RATE]
-    delta = u[STEERING]
-    cd = math.cos(delta)
-    sd = math.sin(delta)
-    c1, c2, c3, v_reg = p[P_C1], p[P_C2], p[P_C3], p[P_V_REG]
-    f_x = 0.0
-    f_y = 0.0
-    m_z = 0.0
-    for i in range(4):
-        px, py, r_stat, fz = _wheel_geometry(i, p)
-        # Eq. 2.7-2.10: wheel-centre velocity = v_cog + r x p (body frame).
-        vbx = vx - r * py
-        vby = vy + r * px
-        if i < 2:
-            # Deviation (Eq. 2.13-2.14): the report forms the slip angle with
-            # small-angle terms (v*beta, v instead of v sin, v cos beta). Here
-            # the exact velocity is rotated into the steered wheel's frame.
-            vxw = vbx * cd + vby * sd
-            vyw = -vbx * sd + vby * cd
-        else:
-            vxw = vbx
-            vyw = vby
-        omega = x[OMEGA_FL + i]
-        fxw, fyw, s, mu = wheel_force(vxw, vyw, omega, r_stat, fz, c1, c2, c3, v_reg)
-        if i < 2:
-            # Eq. 2.4-2.5, wheel forces rotated by delta into the body frame.
-            # Deviation (Eq. 2.5): the printed "- (Fx_FL + Fx_FR) sin(delta)"
-            # has the wrong sign; a forward force on a left-steered wheel
-            # pushes the body left: + Fx sin(delta).
-            fbx = fxw * cd - fyw * sd
-            fby = fxw * sd + fyw * cd
-        else:
-            fbx = fxw
-            fby = fyw
-        f_x += fbx
-        f_y += fby
-        m_z += px * fby - py * fbx                     # Eq. 2.6 (l_w = track width)
-        tau = u[TAU_FL + i]
-        if p[P_ROLL] > 0.0:
-            tau -= p[P_ROLL] * fz * r_stat * omega / math.sqrt(
-                omega * omega + _ROLL_OMEGA_EPS * _ROLL_OMEGA_EPS)
-        xdot[OMEGA_FL + i] = (tau - fxw * r_stat) / p[P_JW]  # Eq. 2.29 / r_stat
-        if want_diag:
+    pt = param_tuple(p)
+    cd = math.cos(u[STEERING])
+    sd = math.sin(u[STEERING])
+    d = rates(vx, vy, r, x[OMEGA_FL], x[OMEGA_FR], x[OMEGA_RL], x[OMEGA_RR], cd, sd,
+              u[TAU_FL], u[TAU_FR], u[TAU_RL], u[TAU_RR], pt)
+    for k in range(NX_DYN):
+        xdot[k] = d[k]
+    if want_diag:
+        for i in range(4):
+            fxw, fyw, s, mu, vxw, vyw = _wheel(i, vx, vy, r, cd, sd, x[OMEGA_FL + i], pt)
             diag[i, D_SLIP] = s
             diag[i, D_ALPHA] = -math.atan2(vyw, vxw) if (vxw != 0.0 or vyw != 0.0) else 0.0
             diag[i, D_MU] = mu
             diag[i, D_FX] = fxw
             diag[i, D_FY] = fyw
-            diag[i, D_FZ] = fz
-    m = p[P_MASS]
-    xdot[VX] = f_x / m + r * vy                       # Eq. 2.1-2.2 in vx, vy
-    xdot[VY] = f_y / m - r * vx
-    xdot[YAW_RATE] = m_z / p[P_JZ]                    # Eq. 2.3
+            diag[i, D_FZ] = _wheel_geometry(i, pt)[3]
     if xdot.shape[0] >= NX:
         yaw = x[YAW]
         cy = math.cos(yaw)

@@ -20,7 +20,7 @@ import sys
 import tempfile
 import time
 
-from fourwd_sim.core.integrator import BatchIntegrator
+from fourwd_sim.core.integrator import BatchIntegrator, S_JAC_EVALS, S_NEWTON_ITERS, S_STEPS
 from fourwd_sim.core.params import default_params
 from fourwd_sim.core.scenario import parse_scenario, simulate
 from fourwd_sim.core.vehicle import dynamics, free_rolling_state, ND, NX
@@ -113,7 +113,7 @@ def main() -> None:
     t_core = t_lsoda = float('inf')
     for _ in range(3):                             # best of 3, interleaved
         t0 = time.perf_counter()
-        simulate(params, sc)
+        stats = simulate(params, sc).stats
         t_core = min(t_core, time.perf_counter() - t0)
         t, nfev = time_lsoda(params, sc)
         t_lsoda = min(t_lsoda, t)
@@ -135,6 +135,9 @@ def main() -> None:
           f'{DURATION / t_cli:7.1f}x real time')
     print(f'core simulate() in process:           {t_core:7.3f} s  -> '
           f'{DURATION / t_core:7.1f}x real time')
+    steps = stats[S_STEPS]
+    print(f'  per step: {1e9 * t_core / steps:5.0f} ns, {stats[S_NEWTON_ITERS] / steps:.2f} '
+          f'Newton iterations, {stats[S_JAC_EVALS] / steps:.3f} Jacobians')
     print(f'scipy LSODA rtol 1e-6, restarted:     {t_lsoda:7.3f} s  ({nfev} f-evals)')
     print(f'  speed-up of the fixed-step core over LSODA: {t_lsoda / t_core:6.1f}x')
     print(f'inputs at 20 Hz ({len(sc20.times)} changes): core {t_core20:.3f} s, LSODA '

@@ -16,6 +16,7 @@ from .core.errors import FourWDError
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .core.integrator import S_FAILURES
     from .core.params import load_params
     from .core.scenario import load_scenario, simulate, write_csv
 
@@ -26,8 +27,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         write_csv(tr, args.out)
     except OSError as exc:
         raise FourWDError(f'{args.out}: cannot write ({exc.strerror})') from None
-    if tr.stats[4]:
-        print(f'fourwd-sim: warning: {int(tr.stats[4])} steps did not converge',
+    if tr.stats[S_FAILURES]:
+        print(f'fourwd-sim: warning: {int(tr.stats[S_FAILURES])} steps did not converge',
               file=sys.stderr)
     return 0
 

@@ -166,3 +166,35 @@ def test_hot_path_allocates_nothing_per_step() -> None:
     few, many = json.loads(res.stdout)
     # the call itself boxes its arguments (a constant); 10,000 steps add nothing
     assert many == few, (few, many)
+
+
+def test_state_set_from_outside_restarts_the_multistep_history(car) -> None:
+    """BDF2 keeps past states: overwriting x must not mix two trajectories."""
+    u = np.array([0.1, 0.05, 0.08, 0.05, 0.08])
+    moved = Integrator(car, free_rolling_state(car, 3.0))
+    moved.set_input(u)
+    moved.advance(300)
+    new_state = free_rolling_state(car, 1.5)
+    new_state[YAW_RATE] = 0.4
+    moved.x[:] = new_state
+    moved.advance(200)
+    fresh = Integrator(car, new_state)
+    fresh.set_input(u)
+    fresh.advance(200)
+    # same solution up to the Newton tolerance (the reused Jacobian differs)
+    assert_allclose(moved.x, fresh.x, rtol=1e-7, atol=1e-9)
+
+
+def test_parameter_switch_restarts_like_a_fresh_integrator(car) -> None:
+    u = np.array([0.08, 0.05, 0.05, 0.05, 0.05])
+    switched = Integrator(car, free_rolling_state(car, 3.0))
+    switched.set_input(u)
+    switched.advance(400)
+    x_mid = switched.x.copy()
+    wet = car.with_surface('wet_asphalt')
+    switched.set_params(wet)
+    switched.advance(400)
+    fresh = Integrator(wet, x_mid)
+    fresh.set_input(u)
+    fresh.advance(400)
+    assert_array_equal(switched.x, fresh.x)

@@ -232,11 +232,13 @@ def test_coasts_to_rest_when_commands_stop(ros) -> None:
     ros.start('simulator', '-p', 'initial_speed:=1.0', '-p', 'vehicle.rolling_resistance:=0.2')
     started(ros, odom)
     # discovery may take longer than the coast-down: start again from 1 m/s now
-    assert call(ros, Trigger, 'reset', Trigger.Request()).success
     n = len(odom)
+    assert call(ros, Trigger, 'reset', Trigger.Request()).success
     ros.spin_for(3.0)
     v = [m.twist.twist.linear.x for _, m in odom[n:]]
-    v = v[next(i for i, x in enumerate(v) if x > 0.99):]   # from the reset on
+    # from the state the reset publishes (exactly 1 m/s; it may arrive before
+    # the service response) on
+    v = v[max(i for i, x in enumerate(v) if x >= 1.0 - 1e-9):]
     assert v[0] == pytest.approx(1.0, abs=0.05) and v[-1] < 0.05
     assert np.all(np.diff(v) <= 1e-9)                # monotone coast-down, no chatter
     assert ros.stop('simulator', signal.SIGINT) == 0

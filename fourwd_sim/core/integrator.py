@@ -30,10 +30,14 @@ forces, so its stage values follow explicitly from each solved stage: the
 10-state scheme is solved exactly, not split. L-stability means stiff modes
 are damped, not ringing: no chattering at rest.
 
+BDF2 has complex roots for stiff modes (damped by at least 1/2 per step);
+the two SDIRK steps after an input change let the stiff transient of the
+input step decay before BDF2 takes over, so wheel speeds do not ring.
+
 Speed: everything is preallocated (a step allocates nothing) and the hot path
-is one compiled function per step: the physics is called with scalars
-(:func:`vehicle.rates`), never with array views, so the step does no
-reference counting.
+is one compiled function (:func:`run`) that calls the physics with scalars
+(:func:`vehicle.rates`), never with array views, so a step does no reference
+counting. ``benchmarks/bench_core.py`` measures it.
 """
 from __future__ import annotations
 
@@ -79,7 +83,7 @@ NSTATS = 6
 # IV.8): simplified Newton converges to the same tolerance with a stale
 # matrix, so accuracy does not depend on it. It is rebuilt after this many
 # steps, when the input or step size changes, or when Newton was slow.
-_JAC_MAX_AGE = 16
+_JAC_MAX_AGE = 32
 _SLOW_NEWTON = 3
 
 

@@ -24,9 +24,9 @@ from .jit import njit
 
 
 @njit(inline='always')
-def mu_over_slip(s: float, c1: float, c2: float, c3: float) -> float:
+def mu_bounded(s: float, c1: float, c2: float, c3: float) -> float:
     """
-    mu_b(s) / s of the bounded Burckhardt law, finite at s = 0.
+    Bounded Burckhardt friction mu_b(s) for a resultant slip s >= 0.
 
     Eq. 2.23 is mu(s) = c1 (1 - exp(-c2 s)) - c3 s. Deviation: printed as is,
     it turns negative at large slip (dry asphalt: s > 2.46), where a tyre
@@ -35,16 +35,19 @@ def mu_over_slip(s: float, c1: float, c2: float, c3: float) -> float:
     "more", so mu is held at its full-sliding value mu(1) (and never below 0):
     mu_b(s) = max(mu(min(s, 1)), 0). All seven Table 2 surfaces have mu(1) > 0.
     """
-    if s < 1e-9:
-        # limit of mu(s)/s at 0 is c1 c2 - c3 (chapter 3's "c")
-        return c1 * c2 * (1.0 - 0.5 * c2 * s) - c3
     if s <= 1.0:
         mu = -c1 * math.expm1(-c2 * s) - c3 * s
     else:
         mu = -c1 * math.expm1(-c2) - c3
-    if mu < 0.0:
-        mu = 0.0
-    return mu / s
+    return mu if mu > 0.0 else 0.0
+
+
+@njit(inline='always')
+def mu_over_slip(s: float, c1: float, c2: float, c3: float) -> float:
+    """mu_b(s) / s, finite at s = 0 (its limit there is chapter 3's c = c1 c2 - c3)."""
+    if s < 1e-9:
+        return c1 * c2 * (1.0 - 0.5 * c2 * s) - c3
+    return mu_bounded(s, c1, c2, c3) / s
 
 
 @njit(inline='always')
@@ -84,19 +87,28 @@ def wheel_force(vxw: float, vyw: float, omega: float, r_stat: float, fz: float,
     v_r = omega * r_stat                      # Eq. 2.11
     sx = vxw - v_r                            # sliding velocity of the patch
     sy = vyw
-    vw = math.sqrt(vxw * vxw + vyw * vyw)
+    vw2 = vxw * vxw + vyw * vyw
     # Deviation (standstill): Eq. 2.17-2.21 divide by |v_w|. Below v_reg the
     # divisor is replaced by the C1 blend v_reg/2 + |v_w|^2/(2 v_reg) >= v_reg/2,
     # so that near rest the force becomes a smooth, bounded viscous law
     # F = -Fz c v_s / den instead of a 0/0. At |v_w| >= v_reg nothing changes.
-    if vw >= v_reg:
-        vw_r = vw
+    if vw2 >= v_reg * v_reg:
+        vw_r = math.sqrt(vw2)
     else:
-        vw_r = 0.5 * (v_reg + vw * vw / v_reg)
-    proj = v_r * vxw / vw_r                   # v_R cos(alpha) (Table 1)
-    den = vw_r if vw_r > proj else proj       # |v_w| max(1, lambda cos alpha)
+        vw_r = 0.5 * (v_reg + vw2 / v_reg)
+    # den = |v_w| max(1, lambda cos alpha) = max(|v_w|, v_R cos(alpha))
+    # (Table 1, cos(alpha) = v_xw / |v_w|), kept as q = den |v_w|: one
+    # division fewer on the critical path.
+    q = vw_r * vw_r
+    proj = v_r * vxw
+    if proj > q:
+        q = proj
     sn = math.sqrt(sx * sx + sy * sy)
-    s = sn / den                              # Eq. 2.21
-    g = mu_over_slip(s, c1, c2, c3)           # mu(s)/s, Eq. 2.23 bounded
-    k = fz * g / den
-    return -k * sx, -k * sy, s, g * s         # Eq. 2.24, 2.25
+    s = sn * vw_r / q                         # Eq. 2.21
+    if s < 1e-9:
+        k = fz * mu_over_slip(s, c1, c2, c3) * vw_r / q     # limit: Fz c / den
+        mu = k * sn / fz
+    else:
+        mu = mu_bounded(s, c1, c2, c3)        # Eq. 2.23, bounded
+        k = fz * mu / sn                      # Fz mu(s) / |v_s|
+    return -k * sx, -k * sy, s, mu            # Eq. 2.24, 2.25

@@ -25,6 +25,7 @@ from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, model_from_values,
 from .messages import (fill_joint_state, fill_odometry, stamp, STEERING_JOINT, tyre_layout_dims,
                        WHEEL_JOINTS)
 from ..core.errors import FourWDError, InputError
+from ..core.integrator import S_FAILURES
 from ..core.session import Session
 
 SIM_SPECS = (
@@ -195,7 +196,7 @@ class SimulatorNode(Node):
         st.level = DiagnosticStatus.WARN if s.timed_out else DiagnosticStatus.OK
         st.message = 'command timeout: zero torque' if s.timed_out else 'ok'
         kv = {'sim_time_s': f'{s.time_s:.3f}', 'steps': str(s.integ.steps),
-              'newton_failures': str(int(s.integ.stats[4])),
+              'newton_failures': str(int(s.integ.stats[S_FAILURES])),
               'rejected_total': str(self._rejections.total),
               'surface': s.params.tyre.surface}
         kv.update({f'received[{k}]': str(n) for k, n in self._received.items()})

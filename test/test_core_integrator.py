@@ -198,3 +198,23 @@ def test_parameter_switch_restarts_like_a_fresh_integrator(car) -> None:
     fresh.set_input(u)
     fresh.advance(400)
     assert_array_equal(switched.x, fresh.x)
+
+
+def test_converges_beyond_the_friction_limit_at_tiny_wheel_inertia(car, rng) -> None:
+    """Full drive/brake torque above mu Fz r, J_w = 1e-5, from creeping speeds: no failed step."""
+    from dataclasses import replace
+
+    from fourwd_sim.core.integrator import S_FAILURES
+
+    stiff = replace(car, vehicle=replace(car.vehicle, wheel_inertia=1e-5))
+    limit = stiff.tyre.peak_mu * stiff.front_wheel_load * stiff.front_static_radius
+    n = 150
+    x0 = np.stack([free_rolling_state(stiff, v) for v in rng.uniform(-0.3, 0.3, n)])
+    x0[:, OMEGA_FL:OMEGA_FL + 4] += rng.uniform(-5.0, 5.0, (n, 4))
+    batch = BatchIntegrator(stiff, x0)
+    for _ in range(10):
+        batch.u[:, 0] = rng.uniform(-0.5, 0.5, n)
+        batch.u[:, 1:] = rng.uniform(-1.2 * limit, 1.2 * limit, (n, 4))
+        batch.advance(100)
+    assert np.all(np.isfinite(batch.x))
+    assert int(batch.stats[:, S_FAILURES].sum()) == 0

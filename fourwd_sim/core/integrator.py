@@ -55,9 +55,9 @@ GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
 _BDF2_G = 2.0 / 3.0
 
 # Rows of the per-vehicle scratch array ``ws`` (NWS x NX).
-(_W_Y0, _W_Z, _W_RHS, _W_D, _W_F0, _W_K1, _W_PK1, _W_XP, _W_FP, _W_SAVE, _W_YN, _W_YN1, _W_YN2,
- _W_UH, _W_META) = range(15)
-NWS = 15
+(_W_Y0, _W_Z, _W_RHS, _W_D, _W_F0, _W_K1, _W_PK1, _W_XP, _W_FP, _W_FB, _W_SAVE, _W_YN, _W_YN1,
+ _W_YN2, _W_UH, _W_META) = range(16)
+NWS = 16
 # Columns of the _W_UH row: the input the cached cos/sin(steering) and the
 # Jacobian belong to, then these.
 _U_HG = NU          # h * gamma of the factored Newton matrix, -1 if none
@@ -129,7 +129,11 @@ def _eval_row(ws: np.ndarray, row: int, out: int, u: np.ndarray, cd: float, sd: 
 @njit
 def _jacobian(ws: np.ndarray, row: int, out: int, u: np.ndarray, cd: float, sd: float,
               pt: tuple, jac: np.ndarray) -> None:
-    """Forward-difference Jacobian of the force states at ws[row]; f there into ws[out]."""
+    """
+    Forward-difference Jacobian of the force states at ws[row]; f there into ws[out].
+
+    Uses the scratch rows _W_XP and _W_FP (so out must be neither).
+    """
     _eval_row(ws, row, out, u, cd, sd, pt)
     for k in range(NX_DYN):
         ws[_W_XP, k] = ws[row, k]
@@ -252,12 +256,19 @@ def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
                     # (Hairer & Wanner IV.8). The rate rule alone is not
                     # trusted further: across the kinks of the friction law a
                     # sudden drop in |dz| does not mean linear convergence.
+                    # In the halved sub-steps of the fallback, Newton is made
+                    # robust: a fresh Jacobian whenever it converges slowly
+                    # (close to full Newton) and a larger iteration budget.
+                    robust = n_sub > 1
+                    max_it = 3 * _NEWTON_MAX if robust else _NEWTON_MAX
+                    max_refresh = max_it if robust else 1
+                    refresh_rate = 0.2 if robust else 0.5
                     converged = False
                     last = 1e300
-                    refreshed = False
+                    refreshes = 0
                     eta = 1e300
                     it = 0
-                    while it < _NEWTON_MAX:
+                    while it < max_it:
                         fz = rates(ws[_W_Z, VX], ws[_W_Z, VY], ws[_W_Z, YAW_RATE],
                                    ws[_W_Z, OMEGA_FL], ws[_W_Z, OMEGA_FR], ws[_W_Z, OMEGA_RL],
                                    ws[_W_Z, OMEGA_RR], cd, sd, u[TAU_FL], u[TAU_FR],
@@ -291,6 +302,7 @@ def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
                         stats[S_NEWTON_ITERS] += 1
                         if not math.isfinite(err):
                             break
+                        theta = 0.0
                         if last < 1e300:
                             theta = err / last
                             eta = theta / (1.0 - theta) if theta < 0.5 else 1e301
@@ -299,19 +311,19 @@ def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
                                 stats[S_JAC_AGE] = _JAC_MAX_AGE   # rebuild next step
                             converged = True
                             break
-                        if eta > 1e300:
-                            if refreshed:
+                        if theta >= refresh_rate:
+                            if refreshes >= max_refresh:
                                 break
                             # Newton stalls on a stale Jacobian (e.g. across
-                            # the friction peak): refresh it here, once.
-                            _jacobian(ws, _W_Z, _W_FP, u, cd, sd, pt, jac)
+                            # the friction peak): refresh it at this iterate.
+                            _jacobian(ws, _W_Z, _W_FB, u, cd, sd, pt, jac)
                             stats[S_JAC_EVALS] += 1
                             stats[S_JAC_AGE] = 0
                             ws[_W_UH, _U_HG] = -1.0
                             if not _newton_matrix(jac, m, piv, hg):
                                 break
                             ws[_W_UH, _U_HG] = hg
-                            refreshed = True
+                            refreshes += 1
                             eta = 1e300
                             last = 1e300   # no rate known on the new matrix
                             it += 1

@@ -131,7 +131,7 @@ def _wheel_loads(i: int, vx: float, vy: float, r: float, cd: float, sd: float, o
     return fbx, fby, px * fby - py * fbx, (tau - fxw * r_stat) / p[P_JW]
 
 
-@njit(inline='always')
+@njit
 def rates(vx: float, vy: float, r: float, w_fl: float, w_fr: float, w_rl: float, w_rr: float,
           cd: float, sd: float, t_fl: float, t_fr: float, t_rl: float, t_rr: float,
           p: tuple) -> tuple:
@@ -140,8 +140,11 @@ def rates(vx: float, vy: float, r: float, w_fl: float, w_fr: float, w_rl: float,
 
     The one source of the chapter-2 physics: :func:`dynamics` and the
     integrator's Newton loop both call it. Scalars in and a tuple out keep the
-    compiled hot path free of array views. ``cd, sd``: cos and sin of the
-    steering angle; ``t_*``: drive torques, N m; ``p``: :func:`param_tuple`.
+    compiled hot path free of array views; and it is compiled once and called,
+    not inlined (a call with scalars costs nanoseconds, while inlining its
+    four wheels into every caller made the first compilation 3.7x longer).
+    ``cd, sd``: cos and sin of the steering angle; ``t_*``: drive torques,
+    N m; ``p``: :func:`param_tuple`.
     """
     fx0, fy0, mz0, wd0 = _wheel_loads(0, vx, vy, r, cd, sd, w_fl, t_fl, p)
     fx1, fy1, mz1, wd1 = _wheel_loads(1, vx, vy, r, cd, sd, w_fr, t_fr, p)

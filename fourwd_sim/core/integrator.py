@@ -17,22 +17,26 @@ one Newton solver:
       Z1 = y0 + h gamma f(Z1)
       Z2 = y0 + h (1 - gamma) f(Z1) + h gamma f(Z2),   y1 = Z2
 
-  It takes the first step, every step after an input change (so the BDF2
-  history never straddles a discontinuity of the zero-order-held input),
-  after the state was set from outside, and the halved sub-steps of the
-  fallback when Newton fails at the full step.
+  It takes the first two steps after every restart: the start, an input
+  change (so the BDF2 history never straddles a discontinuity of the
+  zero-order-held input), a parameter change, a state set from outside. It
+  also takes the halved sub-steps of the fallback when Newton fails at the
+  full step.
 
 Each implicit stage z = rhs + hg f(z) is solved on the seven force states by
 simplified Newton with an LU of (I - hg J); J comes from finite differences
 and is reused across steps (refreshed after an input change, when Newton was
-slow or stalled, and every few steps). The pose does not feed back into the
-forces, so its stage values follow explicitly from each solved stage: the
-10-state scheme is solved exactly, not split. L-stability means stiff modes
-are damped, not ringing: no chattering at rest.
+slow or stalled, and every 32 steps). In the fallback sub-steps Newton is
+close to full Newton (a fresh J whenever it converges slowly): near rest with
+torques beyond the friction limit and J_w = 1e-5 the stage equation is too
+nonlinear for a stale J. The pose does not feed back into the forces, so its
+stage values follow explicitly from each solved stage: the 10-state scheme
+is solved exactly, not split.
 
-BDF2 has complex roots for stiff modes (damped by at least 1/2 per step);
-the two SDIRK steps after an input change let the stiff transient of the
-input step decay before BDF2 takes over, so wheel speeds do not ring.
+L-stability means stiff modes are damped: no chattering at rest. BDF2 has
+complex roots for stiff modes (damped by at least 1/2 per step); the two
+SDIRK steps after an input change let the stiff transient of the input step
+decay before BDF2 takes over, so wheel speeds do not ring.
 
 Speed: everything is preallocated (a step allocates nothing) and the hot path
 is one compiled function (:func:`run`) that calls the physics with scalars

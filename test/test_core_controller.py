@@ -6,6 +6,7 @@ import math
 from fourwd_sim.analysis.acceptance import (metric_acceleration, metric_sine_steer,
                                             metric_step_steer, metric_surface_jump,
                                             metric_torque_only)
+from fourwd_sim.core import closed_loop
 from fourwd_sim.core.controller import ControllerConfig, TrackingController
 from fourwd_sim.core.errors import InputError
 from fourwd_sim.core.reference import LinearModel, ReferenceGenerator, with_understeer
@@ -72,9 +73,29 @@ def test_surface_jump_to_ice_does_not_spin(car) -> None:
     closed = metric_surface_jump(car, 'closed')
     opened = metric_surface_jump(car, 'open')
     assert opened['beta_max_deg'] > 60.0                 # uncontrolled: it spins
-    assert closed['beta_max_deg'] <= 20.0
+    # the friction deficit is caught before beta reaches max_side_slip (5 deg)
+    assert closed['beta_max_deg'] <= 5.0
     res = closed['result']
     assert abs(math.degrees(res.beta[-1])) < 5.0 and abs(res.yaw_rate[-1]) < 0.5
+
+
+@pytest.mark.parametrize('speed, steer', [(2.0, 0.1), (3.0, 0.05), (5.0, 0.05), (5.0, 0.1)])
+def test_friction_deficit_detection_limits_side_slip_on_ice(car, speed, steer) -> None:
+    """Dry -> ice in a steady corner: the slide stays small; wet and snow are untouched."""
+    def step(t: float) -> float:
+        return steer if t >= 0.5 else 0.0
+
+    def ice_run(surface: str):
+        man = closed_loop.Manoeuvre(5.0, speed, step, lambda t: 0.0,
+                                    surface_switch=(2.0, surface))
+        return closed_loop.run(car, man)
+
+    res = ice_run('ice')
+    assert math.degrees(np.max(np.abs(res.beta))) <= 7.5
+    assert abs(res.yaw_rate[-1]) < 0.5 and abs(res.beta[-1]) < 0.1
+    # a road that still carries the corner never triggers it: the car keeps turning
+    wet = ice_run('wet_asphalt')
+    assert wet.yaw_rate[-1] > 0.8 * wet.ref[-1, 2]
 
 
 def test_controller_rejects_bad_config_and_input(car) -> None:

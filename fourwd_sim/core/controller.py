@@ -18,7 +18,9 @@ Structure, per control period:
 3. Friction-aware steering: the front slip angle the command implies,
    delta - beta - r l_f / v, is kept within ``slip_margin`` of the peak slip,
    so steering more never pushes the front tyres past their friction peak.
-   Stability: beyond ``max_side_slip`` (hysteresis to half of it) tracking is
+   Stability: beyond ``max_side_slip`` (hysteresis to half of it), or as soon
+   as the body out-turns the path the measured lateral acceleration allows
+   while beta leaves its reference (a friction deficit), tracking is
    suspended; the front wheels are aligned with their velocity (no front slip
    angle), and a yaw moment damps the yaw rate towards the path's curvature,
    so a car on a surface that suddenly cannot carry the corner slides but
@@ -69,6 +71,8 @@ class ControllerConfig:
     friction_margin: float = 0.9      # fraction of mu_peak Fz used per wheel
     traction_gain: float = 20.0       # 1/s, cap reduction rate per unit excess
     traction_recovery: float = 2.0    # 1/s
+    deficit_filter_s: float = 0.05    # s, low-pass of the over-rotation r - a_y / v
+    deficit_side_slip: float = math.radians(1.0)  # rad, |beta - beta_r| that confirms it
 
     def __post_init__(self) -> None:
         if self.steering_mode not in STEERING_MODES:
@@ -194,6 +198,7 @@ class TrackingController:
         self.mu_estimate = self.params.tyre.peak_mu
         self._prev_v: tuple[float, float] | None = None
         self._a_y: float | None = None
+        self._over_rotation = 0.0
         self._last_slip_over = np.zeros(4, dtype=bool)
 
     # -- the law ------------------------------------------------------------
@@ -237,15 +242,30 @@ class TrackingController:
         # -- lateral --------------------------------------------------------
         lf = p.vehicle.cog_to_front_axle
         lateral_ok = v > self.MIN_LATERAL_SPEED
-        if lateral_ok and abs(beta) > c.max_side_slip:
+        # Friction deficit: the body turns faster than the path it can curve
+        # (r > a_y / v, i.e. d(beta)/dt pushes |beta| up) and beta has left
+        # its reference. A car that grips does this only briefly; a road that
+        # can no longer carry the corner does it at once, well before beta
+        # reaches max_side_slip. The deficit lowers the friction estimate and,
+        # when the controller steers, starts the stabiliser (in torque-only
+        # mode the stabiliser cannot steer and waits for max_side_slip).
+        deficit = False
+        if a_meas is not None and v > 1.0 and self._a_y is not None:
+            over = (yaw_rate - self._a_y / v) * math.copysign(1.0, yaw_rate)
+            self._over_rotation += min(dt / c.deficit_filter_s, 1.0) * (over - self._over_rotation)
+            deficit = (self._over_rotation > 0.3 * abs(yaw_rate) + 0.1
+                       and abs(beta - beta_r) > c.deficit_side_slip)
+        early = deficit and c.steering_mode != 'torque_only'
+        if lateral_ok and (abs(beta) > c.max_side_slip or early):
             if not self.stabilising:
                 self.lat_integral[:] = 0.0
             self.stabilising = True
-        elif self.stabilising and (abs(beta) < 0.5 * c.max_side_slip or not lateral_ok):
+        elif self.stabilising and ((abs(beta) < 0.5 * c.max_side_slip and not early)
+                                   or not lateral_ok):
             self.stabilising = False
             self.lat_integral[:] = 0.0
         stabilising = self.stabilising
-        sliding = stabilising or bool(np.any(self._last_slip_over))
+        sliding = stabilising or deficit or bool(np.any(self._last_slip_over))
         mu_peak = p.tyre.peak_mu
         if sliding and a_meas is not None:
             # what the road gave while sliding is what it has

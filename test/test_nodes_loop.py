@@ -158,3 +158,16 @@ def test_sim_time_loop_meets_step_steer_metric_within_twice_tolerance(ros) -> No
     print(f'DDS sim-time step steer: yaw RMS {yaw_rms_pct:.2f} %, '
           f'max |beta err| {beta_err:.3f} deg')
     assert yaw_rms_pct <= 10.0 and beta_err <= 1.0
+
+
+def test_every_controller_gain_is_a_node_parameter() -> None:
+    """A ControllerConfig field that the node does not declare could not be tuned over ROS."""
+    from dataclasses import fields
+
+    from fourwd_sim.core.controller import ControllerConfig
+    from fourwd_sim.nodes.controller import CTRL_SPECS
+
+    declared = {s.name for s in CTRL_SPECS}
+    # control_period_s is 1 / control_rate_hz
+    missing = {f.name for f in fields(ControllerConfig)} - declared - {'control_period_s'}
+    assert not missing, missing

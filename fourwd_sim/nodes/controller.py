@@ -50,6 +50,9 @@ _GAINS = {
     'traction_gain': ('traction control cap reduction rate', 1e-3, 1e4),
     'traction_recovery': ('traction control cap recovery rate, 1/s', 1e-3, 1e3),
     'friction_recovery': ('friction estimate recovery rate, 1/s', 1e-3, 1e3),
+    'deficit_filter_s': ('friction-deficit detector: low-pass of r - a_y / v, s', 1e-3, 1.0),
+    'deficit_side_slip': ('friction-deficit detector: |beta - beta_r| that confirms it, rad',
+                          1e-4, 0.5),
 }
 CTRL_SPECS = (
     STEERING_MODE_SPEC,

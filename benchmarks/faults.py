@@ -149,6 +149,9 @@ def main() -> int:
                        code == 0 and complete,
                        f'exit {code}, /odom {len(data.get("/odom", []))} messages, '
                        f'{len(data)} topics'))
+        if code != 0:   # say why: the log goes with the temporary directory
+            tail = rec.log_path.read_text().splitlines()[-25:]
+            print('recorder log (last lines):\n  ' + '\n  '.join(tail))
         p.close()
         for proc in (sim, ref2):
             proc.stop()

@@ -242,3 +242,43 @@ def test_coasts_to_rest_when_commands_stop(ros) -> None:
     assert v[0] == pytest.approx(1.0, abs=0.05) and v[-1] < 0.05
     assert np.all(np.diff(v) <= 1e-9)                # monotone coast-down, no chatter
     assert ros.stop('simulator', signal.SIGINT) == 0
+
+
+SHUTDOWN_RACE = '''
+import sys
+import rclpy
+from rclpy.node import Node
+from fourwd_sim.nodes.common import spin_node
+
+
+class Racer(Node):
+    def __init__(self):
+        super().__init__('racer')
+        self.create_timer(0.05, self.tick)
+
+    def tick(self):
+        if sys.argv[1] == 'signal':
+            rclpy.shutdown()              # what SIGTERM does, mid-callback
+        self.get_topic_names_and_types()  # raises once the context is gone
+
+
+spin_node(Racer, [])
+'''
+
+
+@pytest.mark.parametrize('case, code', [('signal', 0), ('bug', 1)])
+def test_shutdown_mid_callback_is_a_clean_exit_and_a_real_error_is_not(ros, case, code) -> None:
+    """A signal landing inside a callback's rclpy call must not turn into exit code 1."""
+    import subprocess
+    import sys
+
+    if case == 'bug':
+        script = SHUTDOWN_RACE.replace('self.get_topic_names_and_types()',
+                                       "raise RuntimeError('a real bug')")
+    else:
+        script = SHUTDOWN_RACE
+    res = subprocess.run([sys.executable, '-c', script, case], env=ros.env, capture_output=True,
+                         text=True, timeout=30)
+    assert res.returncode == code, res.stderr[-2000:]
+    if case == 'bug':
+        assert 'a real bug' in res.stderr

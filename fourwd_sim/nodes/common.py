@@ -243,6 +243,12 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
         print(f'error: invalid parameter: {exc}', file=sys.stderr)
         rclpy.try_shutdown()
         sys.exit(2)
+    except Exception:
+        # SIGINT/SIGTERM shut the context down while a callback was using it
+        # (e.g. a graph query): that is the shutdown asked for, not a crash.
+        # With the context still up, it is a real error and propagates.
+        if node is None or node.context.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

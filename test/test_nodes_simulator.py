@@ -244,7 +244,7 @@ def test_coasts_to_rest_when_commands_stop(ros) -> None:
     assert ros.stop('simulator', signal.SIGINT) == 0
 
 
-SHUTDOWN_RACE = '''
+SHUTDOWN_RACE = """
 import sys
 import rclpy
 from rclpy.node import Node
@@ -263,7 +263,7 @@ class Racer(Node):
 
 
 spin_node(Racer, [])
-'''
+"""
 
 
 @pytest.mark.parametrize('case, code', [('signal', 0), ('bug', 1)])

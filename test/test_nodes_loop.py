@@ -108,22 +108,32 @@ def test_sim_time_three_node_loop(ros) -> None:
     def sim_now() -> float:
         return stamp_to_seconds(clock[-1][1].clock)
 
-    t_start = sim_now()       # the simulator ran (slowly) while we connected
+    # Lockstep runs as fast as the loop allows, so a wall-clock driver cannot
+    # time phases in sim time; the phases follow what the reference shows.
+    phase = {'name': 'accelerate', 'steer_t': math.inf, 'next': 0.0}
 
     def feed() -> None:
-        t = sim_now() - t_start
-        accel.publish(Float64(data=2.0 if t < 1.5 else 0.0))
-        steer.publish(Float64(data=0.1 if t > 3.0 else 0.0))
+        now = time.monotonic()
+        if now < phase['next']:
+            return
+        phase['next'] = now + 0.01          # a 100 Hz driver
+        v_r = ref[-1][1].twist.linear.x
+        if phase['name'] == 'accelerate' and v_r >= 3.0:
+            phase['name'] = 'steer'
+            phase['steer_t'] = sim_now()
+        accel.publish(Float64(data=2.0 if phase['name'] == 'accelerate' else 0.0))
+        steer.publish(Float64(data=0.1 if phase['name'] == 'steer' else 0.0))
 
     wall0 = time.monotonic()
-    assert ros.spin_until(lambda: sim_now() - t_start > 8.0, 120, every=feed)
-    print(f'sim-time loop: 8 s simulated in {time.monotonic() - wall0:.2f} s wall')
+    assert ros.spin_until(lambda: sim_now() - phase['steer_t'] > 4.0, 120, every=feed)
+    print(f'sim-time loop: accelerated and turned in {time.monotonic() - wall0:.2f} s wall')
     # stamps follow /clock, 10 ms apart
     st = np.array([stamp_to_seconds(m.header.stamp) for _, m in odom[-100:]])
     np.testing.assert_allclose(np.diff(st), 0.01, atol=1e-6)
     last = odom[-1][1]
     r_r = ref[-1][1].twist.angular.z
     assert speed(last) > 2.0
+    assert r_r > 0.3
     assert last.twist.twist.angular.z == pytest.approx(r_r, rel=0.1)
 
 

@@ -109,3 +109,14 @@ def test_controller_rejects_bad_config_and_input(car) -> None:
     out = ctrl.update(np.array([3.0, 0.0, 0.5]), 0.0, 3.0, 0.0, 0.0, np.full(4, 60.0))
     assert np.all(np.abs(out.torques_nm) <= car.vehicle.max_wheel_torque)
     assert abs(out.steering_rad) <= 8.0 * 0.01 + 1e-12          # rate limited
+
+
+@pytest.mark.parametrize('speed, steer', [(1.5, 0.25), (2.0, 0.2)])
+def test_low_speed_kinematic_side_slip_does_not_start_the_stabiliser(car, speed, steer) -> None:
+    """At low speed and large steering |beta| > max_side_slip is normal: keep tracking r_r."""
+    res = closed_loop.run(car, closed_loop.Manoeuvre(
+        6.0, speed, lambda t: steer if t >= 0.5 else 0.0, lambda t: 0.0))
+    assert math.degrees(abs(res.beta[-1])) > 5.0           # beyond max_side_slip
+    late = res.t > 3.0
+    rms = np.sqrt(np.mean((res.yaw_rate[late] - res.ref[late, 2]) ** 2))
+    assert rms <= 0.05 * abs(res.ref[-1, 2])

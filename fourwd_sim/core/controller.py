@@ -18,13 +18,14 @@ Structure, per control period:
 3. Friction-aware steering: the front slip angle the command implies,
    delta - beta - r l_f / v, is kept within ``slip_margin`` of the peak slip,
    so steering more never pushes the front tyres past their friction peak.
-   Stability: beyond ``max_side_slip`` (hysteresis to half of it), or as soon
-   as the body out-turns the path the measured lateral acceleration allows
-   while beta leaves its reference (a friction deficit), tracking is
-   suspended; the front wheels are aligned with their velocity (no front slip
-   angle), and a yaw moment damps the yaw rate towards the path's curvature,
-   so a car on a surface that suddenly cannot carry the corner slides but
-   does not spin. While sliding, the friction actually available is
+   Stability: beyond ``max_side_slip`` with beta off its reference (at low
+   speed the kinematic side slip alone exceeds it), or as soon as the body
+   out-turns the path the measured lateral acceleration allows while beta
+   leaves its reference (a friction deficit), tracking is suspended until
+   beta is small or back on its reference; the front wheels are aligned
+   with their velocity (no front slip angle), and a yaw moment damps the yaw
+   rate towards the path's curvature, so a car on a surface that suddenly
+   cannot carry the corner slides but does not spin. While sliding, the friction actually available is
    estimated from the measured acceleration, and afterwards the yaw-rate
    target is held to what it can carry (the estimate relaxes back slowly).
 4. Allocation: total force and yaw moment to the four wheels (left/right
@@ -256,12 +257,19 @@ class TrackingController:
             deficit = (self._over_rotation > 0.3 * abs(yaw_rate) + 0.1
                        and abs(beta - beta_r) > c.deficit_side_slip)
         early = deficit and c.steering_mode != 'torque_only'
-        if lateral_ok and (abs(beta) > c.max_side_slip or early):
+        # |beta| beyond max_side_slip counts only where beta is also off its
+        # reference: at low speed and large steering the kinematic side slip
+        # alone exceeds it. Leaving: beta small, or back on its reference
+        # (with hysteresis), and no deficit.
+        e_beta_abs = abs(beta - beta_r)
+        if lateral_ok and ((abs(beta) > c.max_side_slip and e_beta_abs > c.deficit_side_slip)
+                           or early):
             if not self.stabilising:
                 self.lat_integral[:] = 0.0
             self.stabilising = True
-        elif self.stabilising and ((abs(beta) < 0.5 * c.max_side_slip and not early)
-                                   or not lateral_ok):
+        elif self.stabilising and (not lateral_ok or (not early and (
+                abs(beta) < 0.5 * c.max_side_slip
+                or e_beta_abs < 0.5 * c.deficit_side_slip))):
             self.stabilising = False
             self.lat_integral[:] = 0.0
         stabilising = self.stabilising

@@ -25,9 +25,10 @@ Structure, per control period:
    beta is small or back on its reference; the front wheels are aligned
    with their velocity (no front slip angle), and a yaw moment damps the yaw
    rate towards the path's curvature, so a car on a surface that suddenly
-   cannot carry the corner slides but does not spin. While sliding, the friction actually available is
-   estimated from the measured acceleration, and afterwards the yaw-rate
-   target is held to what it can carry (the estimate relaxes back slowly).
+   cannot carry the corner slides but does not spin. While sliding, the
+   friction actually available is estimated from the measured acceleration,
+   and afterwards the yaw-rate target is held to what it can carry (the
+   estimate relaxes back slowly).
 4. Allocation: total force and yaw moment to the four wheels (left/right
    difference for M_z, front/rear split by static load), each wheel capped by
    the torque limit and the friction left by its lateral force; traction

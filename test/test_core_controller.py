@@ -111,7 +111,7 @@ def test_controller_rejects_bad_config_and_input(car) -> None:
     assert abs(out.steering_rad) <= 8.0 * 0.01 + 1e-12          # rate limited
 
 
-@pytest.mark.parametrize('speed, steer', [(1.5, 0.25), (2.0, 0.2)])
+@pytest.mark.parametrize('speed, steer', [(1.0, 0.3), (1.5, 0.25), (2.0, 0.2)])
 def test_low_speed_kinematic_side_slip_does_not_start_the_stabiliser(car, speed, steer) -> None:
     """At low speed and large steering |beta| > max_side_slip is normal: keep tracking r_r."""
     res = closed_loop.run(car, closed_loop.Manoeuvre(
@@ -120,3 +120,14 @@ def test_low_speed_kinematic_side_slip_does_not_start_the_stabiliser(car, speed,
     late = res.t > 3.0
     rms = np.sqrt(np.mean((res.yaw_rate[late] - res.ref[late, 2]) ** 2))
     assert rms <= 0.05 * abs(res.ref[-1, 2])
+
+
+def test_side_slip_bound_keeps_the_reference_a_steady_pair(car) -> None:
+    """Bounding beta_r scales r_r with it: the pair stays one the linear model can hold."""
+    gen = ReferenceGenerator(car)
+    free = with_understeer(LinearModel.from_params(car), car.reference.understeer_gradient)
+    ss = free.steady_state(1.0, 0.3)
+    assert ss.beta_rad > car.reference.max_side_slip          # the bound is active here
+    beta, r = gen.steady(1.0, 0.3)
+    assert beta == pytest.approx(car.reference.max_side_slip)
+    assert r / beta == pytest.approx(ss.yaw_rate_rad_s / ss.beta_rad, rel=1e-9)

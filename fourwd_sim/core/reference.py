@@ -184,7 +184,8 @@ class ReferenceGenerator:
     step's speed. Below ``MIN_DYNAMIC_SPEED_M_S`` the 1/v terms make no sense;
     there beta_r, r_r take their steady values, r scaled with v. The result is
     bounded to what the surface can give: |v_r r_r| <= margin mu_peak g and
-    |beta_r| <= max_side_slip.
+    |beta_r| <= max_side_slip, each bound scaling beta_r and r_r together so
+    that they stay a steady pair.
     """
 
     MIN_DYNAMIC_SPEED_M_S = 0.5
@@ -220,7 +221,14 @@ class ReferenceGenerator:
             # speed beta_ss is proportional to r_ss, so scale both
             beta *= r_max / abs(r)
             r = math.copysign(r_max, r)
-        return min(max(beta, -self.max_side_slip), self.max_side_slip), r
+        if abs(beta) > self.max_side_slip:
+            # the same for the side-slip bound: clamping beta alone would ask
+            # for a (beta, r) pair the car cannot hold (at low speed and
+            # large steering the kinematic side slip exceeds the bound), and
+            # the controller would fight it with the yaw moment
+            r *= self.max_side_slip / abs(beta)
+            beta = math.copysign(self.max_side_slip, beta)
+        return beta, r
 
     def step(self, dt_s: float, steering_rad: float, accel_m_s2: float) -> np.ndarray:
         """Advance by dt_s with held inputs; returns the new [v_r, beta_r, r_r]."""

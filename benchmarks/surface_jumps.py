@@ -12,15 +12,10 @@ from __future__ import annotations
 
 import math
 import sys
-from typing import Callable
 
-from fourwd_sim.core.closed_loop import Manoeuvre, run
+from fourwd_sim.core.closed_loop import constant_input, Manoeuvre, run, step_input
 from fourwd_sim.core.params import default_params
 import numpy as np
-
-
-def step(t0: float, value: float) -> Callable[[float], float]:
-    return lambda t: value if t >= t0 else 0.0
 
 
 def main() -> int:
@@ -30,8 +25,9 @@ def main() -> int:
     for speed in (2.0, 3.0, 5.0):
         for steer in (0.05, 0.1, 0.2):
             for surface in ('wet_asphalt', 'snow', 'ice'):
-                res = run(params, Manoeuvre(5.0, speed, step(0.5, steer), lambda t: 0.0,
-                                            surface_switch=(2.0, surface)))
+                man = Manoeuvre(5.0, speed, step_input(0.5, steer), constant_input(0.0),
+                                surface_switch=(2.0, surface))
+                res = run(params, man)
                 print(f'{speed:6.1f} {steer:6.2f} {surface:12s} '
                       f'{math.degrees(float(np.max(np.abs(res.beta)))):9.2f}° '
                       f'{math.degrees(abs(float(res.beta[-1]))):9.2f}° '

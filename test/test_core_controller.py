@@ -82,11 +82,9 @@ def test_surface_jump_to_ice_does_not_spin(car) -> None:
 @pytest.mark.parametrize('speed, steer', [(2.0, 0.1), (3.0, 0.05), (5.0, 0.05), (5.0, 0.1)])
 def test_friction_deficit_detection_limits_side_slip_on_ice(car, speed, steer) -> None:
     """Dry -> ice in a steady corner: the slide stays small; wet and snow are untouched."""
-    def step(t: float) -> float:
-        return steer if t >= 0.5 else 0.0
-
     def ice_run(surface: str):
-        man = closed_loop.Manoeuvre(5.0, speed, step, lambda t: 0.0,
+        man = closed_loop.Manoeuvre(5.0, speed, closed_loop.step_input(0.5, steer),
+                                    closed_loop.constant_input(0.0),
                                     surface_switch=(2.0, surface))
         return closed_loop.run(car, man)
 
@@ -115,7 +113,7 @@ def test_controller_rejects_bad_config_and_input(car) -> None:
 def test_low_speed_kinematic_side_slip_does_not_start_the_stabiliser(car, speed, steer) -> None:
     """At low speed and large steering |beta| > max_side_slip is normal: keep tracking r_r."""
     res = closed_loop.run(car, closed_loop.Manoeuvre(
-        6.0, speed, lambda t: steer if t >= 0.5 else 0.0, lambda t: 0.0))
+        6.0, speed, closed_loop.step_input(0.5, steer), closed_loop.constant_input(0.0)))
     assert math.degrees(abs(res.beta[-1])) > 5.0           # beyond max_side_slip
     late = res.t > 3.0
     rms = np.sqrt(np.mean((res.yaw_rate[late] - res.ref[late, 2]) ** 2))

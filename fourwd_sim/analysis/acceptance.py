@@ -6,17 +6,9 @@ import math
 
 import numpy as np
 
-from ..core.closed_loop import LoopResult, Manoeuvre, run
+from ..core.closed_loop import constant_input, LoopResult, Manoeuvre, run, step_input
 from ..core.controller import ControllerConfig
 from ..core.params import ModelParams
-
-
-def _step(t0: float, value: float):
-    return lambda t: value if t >= t0 else 0.0
-
-
-def _const(value: float):
-    return lambda t: value
 
 
 STEP_T = 0.5
@@ -31,7 +23,7 @@ def metric_step_steer(params: ModelParams, mode: str, surface_name: str = 'dry_a
                       config: ControllerConfig | None = None) -> dict:
     """1./4. Step steer 0 -> 0.1 rad at 3 m/s."""
     p = params.with_surface(surface_name)
-    res = run(p, Manoeuvre(4.0, 3.0, _step(STEP_T, 0.1), _const(0.0)), mode, config)
+    res = run(p, Manoeuvre(4.0, 3.0, step_input(STEP_T, 0.1), constant_input(0.0)), mode, config)
     r_ss = float(res.ref[-1, 2])
     m = res.t >= STEP_T + 0.5
     return {'yaw_rms_pct': 100 * yaw_rms_after(res, STEP_T + 0.5) / abs(r_ss),
@@ -44,7 +36,7 @@ def metric_step_steer(params: ModelParams, mode: str, surface_name: str = 'dry_a
 def metric_acceleration(params: ModelParams, mode: str,
                         config: ControllerConfig | None = None) -> dict:
     """2. 0 -> 4 m/s at 2 m/s^2 from rest, straight."""
-    res = run(params, Manoeuvre(3.0, 0.0, _const(0.0), lambda t: 2.0 if t < 2.0 else 0.0),
+    res = run(params, Manoeuvre(3.0, 0.0, constant_input(0.0), lambda t: 2.0 if t < 2.0 else 0.0),
               mode, config)
     m = res.t >= 0.3
     return {'speed_err_max': float(np.max(np.abs(res.v[m] - res.ref[m, 0]))),
@@ -57,7 +49,7 @@ def metric_sine_steer(params: ModelParams, mode: str,
     """3. Sine steer 0.5 Hz, 0.1 rad at 3 m/s."""
     amp = 0.1
     res = run(params, Manoeuvre(6.0, 3.0, lambda t: amp * math.sin(math.pi * t),
-                                _const(0.0)), mode, config)
+                                constant_input(0.0)), mode, config)
     m = res.t >= 1.0
     r_amp = float(np.max(np.abs(res.ref[m, 2])))
     return {'yaw_rms_pct_of_amp': 100 * yaw_rms_after(res, 1.0) / r_amp, 'r_ref_amp': r_amp,
@@ -69,7 +61,7 @@ def metric_torque_only(params: ModelParams, mode: str,
     """5. Driver steering 0.1 rad at 2 m/s; the car may not steer."""
     config = replace(config or ControllerConfig(), steering_mode='torque_only')
     p = replace(params, reference=replace(params.reference, steering_mode='torque_only'))
-    res = run(p, Manoeuvre(5.0, 2.0, _step(STEP_T, 0.1), _const(0.0)), mode, config)
+    res = run(p, Manoeuvre(5.0, 2.0, step_input(STEP_T, 0.1), constant_input(0.0)), mode, config)
     r_ref = float(res.ref[-1, 2])
     tail = res.t >= 4.0
     return {'yaw_err_pct': 100 * abs(float(np.mean(res.yaw_rate[tail])) - r_ref) / abs(r_ref),
@@ -80,7 +72,7 @@ def metric_torque_only(params: ModelParams, mode: str,
 def metric_surface_jump(params: ModelParams, mode: str,
                         config: ControllerConfig | None = None) -> dict:
     """6. Dry asphalt -> ice mid-corner (the controller is not told)."""
-    res = run(params, Manoeuvre(5.0, 3.0, _step(STEP_T, 0.1), _const(0.0),
+    res = run(params, Manoeuvre(5.0, 3.0, step_input(STEP_T, 0.1), constant_input(0.0),
                                 surface_switch=(2.0, 'ice')), mode, config)
     yaw = np.unwrap(np.cumsum(res.yaw_rate) * 0.01)
     return {'beta_max_deg': math.degrees(float(np.max(np.abs(res.beta)))),

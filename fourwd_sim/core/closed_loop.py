@@ -20,6 +20,16 @@ from .vehicle import (diagnostics, free_rolling_state, NU, OMEGA_FL, STEERING, T
                       Y, YAW_RATE)
 
 
+def step_input(t0_s: float, value: float) -> Callable[[float], float]:
+    """Driver input: 0 before t0_s, ``value`` from then on."""
+    return lambda t: value if t >= t0_s else 0.0
+
+
+def constant_input(value: float) -> Callable[[float], float]:
+    """Driver input held at ``value``."""
+    return lambda t: value
+
+
 @dataclass(frozen=True)
 class Manoeuvre:
     """Driver inputs as functions of time, and an optional surface jump of the road."""

@@ -79,7 +79,7 @@ class RecorderNode(Node):
             raise ValueError('topics: expected a list of topic names')
 
     def _subscribe_known(self) -> None:
-        if not self._pending or not self.context.ok():
+        if not self._pending:
             return
         graph = dict(self.get_topic_names_and_types())
         for topic, msgtype in list(self._pending.items()):

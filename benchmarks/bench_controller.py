@@ -8,7 +8,7 @@ from __future__ import annotations
 from fourwd_sim.analysis.acceptance import (metric_acceleration, metric_sine_steer,
                                             metric_step_steer, metric_surface_jump,
                                             metric_torque_only)
-from fourwd_sim.core.params import default_params
+from fourwd_sim.core.paramfile import default_params
 
 
 def main() -> None:

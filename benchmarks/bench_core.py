@@ -21,7 +21,7 @@ import tempfile
 import time
 
 from fourwd_sim.core.integrator import BatchIntegrator, S_JAC_EVALS, S_NEWTON_ITERS, S_STEPS
-from fourwd_sim.core.params import default_params
+from fourwd_sim.core.paramfile import default_params
 from fourwd_sim.core.scenario import parse_scenario, simulate
 from fourwd_sim.core.vehicle import dynamics, free_rolling_state, ND, NX
 import numpy as np
@@ -93,7 +93,7 @@ def time_batch(params, n: int = 2000, steps: int = 500) -> float:
 
 
 def time_pure(seconds: float = 1.0) -> float:
-    code = ('import time\nfrom fourwd_sim.core.params import default_params\n'
+    code = ('import time\nfrom fourwd_sim.core.paramfile import default_params\n'
             'from fourwd_sim.core.integrator import Integrator\n'
             'from fourwd_sim.core.vehicle import free_rolling_state\n'
             'p = default_params(); i = Integrator(p, free_rolling_state(p, 3.0))\n'

@@ -14,7 +14,7 @@ import math
 import sys
 
 from fourwd_sim.core.closed_loop import constant_input, Manoeuvre, run, step_input
-from fourwd_sim.core.params import default_params
+from fourwd_sim.core.paramfile import default_params
 import numpy as np
 
 

@@ -15,26 +15,41 @@ from typing import Sequence
 from .core.errors import FourWDError
 
 
+class SimulationFailed(Exception):
+    """Integrator steps failed: the trajectory is not a solution (exit code 3)."""
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from .core.integrator import S_FAILURES
-    from .core.params import load_params
+    from .core.paramfile import node_setting, read_params_file
+    from .core.params import from_flat
     from .core.scenario import load_scenario, simulate, write_csv
 
-    params = load_params(args.params)
+    flat = read_params_file(args.params)
+    try:
+        params = from_flat(flat)
+    except FourWDError as exc:
+        raise FourWDError(f'{args.params}: {exc}') from None
     scenario = load_scenario(args.scenario)
+    if scenario.initial_speed is None:   # the scenario's own initial speed wins
+        scenario = replace(scenario, initial_speed=node_setting(flat, 'initial_speed'))
     tr = simulate(params, scenario, dt_s=args.dt)
+    failures = int(tr.stats[S_FAILURES])
+    if failures:
+        raise SimulationFailed(
+            f'{failures} of {int(tr.stats[0])} integrator steps did not converge '
+            '(parameters or inputs beyond the tested envelope); no CSV written')
     try:
         write_csv(tr, args.out)
     except OSError as exc:
         raise FourWDError(f'{args.out}: cannot write ({exc.strerror})') from None
-    if tr.stats[S_FAILURES]:
-        print(f'fourwd-sim: warning: {int(tr.stats[S_FAILURES])} steps did not converge',
-              file=sys.stderr)
     return 0
 
 
 def _cmd_linear_steady_state(args: argparse.Namespace) -> int:
-    from .core.params import load_params
+    from .core.paramfile import load_params
     from .core.reference import LinearModel
 
     params = load_params(args.params)
@@ -103,6 +118,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FourWDError as exc:
         print(f'fourwd-sim: error: {exc}', file=sys.stderr)
         return 2
+    except SimulationFailed as exc:
+        print(f'fourwd-sim: error: {exc}', file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         return 130
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 from pathlib import Path
 import sys
 
-from fourwd_sim.core.params import default_params, ModelParams
+from fourwd_sim.core.paramfile import default_params
+from fourwd_sim.core.params import ModelParams
 import numpy as np
 import pytest
 

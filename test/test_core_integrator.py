@@ -125,7 +125,7 @@ def test_pure_python_path_matches_compiled(car) -> None:
     """NUMBA_DISABLE_JIT=1 runs the same source uncompiled: results agree."""
     code = (
         'import json, numpy as np\n'
-        'from fourwd_sim.core.params import default_params\n'
+        'from fourwd_sim.core.paramfile import default_params\n'
         'from fourwd_sim.core.integrator import Integrator\n'
         'from fourwd_sim.core.vehicle import free_rolling_state\n'
         'from fourwd_sim.core import jit\n'
@@ -149,7 +149,7 @@ def test_hot_path_allocates_nothing_per_step() -> None:
     code = (
         'import json\n'
         'from numba.core.runtime import rtsys\n'
-        'from fourwd_sim.core.params import default_params\n'
+        'from fourwd_sim.core.paramfile import default_params\n'
         'from fourwd_sim.core.integrator import Integrator\n'
         'from fourwd_sim.core.vehicle import free_rolling_state\n'
         'p = default_params(); i = Integrator(p, free_rolling_state(p, 2.0))\n'

@@ -1,13 +1,13 @@
 """Parameter files, validation and Table 2."""
 from __future__ import annotations
 
-import math
 from pathlib import Path
 import subprocess
 import sys
 
 from fourwd_sim.core.errors import ParameterError
-from fourwd_sim.core.params import from_flat, load_params, read_params_file, SURFACES, to_flat
+from fourwd_sim.core.paramfile import load_params, read_params_file
+from fourwd_sim.core.params import from_flat, SURFACES, to_flat
 from numpy.testing import assert_allclose
 import pytest
 
@@ -67,12 +67,13 @@ BASE = """/**:
 
 
 @pytest.mark.parametrize('kw, match', [
-    ({'mass': -1.0}, r'vehicle\.mass: must be > 0'),
+    ({'mass': -1.0}, r'vehicle\.mass: must be >= 0\.5, got -1\.0'),
     ({'mass': '.nan'}, r'vehicle\.mass: must be finite'),
     ({'mass': '"heavy"'}, r'vehicle\.mass: must be a number'),
-    ({'lf': 0.0, 'lr': 0.0}, r'cog_to_front_axle \+ vehicle\.cog_to_rear_axle'),
+    ({'lf': 0.02, 'lr': 0.02},
+     r'cog_to_front_axle \+ vehicle\.cog_to_rear_axle: must be >= 0\.05'),
     ({'lf': -0.1}, r'vehicle\.cog_to_front_axle: must be >= 0'),
-    ({'surface': 'lava'}, r"tyre\.surface: unknown surface 'lava'"),
+    ({'surface': 'lava'}, r"tyre\.surface: unknown value 'lava'; known: dry_asphalt"),
 ])
 def test_bad_parameter_files_are_rejected_naming_the_key(tmp_path, kw, match) -> None:
     args = {'mass': 3.5, 'lf': 0.16, 'lr': 0.17, 'surface': 'dry_asphalt'} | kw
@@ -80,15 +81,16 @@ def test_bad_parameter_files_are_rejected_naming_the_key(tmp_path, kw, match) ->
         load_params(_write(tmp_path, BASE.format(**args)))
 
 
-def test_unknown_and_missing_keys(tmp_path) -> None:
+def test_unknown_and_missing_keys(tmp_path, car) -> None:
     body = BASE.format(mass=3.5, lf=0.16, lr=0.17, surface='ice') + '      c9: 1.0\n'
-    with pytest.raises(ParameterError, match=r'tyre\.c9: unknown parameter'):
+    with pytest.raises(ParameterError, match=r"tyre\.c9: unknown parameter \(did you mean 'tyre"):
         load_params(_write(tmp_path, body))
+    # an absent key is the schema's default: the default car's value
     body = BASE.format(mass=3.5, lf=0.16, lr=0.17, surface='ice').replace(
-        '      wheel_inertia: 0.0001\n', '')
-    with pytest.raises(ParameterError, match=r'vehicle\.wheel_inertia: missing'):
-        load_params(_write(tmp_path, body))
-    with pytest.raises(ParameterError, match="no '/\\*\\*' section"):
+        '      wheel_inertia: 0.0001\n', '').replace('      mass: 3.5\n', '')
+    p = load_params(_write(tmp_path, body))
+    assert (p.vehicle.wheel_inertia, p.vehicle.mass) == (car.vehicle.wheel_inertia, 3.5)
+    with pytest.raises(ParameterError, match="no '/\\*\\*' or 'simulator' section"):
         load_params(_write(tmp_path, 'sim:\n  ros__parameters: {}\n'))
     with pytest.raises(ParameterError, match='cannot read'):
         load_params(tmp_path / 'absent.yaml')
@@ -121,6 +123,6 @@ def test_node_sections_override_wildcard(tmp_path) -> None:
     body = BASE.format(mass=3.5, lf=0.16, lr=0.17, surface='ice') + (
         'simulator:\n  ros__parameters:\n    vehicle:\n      mass: 4.0\n')
     p = _write(tmp_path, body)
-    assert read_params_file(p)['vehicle.mass'] == 3.5
+    assert read_params_file(p, 'reference_model')['vehicle.mass'] == 3.5
     assert read_params_file(p, 'simulator')['vehicle.mass'] == 4.0
-    assert math.isinf(load_params(p).vehicle.max_wheel_torque)   # extras off by default
+    assert load_params(p).vehicle.mass == 4.0       # the CLI stands for the simulator

@@ -5,7 +5,7 @@ import math
 
 from fourwd_sim.analysis.report_tables import ALL_TABLES
 from fourwd_sim.core.errors import InputError
-from fourwd_sim.core.params import load_params
+from fourwd_sim.core.paramfile import load_params
 from fourwd_sim.core.reference import LinearModel, U_DELTA
 from fourwd_sim.core.vehicle import (diagnostics, f, free_rolling_state, NU, OMEGA_FL, STEERING,
                                      VX, VY, YAW_RATE)

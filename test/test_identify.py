@@ -7,7 +7,7 @@ import sys
 from fourwd_sim.analysis.identify import identify_series
 from fourwd_sim.analysis.series import load_series, series_from_csv
 from fourwd_sim.bag.from_trajectory import write_trajectory_bag
-from fourwd_sim.core.params import load_params
+from fourwd_sim.core.paramfile import load_params
 from fourwd_sim.core.scenario import parse_scenario, simulate, write_csv
 import pytest
 import yaml

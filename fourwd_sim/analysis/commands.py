@@ -17,7 +17,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     import math
 
     from ..core.errors import FourWDError
-    from ..core.params import load_params
+    from ..core.paramfile import load_params
     from .identify import fit_cornering, identify_series, write_params
 
     params = load_params(args.params)
@@ -39,7 +39,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 
 
 def _cmd_limits(args: argparse.Namespace) -> int:
-    from ..core.params import load_params, surface
+    from ..core.paramfile import load_params
+    from ..core.params import surface
     from .limits import run_limits
 
     params = load_params(args.params)

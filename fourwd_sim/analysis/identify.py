@@ -10,12 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from ..core.errors import FourWDError
-from ..core.params import ModelParams
+from ..core.params import ModelParams, to_flat
 
 Z95 = 1.959963984540054
 
@@ -154,29 +155,31 @@ def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.
 
 
 def write_params(est: dict[str, Estimate], params: ModelParams, path: Path) -> None:
-    """Write a parameters file with the estimates (and their CIs as comments)."""
+    """Write a complete parameters file: the car with the estimates (CIs as comments)."""
     import yaml
 
-    ros: dict = {'vehicle': {}, 'reference': {}, 'tyre': {}}
-    v = params.vehicle
-    ros['vehicle'].update({'mass': v.mass, 'yaw_inertia': v.yaw_inertia,
-                           'cog_to_front_axle': v.cog_to_front_axle,
-                           'cog_to_rear_axle': v.cog_to_rear_axle,
-                           'track_width': v.track_width, 'wheel_radius': v.wheel_radius,
-                           'tyre_vertical_stiffness': v.tyre_vertical_stiffness,
-                           'wheel_inertia': v.wheel_inertia})
-    ros['tyre']['surface'] = params.tyre.surface
+    flat = to_flat(params)
     lines = ['# identified by fourwd-sim identify (95 % confidence half-widths):']
     for k, e in est.items():
         if k.startswith('_'):
             continue
         lines.append(f'#   {k}: {e.value:.6g} +- {e.ci95:.3g}')
         if k in ('cog_to_front_axle', 'cog_to_rear_axle'):
-            ros['vehicle'][k] = float(e.value)
+            flat[f'vehicle.{k}'] = float(e.value)
         elif k.endswith('cornering_stiffness'):
-            ros['reference'][k] = float(e.value)
-    if not ros['reference']:
-        del ros['reference']
+            flat[f'reference.{k}'] = float(e.value)
+    v = params.vehicle
+    lf, lr = flat['vehicle.cog_to_front_axle'], flat['vehicle.cog_to_rear_axle']
+    if (lf, lr) != (v.cog_to_front_axle, v.cog_to_rear_axle):
+        # steady states do not identify J_z: keep the car's J_z / (m l_f l_r)
+        flat['vehicle.yaw_inertia'] = v.yaw_inertia * lf * lr / (
+            v.cog_to_front_axle * v.cog_to_rear_axle)
+        lines.append('# vehicle.yaw_inertia scaled with l_f l_r (not identifiable from '
+                     'steady states)')
+    ros: dict[str, dict[str, Any]] = {}
+    for key, value in flat.items():
+        group, _, name = key.partition('.')
+        ros.setdefault(group, {})[name] = value
     body = yaml.safe_dump({'/**': {'ros__parameters': ros}}, sort_keys=False)
     text = '\n'.join(lines) + '\n' + body
     path.write_text(text)

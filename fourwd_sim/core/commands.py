@@ -12,6 +12,8 @@ from typing import Sequence
 import numpy as np
 
 from .errors import InputError
+from .params import VehicleParams
+from .vehicle import STEERING, TAU_FL
 
 #: Above this magnitude a torque command is taken for garbage, not saturation.
 ABSURD_TORQUE_NM = 1.0e3
@@ -39,3 +41,18 @@ def check_torques(values: Sequence[float], max_wheel_torque_nm: float) -> np.nda
         raise InputError(f'wheel torque {float(np.max(np.abs(arr))):.6g} N m is absurd '
                          f'(> {ABSURD_TORQUE_NM:g})')
     return np.clip(arr, -max_wheel_torque_nm, max_wheel_torque_nm)
+
+
+def clamp_inputs(inputs: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
+    """
+    Rows [steering, FL, FR, RL, RR] clamped to the car's command limits (a new array).
+
+    The simulator node clamps each command the same way (:func:`check_steering`,
+    :func:`check_torques`), so a file and its inputs give the same car offline.
+    """
+    out = np.array(inputs, dtype=np.float64, order='C', copy=True)
+    np.clip(out[:, STEERING], -vehicle.max_steering_angle, vehicle.max_steering_angle,
+            out=out[:, STEERING])
+    np.clip(out[:, TAU_FL:], -vehicle.max_wheel_torque, vehicle.max_wheel_torque,
+            out=out[:, TAU_FL:])
+    return out

@@ -43,51 +43,81 @@ import math
 
 import numpy as np
 
-from .errors import InputError
-from .params import ModelParams
+from .errors import InputError, ParameterError
+from .params import ModelParams, STEERING_MODES
 from .reference import LinearModel
-
-STEERING_MODES = ('steer', 'torque_only')
+from .schema import dataclass_specs, spec_field
 
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Gains and limits (SI). LQR weights are Bryson-style inverse squares."""
+    """
+    Gains and limits (SI); parameters ``controller.<field>`` of the controller node.
+
+    LQR weights are Bryson-style inverse squares of the "acceptable" scales.
+    ``steering_mode`` is ``reference.steering_mode`` and ``control_period_s``
+    is ``1 / control_rate_hz``: they are node settings, not gains.
+    """
 
     steering_mode: str = 'steer'
     control_period_s: float = 0.01
-    speed_kp: float = 30.0            # N/(m/s)
-    speed_ki: float = 60.0            # N/m
-    speed_integral_limit: float = 20.0  # N
-    beta_error_scale: float = 0.03    # rad   -> weight 1/x^2
-    yaw_rate_error_scale: float = 0.05  # rad/s
-    integral_beta_scale: float = 0.05   # rad s
-    integral_yaw_rate_scale: float = 0.02  # rad
-    steering_scale: float = 0.05      # rad
-    yaw_moment_scale: float = 1.0     # N m
-    max_steering_rate: float = 8.0    # rad/s
-    max_side_slip: float = math.radians(5.0)  # rad, stability limit
-    stability_yaw_damping: float = 8.0        # 1/s, yaw-rate decay asked while stabilising
-    friction_recovery: float = 0.3    # 1/s, how fast the friction estimate relaxes upward
-    slip_margin: float = 0.8          # fraction of the peak slip allowed
-    friction_margin: float = 0.9      # fraction of mu_peak Fz used per wheel
-    traction_gain: float = 20.0       # 1/s, cap reduction rate per unit excess
-    traction_recovery: float = 2.0    # 1/s
-    deficit_filter_s: float = 0.05    # s, low-pass of the over-rotation r - a_y / v
-    deficit_side_slip: float = math.radians(1.0)  # rad, |beta - beta_r| that confirms it
+    speed_kp: float = spec_field(30.0, 'N/(m/s)', 'speed loop proportional gain',
+                                 low=0.0, high=1e4, low_open=True)
+    speed_ki: float = spec_field(60.0, 'N/m', 'speed loop integral gain',
+                                 low=0.0, high=1e4, low_open=True)
+    speed_integral_limit: float = spec_field(20.0, 'N', 'speed integrator clamp',
+                                             low=1e-3, high=1e4)
+    beta_error_scale: float = spec_field(0.03, 'rad', 'LQR: acceptable side-slip error',
+                                         low=1e-4, high=1.0)
+    yaw_rate_error_scale: float = spec_field(0.05, 'rad/s', 'LQR: acceptable yaw-rate error',
+                                             low=1e-4, high=10.0)
+    integral_beta_scale: float = spec_field(
+        0.05, 'rad s', 'LQR: acceptable integrated side-slip error', low=1e-4, high=10.0)
+    integral_yaw_rate_scale: float = spec_field(
+        0.02, 'rad', 'LQR: acceptable integrated yaw-rate error', low=1e-4, high=10.0)
+    steering_scale: float = spec_field(0.05, 'rad', 'LQR: acceptable steering effort',
+                                       low=1e-4, high=1.0)
+    yaw_moment_scale: float = spec_field(1.0, 'N m', 'LQR: acceptable yaw-moment effort',
+                                         low=1e-4, high=100.0)
+    max_steering_rate: float = spec_field(8.0, 'rad/s', 'steering rate limit',
+                                          low=1e-3, high=100.0)
+    max_side_slip: float = spec_field(
+        math.radians(5.0), 'rad', 'stabiliser: |beta| beyond this (off its reference) '
+        'suspends tracking', low=1e-3, high=1.0)
+    stability_yaw_damping: float = spec_field(
+        8.0, '1/s', 'yaw-rate decay asked while stabilising', low=1e-3, high=1e3)
+    friction_recovery: float = spec_field(
+        0.3, '1/s', 'how fast the friction estimate relaxes upward', low=1e-3, high=1e3)
+    slip_margin: float = spec_field(
+        0.8, '1', 'traction control and front slip angle: allowed fraction of the peak slip',
+        low=0.05, high=1.0)
+    friction_margin: float = spec_field(0.9, '1', 'fraction of mu_peak Fz a wheel may use',
+                                        low=0.05, high=1.0)
+    traction_gain: float = spec_field(20.0, '1/s', 'traction control cap reduction rate '
+                                      'per unit excess slip', low=1e-3, high=1e4)
+    traction_recovery: float = spec_field(2.0, '1/s', 'traction control cap recovery rate',
+                                          low=1e-3, high=1e3)
+    deficit_filter_s: float = spec_field(
+        0.05, 's', 'friction-deficit detector: low-pass of r - a_y / v', low=1e-3, high=1.0)
+    deficit_side_slip: float = spec_field(
+        math.radians(1.0), 'rad', 'friction-deficit detector: |beta - beta_r| that confirms it',
+        low=1e-4, high=0.5)
 
     def __post_init__(self) -> None:
         if self.steering_mode not in STEERING_MODES:
             raise InputError(f'steering_mode: expected one of {STEERING_MODES}, '
                              f'got {self.steering_mode!r}')
-        for f in self.__dataclass_fields__:
-            if f == 'steering_mode':
-                continue
-            v = getattr(self, f)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
-                raise InputError(f'{f}: must be finite and > 0, got {v!r}')
-        if not (0.0 < self.slip_margin <= 1.0 and 0.0 < self.friction_margin <= 1.0):
-            raise InputError('slip_margin, friction_margin: must be in (0, 1]')
+        if not (math.isfinite(self.control_period_s) and self.control_period_s > 0.0):
+            raise InputError(f'control_period_s: must be > 0, got {self.control_period_s!r}')
+        for s in CONTROLLER_SPECS:
+            try:
+                s.check(getattr(self, s.key.partition('.')[2]))
+            except ParameterError as exc:
+                raise InputError(str(exc)) from None
+
+
+#: The controller's gains as parameters (``controller.*``).
+CONTROLLER_SPECS = dataclass_specs(ControllerConfig, 'controller.')
 
 
 @dataclass

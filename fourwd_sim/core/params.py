@@ -1,21 +1,21 @@
 """
-Model parameters: frozen dataclasses, the parameters-file loader, kernel arrays.
+Model parameters: frozen dataclasses with their schema, validation, kernel arrays.
 
-The flat ``float64`` array is what the compiled kernels read.
-
-Keys are the ones of ``config/model_car.yaml`` (SI units throughout):
-``vehicle.*``, ``tyre.*`` and ``reference.*``.
+Keys (SI units throughout): ``vehicle.*``, ``tyre.*`` and ``reference.*``; each
+is defined once, on its dataclass field (:func:`~fourwd_sim.core.schema.spec_field`).
+Parameters files are read by :mod:`fourwd_sim.core.paramfile`. The flat
+``float64`` array (``P_*``) is what the compiled kernels read.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, MISSING, replace
+from dataclasses import dataclass, field, replace
 import math
-from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 import numpy as np
 
 from .errors import ParameterError
+from .schema import by_key, dataclass_specs, DOUBLE, Spec, spec_field, STRING
 
 GRAVITY_M_S2 = 9.81
 
@@ -78,30 +78,57 @@ def surface(name: str) -> TyreParams:
         ) from None
 
 
+#: Valid values of ``reference.steering_mode`` (read by the reference model and the controller).
+STEERING_MODES = ('steer', 'torque_only')
+
+#: Tyre keys of a parameters file: a Table 2 surface, or an explicit curve.
+TYRE_SPECS = (
+    Spec('tyre.surface', STRING, 'dry_asphalt', '',
+         'Table 2 surface (changeable at run time); ignored when tyre.c1, c2, c3 are given',
+         choices=tuple(SURFACES)),
+    Spec('tyre.c1', DOUBLE, None, '1', 'Burckhardt c1 (Eq. 2.23; give c1, c2, c3 together)',
+         low=0.0, high=2.0, low_open=True),
+    Spec('tyre.c2', DOUBLE, None, '1', 'Burckhardt c2 (Eq. 2.23)', low=5.0, high=500.0),
+    Spec('tyre.c3', DOUBLE, None, '1', 'Burckhardt c3 (Eq. 2.23)', low=0.0, high=1.0),
+)
+
+
 @dataclass(frozen=True)
 class VehicleParams:
     """
-    Rigid-body and wheel parameters of the car (all SI).
+    Rigid-body and wheel parameters of the car (all SI); the defaults are the default car.
 
-    The report gives no numbers; the defaults of ``config/model_car.yaml`` are
-    F1TENTH-class 1:10 values. ``track_width`` is the report's "l_w", which the
-    report calls the wheelbase but uses as the track width (Eq. 2.6-2.10).
-    Optional extras (``max_*``, ``rolling_resistance``) are off by default.
+    The report gives no numbers; the defaults are F1TENTH-class 1:10 values.
+    ``track_width`` is the report's "l_w", which the report calls the
+    wheelbase but uses as the track width (Eq. 2.6-2.10). Each range is the
+    envelope the integrator is tested for (``test_envelope``).
     """
 
-    mass: float                    # kg
-    yaw_inertia: float             # kg m^2 (J_z)
-    cog_to_front_axle: float       # m (l_f)
-    cog_to_rear_axle: float        # m (l_r)
-    track_width: float             # m (l_w)
-    wheel_radius: float            # m, unloaded (r_0)
-    tyre_vertical_stiffness: float  # N/m (k_w)
-    wheel_inertia: float           # kg m^2 (J_w)
-    gravity: float = GRAVITY_M_S2  # m/s^2
-    max_steering_angle: float = math.inf   # rad, commands are clamped to it
-    max_wheel_torque: float = math.inf     # N m, commands are clamped to it
-    rolling_resistance: float = 0.0        # 1, f_r: wheel torque -f_r Fz r_stat
-    low_speed_regularisation: float = 0.5  # m/s, below it slip is regularised
+    mass: float = spec_field(3.5, 'kg', 'vehicle mass m', low=0.5, high=20.0)
+    yaw_inertia: float = spec_field(0.047, 'kg m^2', 'yaw moment of inertia J_z',
+                                    low=1e-3, high=5.0)
+    cog_to_front_axle: float = spec_field(0.16, 'm', 'l_f, CoG to front axle', low=0.01, high=1.0)
+    cog_to_rear_axle: float = spec_field(0.17, 'm', 'l_r, CoG to rear axle', low=0.01, high=1.0)
+    track_width: float = spec_field(0.24, 'm', "track width (the report's l_w)",
+                                    low=0.05, high=1.0)
+    wheel_radius: float = spec_field(0.05, 'm', 'unloaded wheel radius r_0', low=0.01, high=0.2)
+    tyre_vertical_stiffness: float = spec_field(2e4, 'N/m', 'tyre vertical stiffness k_w',
+                                                low=1e3, high=1e7)
+    wheel_inertia: float = spec_field(1e-4, 'kg m^2', 'wheel spin inertia J_w (per wheel)',
+                                      low=1e-5, high=1e-2)
+    gravity: float = spec_field(GRAVITY_M_S2, 'm/s^2', 'gravitational acceleration g',
+                                low=1.0, high=30.0)
+    max_steering_angle: float = spec_field(
+        0.4, 'rad', 'steering commands are clamped to +-this (.inf: no limit)',
+        low=0.0, high=math.pi / 2, low_open=True, allow_inf=True)
+    max_wheel_torque: float = spec_field(
+        0.6, 'N m', 'per-wheel torque commands are clamped to +-this (.inf: no limit)',
+        low=0.0, high=20.0, low_open=True, allow_inf=True)
+    rolling_resistance: float = spec_field(0.015, '1', 'rolling resistance coefficient f_r '
+                                           '(wheel torque -f_r Fz r_stat)', low=0.0, high=0.1)
+    low_speed_regularisation: float = spec_field(
+        0.5, 'm/s', 'below this speed the slip is regularised (standstill)',
+        low=0.1, high=2.0)
 
     @property
     def wheelbase(self) -> float:
@@ -118,15 +145,26 @@ class ReferenceParams:
     c = dmu/ds at 0 of the current surface, as the report derives them.
     """
 
-    front_axle_cornering_stiffness: float | None = None
-    rear_axle_cornering_stiffness: float | None = None
-    # rad/(m/s^2). The printed model is exactly neutral (K = 0); the
-    # reference is made understeering by design: r_r = v delta / (L + K v^2).
-    understeer_gradient: float = 0.005
-    friction_margin: float = 0.85      # fraction of mu_peak g the reference may use
-    max_side_slip: float = math.radians(6.0)  # rad, bound on beta_r
-    # "torque_only": bound r_r to what torque vectoring with delta = 0 can hold
-    steering_mode: str = 'steer'
+    front_axle_cornering_stiffness: float | None = spec_field(
+        None, 'N/rad', 'C_f of the reference model (unset: 2 c Fz_f of the surface)',
+        low=0.0, high=1e7, low_open=True, kind=DOUBLE)
+    rear_axle_cornering_stiffness: float | None = spec_field(
+        None, 'N/rad', 'C_r of the reference model (unset: 2 c Fz_r of the surface)',
+        low=0.0, high=1e7, low_open=True, kind=DOUBLE)
+    # The printed model is exactly neutral (K = 0); the reference is made
+    # understeering by design: r_r = v delta / (L + K v^2).
+    understeer_gradient: float = spec_field(
+        0.005, 'rad/(m/s^2)', 'understeer gradient K of the reference (0: the printed, '
+        'neutral-steer model)', low=0.0, high=1.0)
+    friction_margin: float = spec_field(
+        0.85, '1', 'fraction of mu_peak g the reference may ask for (|v_r r_r|)',
+        low=0.05, high=1.0)
+    max_side_slip: float = spec_field(math.radians(6.0), 'rad', 'bound on |beta_r|',
+                                      low=1e-3, high=math.pi / 4)
+    steering_mode: str = spec_field(
+        'steer', '', 'steer: steering and torque vectoring; torque_only: steering held at 0, '
+        'the car turns by wheel torques alone (the reference is bounded to match)',
+        choices=STEERING_MODES)
 
 
 @dataclass(frozen=True)
@@ -209,83 +247,63 @@ P_V_REG, P_ROLL = 13, 14
 NP = 15
 
 
-def _check(key: str, value: float, *, low: float | None = None, high: float | None = None,
-           low_open: bool = True, allow_inf: bool = False) -> None:
-    if not (math.isfinite(value) or (allow_inf and value == math.inf)):
-        raise ParameterError(f'{key}: must be finite, got {value!r}')
-    if low is not None and (value <= low if low_open else value < low):
-        rel = '>' if low_open else '>='
-        raise ParameterError(f'{key}: must be {rel} {low}, got {value!r}')
-    if high is not None and value > high:
-        raise ParameterError(f'{key}: must be <= {high}, got {value!r}')
+VEHICLE_SPECS = dataclass_specs(VehicleParams, 'vehicle.')
+#: Valid J_z / (m l_f l_r) (the tested envelope; checked across keys).
+DYNAMIC_INDEX_RANGE = (0.1, 10.0)
+#: Smallest J_w / (m_wheel r_0^2), m_wheel = the heaviest static wheel load / g
+#: (the default car: 0.046; the tested envelope's edge).
+MIN_WHEEL_INERTIA_RATIO = 2e-3
+REFERENCE_SPECS = dataclass_specs(ReferenceParams, 'reference.')
+#: Every key of the car model (what the CLI reads and every node declares).
+MODEL_SPECS: tuple[Spec, ...] = VEHICLE_SPECS + TYRE_SPECS + REFERENCE_SPECS
 
 
 def validate(p: ModelParams) -> None:
-    """Raise :class:`ParameterError` naming the first invalid key."""
-    v, t, r = p.vehicle, p.tyre, p.reference
-    _check('vehicle.mass', v.mass, low=0.0)
-    _check('vehicle.yaw_inertia', v.yaw_inertia, low=0.0)
-    _check('vehicle.cog_to_front_axle', v.cog_to_front_axle, low=0.0, low_open=False)
-    _check('vehicle.cog_to_rear_axle', v.cog_to_rear_axle, low=0.0, low_open=False)
-    if not v.wheelbase > 0.0:
+    """Raise :class:`ParameterError` naming the first invalid key (ranges: the schema)."""
+    for group, specs in ((p.vehicle, VEHICLE_SPECS), (p.reference, REFERENCE_SPECS)):
+        for s in specs:
+            s.check(getattr(group, s.key.partition('.')[2]))
+    v, t = p.vehicle, p.tyre
+    if not v.wheelbase >= 0.05:
         raise ParameterError(
-            'vehicle.cog_to_front_axle + vehicle.cog_to_rear_axle: must be > 0, '
+            'vehicle.cog_to_front_axle + vehicle.cog_to_rear_axle: must be >= 0.05, '
             f'got {v.wheelbase!r}')
-    _check('vehicle.track_width', v.track_width, low=0.0)
-    _check('vehicle.wheel_radius', v.wheel_radius, low=0.0)
-    _check('vehicle.tyre_vertical_stiffness', v.tyre_vertical_stiffness, low=0.0)
-    _check('vehicle.wheel_inertia', v.wheel_inertia, low=0.0)
-    _check('vehicle.gravity', v.gravity, low=0.0)
-    if math.isfinite(v.max_steering_angle):
-        _check('vehicle.max_steering_angle', v.max_steering_angle, low=0.0, high=math.pi / 2)
-    elif v.max_steering_angle != math.inf:
+    # J_z / (m l_f l_r), the dynamic index (cars: 0.5..1.2): far outside it the
+    # yaw mode is so fast against the tyre forces that no tested car is there
+    index = v.yaw_inertia / (v.mass * v.cog_to_front_axle * v.cog_to_rear_axle)
+    if not DYNAMIC_INDEX_RANGE[0] <= index <= DYNAMIC_INDEX_RANGE[1]:
         raise ParameterError(
-            f'vehicle.max_steering_angle: must be > 0, got {v.max_steering_angle!r}')
-    _check('vehicle.max_wheel_torque', v.max_wheel_torque, low=0.0, allow_inf=True)
-    _check('vehicle.rolling_resistance', v.rolling_resistance, low=0.0, high=0.5,
-           low_open=False)
-    _check('vehicle.low_speed_regularisation', v.low_speed_regularisation, low=0.0, high=5.0)
-    _check('tyre.c1', t.c1, low=0.0)
-    _check('tyre.c2', t.c2, low=0.0)
-    _check('tyre.c3', t.c3, low=0.0, low_open=False)
+            f'vehicle.yaw_inertia: J_z / (m l_f l_r) = {index:.3g} is outside '
+            f'{list(DYNAMIC_INDEX_RANGE)} (yaw_inertia {v.yaw_inertia!r} kg m^2 against mass '
+            f'{v.mass!r} kg and lever arms {v.cog_to_front_axle!r}, {v.cog_to_rear_axle!r} m)')
+    # J_w against the heaviest wheel's share of the mass times r_0^2: a wheel far
+    # lighter than that makes the wheel-spin mode too stiff for the tested steps
+    fz_max = v.mass * v.gravity * max(v.cog_to_front_axle, v.cog_to_rear_axle) / (
+        2.0 * v.wheelbase)
+    ratio = v.wheel_inertia / (fz_max / v.gravity * v.wheel_radius ** 2)
+    if ratio < MIN_WHEEL_INERTIA_RATIO:
+        raise ParameterError(
+            f'vehicle.wheel_inertia: J_w / (m_wheel r_0^2) = {ratio:.3g} is below '
+            f'{MIN_WHEEL_INERTIA_RATIO} (wheel_inertia {v.wheel_inertia!r} kg m^2 against '
+            f'wheel_radius {v.wheel_radius!r} m and a wheel load of {fz_max:.4g} N)')
+    for s, value in zip(TYRE_SPECS[1:], (t.c1, t.c2, t.c3)):
+        s.check(value)
     if t.initial_slope <= 0.0:
         raise ParameterError(
             f'tyre.c1*tyre.c2 - tyre.c3: initial slope must be > 0, got {t.initial_slope!r}')
-    fz = max(v.mass * v.gravity * max(v.cog_to_front_axle, v.cog_to_rear_axle)
-             / (2.0 * v.wheelbase), 0.0)
+    fz = v.mass * v.gravity * max(v.cog_to_front_axle, v.cog_to_rear_axle) / (2.0 * v.wheelbase)
     if fz / v.tyre_vertical_stiffness >= 0.5 * v.wheel_radius:
         raise ParameterError(
             'vehicle.tyre_vertical_stiffness: static tyre deflection '
             f'{fz / v.tyre_vertical_stiffness:.4g} m is more than half of '
             f'vehicle.wheel_radius {v.wheel_radius!r} m')
-    for key, c in (('reference.front_axle_cornering_stiffness',
-                    r.front_axle_cornering_stiffness),
-                   ('reference.rear_axle_cornering_stiffness',
-                    r.rear_axle_cornering_stiffness)):
-        if c is not None:
-            _check(key, c, low=0.0)
-    _check('reference.understeer_gradient', r.understeer_gradient, low=0.0, high=1.0,
-           low_open=False)
-    _check('reference.friction_margin', r.friction_margin, low=0.0, high=1.0)
-    _check('reference.max_side_slip', r.max_side_slip, low=0.0, high=math.pi / 4)
-    if r.steering_mode not in ('steer', 'torque_only'):
-        raise ParameterError(f"reference.steering_mode: expected 'steer' or 'torque_only', "
-                             f'got {r.steering_mode!r}')
 
 
 # ---------------------------------------------------------------------------
 # Flat dotted keys <-> dataclasses (the form of ROS 2 parameters).
 
-_VEHICLE_KEYS = {f.name for f in fields(VehicleParams)}
-_REFERENCE_KEYS = {f.name for f in fields(ReferenceParams)}
-_TYRE_KEYS = {'surface', 'c1', 'c2', 'c3'}
+_MODEL = by_key(MODEL_SPECS)
 MODEL_PREFIXES = ('vehicle.', 'tyre.', 'reference.')
-
-
-def _number(key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f'{key}: must be a number, got {value!r}')
-    return float(value)
 
 
 def from_flat(values: Mapping[str, Any]) -> ModelParams:
@@ -294,127 +312,51 @@ def from_flat(values: Mapping[str, Any]) -> ModelParams:
 
     Keys outside ``vehicle.``, ``tyre.`` and ``reference.`` are ignored (they
     belong to the nodes); unknown keys inside them are an error, so a typo in
-    a parameters file is never silently dropped.
+    a parameters file is never silently dropped. Absent keys take the
+    schema's default (the default car); ``None`` means absent.
     """
-    veh: dict[str, float] = {}
-    ref: dict[str, Any] = {}
-    tyre: dict[str, Any] = {}
+    groups: dict[str, dict[str, Any]] = {'vehicle': {}, 'reference': {}, 'tyre': {}}
     for key, value in values.items():
+        if not key.startswith(MODEL_PREFIXES):
+            continue
+        spec = _MODEL.get(key)
+        if spec is None:
+            raise ParameterError(f'{key}: unknown parameter{did_you_mean(key, _MODEL)}')
+        if value is None:
+            continue
         group, _, name = key.partition('.')
-        if group == 'vehicle':
-            if name not in _VEHICLE_KEYS:
-                raise ParameterError(f'{key}: unknown parameter')
-            veh[name] = _number(key, value)
-        elif group == 'reference':
-            if name not in _REFERENCE_KEYS:
-                raise ParameterError(f'{key}: unknown parameter')
-            if name == 'steering_mode':
-                if not isinstance(value, str):
-                    raise ParameterError(f'{key}: must be a string, got {value!r}')
-                ref[name] = value
-            else:
-                ref[name] = _number(key, value)
-        elif group == 'tyre':
-            if name not in _TYRE_KEYS:
-                raise ParameterError(f'{key}: unknown parameter')
-            tyre[name] = value if name == 'surface' else _number(key, value)
-    missing = [f.name for f in fields(VehicleParams)
-               if f.default is MISSING and f.name not in veh]
-    if missing:
-        raise ParameterError(f'vehicle.{missing[0]}: missing (required)')
+        groups[group][name] = spec.check(value)
+    tyre = groups['tyre']
     explicit = [k for k in ('c1', 'c2', 'c3') if k in tyre]
     if explicit:
         if len(explicit) != 3:
             lacking = sorted({'c1', 'c2', 'c3'} - set(explicit))[0]
             raise ParameterError(f'tyre.{lacking}: missing (give all of c1, c2, c3)')
-        t = TyreParams(tyre['c1'], tyre['c2'], tyre['c3'], str(tyre.get('surface', 'custom')))
+        t = TyreParams(tyre['c1'], tyre['c2'], tyre['c3'], 'custom')
     else:
-        name = tyre.get('surface', 'dry_asphalt')
-        if not isinstance(name, str):
-            raise ParameterError(f'tyre.surface: must be a string, got {name!r}')
-        t = surface(name)
-    return ModelParams(VehicleParams(**veh), t, ReferenceParams(**ref))
+        t = surface(tyre.get('surface', _MODEL['tyre.surface'].default))
+    return ModelParams(VehicleParams(**groups['vehicle']), t,
+                       ReferenceParams(**groups['reference']))
 
 
 def to_flat(p: ModelParams) -> dict[str, Any]:
-    """Inverse of :func:`from_flat` (infinite extras and ``None`` left out)."""
+    """Inverse of :func:`from_flat` (``None`` left out; a Table 2 curve by its name)."""
     out: dict[str, Any] = {}
-    for f in fields(VehicleParams):
-        value = getattr(p.vehicle, f.name)
-        if value != math.inf:
-            out[f'vehicle.{f.name}'] = value
-    out['tyre.surface'] = p.tyre.surface
-    out['tyre.c1'], out['tyre.c2'], out['tyre.c3'] = p.tyre.c1, p.tyre.c2, p.tyre.c3
-    for f in fields(ReferenceParams):
-        value = getattr(p.reference, f.name)
-        if value is not None:
-            out[f'reference.{f.name}'] = value
+    for group, specs in ((p.vehicle, VEHICLE_SPECS), (p.reference, REFERENCE_SPECS)):
+        for s in specs:
+            value = getattr(group, s.key.partition('.')[2])
+            if value is not None:
+                out[s.key] = value
+    if SURFACES.get(p.tyre.surface) == p.tyre:
+        out['tyre.surface'] = p.tyre.surface
+    else:
+        out['tyre.c1'], out['tyre.c2'], out['tyre.c3'] = p.tyre.c1, p.tyre.c2, p.tyre.c3
     return out
 
 
-def _flatten(prefix: str, tree: Mapping[str, Any], out: dict[str, Any]) -> None:
-    for k, v in tree.items():
-        key = f'{prefix}{k}'
-        if isinstance(v, Mapping):
-            _flatten(key + '.', v, out)
-        else:
-            out[key] = v
+def did_you_mean(key: str, known: Iterable[str]) -> str:
+    """`` (did you mean 'x'?)`` for the closest known key, or ''."""
+    import difflib
 
-
-def read_params_file(path: str | Path, node_name: str | None = None) -> dict[str, Any]:
-    """
-    Read a ROS 2 parameters file into flat dotted keys.
-
-    The wildcard section ``/**`` is read first, then the section of
-    ``node_name`` (if given) on top, as ``--params-file`` does for a node.
-    """
-    import yaml
-
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ParameterError(f'{path}: cannot read parameters file ({exc.strerror})') from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ParameterError(f'{path}: not valid YAML ({str(exc).splitlines()[0]})') from None
-    if not isinstance(doc, dict):
-        raise ParameterError(f'{path}: expected a mapping of node sections with ros__parameters')
-    flat: dict[str, Any] = {}
-    sections = ['/**'] + ([node_name, '/' + node_name] if node_name else [])
-    found = False
-    for name in sections:
-        sec = doc.get(name)
-        if sec is None:
-            continue
-        if not isinstance(sec, dict) or not isinstance(sec.get('ros__parameters'), dict):
-            raise ParameterError(f'{path}: section {name!r} has no ros__parameters mapping')
-        _flatten('', sec['ros__parameters'], flat)
-        found = True
-    if not found:
-        raise ParameterError(f"{path}: no '/**' section with ros__parameters")
-    return flat
-
-
-def load_params(path: str | Path, overrides: Mapping[str, Any] | None = None) -> ModelParams:
-    """Load :class:`ModelParams` from a ROS 2 parameters file."""
-    flat = read_params_file(path)
-    if overrides:
-        flat.update(overrides)
-    try:
-        return from_flat(flat)
-    except ParameterError as exc:
-        raise ParameterError(f'{path}: {exc}') from None
-
-
-def default_params_path() -> Path:
-    """Return the path of ``config/model_car.yaml`` (share dir or source tree)."""
-    from .. import config_path
-
-    return config_path('model_car.yaml')
-
-
-def default_params() -> ModelParams:
-    """Load the default 1:10 car of ``config/model_car.yaml``."""
-    return load_params(default_params_path())
+    close = difflib.get_close_matches(key, list(known), n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ''

@@ -9,10 +9,12 @@ from typing import Any
 
 import numpy as np
 
+from .commands import clamp_inputs
 from .errors import InputError
 from .integrator import check_step, run, Workspace
 from .jit import njit
 from .params import ModelParams
+from .rcl_yaml import load_yaml, read_text
 from .vehicle import (dynamics, free_rolling_state, ND, NU, NX, OMEGA_FL, VX, VY, X, Y, YAW,
                       YAW_RATE)
 
@@ -21,7 +23,7 @@ from .vehicle import (dynamics, free_rolling_state, ND, NU, NX, OMEGA_FL, VX, VY
 class Scenario:
     """A driving scenario: inputs are held from each ``t`` until the next one."""
 
-    initial_speed: float          # m/s along +x
+    initial_speed: float | None   # m/s along +x; None: the parameters file's initial_speed
     duration: float               # s
     output_rate: float            # Hz
     times: np.ndarray             # s, strictly increasing, first 0 if given
@@ -29,9 +31,16 @@ class Scenario:
 
 
 def _num(where: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f'{where}: must be a finite number, got {value!r:.40}')
+    try:
+        x = float(value)
+    except OverflowError:   # an integer beyond float range
+        raise InputError(f'{where}: must be a finite number, got an integer of '
+                         f'{len(str(abs(value)))} digits') from None
+    if not math.isfinite(x):
         raise InputError(f'{where}: must be a finite number, got {value!r}')
-    return float(value)
+    return x
 
 
 def parse_scenario(doc: Any, where: str = 'scenario') -> Scenario:
@@ -43,9 +52,11 @@ def parse_scenario(doc: Any, where: str = 'scenario') -> Scenario:
     for k in doc:
         if k not in known:
             raise InputError(f"{where}: unknown key {k!r} (known: {', '.join(sorted(known))})")
-    v0 = _num(f'{where}.initial_speed', doc.get('initial_speed', 0.0))
-    if abs(v0) > 50.0:
-        raise InputError(f'{where}.initial_speed: |v| must be <= 50 m/s, got {v0!r}')
+    v0 = doc.get('initial_speed')
+    if v0 is not None:
+        v0 = _num(f'{where}.initial_speed', v0)
+        if abs(v0) > 50.0:
+            raise InputError(f'{where}.initial_speed: |v| must be <= 50 m/s, got {v0!r}')
     if 'duration' not in doc:
         raise InputError(f'{where}.duration: missing')
     duration = _num(f'{where}.duration', doc['duration'])
@@ -82,19 +93,22 @@ def parse_scenario(doc: Any, where: str = 'scenario') -> Scenario:
                     np.array(rows, dtype=float).reshape(-1, NU))
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read a scenario file (YAML, or JSON by extension)."""
-    import yaml
+#: Largest scenario file read, bytes (about 250 000 inputs; documented in the README).
+MAX_SCENARIO_BYTES = 16 * 1024 ** 2
 
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read a scenario file (YAML with rcl's number rules, or JSON by extension)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise InputError(f'{path}: cannot read scenario ({exc.strerror})') from None
-    try:
-        doc = json.loads(text) if path.suffix.lower() == '.json' else yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise InputError(f'{path}: not valid YAML/JSON ({str(exc).splitlines()[0]})') from None
+    if path.suffix.lower() == '.json':
+        text = read_text(path, 'scenario', MAX_SCENARIO_BYTES, InputError)
+        try:
+            doc = json.loads(text)
+        except (json.JSONDecodeError, RecursionError, ValueError) as exc:
+            raise InputError(f'{path}: scenario is not valid JSON '
+                             f'({str(exc).splitlines()[0][:120]})') from None
+    else:
+        doc = load_yaml(path, 'scenario', MAX_SCENARIO_BYTES, InputError)
     return parse_scenario(doc, str(path))
 
 
@@ -152,8 +166,8 @@ def simulate(params: ModelParams, scenario: Scenario, dt_s: float = 1e-3,
         raise InputError(f'output_rate: {scenario.output_rate!r} Hz is not a whole divisor '
                          f'of the physics rate {1.0 / h:g} Hz')
     n_out = int(math.floor(scenario.duration * scenario.output_rate + 1e-9)) + 1
-    x = (free_rolling_state(params, scenario.initial_speed) if x0 is None
-         else np.array(x0, dtype=float))
+    v0 = 0.0 if scenario.initial_speed is None else scenario.initial_speed
+    x = free_rolling_state(params, v0) if x0 is None else np.array(x0, dtype=float)
     # an input given at t acts from the first step starting at or after t
     change_steps = np.ceil(scenario.times / h - 1e-9).astype(np.int64)
     work = Workspace()
@@ -161,7 +175,7 @@ def simulate(params: ModelParams, scenario: Scenario, dt_s: float = 1e-3,
     out_u = np.empty((n_out, NU))
     out_d = np.empty((n_out, 4, ND))
     _simulate_kernel(x, params.to_array(), h, change_steps,
-                     np.ascontiguousarray(scenario.inputs), steps_per_out, n_out,
+                     clamp_inputs(scenario.inputs, params.vehicle), steps_per_out, n_out,
                      out_x, out_u, out_d, work.ws, work.jac, work.m, work.piv, work.stats,
                      np.zeros(NU), np.empty(NX))
     t = np.arange(n_out) * steps_per_out * h

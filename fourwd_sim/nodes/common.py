@@ -1,7 +1,6 @@
-"""Shared pieces of the nodes: QoS profiles, validated parameters, throttled warnings."""
+"""Shared pieces of the nodes: QoS profiles, schema parameters, throttled warnings, spin."""
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
 import sys
 import time
@@ -13,8 +12,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..core.errors import FourWDError
+from ..core.errors import FourWDError, ParameterError
 from ..core.params import from_flat, MODEL_PREFIXES, ModelParams
+from ..core.schema import by_key, DOUBLE, INTEGER, Spec
+from ..core.settings import is_known_key, unknown_key_message
 
 #: State outputs (odom, joint_states, tyre states, reference): reliable, so
 #: that a recorder loses nothing; depth covers a second of scheduling hiccups.
@@ -33,165 +34,93 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE)
 
 
-@dataclass(frozen=True)
-class Spec:
-    """One declared parameter: default, description and (numeric) range."""
-
-    name: str
-    default: Any
-    description: str
-    low: float | None = None
-    high: float | None = None
-    read_only: bool = False
-
-    def descriptor(self) -> ParameterDescriptor:
-        d = ParameterDescriptor(name=self.name, description=self.description,
-                                read_only=self.read_only)
-        if isinstance(self.default, (bool, str, list)):
-            return d
-        # "mass: 3" in YAML is an integer; accept it for a double and check
-        # the number ourselves rather than fail on the type.
+def descriptor(spec: Spec) -> ParameterDescriptor:
+    """Return the ROS parameter descriptor of a schema spec (description with unit and range)."""
+    unit = f', {spec.unit}' if spec.unit and spec.unit != '1' else ''
+    rng = spec.range_text()
+    d = ParameterDescriptor(name=spec.key, read_only=spec.read_only,
+                            description=f'{spec.description}{unit}',
+                            additional_constraints=f'valid: {rng}' if rng else '')
+    if spec.kind == DOUBLE:
+        # "mass: 3" is an integer in a parameters file: accept it for a double
+        # (checked by the schema), and optional keys start unset (None)
         d.dynamic_typing = True
-        if self.low is not None and self.high is not None:
-            if isinstance(self.default, int):
-                d.integer_range = [IntegerRange(from_value=int(self.low),
-                                                to_value=int(self.high), step=0)]
-            else:
-                d.floating_point_range = [FloatingPointRange(
-                    from_value=float(self.low), to_value=float(self.high), step=0.0)]
-        return d
-
-
-def _model_specs() -> list[Spec]:
-    inf = 1e9
-    return [
-        Spec('vehicle.mass', 3.5, 'vehicle mass, kg', 1e-3, 1e4),
-        Spec('vehicle.yaw_inertia', 0.047, 'yaw moment of inertia J_z, kg m^2', 1e-6, 1e5),
-        Spec('vehicle.cog_to_front_axle', 0.16, 'l_f, CoG to front axle, m', 0.0, 10.0),
-        Spec('vehicle.cog_to_rear_axle', 0.17, 'l_r, CoG to rear axle, m', 0.0, 10.0),
-        Spec('vehicle.track_width', 0.24, "track width (the report's l_w), m", 1e-3, 5.0),
-        Spec('vehicle.wheel_radius', 0.05, 'unloaded wheel radius r_0, m', 1e-3, 2.0),
-        Spec('vehicle.tyre_vertical_stiffness', 2e4, 'tyre vertical stiffness k_w, N/m',
-             1.0, 1e9),
-        Spec('vehicle.wheel_inertia', 1e-4, 'wheel spin inertia J_w, kg m^2', 1e-7, 100.0),
-        Spec('vehicle.max_steering_angle', 0.4, 'steering command limit, rad', 1e-3, 1.5708),
-        Spec('vehicle.max_wheel_torque', 0.6, 'per-wheel torque command limit, N m', 1e-3, inf),
-        Spec('vehicle.rolling_resistance', 0.0, 'rolling resistance coefficient f_r', 0.0, 0.5),
-        Spec('tyre.surface', 'dry_asphalt',
-             'Table 2 surface: dry_asphalt, wet_asphalt, dry_concrete, dry_cobblestones, '
-             'wet_cobblestones, snow, ice (changeable at run time)'),
-        Spec('reference.front_axle_cornering_stiffness', 0.0,
-             'C_f of the reference model, N/rad (0 = 2 c Fz_f of the surface)', 0.0, 1e7),
-        Spec('reference.rear_axle_cornering_stiffness', 0.0,
-             'C_r of the reference model, N/rad (0 = 2 c Fz_r of the surface)', 0.0, 1e7),
-        Spec('reference.understeer_gradient', 0.005,
-             'understeer gradient K of the reference, rad/(m/s^2) (0 = the printed, '
-             'neutral-steer model)', 0.0, 1.0),
-        Spec('reference.friction_margin', 0.85,
-             'fraction of mu_peak g the reference may ask for', 0.05, 1.0),
-        Spec('reference.max_side_slip', 0.1047, 'bound on the reference side slip, rad',
-             1e-3, 0.785),
-    ]
-
-
-MODEL_SPECS: tuple[Spec, ...] = tuple(_model_specs())
-
-
-STEERING_MODE_SPEC = Spec(
-    'steering_mode', 'steer', 'steer: steering and torque vectoring; torque_only: steering '
-    'held at 0, the car turns by wheel torques alone (the reference is bounded to match)')
+        if spec.low is not None and spec.high is not None and not spec.allow_inf:
+            d.floating_point_range = [FloatingPointRange(
+                from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+    elif spec.kind == INTEGER and spec.low is not None and spec.high is not None:
+        d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high),
+                                        step=0)]
+    return d
 
 
 def model_from_values(values: dict[str, Any]) -> ModelParams:
-    """Build ModelParams from node parameter values (0 stiffness means 'default')."""
-    flat = {k: v for k, v in values.items() if k.startswith(MODEL_PREFIXES)}
-    if 'steering_mode' in values:
-        flat['reference.steering_mode'] = values['steering_mode']
-    for key in ('reference.front_axle_cornering_stiffness',
-                'reference.rear_axle_cornering_stiffness'):
-        if flat.get(key) in (0, 0.0):
-            flat.pop(key, None)
-    return from_flat(flat)
+    """Build ModelParams from node parameter values (None: unset, the schema default)."""
+    return from_flat({k: v for k, v in values.items() if k.startswith(MODEL_PREFIXES)})
 
 
 class ValidatedParameters:
     """
-    Declares parameters with descriptors; every change is validated first.
+    Declares a node's parameters from the schema; validates, then applies, every change.
 
     The on-set callback is registered *before* declaration, so values from a
     parameters file or the command line are checked exactly like run-time
-    ``ros2 param set`` calls. ``validate(values)`` raises ``ValueError``
-    (message = the reason); ``on_change(values)`` runs after acceptance.
+    ``ros2 param set`` calls: each value by its spec, then the whole set by
+    ``validate(values)`` (raises ``ValueError`` with the reason). Accepted
+    changes are applied in rclpy's post-set callback (``on_change(values)``).
+    Overrides of keys no fourwd_sim node knows are warned about, naming the
+    closest known key.
     """
 
     def __init__(self, node: Node, specs: Iterable[Spec],
                  validate: Callable[[dict[str, Any]], None],
                  on_change: Callable[[dict[str, Any]], None] | None = None) -> None:
         self._node = node
-        self._specs = {s.name: s for s in specs}
+        self._specs = by_key(specs)
         self._validate = validate
         self._on_change = on_change
         self.values: dict[str, Any] = {}
         self._ready = False
         node.add_on_set_parameters_callback(self._on_set)
-        node.declare_parameters('', [(s.name, s.default, s.descriptor())
+        node.add_post_set_parameters_callback(self._on_post_set)
+        node.declare_parameters('', [(s.key, _ros_default(s), descriptor(s))
                                      for s in self._specs.values()])
-        self.values = {s: _coerce(self._specs[s], node.get_parameter(s).value)
-                       for s in self._specs}
+        self.values = {k: s.check(node.get_parameter(k).value) for k, s in self._specs.items()}
         self._ready = True
+        for key in getattr(node, '_parameter_overrides', {}):
+            if not is_known_key(key):
+                node.get_logger().warning(unknown_key_message(key))
 
-    def _on_set(self, params: Sequence[Parameter]) -> SetParametersResult:
+    def _candidate(self, params: Sequence[Parameter]) -> dict[str, Any]:
         candidate = dict(self.values)
         for p in params:
-            if p.name not in self._specs:
+            spec = self._specs.get(p.name)
+            if spec is None:
                 continue  # e.g. use_sim_time: not ours
-            spec = self._specs[p.name]
-            value = p.value
-            reason = _type_error(spec, value)
-            if reason:
-                return SetParametersResult(successful=False, reason=reason)
-            candidate[p.name] = _coerce(spec, value)
-        for name, spec in self._specs.items():
-            candidate.setdefault(name, spec.default)
+            if p.value is None and self._ready:
+                raise ParameterError(f'{p.name}: cannot be unset at run time')
+            candidate[p.name] = spec.check(p.value)
+        for key, spec in self._specs.items():
+            candidate.setdefault(key, spec.default)
+        return candidate
+
+    def _on_set(self, params: Sequence[Parameter]) -> SetParametersResult:
         try:
-            self._validate(candidate)
+            self._validate(self._candidate(params))
         except (FourWDError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _on_post_set(self, params: Sequence[Parameter]) -> None:
+        candidate = self._candidate(params)
         changed = candidate != self.values
         self.values = candidate
         if changed and self._ready and self._on_change is not None:
             self._on_change(candidate)
-        return SetParametersResult(successful=True)
 
 
-def _coerce(spec: Spec, value: Any) -> Any:
-    if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    return value
-
-
-def _type_error(spec: Spec, value: Any) -> str:
-    d = spec.default
-    if isinstance(d, list):
-        ok = isinstance(value, list) and all(isinstance(x, str) for x in value)
-    elif isinstance(d, bool):
-        ok = isinstance(value, bool)
-    elif isinstance(d, str):
-        ok = isinstance(value, str)
-    elif isinstance(d, int):
-        ok = isinstance(value, int) and not isinstance(value, bool)
-    else:
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if not ok:
-        return f'{spec.name}: expected {type(d).__name__}, got {value!r}'
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        if not math.isfinite(value):
-            return f'{spec.name}: must be finite, got {value!r}'
-        if spec.low is not None and value < spec.low:
-            return f'{spec.name}: must be >= {spec.low}, got {value!r}'
-        if spec.high is not None and value > spec.high:
-            return f'{spec.name}: must be <= {spec.high}, got {value!r}'
-    return ''
+def _ros_default(spec: Spec) -> Any:
+    return list(spec.default) if isinstance(spec.default, (list, tuple)) else spec.default
 
 
 class RejectionLog:
@@ -218,15 +147,29 @@ class RejectionLog:
         return sum(self.counts.values())
 
 
+def _die(message: str) -> None:
+    """One line on stderr and exit code 2 (bad parameters file, value or setting)."""
+    import rclpy
+
+    print(f'error: {message}', file=sys.stderr)
+    rclpy.try_shutdown()
+    sys.exit(2)
+
+
 def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> None:
     """Init rclpy, spin the node until Ctrl-C or shutdown, clean up."""
-    import rclpy
-    from rclpy.exceptions import InvalidParameterValueException
-    from rclpy.executors import ExternalShutdownException
-
     import gc
 
-    rclpy.init(args=args)
+    import rclpy
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # noqa: BLE001 - rcl's argument/params-file errors (RCLError)
+        # e.g. a missing or malformed --params-file: rcl's reason, one line
+        reason = ' '.join(str(exc).split())
+        _die(f'cannot start: {reason}')
     node = None
     try:
         node = node_factory()
@@ -238,11 +181,11 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except InvalidParameterValueException as exc:
+    except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
         # a bad value in the parameters file: one clear line, exit code 2
-        print(f'error: invalid parameter: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(2)
+        _die(f"invalid parameter: {' '.join(str(exc).split())}")
+    except FourWDError as exc:
+        _die(str(exc))   # a setting the node cannot work with (e.g. output exists)
     except Exception:
         # SIGINT/SIGTERM shut the context down while a callback was using it
         # (e.g. a graph query): that is the shutdown asked for, not a crash.

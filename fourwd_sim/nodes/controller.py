@@ -11,7 +11,6 @@ tied to the simulated clock, not to scheduling.
 """
 from __future__ import annotations
 
-from dataclasses import fields
 import math
 import time
 from typing import Any
@@ -24,52 +23,19 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
-from .common import (COMMAND_QOS, model_from_values, MODEL_SPECS, RejectionLog, Spec, spin_node,
-                     STATE_QOS, STEERING_MODE_SPEC, ValidatedParameters)
+from .common import (COMMAND_QOS, model_from_values, RejectionLog, spin_node, STATE_QOS,
+                     ValidatedParameters)
 from .messages import stamp_to_seconds
-from ..core.controller import ControllerConfig, TrackingController
+from ..core.controller import CONTROLLER_SPECS, ControllerConfig, TrackingController
 from ..core.errors import InputError
-
-_D = ControllerConfig()
-#: ControllerConfig fields exposed as parameters: (description, low, high).
-_GAINS = {
-    'speed_kp': ('speed loop proportional gain, N/(m/s)', 0.0, 1e4),
-    'speed_ki': ('speed loop integral gain, N/m', 0.0, 1e4),
-    'speed_integral_limit': ('speed integrator clamp, N', 1e-3, 1e4),
-    'beta_error_scale': ('LQR: acceptable side-slip error, rad', 1e-4, 1.0),
-    'yaw_rate_error_scale': ('LQR: acceptable yaw-rate error, rad/s', 1e-4, 10.0),
-    'integral_beta_scale': ('LQR: acceptable integrated side-slip error, rad s', 1e-4, 10.0),
-    'integral_yaw_rate_scale': ('LQR: acceptable integrated yaw-rate error, rad', 1e-4, 10.0),
-    'steering_scale': ('LQR: acceptable steering effort, rad', 1e-4, 1.0),
-    'yaw_moment_scale': ('LQR: acceptable yaw-moment effort, N m', 1e-4, 100.0),
-    'max_steering_rate': ('steering rate limit, rad/s', 1e-3, 100.0),
-    'max_side_slip': ('stability limit on |beta|, rad', 1e-3, 1.0),
-    'stability_yaw_damping': ('yaw damping while stabilising, 1/s', 1e-3, 1e3),
-    'slip_margin': ('traction control: allowed fraction of the peak slip', 0.05, 1.0),
-    'friction_margin': ('fraction of mu_peak Fz a wheel may use', 0.05, 1.0),
-    'traction_gain': ('traction control cap reduction rate', 1e-3, 1e4),
-    'traction_recovery': ('traction control cap recovery rate, 1/s', 1e-3, 1e3),
-    'friction_recovery': ('friction estimate recovery rate, 1/s', 1e-3, 1e3),
-    'deficit_filter_s': ('friction-deficit detector: low-pass of r - a_y / v, s', 1e-3, 1.0),
-    'deficit_side_slip': ('friction-deficit detector: |beta - beta_r| that confirms it, rad',
-                          1e-4, 0.5),
-}
-CTRL_SPECS = (
-    STEERING_MODE_SPEC,
-    Spec('control_rate_hz', 100.0, 'control law rate (at most the odom rate), Hz', 1.0, 1000.0,
-         read_only=True),
-    Spec('reference_timeout_s', 0.3, 'without a fresh reference for this long: coast safely, s',
-         0.01, 60.0),
-    Spec('reference_wait_s', 0.02, 'on sim time, wait up to this wall time for the reference '
-         'of an odometry stamp before using the latest, s', 0.0, 1.0),
-) + tuple(Spec(name, float(getattr(_D, name)), d, lo, hi) for name, (d, lo, hi) in _GAINS.items())
+from ..core.settings import NODE_SPECS
 
 
 def config_from_values(values: dict[str, Any]) -> ControllerConfig:
-    """Build the ControllerConfig from node parameters (InputError names the field)."""
-    kw = {f.name: values[f.name] for f in fields(ControllerConfig) if f.name in values}
-    kw['control_period_s'] = 1.0 / values['control_rate_hz']
-    return ControllerConfig(**kw)
+    """Build the ControllerConfig from node parameters (``controller.*`` and two settings)."""
+    kw = {s.key.partition('.')[2]: values[s.key] for s in CONTROLLER_SPECS}
+    return ControllerConfig(steering_mode=values['reference.steering_mode'],
+                            control_period_s=1.0 / values['control_rate_hz'], **kw)
 
 
 class ControllerNode(Node):
@@ -77,7 +43,7 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('controller', **kwargs)
-        self._params = ValidatedParameters(self, MODEL_SPECS + CTRL_SPECS, self._validate,
+        self._params = ValidatedParameters(self, NODE_SPECS['controller'], self._validate,
                                            self._on_params)
         v = self._params.values
         self._law = TrackingController(model_from_values(v), config_from_values(v))

@@ -17,8 +17,9 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from .common import Spec, spin_node, ValidatedParameters
+from .common import spin_node, ValidatedParameters
 from ..bag.writer import BagWriter
+from ..core.settings import NODE_SPECS
 
 #: Topic (relative to the namespace) -> type of everything the project publishes.
 PROJECT_TOPICS = {
@@ -37,15 +38,6 @@ PROJECT_TOPICS = {
 
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
-REC_SPECS = (
-    Spec('output', '', 'bag directory to create (default: fourwd_<date>_<time>)',
-         read_only=True),
-    Spec('topics', [''], "topics to record; [''] = all project topics", read_only=True),
-    Spec('storage', 'mcap', 'rosbag2 storage: mcap or sqlite3', read_only=True),
-    Spec('flush_period_s', 1.0, 'flush to disk this often, s (bounds SIGKILL loss)',
-         0.05, 60.0),
-)
-
 
 def _message_class(msgtype: str) -> Any:
     pkg, kind, name = msgtype.split('/')
@@ -57,7 +49,7 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('recorder', **kwargs)
-        self._params = ValidatedParameters(self, REC_SPECS, self._validate)
+        self._params = ValidatedParameters(self, NODE_SPECS['recorder'], lambda values: None)
         v = self._params.values
         out = v['output'] or datetime.now().strftime('fourwd_%Y%m%d_%H%M%S')
         self._bag = BagWriter(out, v['storage'])
@@ -70,13 +62,6 @@ class RecorderNode(Node):
         self.create_timer(0.5, self._subscribe_known, clock=steady)
         self.create_timer(v['flush_period_s'], self._bag.flush, clock=steady)
         self.get_logger().info(f'recording {n_topics} topics into {out}')
-
-    @staticmethod
-    def _validate(values: dict[str, Any]) -> None:
-        if values['storage'] not in ('mcap', 'sqlite3'):
-            raise ValueError(f"storage: expected mcap or sqlite3, got {values['storage']!r}")
-        if not isinstance(values['topics'], list):
-            raise ValueError('topics: expected a list of topic names')
 
     def _subscribe_known(self) -> None:
         if not self._pending:

@@ -15,18 +15,11 @@ from geometry_msgs.msg import TwistStamped
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
-from .common import (COMMAND_QOS, model_from_values, MODEL_SPECS, RejectionLog, Spec, spin_node,
-                     STATE_QOS, STEERING_MODE_SPEC, ValidatedParameters)
+from .common import (COMMAND_QOS, model_from_values, RejectionLog, spin_node, STATE_QOS,
+                     ValidatedParameters)
 from ..core.errors import InputError
 from ..core.reference import ReferenceGenerator
-
-REF_SPECS = (
-    STEERING_MODE_SPEC,
-    Spec('publish_rate_hz', 100.0, 'reference rate, Hz', 1.0, 1000.0, read_only=True),
-    Spec('initial_speed', 0.0, 'v_r at start, m/s', 0.0, 30.0),
-    Spec('max_acceleration', 20.0, 'driver acceleration demands are clamped to +-this, m/s^2',
-         0.1, 100.0),
-)
+from ..core.settings import NODE_SPECS
 
 
 class ReferenceModelNode(Node):
@@ -34,7 +27,7 @@ class ReferenceModelNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('reference_model', **kwargs)
-        self._params = ValidatedParameters(self, MODEL_SPECS + REF_SPECS,
+        self._params = ValidatedParameters(self, NODE_SPECS['reference_model'],
                                            lambda v: model_from_values(v), self._on_params)
         v = self._params.values
         self._gen = ReferenceGenerator(model_from_values(v), v['initial_speed'])

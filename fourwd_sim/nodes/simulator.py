@@ -20,30 +20,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, model_from_values, MODEL_SPECS,
-                     RejectionLog, Spec, spin_node, STATE_QOS, ValidatedParameters)
+from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, model_from_values, RejectionLog,
+                     spin_node, STATE_QOS, ValidatedParameters)
 from .messages import (fill_joint_state, fill_odometry, stamp, STEERING_JOINT, tyre_layout_dims,
                        WHEEL_JOINTS)
 from ..core.errors import FourWDError, InputError
 from ..core.integrator import S_FAILURES
 from ..core.session import Session
-
-SIM_SPECS = (
-    Spec('physics_rate_hz', 1000, 'fixed integration rate, Hz', 10, 20000, read_only=True),
-    Spec('publish_rate_hz', 100, 'odom/joint_states/tyre_states rate, Hz (divides '
-         'physics_rate_hz)', 1, 1000, read_only=True),
-    Spec('command_timeout_s', 0.5, 'zero torque when no torque command for this long, s',
-         1e-3, 3600.0),
-    Spec('initial_speed', 0.0, 'speed along +x at start and after reset, m/s', -30.0, 30.0),
-    Spec('publish_clock', False, 'sim-time mode: publish /clock and run at real_time_factor',
-         read_only=True),
-    Spec('real_time_factor', 1.0, 'sim-time mode speed; 0 = as fast as the command loop '
-         'allows (lockstep)', 0.0, 1000.0),
-    Spec('lockstep_timeout_s', 0.05, 'real_time_factor 0: advance without a fresh command '
-         'after this wall time, s', 1e-4, 10.0),
-    Spec('odom_frame_id', 'odom', 'frame of the odometry pose', read_only=True),
-    Spec('base_frame_id', 'base_link', 'child frame of the odometry', read_only=True),
-)
+from ..core.settings import NODE_SPECS
 
 
 class SimulatorNode(Node):
@@ -51,7 +35,7 @@ class SimulatorNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('simulator', **kwargs)
-        self._params = ValidatedParameters(self, MODEL_SPECS + SIM_SPECS, self._validate,
+        self._params = ValidatedParameters(self, NODE_SPECS['simulator'], self._validate,
                                            self._on_params)
         v = self._params.values
         self._period_s = 1.0 / v['publish_rate_hz']

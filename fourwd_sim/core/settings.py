@@ -1,0 +1,111 @@
+"""
+Which node reads which parameter: the nodes' own settings and the full key set.
+
+Model keys (``vehicle.*``, ``tyre.*``, ``reference.*``) come from
+:mod:`fourwd_sim.core.params`, the controller's gains (``controller.*``) from
+:mod:`fourwd_sim.core.controller`; the settings below belong to the nodes. A
+key shared by two nodes is one :class:`~fourwd_sim.core.schema.Spec` object:
+same name, same meaning, type and range everywhere.
+"""
+from __future__ import annotations
+
+from .controller import CONTROLLER_SPECS
+from .errors import ParameterError
+from .params import did_you_mean, MODEL_SPECS
+from .schema import BOOL, by_key, DOUBLE, INTEGER, Spec, STRING, STRING_ARRAY
+
+PUBLISH_RATE = Spec('publish_rate_hz', INTEGER, 100, 'Hz',
+                    'rate of the state outputs (simulator: odom, joint_states, tyre_states; '
+                    'reference_model: reference); the simulator needs it to divide '
+                    'physics_rate_hz', low=1, high=1000, read_only=True)
+INITIAL_SPEED = Spec('initial_speed', DOUBLE, 0.0, 'm/s',
+                     'speed along +x at start and after reset (simulator: the car; '
+                     'reference_model: v_r; fourwd-sim simulate unless the scenario gives one)',
+                     low=0.0, high=30.0)
+
+SIMULATOR_SPECS = (
+    Spec('physics_rate_hz', INTEGER, 1000, 'Hz', 'fixed integration rate', low=10, high=20000,
+         read_only=True),
+    PUBLISH_RATE,
+    Spec('command_timeout_s', DOUBLE, 0.5, 's',
+         'zero torque when no valid torque command arrived for this long', low=1e-3,
+         high=3600.0),
+    INITIAL_SPEED,
+    Spec('publish_clock', BOOL, False, '',
+         'sim-time mode: publish /clock and run at real_time_factor', read_only=True),
+    Spec('real_time_factor', DOUBLE, 1.0, '1',
+         'sim-time mode speed; 0 = lockstep with the command source', low=0.0, high=1000.0),
+    Spec('lockstep_timeout_s', DOUBLE, 0.05, 's',
+         'real_time_factor 0: advance without a fresh command after this wall time',
+         low=1e-4, high=10.0),
+    Spec('odom_frame_id', STRING, 'odom', '', 'frame of the odometry pose', read_only=True),
+    Spec('base_frame_id', STRING, 'base_link', '', 'child frame of the odometry',
+         read_only=True),
+)
+
+REFERENCE_MODEL_SPECS = (
+    PUBLISH_RATE,
+    INITIAL_SPEED,
+    Spec('max_acceleration', DOUBLE, 20.0, 'm/s^2',
+         'driver acceleration demands are clamped to +-this', low=0.1, high=100.0),
+)
+
+CONTROLLER_NODE_SPECS = (
+    Spec('control_rate_hz', DOUBLE, 100.0, 'Hz', 'control law rate (at most the odom rate)',
+         low=1.0, high=1000.0, read_only=True),
+    Spec('reference_timeout_s', DOUBLE, 0.3, 's',
+         'without a fresh reference for this long: coast safely', low=0.01, high=60.0),
+    Spec('reference_wait_s', DOUBLE, 0.02, 's',
+         'on sim time, wait up to this wall time for the reference of an odometry stamp '
+         'before using the latest', low=0.0, high=1.0),
+) + CONTROLLER_SPECS
+
+RECORDER_SPECS = (
+    Spec('output', STRING, '', '', 'bag directory to create (default: fourwd_<date>_<time>); '
+         'it must not exist yet', read_only=True),
+    Spec('topics', STRING_ARRAY, [''], '', "topics to record; [''] = all project topics",
+         read_only=True),
+    Spec('storage', STRING, 'mcap', '', 'rosbag2 storage plugin', choices=('mcap', 'sqlite3'),
+         read_only=True),
+    Spec('flush_period_s', DOUBLE, 1.0, 's',
+         'write to disk this often (bounds what a SIGKILL loses)', low=0.05, high=60.0),
+)
+
+#: The parameters each node declares, by node name.
+NODE_SPECS: dict[str, tuple[Spec, ...]] = {
+    'simulator': MODEL_SPECS + SIMULATOR_SPECS,
+    'reference_model': MODEL_SPECS + REFERENCE_MODEL_SPECS,
+    'controller': MODEL_SPECS + CONTROLLER_NODE_SPECS,
+    'recorder': RECORDER_SPECS,
+}
+
+#: Every key some fourwd_sim node declares.
+ALL_SPECS: dict[str, Spec] = by_key(s for specs in NODE_SPECS.values() for s in specs)
+#: Parameters rclpy itself declares or reads (not ours, never unknown).
+ROS_KEYS = frozenset(('use_sim_time', 'start_type_description_service'))
+ROS_PREFIXES = ('qos_overrides.',)
+
+
+def node_specs(node_name: str) -> dict[str, Spec]:
+    """Return the specs of one node, by key."""
+    try:
+        return by_key(NODE_SPECS[node_name])
+    except KeyError:
+        raise ParameterError(f'unknown node {node_name!r}; known: {", ".join(NODE_SPECS)}') \
+            from None
+
+
+def is_known_key(key: str) -> bool:
+    """Tell whether some fourwd_sim node (or rclpy itself) reads the key."""
+    return key in ALL_SPECS or key in ROS_KEYS or key.startswith(ROS_PREFIXES)
+
+
+def check_known_key(key: str) -> None:
+    """Raise :class:`ParameterError` for a key no fourwd_sim node knows, with the closest."""
+    if not is_known_key(key):
+        raise ParameterError(f'{key}: unknown parameter{did_you_mean(key, ALL_SPECS)}')
+
+
+def unknown_key_message(key: str) -> str:
+    """Return the warning for an unknown key (names the closest known key)."""
+    return f"unknown parameter '{key}' ignored{did_you_mean(key, ALL_SPECS)}"

@@ -75,6 +75,49 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def parameters_markdown() -> str:
+    """Return docs/parameters.md: every parameter of every node, from the schema."""
+    from .core.params import DYNAMIC_INDEX_RANGE, MIN_WHEEL_INERTIA_RATIO
+    from .core.settings import ALL_SPECS, NODE_SPECS
+
+    lines = ['# Parameters', '',
+             'Generated from the schema (`fourwd-sim params --markdown > docs/parameters.md`;',
+             'a test keeps it current). Every node reads the `/**` section of a parameters',
+             'file and its own section; `fourwd-sim` reads them as the `simulator` does.',
+             'A range is the envelope the integrator is tested for; unset optional keys',
+             'have no default. Read-only keys are fixed at start.', '',
+             '| key | type | unit | default | valid | nodes | meaning |',
+             '| --- | --- | --- | --- | --- | --- | --- |']
+    short = {'simulator': 'sim', 'reference_model': 'ref', 'controller': 'ctrl',
+             'recorder': 'rec'}
+    for key, s in ALL_SPECS.items():
+        nodes = ', '.join(short[n] for n, specs in NODE_SPECS.items() if s in specs)
+        default = 'unset' if s.default is None else f'`{s.default!r}`'
+        text = s.description + (' (read-only)' if s.read_only else '')
+        valid = s.range_text().replace('|', '\\|')
+        lines.append(f'| `{key}` | {s.kind} | {s.unit} | {default} | {valid} | {nodes} | '
+                     f'{text} |')
+    lines += ['', 'Cross-key checks: l_f + l_r >= 0.05 m; J_z / (m l_f l_r) in '
+              f'{list(DYNAMIC_INDEX_RANGE)}; J_w / (m_wheel r_0^2) >= {MIN_WHEEL_INERTIA_RATIO} '
+              '(m_wheel: the heaviest static wheel load / g); static tyre deflection < r_0 / 2; '
+              'c1 c2 - c3 > 0; tyre.c1, c2, c3 together.', '']
+    return '\n'.join(lines)
+
+
+def _cmd_params(args: argparse.Namespace) -> int:
+    if args.markdown:
+        print(parameters_markdown(), end='')
+        return 0
+    from .core.paramfile import read_params_file
+    from .core.settings import node_specs
+
+    flat = read_params_file(args.params, args.node)
+    values = {k: (s.check(flat[k]) if k in flat else s.default)
+              for k, s in node_specs(args.node).items()}
+    print(json.dumps(values, indent=1))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser."""
     from . import config_path
@@ -92,6 +135,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser('info', help='print version, install paths and the default params file')
     s.set_defaults(func=_cmd_info)
+
+    s = sub.add_parser('params', help="print a node's parameters as it reads a file, or "
+                       'the schema as markdown')
+    s.add_argument('--params', default=default, help='ROS 2 parameters file')
+    s.add_argument('--node', default='simulator',
+                   help='simulator, reference_model, controller or recorder')
+    s.add_argument('--markdown', action='store_true', help='print docs/parameters.md')
+    s.set_defaults(func=_cmd_params)
 
     s = sub.add_parser('linear-steady-state', help='steady cornering of the chapter 3 model')
     s.add_argument('--params', default=default)

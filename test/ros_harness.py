@@ -26,9 +26,20 @@ _domains = itertools.count(int(os.environ.get('FOURWD_TEST_DOMAIN_BASE', '1')))
 
 
 def require_loopback_namespace() -> None:
-    """Node tests must run inside tools/loopback-only (make test does that)."""
-    assert os.environ.get('FOURWD_IN_LOOPBACK_NS') == '1', (
-        'run node tests through tools/loopback-only (make test)')
+    """
+    With FOURWD_REQUIRE_LOOPBACK=1 (make test, CI) node tests must run in tools/loopback-only.
+
+    Without it (e.g. ``colcon test`` on an ordinary Jazzy machine) they run on
+    the machine's network, as any ROS test does.
+    """
+    if os.environ.get('FOURWD_REQUIRE_LOOPBACK') == '1':
+        assert os.environ.get('FOURWD_IN_LOOPBACK_NS') == '1', (
+            'run node tests through tools/loopback-only (make test)')
+
+
+def next_domain() -> int:
+    """Return a ROS_DOMAIN_ID no other test of this run uses."""
+    return next(_domains) % 100 + 1
 
 
 class Harness:
@@ -36,7 +47,7 @@ class Harness:
 
     def __init__(self, name: str = 'probe') -> None:
         require_loopback_namespace()
-        self.domain_id = next(_domains) % 100 + 1
+        self.domain_id = next_domain()
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id), PYTHONUNBUFFERED='1')
         self.probe = Probe(self.domain_id, name)
         self.node = self.probe.node

@@ -175,9 +175,11 @@ def test_every_controller_gain_is_a_node_parameter() -> None:
     from dataclasses import fields
 
     from fourwd_sim.core.controller import ControllerConfig
-    from fourwd_sim.nodes.controller import CTRL_SPECS
+    from fourwd_sim.core.settings import NODE_SPECS
 
-    declared = {s.name for s in CTRL_SPECS}
-    # control_period_s is 1 / control_rate_hz
-    missing = {f.name for f in fields(ControllerConfig)} - declared - {'control_period_s'}
+    declared = {s.key for s in NODE_SPECS['controller']}
+    # steering_mode is reference.steering_mode, control_period_s is 1 / control_rate_hz
+    missing = {f'controller.{f.name}' for f in fields(ControllerConfig)} - declared - {
+        'controller.control_period_s', 'controller.steering_mode'}
     assert not missing, missing
+    assert {'reference.steering_mode', 'control_rate_hz'} <= declared

@@ -136,9 +136,9 @@ def test_parameters_validated_surface_switch_and_reset(ros) -> None:
     ok, reason = set_param(ros, 'simulator', 'vehicle.mass', -1.0)
     assert not ok and 'vehicle.mass' in reason
     ok, reason = set_param(ros, 'simulator', 'tyre.surface', 'lava')
-    assert not ok and "unknown surface 'lava'" in reason
+    assert not ok and "unknown value 'lava'" in reason
     ok, reason = set_param(ros, 'simulator', 'physics_rate_hz', 50)
-    assert not ok
+    assert not ok and 'read-only' in reason
     tq = ros.publisher(Float64MultiArray, 'cmd/wheel_torques')
     ros.wait_for_subscribers(tq)
     tq.publish(torques(0.3, 0.3, 0.3, 0.3))
@@ -229,7 +229,7 @@ def test_sim_time_lockstep_is_deterministic() -> None:
 
 def test_coasts_to_rest_when_commands_stop(ros) -> None:
     odom = ros.collect(Odometry, 'odom')
-    ros.start('simulator', '-p', 'initial_speed:=1.0', '-p', 'vehicle.rolling_resistance:=0.2')
+    ros.start('simulator', '-p', 'initial_speed:=1.0', '-p', 'vehicle.rolling_resistance:=0.1')
     started(ros, odom)
     # discovery may take longer than the coast-down: start again from 1 m/s now
     n = len(odom)

@@ -167,7 +167,9 @@ def parse_yaml(text: str) -> Any:
                 if documents > 1:
                     raise _Refused(f'line {line}: more than one YAML document')
             elif isinstance(ev, yaml.ScalarEvent):
-                add(rcl_scalar(ev.value, ev.style in ("'", '"')), line)
+                is_key = bool(stack) and isinstance(stack[-1][0], dict) and not stack[-1][1]
+                # keys are names (rcl keeps them as text: 'n' is no boolean there)
+                add(ev.value if is_key else rcl_scalar(ev.value, ev.style in ("'", '"')), line)
             elif isinstance(ev, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
                 if len(stack) >= MAX_DEPTH:
                     raise _Refused(f'line {line}: nested deeper than {MAX_DEPTH} levels')

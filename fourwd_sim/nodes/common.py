@@ -86,6 +86,12 @@ class ValidatedParameters:
         node.declare_parameters('', [(s.key, _ros_default(s), descriptor(s))
                                      for s in self._specs.values()])
         self.values = {k: s.check(node.get_parameter(k).value) for k, s in self._specs.items()}
+        # rclpy declares one parameter at a time: the set as a whole (e.g. all
+        # of tyre.c1, c2, c3) is checked once they are all there
+        try:
+            validate(self.values)
+        except (FourWDError, ValueError) as exc:
+            raise ParameterError(f'invalid parameters: {exc}') from None
         self._ready = True
         for key in getattr(node, '_parameter_overrides', {}):
             if not is_known_key(key):
@@ -106,7 +112,9 @@ class ValidatedParameters:
 
     def _on_set(self, params: Sequence[Parameter]) -> SetParametersResult:
         try:
-            self._validate(self._candidate(params))
+            candidate = self._candidate(params)
+            if self._ready:
+                self._validate(candidate)
         except (FourWDError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)

@@ -42,6 +42,7 @@ class SimulatorNode(Node):
         self._session = Session(model_from_values(v), 1.0 / v['physics_rate_hz'],
                                 v['initial_speed'], v['command_timeout_s'])
         self._rejections = RejectionLog(self)
+        self._failures_reported = 0
         self._received = {'cmd/steering': 0, 'cmd/wheel_torques': 0}
         self._sim_mode = bool(v['publish_clock'])
         self._time_offset_s = 0.0        # keeps /clock monotonic across resets
@@ -86,7 +87,7 @@ class SimulatorNode(Node):
                 f'sim time, real_time_factor {rtf:g}' + (' (lockstep)' if rtf == 0 else ''))
         self.get_logger().info(
             f"simulating at {v['physics_rate_hz']} Hz, publishing at {v['publish_rate_hz']} Hz, "
-            f"{mode}, surface {v['tyre.surface']}")
+            f'{mode}, surface {self._session.params.tyre.surface}')
 
     # -- parameters ---------------------------------------------------------
     @staticmethod
@@ -177,8 +178,19 @@ class SimulatorNode(Node):
     def _publish_diagnostics(self) -> None:
         s = self._session
         st = DiagnosticStatus(name=f'{self.get_name()}: simulation', hardware_id='fourwd_sim')
-        st.level = DiagnosticStatus.WARN if s.timed_out else DiagnosticStatus.OK
-        st.message = 'command timeout: zero torque' if s.timed_out else 'ok'
+        failures = int(s.integ.stats[S_FAILURES])
+        if failures:
+            # a step that did not converge left the state as it was: not a solution
+            st.level = DiagnosticStatus.ERROR
+            st.message = f'{failures} integrator steps did not converge'
+            if failures > self._failures_reported:
+                self.get_logger().error(f'{failures - self._failures_reported} integrator steps '
+                                        f'did not converge (total {failures}): the state is '
+                                        'not a solution of the model')
+                self._failures_reported = failures
+        else:
+            st.level = DiagnosticStatus.WARN if s.timed_out else DiagnosticStatus.OK
+            st.message = 'command timeout: zero torque' if s.timed_out else 'ok'
         kv = {'sim_time_s': f'{s.time_s:.3f}', 'steps': str(s.integ.steps),
               'newton_failures': str(int(s.integ.stats[S_FAILURES])),
               'rejected_total': str(self._rejections.total),
@@ -193,6 +205,7 @@ class SimulatorNode(Node):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self._time_offset_s += self._session.time_s
         self._session.reset()
+        self._failures_reported = 0
         self._lockstep_started = False
         self._wall0 = time.monotonic()
         self._publish()

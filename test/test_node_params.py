@@ -1,0 +1,203 @@
+"""
+Node parameters in process (``--params-file`` through rcl, ``set_parameters``): fast.
+
+Each test has its own ROS context and domain; the run is in tools/loopback-only.
+A few process tests check what a user sees: exit code 2 and one line.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+import subprocess
+import sys
+
+from fourwd_sim.core.paramfile import load_params
+from fourwd_sim.core.params import from_flat, MODEL_SPECS, to_flat
+from fourwd_sim.core.rcl_yaml import parse_yaml
+import pytest
+from rclpy.parameter import Parameter
+from ros_harness import next_domain, require_loopback_namespace
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture
+def context():
+    """Make rclpy contexts of their own: ``make(args)`` inits one with those arguments."""
+    import rclpy
+    from rclpy.context import Context
+
+    require_loopback_namespace()
+    made = []
+
+    def make(*args: str) -> Context:
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=next_domain(), args=['--ros-args', *args])
+        made.append(ctx)
+        return ctx
+
+    yield make
+    for ctx in made:
+        rclpy.try_shutdown(context=ctx)
+
+
+def _node(name: str, ctx):
+    from fourwd_sim.nodes.controller import ControllerNode
+    from fourwd_sim.nodes.reference_model import ReferenceModelNode
+    from fourwd_sim.nodes.simulator import SimulatorNode
+
+    cls = {'simulator': SimulatorNode, 'reference_model': ReferenceModelNode,
+           'controller': ControllerNode}[name]
+    return cls(context=ctx)
+
+
+def _model(name: str, node):
+    return {'simulator': lambda: node._session.params,
+            'reference_model': lambda: node._gen.params,
+            'controller': lambda: node._law.params}[name]()
+
+
+ALL_KEYS_FILE = """/**:
+  ros__parameters:
+    vehicle:
+      mass: 4.2
+      yaw_inertia: 0.06
+      cog_to_front_axle: 0.15
+      cog_to_rear_axle: 0.18
+      track_width: 0.26
+      wheel_radius: 0.055
+      tyre_vertical_stiffness: 3e4
+      wheel_inertia: 1.2e-4
+      gravity: 9.8
+      max_steering_angle: 0.35
+      max_wheel_torque: .inf
+      rolling_resistance: 0.02
+      low_speed_regularisation: 1.0
+    tyre: {c1: 0.5, c2: 20.0, c3: 0.1}
+    reference:
+      front_axle_cornering_stiffness: 40.0
+      rear_axle_cornering_stiffness: 45
+      understeer_gradient: 0.004
+      friction_margin: 0.8
+      max_side_slip: 0.09
+      steering_mode: torque_only
+"""
+
+
+@pytest.mark.parametrize('name', ['simulator', 'reference_model', 'controller'])
+def test_one_file_gives_the_nodes_the_cli_s_car(tmp_path, context, name) -> None:
+    """Every model key, set in a file, reaches the node exactly as it reaches the CLI."""
+    f = tmp_path / 'car.yaml'
+    f.write_text(ALL_KEYS_FILE)
+    flat = to_flat(load_params(f, name))
+    assert {s.key for s in MODEL_SPECS} - set(flat) == {'tyre.surface'}  # every key set
+    node = _node(name, context('--params-file', str(f)))
+    try:
+        assert _model(name, node) == load_params(f, name)
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize('name', ['simulator', 'reference_model', 'controller'])
+def test_without_a_file_the_nodes_build_the_default_car(context, name) -> None:
+    node = _node(name, context())
+    try:
+        assert _model(name, node) == from_flat({}) == load_params(
+            ROOT / 'config' / 'model_car.yaml', name)
+    finally:
+        node.destroy_node()
+
+
+TRICKY = {'a': '1e-05', 'b': '1.0e3', 'c': '3', 'd': '0x10', 'e': '017', 'f': '08',
+          'g': 'yes', 'h': 'Off', 'i': '.inf', 'j': '"3"', 'k': "'true'", 'l': '1e400',
+          'm': '-0', 'n': '.5', 'o': '[1, 2]', 'p': '[1.5, 2e3]', 'q': '1_000'}
+
+
+def test_rcl_and_the_cli_type_every_scalar_alike(tmp_path, context) -> None:
+    """The real rcl parser (a node's overrides) against :mod:`fourwd_sim.core.rcl_yaml`."""
+    from rclpy.node import Node
+
+    text = '/**:\n  ros__parameters:\n' + ''.join(f'    {k}: {v}\n' for k, v in TRICKY.items())
+    f = tmp_path / 't.yaml'
+    f.write_text(text)
+    ours = parse_yaml(text)['/**']['ros__parameters']
+    node = Node('probe', context=context('--params-file', str(f)),
+                automatically_declare_parameters_from_overrides=True)
+    try:
+        for key in TRICKY:
+            theirs = node.get_parameter(key).value
+            if isinstance(theirs, (list, tuple)) or hasattr(theirs, 'tolist'):
+                theirs = list(theirs)
+            assert type(theirs) is type(ours[key]) and theirs == ours[key], (
+                key, TRICKY[key], theirs, ours[key])
+    finally:
+        node.destroy_node()
+
+
+def test_an_unknown_key_is_warned_about_naming_the_closest(tmp_path, context, capfd) -> None:
+    f = tmp_path / 'typo.yaml'
+    f.write_text('/**:\n  ros__parameters:\n    vehicle: {mas: 3.0}\n'
+                 '    controller: {speed_kp: 25.0}\n')
+    node = _node('simulator', context('--params-file', str(f)))
+    node.destroy_node()
+    err = capfd.readouterr().err
+    assert "unknown parameter 'vehicle.mas' ignored (did you mean 'vehicle.mass'?)" in err
+    assert 'controller.speed_kp' not in err    # another node's key: known, not a typo
+
+
+def test_run_time_changes_are_validated_then_applied(context) -> None:
+    node = _node('simulator', context())
+    try:
+        before = node._session.params
+        for name, value, needle in (('vehicle.mass', -1.0, 'vehicle.mass'),
+                                    ('vehicle.mass', 'heavy', 'vehicle.mass: must be a number'),
+                                    ('tyre.surface', 'lava', "unknown value 'lava'"),
+                                    ('tyre.c1', 1.0, 'tyre.c2: missing'),
+                                    ('physics_rate_hz', 500, 'read-only')):
+            res = node.set_parameters([Parameter(name, value=value)])[0]
+            assert not res.successful and needle in res.reason, (name, res.reason)
+            assert node._session.params == before
+        res = node.set_parameters_atomically([Parameter('tyre.c1', value=0.6),
+                                              Parameter('tyre.c2', value=25.0),
+                                              Parameter('tyre.c3', value=0.1)])
+        assert res.successful, res.reason
+        assert node._session.params.tyre.c1 == 0.6 and node._session.integ.p[6] == 0.6
+        assert node.set_parameters([Parameter('command_timeout_s', value=2)])[0].successful
+        assert node._session.command_timeout_s == 2.0
+    finally:
+        node.destroy_node()
+
+
+def _run_node(exe: str, *args: str, env_domain: int) -> subprocess.CompletedProcess:
+    import os
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(env_domain))
+    return subprocess.run([sys.executable, '-m', f'fourwd_sim.nodes.{exe}', '--ros-args', *args],
+                          capture_output=True, text=True, timeout=60, env=env)
+
+
+@pytest.mark.parametrize('body, needle', [
+    (None, 'cannot start'),
+    ('/**:\n  ros__parameters:\n    vehicle: [unclosed\n', 'cannot start'),
+    ('/**:\n  ros__parameters:\n    vehicle: {mass: -3.0}\n', 'vehicle.mass out of range'),
+    ('/**:\n  ros__parameters:\n    publish_clock: 3\n', 'invalid parameter'),
+    ('/**:\n  ros__parameters:\n    tyre: {c1: 0.5}\n', 'tyre.c2: missing'),
+])
+def test_a_bad_parameters_file_stops_the_node_with_one_line_and_exit_2(tmp_path, body,
+                                                                       needle) -> None:
+    require_loopback_namespace()
+    f = tmp_path / 'bad.yaml'
+    if body is not None:
+        f.write_text(body)
+    res = _run_node('simulator', '--params-file', str(f), env_domain=next_domain())
+    lines = [ln for ln in res.stderr.strip().splitlines() if not ln.startswith('[')]
+    assert res.returncode == 2, res.stderr[-2000:]
+    assert len(lines) == 1 and needle in lines[0] and 'Traceback' not in res.stderr, res.stderr
+
+
+def test_the_recorder_refuses_an_existing_directory(tmp_path) -> None:
+    require_loopback_namespace()
+    (tmp_path / 'bag').mkdir()
+    res = _run_node('recorder', '-p', f"output:={tmp_path / 'bag'}", env_domain=next_domain())
+    lines = [ln for ln in res.stderr.strip().splitlines() if not ln.startswith('[')]
+    assert res.returncode == 2, res.stderr[-2000:]
+    assert len(lines) == 1 and 'exists already' in lines[0], res.stderr

@@ -45,11 +45,12 @@ def _number(topic: str, m) -> int:
     return int(m.data[0])
 
 
-def record(tmp_path, seconds: float, stop_signal: int):
+def record(tmp_path, seconds: float, stop_signal: int, storage: str = 'mcap'):
     h = Harness()
     try:
         bag = tmp_path / 'bag'
-        h.start('recorder', '-p', f'output:={bag}', '-p', 'flush_period_s:=0.2')
+        h.start('recorder', '-p', f'output:={bag}', '-p', 'flush_period_s:=0.2', '-p',
+                f'storage:={storage}')
         pubs = {t: h.publisher(cls, t) for t, cls in TOPICS.items()}
         for p in pubs.values():
             h.wait_for_subscribers(p)
@@ -79,12 +80,45 @@ def test_no_message_lost_over_60_s_and_sigint_closes(tmp_path) -> None:
         assert got == list(range(n)), f'{t}: {len(got)} of {n} recorded'
 
 
-def test_sigterm_closes_bag_cleanly(tmp_path) -> None:
+def test_sigterm_closes_bag_cleanly_as_jazzy_writes_it(tmp_path) -> None:
     bag, n, code = record(tmp_path, 3.0, signal.SIGTERM)
     assert code == 0 and (bag / 'metadata.yaml').is_file()
     from rosbags.rosbag2 import Reader
     with Reader(bag) as r:
         assert r.message_count == 6 * n
+        for c in r.connections:
+            # the probe's publishers as discovery reports them (ros2 bag play uses these;
+            # DDS discovery carries no history/depth, so neither does Jazzy's recorder)
+            qos = c.ext.offered_qos_profiles
+            assert len(qos) == 1 and qos[0].reliability.name == 'RELIABLE', (c.topic, qos)
+            assert qos[0].durability.name == 'VOLATILE'
+    import yaml
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['ros_distro'] == 'jazzy'
+    assert all(t['topic_metadata']['offered_qos_profiles']
+               for t in meta['topics_with_message_count'])
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_sigkill_loses_at_most_a_flush_and_repair_makes_a_complete_bag(tmp_path,
+                                                                       storage) -> None:
+    import subprocess
+    import sys
+
+    from rosbags.rosbag2 import Reader
+
+    bag, n, code = record(tmp_path, 3.0, signal.SIGKILL, storage)
+    assert code == -signal.SIGKILL and not (bag / 'metadata.yaml').exists()
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'bag', 'repair', str(bag)],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / 'bag.damaged').is_dir()
+    with Reader(bag) as r:          # rosbags (and ros2 bag) open it now
+        # everything up to the last 0.2 s flush (+1 s idle before the kill): all of it
+        assert r.message_count == 6 * n, (r.message_count, 6 * n)
+    data = read_bag(bag)
+    for t in TOPICS:
+        assert [_number(t, m) for _, m in data['/' + t]] == list(range(n)), t
 
 
 def test_sigkill_leaves_a_readable_bag_up_to_the_last_flush(tmp_path) -> None:

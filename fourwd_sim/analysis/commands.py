@@ -54,6 +54,14 @@ def _cmd_limits(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bag_repair(args: argparse.Namespace) -> int:
+    from ..bag.repair import repair_bag
+
+    damaged, n = repair_bag(args.bag)
+    print(f'{args.bag}: complete bag with {n} messages (the damaged original: {damaged})')
+    return 0
+
+
 def _load_run(path: Path):
     """Load a bag directory, or a CSV from ``fourwd-sim simulate``."""
     from .series import load_series, series_from_csv
@@ -70,6 +78,13 @@ def add_subcommands(sub: 'argparse._SubParsersAction[argparse.ArgumentParser]',
     s.add_argument('bag', type=Path, help='rosbag2 directory (or its .mcap file)')
     s.add_argument('--out', type=Path, required=True, help='output directory')
     s.set_defaults(func=_cmd_analyze)
+
+    s = sub.add_parser('bag', help='bag tools')
+    bag_sub = s.add_subparsers(dest='bag_command', required=True)
+    r = bag_sub.add_parser('repair', help='make a bag cut short by SIGKILL complete (summary, '
+                           'metadata.yaml); the original is kept as DIR.damaged')
+    r.add_argument('bag', type=Path, help='bag directory')
+    r.set_defaults(func=_cmd_bag_repair)
 
     s = sub.add_parser('identify', help='fit cornering stiffnesses (and lever arms) and the '
                        'friction slope c from a bag or CSV')

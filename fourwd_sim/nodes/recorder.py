@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from .common import spin_node, ValidatedParameters
-from ..bag.writer import BagWriter
+from ..bag.writer import bag_qos, BagWriter
 from ..core.settings import NODE_SPECS
 
 #: Topic (relative to the namespace) -> type of everything the project publishes.
@@ -71,16 +71,22 @@ class RecorderNode(Node):
             msgtype = msgtype or (graph.get(topic) or [None])[0]
             if msgtype is None:
                 continue   # not seen yet; try again later
-            self._bag.add_topic(topic, msgtype)
             self._subs[topic] = self.create_subscription(
-                _message_class(msgtype), topic, self._writer_for(topic), RECORD_QOS, raw=True)
+                _message_class(msgtype), topic, self._writer_for(topic, msgtype), RECORD_QOS,
+                raw=True)
             del self._pending[topic]
 
-    def _writer_for(self, topic: str):
+    def _writer_for(self, topic: str, msgtype: str):
         clock = self.get_clock()
+        bag = self._bag
 
         def write(data: bytes) -> None:
-            self._bag.write(topic, clock.now().nanoseconds, data)
+            if topic not in bag.counts:
+                # registered with its first message, when its publishers are known: the
+                # bag keeps their QoS, which `ros2 bag play` replays with
+                qos = [bag_qos(i.qos_profile) for i in self.get_publishers_info_by_topic(topic)]
+                bag.add_topic(topic, msgtype, qos)
+            bag.write(topic, clock.now().nanoseconds, data)
         return write
 
     def destroy_node(self) -> None:

@@ -1,0 +1,61 @@
+"""Make a bag cut short by SIGKILL complete again (summary, index, metadata.yaml)."""
+from __future__ import annotations
+
+from pathlib import Path
+import sqlite3
+from typing import Iterator
+
+from .reader import BagError, scan_mcap
+from .writer import BagWriter
+
+
+def _mcap_messages(files: list[Path]) -> Iterator[tuple[str, str, int, bytes]]:
+    for f in files:
+        channels, messages = scan_mcap(f)
+        for cid, t, raw in messages:
+            topic, msgtype = channels.get(cid, ('', ''))
+            if msgtype:
+                yield topic, msgtype, t, raw
+
+
+def _sqlite_messages(files: list[Path]) -> Iterator[tuple[str, str, int, bytes]]:
+    for f in files:
+        with sqlite3.connect(f'file:{f}?mode=ro', uri=True) as db:
+            topics = {i: (name, kind) for i, name, kind in
+                      db.execute('SELECT id, name, type FROM topics')}
+            for tid, t, raw in db.execute(
+                    'SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp'):
+                yield (*topics[tid], t, bytes(raw))
+
+
+def repair_bag(path: str | Path) -> tuple[Path, int]:
+    """
+    Rewrite a bag without ``metadata.yaml`` as a complete one; return (damaged copy, messages).
+
+    The bag directory is moved to ``<dir>.damaged`` first and the complete bag
+    written in its place, so nothing is lost if the rewrite fails.
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise BagError(f'{path}: not a bag directory')
+    if (path / 'metadata.yaml').is_file():
+        raise BagError(f'{path}: has metadata.yaml already (a complete bag)')
+    mcap, db3 = sorted(path.glob('*.mcap')), sorted(path.glob('*.db3'))
+    if not mcap and not db3:
+        raise BagError(f'{path}: not a bag (no .mcap or .db3 file)')
+    damaged = path.with_name(path.name + '.damaged')
+    if damaged.exists():
+        raise BagError(f'{damaged}: exists already; move it away first')
+    path.rename(damaged)
+    messages = (_mcap_messages(sorted(damaged.glob('*.mcap'))) if mcap
+                else _sqlite_messages(sorted(damaged.glob('*.db3'))))
+    bag = BagWriter(path, 'mcap' if mcap else 'sqlite3')
+    n = 0
+    try:
+        for topic, msgtype, t, raw in sorted(messages, key=lambda m: m[2]):
+            bag.add_topic(topic, msgtype)
+            bag.write(topic, t, raw)
+            n += 1
+    finally:
+        bag.close()
+    return damaged, n

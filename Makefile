@@ -1,5 +1,6 @@
 # Quick start:  make demo   (closed-loop demo: bag + report under DEMO_OUT)
 #               make test   (the whole test suite, what CI runs)
+#               make test-fast (core, CLI and in-process node tests: the inner loop)
 # Everything that starts ROS 2 nodes runs inside tools/loopback-only.
 VENV     ?= .venv
 PYTHON   ?= python3
@@ -8,7 +9,13 @@ PY       := $(VENV)/bin/python
 LOOPBACK := tools/loopback-only
 STAMP    := $(VENV)/.fourwd_installed
 
-.PHONY: venv test demo bench clean
+.PHONY: venv test test-fast demo bench clean
+
+# node tests refuse to run outside the loopback namespace (colcon test does not set this)
+export FOURWD_REQUIRE_LOOPBACK := 1
+FAST_TESTS := test/test_core_params.py test/test_core_tyre.py test/test_core_vehicle.py \
+	test/test_core_reference.py test/test_core_controller.py test/test_core_integrator.py \
+	test/test_param_files.py test/test_node_params.py test/test_cli.py
 
 venv: $(STAMP)
 
@@ -26,6 +33,9 @@ $(STAMP): setup.py setup.cfg requirements-ros.txt requirements-test.txt
 
 test: venv
 	$(LOOPBACK) $(PY) -m pytest $(PYTEST_ARGS)
+
+test-fast: venv
+	$(LOOPBACK) $(PY) -m pytest -q $(FAST_TESTS) $(PYTEST_ARGS)
 
 demo: venv
 	$(LOOPBACK) $(PY) -m fourwd_sim.demo --out $(DEMO_OUT)

@@ -36,3 +36,25 @@ def test_mypy_core() -> None:
                           str(ROOT / 'setup.cfg'), str(ROOT / 'fourwd_sim' / 'core')],
                          capture_output=True, text=True, cwd=ROOT)
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_package_xml_lists_every_ros_package_the_code_imports() -> None:
+    """`rosdep install` installs from package.xml: an import missing there fails on a robot."""
+    import ast
+    import xml.etree.ElementTree as ET
+
+    declared = {e.text for e in ET.parse(ROOT / 'package.xml').getroot()
+                if e.tag in ('depend', 'exec_depend')}
+    ros = set()
+    for path in (ROOT / 'fourwd_sim').rglob('*.py'):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module] if isinstance(node, ast.ImportFrom) and node.module
+                     and node.level == 0 else [])
+            for name in names:
+                top = name.split('.')[0]
+                if top.endswith(('_msgs', '_srvs', '_interfaces')) or top in (
+                        'rclpy', 'ament_index_python'):
+                    ros.add(top)
+    assert ros, 'no ROS import found: the scan is broken'
+    assert ros <= declared, sorted(ros - declared)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 import signal
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -12,7 +13,7 @@ import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from ros_harness import Harness
+from ros_harness import Harness, PARAMS
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
@@ -182,14 +183,19 @@ def test_namespaces_run_two_cars(ros) -> None:
     assert o2[-1][1].twist.twist.linear.x == 0.0
 
 
-def run_lockstep(steps: int = 150) -> list[tuple]:
+def lockstep_inputs(t: float) -> tuple[float, list[float]]:
+    """Steering (rad) and torques (N m) the lockstep probe answers a state at t with."""
+    return (0.15 if t >= 0.5 - 1e-9 else 0.0), ([0.2] * 4 if t < 1.0 - 1e-9 else [0.05] * 4)
+
+
+def run_lockstep(steps: int = 150, params: Path = PARAMS) -> list[tuple]:
     """Sim-time lockstep: the probe answers each odom with a command."""
     h = Harness()
     try:
         odom = h.collect(Odometry, 'odom')
         clock = h.collect(Clock, '/clock')
         h.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
-                '-p', 'lockstep_timeout_s:=2.0')
+                '-p', 'lockstep_timeout_s:=2.0', params=params)
         steer = h.publisher(Float64, 'cmd/steering')
         tq = h.publisher(Float64MultiArray, 'cmd/wheel_torques')
         h.wait_for_subscribers(tq)
@@ -208,13 +214,40 @@ def run_lockstep(steps: int = 150) -> list[tuple]:
             last_t = t
             out.append((t, m.pose.pose.position.x, m.pose.pose.position.y,
                         m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.angular.z))
-            steer.publish(Float64(data=0.15 if t >= 0.5 else 0.0))
-            tq.publish(torques(*([0.2] * 4 if t < 1.0 else [0.05] * 4)))
+            delta, tau = lockstep_inputs(t)
+            steer.publish(Float64(data=delta))
+            tq.publish(torques(*tau))
         assert h.spin_until(lambda: clock and stamp_to_seconds(clock[-1][1].clock)
                             >= out[-1][0], 10)
         return out
     finally:
         h.close()
+
+
+def test_offline_simulate_and_the_node_are_one_car(tmp_path) -> None:
+    """One file with an explicit tyre curve: `fourwd-sim simulate` = the node in lockstep."""
+    import json
+    import subprocess
+    import sys
+
+    params = tmp_path / 'car.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    vehicle:\n      mass: 4.0\n'
+                      '      wheel_inertia: 8e-05\n      low_speed_regularisation: 1.0\n'
+                      '    tyre: {c1: 0.5, c2: 20.0, c3: 0.1}\n    initial_speed: 0.5\n')
+    node = np.array(run_lockstep(150, params))
+    inputs = [{'t': round(k * 0.01, 6), 'steering': lockstep_inputs(k * 0.01)[0],
+               'torques': lockstep_inputs(k * 0.01)[1]} for k in range(150)]
+    scen = tmp_path / 's.json'
+    scen.write_text(json.dumps({'duration': 1.49, 'output_rate': 100, 'inputs': inputs}))
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'simulate', '--params',
+                          str(params), '--scenario', str(scen), '--out', str(tmp_path / 'o.csv')],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    off = np.loadtxt(tmp_path / 'o.csv', delimiter=',', skiprows=1)
+    # columns t, x, y, ..., vx (11), vy (12), yaw_rate (6)
+    np.testing.assert_allclose(node[:, 0], off[:, 0], atol=1e-9)
+    np.testing.assert_allclose(node[:, 1:], off[:, [1, 2, 11, 12, 6]], rtol=1e-8, atol=1e-9)
+    assert node[0, 3] == pytest.approx(0.5) and node[-1, 5] > 0.05   # from the file; turned
 
 
 def test_sim_time_lockstep_is_deterministic() -> None:

@@ -19,7 +19,7 @@ STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 
 def bag_qos(profile: Any) -> Qos:
     """
-    A publisher's QoS (an rclpy ``QoSProfile``, or anything with its fields) for the bag.
+    Convert a publisher's QoS (an rclpy ``QoSProfile``, or its like) for the bag.
 
     The policy enums share rmw's numbering; durations are rclpy ``Duration``s.
     """

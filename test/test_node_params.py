@@ -201,3 +201,33 @@ def test_the_recorder_refuses_an_existing_directory(tmp_path) -> None:
     lines = [ln for ln in res.stderr.strip().splitlines() if not ln.startswith('[')]
     assert res.returncode == 2, res.stderr[-2000:]
     assert len(lines) == 1 and 'exists already' in lines[0], res.stderr
+
+
+def test_a_failed_integrator_step_turns_diagnostics_error(context, capfd) -> None:
+    """What the simulator reports once a step did not converge (the count: the kernel's)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from fourwd_sim.core.integrator import S_FAILURES
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    ctx = context()
+    sim = _node('simulator', ctx)
+    probe = Node('probe', context=ctx)
+    got: list = []
+    probe.create_subscription(DiagnosticArray, 'diagnostics', got.append, 10)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(sim)
+    ex.add_node(probe)
+    try:
+        sim._session.integ.stats[S_FAILURES] = 3
+        for _ in range(2000):
+            if any(s.level == DiagnosticStatus.ERROR for m in got for s in m.status):
+                break
+            ex.spin_once(timeout_sec=0.01)
+        st = [s for m in got for s in m.status if s.level == DiagnosticStatus.ERROR]
+        assert st and st[0].message == '3 integrator steps did not converge'
+        assert '3 integrator steps did not converge' in capfd.readouterr().err
+    finally:
+        ex.shutdown()
+        probe.destroy_node()
+        sim.destroy_node()

@@ -108,12 +108,11 @@ def _cmd_params(args: argparse.Namespace) -> int:
     if args.markdown:
         print(parameters_markdown(), end='')
         return 0
-    from .core.paramfile import read_params_file
+    from .core.paramfile import node_setting, read_params_file
     from .core.settings import node_specs
 
     flat = read_params_file(args.params, args.node)
-    values = {k: (s.check(flat[k]) if k in flat else s.default)
-              for k, s in node_specs(args.node).items()}
+    values = {k: node_setting(flat, k, args.node) for k in node_specs(args.node)}
     print(json.dumps(values, indent=1))
     return 0
 

@@ -107,7 +107,7 @@ def dataclass_specs(cls: type, prefix: str) -> tuple[Spec, ...]:
             continue
         meta = dict(meta)
         kind = meta.pop('kind', None)
-        default = meta.pop('file_default', f.default)
+        default = f.default
         if kind is None:
             kind = (BOOL if isinstance(default, bool) else STRING if isinstance(default, str)
                     else INTEGER if isinstance(default, int) else DOUBLE)

@@ -33,6 +33,7 @@ setup(
             'reference_model = fourwd_sim.nodes.reference_model:main',
             'controller = fourwd_sim.nodes.controller:main',
             'recorder = fourwd_sim.nodes.recorder:main',
+            'driver = fourwd_sim.nodes.driver:main',
         ],
     },
 )

@@ -89,7 +89,7 @@ def parameters_markdown() -> str:
              '| key | type | unit | default | valid | nodes | meaning |',
              '| --- | --- | --- | --- | --- | --- | --- |']
     short = {'simulator': 'sim', 'reference_model': 'ref', 'controller': 'ctrl',
-             'recorder': 'rec'}
+             'recorder': 'rec', 'driver': 'drv'}
     for key, s in ALL_SPECS.items():
         nodes = ', '.join(short[n] for n, specs in NODE_SPECS.items() if s in specs)
         default = 'unset' if s.default is None else f'`{s.default!r}`'

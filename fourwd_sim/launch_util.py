@@ -18,6 +18,7 @@ NODE_MODULES = {
     'reference_model': 'fourwd_sim.nodes.reference_model',
     'controller': 'fourwd_sim.nodes.controller',
     'recorder': 'fourwd_sim.nodes.recorder',
+    'driver': 'fourwd_sim.nodes.driver',
 }
 
 

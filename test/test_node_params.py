@@ -11,7 +11,7 @@ import subprocess
 import sys
 
 from fourwd_sim.core.paramfile import load_params
-from fourwd_sim.core.params import from_flat, MODEL_SPECS, to_flat
+from fourwd_sim.core.params import from_flat, MODEL_SPECS, P_C1, to_flat
 from fourwd_sim.core.rcl_yaml import parse_yaml
 import pytest
 from rclpy.parameter import Parameter
@@ -160,7 +160,7 @@ def test_run_time_changes_are_validated_then_applied(context) -> None:
                                               Parameter('tyre.c2', value=25.0),
                                               Parameter('tyre.c3', value=0.1)])
         assert res.successful, res.reason
-        assert node._session.params.tyre.c1 == 0.6 and node._session.integ.p[6] == 0.6
+        assert node._session.params.tyre.c1 == 0.6 and node._session.batch.p[0, P_C1] == 0.6
         assert node.set_parameters([Parameter('command_timeout_s', value=2)])[0].successful
         assert node._session.command_timeout_s == 2.0
     finally:
@@ -219,7 +219,7 @@ def test_a_failed_integrator_step_turns_diagnostics_error(context, capfd) -> Non
     ex.add_node(sim)
     ex.add_node(probe)
     try:
-        sim._session.integ.stats[S_FAILURES] = 3
+        sim._session.batch.stats[0, S_FAILURES] = 3
         for _ in range(2000):
             if any(s.level == DiagnosticStatus.ERROR for m in got for s in m.status):
                 break

@@ -423,11 +423,12 @@ class Workspace:
         self.stats = np.zeros(lead + (NSTATS,), dtype=np.int64)
         self.stats[..., S_JAC_AGE] = _JAC_MAX_AGE
 
-    def invalidate(self) -> None:
-        """Forget the Jacobian and the history (after a change of parameters)."""
-        self.stats[..., S_JAC_AGE] = _JAC_MAX_AGE
-        self.ws[..., _W_META, _M_COUNT] = 0.0
-        self.ws[..., _W_UH, _U_F0] = 0.0
+    def invalidate(self, row: int | None = None) -> None:
+        """Forget the Jacobian and the history (after a change of parameters or state)."""
+        sel = Ellipsis if row is None else row
+        self.stats[sel, S_JAC_AGE] = _JAC_MAX_AGE
+        self.ws[sel, _W_META, _M_COUNT] = 0.0
+        self.ws[sel, _W_UH, _U_F0] = 0.0
 
 
 def check_step(dt_s: float) -> float:
@@ -483,11 +484,19 @@ class Integrator:
 
 
 class BatchIntegrator:
-    """N independent cars stepped together (sweeps, identification)."""
+    """
+    N independent cars stepped together (sweeps, identification, the simulator's cars).
+
+    ``parallel=True`` spreads the cars over numba's threads (long offline
+    sweeps); ``parallel=False`` steps them one after the other with the very
+    kernel :class:`Integrator` runs, bit for bit (the simulator node: short
+    ticks, no thread pool competing with the other nodes for the cores).
+    """
 
     def __init__(self, params: list[ModelParams] | ModelParams, x0: np.ndarray,
-                 dt_s: float = 1e-3) -> None:
+                 dt_s: float = 1e-3, parallel: bool = True) -> None:
         self.dt_s = check_step(dt_s)
+        self.parallel = parallel
         self.x = np.array(x0, dtype=np.float64)
         if self.x.ndim != 2 or self.x.shape[1] != NX:
             raise InputError(f'x0: expected shape (N, {NX}), got {self.x.shape}')
@@ -507,7 +516,29 @@ class BatchIntegrator:
         """Per-vehicle counters (see :class:`Integrator`)."""
         return self._work.stats
 
+    def set_params(self, params: ModelParams, row: int | None = None) -> None:
+        """Swap the parameters of one vehicle (None: all) between steps."""
+        if row is None:
+            self.p[:] = params.to_array()
+        else:
+            self.p[row] = params.to_array()
+        self._work.invalidate(row)
+
+    def set_state(self, row: int, x: np.ndarray) -> None:
+        """Replace one vehicle's state (e.g. a reset); its step history restarts."""
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != (NX,) or not np.all(np.isfinite(x)):
+            raise InputError(f'x: expected {NX} finite values, got {x!r}')
+        self.x[row] = x
+        self._work.invalidate(row)
+
     def advance(self, n_steps: int = 1) -> None:
         """Take n fixed steps for every vehicle with its held input row."""
         w = self._work
-        run_batch(self.x, self.u, self.p, self.dt_s, n_steps, w.ws, w.jac, w.m, w.piv, w.stats)
+        if self.parallel:
+            run_batch(self.x, self.u, self.p, self.dt_s, n_steps, w.ws, w.jac, w.m, w.piv,
+                      w.stats)
+            return
+        for k in range(self.x.shape[0]):
+            run(self.x[k], self.u[k], self.p[k], self.dt_s, n_steps, w.ws[k], w.jac[k], w.m[k],
+                w.piv[k], w.stats[k])

@@ -192,7 +192,13 @@ class ReferenceGenerator:
 
     def __init__(self, params: ModelParams, initial_speed_m_s: float = 0.0) -> None:
         self.set_params(params)
-        self.state = np.array([max(float(initial_speed_m_s), 0.0), 0.0, 0.0])
+        self.initial_speed_m_s = initial_speed_m_s
+        self.state = np.zeros(3)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to straight driving at ``initial_speed_m_s`` (read now: it may have changed)."""
+        self.state[:] = (max(float(self.initial_speed_m_s), 0.0), 0.0, 0.0)
 
     def set_params(self, params: ModelParams) -> None:
         """Rebuild from parameters (e.g. a new surface changes c and mu_peak)."""

@@ -15,7 +15,8 @@ from typing import Any, Iterable
 
 from .errors import ParameterError
 
-DOUBLE, INTEGER, STRING, BOOL, STRING_ARRAY = 'double', 'integer', 'string', 'bool', 'string[]'
+DOUBLE, INTEGER, STRING, BOOL, STRING_ARRAY, DOUBLE_ARRAY = (
+    'double', 'integer', 'string', 'bool', 'string[]', 'double[]')
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,14 @@ class Spec:
             if not (isinstance(value, (list, tuple)) and all(isinstance(x, str) for x in value)):
                 raise ParameterError(f'{self.key}: must be a list of strings, got {value!r}')
             return list(value)
+        elif k == DOUBLE_ARRAY:
+            if not (isinstance(value, (list, tuple)) and all(
+                    isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
+                raise ParameterError(f'{self.key}: must be a list of numbers, got {value!r}')
+            out = [float(x) for x in value]
+            if not all(math.isfinite(x) for x in out):
+                raise ParameterError(f'{self.key}: values must be finite, got {value!r}')
+            return out
         if self.low is not None and (value <= self.low if self.low_open else value < self.low):
             raise ParameterError(f"{self.key}: must be {'>' if self.low_open else '>='} "
                                  f'{self.low:g}, got {value!r}')

@@ -1,107 +1,221 @@
 """
-A running simulation with held commands, timeout and wheel angles (no ROS).
+Running simulation of one or several cars on one time line, with held commands (no ROS).
 
 The simulator node is a shell around this: message callbacks call
-``set_steering`` / ``set_torques``, its timer calls ``advance_to`` once.
+``set_steering`` / ``set_torques`` for a car, its time keeping calls
+``advance_to`` once per tick. All cars share one clock and are stepped by one
+:class:`~fourwd_sim.core.integrator.BatchIntegrator`.
 """
 from __future__ import annotations
 
 import math
+import re
+from typing import Sequence
 
 import numpy as np
 
 from .commands import check_steering, check_torques
 from .errors import InputError
-from .integrator import Integrator
+from .integrator import BatchIntegrator, S_FAILURES
 from .params import ModelParams
-from .vehicle import dynamics, free_rolling_state, ND, NU, NX, OMEGA_FL, STEERING, TAU_FL
+from .vehicle import dynamics, free_rolling_state, ND, NX, OMEGA_FL, STEERING, TAU_FL, X, Y, YAW
+
+#: (x m, y m, yaw rad) of a car at rest and after reset.
+Pose = tuple[float, float, float]
+
+
+def default_poses(n_cars: int, spacing_m: float = 1.0) -> list[Pose]:
+    """Return cars side by side along +y, ``spacing_m`` apart, all facing +x."""
+    return [(0.0, k * spacing_m, 0.0) for k in range(n_cars)]
+
+
+def poses_from_flat(values: Sequence[float], n_cars: int) -> list[Pose]:
+    """Return poses from a flat [x, y, yaw, x, y, yaw, ...] list (empty: the default)."""
+    vals = [float(v) for v in values]
+    if not vals:
+        return default_poses(n_cars)
+    if len(vals) != 3 * n_cars:
+        raise InputError(f'initial_poses: expected 3 values (x, y, yaw) per car, '
+                         f'{3 * n_cars} for {n_cars} car(s), got {len(vals)}')
+    if not all(math.isfinite(v) for v in vals):
+        raise InputError(f'initial_poses: values must be finite, got {vals!r}')
+    return [(vals[3 * k], vals[3 * k + 1], vals[3 * k + 2]) for k in range(n_cars)]
+
+
+#: A car name: a ROS name token (it prefixes topics, services and frames).
+_CAR_NAME = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
+
+
+def check_car_names(cars: Sequence[str]) -> list[str]:
+    """Validate car names (unique ROS name tokens); returns them."""
+    for car in cars:
+        if not _CAR_NAME.fullmatch(car):
+            raise InputError(f'cars: {car!r} is not a valid car name (a letter, then letters, '
+                             'digits or _)')
+    dup = sorted({c for c in cars if list(cars).count(c) > 1})
+    if dup:
+        raise InputError(f'cars: {dup[0]!r} is given twice')
+    return list(cars)
 
 
 class Session:
     """
-    Fixed-step simulation driven by commands that arrive at arbitrary times.
+    Fixed-step simulation of N cars driven by commands that arrive at arbitrary times.
 
-    Times are seconds on the session's own time line (0 at start/reset).
+    Times are seconds since the session started; a reset puts one car (or
+    every car) back to its initial state without moving time back, so
+    everything stamped with session time stays strictly increasing.
     """
 
     def __init__(self, params: ModelParams, dt_s: float = 1e-3, initial_speed_m_s: float = 0.0,
-                 command_timeout_s: float = 0.5) -> None:
-        if not (math.isfinite(command_timeout_s) and command_timeout_s > 0.0):
-            raise InputError(f'command_timeout_s: must be > 0, got {command_timeout_s!r}')
+                 command_timeout_s: float = 0.5, poses: Sequence[Pose] | None = None) -> None:
+        self.command_timeout_s = command_timeout_s   # checked by the property setter
         self.params = params
-        self.dt_s = dt_s
         self.initial_speed_m_s = initial_speed_m_s
-        self.command_timeout_s = command_timeout_s
-        self.reset()
-
-    def reset(self) -> None:
-        """Back to the initial state, commands cleared."""
-        self.integ = Integrator(self.params, free_rolling_state(self.params,
-                                                                self.initial_speed_m_s),
-                                self.dt_s)
-        self.wheel_angle = np.zeros(4)
-        self.steering = 0.0
-        self.torques = np.zeros(4)
-        self.last_torque_time = -math.inf
-        self.timed_out = True
-        self._u = np.zeros(NU)
+        self.poses = list(poses) if poses is not None else default_poses(1)
+        n = len(self.poses)
+        if n < 1:
+            raise InputError('poses: at least one car')
+        self.n_cars = n
+        self.batch = BatchIntegrator(params, np.stack([self.initial_state(k) for k in range(n)]),
+                                     dt_s, parallel=False)
+        self.dt_s = self.batch.dt_s
+        self.steps = 0
+        self.wheel_angle = np.zeros((n, 4))
+        self.steering = np.zeros(n)
+        self.torques = np.zeros((n, 4))
+        self.last_torque_time = np.full(n, -math.inf)
+        self._u = self.batch.u                 # (n, NU), the held input of each car
         self._xdot = np.zeros(NX)
         self._diag = np.zeros((4, ND))
 
+    # -- configuration ------------------------------------------------------
+    @property
+    def command_timeout_s(self) -> float:
+        """Zero torque for a car whose last torque command is older than this, s."""
+        return self._command_timeout_s
+
+    @command_timeout_s.setter
+    def command_timeout_s(self, value: float) -> None:
+        if not (math.isfinite(value) and value > 0.0):
+            raise InputError(f'command_timeout_s: must be > 0, got {value!r}')
+        self._command_timeout_s = float(value)
+
+    def set_params(self, params: ModelParams) -> None:
+        """Change parameters (e.g. surface) of every car from the next step on."""
+        self.params = params
+        self.batch.set_params(params)
+
+    def initial_state(self, car: int) -> np.ndarray:
+        """State of car ``car`` at start and after reset (free rolling at its pose)."""
+        x = free_rolling_state(self.params, self.initial_speed_m_s)
+        x[X], x[Y], x[YAW] = self.poses[car]
+        return x
+
+    def reset(self, car: int | None = None) -> None:
+        """Put one car (None: every car) back to its initial state; commands cleared."""
+        for k in range(self.n_cars) if car is None else (self._car(car),):
+            self.batch.set_state(k, self.initial_state(k))
+            self.wheel_angle[k] = 0.0
+            self.steering[k] = 0.0
+            self.torques[k] = 0.0
+            self.last_torque_time[k] = -math.inf
+
+    # -- state --------------------------------------------------------------
     @property
     def time_s(self) -> float:
         """Return the simulated time, s."""
-        return self.integ.t
+        return self.steps * self.dt_s
+
+    def state(self, car: int = 0) -> np.ndarray:
+        """Return the state vector of a car (``vehicle`` indices); do not modify."""
+        return self.batch.x[self._car(car)]
 
     @property
-    def state(self) -> np.ndarray:
-        """Return the current state vector (``vehicle`` indices); do not modify."""
-        return self.integ.x
+    def failures(self) -> int:
+        """Steps (summed over cars) whose Newton iteration did not converge."""
+        return int(self.batch.stats[:, S_FAILURES].sum())
 
-    def set_params(self, params: ModelParams) -> None:
-        """Change parameters (e.g. surface) from the next step on."""
-        self.params = params
-        self.integ.set_params(params)
+    def _car(self, car: int) -> int:
+        if not 0 <= car < self.n_cars:
+            raise InputError(f'car: index {car!r} not in [0, {self.n_cars})')
+        return car
 
-    def set_steering(self, value: float) -> float:
-        """Accept a steering command (rad); returns the clamped value."""
-        self.steering = check_steering(float(value), self.params.vehicle.max_steering_angle)
-        return self.steering
+    # -- commands -----------------------------------------------------------
+    def set_steering(self, car: int, value: float) -> float:
+        """Accept a steering command (rad) for a car; returns the clamped value."""
+        self.steering[self._car(car)] = check_steering(
+            float(value), self.params.vehicle.max_steering_angle)
+        return float(self.steering[car])
 
-    def set_torques(self, values, now_s: float) -> np.ndarray:
-        """Accept [FL, FR, RL, RR] torques (N m) at session time now_s."""
-        self.torques = check_torques(values, self.params.vehicle.max_wheel_torque)
-        self.last_torque_time = now_s
-        return self.torques
+    def set_torques(self, car: int, values: Sequence[float], now_s: float) -> np.ndarray:
+        """Accept [FL, FR, RL, RR] torques (N m) for a car at session time now_s."""
+        self.torques[self._car(car)] = check_torques(values, self.params.vehicle.max_wheel_torque)
+        self.last_torque_time[car] = now_s
+        return self.torques[car]
 
-    def applied_input(self, now_s: float) -> np.ndarray:
-        """Input the car sees now: zero torque once the command is stale."""
-        self.timed_out = now_s - self.last_torque_time > self.command_timeout_s
-        self._u[STEERING] = self.steering
-        self._u[TAU_FL:TAU_FL + 4] = 0.0 if self.timed_out else self.torques
-        return self._u
+    def timed_out(self, car: int, now_s: float) -> bool:
+        """Tell whether a car's torque command is stale at now_s (zero torque then)."""
+        return bool(now_s - self.last_torque_time[car] > self._command_timeout_s)
 
+    def applied_input(self, car: int, now_s: float) -> np.ndarray:
+        """Input [steering, torques] car ``car`` sees at now_s; a view, do not keep."""
+        u = self._u[car]
+        u[STEERING] = self.steering[car]
+        u[TAU_FL:TAU_FL + 4] = 0.0 if self.timed_out(car, now_s) else self.torques[car]
+        return u
+
+    # -- time ---------------------------------------------------------------
     def steps_due(self, target_time_s: float) -> int:
         """Whole steps needed to reach target_time_s (never negative)."""
-        due = int(math.floor(target_time_s / self.dt_s + 1e-9)) - self.integ.steps
-        return max(due, 0)
+        return max(int(math.floor(target_time_s / self.dt_s + 1e-9)) - self.steps, 0)
+
+    def _steps_with_torque(self, car: int) -> int:
+        """Steps from now whose start is not yet timed out for this car (inf if none ends)."""
+        if self.timed_out(car, self.time_s):
+            return np.iinfo(np.int64).max
+        deadline = self.last_torque_time[car] + self._command_timeout_s
+        j = max(int(math.ceil((deadline - self.time_s) / self.dt_s)), 1)
+        # the same test as applied_input, at each step's start time
+        while j > 1 and (self.steps + j - 1) * self.dt_s - self.last_torque_time[car] \
+                > self._command_timeout_s:
+            j -= 1
+        while (self.steps + j) * self.dt_s - self.last_torque_time[car] \
+                <= self._command_timeout_s:
+            j += 1
+        return j
 
     def advance_to(self, target_time_s: float) -> int:
-        """Advance in whole steps up to target_time_s with the held input."""
+        """
+        Advance every car in whole steps up to target_time_s with its held input.
+
+        A catch-up after a stall applies a held torque only until its command
+        times out, then zero, however long the tick: the chunk is split at
+        every car's timeout.
+        """
         n = self.steps_due(target_time_s)
-        if n:
-            self.integ.set_input(self.applied_input(self.integ.t))
-            omega0 = self.integ.x[OMEGA_FL:OMEGA_FL + 4].copy()
-            self.integ.advance(n)
-            omega1 = self.integ.x[OMEGA_FL:OMEGA_FL + 4]
+        left = n
+        while left:
+            chunk = min([left] + [self._steps_with_torque(k) for k in range(self.n_cars)])
+            for k in range(self.n_cars):
+                self.applied_input(k, self.time_s)
+            omega0 = self.batch.x[:, OMEGA_FL:OMEGA_FL + 4].copy()
+            self.batch.advance(chunk)
+            self.steps += chunk
+            left -= chunk
+            omega1 = self.batch.x[:, OMEGA_FL:OMEGA_FL + 4]
             # wheel angle by the trapezoid rule over the chunk (outputs only)
-            self.wheel_angle = np.mod(self.wheel_angle + 0.5 * (omega0 + omega1) * n * self.dt_s
-                                      + math.pi, 2 * math.pi) - math.pi
+            self.wheel_angle[:] = np.mod(self.wheel_angle + 0.5 * (omega0 + omega1) * chunk
+                                         * self.dt_s + math.pi, 2 * math.pi) - math.pi
+        for k in range(self.n_cars):
+            self.applied_input(k, self.time_s)   # what the outputs report from now on
         return n
 
-    def tyre_diagnostics(self) -> np.ndarray:
-        """(4, ND) slip, slip angle, mu, Fx, Fy, Fz per wheel at the current state."""
-        # the kernel directly, on the integrator's parameter vector: no per-call
+    def tyre_diagnostics(self, car: int = 0) -> np.ndarray:
+        """(4, ND) slip, slip angle, mu, Fx, Fy, Fz per wheel of a car at its current state."""
+        # the kernel directly, on the integrator's parameter rows: no per-call
         # validation or parameter packing at the publish rate
-        dynamics(self.integ.x, self._u, self.integ.p, self._xdot, self._diag, True)
+        dynamics(self.batch.x[car], self._u[car], self.batch.p[car], self._xdot, self._diag,
+                 True)
         return self._diag
+

@@ -12,12 +12,12 @@ from __future__ import annotations
 from .controller import CONTROLLER_SPECS
 from .errors import ParameterError
 from .params import did_you_mean, MODEL_SPECS
-from .schema import BOOL, by_key, DOUBLE, INTEGER, Spec, STRING, STRING_ARRAY
+from .schema import BOOL, by_key, DOUBLE, DOUBLE_ARRAY, INTEGER, Spec, STRING, STRING_ARRAY
 
 PUBLISH_RATE = Spec('publish_rate_hz', INTEGER, 100, 'Hz',
                     'rate of the state outputs (simulator: odom, joint_states, tyre_states; '
-                    'reference_model: reference); the simulator needs it to divide '
-                    'physics_rate_hz', low=1, high=1000, read_only=True)
+                    'reference_model: reference; driver: inputs on wall time); the simulator '
+                    'needs it to divide physics_rate_hz', low=1, high=1000, read_only=True)
 INITIAL_SPEED = Spec('initial_speed', DOUBLE, 0.0, 'm/s',
                      'speed along +x at start and after reset (simulator: the car; '
                      'reference_model: v_r; fourwd-sim simulate unless the scenario gives one)',
@@ -32,13 +32,22 @@ SIMULATOR_SPECS = (
          high=3600.0),
     INITIAL_SPEED,
     Spec('publish_clock', BOOL, False, '',
-         'sim-time mode: publish /clock and run at real_time_factor', read_only=True),
+         'sim-time mode: the simulator is the clock, publishes /clock and runs at '
+         'real_time_factor (it refuses to start when another node publishes /clock)',
+         read_only=True),
     Spec('real_time_factor', DOUBLE, 1.0, '1',
-         'sim-time mode speed; 0 = lockstep with the command source', low=0.0, high=1000.0),
-    Spec('lockstep_timeout_s', DOUBLE, 0.05, 's',
-         'real_time_factor 0: advance without a fresh command after this wall time',
-         low=1e-4, high=10.0),
-    Spec('odom_frame_id', STRING, 'odom', '', 'frame of the odometry pose', read_only=True),
+         'sim-time speed (publish_clock true; wall-clock mode runs at 1); 0 = lockstep: '
+         'each step waits until every command source has answered the last state',
+         low=0.0, high=1000.0),
+    Spec('cars', STRING_ARRAY, [], '',
+         'names of the cars this simulator steps on one clock (e.g. [car1, car2]: topics '
+         'car1/odom, ..., frames car1/odom, car1/base_link); empty: one car, relative names',
+         read_only=True),
+    Spec('initial_poses', DOUBLE_ARRAY, [], 'm, m, rad',
+         'x, y, yaw of each car in the shared map frame, flat (3 per car); empty: side by '
+         'side 1 m apart in y; applied at start and reset'),
+    Spec('odom_frame_id', STRING, 'odom', '', 'frame of the odometry pose (a car name is '
+         'prefixed with several cars)', read_only=True),
     Spec('base_frame_id', STRING, 'base_link', '', 'child frame of the odometry',
          read_only=True),
 )
@@ -48,16 +57,20 @@ REFERENCE_MODEL_SPECS = (
     INITIAL_SPEED,
     Spec('max_acceleration', DOUBLE, 20.0, 'm/s^2',
          'driver acceleration demands are clamped to +-this', low=0.1, high=100.0),
+    Spec('driver_timeout_s', DOUBLE, 0.5, 's',
+         'no valid acceleration demand (from any source) for this long, on the node clock: '
+         'the reference brakes to standstill until a fresh demand arrives', low=0.01,
+         high=3600.0),
+    Spec('driver_timeout_deceleration', DOUBLE, 2.0, 'm/s^2',
+         'deceleration of the reference after the driver timeout', low=0.1, high=100.0),
 )
 
 CONTROLLER_NODE_SPECS = (
-    Spec('control_rate_hz', DOUBLE, 100.0, 'Hz', 'control law rate (at most the odom rate)',
-         low=1.0, high=1000.0, read_only=True),
+    Spec('control_rate_hz', DOUBLE, 100.0, 'Hz',
+         'cap on the control law rate (it answers each odometry message, at most this often '
+         'on average)', low=1.0, high=1000.0),
     Spec('reference_timeout_s', DOUBLE, 0.3, 's',
          'without a fresh reference for this long: coast safely', low=0.01, high=60.0),
-    Spec('reference_wait_s', DOUBLE, 0.02, 's',
-         'on sim time, wait up to this wall time for the reference of an odometry stamp '
-         'before using the latest', low=0.0, high=1.0),
 ) + CONTROLLER_SPECS
 
 RECORDER_SPECS = (
@@ -71,12 +84,21 @@ RECORDER_SPECS = (
          'write to disk this often (bounds what a SIGKILL loses)', low=0.05, high=60.0),
 )
 
+DRIVER_SPECS = (
+    Spec('scenario', STRING, '', '', 'driver script to play (YAML or JSON: inputs: [{t, '
+         'steering, acceleration}, ...], s, rad, m/s^2, zero-order hold)', read_only=True),
+    Spec('hold_s', DOUBLE, 1.0, 's', 'keep publishing the last input this long after its '
+         'time, then exit 0', low=0.0, high=3600.0, read_only=True),
+    PUBLISH_RATE,
+)
+
 #: The parameters each node declares, by node name.
 NODE_SPECS: dict[str, tuple[Spec, ...]] = {
     'simulator': MODEL_SPECS + SIMULATOR_SPECS,
     'reference_model': MODEL_SPECS + REFERENCE_MODEL_SPECS,
     'controller': MODEL_SPECS + CONTROLLER_NODE_SPECS,
     'recorder': RECORDER_SPECS,
+    'driver': DRIVER_SPECS,
 }
 
 #: Every key some fourwd_sim node declares.

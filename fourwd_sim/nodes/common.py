@@ -1,7 +1,7 @@
 """Shared pieces of the nodes: QoS profiles, schema parameters, throttled warnings, spin."""
 from __future__ import annotations
 
-import math
+import re
 import sys
 import time
 from typing import Any, Callable, Iterable, Sequence
@@ -14,8 +14,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from ..core.errors import FourWDError, ParameterError
 from ..core.params import from_flat, MODEL_PREFIXES, ModelParams
-from ..core.schema import by_key, DOUBLE, INTEGER, Spec
+from ..core.schema import by_key, DOUBLE, DOUBLE_ARRAY, INTEGER, Spec
 from ..core.settings import is_known_key, unknown_key_message
+from ..core.timekeeping import Throttle
 
 #: State outputs (odom, joint_states, tyre states, reference): reliable, so
 #: that a recorder loses nothing; depth covers a second of scheduling hiccups.
@@ -48,6 +49,8 @@ def descriptor(spec: Spec) -> ParameterDescriptor:
         if spec.low is not None and spec.high is not None and not spec.allow_inf:
             d.floating_point_range = [FloatingPointRange(
                 from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+    elif spec.kind == DOUBLE_ARRAY:
+        d.dynamic_typing = True   # [0, 1, 0.5] is an integer-and-double list to rcl
     elif spec.kind == INTEGER and spec.low is not None and spec.high is not None:
         d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high),
                                         step=0)]
@@ -85,7 +88,7 @@ class ValidatedParameters:
         node.add_post_set_parameters_callback(self._on_post_set)
         node.declare_parameters('', [(s.key, _ros_default(s), descriptor(s))
                                      for s in self._specs.values()])
-        self.values = {k: s.check(node.get_parameter(k).value) for k, s in self._specs.items()}
+        self.values = {k: s.check(_declared_value(node, k, s)) for k, s in self._specs.items()}
         # rclpy declares one parameter at a time: the set as a whole (e.g. all
         # of tyre.c1, c2, c3) is checked once they are all there
         try:
@@ -105,7 +108,10 @@ class ValidatedParameters:
                 continue  # e.g. use_sim_time: not ours
             if p.value is None and self._ready:
                 raise ParameterError(f'{p.name}: cannot be unset at run time')
-            candidate[p.name] = spec.check(p.value)
+            value = p.value
+            if value is None and isinstance(spec.default, (list, tuple)):
+                value = list(spec.default)   # an empty list declared unset
+            candidate[p.name] = spec.check(value)
         for key, spec in self._specs.items():
             candidate.setdefault(key, spec.default)
         return candidate
@@ -128,27 +134,55 @@ class ValidatedParameters:
 
 
 def _ros_default(spec: Spec) -> Any:
-    return list(spec.default) if isinstance(spec.default, (list, tuple)) else spec.default
+    if isinstance(spec.default, (list, tuple)):
+        if spec.default:
+            return list(spec.default)
+        # rclpy cannot type an empty list: a dynamically typed double list starts
+        # unset, a string list is declared by its type (its value stays unset)
+        return None if spec.kind == DOUBLE_ARRAY else Parameter.Type.STRING_ARRAY
+    return spec.default
+
+
+def _declared_value(node: Node, key: str, spec: Spec) -> Any:
+    from rclpy.exceptions import ParameterUninitializedException
+
+    try:
+        value = node.get_parameter(key).value
+    except ParameterUninitializedException:
+        value = None
+    if value is None and isinstance(spec.default, (list, tuple)):
+        return list(spec.default)
+    return value
+
+
+_VALUES = re.compile(r'\(.*?\)|\[.*?\]|[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|nan|inf')
 
 
 class RejectionLog:
-    """Counts rejected messages per (topic, reason) and warns, throttled."""
+    """
+    Counts rejected messages per topic and warns, throttled per topic and kind.
+
+    ``kind`` names the sort of problem (e.g. "not finite"), not the value, so
+    a stream of ever-different bad values is one warning per period.
+    """
 
     def __init__(self, node: Node, period_s: float = 2.0) -> None:
         self._node = node
-        self._period_s = period_s
-        self._last: dict[tuple[str, str], float] = {}
+        self._throttle = Throttle(period_s)
         self.counts: dict[str, int] = {}
 
-    def reject(self, topic: str, reason: str) -> None:
+    def reject(self, topic: str, reason: str, kind: str | None = None) -> None:
+        """Count a rejected message; warn unless this topic and kind warned recently."""
         self.counts[topic] = self.counts.get(topic, 0) + 1
-        key = (topic, reason.split(' (')[0])
-        now = time.monotonic()
-        if now - self._last.get(key, -math.inf) >= self._period_s:
-            self._last[key] = now
+        if kind is None:
+            # the reason without its values: "steering # rad is beyond +-pi/#"
+            kind = _VALUES.sub('#', reason)
+        if self._throttle.should_log(topic, kind, time.monotonic()):
+            more = self._throttle.take_suppressed(topic, kind)
             self._node.get_logger().warning(
                 f"rejected message on '{topic}': {reason} "
-                f'({self.counts[topic]} rejected on this topic so far)')
+                f'({self.counts[topic]} rejected on this topic so far)'
+                + (f', {more} like it not logged' if more else ''))
 
     @property
     def total(self) -> int:

@@ -1,13 +1,16 @@
 """
 ``controller``: makes the simulated car follow the reference (report Figure 1).
 
-Subscribes ``reference`` (TwistStamped), ``odom``, ``joint_states``,
-``driver/steering`` and ``driver/acceleration``; publishes ``cmd/steering``,
-``cmd/wheel_torques`` and ``tracking_error`` (geometry_msgs/Vector3Stamped:
-x = v_r - v (m/s), y = beta_r - beta (rad), z = r_r - r (rad/s)).
-The law (:class:`fourwd_sim.core.controller.TrackingController`) runs once
-per odometry message, at most at ``control_rate_hz``, so in sim time it is
-tied to the simulated clock, not to scheduling.
+Subscribes ``reference`` (TwistStamped), ``odom`` and ``joint_states``;
+publishes ``cmd/steering``, ``cmd/wheel_torques`` and ``tracking_error``
+(geometry_msgs/Vector3Stamped, the odometry's stamp: x = v_r - v (m/s),
+y = beta_r - beta (rad), z = r_r - r (rad/s)). Offers ``~/reset``.
+
+The law (:class:`fourwd_sim.core.controller.TrackingController`) answers
+every odometry message once; which reference goes with it, and when, is
+:class:`fourwd_sim.core.control_loop.ControlScheduler` (on sim time: the
+reference of the same stamp, however long it takes). The acceleration
+feed-forward comes from the reference alone.
 """
 from __future__ import annotations
 
@@ -22,13 +25,17 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import Trigger
 
 from .common import (COMMAND_QOS, model_from_values, RejectionLog, spin_node, STATE_QOS,
                      ValidatedParameters)
 from .messages import stamp_to_seconds
+from .. import topics
+from ..core.control_loop import ControlScheduler, Job
 from ..core.controller import CONTROLLER_SPECS, ControllerConfig, TrackingController
 from ..core.errors import InputError
 from ..core.settings import NODE_SPECS
+from ..core.timekeeping import RateCap
 
 
 def config_from_values(values: dict[str, Any]) -> ControllerConfig:
@@ -39,7 +46,7 @@ def config_from_values(values: dict[str, Any]) -> ControllerConfig:
 
 
 class ControllerNode(Node):
-    """Thin shell: messages to arrays, one ``update`` per odometry, arrays to messages."""
+    """Thin shell: messages to arrays, one law update per scheduled job, arrays to messages."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('controller', **kwargs)
@@ -47,34 +54,25 @@ class ControllerNode(Node):
                                            self._on_params)
         v = self._params.values
         self._law = TrackingController(model_from_values(v), config_from_values(v))
+        self._sim = bool(self.get_parameter('use_sim_time').value)
+        self._sched = ControlScheduler(self._sim, v['control_rate_hz'], v['reference_timeout_s'])
         self._rejections = RejectionLog(self)
-        self._ref = np.zeros(3)
-        self._ref_time = None
-        self._omega = None
-        self._driver_steering = 0.0
-        self._driver_accel = 0.0
-        self._last_control = -math.inf
-        self._pub_steer = self.create_publisher(Float64, 'cmd/steering', COMMAND_QOS)
-        self._pub_torque = self.create_publisher(Float64MultiArray, 'cmd/wheel_torques',
+        self._steering = 0.0
+        self._ref_topic = self.resolve_topic_name(topics.REFERENCE)
+        self._pub_steer = self.create_publisher(Float64, topics.CMD_STEERING, COMMAND_QOS)
+        self._pub_torque = self.create_publisher(Float64MultiArray, topics.CMD_TORQUES,
                                                  COMMAND_QOS)
-        self._pub_err = self.create_publisher(Vector3Stamped, 'tracking_error', STATE_QOS)
-        self.create_subscription(TwistStamped, 'reference', self._on_reference, STATE_QOS)
-        self.create_subscription(Odometry, 'odom', self._on_odom, STATE_QOS)
-        self.create_subscription(JointState, 'joint_states', self._on_joints, STATE_QOS)
-        self.create_subscription(Float64, 'driver/steering', self._on_driver_steering,
-                                 COMMAND_QOS)
-        self.create_subscription(Float64, 'driver/acceleration', self._on_driver_accel,
-                                 COMMAND_QOS)
+        self._pub_err = self.create_publisher(Vector3Stamped, topics.TRACKING_ERROR, STATE_QOS)
+        self.create_subscription(TwistStamped, topics.REFERENCE, self._on_reference, STATE_QOS)
+        self.create_subscription(Odometry, topics.ODOM, self._on_odom, STATE_QOS)
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints, STATE_QOS)
+        self.create_service(Trigger, topics.NODE_RESET, self._on_reset)
         self._err = Vector3Stamped()
         self._torque_msg = Float64MultiArray()
-        # On sim time the reference for an odometry stamp may arrive just after
-        # it: the law waits for it (bounded), so the loop is tied to sim time.
-        self._ref_stamp = -math.inf
-        self._pending = None          # (odom message, steady time it arrived)
-        if self.get_parameter('use_sim_time').value:
-            # bounds the wait when the reference does not come (wall mode never waits)
-            self.create_timer(0.005, self._flush_pending,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        if self._sim:
+            # a state waiting for its reference is answered once the reference
+            # model is gone from the graph: re-check now and then
+            self.create_timer(0.02, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     @staticmethod
     def _validate(values: dict[str, Any]) -> None:
@@ -86,86 +84,81 @@ class ControllerNode(Node):
         config = config_from_values(values)
         if config != self._law.config:
             self._law.set_config(config)
+        self._sched.reference_timeout_s = values['reference_timeout_s']
+        if values['control_rate_hz'] != self._sched.rate.rate_hz:
+            self._sched.rate = RateCap(values['control_rate_hz'])
+            self._sched.period_s = 1.0 / values['control_rate_hz']
+
+    # -- inputs -------------------------------------------------------------
+    def _now(self) -> float:
+        return time.monotonic()
+
+    def _reference_present(self) -> bool:
+        return not self._sim or self.count_publishers(self._ref_topic) > 0
 
     def _on_reference(self, msg: TwistStamped) -> None:
         t = msg.twist
         if not all(math.isfinite(x) for x in (t.linear.x, t.linear.y, t.angular.z)):
-            self._rejections.reject('reference', 'non-finite reference')
+            self._rejections.reject(topics.REFERENCE, 'non-finite reference')
             return
         v_r = math.hypot(t.linear.x, t.linear.y)
-        self._ref[:] = (v_r, math.atan2(t.linear.y, t.linear.x) if v_r > 0 else 0.0,
-                        t.angular.z)
-        self._ref_time = self.get_clock().now()
-        self._ref_stamp = stamp_to_seconds(msg.header.stamp)
-        self._flush_pending()
+        ref = (v_r, math.atan2(t.linear.y, t.linear.x) if v_r > 0 else 0.0, t.angular.z)
+        self._sched.reference(stamp_to_seconds(msg.header.stamp), ref, self._now())
+        self._run(self._sched.poll(self._now(), self._reference_present()))
 
     def _on_joints(self, msg: JointState) -> None:
         if len(msg.velocity) >= 4 and all(math.isfinite(w) for w in msg.velocity[:4]):
-            self._omega = np.array(msg.velocity[:4])
-
-    def _on_driver_steering(self, msg: Float64) -> None:
-        if math.isfinite(msg.data):
-            self._driver_steering = msg.data
+            self._sched.wheels(stamp_to_seconds(msg.header.stamp), msg.velocity[:4])
+            self._run(self._sched.poll(self._now(), self._reference_present()))
         else:
-            self._rejections.reject('driver/steering', 'non-finite steering')
-
-    def _on_driver_accel(self, msg: Float64) -> None:
-        if math.isfinite(msg.data):
-            self._driver_accel = msg.data
-        else:
-            self._rejections.reject('driver/acceleration', 'non-finite acceleration')
-
-    def _reference_fresh(self) -> bool:
-        if self._ref_time is None:
-            return False
-        age = (self.get_clock().now() - self._ref_time).nanoseconds * 1e-9
-        return age <= self._params.values['reference_timeout_s']
+            self._rejections.reject(topics.JOINT_STATES, 'fewer than 4 finite wheel speeds')
 
     def _on_odom(self, msg: Odometry) -> None:
-        if self._pending is not None:
-            self._control(self._pending[0])   # a newer state: do not wait any longer
-        self._pending = (msg, time.monotonic())
-        self._flush_pending()
-
-    def _flush_pending(self) -> None:
-        if self._pending is None:
-            return
-        msg, arrived = self._pending
-        use_sim = self.get_parameter('use_sim_time').value
-        ready = (not use_sim or self._ref_stamp >= stamp_to_seconds(msg.header.stamp) - 1e-6
-                 or time.monotonic() - arrived >= self._params.values['reference_wait_s'])
-        if ready:
-            self._pending = None
-            self._control(msg)
-
-    def _control(self, msg: Odometry) -> None:
-        t = stamp_to_seconds(msg.header.stamp)
-        period = 1.0 / self._params.values['control_rate_hz']
-        if t < self._last_control + period - 1e-6:
-            return
-        dt = min(t - self._last_control, 0.1) if math.isfinite(self._last_control) else period
-        self._last_control = t
         tw = msg.twist.twist
-        vx, vy, r = tw.linear.x, tw.linear.y, tw.angular.z
-        if self._reference_fresh() and self._omega is not None:
+        state = (tw.linear.x, tw.linear.y, tw.angular.z)
+        if not all(math.isfinite(q) for q in state):
+            self._rejections.reject(topics.ODOM, 'non-finite odometry twist')
+            return
+        self._run(self._sched.odometry(stamp_to_seconds(msg.header.stamp), state, self._now(),
+                                       self._reference_present(), ident=msg.header.stamp))
+
+    def _poll(self) -> None:
+        if self._sched.waiting:
+            self._run(self._sched.poll(self._now(), self._reference_present()))
+
+    # -- outputs ------------------------------------------------------------
+    def _run(self, jobs: list[Job]) -> None:
+        for job in jobs:
+            self._answer(job)
+
+    def _answer(self, job: Job) -> None:
+        vx, vy, r = job.state
+        if job.track:
             try:
-                out = self._law.update(self._ref, self._driver_accel, vx, vy, r, self._omega, dt)
+                out = self._law.update(job.ref, job.accel_ff, vx, vy, r, job.omega, job.dt)
             except InputError as exc:
-                self._rejections.reject('odom', str(exc))
+                self._rejections.reject(topics.ODOM, str(exc))
                 return
             steer, torques, err = out.steering_rad, out.torques_nm, out.error
         else:
-            # no reference (or wheel speeds): hold the driver's steering, no torque
+            # no (fresh) reference: hold the steering, no torque
             self._law.reset()
-            limit = self._law.params.vehicle.max_steering_angle
-            steer, torques, err = min(max(self._driver_steering, -limit), limit), np.zeros(4), \
-                np.zeros(3)
-        self._pub_steer.publish(Float64(data=float(steer)))
+            steer, torques, err = self._steering, np.zeros(4), np.zeros(3)
+        self._steering = float(steer)
+        self._pub_steer.publish(Float64(data=self._steering))
         self._torque_msg.data = [float(q) for q in torques]
         self._pub_torque.publish(self._torque_msg)
-        self._err.header.stamp = msg.header.stamp
+        self._err.header.stamp = job.ident     # the odometry's own stamp, exactly
         self._err.vector.x, self._err.vector.y, self._err.vector.z = (float(e) for e in err)
         self._pub_err.publish(self._err)
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self._sched.reset()
+        self._law.reset()
+        self._steering = 0.0
+        response.success = True
+        response.message = 'controller reset'
+        return response
 
 
 def main(args: list[str] | None = None) -> None:

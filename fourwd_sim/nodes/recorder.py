@@ -20,21 +20,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from .common import spin_node, ValidatedParameters
 from ..bag.writer import bag_qos, BagWriter
 from ..core.settings import NODE_SPECS
+from ..topics import TOPIC_TYPES
 
 #: Topic (relative to the namespace) -> type of everything the project publishes.
-PROJECT_TOPICS = {
-    'odom': 'nav_msgs/msg/Odometry',
-    'joint_states': 'sensor_msgs/msg/JointState',
-    'tyre_states': 'std_msgs/msg/Float64MultiArray',
-    'reference': 'geometry_msgs/msg/TwistStamped',
-    'tracking_error': 'geometry_msgs/msg/Vector3Stamped',
-    'cmd/steering': 'std_msgs/msg/Float64',
-    'cmd/wheel_torques': 'std_msgs/msg/Float64MultiArray',
-    'driver/steering': 'std_msgs/msg/Float64',
-    'driver/acceleration': 'std_msgs/msg/Float64',
-    'diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/clock': 'rosgraph_msgs/msg/Clock',
-}
+PROJECT_TOPICS = TOPIC_TYPES
 
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 

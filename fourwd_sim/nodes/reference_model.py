@@ -1,87 +1,187 @@
 """
 ``reference_model``: the linearised model of report chapter 3 as a ROS 2 node.
 
-Subscribes ``driver/steering`` (std_msgs/Float64, rad) and
-``driver/acceleration`` (std_msgs/Float64, m/s^2); publishes ``reference``
-(geometry_msgs/TwistStamped: linear.x = v_r cos(beta_r), linear.y = v_r
-sin(beta_r), angular.z = r_r) at ``publish_rate_hz`` on the node clock.
+Takes the driver's demands from ``driver/steering`` and
+``driver/acceleration`` (std_msgs/Float64, rad and m/s^2) or stamped from
+``driver/input`` (geometry_msgs/Vector3Stamped, what the ``driver``
+executable publishes); publishes ``reference`` (geometry_msgs/TwistStamped:
+linear.x = v_r cos(beta_r), linear.y = v_r sin(beta_r), angular.z = r_r) at
+``publish_rate_hz`` of the node clock; on sim time at every ``/clock`` tick.
+Offers ``~/reset`` (std_srvs/Trigger). Time keeping and the driver timeout
+are :class:`~fourwd_sim.core.reference_loop.ReferenceRunner`.
 """
 from __future__ import annotations
 
 import math
 from typing import Any
 
-from geometry_msgs.msg import TwistStamped
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import TwistStamped, Vector3Stamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
 
-from .common import (COMMAND_QOS, model_from_values, RejectionLog, spin_node, STATE_QOS,
-                     ValidatedParameters)
+from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, model_from_values, RejectionLog,
+                     spin_node, STATE_QOS, ValidatedParameters)
+from .messages import stamp, stamp_to_seconds
+from .. import topics
+from ..core.commands import ABSURD_STEERING_RAD
+from ..core.driver_script import ABSURD_ACCELERATION_M_S2
 from ..core.errors import InputError
 from ..core.reference import ReferenceGenerator
+from ..core.reference_loop import ReferenceRunner
 from ..core.settings import NODE_SPECS
 
 
 class ReferenceModelNode(Node):
-    """Integrates the chapter 3 model from the driver's inputs."""
+    """Integrates the chapter 3 model from the driver's demands."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('reference_model', **kwargs)
         self._params = ValidatedParameters(self, NODE_SPECS['reference_model'],
                                            lambda v: model_from_values(v), self._on_params)
         v = self._params.values
-        self._gen = ReferenceGenerator(model_from_values(v), v['initial_speed'])
-        self._steering = 0.0
-        self._accel = 0.0
+        self._sim = bool(self.get_parameter('use_sim_time').value)
+        self._runner = ReferenceRunner(
+            ReferenceGenerator(model_from_values(v), v['initial_speed']),
+            1.0 / v['publish_rate_hz'], v['driver_timeout_s'], v['driver_timeout_deceleration'],
+            v['max_acceleration'], wait_for_first_demand=self._sim)
+        self._gen = self._runner.gen
         self._rejections = RejectionLog(self)
+        self._target = None                  # newest node-clock time to advance to (s)
+        self._was_stale = False
         self._msg = TwistStamped()
         self._msg.header.frame_id = 'base_link'
-        self._pub = self.create_publisher(TwistStamped, 'reference', STATE_QOS)
-        self.create_subscription(Float64, 'driver/steering', self._on_steering, COMMAND_QOS)
-        self.create_subscription(Float64, 'driver/acceleration', self._on_accel, COMMAND_QOS)
-        self._dt = 1.0 / v['publish_rate_hz']
-        self._last = None
-        self.create_timer(self._dt, self._on_timer)
+        self._pub = self.create_publisher(TwistStamped, topics.REFERENCE, STATE_QOS)
+        self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                               DIAGNOSTICS_QOS)
+        self._input_topic = self.resolve_topic_name(topics.DRIVER_INPUT)
+        self.create_subscription(Float64, topics.DRIVER_STEERING, self._on_steering,
+                                 COMMAND_QOS)
+        self.create_subscription(Float64, topics.DRIVER_ACCELERATION, self._on_accel,
+                                 COMMAND_QOS)
+        self.create_subscription(Vector3Stamped, topics.DRIVER_INPUT, self._on_input,
+                                 STATE_QOS)
+        self.create_service(Trigger, topics.NODE_RESET, self._on_reset)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if self._sim:
+            # one step per /clock tick, from the tick itself (not from a timer
+            # on the node clock, whose firing depends on scheduling)
+            self.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, CLOCK_QOS)
+            # re-checks a step that waits for a stamped demand (its source may have gone)
+            self.create_timer(0.02, self._advance, clock=steady)
+        else:
+            self.create_timer(self._runner.period_s, self._on_timer)
+        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
 
     def _on_params(self, values: dict[str, Any]) -> None:
+        r = self._runner
         self._gen.set_params(model_from_values(values))
+        self._gen.initial_speed_m_s = values['initial_speed']     # from the next reset on
+        r.timeout_s = values['driver_timeout_s']
+        r.decel_m_s2 = values['driver_timeout_deceleration']
+        r.max_accel_m_s2 = values['max_acceleration']
+
+    # -- demands ------------------------------------------------------------
+    def _now(self) -> float:
+        if self._sim:
+            return self._target if self._target is not None else 0.0
+        return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_steering(self, msg: Float64) -> None:
-        if not math.isfinite(msg.data) or abs(msg.data) > math.pi / 2:
-            self._rejections.reject('driver/steering', f'steering {msg.data!r} rad is not '
-                                    'a finite angle within +-pi/2')
+        if not (math.isfinite(msg.data) and abs(msg.data) <= ABSURD_STEERING_RAD):
+            self._rejections.reject(topics.DRIVER_STEERING, f'steering {msg.data!r} rad is '
+                                    'not a finite angle within +-pi/2')
             return
-        limit = self._gen.params.vehicle.max_steering_angle
-        self._steering = min(max(msg.data, -limit), limit)
+        self._runner.demand(self._now(), steering=msg.data)
+        self._advance()
 
     def _on_accel(self, msg: Float64) -> None:
-        if not math.isfinite(msg.data) or abs(msg.data) > 1e3:
-            self._rejections.reject('driver/acceleration',
-                                    f'acceleration {msg.data!r} m/s^2 is not finite/sane')
+        if not (math.isfinite(msg.data) and abs(msg.data) <= ABSURD_ACCELERATION_M_S2):
+            self._rejections.reject(topics.DRIVER_ACCELERATION, f'acceleration {msg.data!r} '
+                                    'm/s^2 is not finite/sane')
             return
-        limit = self._params.values['max_acceleration']
-        self._accel = min(max(msg.data, -limit), limit)
+        self._runner.demand(self._now(), accel=msg.data)
+        self._advance()
+
+    def _on_input(self, msg: Vector3Stamped) -> None:
+        s, a = msg.vector.x, msg.vector.y
+        if not (math.isfinite(s) and abs(s) <= ABSURD_STEERING_RAD and math.isfinite(a)
+                and abs(a) <= ABSURD_ACCELERATION_M_S2):
+            self._rejections.reject(topics.DRIVER_INPUT, f'demand ({s!r} rad, {a!r} m/s^2) is '
+                                    'not finite/sane')
+            return
+        self._runner.demand_stamped(stamp_to_seconds(msg.header.stamp), s, a)
+        self._advance()
+
+    # -- time ---------------------------------------------------------------
+    def _on_clock(self, msg: ClockMsg) -> None:
+        # a repeated tick (the loop re-announces its state) publishes again
+        self._target = stamp_to_seconds(msg.clock)
+        self._advance(force_publish=True)
 
     def _on_timer(self) -> None:
-        now = self.get_clock().now()
-        elapsed = self._dt if self._last is None else (now - self._last).nanoseconds * 1e-9
-        self._last = now
-        if elapsed <= 0.0:
-            return    # clock went back (sim reset) or did not move: just re-base
-        # integrate exactly the elapsed node-clock time (sim or wall), in steps
-        # of at most one period, so a late timer never loses reference time
-        n = min(max(int(math.ceil(elapsed / self._dt - 1e-9)), 1), 1000)
+        self._target = self.get_clock().now().nanoseconds * 1e-9
+        self._advance()
+
+    def _advance(self, force_publish: bool = False) -> None:
+        if self._target is None:
+            return
+        r = self._runner
+        before = r.t
+        stamped = self._sim and self.count_publishers(self._input_topic) > 0
         try:
-            for _ in range(n):
-                v, beta, r = self._gen.step(elapsed / n, self._steering, self._accel)
+            sample = r.advance(self._target, stamped)
         except InputError as exc:   # cannot happen with validated inputs; never crash
             self.get_logger().error(f'reference step failed: {exc}')
             return
-        self._msg.header.stamp = now.to_msg()
-        self._msg.twist.linear.x = v * math.cos(beta)
-        self._msg.twist.linear.y = v * math.sin(beta)
-        self._msg.twist.angular.z = r
+        if sample is None or (sample.t == before and not force_publish):
+            return
+        self._log_staleness()
+        self._msg.header.stamp = stamp(sample.t)
+        self._msg.twist.linear.x = sample.v_r * math.cos(sample.beta_r)
+        self._msg.twist.linear.y = sample.v_r * math.sin(sample.beta_r)
+        self._msg.twist.angular.z = sample.r_r
         self._pub.publish(self._msg)
+
+    def _log_staleness(self) -> None:
+        r = self._runner
+        stale = r.stale(r.t) and math.isfinite(r.accel_time)
+        if stale != self._was_stale:
+            self._was_stale = stale
+            if stale:
+                self.get_logger().warning(
+                    f'no acceleration demand for {r.timeout_s:g} s: braking to standstill at '
+                    f'{r.decel_m_s2:g} m/s^2 until a fresh demand arrives')
+            else:
+                self.get_logger().info('driver demands again: following them')
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self._runner.reset()
+        response.success = True
+        response.message = f'reference reset to {self._gen.initial_speed_m_s:g} m/s, straight'
+        return response
+
+    def _publish_diagnostics(self) -> None:
+        r = self._runner
+        st = DiagnosticStatus(name=f'{self.get_name()}: reference', hardware_id='fourwd_sim')
+        t = r.t if r.t is not None else self._now()
+        if not math.isfinite(r.accel_time):
+            st.level, st.message = DiagnosticStatus.WARN, 'no driver demand yet'
+        elif r.stale(t):
+            st.level = DiagnosticStatus.WARN
+            st.message = f'driver timeout: braking at {r.decel_m_s2:g} m/s^2'
+        else:
+            st.level, st.message = DiagnosticStatus.OK, 'ok'
+        kv = {'v_r': f'{r.gen.state[0]:.3f}', 'steering_demand': f'{r.steering:.4f}',
+              'acceleration_demand': f'{r.accel:.3f}',
+              'rejected_total': str(self._rejections.total)}
+        st.values = [KeyValue(key=k, value=val) for k, val in kv.items()]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self._pub_diag.publish(arr)
 
 
 def main(args: list[str] | None = None) -> None:

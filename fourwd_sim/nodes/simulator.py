@@ -1,10 +1,17 @@
 """
-``simulator``: the nonlinear car (report chapter 2) as a ROS 2 node.
+``simulator``: the nonlinear car (report chapter 2) as a ROS 2 node, one or several cars.
 
-Subscribes ``cmd/steering`` (std_msgs/Float64, rad) and ``cmd/wheel_torques``
-(std_msgs/Float64MultiArray, [FL, FR, RL, RR] N m). Publishes ``odom``,
-``joint_states``, ``tyre_states`` and ``diagnostics``; ``/clock`` in sim-time
-mode. Service ``reset`` (std_srvs/Trigger).
+Per car (relative names; under ``<car>/`` with ``cars``) it subscribes
+``cmd/steering`` (std_msgs/Float64, rad) and ``cmd/wheel_torques``
+(std_msgs/Float64MultiArray, [FL, FR, RL, RR] N m), publishes ``odom``,
+``joint_states`` and ``tyre_states`` and offers ``reset`` (std_srvs/Trigger,
+which resets the car's reference model and controller too). ``diagnostics``
+once a second; ``/clock`` in sim-time mode, where the simulator is the one
+clock of the ROS graph.
+
+Time keeping is :class:`~fourwd_sim.core.timekeeping.Pacer` and
+:class:`~fourwd_sim.core.timekeeping.LockstepGate`; this file converts
+messages and makes one core call per callback.
 """
 from __future__ import annotations
 
@@ -24,10 +31,65 @@ from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, model_from_values,
                      spin_node, STATE_QOS, ValidatedParameters)
 from .messages import (fill_joint_state, fill_odometry, stamp, STEERING_JOINT, tyre_layout_dims,
                        WHEEL_JOINTS)
+from .. import topics
 from ..core.errors import FourWDError, InputError
-from ..core.integrator import S_FAILURES
-from ..core.session import Session
+from ..core.session import check_car_names, poses_from_flat, Session
 from ..core.settings import NODE_SPECS
+from ..core.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Throttle, WALL
+from ..core.vehicle import TAU_FL
+
+#: Seconds the simulator looks for another /clock publisher before it starts one.
+CLOCK_DISCOVERY_S = 0.5
+#: Wall seconds a loop reset may take before the simulator goes on without it.
+LOOP_RESET_TIMEOUT_S = 2.0
+#: Lockstep, before the first step: re-announce the state this often (late joiners).
+ANNOUNCE_PERIOD_S = 0.5
+
+
+class CarPort:
+    """One car's topics, service and loop-reset clients in the simulator."""
+
+    def __init__(self, node: 'SimulatorNode', index: int, car: str, odom_frame: str,
+                 base_frame: str) -> None:
+        self.index = index
+        self.car = car
+        name = lambda n: topics.car_name(car, n)  # noqa: E731
+        self.cmd_topics = (node.resolve_topic_name(name(topics.CMD_TORQUES)),
+                           node.resolve_topic_name(name(topics.CMD_STEERING)))
+        self.odom = Odometry()
+        self.odom.header.frame_id = name(odom_frame) if car else odom_frame
+        self.odom.child_frame_id = name(base_frame) if car else base_frame
+        self.joints = JointState(name=list(WHEEL_JOINTS) + [STEERING_JOINT])
+        self.tyres = Float64MultiArray()
+        self.tyres.layout.dim = tyre_layout_dims()
+        self.pub_odom = node.create_publisher(Odometry, name(topics.ODOM), STATE_QOS)
+        self.pub_joints = node.create_publisher(JointState, name(topics.JOINT_STATES), STATE_QOS)
+        self.pub_tyres = node.create_publisher(Float64MultiArray, name(topics.TYRE_STATES),
+                                               STATE_QOS)
+        node.create_subscription(Float64, name(topics.CMD_STEERING),
+                                 lambda m: node.on_steering(index, m), COMMAND_QOS)
+        node.create_subscription(Float64MultiArray, name(topics.CMD_TORQUES),
+                                 lambda m: node.on_torques(index, m), COMMAND_QOS)
+        node.create_service(Trigger, name(topics.RESET),
+                            lambda req, res: node.on_reset(index, req, res))
+        self.loop_reset = [node.create_client(Trigger, name(s))
+                           for s in topics.LOOP_RESET_SERVICES]
+        self.received = {topics.CMD_STEERING: 0, topics.CMD_TORQUES: 0}
+
+    def publish(self, session: Session, t) -> None:
+        """Publish this car's state stamped t."""
+        k = self.index
+        x = session.state(k)
+        self.odom.header.stamp = t
+        fill_odometry(self.odom, x)
+        self.joints.header.stamp = t
+        u = session.applied_input(k, session.time_s)
+        fill_joint_state(self.joints, x, session.wheel_angle[k], u[TAU_FL:TAU_FL + 4],
+                         float(session.steering[k]))
+        self.tyres.data = session.tyre_diagnostics(k).ravel().tolist()
+        self.pub_odom.publish(self.odom)
+        self.pub_joints.publish(self.joints)
+        self.pub_tyres.publish(self.tyres)
 
 
 class SimulatorNode(Node):
@@ -38,56 +100,45 @@ class SimulatorNode(Node):
         self._params = ValidatedParameters(self, NODE_SPECS['simulator'], self._validate,
                                            self._on_params)
         v = self._params.values
+        self._sim_mode = bool(v['publish_clock'])
+        if self.get_parameter('use_sim_time').value and not self._sim_mode:
+            raise FourWDError('use_sim_time: true needs publish_clock: true on the simulator '
+                              '(it is the clock; nothing else publishes /clock)')
+        cars = v['cars']
         self._period_s = 1.0 / v['publish_rate_hz']
         self._session = Session(model_from_values(v), 1.0 / v['physics_rate_hz'],
-                                v['initial_speed'], v['command_timeout_s'])
+                                v['initial_speed'], v['command_timeout_s'],
+                                poses_from_flat(v['initial_poses'], max(len(cars), 1)))
+        self._pacer = Pacer(self._period_s, self._sim_mode, v['real_time_factor'],
+                            time.monotonic())
+        self._gate = LockstepGate(self._session.n_cars)
         self._rejections = RejectionLog(self)
+        self._warn = Throttle(5.0)
         self._failures_reported = 0
-        self._received = {'cmd/steering': 0, 'cmd/wheel_torques': 0}
-        self._sim_mode = bool(v['publish_clock'])
-        self._time_offset_s = 0.0        # keeps /clock monotonic across resets
-        self._fresh_steering = self._fresh_torques = False
-        # lockstep (real_time_factor 0) starts with the first command: until
-        # then the initial state is re-published, so a command source that
-        # connects late still sees the run from t = 0 (determinism)
-        self._lockstep_started = False
-
-        self._odom = Odometry()
-        self._odom.header.frame_id = v['odom_frame_id']
-        self._odom.child_frame_id = v['base_frame_id']
-        self._joints = JointState(name=list(WHEEL_JOINTS) + [STEERING_JOINT])
-        self._tyres = Float64MultiArray()
-        self._tyres.layout.dim = tyre_layout_dims()
-        self._pub_odom = self.create_publisher(Odometry, 'odom', STATE_QOS)
-        self._pub_joints = self.create_publisher(JointState, 'joint_states', STATE_QOS)
-        self._pub_tyres = self.create_publisher(Float64MultiArray, 'tyre_states', STATE_QOS)
-        self._pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_QOS)
-        self._pub_clock = (self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
-                           if self._sim_mode else None)
-        self.create_subscription(Float64, 'cmd/steering', self._on_steering, COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, 'cmd/wheel_torques', self._on_torques,
-                                 COMMAND_QOS)
-        self.create_service(Trigger, 'reset', self._on_reset)
-
+        self._resets: dict[int, tuple[list, float]] = {}   # car -> (futures, wall started)
+        self._announced = -1.0
+        self._rtf_window = (time.monotonic(), 0.0)
+        self._achieved_rtf = 0.0
+        self._pub_clock = None
+        if self._sim_mode:
+            self._check_sole_clock(wait_s=CLOCK_DISCOVERY_S)
+            self._pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, CLOCK_QOS)
+        self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                               DIAGNOSTICS_QOS)
+        self._ports = [CarPort(self, k, car, v['odom_frame_id'], v['base_frame_id'])
+                       for k, car in enumerate(cars or [''])]
         # Pacing runs on the steady clock: wall-time jumps must not move physics.
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._wall0 = time.monotonic()
-        self._last_tick_wall = self._wall0
-        rtf = v['real_time_factor']
-        if not self._sim_mode:
-            tick = self._period_s
-        elif rtf > 0.0:
-            tick = self._period_s / rtf
-        else:
-            tick = v['lockstep_timeout_s']
-        self.create_timer(tick, self._on_timer, clock=steady)
-        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._timer = self.create_timer(self._pacer.timer_period_s(), self._on_timer,
+                                        clock=self._steady)
+        self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
         self._publish()  # the initial state (and /clock = 0) right away
-        mode = ('wall clock' if not self._sim_mode else
-                f'sim time, real_time_factor {rtf:g}' + (' (lockstep)' if rtf == 0 else ''))
+        rtf = self._pacer.real_time_factor
+        mode = {WALL: 'wall clock', PACED: f'sim time, real_time_factor {rtf:g}',
+                LOCKSTEP: 'sim time, lockstep'}[self._pacer.mode]
         self.get_logger().info(
-            f"simulating at {v['physics_rate_hz']} Hz, publishing at {v['publish_rate_hz']} Hz, "
-            f'{mode}, surface {self._session.params.tyre.surface}')
+            f"simulating {len(self._ports)} car(s) at {v['physics_rate_hz']} Hz, publishing "
+            f"at {v['publish_rate_hz']} Hz, {mode}, surface {self._session.params.tyre.surface}")
 
     # -- parameters ---------------------------------------------------------
     @staticmethod
@@ -98,87 +149,185 @@ class SimulatorNode(Node):
             raise FourWDError(
                 f"publish_rate_hz: {values['publish_rate_hz']} must divide physics_rate_hz "
                 f"{values['physics_rate_hz']}")
+        if not values['publish_clock'] and values['real_time_factor'] != 1.0:
+            raise FourWDError(f"real_time_factor: {values['real_time_factor']:g} needs "
+                              'publish_clock: true (wall-clock mode runs at 1)')
+        check_car_names(values['cars'])
+        poses_from_flat(values['initial_poses'], max(len(values['cars']), 1))
 
     def _on_params(self, values: dict[str, Any]) -> None:
+        s = self._session
         params = model_from_values(values)
-        if params != self._session.params:
-            self._session.set_params(params)
+        if params != s.params:
+            s.set_params(params)
             self.get_logger().info(f'parameters changed; surface {params.tyre.surface}')
-        self._session.command_timeout_s = values['command_timeout_s']
+        s.command_timeout_s = values['command_timeout_s']
+        s.initial_speed_m_s = values['initial_speed']            # from the next reset on
+        s.poses = poses_from_flat(values['initial_poses'], s.n_cars)
+        if values['real_time_factor'] != self._pacer.real_time_factor:
+            self._pacer.set_real_time_factor(values['real_time_factor'], s.time_s,
+                                             time.monotonic())
+            self._timer.cancel()
+            self.destroy_timer(self._timer)
+            self._timer = self.create_timer(self._pacer.timer_period_s(), self._on_timer,
+                                            clock=self._steady)
+            self.get_logger().info(f'real_time_factor {self._pacer.real_time_factor:g}')
+
+    def _check_sole_clock(self, wait_s: float) -> None:
+        """Refuse to be a second /clock: the other node's name, exit code 2."""
+        end = time.monotonic() + wait_s
+        me = (self.get_name(), self.get_namespace())
+        while True:
+            names = [(i.node_name, i.node_namespace)
+                     for i in self.get_publishers_info_by_topic(topics.CLOCK)]
+            if self._pub_clock is not None and me in names:
+                names.remove(me)      # our own publisher (once it exists)
+            if names:
+                others = ', '.join(f"{ns.rstrip('/')}/{n}" for n, ns in names)
+                raise FourWDError(f'another node publishes {topics.CLOCK} ({others}): one '
+                                  'simulator steps every car on one clock (use its cars '
+                                  'parameter)')
+            if time.monotonic() >= end:
+                return
+            time.sleep(0.05)
 
     # -- commands -----------------------------------------------------------
-    def _on_steering(self, msg: Float64) -> None:
-        self._received['cmd/steering'] += 1
+    def on_steering(self, car: int, msg: Float64) -> None:
+        """Take a steering command for a car."""
+        port = self._ports[car]
+        port.received[topics.CMD_STEERING] += 1
         try:
-            self._session.set_steering(msg.data)
+            self._session.set_steering(car, msg.data)
         except InputError as exc:
-            self._rejections.reject('cmd/steering', str(exc))
+            self._rejections.reject(port.cmd_topics[1], str(exc))
             return
-        self._fresh_steering = True
-        self._maybe_lockstep()
+        self._gate.steering(car)
+        self._maybe_step()
 
-    def _on_torques(self, msg: Float64MultiArray) -> None:
-        self._received['cmd/wheel_torques'] += 1
+    def on_torques(self, car: int, msg: Float64MultiArray) -> None:
+        """Take a torque command for a car."""
+        port = self._ports[car]
+        port.received[topics.CMD_TORQUES] += 1
         try:
-            self._session.set_torques(msg.data, self._session.time_s)
+            self._session.set_torques(car, msg.data, self._session.time_s)
         except InputError as exc:
-            self._rejections.reject('cmd/wheel_torques', str(exc))
+            self._rejections.reject(port.cmd_topics[0], str(exc))
             return
-        self._fresh_torques = True
-        self._maybe_lockstep()
-
-    def _maybe_lockstep(self) -> None:
-        if (self._sim_mode and self._params.values['real_time_factor'] == 0.0
-                and self._fresh_steering and self._fresh_torques):
-            self._lockstep_started = True
-            self._tick_one_period()
+        self._gate.torques(car)
+        self._maybe_step()
 
     # -- time ---------------------------------------------------------------
+    def _publisher_counts(self) -> tuple[list[int], list[int]]:
+        tq = [self.count_publishers(p.cmd_topics[0]) for p in self._ports]
+        st = [self.count_publishers(p.cmd_topics[1]) for p in self._ports]
+        return tq, st
+
+    def _maybe_step(self) -> None:
+        if self._pacer.mode != LOCKSTEP or self._resets:
+            return
+        if self._gate.ready(*self._publisher_counts()):
+            self._step_one_period()
+
+    def _step_one_period(self) -> None:
+        self._session.advance_to(self._session.time_s + self._period_s)
+        self._gate.stepped()
+        self._publish()
+
     def _on_timer(self) -> None:
         now = time.monotonic()
-        if not self._sim_mode:
+        mode = self._pacer.mode
+        if mode == WALL:
             # whole steps up to the wall clock: simulated time never drifts
-            self._session.advance_to(now - self._wall0)
+            self._session.advance_to(self._pacer.target(now))
             self._publish()
-            return
-        rtf = self._params.values['real_time_factor']
-        if rtf == 0.0:
-            if now - self._last_tick_wall >= self._params.values['lockstep_timeout_s']:
-                if self._lockstep_started:
-                    self._tick_one_period()   # no fresh command in time: go on without
-                else:
-                    self._last_tick_wall = now
-                    self._publish()           # not started: show the initial state again
-            return
-        self._tick_one_period()
+        elif mode == PACED:
+            for _ in range(self._pacer.periods_due(self._session.time_s, now)):
+                self._step_one_period()
+        else:
+            self._lockstep_housekeeping(now)
+        self._finish_resets(now)
 
-    def _tick_one_period(self) -> None:
-        self._session.advance_to(self._session.time_s + self._period_s)
-        self._fresh_steering = self._fresh_torques = False
-        self._last_tick_wall = time.monotonic()
-        self._publish()
+    def _lockstep_housekeeping(self, now: float) -> None:
+        """Waiting in lockstep: a command source may have gone, late joiners need the state."""
+        if self._resets:
+            return
+        tq, st = self._publisher_counts()
+        if self._gate.ready(tq, st):
+            self._step_one_period()     # the one that had not answered is gone
+            return
+        if self._gate.steps == 0 and now - self._announced >= ANNOUNCE_PERIOD_S:
+            self._publish()             # not started: show the initial state again
+        if now - self._announced < 1.0:
+            return                      # stepping normally
+        waiting = self._gate.waiting_for(tq, st)
+        if self._warn.should_log('lockstep', 'waiting', now):
+            who = (', '.join(self._ports[k].cmd_topics[0] for k in waiting) if waiting
+                   else f'a publisher on {self._ports[0].cmd_topics[0]}')
+            self.get_logger().info(f'lockstep at t = {self._session.time_s:.3f} s: waiting '
+                                   f'for {who}')
 
     def _publish(self) -> None:
         s = self._session
         if self._sim_mode:
-            t = stamp(self._time_offset_s + s.time_s)
+            t = stamp(s.time_s)
             self._pub_clock.publish(ClockMsg(clock=t))
         else:
             t = self.get_clock().now().to_msg()
-        u = s.applied_input(s.time_s)
-        self._odom.header.stamp = t
-        fill_odometry(self._odom, s.state)
-        self._joints.header.stamp = t
-        fill_joint_state(self._joints, s.state, s.wheel_angle, u[1:], s.steering)
-        self._tyres.data = s.tyre_diagnostics().ravel().tolist()
-        self._pub_odom.publish(self._odom)
-        self._pub_joints.publish(self._joints)
-        self._pub_tyres.publish(self._tyres)
+        for port in self._ports:
+            port.publish(s, t)
+        self._announced = time.monotonic()
 
+    # -- reset --------------------------------------------------------------
+    def on_reset(self, car: int, request: Trigger.Request,
+                 response: Trigger.Response) -> Trigger.Response:
+        """Reset a car and its loop (reference model, controller)."""
+        port = self._ports[car]
+        futures = [c.call_async(Trigger.Request()) for c in port.loop_reset
+                   if c.service_is_ready()]
+        if self._pacer.mode == LOCKSTEP:
+            # the loop is reset before the next step: it restarts from the reset state
+            self._resets[car] = (futures, time.monotonic())
+            for f in futures:
+                f.add_done_callback(lambda _f: self._finish_resets(time.monotonic()))
+            self._finish_resets(time.monotonic())
+        else:
+            self._session.reset(car)
+        self._failures_reported = 0
+        response.success = True
+        names = [c.srv_name for c in port.loop_reset if c.service_is_ready()]
+        response.message = ('car reset to its initial state'
+                            + (f"; reset {', '.join(names)}" if names else ''))
+        return response
+
+    def _finish_resets(self, now: float) -> None:
+        """Lockstep: once every loop reset answered, one step puts the car(s) at rest."""
+        if not self._resets:
+            return
+        for car, (futures, started) in self._resets.items():
+            if not all(f.done() for f in futures) and now - started < LOOP_RESET_TIMEOUT_S:
+                return
+        cars = list(self._resets)
+        self._resets.clear()
+        # a new stamp for the reset state: time moves on one period, never back
+        self._session.advance_to(self._session.time_s + self._period_s)
+        for car in cars:
+            self._session.reset(car)
+        self._gate.stepped()
+        self._publish()
+
+    # -- diagnostics --------------------------------------------------------
     def _publish_diagnostics(self) -> None:
+        if self._sim_mode:
+            self._check_sole_clock(wait_s=0.0)
         s = self._session
+        now = time.monotonic()
+        w0, t0 = self._rtf_window
+        if now > w0:
+            self._achieved_rtf = (s.time_s - t0) / (now - w0)
+        self._rtf_window = (now, s.time_s)
         st = DiagnosticStatus(name=f'{self.get_name()}: simulation', hardware_id='fourwd_sim')
-        failures = int(s.integ.stats[S_FAILURES])
+        failures = s.failures
+        timed_out = [p.car or 'car' for p in self._ports if s.timed_out(p.index, s.time_s)]
         if failures:
             # a step that did not converge left the state as it was: not a solution
             st.level = DiagnosticStatus.ERROR
@@ -188,30 +337,23 @@ class SimulatorNode(Node):
                                         f'did not converge (total {failures}): the state is '
                                         'not a solution of the model')
                 self._failures_reported = failures
+        elif timed_out:
+            st.level = DiagnosticStatus.WARN
+            st.message = f"command timeout, zero torque: {', '.join(timed_out)}"
         else:
-            st.level = DiagnosticStatus.WARN if s.timed_out else DiagnosticStatus.OK
-            st.message = 'command timeout: zero torque' if s.timed_out else 'ok'
-        kv = {'sim_time_s': f'{s.time_s:.3f}', 'steps': str(s.integ.steps),
-              'newton_failures': str(int(s.integ.stats[S_FAILURES])),
-              'rejected_total': str(self._rejections.total),
+            st.level, st.message = DiagnosticStatus.OK, 'ok'
+        kv = {'sim_time_s': f'{s.time_s:.3f}', 'steps': str(s.steps),
+              'real_time_factor_achieved': f'{self._achieved_rtf:.3f}',
+              'newton_failures': str(failures), 'rejected_total': str(self._rejections.total),
               'surface': s.params.tyre.surface}
-        kv.update({f'received[{k}]': str(n) for k, n in self._received.items()})
+        for p in self._ports:
+            kv.update({f'received[{topics.car_name(p.car, k)}]': str(n)
+                       for k, n in p.received.items()})
         kv.update({f'rejected[{k}]': str(n) for k, n in self._rejections.counts.items()})
         st.values = [KeyValue(key=k, value=val) for k, val in kv.items()]
         arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.header.stamp = stamp(s.time_s) if self._sim_mode else self.get_clock().now().to_msg()
         self._pub_diag.publish(arr)
-
-    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self._time_offset_s += self._session.time_s
-        self._session.reset()
-        self._failures_reported = 0
-        self._lockstep_started = False
-        self._wall0 = time.monotonic()
-        self._publish()
-        response.success = True
-        response.message = 'simulation reset to the initial state'
-        return response
 
 
 def main(args: list[str] | None = None) -> None:

@@ -1,0 +1,145 @@
+"""
+The reference model's time keeping and driver inputs, free of ROS.
+
+:class:`ReferenceRunner` advances a
+:class:`~fourwd_sim.core.reference.ReferenceGenerator` to the times the node
+clock gives it, with the driver's demands held in between:
+
+* every input source (the plain ``driver/*`` topics, the stamped
+  ``driver/input`` the ``driver`` executable publishes, later Ackermann or
+  Twist commands) goes through :meth:`ReferenceRunner.demand`, so one
+  timeout covers them all: no valid acceleration demand for
+  ``timeout_s`` and the reference brakes to standstill at ``decel_m_s2``
+  until a fresh demand arrives; a stale steering demand holds;
+* on sim time with a stamped source present, the interval [t0, t1] is
+  integrated only once that source's input for t0 is in (no wall-clock wait
+  decides what the reference does): the loop is deterministic;
+* on sim time nothing is published before the first demand, so the loop
+  cannot start before its driver is there.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+import math
+
+from .errors import InputError
+from .reference import ReferenceGenerator
+
+#: Stamps within this are the same instant (stamps are whole nanoseconds).
+STAMP_EPS_S = 1e-6
+
+
+@dataclass(frozen=True)
+class ReferenceSample:
+    """One published reference: time (s), speed (m/s), side slip (rad), yaw rate (rad/s)."""
+
+    t: float
+    v_r: float
+    beta_r: float
+    r_r: float
+
+
+class ReferenceRunner:
+    """Reference state over node-clock time, from time-stamped driver demands."""
+
+    def __init__(self, gen: ReferenceGenerator, period_s: float, timeout_s: float = 0.5,
+                 decel_m_s2: float = 2.0, max_accel_m_s2: float = 20.0,
+                 wait_for_first_demand: bool = False) -> None:
+        if not (math.isfinite(period_s) and period_s > 0.0):
+            raise InputError(f'period_s: must be > 0, got {period_s!r}')
+        self.gen = gen
+        self.period_s = period_s
+        self.timeout_s = timeout_s
+        self.decel_m_s2 = decel_m_s2
+        self.max_accel_m_s2 = max_accel_m_s2
+        self.wait_for_first_demand = wait_for_first_demand
+        self.t: float | None = None           # time of the current state
+        self.steering = 0.0
+        self.accel = 0.0
+        self.accel_time = -math.inf           # node-clock time of the last valid accel demand
+        self.demands = 0
+        self._stamped: deque[tuple[float, float, float]] = deque()
+        self._stamped_until = -math.inf       # newest stamp of the stamped source
+        self._rebase = False
+
+    # -- demands ------------------------------------------------------------
+    def demand(self, now: float, steering: float | None = None,
+               accel: float | None = None) -> None:
+        """Held demands from a plain source at node-clock time now (None: not given)."""
+        if steering is not None:
+            self.steering = self._clamp_steering(steering)
+        if accel is not None:
+            self.accel = min(max(accel, -self.max_accel_m_s2), self.max_accel_m_s2)
+            self.accel_time = now
+        self.demands += 1
+
+    def demand_stamped(self, stamp: float, steering: float, accel: float) -> None:
+        """A stamped demand (the ``driver`` executable): it holds from its stamp on."""
+        if stamp <= self._stamped_until + STAMP_EPS_S:
+            return   # a repeat (the loop re-announces its state while it waits)
+        self._stamped.append((stamp, steering, accel))
+        self._stamped_until = stamp
+        self.demands += 1
+
+    def _clamp_steering(self, value: float) -> float:
+        limit = self.gen.params.vehicle.max_steering_angle
+        return min(max(value, -limit), limit)
+
+    def _apply_stamped_until(self, t: float) -> None:
+        """Take over every stamped demand that holds at t."""
+        while self._stamped and self._stamped[0][0] <= t + STAMP_EPS_S:
+            stamp, steering, accel = self._stamped.popleft()
+            self.demand(stamp, steering, accel)
+            self.demands -= 1   # counted once, when it arrived
+
+    def stale(self, t: float) -> bool:
+        """Tell whether the acceleration demand has timed out at t."""
+        return t - self.accel_time > self.timeout_s + STAMP_EPS_S
+
+    # -- time ---------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to the initial state; the next target time is published as it is."""
+        self.gen.reset()
+        self._rebase = True
+
+    def ready(self) -> bool:
+        """Tell whether anything can be published yet."""
+        return not (self.wait_for_first_demand and self.demands == 0)
+
+    def advance(self, target: float, stamped_source: bool = False) -> ReferenceSample | None:
+        """
+        Integrate up to target (s); return the sample to publish (None: nothing yet).
+
+        ``stamped_source``: a stamped demand source is connected; then each
+        interval waits for its input, and what is missing follows on the next
+        call. A target not after the current state re-publishes it (the loop
+        re-announces its state while it waits).
+        """
+        if not self.ready():
+            return None
+        if self.t is None or self._rebase or target < self.t - STAMP_EPS_S:
+            # the first sample, a reset or a clock that went back: start here
+            self._rebase = False
+            self.t = target
+            self._apply_stamped_until(target)
+            return self._sample()
+        if target <= self.t + STAMP_EPS_S:
+            return self._sample()
+        moved = False
+        while self.t < target - STAMP_EPS_S:
+            if stamped_source and self._stamped_until < self.t - STAMP_EPS_S:
+                break   # the demand holding from t is not in yet
+            self._apply_stamped_until(self.t)
+            end = min(self.t + self.period_s, target)
+            if self._stamped and self._stamped[0][0] < end - STAMP_EPS_S:
+                end = self._stamped[0][0]   # a demand changes inside: split there
+            accel = -self.decel_m_s2 if self.stale(self.t) else self.accel  # v_r stays >= 0
+            self.gen.step(end - self.t, self.steering, accel)
+            self.t = end
+            moved = True
+        return self._sample() if moved else None
+
+    def _sample(self) -> ReferenceSample:
+        v, beta, r = (float(q) for q in self.gen.state)
+        return ReferenceSample(float(self.t), v, beta, r)

@@ -1,0 +1,55 @@
+"""
+Every topic and service name of the package, with its message type, defined once.
+
+Names are relative: a node pushed into a namespace (``-r __ns:=/car1``) or a
+simulator with ``cars`` puts them under the car's name. No ROS import here,
+so the recorder, the bag reader and the analysis use the same table.
+"""
+from __future__ import annotations
+
+# simulator outputs
+ODOM = 'odom'
+JOINT_STATES = 'joint_states'
+TYRE_STATES = 'tyre_states'
+DIAGNOSTICS = 'diagnostics'
+CLOCK = '/clock'
+# commands the simulator takes
+CMD_STEERING = 'cmd/steering'
+CMD_TORQUES = 'cmd/wheel_torques'
+# driver demands the reference model takes
+DRIVER_STEERING = 'driver/steering'
+DRIVER_ACCELERATION = 'driver/acceleration'
+#: Stamped demands of the ``driver`` executable: header.stamp = the time the
+#: demand holds from, vector.x = steering (rad), vector.y = acceleration (m/s^2).
+DRIVER_INPUT = 'driver/input'
+# reference model and controller outputs
+REFERENCE = 'reference'
+TRACKING_ERROR = 'tracking_error'
+
+#: The simulator's reset of one car (std_srvs/Trigger).
+RESET = 'reset'
+#: Private reset of the reference model and the controller (``~/reset``); the
+#: simulator calls these, under its car's name, when its car is reset.
+NODE_RESET = '~/reset'
+LOOP_RESET_SERVICES = ('reference_model/reset', 'controller/reset')
+
+#: Message type of every topic the recorder records by default.
+TOPIC_TYPES = {
+    ODOM: 'nav_msgs/msg/Odometry',
+    JOINT_STATES: 'sensor_msgs/msg/JointState',
+    TYRE_STATES: 'std_msgs/msg/Float64MultiArray',
+    REFERENCE: 'geometry_msgs/msg/TwistStamped',
+    TRACKING_ERROR: 'geometry_msgs/msg/Vector3Stamped',
+    CMD_STEERING: 'std_msgs/msg/Float64',
+    CMD_TORQUES: 'std_msgs/msg/Float64MultiArray',
+    DRIVER_STEERING: 'std_msgs/msg/Float64',
+    DRIVER_ACCELERATION: 'std_msgs/msg/Float64',
+    DRIVER_INPUT: 'geometry_msgs/msg/Vector3Stamped',
+    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+    CLOCK: 'rosgraph_msgs/msg/Clock',
+}
+
+
+def car_name(car: str, name: str) -> str:
+    """Return a relative topic, service or frame name under a car (``''``: as it is)."""
+    return f'{car}/{name}' if car else name

@@ -1,0 +1,268 @@
+"""Time keeping of the loop, in process (no ROS): pacing, lockstep, timeouts, resets, matching."""
+from __future__ import annotations
+
+import math
+
+from fourwd_sim.core.control_loop import ControlScheduler
+from fourwd_sim.core.driver_script import load_driver_script, parse_driver_script
+from fourwd_sim.core.errors import InputError
+from fourwd_sim.core.paramfile import default_params
+from fourwd_sim.core.reference import ReferenceGenerator
+from fourwd_sim.core.reference_loop import ReferenceRunner
+from fourwd_sim.core.session import check_car_names, poses_from_flat, Session
+from fourwd_sim.core.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, RateCap, Throttle
+from fourwd_sim.core.vehicle import VX, X, Y, YAW
+import numpy as np
+import pytest
+
+CAR = default_params()
+
+
+# -- Session: catch-up across the command timeout ---------------------------------
+def test_a_catch_up_applies_the_held_torque_only_until_its_timeout() -> None:
+    """3 s stall after a torque command: the car gets 0.5 s of torque, not 3 s."""
+    stalled = Session(CAR, 1e-3, 0.0, command_timeout_s=0.5)
+    stalled.set_torques(0, [0.3] * 4, 0.0)
+    stalled.advance_to(3.0)                     # one tick after a 3 s stall
+    ticked = Session(CAR, 1e-3, 0.0, command_timeout_s=0.5)
+    ticked.set_torques(0, [0.3] * 4, 0.0)
+    for k in range(1, 301):                     # the same 3 s in 10 ms ticks
+        ticked.advance_to(k * 0.01)
+    np.testing.assert_allclose(stalled.state(0), ticked.state(0), rtol=1e-9, atol=1e-12)
+    explicit = Session(CAR, 1e-3, 0.0, command_timeout_s=100.0)
+    explicit.set_torques(0, [0.3] * 4, 0.0)
+    explicit.advance_to(0.501)                  # steps starting at t <= 0.5 have torque
+    explicit.set_torques(0, [0.0] * 4, 0.501)
+    explicit.advance_to(3.0)
+    np.testing.assert_allclose(stalled.state(0), explicit.state(0), rtol=1e-9, atol=1e-12)
+    held = Session(CAR, 1e-3, 0.0, command_timeout_s=100.0)
+    held.set_torques(0, [0.3] * 4, 0.0)
+    held.advance_to(3.0)
+    assert held.state(0)[VX] > 2.0 * stalled.state(0)[VX]    # what the old catch-up did
+    assert stalled.timed_out(0, stalled.time_s)
+
+
+def test_the_timeout_boundary_is_the_same_in_one_chunk_and_in_steps() -> None:
+    for timeout in (0.0105, 0.25, 0.5004):
+        a = Session(CAR, 1e-3, 1.0, command_timeout_s=timeout)
+        b = Session(CAR, 1e-3, 1.0, command_timeout_s=timeout)
+        for s in (a, b):
+            s.advance_to(0.0123)
+            s.set_torques(0, [0.2, 0.1, 0.2, 0.1], s.time_s)
+        a.advance_to(1.0)
+        while b.time_s < 1.0 - 1e-12:
+            b.advance_to(b.time_s + 1e-3)
+        np.testing.assert_array_equal(a.state(0), b.state(0))
+
+
+def test_several_cars_on_one_time_line_and_a_reset_of_one() -> None:
+    poses = poses_from_flat([0.0, 0.0, 0.0, 2.0, -1.0, math.pi / 2], 2)
+    s = Session(CAR, 1e-3, 0.0, 0.5, poses)
+    s.set_torques(0, [0.3] * 4, 0.0)
+    s.advance_to(0.4)
+    assert s.state(0)[VX] > 0.2 and s.state(1)[VX] == 0.0          # nobody drives car 2
+    np.testing.assert_allclose(s.state(1)[[X, Y, YAW]], [2.0, -1.0, math.pi / 2])
+    one = Session(CAR, 1e-3, 0.0, 0.5)
+    one.set_torques(0, [0.3] * 4, 0.0)
+    one.advance_to(0.4)
+    np.testing.assert_array_equal(s.state(0), one.state(0))        # the batch = one car
+    s.reset(0)
+    assert s.time_s == pytest.approx(0.4)                          # time never goes back
+    np.testing.assert_array_equal(s.state(0), s.initial_state(0))
+    assert s.timed_out(0, s.time_s)
+
+
+def test_car_names_and_poses_are_checked() -> None:
+    assert check_car_names(['car1', 'car_2']) == ['car1', 'car_2']
+    with pytest.raises(InputError, match="'2car' is not a valid car name"):
+        check_car_names(['2car'])
+    with pytest.raises(InputError, match="'a' is given twice"):
+        check_car_names(['a', 'b', 'a'])
+    with pytest.raises(InputError, match='3 values .* 6 for 2 car'):
+        poses_from_flat([0.0, 1.0], 2)
+    assert poses_from_flat([], 3) == [(0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 2.0, 0.0)]
+
+
+# -- Pacer: modes, rate changes, stalls ------------------------------------------
+def test_a_new_real_time_factor_applies_from_the_next_tick() -> None:
+    p = Pacer(0.01, True, 1.0, wall=100.0)
+    assert p.mode == PACED and p.timer_period_s() == pytest.approx(0.01)
+    assert p.periods_due(0.0, 100.05) == 5
+    p.set_real_time_factor(2.0, 0.05, wall=100.05)
+    assert p.periods_due(0.05, 100.10) == 10                       # 0.1 s sim in 0.05 s
+    assert p.timer_period_s() == pytest.approx(0.005)
+    p.set_real_time_factor(0.0, 0.15, wall=100.10)
+    assert p.mode == LOCKSTEP and p.periods_due(0.15, 200.0) == 0  # the gate steps it
+    with pytest.raises(InputError, match='needs publish_clock'):
+        Pacer(0.01, False, 2.0, wall=0.0)
+
+
+def test_a_paced_stall_is_slowed_down_not_skipped() -> None:
+    p = Pacer(0.01, True, 1.0, wall=0.0, max_burst=10)
+    assert p.periods_due(0.0, 3.0) == 10                           # 3 s stall
+    assert p.dropped_s == pytest.approx(2.9)
+    assert p.periods_due(0.1, 3.0) == 0                            # re-anchored
+
+
+# -- LockstepGate --------------------------------------------------------------------
+def test_the_gate_waits_for_every_driven_car_and_ignores_undriven_ones() -> None:
+    g = LockstepGate(2)
+    assert not g.ready([0, 0], [0, 0])                             # nobody: time stands
+    g.torques(0)
+    assert not g.ready([1, 0], [1, 0])                             # steering publisher too
+    g.steering(0)
+    assert g.ready([1, 0], [1, 0])                                 # car 2 is not driven
+    assert not g.ready([1, 1], [1, 0]) and g.waiting_for([1, 1], [1, 0]) == [1]
+    g.torques(1)
+    assert g.ready([1, 1], [1, 0])                                 # car 2 steers not
+    g.stepped()
+    assert not g.ready([1, 1], [1, 0]) and g.steps == 1
+
+
+def test_rate_cap_lets_jittery_odometry_through_and_cuts_a_fast_stream() -> None:
+    rng = np.random.default_rng(3)
+    cap = RateCap(100.0)
+    # stamps on a 10 ms grid with +-4 ms jitter (a timer's ticks, late or early)
+    t = np.sort(np.arange(2000) * 0.01 + rng.uniform(-0.004, 0.004, 2000))
+    passed = sum(cap.allow(float(x)) for x in t)
+    assert passed == len(t)                                        # jitter never trips it
+    cap = RateCap(100.0)
+    passed = sum(cap.allow(k * 0.002) for k in range(5000))        # 500 Hz stream
+    assert abs(passed - 1000) <= 3
+
+
+def test_throttle_is_per_topic_and_kind_and_bounded() -> None:
+    th = Throttle(period_s=2.0, max_keys=8)
+    reported = [th.take_suppressed('cmd/steering', 'beyond +-pi/#') for k in range(250)
+                if th.should_log('cmd/steering', 'beyond +-pi/#', k * 0.02)]
+    assert reported == [0, 99, 99]                                 # 5 s at 50 Hz: 3 lines
+    assert th.take_suppressed('cmd/steering', 'beyond +-pi/#') == 49
+    for k in range(1000):
+        th.should_log(f'topic{k}', 'kind', 0.0)
+    assert len(th) == 8
+
+
+# -- ReferenceRunner: driver timeout, stamped demands, reset -----------------------------
+def _runner(**kw) -> ReferenceRunner:
+    return ReferenceRunner(ReferenceGenerator(CAR, 0.0), 0.01, **kw)
+
+
+def test_a_dead_driver_brakes_the_reference_to_standstill_and_a_new_demand_resumes() -> None:
+    r = _runner(timeout_s=0.5, decel_m_s2=2.0)
+    r.advance(0.0)
+    for k in range(100):                      # 2 m/s^2 for 1 s, then the driver dies
+        r.demand(k * 0.01, steering=0.05, accel=2.0)
+        r.advance((k + 1) * 0.01)
+    assert r.gen.state[0] == pytest.approx(2.0, rel=1e-6)
+    samples = [r.advance(1.0 + k * 0.01) for k in range(1, 400)]
+    v = np.array([s.v_r for s in samples])
+    t = np.array([s.t for s in samples])
+    # the last demand holds for driver_timeout_s (0.99 + 0.5 s), then 2 m/s^2 down to 0
+    assert v[t <= 1.5 + 1e-9][-1] == pytest.approx(3.0, abs=1e-9)
+    braking = (t > 1.52) & (t < 2.9)
+    np.testing.assert_allclose(np.diff(v[braking]) / 0.01, -2.0, rtol=1e-6)
+    assert np.all(v[t >= 3.0 - 1e-9] < 1e-12) and np.all(v[t >= 3.01] == 0.0)
+    assert r.steering == 0.05                                      # steering held
+    r.demand(4.0, accel=1.0)
+    assert r.advance(4.1).v_r == pytest.approx(0.1)
+
+
+def test_stamped_demands_wait_for_their_input_and_apply_from_their_stamp() -> None:
+    r = _runner(wait_for_first_demand=True)
+    assert r.advance(0.0, stamped_source=True) is None             # no driver yet
+    r.demand_stamped(0.0, 0.0, 1.0)
+    assert r.advance(0.0, stamped_source=True).v_r == 0.0
+    assert r.advance(0.01, stamped_source=True).v_r == pytest.approx(0.01)
+    assert r.advance(0.02, stamped_source=True) is None            # input for 0.01 missing
+    r.demand_stamped(0.01, 0.0, 3.0)
+    r.demand_stamped(0.01, 0.0, 9.0)                               # a repeat: ignored
+    assert r.advance(0.02, stamped_source=True).v_r == pytest.approx(0.04)
+    r.reset()
+    s = r.advance(0.03, stamped_source=True)
+    assert (s.t, s.v_r) == (0.03, 0.0)                             # restarts at the new stamp
+
+
+def test_stamped_and_plain_sources_give_the_same_reference() -> None:
+    rng = np.random.default_rng(7)
+    demands = rng.uniform([-0.2, -3.0], [0.2, 3.0], (200, 2))
+    a, b = _runner(), _runner()
+    a.advance(0.0)
+    b.advance(0.0)
+    for k, (s, acc) in enumerate(demands):
+        a.demand(k * 0.01, steering=s, accel=acc)
+        b.demand_stamped(k * 0.01, s, acc)
+        sa, sb = a.advance((k + 1) * 0.01), b.advance((k + 1) * 0.01, stamped_source=True)
+        assert (sa.v_r, sa.beta_r, sa.r_r) == (sb.v_r, sb.beta_r, sb.r_r)
+
+
+# -- ControlScheduler --------------------------------------------------------------------
+REF = np.array([1.0, 0.0, 0.0])
+OMEGA = np.full(4, 20.0)
+
+
+def test_on_sim_time_a_state_waits_for_its_reference_and_wheels_however_long() -> None:
+    s = ControlScheduler(True, 100.0, 0.3)
+    assert s.odometry(0.0, (0.0, 0.0, 0.0), now=0.0) == []         # no reference yet
+    s.wheels(0.0, OMEGA)
+    assert s.poll(now=100.0) == []                                 # wall time decides nothing
+    s.reference(0.0, REF, now=100.0)
+    (job,) = s.poll(now=100.0)
+    assert job.track and job.t == 0.0
+    assert s.odometry(0.0, (0.0, 0.0, 0.0), now=101.0) == []       # a re-announced state
+    s.reference(0.01, [1.02, 0.0, 0.0], now=101.0)
+    s.wheels(0.01, OMEGA)
+    (job,) = s.odometry(0.01, (0.0, 0.0, 0.0), now=101.0)
+    assert job.accel_ff == pytest.approx(2.0)                      # dv_r/dt of the reference
+    assert job.dt == pytest.approx(0.01)
+
+
+def test_on_sim_time_a_vanished_reference_model_gives_the_safe_command_after_the_timeout() -> None:
+    s = ControlScheduler(True, 100.0, 0.05)
+    s.reference(0.0, REF, 0.0)
+    s.wheels(0.0, OMEGA)
+    assert s.odometry(0.0, (1.0, 0.0, 0.0), 0.0)[0].track
+    jobs = []
+    for k in range(1, 11):
+        s.wheels(k * 0.01, OMEGA)
+        assert s.odometry(k * 0.01, (1.0, 0.0, 0.0), 0.0, reference_present=True) == []
+        jobs += s.poll(1.0, reference_present=False)
+    assert [j.track for j in jobs] == [True] * 5 + [False] * 5
+
+
+def test_on_the_wall_clock_every_state_is_answered_at_once() -> None:
+    s = ControlScheduler(False, 100.0, 0.3)
+    rng = np.random.default_rng(11)
+    t = 1.7e9 + np.sort(np.arange(500) * 0.01 + rng.uniform(-0.004, 0.004, 500))
+    answered = 0
+    for k, tk in enumerate(t):
+        s.reference(float(tk), REF, now=float(tk))
+        s.wheels(float(tk), OMEGA)
+        answered += len(s.odometry(float(tk), (1.0, 0.0, 0.0), now=float(tk)))
+    assert answered == len(t)
+    # without a fresh reference: the safe command
+    (job,) = s.odometry(float(t[-1]) + 1.0, (1.0, 0.0, 0.0), now=float(t[-1]) + 1.0)
+    assert not job.track
+
+
+# -- driver scripts ----------------------------------------------------------------------
+def test_a_driver_script_holds_each_field_until_it_changes(tmp_path) -> None:
+    f = tmp_path / 'd.yaml'
+    f.write_text('inputs:\n  - {t: 0.0, acceleration: 1.5}\n  - {t: 2.0, acceleration: 0}\n'
+                 '  - {t: 4.0, steering: 0.1}\n')
+    d = load_driver_script(f)
+    assert d.at(-1.0) == (0.0, 0.0) and d.at(0.0) == (0.0, 1.5) and d.at(1.99) == (0.0, 1.5)
+    assert d.at(2.0) == (0.0, 0.0) and d.at(9.0) == (0.1, 0.0) and d.end_s == 4.0
+
+
+@pytest.mark.parametrize('doc, needle', [
+    ({'inputs': []}, 'non-empty list'),
+    ({'inputs': [{'t': 0}], 'speed': 1}, 'the one key inputs'),
+    ({'inputs': [{'t': 1.0}, {'t': 0.5}]}, r'inputs\[1\]\.t: times must be'),
+    ({'inputs': [{'t': 0, 'steering': 3.0}]}, 'beyond \\+-pi/2'),
+    ({'inputs': [{'t': 0, 'acceleration': float('nan')}]}, 'finite'),
+    ({'inputs': [{'t': 0, 'brake': 1}]}, "unknown key 'brake'"),
+    ({'inputs': [{'steering': 0.1}]}, r'inputs\[0\]\.t: missing'),
+])
+def test_a_bad_driver_script_is_refused_naming_the_value(doc, needle) -> None:
+    with pytest.raises(InputError, match=needle):
+        parse_driver_script(doc)

@@ -163,8 +163,8 @@ def test_a_dead_driver_brakes_the_reference_to_standstill_and_a_new_demand_resum
     np.testing.assert_allclose(np.diff(v[braking]) / 0.01, -2.0, rtol=1e-6)
     assert np.all(v[t >= 3.0 - 1e-9] < 1e-12) and np.all(v[t >= 3.01] == 0.0)
     assert r.steering == 0.05                                      # steering held
-    r.demand(4.0, accel=1.0)
-    assert r.advance(4.1).v_r == pytest.approx(0.1)
+    r.demand(r.t, accel=1.0)                                       # a fresh demand
+    assert r.advance(r.t + 0.1).v_r == pytest.approx(0.1)
 
 
 def test_stamped_demands_wait_for_their_input_and_apply_from_their_stamp() -> None:

@@ -103,6 +103,35 @@ class Harness:
         assert self.spin_until(lambda: pub.get_subscription_count() >= n, timeout), (
             f'no subscriber on {pub.topic_name} after {timeout} s')
 
+    def set_params(self, node: str, timeout: float = 10.0, **values: Any) -> list:
+        """Set parameters of a node process over its service; returns the results."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        client = self.node.create_client(SetParameters, f'{node}/set_parameters')
+        try:
+            assert self.spin_until(client.service_is_ready, timeout), f'{node}: no parameters'
+            req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                    for k, v in values.items()])
+            future = client.call_async(req)
+            assert self.spin_until(future.done, timeout), f'{node}: set_parameters timed out'
+            return list(future.result().results)
+        finally:
+            self.node.destroy_client(client)
+
+    def trigger(self, service: str, timeout: float = 10.0):
+        """Call a std_srvs/Trigger service; returns the response."""
+        from std_srvs.srv import Trigger
+
+        client = self.node.create_client(Trigger, service)
+        try:
+            assert self.spin_until(client.service_is_ready, timeout), f'no service {service}'
+            future = client.call_async(Trigger.Request())
+            assert self.spin_until(future.done, timeout), f'{service} timed out'
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
     def close(self) -> None:
         for key in list(self.procs):
             self.stop(key)

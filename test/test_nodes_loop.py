@@ -36,8 +36,8 @@ def test_loop_tracks_and_survives_killing_controller_and_reference(ros) -> None:
         ros.start(exe)
     accel = ros.publisher(Float64, 'driver/acceleration')
     steer = ros.publisher(Float64, 'driver/steering')
-    ros.wait_for_subscribers(accel, 2)
-    ros.wait_for_subscribers(steer, 2)
+    ros.wait_for_subscribers(accel, 1)
+    ros.wait_for_subscribers(steer, 1)
     assert ros.spin_until(lambda: odom and ref and err, 30)
 
     def drive(a: float, s: float, seconds: float) -> None:
@@ -89,14 +89,14 @@ def start_sim_time_loop(ros, initial_speed: float = 0.0):
     clock = ros.collect(Clock, '/clock')
     ref = ros.collect(TwistStamped, 'reference')
     ros.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
-              '-p', 'lockstep_timeout_s:=0.05', '-p', f'initial_speed:={initial_speed}')
+              '-p', f'initial_speed:={initial_speed}')
     ros.start('reference_model', '-p', 'use_sim_time:=true', '-p',
               f'initial_speed:={initial_speed}')
     ros.start('controller', '-p', 'use_sim_time:=true')
     accel = ros.publisher(Float64, 'driver/acceleration')
     steer = ros.publisher(Float64, 'driver/steering')
-    ros.wait_for_subscribers(accel, 2)
-    ros.wait_for_subscribers(steer, 2)
+    ros.wait_for_subscribers(accel, 1)
+    ros.wait_for_subscribers(steer, 1)
     assert ros.spin_until(lambda: clock and odom and ref, 30)
     return odom, clock, ref, accel, steer
 

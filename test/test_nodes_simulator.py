@@ -195,7 +195,7 @@ def run_lockstep(steps: int = 150, params: Path = PARAMS) -> list[tuple]:
         odom = h.collect(Odometry, 'odom')
         clock = h.collect(Clock, '/clock')
         h.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
-                '-p', 'lockstep_timeout_s:=2.0', params=params)
+                params=params)
         steer = h.publisher(Float64, 'cmd/steering')
         tq = h.publisher(Float64MultiArray, 'cmd/wheel_torques')
         h.wait_for_subscribers(tq)

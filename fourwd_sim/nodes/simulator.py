@@ -54,8 +54,9 @@ class CarPort:
         self.index = index
         self.car = car
         name = lambda n: topics.car_name(car, n)  # noqa: E731
-        self.cmd_topics = (node.resolve_topic_name(name(topics.CMD_TORQUES)),
-                           node.resolve_topic_name(name(topics.CMD_STEERING)))
+        #: (torques, steering) as the user names them, and resolved (graph queries)
+        self.cmd_names = (name(topics.CMD_TORQUES), name(topics.CMD_STEERING))
+        self.cmd_topics = tuple(node.resolve_topic_name(n) for n in self.cmd_names)
         self.odom = Odometry()
         self.odom.header.frame_id = name(odom_frame) if car else odom_frame
         self.odom.child_frame_id = name(base_frame) if car else base_frame
@@ -175,19 +176,25 @@ class SimulatorNode(Node):
 
     def _check_sole_clock(self, wait_s: float) -> None:
         """Refuse to be a second /clock: the other node's name, exit code 2."""
-        end = time.monotonic() + wait_s
+        deadline = time.monotonic() + wait_s
+        name_deadline = None      # the graph may know an endpoint before its node's name
         me = (self.get_name(), self.get_namespace())
         while True:
+            now = time.monotonic()
             names = [(i.node_name, i.node_namespace)
                      for i in self.get_publishers_info_by_topic(topics.CLOCK)]
             if self._pub_clock is not None and me in names:
                 names.remove(me)      # our own publisher (once it exists)
             if names:
-                others = ', '.join(f"{ns.rstrip('/')}/{n}" for n, ns in names)
-                raise FourWDError(f'another node publishes {topics.CLOCK} ({others}): one '
-                                  'simulator steps every car on one clock (use its cars '
-                                  'parameter)')
-            if time.monotonic() >= end:
+                unknown = any(n == '_NODE_NAME_UNKNOWN_' for n, _ in names)
+                name_deadline = name_deadline or now + 1.0
+                if not unknown or now >= name_deadline:
+                    others = ', '.join('an unnamed node' if n == '_NODE_NAME_UNKNOWN_'
+                                       else f"{ns.rstrip('/')}/{n}" for n, ns in names)
+                    raise FourWDError(f'another node publishes {topics.CLOCK} ({others}): one '
+                                      'simulator steps every car on one clock (use its cars '
+                                      'parameter)')
+            elif now >= deadline:
                 return
             time.sleep(0.05)
 
@@ -199,7 +206,7 @@ class SimulatorNode(Node):
         try:
             self._session.set_steering(car, msg.data)
         except InputError as exc:
-            self._rejections.reject(port.cmd_topics[1], str(exc))
+            self._rejections.reject(port.cmd_names[1], str(exc))
             return
         self._gate.steering(car)
         self._maybe_step()
@@ -211,7 +218,7 @@ class SimulatorNode(Node):
         try:
             self._session.set_torques(car, msg.data, self._session.time_s)
         except InputError as exc:
-            self._rejections.reject(port.cmd_topics[0], str(exc))
+            self._rejections.reject(port.cmd_names[0], str(exc))
             return
         self._gate.torques(car)
         self._maybe_step()
@@ -241,6 +248,8 @@ class SimulatorNode(Node):
             self._session.advance_to(self._pacer.target(now))
             self._publish()
         elif mode == PACED:
+            if self._resets:
+                self._pacer.rebase(self._session.time_s, now)   # held until the loop reset
             for _ in range(self._pacer.periods_due(self._session.time_s, now)):
                 self._step_one_period()
         else:
@@ -284,14 +293,16 @@ class SimulatorNode(Node):
         port = self._ports[car]
         futures = [c.call_async(Trigger.Request()) for c in port.loop_reset
                    if c.service_is_ready()]
-        if self._pacer.mode == LOCKSTEP:
-            # the loop is reset before the next step: it restarts from the reset state
+        if self._pacer.mode == WALL:
+            self._session.reset(car)
+            self._publish()                 # wall stamps: the reset state at once
+        else:
+            # sim time: the loop is reset, then one period on, the reset state is
+            # published at the new stamp; in lockstep nothing steps before that
             self._resets[car] = (futures, time.monotonic())
             for f in futures:
                 f.add_done_callback(lambda _f: self._finish_resets(time.monotonic()))
             self._finish_resets(time.monotonic())
-        else:
-            self._session.reset(car)
         self._failures_reported = 0
         response.success = True
         names = [c.srv_name for c in port.loop_reset if c.service_is_ready()]
@@ -313,6 +324,7 @@ class SimulatorNode(Node):
         for car in cars:
             self._session.reset(car)
         self._gate.stepped()
+        self._pacer.rebase(self._session.time_s, now)
         self._publish()
 
     # -- diagnostics --------------------------------------------------------

@@ -1,0 +1,336 @@
+"""
+What the ROS loop promises, as a user runs it: nodes as processes, real DDS, own domain each.
+
+Driver timeout, a stalled simulator, lockstep determinism in any start order
+and under load, several cars on one clock, the controller at full rate,
+run-time parameters, loop resets, throttled warnings.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+from fourwd_sim.nodes.messages import stamp_to_seconds
+from geometry_msgs.msg import TwistStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from ros_harness import Harness, PARAMS
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64, Float64MultiArray
+
+LOCKSTEP = ('-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0')
+SIM_TIME = ('-p', 'use_sim_time:=true')
+
+
+@pytest.fixture
+def ros():
+    h = Harness()
+    yield h
+    h.close()
+
+
+def t_of(m) -> float:
+    return stamp_to_seconds(m.header.stamp)
+
+
+def speed(m: Odometry) -> float:
+    return math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y)
+
+
+def ref_speed(m: TwistStamped) -> float:
+    return math.hypot(m.twist.linear.x, m.twist.linear.y)
+
+
+def script(tmp_path: Path, body: str, name: str = 'drive.yaml') -> Path:
+    path = tmp_path / name
+    path.write_text(body)
+    return path
+
+
+#: accelerate, cruise, step steer: the determinism and reset runs
+DRIVE = ('inputs:\n  - {t: 0.0, steering: 0.0, acceleration: 1.5}\n'
+         '  - {t: 1.5, acceleration: 0.0}\n  - {t: 2.0, steering: 0.12}\n')
+
+
+# -- 1. driver timeout ------------------------------------------------------------------
+def test_a_dead_driver_brakes_the_reference_and_the_controller_has_no_driver_input(ros) -> None:
+    ref = ros.collect(TwistStamped, 'reference')
+    ros.start('reference_model')
+    ros.start('controller')
+    accel = ros.publisher(Float64, 'driver/acceleration')
+    ros.wait_for_subscribers(accel, 1)
+    assert ros.spin_until(lambda: ref, 30)
+    # feed-forward comes from the reference alone: only the reference model listens
+    ros.spin_for(1.0)
+    assert ros.node.count_subscribers('/driver/acceleration') == 1
+    assert ros.node.count_subscribers('/driver/steering') == 1
+    t_end = time.monotonic() + 1.0
+    while time.monotonic() < t_end:            # a driver: 2 m/s^2 for 1 s, then it dies
+        accel.publish(Float64(data=2.0))
+        ros.spin_for(0.02)
+    n = len(ref)
+    assert ros.spin_until(lambda: len(ref) > n + 350, 30)   # 3.5 s more
+    v = np.array([ref_speed(m) for _, m in ref[n:]])
+    t = np.array([t_of(m) for _, m in ref[n:]])
+    v_peak = v.max()
+    assert 2.4 < v_peak < 3.3, v_peak          # held for driver_timeout_s, then it brakes
+    down = (v < v_peak - 0.2) & (v > 0.2) & (np.arange(len(v)) > np.argmax(v))
+    slope = np.polyfit(t[down], v[down], 1)[0]
+    assert slope == pytest.approx(-2.0, rel=0.05)           # driver_timeout_deceleration
+    assert v[-1] == 0.0 and np.all(v[-50:] == 0.0)          # at standstill, it stays
+    log = ros.log('reference_model')
+    assert log.count('braking to standstill') == 1, log
+    accel.publish(Float64(data=1.0))                          # a fresh demand: it drives again
+    assert ros.spin_until(lambda: ref_speed(ref[-1][1]) > 0.05, 10)
+    assert ros.spin_until(lambda: 'driver demands again' in ros.log('reference_model'), 5)
+
+
+# -- 2. a stalled simulator --------------------------------------------------------------
+def test_after_a_sigstop_the_held_torque_acts_only_until_the_command_timeout(ros) -> None:
+    odom = ros.collect(Odometry, 'odom')
+    # wall clock, command_timeout_s 0.5; no rolling resistance: the speed holds once coasting
+    sim = ros.start('simulator', '-p', 'vehicle.rolling_resistance:=0.0')
+    assert ros.spin_until(lambda: odom, 30)
+    tq = ros.publisher(Float64MultiArray, 'cmd/wheel_torques')
+    ros.wait_for_subscribers(tq)
+    for _ in range(10):                        # 0.1 s of 0.05 N m per wheel
+        tq.publish(Float64MultiArray(data=[0.05] * 4))
+        ros.spin_for(0.01)
+    sim.send_signal(signal.SIGSTOP)
+    time.sleep(3.0)                            # the stall itself (not a wait for a result)
+    sim.send_signal(signal.SIGCONT)
+    n = len(odom)
+    assert ros.spin_until(lambda: len(odom) > n + 100, 20)
+    v = speed(odom[-1][1])
+    # 4 x 0.05 N m / 0.05 m on 3.5 kg: 1.14 m/s^2 for ~0.6 s (0.1 s of commands and the
+    # 0.5 s timeout) -> ~0.7 m/s; the whole 3 s of torque would be > 3 m/s
+    assert 0.45 < v < 1.0, v
+
+
+# -- 3. deterministic lockstep -------------------------------------------------------------
+def _lockstep_run(tmp_path: Path, order: tuple[str, ...], load: bool = False) -> np.ndarray:
+    """Four nodes in lockstep, started in ``order``; the odometry of the whole run."""
+    drive = script(tmp_path, DRIVE)
+    h = Harness()
+    burner = None
+    try:
+        if load:   # a busy process competing for the two cores
+            burner = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+        odom = h.collect(Odometry, 'odom')
+        args = {'simulator': LOCKSTEP, 'reference_model': SIM_TIME, 'controller': SIM_TIME,
+                'driver': SIM_TIME + ('-p', f'scenario:={drive}', '-p', 'hold_s:=0.5')}
+        for exe in order:
+            h.start(exe, *args[exe], params=None if exe == 'driver' else PARAMS)
+            if exe == 'simulator':
+                # the probe sees the run from t = 0: the simulator re-announces its
+                # state until the loop is complete (this only times the next start)
+                assert h.spin_until(lambda: odom, 30), h.log('simulator')
+        assert h.spin_until(lambda: h.procs['driver'].poll() is not None, 120), h.log('driver')
+        assert h.procs['driver'].returncode == 0, h.log('driver')
+        # the run ends 0.5 s of sim time after the driver: its last input plus the hold
+        assert h.spin_until(lambda: odom and t_of(odom[-1][1]) >= 2.5 - 1e-9, 30)
+        seen: dict[float, tuple] = {}
+        for _, m in odom:
+            tw, p = m.twist.twist, m.pose.pose
+            seen.setdefault(t_of(m), (t_of(m), p.position.x, p.position.y, p.orientation.z,
+                                      tw.linear.x, tw.linear.y, tw.angular.z))
+        return np.array([seen[t] for t in sorted(seen) if t <= 2.5 + 1e-9])
+    finally:
+        if burner is not None:
+            burner.kill()
+            burner.wait()
+        h.close()
+
+
+def test_lockstep_with_driver_is_bit_identical_in_any_start_order_and_under_load(tmp_path) -> None:
+    a = _lockstep_run(tmp_path, ('simulator', 'reference_model', 'controller', 'driver'))
+    b = _lockstep_run(tmp_path, ('driver', 'controller', 'simulator', 'reference_model'),
+                      load=True)
+    c = _lockstep_run(tmp_path, ('controller', 'driver', 'simulator', 'reference_model'))
+    assert a.shape == (251, 7), a.shape                     # 0 .. 2.5 s, every 10 ms, from 0
+    np.testing.assert_allclose(np.diff(a[:, 0]), 0.01, atol=1e-9)
+    assert np.array_equal(a, b) and np.array_equal(a, c)    # bitwise
+    v = np.hypot(a[:, 4], a[:, 5])
+    assert v[150] > 1.8 and a[-1, 6] > 0.3                  # it accelerated, then turned
+
+
+def test_lockstep_runs_with_only_a_users_command_source(ros) -> None:
+    """No reference model, no driver: a probe answering each state drives the lockstep."""
+    odom = ros.collect(Odometry, 'odom')
+    ros.start('simulator', *LOCKSTEP)
+    tq = ros.publisher(Float64MultiArray, 'cmd/wheel_torques')
+    ros.wait_for_subscribers(tq)
+    assert ros.spin_until(lambda: odom, 30)
+    answered = set()
+
+    def answer() -> None:
+        t = t_of(odom[-1][1])
+        if t not in answered:
+            answered.add(t)
+            tq.publish(Float64MultiArray(data=[0.1] * 4))
+
+    assert ros.spin_until(lambda: t_of(odom[-1][1]) >= 1.0, 60, every=answer)
+    stamps = sorted({t_of(m) for _, m in odom})
+    np.testing.assert_allclose(np.diff(stamps), 0.01, atol=1e-9)
+    assert speed(odom[-1][1]) > 0.5
+    # the source stops answering: lockstep waits (time stands still)
+    ros.spin_for(1.0)
+    t_stop = t_of(odom[-1][1])
+    ros.spin_for(1.0)
+    assert t_of(odom[-1][1]) == t_stop
+
+
+# -- 4. several cars, one clock ----------------------------------------------------------
+def test_two_cars_on_one_clock_and_an_undriven_car_stays_at_rest(ros, tmp_path) -> None:
+    drive = script(tmp_path, 'inputs:\n  - {t: 0.0, acceleration: 1.0}\n  - {t: 1.0, '
+                             'acceleration: 0.0, steering: 0.1}\n')
+    clock = ros.collect(Clock, '/clock')
+    o1 = ros.collect(Odometry, 'car1/odom')
+    o2 = ros.collect(Odometry, 'car2/odom')
+    ros.start('simulator', *LOCKSTEP, '-p', 'cars:=[car1, car2]')
+    ns = ('-r', '__ns:=/car1')
+    ros.start('reference_model', *SIM_TIME, *ns, key='ref1')
+    ros.start('controller', *SIM_TIME, *ns, key='ctrl1')
+    assert ros.spin_until(lambda: o1 and o2, 30)
+    ros.start('driver', *SIM_TIME, *ns, '-p', f'scenario:={drive}', '-p', 'hold_s:=1.0',
+              params=None)
+    assert ros.spin_until(lambda: ros.procs['driver'].poll() is not None, 120), ros.log('driver')
+    assert ros.spin_until(lambda: t_of(o1[-1][1]) >= 2.0 - 1e-9, 30)
+    t = np.array([stamp_to_seconds(m.clock) for _, m in clock])
+    assert np.all(np.diff(t) >= 0.0), 'clock jumped back'
+    assert t[-1] >= 2.0
+    first, last = o1[0][1], o1[-1][1]
+    assert (first.header.frame_id, first.child_frame_id) == ('car1/odom', 'car1/base_link')
+    assert speed(last) > 0.7 and last.twist.twist.angular.z > 0.1
+    # car2 nobody drives: at rest at its default pose, 1 m to the side, on the same clock
+    c2 = o2[-1][1]
+    assert t_of(c2) == t_of(last)
+    assert speed(c2) == 0.0
+    assert (c2.pose.pose.position.x, c2.pose.pose.position.y) == (0.0, 1.0)
+
+
+def test_a_second_clock_and_sim_time_without_a_clock_are_refused(ros) -> None:
+    pub = ros.publisher(Clock, '/clock')
+    assert pub is not None
+    ros.start('simulator', *LOCKSTEP, key='second')
+    assert ros.procs['second'].wait(60) == 2
+    lines = [ln for ln in ros.log('second').splitlines() if ln.startswith('error:')]
+    assert len(lines) == 1 and f'/probe_{ros.domain_id}' in lines[0], ros.log('second')
+    ros.start('simulator', *SIM_TIME, key='no_clock')
+    assert ros.procs['no_clock'].wait(60) == 2
+    assert 'use_sim_time: true needs publish_clock: true' in ros.log('no_clock')
+
+
+# -- 5. the controller at full rate ---------------------------------------------------------
+def test_the_controller_answers_every_odometry_message_on_the_wall_clock(ros, tmp_path) -> None:
+    drive = script(tmp_path, 'inputs:\n  - {t: 0.0, acceleration: 0.3}\n'
+                             '  - {t: 4.0, acceleration: 0.0, steering: 0.05}\n')
+    odom = ros.collect(Odometry, 'odom')
+    err = ros.collect(Vector3Stamped, 'tracking_error')
+    for exe in ('simulator', 'reference_model', 'controller'):
+        ros.start(exe)
+    assert ros.spin_until(lambda: odom and err, 30)
+    ros.start('driver', '-p', f'scenario:={drive}', '-p', 'hold_s:=18.0', params=None)
+    assert ros.spin_until(lambda: ros.procs['driver'].poll() is not None, 60)
+    ros.spin_for(0.5)
+    answered = {(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in err}
+    states = [(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in odom]
+    t = np.array([s + n * 1e-9 for s, n in states])
+    window = [s for s, tt in zip(states, t) if t[0] + 2.0 <= tt <= t[-1] - 1.0]
+    assert len(window) > 1500                                # about 20 s at 100 Hz
+    share = sum(s in answered for s in window) / len(window)
+    print(f'controller answered {100 * share:.2f} % of {len(window)} odometry messages')
+    assert share >= 0.99
+
+
+# -- 6. run-time parameters ------------------------------------------------------------------
+def test_real_time_factor_and_initial_speed_take_effect_at_run_time(ros) -> None:
+    clock = ros.collect(Clock, '/clock')
+    odom = ros.collect(Odometry, 'odom')
+    ros.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=1.0')
+    assert ros.spin_until(lambda: len(clock) > 20, 30)
+
+    def rate(seconds: float) -> float:
+        """Simulated seconds per wall second over a window."""
+        w0, c0 = time.monotonic(), stamp_to_seconds(clock[-1][1].clock)
+        ros.spin_for(seconds)
+        return (stamp_to_seconds(clock[-1][1].clock) - c0) / (time.monotonic() - w0)
+
+    r1 = rate(1.5)
+    assert all(r.successful for r in ros.set_params('simulator', real_time_factor=3.0))
+    ros.spin_for(0.2)
+    r3 = rate(1.5)
+    print(f'sim-time rate {r1:.2f} at factor 1, {r3:.2f} at factor 3')
+    assert r3 / r1 == pytest.approx(3.0, rel=0.25)
+    assert all(r.successful for r in ros.set_params('simulator', real_time_factor=0.0))
+    ros.spin_for(0.3)
+    assert rate(1.0) == 0.0                                   # lockstep, nobody commands
+    assert all(r.successful for r in ros.set_params('simulator', real_time_factor=1.0))
+    ros.spin_for(0.3)
+    assert rate(1.0) > 0.5
+    # a new initial_speed is what the next reset uses
+    assert all(r.successful for r in ros.set_params('simulator', initial_speed=2.0))
+    before = t_of(odom[-1][1])
+    assert ros.trigger('reset').success
+    assert ros.spin_until(lambda: t_of(odom[-1][1]) > before + 0.05, 10)
+    after = [speed(m) for _, m in odom if t_of(m) > before]
+    moving = [v for v in after if v > 0.5]
+    assert moving and moving[0] == pytest.approx(2.0, abs=0.005), after[:10]
+    # wall-clock mode cannot run at another factor: refused, not ignored
+    res = ros.set_params('simulator', real_time_factor=0.5)
+    assert res[0].successful  # sim-time mode: allowed
+    ros.start('simulator', '-r', '__node:=wall_sim', '-r', '__ns:=/w', key='wall')
+    assert ros.spin_until(lambda: ros.node.count_publishers('/w/odom') > 0, 30)
+    res = ros.set_params('/w/wall_sim', real_time_factor=2.0)
+    assert not res[0].successful and 'needs publish_clock' in res[0].reason
+
+
+# -- 7. resets ------------------------------------------------------------------------------
+def test_a_lockstep_reset_restarts_the_whole_loop_with_rising_stamps(ros, tmp_path) -> None:
+    drive = script(tmp_path, 'inputs:\n  - {t: 0.0, acceleration: 1.5}\n'
+                             '  - {t: 2.0, acceleration: 0.0}\n')
+    odom = ros.collect(Odometry, 'odom')
+    ref = ros.collect(TwistStamped, 'reference')
+    ros.start('simulator', *LOCKSTEP)
+    ros.start('reference_model', *SIM_TIME)
+    ros.start('controller', *SIM_TIME)
+    assert ros.spin_until(lambda: odom, 30)
+    ros.start('driver', *SIM_TIME, '-p', f'scenario:={drive}', '-p', 'hold_s:=30.0',
+              params=None)
+    assert ros.spin_until(lambda: odom and speed(odom[-1][1]) > 2.5, 60)
+    t_reset = t_of(odom[-1][1])
+    res = ros.trigger('reset')
+    assert res.success and 'reference_model/reset' in res.message, res.message
+    assert ros.spin_until(lambda: t_of(odom[-1][1]) > t_reset + 1.0, 60)
+    stamps = [t_of(m) for _, m in odom]
+    assert all(b > a for a, b in zip(stamps, stamps[1:])), 'stamps must rise across a reset'
+    after = [m for _, m in odom if t_reset < t_of(m) <= t_reset + 1.0]
+    refs_after = [m for _, m in ref if t_reset < t_of(m) <= t_reset + 1.0]
+    # the car restarts from rest, and the reference with it (the driver now asks 0 m/s^2)
+    assert min(speed(m) for m in after[:5]) < 0.05
+    assert max(ref_speed(m) for m in refs_after) < 0.05
+    assert max(speed(m) for m in after) < 0.3                # not driven back up to speed
+
+
+# -- 8. throttled warnings ----------------------------------------------------------------------
+def test_bad_values_that_keep_changing_warn_once_per_period(ros) -> None:
+    odom = ros.collect(Odometry, 'odom')
+    ros.start('simulator')
+    steer = ros.publisher(Float64, 'cmd/steering')
+    ros.wait_for_subscribers(steer)
+    assert ros.spin_until(lambda: odom, 30)
+    end = time.monotonic() + 5.0
+    k = 0
+    while time.monotonic() < end:               # steering in degrees: 250 different values
+        steer.publish(Float64(data=20.0 + 0.01 * k))
+        k += 1
+        ros.spin_for(0.02)
+    ros.spin_for(0.5)
+    warnings = [ln for ln in ros.log('simulator').splitlines() if 'rejected message' in ln]
+    assert k > 200 and 2 <= len(warnings) <= 4, warnings
+    assert 'like it not logged' in warnings[-1]

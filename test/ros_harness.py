@@ -55,6 +55,7 @@ class Harness:
         self.spin_until = self.probe.spin_until
         self.spin_for = self.probe.spin_for
         self.procs: dict[str, subprocess.Popen] = {}
+        self.subscriptions: dict[str, Any] = {}
         self.logs: dict[str, Path] = {}
         self._files: list = []
 
@@ -92,9 +93,16 @@ class Harness:
     def collect(self, msg_type: Any, topic: str, qos: QoSProfile = RELIABLE) -> list:
         """Subscribe; received (monotonic time, msg) pairs accumulate in the list."""
         box: list = []
-        self.node.create_subscription(msg_type, topic,
-                                      lambda m: box.append((time.monotonic(), m)), qos)
+        self.subscriptions[topic] = self.node.create_subscription(
+            msg_type, topic, lambda m: box.append((time.monotonic(), m)), qos)
         return box
+
+    def wait_for_publishers(self, *topics: str, timeout: float = 30.0) -> None:
+        """Wait until each collected topic is matched with a publisher (before a fast run)."""
+        for topic in topics:
+            sub = self.subscriptions[topic]
+            assert self.spin_until(lambda: sub.get_publisher_count() > 0, timeout), (
+                f'no publisher matched on {topic} after {timeout} s')
 
     def publisher(self, msg_type: Any, topic: str, qos: QoSProfile = RELIABLE):
         return self.node.create_publisher(msg_type, topic, qos)

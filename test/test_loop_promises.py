@@ -197,6 +197,7 @@ def test_two_cars_on_one_clock_and_an_undriven_car_stays_at_rest(ros, tmp_path) 
     ros.start('reference_model', *SIM_TIME, *ns, key='ref1')
     ros.start('controller', *SIM_TIME, *ns, key='ctrl1')
     assert ros.spin_until(lambda: o1 and o2, 30)
+    ros.wait_for_publishers('/clock', 'car1/odom', 'car2/odom')
     ros.start('driver', *SIM_TIME, *ns, '-p', f'scenario:={drive}', '-p', 'hold_s:=1.0',
               params=None)
     assert ros.spin_until(lambda: ros.procs['driver'].poll() is not None, 120), ros.log('driver')
@@ -293,28 +294,36 @@ def test_real_time_factor_and_initial_speed_take_effect_at_run_time(ros) -> None
 # -- 7. resets ------------------------------------------------------------------------------
 def test_a_lockstep_reset_restarts_the_whole_loop_with_rising_stamps(ros, tmp_path) -> None:
     drive = script(tmp_path, 'inputs:\n  - {t: 0.0, acceleration: 1.5}\n'
-                             '  - {t: 2.0, acceleration: 0.0}\n')
+                             '  - {t: 1.0, acceleration: 0.0}\n')
     odom = ros.collect(Odometry, 'odom')
     ref = ros.collect(TwistStamped, 'reference')
     ros.start('simulator', *LOCKSTEP)
     ros.start('reference_model', *SIM_TIME)
     ros.start('controller', *SIM_TIME)
     assert ros.spin_until(lambda: odom, 30)
-    ros.start('driver', *SIM_TIME, '-p', f'scenario:={drive}', '-p', 'hold_s:=30.0',
+    ros.wait_for_publishers('odom', 'reference')   # the run is fast: be connected first
+    ros.start('driver', *SIM_TIME, '-p', f'scenario:={drive}', '-p', 'hold_s:=60.0',
               params=None)
-    assert ros.spin_until(lambda: odom and speed(odom[-1][1]) > 2.5, 60)
-    t_reset = t_of(odom[-1][1])
+    assert ros.spin_until(lambda: t_of(odom[-1][1]) > 1.5, 60)
+    n = len(odom)
     res = ros.trigger('reset')
     assert res.success and 'reference_model/reset' in res.message, res.message
-    assert ros.spin_until(lambda: t_of(odom[-1][1]) > t_reset + 1.0, 60)
-    stamps = [t_of(m) for _, m in odom]
+    # the reset state: the first one at rest after the call (the probe lags the loop)
+    assert ros.spin_until(lambda: any(speed(m) < 0.01 for _, m in odom[n:]), 60)
+    t_r = next(t_of(m) for _, m in odom[n:] if speed(m) < 0.01)
+    assert ros.spin_until(lambda: t_of(odom[-1][1]) > t_r + 1.0 and ref
+                          and t_of(ref[-1][1]) > t_r + 1.0, 60)
+    stamps = [t_of(m) for _, m in odom if t_of(m) > 0.0]   # (t = 0 re-announced until start)
     assert all(b > a for a, b in zip(stamps, stamps[1:])), 'stamps must rise across a reset'
-    after = [m for _, m in odom if t_reset < t_of(m) <= t_reset + 1.0]
-    refs_after = [m for _, m in ref if t_reset < t_of(m) <= t_reset + 1.0]
-    # the car restarts from rest, and the reference with it (the driver now asks 0 m/s^2)
-    assert min(speed(m) for m in after[:5]) < 0.05
-    assert max(ref_speed(m) for m in refs_after) < 0.05
-    assert max(speed(m) for m in after) < 0.3                # not driven back up to speed
+    before = [m for _, m in odom if t_r - 0.1 <= t_of(m) < t_r]
+    assert min(speed(m) for m in before) > 1.3                # it was at speed
+    after = [m for _, m in odom if t_r <= t_of(m) <= t_r + 1.0]
+    refs = [m for _, m in ref if t_r <= t_of(m) <= t_r + 1.0]
+    # the reference restarted with it (the driver asks 0 m/s^2 now) and the controller
+    # does not drive the car back up to the old speed
+    assert t_of(refs[0]) == t_r and ref_speed(refs[0]) == 0.0
+    assert max(ref_speed(m) for m in refs) < 0.01
+    assert max(speed(m) for m in after) < 0.05
 
 
 # -- 8. throttled warnings ----------------------------------------------------------------------

@@ -44,7 +44,7 @@ def sourced_env(ws: Path) -> dict[str, str]:
 def test_colcon_install_layout_and_config_by_installed_path(colcon_ws) -> None:
     prefix = colcon_ws / 'install' / 'fourwd_sim'
     lib = prefix / 'lib' / 'fourwd_sim'
-    for exe in ('simulator', 'reference_model', 'controller', 'recorder', 'fourwd-sim'):
+    for exe in ('simulator', 'reference_model', 'controller', 'recorder', 'driver', 'fourwd-sim'):
         assert os.access(lib / exe, os.X_OK), exe
     share = prefix / 'share' / 'fourwd_sim'
     assert (share / 'package.xml').is_file()
@@ -73,7 +73,7 @@ def test_colcon_installed_simulator_runs_like_ros2_run(colcon_ws) -> None:
         finally:
             proc.terminate()
             out, _ = proc.communicate(timeout=20)
-        assert 'simulating at 1000 Hz' in out
+        assert 'simulating 1 car(s) at 1000 Hz' in out
     finally:
         h.close()
 

@@ -61,7 +61,7 @@ def wall_mode(seconds: float, logdir: Path) -> dict:
     from rclpy.executors import SingleThreadedExecutor
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    while not (arrivals and pa.get_subscription_count() >= 2):
+    while not (arrivals and pa.get_subscription_count() >= 1):
         ex.spin_once(timeout_sec=0.05)
     rng = np.random.default_rng(11)
     cpu0 = {p.name: cpu_seconds(p.pid) for p in procs}
@@ -107,7 +107,7 @@ def sim_mode(seconds: float, logdir: Path) -> dict:
     from rclpy.executors import SingleThreadedExecutor
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    while not (clock and pa.get_subscription_count() >= 2):
+    while not (clock and pa.get_subscription_count() >= 1):
         ex.spin_once(timeout_sec=0.05)
     pa.publish(Float64(data=0.5))
     t_sim0, t0 = clock[-1], time.monotonic()

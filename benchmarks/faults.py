@@ -54,7 +54,7 @@ def main() -> int:
         pa = p.node.create_publisher(Float64, 'driver/acceleration', 10)
         ps = p.node.create_publisher(Float64, 'driver/steering', 10)
         pt = p.node.create_publisher(Float64MultiArray, 'cmd/wheel_torques', 1000)
-        assert p.spin_until(lambda: odom and err and pa.get_subscription_count() >= 3, 60)
+        assert p.spin_until(lambda: odom and err and pa.get_subscription_count() >= 2, 60)
         drive = {'a': 1.5}
 
         def feed() -> None:

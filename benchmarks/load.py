@@ -39,7 +39,7 @@ def run(n_cars: int, seconds: float, domain: int) -> list[dict]:
             pubs[ns] = (p.node.create_publisher(Float64, f'{ns}/driver/acceleration', 10),
                         p.node.create_publisher(Float64, f'{ns}/driver/steering', 10))
         assert p.spin_until(lambda: all(arrivals.values()) and all(
-            a.get_subscription_count() >= 2 for a, _ in pubs.values()), 120), 'cars not up'
+            a.get_subscription_count() >= 1 for a, _ in pubs.values()), 120), 'cars not up'
         rng = np.random.default_rng(3)
         cmd = {ns: (0.5, 0.0) for ns in cars}
         state = {'next': time.monotonic(), 'change': time.monotonic()}

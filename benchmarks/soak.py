@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
             QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         pa = probe.node.create_publisher(Float64, 'driver/acceleration', 10)
         ps = probe.node.create_publisher(Float64, 'driver/steering', 10)
-        assert probe.spin_until(lambda: arrivals and pa.get_subscription_count() >= 3, 60), \
+        assert probe.spin_until(lambda: arrivals and pa.get_subscription_count() >= 2, 60), \
             'nodes did not come up'
         rng = np.random.default_rng(args.seed)
         t0 = time.monotonic()

@@ -72,7 +72,7 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
         # wait until the loop is connected: driver inputs reach both consumers
         deadline = time.monotonic() + 60.0
         while time.monotonic() < deadline and not (
-                pub_s.get_subscription_count() >= 2 and pub_a.get_subscription_count() >= 2
+                pub_s.get_subscription_count() >= 1 and pub_a.get_subscription_count() >= 1
                 and odom and ref):
             rclpy.spin_once(node, timeout_sec=0.05)
             dead = [p.name for p in procs if not p.alive()]

@@ -126,9 +126,13 @@ def test_rate_cap_lets_jittery_odometry_through_and_cuts_a_fast_stream() -> None
     t = np.sort(np.arange(2000) * 0.01 + rng.uniform(-0.004, 0.004, 2000))
     passed = sum(cap.allow(float(x)) for x in t)
     assert passed == len(t)                                        # jitter never trips it
+    late = np.arange(2000) * 0.01
+    late[500::100] += 0.05                                         # ticks 50 ms late, now and then
     cap = RateCap(100.0)
-    passed = sum(cap.allow(k * 0.002) for k in range(5000))        # 500 Hz stream
-    assert abs(passed - 1000) <= 3
+    assert sum(cap.allow(float(x)) for x in np.sort(late)) == len(late)
+    cap = RateCap(100.0)
+    passed = sum(cap.allow(k * 0.002) for k in range(5000))        # 500 Hz stream for 10 s
+    assert abs(passed - 1000) <= 12                                # 100 Hz (after the burst)
 
 
 def test_throttle_is_per_topic_and_kind_and_bounded() -> None:

@@ -257,7 +257,7 @@ def test_real_time_factor_and_initial_speed_take_effect_at_run_time(ros) -> None
     assert ros.spin_until(lambda: len(clock) > 20, 30)
 
     def rate(seconds: float) -> float:
-        """Simulated seconds per wall second over a window."""
+        """Return simulated seconds per wall second over a window."""
         w0, c0 = time.monotonic(), stamp_to_seconds(clock[-1][1].clock)
         ros.spin_for(seconds)
         return (stamp_to_seconds(clock[-1][1].clock) - c0) / (time.monotonic() - w0)

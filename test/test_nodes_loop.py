@@ -97,7 +97,10 @@ def start_sim_time_loop(ros, initial_speed: float = 0.0):
     steer = ros.publisher(Float64, 'driver/steering')
     ros.wait_for_subscribers(accel, 1)
     ros.wait_for_subscribers(steer, 1)
-    assert ros.spin_until(lambda: clock and odom and ref, 30)
+    # on sim time the reference starts with the driver's first demand
+    assert ros.spin_until(lambda: clock and odom and ref, 30,
+                          every=lambda: (accel.publish(Float64(data=0.0)),
+                                         steer.publish(Float64(data=0.0))))
     return odom, clock, ref, accel, steer
 
 

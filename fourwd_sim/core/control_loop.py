@@ -67,18 +67,18 @@ class ControlScheduler:
 
     def reset(self) -> None:
         """Forget references and pending work (after a loop reset); stamps keep rising."""
-        self._ref = None                     # (stamp, [v_r, beta_r, r_r], receipt time)
-        self._ref_prev = None                # (stamp, v_r) before it
+        self._ref: tuple[float, np.ndarray, float] | None = None   # stamp, ref, receipt
+        self._ref_prev: tuple[float, float] | None = None          # (stamp, v_r) before it
         self._accel_ff = 0.0
-        self._omega = None                   # (stamp, wheel speeds)
-        self._pending = None                 # (stamp, (vx, vy, r), ident)
-        self._last_answered = None
+        self._omega: tuple[float, np.ndarray] | None = None        # stamp, wheel speeds
+        self._pending: tuple[float, tuple[float, float, float], Any] | None = None
+        self._last_answered: float | None = None
         self.had_reference = False
         self.rate.reset()
 
     # -- inputs -------------------------------------------------------------
     def reference(self, stamp: float, ref: np.ndarray, now: float) -> None:
-        """A reference sample [v_r, beta_r, r_r] stamped ``stamp``, received at now."""
+        """Take a reference sample [v_r, beta_r, r_r] stamped ``stamp``, received at now."""
         if self._ref is not None and stamp <= self._ref[0] + STAMP_EPS_S:
             if stamp < self._ref[0] - STAMP_EPS_S:
                 self._ref_prev = None        # its clock went back: no difference across
@@ -94,13 +94,13 @@ class ControlScheduler:
         self.had_reference = True
 
     def wheels(self, stamp: float, omega: np.ndarray) -> None:
-        """Wheel speeds (rad/s, [FL, FR, RL, RR]) stamped ``stamp``."""
+        """Take wheel speeds (rad/s, [FL, FR, RL, RR]) stamped ``stamp``."""
         self._omega = (stamp, np.array(omega, dtype=float))
 
     def odometry(self, stamp: float, state: tuple[float, float, float], now: float,
                  reference_present: bool = True, ident: Any = None) -> list[Job]:
         """
-        A state (vx, vy, yaw rate) stamped ``stamp``; returns what to answer now.
+        Take a state (vx, vy, yaw rate) stamped ``stamp``; return what to answer now.
 
         ``ident`` comes back in the state's :class:`Job` (e.g. the exact stamp message).
         """
@@ -149,9 +149,8 @@ class ControlScheduler:
               else self.period_s)
         self._last_answered = stamp
         # fresh enough: on sim time by the stamps, on the wall clock by its age
-        track = self._ref is not None and self._omega is not None and (
-            stamp - self._ref[0] <= self.reference_timeout_s if self.sim_time
-            else now - self._ref[2] <= self.reference_timeout_s)
-        if not track:
+        ref, omega = self._ref, self._omega
+        if ref is None or omega is None or (
+                stamp - ref[0] if self.sim_time else now - ref[2]) > self.reference_timeout_s:
             return Job(stamp, False, state, None, None, 0.0, dt, ident)
-        return Job(stamp, True, state, self._omega[1], self._ref[1], self._accel_ff, dt, ident)
+        return Job(stamp, True, state, omega[1], ref[1], self._accel_ff, dt, ident)

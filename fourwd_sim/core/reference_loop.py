@@ -66,7 +66,7 @@ class ReferenceRunner:
     # -- demands ------------------------------------------------------------
     def demand(self, now: float, steering: float | None = None,
                accel: float | None = None) -> None:
-        """Held demands from a plain source at node-clock time now (None: not given)."""
+        """Take held demands from a plain source at node-clock time now (None: not given)."""
         if steering is not None:
             self.steering = self._clamp_steering(steering)
         if accel is not None:
@@ -75,7 +75,7 @@ class ReferenceRunner:
         self.demands += 1
 
     def demand_stamped(self, stamp: float, steering: float, accel: float) -> None:
-        """A stamped demand (the ``driver`` executable): it holds from its stamp on."""
+        """Take a stamped demand (the ``driver`` executable): it holds from its stamp on."""
         if stamp <= self._stamped_until + STAMP_EPS_S:
             return   # a repeat (the loop re-announces its state while it waits)
         self._stamped.append((stamp, steering, accel))
@@ -141,5 +141,6 @@ class ReferenceRunner:
         return self._sample() if moved else None
 
     def _sample(self) -> ReferenceSample:
+        assert self.t is not None
         v, beta, r = (float(q) for q in self.gen.state)
-        return ReferenceSample(float(self.t), v, beta, r)
+        return ReferenceSample(self.t, v, beta, r)

@@ -133,7 +133,7 @@ class Session:
 
     @property
     def failures(self) -> int:
-        """Steps (summed over cars) whose Newton iteration did not converge."""
+        """Count the steps (summed over cars) whose Newton iteration did not converge."""
         return int(self.batch.stats[:, S_FAILURES].sum())
 
     def _car(self, car: int) -> int:
@@ -171,7 +171,7 @@ class Session:
         return max(int(math.floor(target_time_s / self.dt_s + 1e-9)) - self.steps, 0)
 
     def _steps_with_torque(self, car: int) -> int:
-        """Steps from now whose start is not yet timed out for this car (inf if none ends)."""
+        """Count the steps from now whose start is not timed out for this car (int max: all)."""
         if self.timed_out(car, self.time_s):
             return np.iinfo(np.int64).max
         deadline = self.last_torque_time[car] + self._command_timeout_s
@@ -218,4 +218,3 @@ class Session:
         dynamics(self.batch.x[car], self._u[car], self.batch.p[car], self._xdot, self._diag,
                  True)
         return self._diag
-

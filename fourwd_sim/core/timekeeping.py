@@ -86,7 +86,7 @@ class Pacer:
         return 0.1   # lockstep: only re-announces the state while waiting
 
     def target(self, wall: float) -> float:
-        """Simulated time to advance to at this tick (WALL: the steady clock's time)."""
+        """Return the simulated time to advance to at this tick (WALL: the steady clock's)."""
         return self._sim0 + (wall - self._wall0) * self._rtf
 
     def periods_due(self, sim_time_s: float, wall: float) -> int:
@@ -143,7 +143,7 @@ class LockstepGate:
                 if torque_publishers[k] > 0 and not self.answered(k, steering_publishers[k])]
 
     def stepped(self) -> None:
-        """A step was taken and its state published: every car owes a new answer."""
+        """Record a step taken and its state published: every car owes a new answer."""
         self._torques = [False] * self.n_cars
         self._steering = [False] * self.n_cars
         self.steps += 1
@@ -158,16 +158,17 @@ class RateCap:
     At most ``rate_hz`` events per second on average, whatever the jitter.
 
     A token bucket on the events' own stamps: each event earns
-    ``rate_hz * dt`` tokens (at most ``burst``) and one token lets it through.
-    Events at the cap rate with jitter all pass; a faster stream is cut to the
-    cap on average.
+    ``rate_hz * dt`` tokens and one token lets it through. The bucket holds
+    ``burst_s`` worth of tokens (at least 2), so a stream at the cap rate
+    whose ticks come late or early by up to ``burst_s`` all passes; a faster
+    stream is cut to the cap on average.
     """
 
-    def __init__(self, rate_hz: float, burst: float = 2.0) -> None:
+    def __init__(self, rate_hz: float, burst_s: float = 0.1) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0.0):
             raise InputError(f'rate_hz: must be > 0, got {rate_hz!r}')
         self.rate_hz = rate_hz
-        self.burst = burst
+        self.burst = max(2.0, burst_s * rate_hz)
         self.reset()
 
     def reset(self) -> None:

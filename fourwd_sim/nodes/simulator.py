@@ -257,7 +257,7 @@ class SimulatorNode(Node):
         self._finish_resets(now)
 
     def _lockstep_housekeeping(self, now: float) -> None:
-        """Waiting in lockstep: a command source may have gone, late joiners need the state."""
+        """Wait in lockstep: a command source may have gone, late joiners need the state."""
         if self._resets:
             return
         tq, st = self._publisher_counts()

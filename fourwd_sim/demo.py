@@ -1,11 +1,13 @@
 """
-The main job: the three nodes in closed loop, a scripted drive, a summary.
+The main job: the closed loop in lockstep, a scripted drive, a bag and a report.
 
-``python -m fourwd_sim.demo --out DIR`` (``make demo``): starts simulator,
-reference_model and controller with ``config/model_car.yaml``, drives a
-straight acceleration then a step steer through the driver topics, records a
-bag and writes the analysis report under DIR. Run it inside
-``tools/loopback-only``.
+``python -m fourwd_sim.demo --out DIR`` (``make demo``): starts simulator
+(sim time, lockstep), reference_model, controller and recorder with
+``config/model_car.yaml``; once every node is up and connected it starts the
+``driver`` with a straight acceleration to 3 m/s and then a 0.1 rad step
+steer, and writes the bag, the analysis report and a summary under DIR. In
+lockstep the run is the same, bit for bit, on the first run on a fresh
+machine and on the tenth. Run it inside ``tools/loopback-only``.
 """
 from __future__ import annotations
 
@@ -22,18 +24,30 @@ import numpy as np
 from . import config_path
 from .launch_util import NodeProcess
 
-#: (t_start s, steering rad, acceleration m/s^2): accelerate to 3 m/s, cruise, step steer.
-MANOEUVRE = ((0.0, 0.0, 1.5), (2.0, 0.0, 0.0), (4.0, 0.1, 0.0), (9.0, 0.1, 0.0))
+#: (t s, steering rad, acceleration m/s^2) held from t on: to 3 m/s, cruise, step steer.
+MANOEUVRE = ((0.0, 0.0, 1.5), (2.0, 0.0, 0.0), (4.0, 0.1, 0.0))
 DURATION_S = 9.0
+#: Bounded waits (wall seconds): nodes up and connected, the drive itself.
+START_TIMEOUT_S = 60.0
+RUN_TIMEOUT_S = 120.0
 
 
-def driver_input(t: float) -> tuple[float, float]:
-    """Held (steering, acceleration) of the scripted manoeuvre at time t."""
-    steer, accel = 0.0, 0.0
-    for t0, s, a in MANOEUVRE:
-        if t >= t0:
-            steer, accel = s, a
-    return steer, accel
+def driver_script() -> str:
+    """Return the manoeuvre as a ``driver`` script (YAML)."""
+    rows = '\n'.join(f'  - {{t: {t}, steering: {s}, acceleration: {a}}}' for t, s, a in MANOEUVRE)
+    return f'inputs:\n{rows}\n'
+
+
+def _stamp(m) -> float:
+    return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+
+
+def _once(msgs: list) -> list:
+    """Messages in stamp order, each stamp once (lockstep re-announces t = 0 until it starts)."""
+    seen: dict[float, object] = {}
+    for m in msgs:
+        seen.setdefault(_stamp(m), m)
+    return [seen[t] for t in sorted(seen) if t <= DURATION_S + 1e-9]
 
 
 def run(out: Path, params: Path, record: bool = True) -> dict:
@@ -42,62 +56,76 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
     from geometry_msgs.msg import TwistStamped, Vector3Stamped
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import Float64
 
     out.mkdir(parents=True, exist_ok=True)
     logs = out / 'logs'
     logs.mkdir(exist_ok=True)
+    script = out / 'drive.yaml'
+    script.write_text(driver_script())
     env = dict(os.environ)
     env.setdefault('ROS_DOMAIN_ID', '42')
     os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
     ros_args = ['--params-file', str(params)]
-    procs = [NodeProcess(n, ros_args, logs / f'{n}.log', env)
-             for n in ('simulator', 'reference_model', 'controller')]
+    sim_time = ['-p', 'use_sim_time:=true']
+    procs = [NodeProcess('simulator', ros_args + ['-p', 'publish_clock:=true', '-p',
+                                                  'real_time_factor:=0.0', '-p',
+                                                  f'end_time_s:={DURATION_S}'],
+                         logs / 'simulator.log', env)]
+    procs += [NodeProcess(n, ros_args + sim_time, logs / f'{n}.log', env)
+              for n in ('reference_model', 'controller')]
     bag_dir = out / 'bag'
     if record:
         import shutil
         shutil.rmtree(bag_dir, ignore_errors=True)
-        procs.append(NodeProcess('recorder', ros_args + ['-p', f'output:={bag_dir}'],
+        procs.append(NodeProcess('recorder', ros_args + sim_time + ['-p', f'output:={bag_dir}'],
                                  logs / 'recorder.log', env))
     rclpy.init()
-    node = rclpy.create_node('demo_driver')
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    node = rclpy.create_node('demo_observer')
+    qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
     odom, ref, err = [], [], []
-    node.create_subscription(Odometry, 'odom', odom.append, qos)
-    node.create_subscription(TwistStamped, 'reference', ref.append, qos)
-    node.create_subscription(Vector3Stamped, 'tracking_error', err.append, qos)
-    pub_s = node.create_publisher(Float64, 'driver/steering', 10)
-    pub_a = node.create_publisher(Float64, 'driver/acceleration', 10)
-    try:
-        # wait until the loop is connected: driver inputs reach both consumers
-        deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline and not (
-                pub_s.get_subscription_count() >= 1 and pub_a.get_subscription_count() >= 1
-                and odom and ref):
+    subs = [node.create_subscription(Odometry, 'odom', odom.append, qos),
+            node.create_subscription(TwistStamped, 'reference', ref.append, qos),
+            node.create_subscription(Vector3Stamped, 'tracking_error', err.append, qos)]
+    observed = ('/odom', '/reference', '/tracking_error', '/joint_states', '/tyre_states')
+
+    def wait(pred, timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while not pred():
+            if time.monotonic() >= deadline:
+                raise RuntimeError(f'{what} within {timeout:g} s; see {logs}')
             rclpy.spin_once(node, timeout_sec=0.05)
-            dead = [p.name for p in procs if not p.alive()]
+            dead = [p.name for p in procs if not p.alive() and p.name != 'driver']
             if dead:
                 raise RuntimeError(f'node(s) exited early: {dead}; see {logs}')
-        if time.monotonic() >= deadline:
-            raise RuntimeError(f'nodes did not connect within 60 s; see {logs}')
+
+    try:
+        # up and connected before the drive starts: lockstep runs as fast as it
+        # can, so whoever is late misses the start (the car waits at t = 0)
+        wait(lambda: odom and all(s.get_publisher_count() > 0 for s in subs), START_TIMEOUT_S,
+             'the nodes did not come up and connect')
         if record:
-            time.sleep(1.0)   # let the recorder discover every topic
-        n_odom0, n_err0 = len(odom), len(err)
-        t0 = time.monotonic()
-        next_pub = t0
-        while (now := time.monotonic()) - t0 < DURATION_S:
-            if now >= next_pub:
-                s, a = driver_input(now - t0)
-                pub_s.publish(Float64(data=s))
-                pub_a.publish(Float64(data=a))
-                next_pub += 0.02
-            rclpy.spin_once(node, timeout_sec=0.005)
+            wait(lambda: all(node.count_subscribers(t) >= 1 + (t in ('/odom', '/reference',
+                                                                   '/tracking_error'))
+                             for t in observed), START_TIMEOUT_S,
+                 'the recorder did not subscribe')
+            time.sleep(1.0)   # its subscriptions reach the publishers too
+        procs.append(NodeProcess('driver', sim_time + ['-p', f'scenario:={script}', '-p',
+                                                       f'hold_s:={DURATION_S - MANOEUVRE[-1][0]}'],
+                                 logs / 'driver.log', env))
+        driver = procs[-1]
+        wait(lambda: not driver.alive(), RUN_TIMEOUT_S, 'the drive did not finish')
+        if driver.proc.returncode != 0:
+            raise RuntimeError(f'driver exited with {driver.proc.returncode}; see {logs}')
+        wait(lambda: odom and _stamp(odom[-1]) >= DURATION_S - 1e-9 and err
+             and _stamp(err[-1]) >= DURATION_S - 1e-9, 30.0, 'the loop did not reach the end')
+        if record:
+            time.sleep(0.5)   # the recorder's last flush period
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
         codes = {p.name: p.stop() for p in procs}
-    o = odom[n_odom0:]
-    e = np.array([(m.vector.x, m.vector.y, m.vector.z) for m in err[n_err0:]])
+    o, e = _once(odom), _once(err)
+    e = np.array([(m.vector.x, m.vector.y, m.vector.z) for m in e])
     v = np.array([math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y) for m in o])
     r = np.array([m.twist.twist.angular.z for m in o])
     xy = np.array([(m.pose.pose.position.x, m.pose.pose.position.y) for m in o])
@@ -134,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     except RuntimeError as exc:
         print(f'demo: error: {exc}', file=sys.stderr)
         return 1
-    print('closed-loop demo: accelerate to 3 m/s, then a 0.1 rad step steer')
+    print('closed-loop demo (lockstep): accelerate to 3 m/s, then a 0.1 rad step steer')
     print(f"  odometry messages     {s['odometry_messages']}")
     print(f"  final speed           {s['final_speed_m_s']:.3f} m/s (max {s['max_speed_m_s']:.3f})")
     print(f"  final yaw rate        {s['final_yaw_rate_rad_s']:.3f} rad/s")

@@ -231,3 +231,19 @@ def test_a_failed_integrator_step_turns_diagnostics_error(context, capfd) -> Non
         ex.shutdown()
         probe.destroy_node()
         sim.destroy_node()
+
+
+def test_stamps_round_to_the_nearest_nanosecond_and_carry_into_seconds() -> None:
+    """2.9999999999999996 s (a sum of 0.01 s steps) is 3 s; it once became 2 s (a stall)."""
+    from builtin_interfaces.msg import Time
+    from fourwd_sim.nodes.messages import stamp, stamp_to_seconds
+
+    t = 0.0
+    for _ in range(300):
+        t += 0.01
+    assert t != 3.0 and stamp(t) == Time(sec=3, nanosec=0)
+    assert stamp(1.5) == Time(sec=1, nanosec=500_000_000)
+    assert stamp(0.9999999999) == Time(sec=1, nanosec=0)
+    rng = __import__('numpy').random.default_rng(5)
+    for x in rng.uniform(0, 1e5, 1000):
+        assert abs(stamp_to_seconds(stamp(float(x))) - x) <= 1e-9 * max(1.0, x / 1e5) + 1e-9

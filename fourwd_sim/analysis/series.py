@@ -55,9 +55,23 @@ def _ns(topic: str, names: list[str]) -> str | None:
     return None
 
 
+def _once(msgs: list) -> list:
+    """Drop re-announced stamped messages (lockstep repeats its state until it starts)."""
+    if not msgs or not hasattr(msgs[0][1], 'header'):
+        return msgs
+    out = []
+    last = None
+    for t, m in msgs:
+        key = (m.header.stamp.sec, m.header.stamp.nanosec)
+        if key != last:
+            out.append((t, m))
+        last = key
+    return out
+
+
 def load_series(bag: str | Path) -> RunSeries:
     """Read a bag into :class:`RunSeries`; it must contain odometry."""
-    data = read_bag(bag)
+    data = {topic: _once(msgs) for topic, msgs in read_bag(bag).items()}
     names = list(data)
     odom_topic = _ns('odom', names)
     if odom_topic is None or not data[odom_topic]:

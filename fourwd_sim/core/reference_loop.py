@@ -131,7 +131,9 @@ class ReferenceRunner:
             if stamped_source and self._stamped_until < self.t - STAMP_EPS_S:
                 break   # the demand holding from t is not in yet
             self._apply_stamped_until(self.t)
-            end = min(self.t + self.period_s, target)
+            end = self.t + self.period_s
+            if end >= target - STAMP_EPS_S:
+                end = target                # the target exactly: no drift of the sum
             if self._stamped and self._stamped[0][0] < end - STAMP_EPS_S:
                 end = self._stamped[0][0]   # a demand changes inside: split there
             accel = -self.decel_m_s2 if self.stale(self.t) else self.accel  # v_r stays >= 0

@@ -39,6 +39,9 @@ SIMULATOR_SPECS = (
          'sim-time speed (publish_clock true; wall-clock mode runs at 1); 0 = lockstep: '
          'each step waits until every command source has answered the last state',
          low=0.0, high=1000.0),
+    Spec('end_time_s', DOUBLE, 0.0, 's',
+         'sim time: simulated time stops here (the loop holds, a batch run ends at an exact '
+         'time); 0 = never', low=0.0, high=1e6),
     Spec('cars', STRING_ARRAY, [], '',
          'names of the cars this simulator steps on one clock (e.g. [car1, car2]: topics '
          'car1/odom, ..., frames car1/odom, car1/base_link); empty: one car, relative names',

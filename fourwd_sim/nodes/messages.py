@@ -17,8 +17,9 @@ TYRE_LAYOUT = (('wheel', WHEEL_NAMES), ('quantity', DIAG_NAMES))
 
 def stamp(seconds: float) -> Time:
     """builtin_interfaces/Time from seconds."""
-    sec = math.floor(seconds)
-    return Time(sec=int(sec), nanosec=int(round((seconds - sec) * 1e9)) % 1_000_000_000)
+    # round to whole nanoseconds first: 2.9999999999999996 s is 3 s, not 2 s + 1e9 ns
+    sec, nanosec = divmod(int(round(seconds * 1e9)), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def stamp_to_seconds(t: Time) -> float:

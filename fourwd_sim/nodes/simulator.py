@@ -118,6 +118,7 @@ class SimulatorNode(Node):
         self._failures_reported = 0
         self._resets: dict[int, tuple[list, float]] = {}   # car -> (futures, wall started)
         self._announced = -1.0
+        self._ended = False
         self._rtf_window = (time.monotonic(), 0.0)
         self._achieved_rtf = 0.0
         self._pub_clock = None
@@ -150,6 +151,9 @@ class SimulatorNode(Node):
             raise FourWDError(
                 f"publish_rate_hz: {values['publish_rate_hz']} must divide physics_rate_hz "
                 f"{values['physics_rate_hz']}")
+        if not values['publish_clock'] and values['end_time_s'] > 0.0:
+            raise FourWDError('end_time_s: needs publish_clock: true (wall-clock time cannot '
+                              'stop)')
         if not values['publish_clock'] and values['real_time_factor'] != 1.0:
             raise FourWDError(f"real_time_factor: {values['real_time_factor']:g} needs "
                               'publish_clock: true (wall-clock mode runs at 1)')
@@ -235,7 +239,19 @@ class SimulatorNode(Node):
         if self._gate.ready(*self._publisher_counts()):
             self._step_one_period()
 
+    def _at_end(self) -> bool:
+        end = self._params.values['end_time_s']
+        if end > 0.0 and self._session.time_s >= end - 1e-9:
+            if not self._ended:
+                self._ended = True
+                self.get_logger().info(f'end_time_s reached: holding at t = '
+                                       f'{self._session.time_s:.3f} s')
+            return True
+        return False
+
     def _step_one_period(self) -> None:
+        if self._at_end():
+            return
         self._session.advance_to(self._session.time_s + self._period_s)
         self._gate.stepped()
         self._publish()
@@ -258,7 +274,7 @@ class SimulatorNode(Node):
 
     def _lockstep_housekeeping(self, now: float) -> None:
         """Wait in lockstep: a command source may have gone, late joiners need the state."""
-        if self._resets:
+        if self._resets or self._at_end():
             return
         tq, st = self._publisher_counts()
         if self._gate.ready(tq, st):

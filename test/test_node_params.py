@@ -45,8 +45,10 @@ def _node(name: str, ctx):
     from fourwd_sim.nodes.reference_model import ReferenceModelNode
     from fourwd_sim.nodes.simulator import SimulatorNode
 
+    from fourwd_sim.nodes.recorder import RecorderNode
+
     cls = {'simulator': SimulatorNode, 'reference_model': ReferenceModelNode,
-           'controller': ControllerNode}[name]
+           'controller': ControllerNode, 'recorder': RecorderNode}[name]
     return cls(context=ctx)
 
 
@@ -247,3 +249,57 @@ def test_stamps_round_to_the_nearest_nanosecond_and_carry_into_seconds() -> None
     rng = __import__('numpy').random.default_rng(5)
     for x in rng.uniform(0, 1e5, 1000):
         assert abs(stamp_to_seconds(stamp(float(x))) - x) <= 1e-9 * max(1.0, x / 1e5) + 1e-9
+
+
+#: For every writable node setting: a new valid value and what shows it took effect.
+#: (Model keys are checked through the model each node holds.) A writable key
+#: missing here fails the test: "accepted but not applied" cannot come back.
+APPLIED = {
+    'simulator': {
+        'command_timeout_s': (2.5, lambda n: n._session.command_timeout_s),
+        'initial_speed': (1.5, lambda n: n._session.initial_speed_m_s),
+        'real_time_factor': (2.0, lambda n: n._pacer.real_time_factor),
+        'end_time_s': (5.0, lambda n: n._params.values['end_time_s']),   # read per step
+        'initial_poses': ([1.0, 2.0, 0.5], lambda n: list(n._session.poses[0])),
+    },
+    'reference_model': {
+        'initial_speed': (1.5, lambda n: n._gen.initial_speed_m_s),
+        'max_acceleration': (5.0, lambda n: n._runner.max_accel_m_s2),
+        'driver_timeout_s': (1.5, lambda n: n._runner.timeout_s),
+        'driver_timeout_deceleration': (4.0, lambda n: n._runner.decel_m_s2),
+    },
+    'controller': {
+        'control_rate_hz': (50.0, lambda n: n._sched.rate.rate_hz),
+        'reference_timeout_s': (0.7, lambda n: n._sched.reference_timeout_s),
+    },
+    'recorder': {
+        'flush_period_s': (0.3, lambda n: n._flush_timer.timer_period_ns * 1e-9),
+    },
+}
+
+
+@pytest.mark.parametrize('name', sorted(APPLIED))
+def test_every_writable_parameter_takes_effect_at_once(context, name, tmp_path) -> None:
+    from fourwd_sim.core.controller import CONTROLLER_SPECS
+    from fourwd_sim.core.settings import NODE_SPECS
+
+    args = {'simulator': ('-p', 'publish_clock:=true'),
+            'recorder': ('-p', f"output:={tmp_path / 'bag'}")}.get(name, ())
+    node = _node(name, context(*args))
+    try:
+        model_keys = {s.key for s in MODEL_SPECS} | {s.key for s in CONTROLLER_SPECS}
+        writable = {s.key for s in NODE_SPECS[name] if not s.read_only} - model_keys
+        assert writable == set(APPLIED[name]), 'each writable setting needs its check here'
+        for key, (value, seen) in APPLIED[name].items():
+            assert seen(node) != pytest.approx(value), key
+            res = node.set_parameters([Parameter(key, value=value)])[0]
+            assert res.successful, (key, res.reason)
+            assert seen(node) == pytest.approx(value), key
+        if name == 'controller':
+            res = node.set_parameters([Parameter('controller.speed_kp', value=7.5)])[0]
+            assert res.successful and node._law.config.speed_kp == 7.5
+        if name != 'recorder':
+            res = node.set_parameters([Parameter('vehicle.mass', value=4.25)])[0]
+            assert res.successful and _model(name, node).vehicle.mass == 4.25
+    finally:
+        node.destroy_node()

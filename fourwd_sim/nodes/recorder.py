@@ -38,7 +38,8 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('recorder', **kwargs)
-        self._params = ValidatedParameters(self, NODE_SPECS['recorder'], lambda values: None)
+        self._params = ValidatedParameters(self, NODE_SPECS['recorder'], lambda values: None,
+                                           self._on_params)
         v = self._params.values
         out = v['output'] or datetime.now().strftime('fourwd_%Y%m%d_%H%M%S')
         self._bag = BagWriter(out, v['storage'])
@@ -49,8 +50,15 @@ class RecorderNode(Node):
         self._subscribe_known()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.5, self._subscribe_known, clock=steady)
-        self.create_timer(v['flush_period_s'], self._bag.flush, clock=steady)
+        self._steady = steady
+        self._flush_timer = self.create_timer(v['flush_period_s'], self._bag.flush, clock=steady)
         self.get_logger().info(f'recording {n_topics} topics into {out}')
+
+    def _on_params(self, values: dict[str, Any]) -> None:
+        """Apply a new flush period at once (the other settings are read-only)."""
+        self.destroy_timer(self._flush_timer)
+        self._flush_timer = self.create_timer(values['flush_period_s'], self._bag.flush,
+                                              clock=self._steady)
 
     def _subscribe_known(self) -> None:
         if not self._pending:

@@ -86,7 +86,9 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
     subs = [node.create_subscription(Odometry, 'odom', odom.append, qos),
             node.create_subscription(TwistStamped, 'reference', ref.append, qos),
             node.create_subscription(Vector3Stamped, 'tracking_error', err.append, qos)]
-    observed = ('/odom', '/reference', '/tracking_error', '/joint_states', '/tyre_states')
+    # topic -> subscribers once the recorder is there (we observe the first three too)
+    observed = {'/odom': 2, '/reference': 2, '/tracking_error': 2, '/joint_states': 1,
+                '/tyre_states': 1}
 
     def wait(pred, timeout: float, what: str) -> None:
         deadline = time.monotonic() + timeout
@@ -104,10 +106,8 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
         wait(lambda: odom and all(s.get_publisher_count() > 0 for s in subs), START_TIMEOUT_S,
              'the nodes did not come up and connect')
         if record:
-            wait(lambda: all(node.count_subscribers(t) >= 1 + (t in ('/odom', '/reference',
-                                                                   '/tracking_error'))
-                             for t in observed), START_TIMEOUT_S,
-                 'the recorder did not subscribe')
+            wait(lambda: all(node.count_subscribers(t) >= n for t, n in observed.items()),
+                 START_TIMEOUT_S, 'the recorder did not subscribe')
             time.sleep(1.0)   # its subscriptions reach the publishers too
         procs.append(NodeProcess('driver', sim_time + ['-p', f'scenario:={script}', '-p',
                                                        f'hold_s:={DURATION_S - MANOEUVRE[-1][0]}'],

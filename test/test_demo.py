@@ -1,0 +1,35 @@
+"""`make demo` as a user runs it: the same result every time, a bag and a report."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from ros_harness import next_domain, require_loopback_namespace
+
+
+def _demo(out, *extra: str) -> dict:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.demo', '--out', str(out), *extra],
+                         capture_output=True, text=True, timeout=300, env=env)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-3000:]
+    assert 'closed-loop demo (lockstep)' in res.stdout
+    return json.loads((out / 'summary.json').read_text())
+
+
+def test_the_demo_gives_the_same_result_every_run_with_bag_and_report(tmp_path) -> None:
+    require_loopback_namespace()
+    first = _demo(tmp_path / 'a')
+    again = _demo(tmp_path / 'b', '--no-record')
+    keys = ('odometry_messages', 'final_speed_m_s', 'max_speed_m_s', 'final_yaw_rate_rad_s',
+            'distance_m', 'final_position_m', 'speed_error_rms_m_s', 'side_slip_error_rms_rad',
+            'yaw_rate_error_rms_rad_s')
+    assert {k: first[k] for k in keys} == {k: again[k] for k in keys}   # bit for bit
+    assert first['odometry_messages'] == 901                 # 0 .. 9 s, each stamp once
+    assert first['final_speed_m_s'] == pytest.approx(3.0, abs=0.02)
+    assert first['speed_error_rms_m_s'] < 0.01 and first['final_yaw_rate_rad_s'] > 0.7
+    report = (tmp_path / 'a' / 'report' / 'report.md').read_text()
+    assert 'duration 9.00 s, 901 odometry messages' in report
+    assert all(c in (0, -2) for c in first['exit_codes'].values()), first['exit_codes']

@@ -1,14 +1,24 @@
 """
 ``fourwd-sim limits``: the report's research questions on the nonlinear model.
 
-For each surface and speed (batch simulator, steady states reached from a
-step input with the speed held by a simple torque law):
+Per surface and speed (speed held):
 
-* the largest steady steering angle, and its lateral acceleration, with
-  |beta| <= the side-slip limit (question 1);
-* the largest longitudinal acceleration (equal torques, traction-limited);
-* the largest yaw rate with delta = 0 from left/right torque differences under
-  the torque limits (question 2).
+* **steering**: the largest angle delta* such that *every* angle from 0 to
+  delta* has a stable steady state with |beta| <= the side-slip bound: the
+  answer for a driver steering in from straight driving. Found by
+  continuation of the steady state along the main branch from delta = 0
+  (root finding on the model, stability from the eigenvalues of the lateral
+  and wheel modes at held speed) and bisection of where it ends: a fold (no
+  steady state: the car spins out), an unstable state, the beta bound or the
+  steering limit. States on other branches (e.g. front-saturated ones at
+  large angles, which a car steering in never reaches) are not counted.
+  Resolution max(0.5 %, 0.001 rad).
+* **longitudinal**: the largest acceleration over constant wheel torques, for
+  equal torques and for the best front/rear split, by a zooming search (mean
+  over 0.3-0.6 s from free rolling at the speed, batch simulation).
+* **torque only** (question 2): the largest steady yaw rate at delta = 0 from a
+  left/right torque difference, by the same continuation in the difference,
+  within the torque limits.
 """
 from __future__ import annotations
 
@@ -21,10 +31,20 @@ import numpy as np
 
 from ..core.integrator import BatchIntegrator
 from ..core.params import ModelParams, SURFACES
-from ..core.vehicle import f, free_rolling_state, STEERING, TAU_FL, VX, VY, YAW_RATE
+from ..core.vehicle import (dynamics, free_rolling_state, ND, NX, NX_DYN, OMEGA_FL, STEERING,
+                            TAU_FL, VX, VY, YAW_RATE)
 
-CHUNK_STEPS = 10        # torque law update every 10 ms
-SETTLE_S = 3.0
+#: Left/right sign of each wheel (FL, FR, RL, RR) for a torque difference: right
+#: wheels get +diff, left wheels -diff, so a positive difference turns left.
+SIDE = np.array([-1.0, 1.0, -1.0, 1.0])
+#: Where a branch ends (CSV column ``limited_by``).
+FOLD, UNSTABLE, SIDE_SLIP, COMMAND_LIMIT, TORQUE_LIMIT = (
+    'fold', 'unstable', 'side_slip', 'steering_limit', 'torque_limit')
+#: Scaled residual below which a state counts as steady (N, N m).
+RESIDUAL_TOL = 1e-7
+#: Largest real part of an eigenvalue of a stable state (1/s): a margin for round-off.
+STABLE_EIG = -1e-6
+LONG_WINDOW = (0.3, 0.6)          # s: mean acceleration from free rolling
 
 
 class Progress:
@@ -50,131 +70,294 @@ class Progress:
 
 @dataclass
 class Limits:
-    """Per speed, the three limits (NaN where nothing met the constraints)."""
+    """Per speed, the limits (NaN where no steady state meets the constraints)."""
 
     surface: str
     speed: np.ndarray
-    max_steering: np.ndarray          # rad
-    max_lateral_accel: np.ndarray     # m/s^2
-    beta_at_max: np.ndarray           # rad
-    max_longitudinal_accel: np.ndarray  # m/s^2
+    max_steering: np.ndarray            # rad, delta*
+    max_lateral_accel: np.ndarray       # m/s^2 at delta*
+    beta_at_max: np.ndarray             # rad at delta*
+    departure_steering: np.ndarray      # rad: the first angle past delta* (NaN: none)
+    steering_limited_by: list[str]
+    max_longitudinal_accel: np.ndarray  # m/s^2, equal torques
+    max_longitudinal_accel_split: np.ndarray  # m/s^2, best front/rear torques
+    best_front_torque: np.ndarray       # N m per front wheel at the split optimum
+    best_rear_torque: np.ndarray        # N m per rear wheel
     max_torque_only_yaw_rate: np.ndarray  # rad/s
+    torque_only_limited_by: list[str]
 
 
-def _hold_speed(b: BatchIntegrator, v_target: np.ndarray, base: np.ndarray, tau_max: float,
-                radius: float, mass: float) -> np.ndarray:
-    """Equal drive torque that holds each car's speed (P law on the force)."""
-    v = np.hypot(b.x[:, VX], b.x[:, VY])
-    force = base + 20.0 * mass * (v_target - v)
-    return np.clip(force * radius / 4.0, -tau_max, tau_max)
+@dataclass(frozen=True)
+class SteadyState:
+    """A steady state at held speed, and whether it is admissible."""
+
+    z: np.ndarray          # [beta, r, omega x 4, tau0]
+    stable: bool
+    max_eig: float         # 1/s, largest real part (lateral and wheel modes)
+    torques: np.ndarray    # N m per wheel
+
+    @property
+    def beta(self) -> float:
+        return float(self.z[0])
+
+    @property
+    def yaw_rate(self) -> float:
+        return float(self.z[1])
 
 
-def _run_steady(params: ModelParams, v: np.ndarray, steer: np.ndarray, diff: np.ndarray,
-                progress: Progress | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+class SteadySolver:
     """
-    Run cars held at speed v with a steering angle and a torque difference.
+    Steady cornering at held speed V: root finding on the model itself.
 
-    Returns the late max |beta|, the final acceleration normal to the path
-    and a steady flag per car.
+    Unknowns z = [beta, r, omega_FL..RR, tau0]; the wheels get tau0 + SIDE *
+    diff. Equations: the seven force-state derivatives vanish (residuals
+    scaled to forces and torques). Stability: eigenvalues of the Jacobian of
+    (vy, r, omega) at fixed vx and inputs.
     """
-    x0 = np.stack([free_rolling_state(params, float(s)) for s in v])
-    b = BatchIntegrator(params, x0)
-    b.u[:, STEERING] = steer
+
+    def __init__(self, params: ModelParams, speed_m_s: float) -> None:
+        self.params = params
+        self.p = params.to_array()
+        self.v = float(speed_m_s)
+        veh = params.vehicle
+        self.scale = np.array([veh.mass, veh.mass, veh.yaw_inertia] + [veh.wheel_inertia] * 4)
+        self.tau_max = veh.max_wheel_torque
+        self._x = np.zeros(NX)
+        self._u = np.zeros(5)
+        self._xd = np.zeros(NX)
+        self._diag = np.zeros((4, ND))
+
+    def initial(self) -> np.ndarray:
+        """Straight driving: free rolling, the torque that holds the speed."""
+        x = free_rolling_state(self.params, self.v)
+        veh = self.params.vehicle
+        tau0 = veh.rolling_resistance * veh.mass * veh.gravity * self.params.front_static_radius
+        return np.concatenate([[0.0, 0.0], x[OMEGA_FL:OMEGA_FL + 4], [tau0 / 4.0]])
+
+    def _set(self, z: np.ndarray, delta: float, diff: float) -> None:
+        self._x[VX] = self.v * math.cos(z[0])
+        self._x[VY] = self.v * math.sin(z[0])
+        self._x[YAW_RATE] = z[1]
+        self._x[OMEGA_FL:OMEGA_FL + 4] = z[2:6]
+        self._u[STEERING] = delta
+        self._u[TAU_FL:TAU_FL + 4] = z[6] + SIDE * diff
+
+    def residual(self, z: np.ndarray, delta: float, diff: float) -> np.ndarray:
+        """Scaled derivatives of the force states (zero at a steady state)."""
+        self._set(z, delta, diff)
+        dynamics(self._x, self._u, self.p, self._xd, self._diag, False)
+        return self._xd[:NX_DYN] * self.scale
+
+    def jacobian(self, z: np.ndarray, delta: float, diff: float) -> np.ndarray:
+        """
+        Return the residual's Jacobian by central differences.
+
+        The steps have absolute floors: MINPACK's relative steps vanish for a
+        side slip of 1e-25 rad and stall the solver.
+        """
+        jac = np.zeros((NX_DYN, z.size))
+        for j in range(z.size):
+            h = 1e-7 * max(1.0, abs(z[j]))
+            zp, zm = z.copy(), z.copy()
+            zp[j] += h
+            zm[j] -= h
+            jac[:, j] = (self.residual(zp, delta, diff) - self.residual(zm, delta, diff)) / (2 * h)
+        return jac
+
+    def max_eig(self, z: np.ndarray, delta: float, diff: float) -> float:
+        """Largest real part of the lateral and wheel modes at held speed, 1/s."""
+        self._set(z, delta, diff)
+        x0 = self._x.copy()
+        idx = [VY, YAW_RATE, OMEGA_FL, OMEGA_FL + 1, OMEGA_FL + 2, OMEGA_FL + 3]
+        jac = np.zeros((6, 6))
+        for j, k in enumerate(idx):
+            h = 1e-6 * max(1.0, abs(x0[k]))
+            cols = []
+            for sgn in (1.0, -1.0):
+                x = x0.copy()
+                x[k] += sgn * h
+                dynamics(x, self._u, self.p, self._xd, self._diag, False)
+                cols.append(self._xd[idx].copy())
+            jac[:, j] = (cols[0] - cols[1]) / (2 * h)
+        return float(np.max(np.linalg.eigvals(jac).real))
+
+    def solve(self, delta: float, diff: float, guess: np.ndarray) -> SteadyState | None:
+        """Return the steady state nearest the guess, or None when none converges."""
+        from scipy.optimize import root
+
+        sol = root(self.residual, np.array(guess, dtype=float), args=(delta, diff),
+                   method='hybr', jac=self.jacobian, options={'xtol': 1e-12, 'maxfev': 200})
+        z = sol.x
+        if not np.all(np.isfinite(z)) or np.max(np.abs(self.residual(z, delta, diff))) \
+                > RESIDUAL_TOL:
+            return None
+        if abs(z[0]) >= math.pi / 2 or np.any(z[2:6] < 0.0):
+            return None     # not driving forwards: not a cornering state
+        eig = self.max_eig(z, delta, diff)
+        return SteadyState(z, eig < STABLE_EIG, eig, z[6] + SIDE * diff)
+
+
+def steering_resolution(value: float) -> float:
+    """Steering resolution (rad): 0.5 % or 0.001 rad, whichever is larger."""
+    return max(0.005 * abs(value), 0.001)
+
+
+def torque_resolution(value: float) -> float:
+    """Torque-difference resolution (N m): 0.1 % or 1e-5 N m."""
+    return max(0.001 * abs(value), 1e-5)
+
+
+def branch_limit(solver: SteadySolver, vary: str, upper: float, max_side_slip: float,
+                 tol=steering_resolution) -> tuple[float, SteadyState, float, str, list]:
+    """
+    Follow the main branch from 0 in ``vary`` ('delta' or 'diff') up to ``upper``.
+
+    Returns (last admissible value, its state, first inadmissible value (NaN:
+    none), why it is not admissible, every admissible (value, state) on the way).
+    """
+    def at(q: float, guess: np.ndarray) -> SteadyState | None:
+        return solver.solve(q, 0.0, guess) if vary == 'delta' else solver.solve(0.0, q, guess)
+
+    def why_not(st: SteadyState | None) -> str | None:
+        if st is None:
+            return FOLD
+        if not st.stable:
+            return UNSTABLE
+        if abs(st.beta) > max_side_slip:
+            return SIDE_SLIP
+        if math.isfinite(solver.tau_max) and np.max(np.abs(st.torques)) > solver.tau_max:
+            return TORQUE_LIMIT
+        return None
+
+    good_q, good = 0.0, at(0.0, solver.initial())
+    if good is None or why_not(good) is not None:
+        return math.nan, good, 0.0, why_not(good) or FOLD, []
+    path = [(0.0, good)]
+    prev_q, prev = None, None
+    h = min(0.002, upper / 20)
+    bad_q, reason = math.nan, COMMAND_LIMIT if vary == 'delta' else TORQUE_LIMIT
+
+    def predict(q: float) -> np.ndarray:
+        if prev is None:
+            return good.z
+        return good.z + (good.z - prev.z) * (q - good_q) / (good_q - prev_q)
+
+    def continuous(st: SteadyState, guess: np.ndarray, q: float) -> bool:
+        # the corrector stays near the predictor: no jump to another branch
+        step = abs(q - good_q)
+        return (abs(st.beta - guess[0]) <= 0.02 + 2.0 * step
+                and abs(st.yaw_rate - guess[1]) <= 0.1 + 10.0 * step)
+
+    while good_q < upper:
+        q = min(good_q + h, upper)
+        guess = predict(q)
+        st = at(q, guess)
+        w = why_not(st)
+        if w is None and not continuous(st, guess, q):
+            w = FOLD
+        if w is None:
+            prev_q, prev, good_q, good = good_q, good, q, st
+            path.append((q, st))
+            h = min(2.0 * h, 0.02)
+            continue
+        if h > tol(good_q):
+            h *= 0.5          # refine: bisection toward where it ends
+            continue
+        bad_q, reason = q, w
+        break
+    return good_q, good, bad_q, reason, path
+
+
+def _zoom_max(evaluate, lo: np.ndarray, hi: np.ndarray, n: int, levels: int) -> tuple:
+    """
+    Maximise evaluate(points) over a box by zooming grids (all speeds at once).
+
+    evaluate(g) takes points g (n_speeds, n_points, dim) and returns
+    (n_speeds, n_points) values. Returns (best values, best points).
+    """
+    dim = lo.shape[1]
+    for _ in range(levels):
+        axes = [np.linspace(lo[:, d], hi[:, d], n, axis=1) for d in range(dim)]
+        mesh = np.stack(np.meshgrid(*[np.arange(n)] * dim, indexing='ij'), -1).reshape(-1, dim)
+        pts = np.stack([axes[d][:, mesh[:, d]] for d in range(dim)], axis=-1)
+        val = evaluate(pts)
+        best = np.argmax(val, axis=1)
+        best_pt = pts[np.arange(pts.shape[0]), best]
+        cell = (hi - lo) / (n - 1)
+        lo = np.maximum(best_pt - cell, lo)
+        hi = np.minimum(best_pt + cell, hi)
+    return val[np.arange(pts.shape[0]), best], best_pt
+
+
+def longitudinal_limits(params: ModelParams, speeds: np.ndarray) -> tuple:
+    """Largest mean acceleration over constant torques: equal, and best front/rear."""
     veh = params.vehicle
-    tau_max = veh.max_wheel_torque if math.isfinite(veh.max_wheel_torque) else 1e3
-    radius = 0.5 * (params.front_static_radius + params.rear_static_radius)
-    roll = veh.rolling_resistance * veh.mass * veh.gravity
-    n_chunks = int(SETTLE_S / (CHUNK_STEPS * b.dt_s))
-    beta_hist = np.zeros((n_chunks, v.size))
-    r_hist = np.zeros((n_chunks, v.size))
-    side = np.array([-1.0, 1.0, -1.0, 1.0])
-    for k in range(n_chunks):
-        tau0 = _hold_speed(b, v, roll, tau_max, radius, veh.mass)
-        b.u[:, TAU_FL:TAU_FL + 4] = np.clip(tau0[:, None] + diff[:, None] * side, -tau_max,
-                                            tau_max)
-        b.advance(CHUNK_STEPS)
-        beta_hist[k] = np.arctan2(b.x[:, VY], b.x[:, VX])
-        r_hist[k] = b.x[:, YAW_RATE]
-        if progress is not None and k % 10 == 0:
-            progress.step(10 if k + 10 <= n_chunks else n_chunks - k)
-    last = slice(int(0.66 * n_chunks), None)
-    r_end = r_hist[-1]
-    r_mid = r_hist[int(0.66 * n_chunks)]
-    finite = np.all(np.isfinite(b.x), axis=1)
-    steady = finite & (np.abs(r_end - r_mid) < 0.03 * np.abs(r_end) + 0.01) & (
-        np.abs(np.hypot(b.x[:, VX], b.x[:, VY]) - v) < 0.1 * v)
-    beta_max = np.max(np.abs(beta_hist[last]), axis=0)
-    # acceleration normal to the velocity, from the model's own derivative
-    a_n = np.zeros(v.size)
-    for i in range(v.size):
-        xd = f(0.0, b.x[i], b.u[i], params)
-        ax = xd[VX] - b.x[i, YAW_RATE] * b.x[i, VY]
-        ay = xd[VY] + b.x[i, YAW_RATE] * b.x[i, VX]
-        speed = max(math.hypot(b.x[i, VX], b.x[i, VY]), 1e-9)
-        a_n[i] = (b.x[i, VX] * ay - b.x[i, VY] * ax) / speed
-    return beta_max, a_n, steady
+    tau_max = veh.max_wheel_torque if math.isfinite(veh.max_wheel_torque) else \
+        2.0 * params.tyre.peak_mu * max(params.front_wheel_load, params.rear_wheel_load) \
+        * params.front_static_radius
+    nv = speeds.size
+    t0, t1 = LONG_WINDOW
+
+    def evaluate(pts: np.ndarray) -> np.ndarray:
+        n_pts = pts.shape[1]
+        v = np.repeat(speeds, n_pts)
+        x0 = np.stack([free_rolling_state(params, float(s)) for s in v])
+        b = BatchIntegrator(params, x0)
+        flat = pts.reshape(-1, pts.shape[2])
+        if flat.shape[1] == 1:
+            b.u[:, TAU_FL:TAU_FL + 4] = flat[:, :1]
+        else:
+            b.u[:, TAU_FL:TAU_FL + 2] = flat[:, :1]
+            b.u[:, TAU_FL + 2:TAU_FL + 4] = flat[:, 1:2]
+        b.advance(int(round(t0 / b.dt_s)))
+        v0 = np.hypot(b.x[:, VX], b.x[:, VY])
+        b.advance(int(round((t1 - t0) / b.dt_s)))
+        v1 = np.hypot(b.x[:, VX], b.x[:, VY])
+        acc = (v1 - v0) / (t1 - t0)
+        acc[~np.all(np.isfinite(b.x), axis=1)] = -np.inf
+        return acc.reshape(nv, n_pts)
+
+    lo1, hi1 = np.zeros((nv, 1)), np.full((nv, 1), tau_max)
+    equal, _ = _zoom_max(evaluate, lo1, hi1, 16, 4)
+    lo2, hi2 = np.zeros((nv, 2)), np.full((nv, 2), tau_max)
+    split, best = _zoom_max(evaluate, lo2, hi2, 7, 5)
+    return equal, split, best[:, 0], best[:, 1]
 
 
 def compute_limits(params: ModelParams, max_side_slip_rad: float, speeds: np.ndarray,
-                   n_steer: int = 24, n_torque: int = 12, show_progress: bool = True) -> Limits:
-    """All three limits for one surface (params carries the surface)."""
+                   show_progress: bool = True) -> Limits:
+    """All limits for one surface (params carries the surface)."""
     veh = params.vehicle
     nv = speeds.size
-    d_max = veh.max_steering_angle if math.isfinite(veh.max_steering_angle) else 0.5
-    steers = np.linspace(d_max / n_steer, d_max, n_steer)
+    d_max = veh.max_steering_angle if math.isfinite(veh.max_steering_angle) else 0.6
     tau_max = veh.max_wheel_torque if math.isfinite(veh.max_wheel_torque) else 1.0
-    # torque differences up to what a wheel can transmit (beyond that it spins)
-    d_lim = min(tau_max, params.tyre.peak_mu * min(params.front_wheel_load,
-                                                   params.rear_wheel_load)
-                * params.front_static_radius)
-    diffs = np.linspace(d_lim / n_torque, d_lim, n_torque)
     label = params.tyre.surface
-    chunks = int(SETTLE_S / (CHUNK_STEPS * 1e-3))
-    prog = Progress(2 * chunks + 1, label) if show_progress else None
-
-    # question 1: steering sweep, speed held
-    vv, dd = np.meshgrid(speeds, steers, indexing='ij')
-    beta_max, ay_end, steady = _run_steady(params, vv.ravel(), dd.ravel(), np.zeros(vv.size),
-                                           prog)
-    ok = (steady & (beta_max <= max_side_slip_rad)).reshape(nv, n_steer)
-    ay_grid = ay_end.reshape(nv, n_steer)
-    b_grid = beta_max.reshape(nv, n_steer)
-    max_steer = np.full(nv, np.nan)
-    max_ay = np.full(nv, np.nan)
-    beta_at = np.full(nv, np.nan)
-    for i in range(nv):
-        idx = np.nonzero(ok[i])[0]
-        if idx.size:
-            j = idx.max()
-            max_steer[i], beta_at[i] = steers[j], b_grid[i, j]
-            # the largest lateral acceleration among the admissible angles
-            max_ay[i] = float(np.max(np.abs(ay_grid[i, idx])))
-
-    # question 2: torque difference, delta = 0, speed held
-    vv, tt = np.meshgrid(speeds, diffs, indexing='ij')
-    beta_max, ay_end, steady = _run_steady(params, vv.ravel(), np.zeros(vv.size), tt.ravel(),
-                                           prog)
-    ok = (steady & (beta_max <= max_side_slip_rad)).reshape(nv, n_torque)
-    v_end = vv.ravel()   # held within 10 %; r = a_y / v
-    r_grid = np.abs((ay_end / v_end).reshape(nv, n_torque))
-    max_r_tv = np.array([float(np.max(r_grid[i][ok[i]])) if ok[i].any() else np.nan
-                         for i in range(nv)])
-
-    # longitudinal: equal torques, mean acceleration over 0.2-0.5 s
-    taus = np.linspace(tau_max / n_torque, tau_max, n_torque)
-    vv, tt = np.meshgrid(speeds, taus, indexing='ij')
-    x0 = np.stack([free_rolling_state(params, float(s)) for s in vv.ravel()])
-    b = BatchIntegrator(params, x0)
-    b.u[:, TAU_FL:TAU_FL + 4] = tt.ravel()[:, None]
-    b.advance(200)
-    v1 = np.hypot(b.x[:, VX], b.x[:, VY])
-    b.advance(300)
-    v2 = np.hypot(b.x[:, VX], b.x[:, VY])
-    acc = ((v2 - v1) / 0.3).reshape(nv, n_torque)
-    max_ax = np.max(acc, axis=1)
+    prog = Progress(2 * nv + 1, label) if show_progress else None
+    out = {k: np.full(nv, np.nan) for k in ('steer', 'ay', 'beta', 'depart', 'r_tv')}
+    steer_by, tv_by = [], []
+    for i, v in enumerate(speeds):
+        solver = SteadySolver(params, float(v))
+        q, st, bad, why, _ = branch_limit(solver, 'delta', d_max, max_side_slip_rad)
+        steer_by.append(why)
+        if math.isfinite(q):
+            out['steer'][i], out['beta'][i] = q, st.beta
+            out['ay'][i] = v * st.yaw_rate          # steady: a_y = v r
+            out['depart'][i] = bad
+        if prog is not None:
+            prog.step()
+        # the yaw rate rises steeply toward the fold: resolve the torque difference finely
+        q, st, bad, why, path = branch_limit(solver, 'diff', tau_max, max_side_slip_rad,
+                                             tol=torque_resolution)
+        tv_by.append(why)
+        if path:
+            out['r_tv'][i] = max(abs(s.yaw_rate) for _, s in path)
+        if prog is not None:
+            prog.step()
+    equal, split, tf, tr = longitudinal_limits(params, speeds)
     if prog is not None:
-        prog.step(1)
-    return Limits(label, speeds, max_steer, max_ay, beta_at, max_ax, max_r_tv)
+        prog.step()
+    return Limits(label, speeds, out['steer'], out['ay'], out['beta'], out['depart'], steer_by,
+                  equal, split, tf, tr, out['r_tv'], tv_by)
 
 
 def write_limits(lim: Limits, out: Path) -> tuple[Path, Path]:
@@ -184,12 +367,20 @@ def write_limits(lim: Limits, out: Path) -> tuple[Path, Path]:
     import matplotlib.pyplot as plt
 
     csv = out / f'limits_{lim.surface}.csv'
-    cols = np.column_stack([lim.speed, lim.max_steering, lim.max_lateral_accel,
-                            np.degrees(lim.beta_at_max), lim.max_longitudinal_accel,
-                            lim.max_torque_only_yaw_rate])
-    np.savetxt(csv, cols, delimiter=',', fmt='%.6g', comments='',
-               header='speed,max_steering_rad,max_lateral_accel,beta_at_max_deg,'
-                      'max_longitudinal_accel,max_torque_only_yaw_rate')
+    header = ('speed,max_steering_rad,max_lateral_accel,beta_at_max_deg,'
+              'max_longitudinal_accel,max_torque_only_yaw_rate,departure_steering_rad,'
+              'steering_limited_by,max_longitudinal_accel_split,best_front_torque,'
+              'best_rear_torque,torque_only_limited_by')
+    with open(csv, 'w') as fh:
+        fh.write(header + '\n')
+        for i in range(lim.speed.size):
+            row = [lim.speed[i], lim.max_steering[i], lim.max_lateral_accel[i],
+                   math.degrees(lim.beta_at_max[i]), lim.max_longitudinal_accel[i],
+                   lim.max_torque_only_yaw_rate[i], lim.departure_steering[i],
+                   lim.steering_limited_by[i], lim.max_longitudinal_accel_split[i],
+                   lim.best_front_torque[i], lim.best_rear_torque[i],
+                   lim.torque_only_limited_by[i]]
+            fh.write(','.join(x if isinstance(x, str) else f'{x:.6g}' for x in row) + '\n')
     fig, ax = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
     ax[0, 0].plot(lim.speed, np.degrees(lim.max_steering), 'o-')
     ax[0, 0].set_ylabel('max steady steering (deg)')

@@ -73,3 +73,33 @@ def test_identify_cli_bad_input(tmp_path) -> None:
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and 'not a simulate CSV' in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+STRAIGHT = {'initial_speed': 1.0, 'duration': 8.0, 'output_rate': 100, 'inputs': [
+    {'t': 0.0, 'steering': 0.0, 'torques': [0.01] * 4},
+    {'t': 2.0, 'steering': 0.0, 'torques': [0.02] * 4},
+    {'t': 4.0, 'steering': 0.0, 'torques': [0.03] * 4},
+    {'t': 6.0, 'steering': 0.0, 'torques': [0.015] * 4},
+]}
+
+
+def test_the_friction_slope_accounts_for_rolling_resistance(car, tmp_path) -> None:
+    """The default car rolls with f_r 0.015: the fit once gave 36.0 for a true 30.19."""
+    import json
+
+    assert car.vehicle.rolling_resistance > 0.0
+    tr = simulate(car, parse_scenario(STRAIGHT))
+    write_csv(tr, tmp_path / 'run.csv')
+    est = identify_series(series_from_csv(tmp_path / 'run.csv'), car)
+    assert est['tyre_initial_slope'].value == pytest.approx(car.tyre.initial_slope, rel=0.015)
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify',
+                          str(tmp_path / 'run.csv'), '--out', str(tmp_path / 'p.yaml'),
+                          '--json', str(tmp_path / 'e.json')],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((tmp_path / 'e.json').read_text())
+    assert set(doc) == {'friction_slope'} and set(doc['friction_slope']) == {'value', 'ci95'}
+    assert doc['friction_slope']['value'] == pytest.approx(car.tyre.initial_slope, rel=0.015)
+    # it says what it assumed, and what the data could not identify
+    assert 'assumed (' in res.stderr and 'mass 3.5 kg' in res.stderr
+    assert 'front_axle_cornering_stiffness not identified: no steady cornering' in res.stderr

@@ -13,8 +13,22 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Names in ``identify --json`` (SI values; ci95 = half-width of the 95 % interval).
+JSON_NAMES = {'tyre_initial_slope': 'friction_slope'}
+#: What each estimate needs in the data, for the message when it is absent.
+MISSING = {
+    'front_axle_cornering_stiffness': 'no steady cornering (need >= 2 steady segments with '
+                                      'steering)',
+    'rear_axle_cornering_stiffness': 'no steady cornering (need >= 2 steady segments with '
+                                     'steering)',
+    'tyre_initial_slope': 'no straight acceleration with small wheel slip',
+}
+
+
 def _cmd_identify(args: argparse.Namespace) -> int:
+    import json
     import math
+    import sys
 
     from ..core.errors import FourWDError
     from ..core.paramfile import load_params
@@ -30,9 +44,22 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         raise FourWDError('identify: give a bag or CSV, or --report-tables')
     else:
         est = identify_series(_load_run(args.data), params, fit_arms=args.lever_arms)
+    v = params.vehicle
+    # what the fit takes as known: a wrong file gives wrong stiffnesses (say so)
+    print(f'assumed ({args.params}): mass {v.mass:g} kg, l_f {v.cog_to_front_axle:g} m, '
+          f'l_r {v.cog_to_rear_axle:g} m, wheel loads front {params.front_wheel_load:.4g} N, '
+          f'rear {params.rear_wheel_load:.4g} N, rolling resistance {v.rolling_resistance:g}',
+          file=sys.stderr)
     for k, e in est.items():
         if not k.startswith('_'):
             print(f'{k:34s} {e.value:12.6g} +- {e.ci95:.3g} (95 %)')
+    for k, why in MISSING.items():
+        if k not in est and not args.report_tables:
+            print(f'identify: {k} not identified: {why}', file=sys.stderr)
+    if args.json is not None:
+        doc = {JSON_NAMES.get(k, k): {'value': e.value, 'ci95': e.ci95}
+               for k, e in est.items() if not k.startswith('_')}
+        args.json.write_text(json.dumps(doc, indent=2) + '\n')
     write_params(est, params, args.out)
     print(args.out)
     return 0
@@ -92,6 +119,8 @@ def add_subcommands(sub: 'argparse._SubParsersAction[argparse.ArgumentParser]',
     s.add_argument('--params', default=default_params, help="the car's parameters file")
     s.add_argument('--out', type=Path, required=True, help='parameters file to write')
     s.add_argument('--lever-arms', action='store_true', help='also fit l_f and l_r')
+    s.add_argument('--json', type=Path, help='also write the estimates as JSON: '
+                   '{name: {value, ci95}} in SI units')
     s.add_argument('--report-tables', action='store_true',
                    help="fit the report's Tables 3-5 (stiffnesses and lever arms)")
     s.set_defaults(func=_cmd_identify)

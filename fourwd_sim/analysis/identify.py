@@ -144,7 +144,9 @@ def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.
     fz = np.array([params.front_wheel_load] * 2 + [params.rear_wheel_load] * 2)
     jw = params.vehicle.wheel_inertia
     domega = np.gradient(omega, t, axis=0)
-    fx = (tq - jw * domega) / radius                      # Eq. 2.29 solved for Fx
+    # Eq. 2.29 solved for Fx, with the rolling-resistance torque f_r Fz r of the
+    # driven wheel (it is part of the wheel equation, not of the tyre force)
+    fx = (tq - jw * domega) / radius - params.vehicle.rolling_resistance * fz * np.sign(omega)
     v_roll = omega * radius
     slip = (v_roll - vx[:, None]) / np.maximum(np.abs(v_roll), 0.5)
     straight = (np.abs(r) < 1e-3)[:, None] & (np.abs(series.steering) < 1e-6)[:, None]

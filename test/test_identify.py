@@ -103,3 +103,64 @@ def test_the_friction_slope_accounts_for_rolling_resistance(car, tmp_path) -> No
     # it says what it assumed, and what the data could not identify
     assert 'assumed (' in res.stderr and 'mass 3.5 kg' in res.stderr
     assert 'front_axle_cornering_stiffness not identified: no steady cornering' in res.stderr
+
+
+CARS = {
+    'default': {},
+    'heavy': {'vehicle.mass': 5.0, 'vehicle.yaw_inertia': 0.09, 'vehicle.cog_to_front_axle': 0.20,
+              'vehicle.cog_to_rear_axle': 0.14, 'vehicle.track_width': 0.28,
+              'vehicle.wheel_radius': 0.055},
+    'light': {'vehicle.mass': 2.0, 'vehicle.yaw_inertia': 0.02, 'vehicle.cog_to_front_axle': 0.12,
+              'vehicle.cog_to_rear_axle': 0.13, 'vehicle.track_width': 0.20,
+              'vehicle.wheel_radius': 0.04},
+}
+#: steering per steady corner at 3 m/s: gentle (a_y <= 0.8 m/s^2), moderate (<= 3.8)
+INTENSITY = {'gentle': (0.007, -0.014, 0.021), 'moderate': (0.028, -0.065, 0.10)}
+
+
+def _steady_corners(params, deltas, v0: float = 3.0, hold_s: float = 5.0):
+    """Corners at held speed: per corner the equal torque that holds it (3 secant steps)."""
+    from fourwd_sim.core.vehicle import free_rolling_state, VX, VY
+    import numpy as np
+
+    x = free_rolling_state(params, v0)
+    inputs, t = [], 0.0
+    tau = params.vehicle.rolling_resistance * params.vehicle.mass * 9.81 * 0.05 / 4
+    for delta in (0.0,) + tuple(deltas):
+        for _ in range(4):
+            sc = parse_scenario({'duration': hold_s, 'output_rate': 100,
+                                 'inputs': [{'t': 0.0, 'steering': delta,
+                                             'torques': [tau] * 4}]})
+            tr = simulate(params, sc, x0=x)
+            v = np.hypot(tr.x[:, VX], tr.x[:, VY])
+            acc = np.polyfit(tr.t[-200:], v[-200:], 1)[0]
+            tau -= params.vehicle.mass * acc * params.front_static_radius / 4
+        inputs.append({'t': t, 'steering': delta, 'torques': [tau] * 4})
+        x, t = tr.x[-1], t + hold_s
+    return parse_scenario({'initial_speed': v0, 'duration': t, 'output_rate': 100,
+                           'inputs': inputs})
+
+
+@pytest.mark.parametrize('surface', ['dry_asphalt', 'wet_asphalt'])
+@pytest.mark.parametrize('intensity', sorted(INTENSITY))
+@pytest.mark.parametrize('name', sorted(CARS))
+def test_cornering_intervals_contain_the_truth(name, intensity, surface, tmp_path) -> None:
+    """Three cars, two surfaces, gentle and moderate corners: no curvature bias."""
+    from fourwd_sim.analysis.report import steady_segments
+    from fourwd_sim.core.params import from_flat
+
+    car = from_flat(CARS[name]).with_surface(surface)
+    tr = simulate(car, _steady_corners(car, INTENSITY[intensity]))
+    write_csv(tr, tmp_path / 'run.csv')
+    series = series_from_csv(tmp_path / 'run.csv')
+    rows = [r for r in steady_segments(series) if abs(r['delta_deg']) > 0.05]
+    assert len(rows) == 3, rows
+    a_y = max(abs(r['v'] * r['r']) for r in rows)
+    assert (a_y <= 0.8) if intensity == 'gentle' else (2.0 <= a_y <= 3.8), a_y
+    est = identify_series(series, car)
+    for key in ('front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness'):
+        true, e = getattr(car, key), est[key]
+        print(f'{name} {surface} {intensity} {key}: {e.value:.2f} +- {e.ci95:.2f} '
+              f'(true {true:.2f}, {100 * (e.value - true) / true:+.2f} %)')
+        assert abs(e.value - true) <= e.ci95, key          # the interval holds the truth
+        assert e.ci95 <= 0.05 * true, key                  # and says something

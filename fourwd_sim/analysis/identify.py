@@ -19,6 +19,11 @@ from ..core.errors import FourWDError
 from ..core.params import ModelParams, to_flat
 
 Z95 = 1.959963984540054
+#: Relative error the steady axle balance of :func:`axle_forces` leaves in a
+#: cornering stiffness: it neglects the driven wheels' F_x sin(delta) and the
+#: spread of slip angles across the track (measured: <= 0.45 % on three cars,
+#: two surfaces, a_y up to 3.8 m/s^2; test_identify.py).
+AXLE_MODEL_ERROR = 0.005
 
 
 @dataclass(frozen=True)
@@ -89,6 +94,65 @@ def fit_cornering(v, delta, beta, r, mass: float, lf: float | None = None,
     return out
 
 
+def axle_forces(rows: list[dict], params: ModelParams) -> tuple[np.ndarray, ...]:
+    """
+    Steady segments -> (sin alpha_f, F_yf, sin alpha_r, F_yr) per segment (N, axle).
+
+    In a steady corner the body's lateral balance m r v_x = F_yf cos(delta) +
+    F_yr and its yaw balance l_f F_yf cos(delta) = l_r F_yr give the axle
+    forces (equal wheel torques: no yaw moment from them); the slip angles
+    follow from the kinematics. Mass and lever arms are the assumed ones; the
+    wheel loads cancel.
+    """
+    veh = params.vehicle
+    lf, lr = veh.cog_to_front_axle, veh.cog_to_rear_axle
+    wb = lf + lr
+    v = np.array([r['v'] for r in rows])
+    delta = np.radians([r['delta_deg'] for r in rows])
+    beta = np.radians([r['beta_deg'] for r in rows])
+    yaw_rate = np.array([r['r'] for r in rows])
+    vx, vy = v * np.cos(beta), v * np.sin(beta)
+    alpha_f = delta - np.arctan2(vy + lf * yaw_rate, vx)
+    alpha_r = -np.arctan2(vy - lr * yaw_rate, vx)
+    fy = veh.mass * yaw_rate * vx
+    return (np.sin(alpha_f), fy * lr / wb / np.cos(delta), np.sin(alpha_r), fy * lf / wb)
+
+
+def fit_initial_slope(s: np.ndarray, force: np.ndarray, what: str) -> Estimate:
+    """
+    Slope at zero slip of an odd force curve F(s) = c s + k s|s| + q s^3, N/rad.
+
+    The curvature terms take out the bias of a secant (mu(s)/s falls off from
+    c well before the peak). The 95 % half-width adds the statistical interval
+    and the model error: the change of c when the highest term is dropped (the
+    series' next term is smaller than that at small slip), plus
+    :data:`AXLE_MODEL_ERROR` of c for what the axle balance leaves out.
+    """
+    s = np.asarray(s, dtype=float)
+    f = np.asarray(force, dtype=float)
+    keep = np.abs(s) > 1e-7
+    s, f = s[keep], f[keep]
+    if s.size < 2:
+        raise FourWDError(f'identify: {what}: need at least 2 steady cornering segments')
+    w = 1.0 / np.abs(s)            # relative errors: small slips weigh as much as large
+
+    def fit(n_terms: int) -> tuple[float, float]:
+        cols = [s, s * np.abs(s), s ** 3][:n_terms]
+        a = np.column_stack(cols) * w[:, None]
+        coef, *_ = np.linalg.lstsq(a, f * w, rcond=None)
+        resid = f * w - a @ coef
+        dof = s.size - n_terms
+        s2 = float(resid @ resid) / dof if dof > 0 else 0.0
+        cov = np.linalg.pinv(a.T @ a) * s2
+        return float(coef[0]), Z95 * math.sqrt(max(float(cov[0, 0]), 0.0))
+
+    spread = np.ptp(np.abs(s)) > 0.2 * np.max(np.abs(s))
+    n = min(3, s.size) if spread else 1     # curvature needs slips of several sizes
+    c, ci = fit(max(n, 1))
+    trunc = abs(c - fit(n - 1)[0]) if n >= 2 else abs(c) * 0.5 * float(np.max(np.abs(s)))
+    return Estimate(c, ci + trunc + AXLE_MODEL_ERROR * abs(c))
+
+
 def fit_friction_slope(slip: np.ndarray, force_over_load: np.ndarray) -> Estimate:
     """
     Fit c = dmu/ds at 0 from Fx/Fz = c s + k s^2 through the origin (small slips).
@@ -115,13 +179,15 @@ def identify_series(series, params: ModelParams, fit_arms: bool = False) -> dict
     out: dict[str, Estimate] = {}
     rows = [r for r in steady_segments(series) if abs(r['delta_deg']) > 0.05]
     veh = params.vehicle
-    if len(rows) >= 2:
+    if len(rows) >= 2 and fit_arms:
         out.update(fit_cornering([r['v'] for r in rows], [math.radians(r['delta_deg'])
                                                           for r in rows],
                                  [math.radians(r['beta_deg']) for r in rows],
-                                 [r['r'] for r in rows], veh.mass,
-                                 None if fit_arms else veh.cog_to_front_axle,
-                                 None if fit_arms else veh.cog_to_rear_axle))
+                                 [r['r'] for r in rows], veh.mass))
+    elif len(rows) >= 2:
+        s_f, f_f, s_r, f_r = axle_forces(rows, params)
+        out['front_axle_cornering_stiffness'] = fit_initial_slope(s_f, f_f, 'front axle')
+        out['rear_axle_cornering_stiffness'] = fit_initial_slope(s_r, f_r, 'rear axle')
     s_all, y_all = _straight_slip_samples(series, params)
     if s_all.size >= 3:
         out['tyre_initial_slope'] = fit_friction_slope(s_all, y_all)

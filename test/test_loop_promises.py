@@ -92,24 +92,27 @@ def test_a_dead_driver_brakes_the_reference_and_the_controller_has_no_driver_inp
 
 # -- 2. a stalled simulator --------------------------------------------------------------
 def test_after_a_sigstop_the_held_torque_acts_only_until_the_command_timeout(ros) -> None:
+    from sensor_msgs.msg import JointState
+
     odom = ros.collect(Odometry, 'odom')
+    joints = ros.collect(JointState, 'joint_states')
     # wall clock, command_timeout_s 0.5; no rolling resistance: the speed holds once coasting
     sim = ros.start('simulator', '-p', 'vehicle.rolling_resistance:=0.0')
     assert ros.spin_until(lambda: odom, 30)
     tq = ros.publisher(Float64MultiArray, 'cmd/wheel_torques')
     ros.wait_for_subscribers(tq)
-    for _ in range(10):                        # 0.1 s of 0.05 N m per wheel
-        tq.publish(Float64MultiArray(data=[0.05] * 4))
-        ros.spin_for(0.01)
-    sim.send_signal(signal.SIGSTOP)
+    n = len(joints)
+    tq.publish(Float64MultiArray(data=[0.05] * 4))       # one command, then silence
+    assert ros.spin_until(lambda: any(m.effort[0] == 0.05 for _, m in joints[n:]), 10)
+    sim.send_signal(signal.SIGSTOP)                       # stalled while the torque is held
     time.sleep(3.0)                            # the stall itself (not a wait for a result)
     sim.send_signal(signal.SIGCONT)
     n = len(odom)
     assert ros.spin_until(lambda: len(odom) > n + 100, 20)
     v = speed(odom[-1][1])
-    # 4 x 0.05 N m / 0.05 m on 3.5 kg: 1.14 m/s^2 for ~0.6 s (0.1 s of commands and the
-    # 0.5 s timeout) -> ~0.7 m/s; the whole 3 s of torque would be > 3 m/s
-    assert 0.45 < v < 1.0, v
+    # 4 x 0.05 N m / 0.05 m on 3.5 kg: 1.14 m/s^2 for the 0.5 s timeout -> ~0.57 m/s;
+    # the whole 3 s stall with torque would be > 3 m/s
+    assert 0.45 < v < 0.8, v
 
 
 # -- 3. deterministic lockstep -------------------------------------------------------------

@@ -25,6 +25,9 @@ DRIVER_INPUT = 'driver/input'
 # reference model and controller outputs
 REFERENCE = 'reference'
 TRACKING_ERROR = 'tracking_error'
+#: The simulator's resolved model parameters (std_msgs/String, YAML of the flat
+#: keys, transient local: a recorder started later still gets them).
+MODEL_PARAMETERS = 'model_parameters'
 
 #: The simulator's reset of one car (std_srvs/Trigger).
 RESET = 'reset'
@@ -45,9 +48,14 @@ TOPIC_TYPES = {
     DRIVER_STEERING: 'std_msgs/msg/Float64',
     DRIVER_ACCELERATION: 'std_msgs/msg/Float64',
     DRIVER_INPUT: 'geometry_msgs/msg/Vector3Stamped',
+    MODEL_PARAMETERS: 'std_msgs/msg/String',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     CLOCK: 'rosgraph_msgs/msg/Clock',
 }
+
+
+#: Topics published transient local (latched): recorded with that durability.
+LATCHED_TOPICS = frozenset((MODEL_PARAMETERS,))
 
 
 def car_name(car: str, name: str) -> str:

@@ -164,3 +164,34 @@ def test_cornering_intervals_contain_the_truth(name, intensity, surface, tmp_pat
               f'(true {true:.2f}, {100 * (e.value - true) / true:+.2f} %)')
         assert abs(e.value - true) <= e.ci95, key          # the interval holds the truth
         assert e.ci95 <= 0.05 * true, key                  # and says something
+
+
+def test_identify_uses_the_car_recorded_in_the_bag(tmp_path) -> None:
+    """Without --params the bag's model_parameters are the car; the wrong file is far off."""
+    import json
+
+    from fourwd_sim.core.params import from_flat
+
+    car = from_flat(CARS['heavy'])
+    tr = simulate(car, _steady_corners(car, INTENSITY['gentle']))
+    bag = write_trajectory_bag(tr, tmp_path / 'bag', params=car)
+
+    def identify(*extra: str) -> tuple[dict, str]:
+        out = tmp_path / f'e{len(extra)}.json'
+        res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify', str(bag),
+                              '--out', str(tmp_path / 'p.yaml'), '--json', str(out), *extra],
+                             capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stderr
+        return json.loads(out.read_text()), res.stderr
+
+    doc, err = identify()
+    assert "assumed (the bag's model_parameters): mass 5 kg" in err
+    for key in ('front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness'):
+        e = doc[key]
+        assert abs(e['value'] - getattr(car, key)) <= e['ci95'], key
+    wrong, err = identify('--params', str(ROOT_CONFIG / 'model_car.yaml'))
+    assert 'mass 3.5 kg' in err
+    assert wrong['front_axle_cornering_stiffness']['value'] < 0.85 * car.front_axle_cornering_stiffness
+
+
+ROOT_CONFIG = __import__('pathlib').Path(__file__).resolve().parent.parent / 'config'

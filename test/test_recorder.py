@@ -139,3 +139,25 @@ def test_bad_bag_paths_are_one_line_errors(tmp_path) -> None:
     (tmp_path / 'empty').mkdir()
     with pytest.raises(BagError, match='not a bag'):
         read_bag(tmp_path / 'empty')
+
+
+def test_a_recorder_started_after_the_simulator_records_its_parameters(tmp_path) -> None:
+    """model_parameters is latched: the bag knows its car, and identify/analyze use it."""
+    from fourwd_sim.analysis.series import bag_params
+    from fourwd_sim.core.params import from_flat
+
+    h = Harness()
+    try:
+        odom = h.collect(Odometry, 'odom')
+        h.start('simulator', '-p', 'vehicle.mass:=4.25', '-p', 'tyre.surface:=snow')
+        assert h.spin_until(lambda: len(odom) > 50, 30)      # running well before the recorder
+        bag = tmp_path / 'bag'
+        h.start('recorder', '-p', f'output:={bag}', '-p', 'flush_period_s:=0.2')
+        assert h.spin_until(lambda: h.node.count_subscribers('/odom') >= 2, 30)
+        h.spin_for(1.5)
+        assert h.stop('recorder', signal.SIGINT) == 0
+    finally:
+        h.close()
+    car = bag_params(bag)
+    assert car is not None and car.vehicle.mass == 4.25 and car.tyre.surface == 'snow'
+    assert car == from_flat({'vehicle.mass': 4.25, 'tyre.surface': 'snow'})

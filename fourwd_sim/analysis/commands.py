@@ -31,10 +31,9 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     import sys
 
     from ..core.errors import FourWDError
-    from ..core.paramfile import load_params
     from .identify import fit_cornering, identify_series, write_params
 
-    params = load_params(args.params)
+    params, source = _params_for(args)
     if args.report_tables:
         from .report_tables import ALL_TABLES
         t = ALL_TABLES[ALL_TABLES[:, 1] != 0]
@@ -46,7 +45,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         est = identify_series(_load_run(args.data), params, fit_arms=args.lever_arms)
     v = params.vehicle
     # what the fit takes as known: a wrong file gives wrong stiffnesses (say so)
-    print(f'assumed ({args.params}): mass {v.mass:g} kg, l_f {v.cog_to_front_axle:g} m, '
+    print(f'assumed ({source}): mass {v.mass:g} kg, l_f {v.cog_to_front_axle:g} m, '
           f'l_r {v.cog_to_rear_axle:g} m, wheel loads front {params.front_wheel_load:.4g} N, '
           f'rear {params.rear_wheel_load:.4g} N, rolling resistance {v.rolling_resistance:g}',
           file=sys.stderr)
@@ -89,6 +88,21 @@ def _cmd_bag_repair(args: argparse.Namespace) -> int:
     return 0
 
 
+def _params_for(args: argparse.Namespace):
+    """The car to assume: --params, else the bag's own, else the default file."""
+    from ..core.paramfile import load_params
+
+    if args.params is not None:
+        return load_params(args.params), args.params
+    if args.data is not None and args.data.suffix.lower() != '.csv':
+        from .series import bag_params
+
+        found = bag_params(args.data)
+        if found is not None:
+            return found, "the bag's model_parameters"
+    return load_params(args.default_params), f'{args.default_params} (default)'
+
+
 def _load_run(path: Path):
     """Load a bag directory, or a CSV from ``fourwd-sim simulate``."""
     from .series import load_series, series_from_csv
@@ -116,7 +130,10 @@ def add_subcommands(sub: 'argparse._SubParsersAction[argparse.ArgumentParser]',
     s = sub.add_parser('identify', help='fit cornering stiffnesses (and lever arms) and the '
                        'friction slope c from a bag or CSV')
     s.add_argument('data', type=Path, nargs='?', help='bag directory or simulate CSV')
-    s.add_argument('--params', default=default_params, help="the car's parameters file")
+    s.add_argument('--params', default=None,
+                   help="the car's parameters file (default: the bag's recorded parameters, "
+                        'else config/model_car.yaml)')
+    s.set_defaults(default_params=default_params)
     s.add_argument('--out', type=Path, required=True, help='parameters file to write')
     s.add_argument('--lever-arms', action='store_true', help='also fit l_f and l_r')
     s.add_argument('--json', type=Path, help='also write the estimates as JSON: '

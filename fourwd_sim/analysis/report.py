@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .series import load_series, RunSeries
+from .series import bag_params, load_series, RunSeries
 from ..core.params import SURFACES
 
 
@@ -152,6 +152,13 @@ def write_report(bag: str | Path, out: str | Path) -> Path:
              f'max speed {float(s.v.max()):.3f} m/s, '
              f'max |r| {float(np.abs(s.yaw_rate).max()):.3f} rad/s',
              '']
+    car = bag_params(bag)
+    if car is not None:
+        v = car.vehicle
+        lines += [f'Car (recorded in the bag): mass {v.mass:g} kg, l_f {v.cog_to_front_axle:g} m, '
+                  f'l_r {v.cog_to_rear_axle:g} m, track {v.track_width:g} m, surface '
+                  f'{car.tyre.surface}, C_f {car.front_axle_cornering_stiffness:.1f} N/rad, '
+                  f'C_r {car.rear_axle_cornering_stiffness:.1f} N/rad.', '']
     met = tracking_metrics(s)
     lines += ['## Tracking', '']
     if met:

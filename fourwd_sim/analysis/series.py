@@ -69,6 +69,18 @@ def _once(msgs: list) -> list:
     return out
 
 
+def bag_params(bag: str | Path):
+    """Return the car a bag was recorded with (its ``model_parameters``), or None."""
+    from ..core.params import params_from_yaml
+    from ..topics import MODEL_PARAMETERS
+
+    data = read_bag(bag)
+    topic = _ns(MODEL_PARAMETERS, list(data))
+    if topic is None or not data[topic]:
+        return None
+    return params_from_yaml(data[topic][-1][1].data, f'{bag}: {topic}')
+
+
 def load_series(bag: str | Path) -> RunSeries:
     """Read a bag into :class:`RunSeries`; it must contain odometry."""
     data = {topic: _once(msgs) for topic, msgs in read_bag(bag).items()}

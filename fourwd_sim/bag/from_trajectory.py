@@ -9,11 +9,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from .writer import BagWriter
+from ..core.params import ModelParams, parameters_yaml
 from ..core.scenario import Trajectory
 
 
-def write_trajectory_bag(tr: Trajectory, path: str | Path, wheel_angle_zero: bool = True) -> Path:
-    """Bag with /odom, /joint_states, /tyre_states at the trajectory's samples."""
+def write_trajectory_bag(tr: Trajectory, path: str | Path,
+                         params: ModelParams | None = None) -> Path:
+    """Bag with /odom, /joint_states, /tyre_states (and the car's /model_parameters)."""
     import numpy as np
     from nav_msgs.msg import Odometry
     from rclpy.serialization import serialize_message
@@ -45,5 +47,10 @@ def write_trajectory_bag(tr: Trajectory, path: str | Path, wheel_angle_zero: boo
         bag.write('/odom', ns, serialize_message(odom))
         bag.write('/joint_states', ns, serialize_message(js))
         bag.write('/tyre_states', ns, serialize_message(ty_msg))
+    if params is not None:
+        from std_msgs.msg import String
+
+        bag.add_topic('/model_parameters', 'std_msgs/msg/String')
+        bag.write('/model_parameters', 0, serialize_message(String(data=parameters_yaml(params))))
     bag.close()
     return Path(path)

@@ -360,3 +360,23 @@ def did_you_mean(key: str, known: Iterable[str]) -> str:
 
     close = difflib.get_close_matches(key, list(known), n=1, cutoff=0.6)
     return f" (did you mean '{close[0]}'?)" if close else ''
+
+
+def parameters_yaml(params: ModelParams) -> str:
+    """Return the flat keys of a car as YAML (``key: value`` lines; what bags carry)."""
+    import yaml
+
+    return yaml.safe_dump(to_flat(params), sort_keys=False)
+
+
+def params_from_yaml(text: str, where: str = 'parameters') -> ModelParams:
+    """Return the car of :func:`parameters_yaml` text (validated like every file)."""
+    import yaml
+
+    try:
+        flat = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ParameterError(f'{where}: not YAML ({str(exc).splitlines()[0]})') from None
+    if not isinstance(flat, dict):
+        raise ParameterError(f'{where}: expected key: value lines')
+    return from_flat(flat)

@@ -15,17 +15,21 @@ from typing import Any
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from .common import spin_node, ValidatedParameters
 from ..bag.writer import bag_qos, BagWriter
 from ..core.settings import NODE_SPECS
-from ..topics import TOPIC_TYPES
+from ..topics import LATCHED_TOPICS, TOPIC_TYPES
 
 #: Topic (relative to the namespace) -> type of everything the project publishes.
 PROJECT_TOPICS = TOPIC_TYPES
 
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+#: Latched topics (the model parameters): subscribed transient local, so the
+#: message published before the recorder started is recorded too.
+RECORD_LATCHED_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def _message_class(msgtype: str) -> Any:
@@ -45,6 +49,7 @@ class RecorderNode(Node):
         self._bag = BagWriter(out, v['storage'])
         wanted = [t for t in v['topics'] if t] or list(PROJECT_TOPICS)
         self._pending = {self.resolve_topic_name(t): PROJECT_TOPICS.get(t) for t in wanted}
+        self._latched = {self.resolve_topic_name(t) for t in LATCHED_TOPICS}
         self._subs: dict[str, Any] = {}
         n_topics = len(self._pending)
         self._subscribe_known()
@@ -69,8 +74,8 @@ class RecorderNode(Node):
             if msgtype is None:
                 continue   # not seen yet; try again later
             self._subs[topic] = self.create_subscription(
-                _message_class(msgtype), topic, self._writer_for(topic, msgtype), RECORD_QOS,
-                raw=True)
+                _message_class(msgtype), topic, self._writer_for(topic, msgtype),
+                RECORD_LATCHED_QOS if topic in self._latched else RECORD_QOS, raw=True)
             del self._pending[topic]
 
     def _writer_for(self, topic: str, msgtype: str):

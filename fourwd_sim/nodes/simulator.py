@@ -24,15 +24,16 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, model_from_values, RejectionLog,
-                     spin_node, STATE_QOS, ValidatedParameters)
+from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, model_from_values,
+                     RejectionLog, spin_node, STATE_QOS, ValidatedParameters)
 from .messages import (fill_joint_state, fill_odometry, stamp, STEERING_JOINT, tyre_layout_dims,
                        WHEEL_JOINTS)
 from .. import topics
 from ..core.errors import FourWDError, InputError
+from ..core.params import parameters_yaml
 from ..core.session import check_car_names, poses_from_flat, Session
 from ..core.settings import NODE_SPECS
 from ..core.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Throttle, WALL
@@ -129,6 +130,9 @@ class SimulatorNode(Node):
                                                DIAGNOSTICS_QOS)
         self._ports = [CarPort(self, k, car, v['odom_frame_id'], v['base_frame_id'])
                        for k, car in enumerate(cars or [''])]
+        # what the cars are, for bags: identify and analyze read it from there
+        self._pub_params = self.create_publisher(String, topics.MODEL_PARAMETERS, LATCHED_QOS)
+        self._pub_params.publish(String(data=parameters_yaml(self._session.params)))
         # Pacing runs on the steady clock: wall-time jumps must not move physics.
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._timer = self.create_timer(self._pacer.timer_period_s(), self._on_timer,
@@ -165,6 +169,7 @@ class SimulatorNode(Node):
         params = model_from_values(values)
         if params != s.params:
             s.set_params(params)
+            self._pub_params.publish(String(data=parameters_yaml(params)))
             self.get_logger().info(f'parameters changed; surface {params.tyre.surface}')
         s.command_timeout_s = values['command_timeout_s']
         s.initial_speed_m_s = values['initial_speed']            # from the next reset on

@@ -191,7 +191,8 @@ def test_identify_uses_the_car_recorded_in_the_bag(tmp_path) -> None:
         assert abs(e['value'] - getattr(car, key)) <= e['ci95'], key
     wrong, err = identify('--params', str(ROOT_CONFIG / 'model_car.yaml'))
     assert 'mass 3.5 kg' in err
-    assert wrong['front_axle_cornering_stiffness']['value'] < 0.85 * car.front_axle_cornering_stiffness
+    c_f = car.front_axle_cornering_stiffness
+    assert wrong['front_axle_cornering_stiffness']['value'] < 0.85 * c_f
 
 
 ROOT_CONFIG = __import__('pathlib').Path(__file__).resolve().parent.parent / 'config'

@@ -89,7 +89,7 @@ def _cmd_bag_repair(args: argparse.Namespace) -> int:
 
 
 def _params_for(args: argparse.Namespace):
-    """The car to assume: --params, else the bag's own, else the default file."""
+    """Return the car to assume: --params, else the bag's own, else the default file."""
     from ..core.paramfile import load_params
 
     if args.params is not None:

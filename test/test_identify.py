@@ -196,3 +196,17 @@ def test_identify_uses_the_car_recorded_in_the_bag(tmp_path) -> None:
 
 
 ROOT_CONFIG = __import__('pathlib').Path(__file__).resolve().parent.parent / 'config'
+
+
+@pytest.mark.parametrize('surface', ['dry_asphalt', 'wet_asphalt', 'snow'])
+@pytest.mark.parametrize('name', sorted(CARS))
+def test_friction_slope_intervals_contain_the_truth(name, surface, tmp_path) -> None:
+    from fourwd_sim.core.params import from_flat
+
+    car = from_flat(CARS[name]).with_surface(surface)
+    write_csv(simulate(car, parse_scenario(STRAIGHT)), tmp_path / 'run.csv')
+    e = identify_series(series_from_csv(tmp_path / 'run.csv'), car)['tyre_initial_slope']
+    true = car.tyre.initial_slope
+    print(f'{name} {surface} friction slope {e.value:.3f} +- {e.ci95:.3f} (true {true:.3f})')
+    assert abs(e.value - true) <= e.ci95
+    assert e.ci95 <= 0.08 * true

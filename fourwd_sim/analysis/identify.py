@@ -153,23 +153,41 @@ def fit_initial_slope(s: np.ndarray, force: np.ndarray, what: str) -> Estimate:
     return Estimate(c, ci + trunc + AXLE_MODEL_ERROR * abs(c))
 
 
+#: Relative error of the friction slope from what the wheel equation leaves out
+#: (omega-dot by finite differences, rolling resistance as a constant force):
+#: errors measured +0.6 to +1.4 % on three cars and three surfaces (test_identify.py).
+WHEEL_MODEL_ERROR = 0.01
+
+
 def fit_friction_slope(slip: np.ndarray, force_over_load: np.ndarray) -> Estimate:
     """
-    Fit c = dmu/ds at 0 from Fx/Fz = c s + k s^2 through the origin (small slips).
+    Fit c = dmu/ds at 0 from Fx/Fz = c s + k s|s| + q s^3 (small slips).
 
-    The quadratic term absorbs the curvature of mu(s) (-c1 c2^2 s^2 / 2 for
-    Burckhardt), so c is the initial slope, not a secant.
+    The curvature terms absorb the fall-off of mu(s) (-c1 c2^2 s^2 / 2 + c1 c2^3
+    s^3 / 6 for Burckhardt), so c is the initial slope, not a secant. Of the
+    fits with and without the cubic term, the one with the smaller bound is
+    taken; the 95 % half-width adds the statistical interval, the change of c
+    when its highest term is dropped and :data:`WHEEL_MODEL_ERROR`.
     """
     s = np.asarray(slip, dtype=float)
     y = np.asarray(force_over_load, dtype=float)
-    if s.size < 3 or np.ptp(s) == 0:
+    if s.size < 4 or np.ptp(s) == 0:
         raise FourWDError('identify: no straight-line acceleration samples with wheel slip')
-    x = np.column_stack([s, s * np.abs(s)])
-    coef, *_ = np.linalg.lstsq(x, y, rcond=None)
-    resid = y - x @ coef
-    s2 = float(np.dot(resid, resid)) / max(s.size - 2, 1)
-    cov = np.linalg.pinv(x.T @ x) * s2
-    return Estimate(float(coef[0]), Z95 * math.sqrt(max(float(cov[0, 0]), 0.0)))
+
+    def fit(n_terms: int) -> tuple[float, float]:
+        x = np.column_stack([s, s * np.abs(s), s ** 3][:n_terms])
+        coef, *_ = np.linalg.lstsq(x, y, rcond=None)
+        resid = y - x @ coef
+        s2 = float(np.dot(resid, resid)) / max(s.size - n_terms, 1)
+        cov = np.linalg.pinv(x.T @ x) * s2
+        return float(coef[0]), Z95 * math.sqrt(max(float(cov[0, 0]), 0.0))
+
+    fits = [fit(n) for n in (1, 2, 3)]
+    # the model with the smaller error bound: the cubic term only where the slips
+    # reach far enough for it (else it is collinear with the others and noisy)
+    (c, ci), err = min(((fits[n], fits[n][1] + abs(fits[n][0] - fits[n - 1][0]))
+                        for n in (1, 2)), key=lambda f: f[1])
+    return Estimate(c, err + WHEEL_MODEL_ERROR * abs(c))
 
 
 def identify_series(series, params: ModelParams, fit_arms: bool = False) -> dict:
@@ -214,11 +232,12 @@ def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.
     # driven wheel (it is part of the wheel equation, not of the tyre force)
     fx = (tq - jw * domega) / radius - params.vehicle.rolling_resistance * fz * np.sign(omega)
     v_roll = omega * radius
-    slip = (v_roll - vx[:, None]) / np.maximum(np.abs(v_roll), 0.5)
+    # the model's slip: the patch's sliding speed over the wheel-centre speed (Eq. 2.17)
+    slip = (v_roll - vx[:, None]) / np.maximum(np.abs(vx[:, None]), 0.5)
     straight = (np.abs(r) < 1e-3)[:, None] & (np.abs(series.steering) < 1e-6)[:, None]
     # small slips only (a tenth of the assumed peak): the initial slope
-    keep = straight & (np.abs(slip) > 1e-5) & (np.abs(slip) < 0.1 * params.tyre.peak_slip) \
-        & (vx[:, None] > 0.5)
+    keep = straight & (np.abs(slip) > 1e-5) \
+        & (np.abs(slip) < 0.1 * params.tyre.peak_slip) & (vx[:, None] > 0.5)
     return slip[keep], (fx / fz)[keep]
 
 

@@ -210,3 +210,18 @@ def test_friction_slope_intervals_contain_the_truth(name, surface, tmp_path) -> 
     print(f'{name} {surface} friction slope {e.value:.3f} +- {e.ci95:.3f} (true {true:.3f})')
     assert abs(e.value - true) <= e.ci95
     assert e.ci95 <= 0.08 * true
+
+
+def test_data_that_cannot_identify_anything_is_refused_in_one_line(chapter2_car, tmp_path):
+    """Rolling straight at constant speed: no corners, no wheel slip."""
+    sc = {'initial_speed': 2.0, 'duration': 4.0, 'output_rate': 100,
+          'inputs': [{'t': 0.0, 'steering': 0.0, 'torques': [0.0] * 4}]}
+    write_csv(simulate(chapter2_car, parse_scenario(sc)), tmp_path / 'run.csv')
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify',
+                          str(tmp_path / 'run.csv'), '--out', str(tmp_path / 'p.yaml')],
+                         capture_output=True, text=True, timeout=120)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and len(lines) == 1, res.stderr
+    assert 'nothing to identify' in lines[0] and 'no steady cornering' in lines[0]
+    assert 'no straight acceleration' in lines[0]
+    assert not (tmp_path / 'p.yaml').exists()

@@ -15,14 +15,6 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 
 #: Names in ``identify --json`` (SI values; ci95 = half-width of the 95 % interval).
 JSON_NAMES = {'tyre_initial_slope': 'friction_slope'}
-#: What each estimate needs in the data, for the message when it is absent.
-MISSING = {
-    'front_axle_cornering_stiffness': 'no steady cornering (need >= 2 steady segments with '
-                                      'steering)',
-    'rear_axle_cornering_stiffness': 'no steady cornering (need >= 2 steady segments with '
-                                     'steering)',
-    'tyre_initial_slope': 'no straight acceleration with small wheel slip',
-}
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
@@ -34,6 +26,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     from .identify import fit_cornering, identify_series, write_params
 
     params, source = _params_for(args)
+    notes: dict[str, str] = {}
     if args.report_tables:
         from .report_tables import ALL_TABLES
         t = ALL_TABLES[ALL_TABLES[:, 1] != 0]
@@ -42,7 +35,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     elif args.data is None:
         raise FourWDError('identify: give a bag or CSV, or --report-tables')
     else:
-        est = identify_series(_load_run(args.data), params, fit_arms=args.lever_arms)
+        est = identify_series(_load_run(args.data), params, fit_arms=args.lever_arms,
+                              notes=notes)
     v = params.vehicle
     # what the fit takes as known: a wrong file gives wrong stiffnesses (say so)
     print(f'assumed ({source}): mass {v.mass:g} kg, l_f {v.cog_to_front_axle:g} m, '
@@ -52,9 +46,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     for k, e in est.items():
         if not k.startswith('_'):
             print(f'{k:34s} {e.value:12.6g} +- {e.ci95:.3g} (95 %)')
-    for k, why in MISSING.items():
-        if k not in est and not args.report_tables:
-            print(f'identify: {k} not identified: {why}', file=sys.stderr)
+    for k, why in notes.items():
+        print(f'identify: {k} not identified: {why}', file=sys.stderr)
     if args.json is not None:
         doc = {JSON_NAMES.get(k, k): {'value': e.value, 'ci95': e.ci95}
                for k, e in est.items() if not k.startswith('_')}

@@ -190,13 +190,27 @@ def fit_friction_slope(slip: np.ndarray, force_over_load: np.ndarray) -> Estimat
     return Estimate(c, err + WHEEL_MODEL_ERROR * abs(c))
 
 
-def identify_series(series, params: ModelParams, fit_arms: bool = False) -> dict:
-    """Both fits from a run (bag series); parts without data are left out."""
+#: An estimate whose 95 % half-width exceeds this share of its value says nothing:
+#: the data cannot identify it (e.g. every slip in one narrow band).
+UNINFORMATIVE = 0.2
+NO_CORNERS = 'no steady cornering (need >= 2 steady segments with steering)'
+NO_STRAIGHT = 'no straight acceleration with small wheel slip'
+
+
+def identify_series(series, params: ModelParams, fit_arms: bool = False,
+                    notes: dict[str, str] | None = None) -> dict:
+    """
+    Both fits from a run (bag series); parts the data cannot identify are left out.
+
+    ``notes`` (if given) receives, per estimate left out, the reason.
+    """
     from .report import steady_segments
 
+    notes = {} if notes is None else notes
     out: dict[str, Estimate] = {}
     rows = [r for r in steady_segments(series) if abs(r['delta_deg']) > 0.05]
     veh = params.vehicle
+    corners = ['front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness']
     if len(rows) >= 2 and fit_arms:
         out.update(fit_cornering([r['v'] for r in rows], [math.radians(r['delta_deg'])
                                                           for r in rows],
@@ -204,14 +218,26 @@ def identify_series(series, params: ModelParams, fit_arms: bool = False) -> dict
                                  [r['r'] for r in rows], veh.mass))
     elif len(rows) >= 2:
         s_f, f_f, s_r, f_r = axle_forces(rows, params)
-        out['front_axle_cornering_stiffness'] = fit_initial_slope(s_f, f_f, 'front axle')
-        out['rear_axle_cornering_stiffness'] = fit_initial_slope(s_r, f_r, 'rear axle')
+        out[corners[0]] = fit_initial_slope(s_f, f_f, 'front axle')
+        out[corners[1]] = fit_initial_slope(s_r, f_r, 'rear axle')
+    else:
+        notes.update({k: NO_CORNERS for k in corners})
     s_all, y_all = _straight_slip_samples(series, params)
-    if s_all.size >= 3:
+    if s_all.size >= 4 and np.ptp(s_all) > 0:
         out['tyre_initial_slope'] = fit_friction_slope(s_all, y_all)
-    if not out:
-        raise FourWDError('identify: the data has neither steady cornering (>= 2 segments) '
-                          'nor straight acceleration with wheel slip')
+    else:
+        notes['tyre_initial_slope'] = NO_STRAIGHT
+    for key, e in list(out.items()):
+        if key.startswith('_'):
+            continue
+        if not (math.isfinite(e.value) and math.isfinite(e.ci95)) or \
+                e.ci95 > UNINFORMATIVE * abs(e.value):
+            del out[key]
+            notes[key] = (f'the data cannot identify it (estimate {e.value:.4g} +- '
+                          f'{e.ci95:.3g}: e.g. all slips in one narrow band)')
+    if not [k for k in out if not k.startswith('_')]:
+        reasons = '; '.join(sorted(set(notes.values())))
+        raise FourWDError(f'identify: nothing to identify in this data: {reasons}')
     return out
 
 
@@ -227,18 +253,27 @@ def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.
     radius = np.array([params.front_static_radius] * 2 + [params.rear_static_radius] * 2)
     fz = np.array([params.front_wheel_load] * 2 + [params.rear_wheel_load] * 2)
     jw = params.vehicle.wheel_inertia
-    domega = np.gradient(omega, t, axis=0)
-    # Eq. 2.29 solved for Fx, with the rolling-resistance torque f_r Fz r of the
-    # driven wheel (it is part of the wheel equation, not of the tyre force)
-    fx = (tq - jw * domega) / radius - params.vehicle.rolling_resistance * fz * np.sign(omega)
     v_roll = omega * radius
     # the model's slip: the patch's sliding speed over the wheel-centre speed (Eq. 2.17)
     slip = (v_roll - vx[:, None]) / np.maximum(np.abs(vx[:, None]), 0.5)
-    straight = (np.abs(r) < 1e-3)[:, None] & (np.abs(series.steering) < 1e-6)[:, None]
+    # Per interval [t_k-1, t_k] with the torque that acted over it (RunSeries
+    # convention: torque[k]): omega-dot by the difference, the slip at the middle.
+    dt = np.diff(t)
+    ok = dt > 0.0
+    domega = np.diff(omega, axis=0)[ok] / dt[ok, None]
+    tau = tq[1:][ok]
+    s_mid = 0.5 * (slip[1:] + slip[:-1])[ok]
+    # Eq. 2.29 solved for Fx, with the rolling-resistance torque f_r Fz r of the
+    # driven wheel (it is part of the wheel equation, not of the tyre force)
+    fx = (tau - jw * domega) / radius - params.vehicle.rolling_resistance * fz \
+        * np.sign(omega[1:][ok])
+    straight = (np.abs(r) < 1e-3) & (np.abs(series.steering) < 1e-6)
+    straight = (straight[1:] & straight[:-1])[ok][:, None]
+    v_mid = 0.5 * (vx[1:] + vx[:-1])[ok][:, None]
     # small slips only (a tenth of the assumed peak): the initial slope
-    keep = straight & (np.abs(slip) > 1e-5) \
-        & (np.abs(slip) < 0.1 * params.tyre.peak_slip) & (vx[:, None] > 0.5)
-    return slip[keep], (fx / fz)[keep]
+    keep = straight & (np.abs(s_mid) > 1e-5) \
+        & (np.abs(s_mid) < 0.1 * params.tyre.peak_slip) & (v_mid > 0.5)
+    return s_mid[keep], (fx / fz)[keep]
 
 
 def write_params(est: dict[str, Estimate], params: ModelParams, path: Path) -> None:

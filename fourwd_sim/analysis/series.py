@@ -1,4 +1,4 @@
-"""Time series from a bag: arrays per quantity, on the bag's receive-time axis."""
+"""Time series from a bag: arrays per quantity, on the header-stamp axis of the states."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -12,6 +12,30 @@ from ..bag.reader import BagError, read_bag
 
 def _ns_to_s(t: list[int], t0: int) -> np.ndarray:
     return (np.asarray(t, dtype=np.int64) - t0) * 1e-9
+
+
+def _stamp_ns(m) -> int:
+    return int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)
+
+
+def _stamped(msgs: list) -> list:
+    """
+    Return (header stamp ns, msg) pairs: the time each state holds at.
+
+    Receive times may repeat on sim time, when messages arrive within one tick.
+    """
+    return [(_stamp_ns(m), m) for _, m in msgs]
+
+
+def _by_latest(msgs: list, ref_recv: list[int], ref_stamp: list[int]) -> list:
+    """
+    Stamp unstamped messages with the newest reference stamp received at or before each.
+
+    The simulator publishes odom, then joint_states and tyre_states, each tick.
+    """
+    idx = np.searchsorted(np.asarray(ref_recv, dtype=np.int64),
+                          np.asarray([t for t, _ in msgs], dtype=np.int64), side='right') - 1
+    return [(ref_stamp[max(i, 0)], m) for i, (_, m) in zip(idx, msgs)]
 
 
 @dataclass
@@ -31,6 +55,7 @@ class RunSeries:
     r_ref: np.ndarray = field(default_factory=lambda: np.zeros(0))
     t_joint: np.ndarray = field(default_factory=lambda: np.zeros(0))
     omega: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    #: the wheel torques that acted over [t_joint[k-1], t_joint[k]] (what joint_states report)
     torque: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     steering: np.ndarray = field(default_factory=lambda: np.zeros(0))
     t_tyre: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -88,8 +113,14 @@ def load_series(bag: str | Path) -> RunSeries:
     odom_topic = _ns('odom', names)
     if odom_topic is None or not data[odom_topic]:
         raise BagError(f"{bag}: bag has no odom messages (topics: {', '.join(sorted(names))})")
-    t0 = min(v[0][0] for v in data.values() if v)
+    od_recv = data[odom_topic]
+    od = _stamped(od_recv)
+    stamped = {topic: _stamped(msgs) if msgs and hasattr(msgs[0][1], 'header') else
+               _by_latest(msgs, [t for t, _ in od_recv], [t for t, _ in od])
+               for topic, msgs in data.items() if msgs}
+    data = {topic: sorted(v, key=lambda tm: tm[0]) for topic, v in stamped.items()}
     od = data[odom_topic]
+    t0 = od[0][0]
     yaw = [2 * math.atan2(m.pose.pose.orientation.z, m.pose.pose.orientation.w) for _, m in od]
     s = RunSeries(
         t_odom=_ns_to_s([t for t, _ in od], t0),
@@ -144,7 +175,10 @@ def series_from_csv(path: str | Path) -> RunSeries:
     s = RunSeries(g('t'), g('x'), g('y'), g('yaw'), g('vx'), g('vy'), g('yaw_rate'))
     s.t_joint = g('t')
     s.omega = np.column_stack([g(f'omega_{w}') for w in wheels])
-    s.torque = np.column_stack([g(f'tau_{w}') for w in wheels])
+    # a CSV row's inputs act from its t on; RunSeries.torque[k] is what acted up
+    # to t_k (as joint_states report it): one row later
+    tau = np.column_stack([g(f'tau_{w}') for w in wheels])
+    s.torque = np.vstack([tau[:1], tau[:-1]])
     s.steering = g('steering')
     if all(f'fz_{w}' in col for w in wheels):
         s.t_tyre = g('t')

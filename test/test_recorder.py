@@ -161,3 +161,52 @@ def test_a_recorder_started_after_the_simulator_records_its_parameters(tmp_path)
     car = bag_params(bag)
     assert car is not None and car.vehicle.mass == 4.25 and car.tyre.surface == 'snow'
     assert car == from_flat({'vehicle.mass': 4.25, 'tyre.surface': 'snow'})
+
+
+def test_identify_on_a_bag_recorded_over_dds(tmp_path) -> None:
+    """Lockstep run driven through cmd/*, recorded, identified: the friction slope's truth."""
+    import json
+    import subprocess
+    import sys
+
+    from fourwd_sim.core.paramfile import default_params
+    from fourwd_sim.nodes.messages import stamp_to_seconds
+
+    def torque(t: float) -> float:        # the straight launch of test_identify.STRAIGHT
+        return 0.01 if t < 2.0 else 0.02 if t < 4.0 else 0.03 if t < 6.0 else 0.015
+
+    bag = tmp_path / 'bag'
+    h = Harness()
+    try:
+        odom = h.collect(Odometry, 'odom')
+        h.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
+                '-p', 'initial_speed:=1.0')
+        h.start('recorder', '-p', f'output:={bag}', '-p', 'use_sim_time:=true')
+        tq = h.publisher(Float64MultiArray, 'cmd/wheel_torques')
+        h.wait_for_subscribers(tq)
+        assert h.spin_until(lambda: odom and h.node.count_subscribers('/odom') >= 2
+                            and h.node.count_subscribers('/joint_states') >= 1, 30)
+        h.spin_for(1.0)                       # the recorder's subscriptions reach the simulator
+        answered: set = set()
+
+        def answer() -> None:
+            t = stamp_to_seconds(odom[-1][1].header.stamp)
+            if t not in answered:
+                answered.add(t)
+                tq.publish(Float64MultiArray(data=[torque(t)] * 4))
+
+        assert h.spin_until(lambda: stamp_to_seconds(odom[-1][1].header.stamp) >= 8.0, 120,
+                            every=answer)
+        h.spin_for(1.0)
+        assert h.stop('recorder', signal.SIGINT) == 0
+    finally:
+        h.close()
+    out = tmp_path / 'e.json'
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify', str(bag), '--out',
+                          str(tmp_path / 'p.yaml'), '--json', str(out)],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    e = json.loads(out.read_text())['friction_slope']
+    true = default_params().tyre.initial_slope
+    print(f"DDS bag: friction slope {e['value']:.3f} +- {e['ci95']:.3f} (true {true:.3f})")
+    assert abs(e['value'] - true) <= e['ci95'] <= 0.08 * true

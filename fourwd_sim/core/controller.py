@@ -122,15 +122,11 @@ CONTROLLER_SPECS = dataclass_specs(ControllerConfig, 'controller.')
 
 @dataclass
 class ControlOutput:
-    """One control period's command and what the controller saw."""
+    """One control period's command and the tracking error it answered."""
 
     steering_rad: float
     torques_nm: np.ndarray
-    yaw_moment_nm: float
-    force_n: float
     error: np.ndarray = field(default_factory=lambda: np.zeros(3))   # v, beta, r
-    stabilising: bool = False
-    traction_scale: np.ndarray = field(default_factory=lambda: np.ones(4))
 
 
 def _discretise(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -363,9 +359,8 @@ class TrackingController:
             else:
                 self.lat_integral[0] += e_beta * dt
                 self.lat_integral[1] += e_r * dt
-        return ControlOutput(delta_cmd, torques, m_z, force,
-                             np.array([v_r - v, beta_r - beta, r_r - yaw_rate]), stabilising,
-                             self.traction_scale.copy())
+        return ControlOutput(delta_cmd, torques,
+                             np.array([v_r - v, beta_r - beta, r_r - yaw_rate]))
 
     def _measured_acceleration(self, vx: float, vy: float, r: float, dt: float) -> float | None:
         """Estimate |a| of the CoG from consecutive body velocities (None at first)."""

@@ -96,13 +96,6 @@ class LinearModel:
         b[V, U_FX_FL:] = 1.0 / self.mass                 # Eq. 3.30
         return a, b
 
-    def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """dx/dt of Eq. 3.26-3.28 at x = [v, beta, r], u = [delta, Fx x4]."""
-        x = np.asarray(x, dtype=np.float64)
-        u = np.asarray(u, dtype=np.float64)
-        a, b = self.matrices(float(x[V]))
-        return a @ x + b @ u
-
     def steady_state(self, speed_m_s: float, steering_angle_rad: float) -> SteadyState:
         """beta, r (A x = -B delta) and the axle slip angles of Eq. 3.8-3.11."""
         if not math.isfinite(steering_angle_rad):

@@ -15,8 +15,8 @@ from .integrator import check_step, run, Workspace
 from .jit import njit
 from .params import ModelParams
 from .rcl_yaml import load_yaml, read_text
-from .vehicle import (dynamics, free_rolling_state, ND, NU, NX, OMEGA_FL, VX, VY, X, Y, YAW,
-                      YAW_RATE)
+from .vehicle import (DIAG_NAMES, dynamics, free_rolling_state, INPUT_NAMES, ND, NU, NX,
+                      OMEGA_FL, STATE_NAMES, VX, VY, WHEEL_NAMES, X, Y, YAW, YAW_RATE)
 
 
 @dataclass(frozen=True)
@@ -182,10 +182,11 @@ def simulate(params: ModelParams, scenario: Scenario, dt_s: float = 1e-3,
     return Trajectory(t, out_x, out_u, out_d, work.stats.copy())
 
 
-CSV_HEADER = ('t,x,y,yaw,v,beta,yaw_rate,omega_fl,omega_fr,omega_rl,omega_rr,vx,vy,'
-              'steering,tau_fl,tau_fr,tau_rl,tau_rr,'
-              + ','.join(f'{q}_{w}' for q in ('slip', 'slip_angle', 'mu', 'fx', 'fy', 'fz')
-                         for w in ('fl', 'fr', 'rl', 'rr')))
+#: Columns of the CSV of ``fourwd-sim simulate``: names from the state, input and
+#: diagnostics layouts of :mod:`fourwd_sim.core.vehicle`.
+CSV_HEADER = ','.join(('t', 'x', 'y', 'yaw', 'v', 'beta', 'yaw_rate')
+                      + STATE_NAMES[OMEGA_FL:OMEGA_FL + 4] + ('vx', 'vy') + INPUT_NAMES
+                      + tuple(f'{q}_{w}' for q in DIAG_NAMES for w in WHEEL_NAMES))
 
 
 def trajectory_table(tr: Trajectory) -> np.ndarray:

@@ -39,14 +39,6 @@ def fill_odometry(msg, x: np.ndarray) -> None:
     msg.twist.twist.angular.z = float(x[YAW_RATE])
 
 
-def odometry_to_state(msg) -> tuple[float, float, float, float]:
-    """(vx, vy, yaw_rate, yaw) from nav_msgs/Odometry."""
-    q = msg.pose.pose.orientation
-    yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-    t = msg.twist.twist
-    return t.linear.x, t.linear.y, t.angular.z, yaw
-
-
 def fill_joint_state(msg, x: np.ndarray, wheel_angle: np.ndarray, torques: np.ndarray,
                      steering: float) -> None:
     """Wheel joints (angle, speed, applied torque) then the steering joint."""

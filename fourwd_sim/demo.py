@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from . import config_path
+from . import config_path, topics
 from .launch_util import NodeProcess
 
 #: (t s, steering rad, acceleration m/s^2) held from t on: to 3 m/s, cruise, step steer.
@@ -83,12 +83,13 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
     node = rclpy.create_node('demo_observer')
     qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
     odom, ref, err = [], [], []
-    subs = [node.create_subscription(Odometry, 'odom', odom.append, qos),
-            node.create_subscription(TwistStamped, 'reference', ref.append, qos),
-            node.create_subscription(Vector3Stamped, 'tracking_error', err.append, qos)]
+    subs = [node.create_subscription(Odometry, topics.ODOM, odom.append, qos),
+            node.create_subscription(TwistStamped, topics.REFERENCE, ref.append, qos),
+            node.create_subscription(Vector3Stamped, topics.TRACKING_ERROR, err.append, qos)]
     # topic -> subscribers once the recorder is there (we observe the first three too)
-    observed = {'/odom': 2, '/reference': 2, '/tracking_error': 2, '/joint_states': 1,
-                '/tyre_states': 1}
+    counts = ((topics.ODOM, 2), (topics.REFERENCE, 2), (topics.TRACKING_ERROR, 2),
+              (topics.JOINT_STATES, 1), (topics.TYRE_STATES, 1))
+    observed = {f'/{t}': n for t, n in counts}
 
     def wait(pred, timeout: float, what: str) -> None:
         deadline = time.monotonic() + timeout

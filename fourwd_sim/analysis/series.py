@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import topics
 from ..bag.reader import BagError, read_bag
 
 
@@ -110,7 +111,7 @@ def load_series(bag: str | Path) -> RunSeries:
     """Read a bag into :class:`RunSeries`; it must contain odometry."""
     data = {topic: _once(msgs) for topic, msgs in read_bag(bag).items()}
     names = list(data)
-    odom_topic = _ns('odom', names)
+    odom_topic = _ns(topics.ODOM, names)
     if odom_topic is None or not data[odom_topic]:
         raise BagError(f"{bag}: bag has no odom messages (topics: {', '.join(sorted(names))})")
     od_recv = data[odom_topic]
@@ -130,7 +131,7 @@ def load_series(bag: str | Path) -> RunSeries:
         vx=np.array([m.twist.twist.linear.x for _, m in od]),
         vy=np.array([m.twist.twist.linear.y for _, m in od]),
         yaw_rate=np.array([m.twist.twist.angular.z for _, m in od]))
-    if (ref := _ns('reference', names)) and data[ref]:
+    if (ref := _ns(topics.REFERENCE, names)) and data[ref]:
         r = data[ref]
         s.t_ref = _ns_to_s([t for t, _ in r], t0)
         lx = np.array([m.twist.linear.x for _, m in r])
@@ -138,17 +139,17 @@ def load_series(bag: str | Path) -> RunSeries:
         s.v_ref = np.hypot(lx, ly)
         s.beta_ref = np.where(s.v_ref > 1e-6, np.arctan2(ly, lx), 0.0)
         s.r_ref = np.array([m.twist.angular.z for _, m in r])
-    if (js := _ns('joint_states', names)) and data[js]:
+    if (js := _ns(topics.JOINT_STATES, names)) and data[js]:
         j = [m for _, m in data[js] if len(m.velocity) >= 4]
         s.t_joint = _ns_to_s([t for t, m in data[js] if len(m.velocity) >= 4], t0)
         s.omega = np.array([m.velocity[:4] for m in j]).reshape(-1, 4)
         s.torque = np.array([m.effort[:4] for m in j]).reshape(-1, 4)
         s.steering = np.array([m.position[4] if len(m.position) > 4 else 0.0 for m in j])
-    if (ty := _ns('tyre_states', names)) and data[ty]:
+    if (ty := _ns(topics.TYRE_STATES, names)) and data[ty]:
         rows = [(t, m.data) for t, m in data[ty] if len(m.data) == 24]
         s.t_tyre = _ns_to_s([t for t, _ in rows], t0)
         s.tyre = np.array([d for _, d in rows]).reshape(-1, 4, 6)
-    if (te := _ns('tracking_error', names)) and data[te]:
+    if (te := _ns(topics.TRACKING_ERROR, names)) and data[te]:
         e = data[te]
         s.t_err = _ns_to_s([t for t, _ in e], t0)
         s.err = np.array([(m.vector.x, m.vector.y, m.vector.z) for _, m in e]).reshape(-1, 3)

@@ -111,10 +111,13 @@ def main() -> int:
         # ones), so not all of a burst is delivered; every delivered one must
         # be rejected and counted.
         def diag_value(key: str) -> int:
+            # the reference model publishes diagnostics too: the simulator's status only
             for m in reversed(diag):
-                for kv in m.status[0].values:
-                    if kv.key == key:
-                        return int(kv.value)
+                for st in m.status:
+                    if st.name.endswith(': simulation'):
+                        for kv in st.values:
+                            if kv.key == key:
+                                return int(kv.value)
             return 0
         ctl2.stop()       # only the burst publishes commands now
         # two diagnostics periods (1 Hz), so the counts include the last valid command

@@ -153,8 +153,11 @@ def test_a_recorder_started_after_the_simulator_records_its_parameters(tmp_path)
         assert h.spin_until(lambda: len(odom) > 50, 30)      # running well before the recorder
         bag = tmp_path / 'bag'
         h.start('recorder', '-p', f'output:={bag}', '-p', 'flush_period_s:=0.2')
-        assert h.spin_until(lambda: h.node.count_subscribers('/odom') >= 2, 30)
-        h.spin_for(1.5)
+
+        def recorded() -> int:   # bytes flushed so far (a loaded machine starts it late)
+            return sum(f.stat().st_size for f in bag.glob('*.mcap')) if bag.is_dir() else 0
+
+        assert h.spin_until(lambda: recorded() > 20000, 60), h.log('recorder')
         assert h.stop('recorder', signal.SIGINT) == 0
     finally:
         h.close()

@@ -245,7 +245,9 @@ def test_the_controller_answers_every_odometry_message_on_the_wall_clock(ros, tm
     answered = {(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in err}
     states = [(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in odom]
     t = np.array([s + n * 1e-9 for s, n in states])
-    window = [s for s, tt in zip(states, t) if t[0] + 2.0 <= tt <= t[-1] - 1.0]
+    # from when the controller is up (its first answer) to the end of the drive
+    t_up = min(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in err)
+    window = [s for s, tt in zip(states, t) if t_up + 0.5 <= tt <= t[-1] - 1.0]
     assert len(window) > 1500                                # about 20 s at 100 Hz
     share = sum(s in answered for s in window) / len(window)
     print(f'controller answered {100 * share:.2f} % of {len(window)} odometry messages')

@@ -4,7 +4,8 @@ Node performance, measured over real DDS (run inside tools/loopback-only).
 1. Wall-clock mode, all three nodes, seeded random driver input: odometry
    rate and inter-message gaps (p50/p99/max) at a subscriber, CPU per node.
 2. Sim-time mode with real_time_factor 0 (lockstep): simulated seconds per
-   wall second of the three-node loop.
+   wall second of the three-node loop, and of the deterministic four-node loop
+   with the ``driver`` executable.
 3. Latency from a torque command to the first joint_states/odometry tick
    that carries it (the simulator alone).
 
@@ -121,6 +122,44 @@ def sim_mode(seconds: float, logdir: Path) -> dict:
     return {'real_time_factor': rtf}
 
 
+def lockstep_with_driver(seconds: float, logdir: Path) -> dict:
+    """Measure the deterministic loop: the three nodes and the driver executable."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+
+    domain = 64
+    procs = start(('simulator', 'reference_model', 'controller'),
+                  {'simulator': ['-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0'],
+                   'reference_model': ['-p', 'use_sim_time:=true'],
+                   'controller': ['-p', 'use_sim_time:=true']}, logdir, domain)
+    _, ctx, node = probe(domain)
+    clock: list[float] = []
+    node.create_subscription(Clock, '/clock',
+                             lambda m: clock.append(m.clock.sec + m.clock.nanosec * 1e-9), 10)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    while not clock:
+        ex.spin_once(timeout_sec=0.05)
+    script = logdir / 'drive.yaml'
+    script.write_text('inputs:\n  - {t: 0.0, acceleration: 0.5}\n'
+                      '  - {t: 4.0, acceleration: 0.0}\n')
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    procs.append(NodeProcess('driver', ['-p', 'use_sim_time:=true', '-p', f'scenario:={script}',
+                                        '-p', 'hold_s:=3600.0'], logdir / 'driver.log', env))
+    while clock[-1] < 0.5:
+        ex.spin_once(timeout_sec=0.05)
+    t_sim0, t0 = clock[-1], time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        ex.spin_once(timeout_sec=0.05)
+    rtf = (clock[-1] - t_sim0) / (time.monotonic() - t0)
+    for p in procs:
+        p.stop()
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    return {'real_time_factor': rtf}
+
+
 def latency(n: int, logdir: Path) -> dict:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -175,6 +214,9 @@ def main() -> None:
         s = sim_mode(min(args.seconds, 20.0), logdir)
         print(f'sim time, real_time_factor 0 (lockstep), 3 nodes: '
               f"{s['real_time_factor']:.2f}x real time")
+        d = lockstep_with_driver(min(args.seconds, 20.0), logdir)
+        print('lockstep with the driver executable (deterministic), 4 nodes: '
+              f"{d['real_time_factor']:.2f}x real time")
         lat = latency(60, logdir)
         print('torque command -> first joint_states/odom carrying it: '
               f"p50 {lat['p50_ms']:.2f} ms, "

@@ -238,7 +238,7 @@ def test_a_failed_integrator_step_turns_diagnostics_error(context, capfd) -> Non
 def test_stamps_round_to_the_nearest_nanosecond_and_carry_into_seconds() -> None:
     """2.9999999999999996 s (a sum of 0.01 s steps) is 3 s; it once became 2 s (a stall)."""
     from builtin_interfaces.msg import Time
-    from fourwd_sim.nodes.messages import stamp, stamp_to_seconds
+    from fourwd_sim.messages import stamp, stamp_to_seconds
 
     t = 0.0
     for _ in range(300):

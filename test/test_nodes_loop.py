@@ -5,7 +5,7 @@ import math
 import signal
 import time
 
-from fourwd_sim.nodes.messages import stamp_to_seconds
+from fourwd_sim.messages import stamp_to_seconds
 from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 import numpy as np

@@ -6,7 +6,7 @@ from pathlib import Path
 import signal
 
 from diagnostic_msgs.msg import DiagnosticArray
-from fourwd_sim.nodes.messages import stamp_to_seconds
+from fourwd_sim.messages import stamp_to_seconds
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest

@@ -173,7 +173,7 @@ def test_identify_on_a_bag_recorded_over_dds(tmp_path) -> None:
     import sys
 
     from fourwd_sim.core.paramfile import default_params
-    from fourwd_sim.nodes.messages import stamp_to_seconds
+    from fourwd_sim.messages import stamp_to_seconds
 
     def torque(t: float) -> float:        # the straight launch of test_identify.STRAIGHT
         return 0.01 if t < 2.0 else 0.02 if t < 4.0 else 0.03 if t < 6.0 else 0.015

@@ -22,9 +22,8 @@ def write_trajectory_bag(tr: Trajectory, path: str | Path,
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from ..nodes.messages import (STEERING_JOINT, WHEEL_JOINTS,
-                                  fill_joint_state, fill_odometry, stamp,
-                                  tyre_layout_dims)
+    from ..messages import (fill_joint_state, fill_odometry, stamp, STEERING_JOINT,
+                            tyre_layout_dims, WHEEL_JOINTS)
 
     bag = BagWriter(path)
     topics = {'/odom': 'nav_msgs/msg/Odometry', '/joint_states': 'sensor_msgs/msg/JointState',

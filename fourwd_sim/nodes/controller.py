@@ -29,13 +29,13 @@ from std_srvs.srv import Trigger
 
 from .common import (COMMAND_QOS, model_from_values, RejectionLog, spin_node, STATE_QOS,
                      ValidatedParameters)
-from .messages import stamp_to_seconds
 from .. import topics
 from ..core.control_loop import ControlScheduler, Job
 from ..core.controller import CONTROLLER_SPECS, ControllerConfig, TrackingController
 from ..core.errors import InputError
 from ..core.settings import NODE_SPECS
 from ..core.timekeeping import RateCap
+from ..messages import stamp_to_seconds
 
 
 def config_from_values(values: dict[str, Any]) -> ControllerConfig:

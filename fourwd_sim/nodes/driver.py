@@ -19,11 +19,11 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
 
 from .common import CLOCK_QOS, COMMAND_QOS, spin_node, STATE_QOS, ValidatedParameters
-from .messages import stamp_to_seconds
 from .. import topics
 from ..core.driver_script import load_driver_script
 from ..core.errors import FourWDError
 from ..core.settings import NODE_SPECS
+from ..messages import stamp_to_seconds
 
 
 class DriverNode(Node):

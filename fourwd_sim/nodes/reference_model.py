@@ -25,7 +25,6 @@ from std_srvs.srv import Trigger
 
 from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, model_from_values, RejectionLog,
                      spin_node, STATE_QOS, ValidatedParameters)
-from .messages import stamp, stamp_to_seconds
 from .. import topics
 from ..core.commands import ABSURD_STEERING_RAD
 from ..core.driver_script import ABSURD_ACCELERATION_M_S2
@@ -33,6 +32,7 @@ from ..core.errors import InputError
 from ..core.reference import ReferenceGenerator
 from ..core.reference_loop import ReferenceRunner
 from ..core.settings import NODE_SPECS
+from ..messages import stamp, stamp_to_seconds
 
 
 class ReferenceModelNode(Node):

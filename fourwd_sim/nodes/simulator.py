@@ -29,8 +29,6 @@ from std_srvs.srv import Trigger
 
 from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, model_from_values,
                      RejectionLog, spin_node, STATE_QOS, ValidatedParameters)
-from .messages import (fill_joint_state, fill_odometry, stamp, STEERING_JOINT, tyre_layout_dims,
-                       WHEEL_JOINTS)
 from .. import topics
 from ..core.errors import FourWDError, InputError
 from ..core.params import parameters_yaml
@@ -38,6 +36,8 @@ from ..core.session import check_car_names, poses_from_flat, Session
 from ..core.settings import NODE_SPECS
 from ..core.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Throttle, WALL
 from ..core.vehicle import TAU_FL
+from ..messages import (fill_joint_state, fill_odometry, stamp, STEERING_JOINT,
+                        tyre_layout_dims, WHEEL_JOINTS)
 
 #: Seconds the simulator looks for another /clock publisher before it starts one.
 CLOCK_DISCOVERY_S = 0.5

@@ -1,4 +1,4 @@
-"""Message <-> array conversions (no physics here)."""
+"""Message <-> array conversions, in one place for the nodes and the bag tools (no physics)."""
 from __future__ import annotations
 
 import math
@@ -7,7 +7,7 @@ from builtin_interfaces.msg import Time
 import numpy as np
 from std_msgs.msg import MultiArrayDimension
 
-from ..core.vehicle import DIAG_NAMES, OMEGA_FL, VX, VY, WHEEL_NAMES, X, Y, YAW, YAW_RATE
+from .core.vehicle import DIAG_NAMES, OMEGA_FL, VX, VY, WHEEL_NAMES, X, Y, YAW, YAW_RATE
 
 WHEEL_JOINTS = tuple(f'wheel_{w}_joint' for w in WHEEL_NAMES)
 STEERING_JOINT = 'steering_joint'

@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import bisect
 from dataclasses import dataclass
-import json
-import math
 from pathlib import Path
 from typing import Any
 
 from .commands import ABSURD_STEERING_RAD
 from .errors import InputError
-from .rcl_yaml import load_yaml, read_text
+from .rcl_yaml import load_document
+from .scenario import finite_number
 
 #: Largest driver script read, bytes.
 MAX_DRIVER_SCRIPT_BYTES = 16 * 1024 ** 2
@@ -51,18 +50,6 @@ class DriverScript:
         return self.steering[i], self.acceleration[i]
 
 
-def _number(where: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f'{where}: must be a number, got {value!r:.40}')
-    try:
-        x = float(value)
-    except OverflowError:
-        raise InputError(f'{where}: must be a finite number, got a huge integer') from None
-    if not math.isfinite(x):
-        raise InputError(f'{where}: must be a finite number, got {value!r}')
-    return x
-
-
 def parse_driver_script(doc: Any, where: str = 'driver script') -> DriverScript:
     """Validate a driver script mapping (see the module docstring)."""
     if not isinstance(doc, dict) or set(doc) != {'inputs'}:
@@ -86,16 +73,16 @@ def parse_driver_script(doc: Any, where: str = 'driver script') -> DriverScript:
                              '(known: t, steering, acceleration)')
         if 't' not in item:
             raise InputError(f'{w}.t: missing')
-        t = _number(f'{w}.t', item['t'])
+        t = finite_number(f'{w}.t', item['t'])
         if t < 0.0 or (times and t <= times[-1]) or t > 1e6:
             raise InputError(f'{w}.t: times must be in [0, 1e6] s and strictly increasing, '
                              f'got {t!r}')
         if 'steering' in item:
-            s_held = _number(f'{w}.steering', item['steering'])
+            s_held = finite_number(f'{w}.steering', item['steering'])
             if abs(s_held) > ABSURD_STEERING_RAD:
                 raise InputError(f'{w}.steering: {s_held!r} rad is beyond +-pi/2')
         if 'acceleration' in item:
-            a_held = _number(f'{w}.acceleration', item['acceleration'])
+            a_held = finite_number(f'{w}.acceleration', item['acceleration'])
             if abs(a_held) > ABSURD_ACCELERATION_M_S2:
                 raise InputError(f'{w}.acceleration: {a_held!r} m/s^2 is beyond '
                                  f'+-{ABSURD_ACCELERATION_M_S2:g}')
@@ -107,14 +94,5 @@ def parse_driver_script(doc: Any, where: str = 'driver script') -> DriverScript:
 
 def load_driver_script(path: str | Path) -> DriverScript:
     """Read a driver script (YAML, or JSON by extension)."""
-    path = Path(path)
-    if path.suffix.lower() == '.json':
-        text = read_text(path, 'driver script', MAX_DRIVER_SCRIPT_BYTES, InputError)
-        try:
-            doc = json.loads(text)
-        except (json.JSONDecodeError, RecursionError, ValueError) as exc:
-            raise InputError(f'{path}: driver script is not valid JSON '
-                             f'({str(exc).splitlines()[0][:120]})') from None
-    else:
-        doc = load_yaml(path, 'driver script', MAX_DRIVER_SCRIPT_BYTES, InputError)
+    doc = load_document(path, 'driver script', MAX_DRIVER_SCRIPT_BYTES, InputError)
     return parse_driver_script(doc, str(path))

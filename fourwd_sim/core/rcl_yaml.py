@@ -108,6 +108,22 @@ def load_yaml(path: str | Path, what: str, max_bytes: int,
         raise error(f'{path}: {what}: {exc}') from None
 
 
+def load_document(path: str | Path, what: str, max_bytes: int,
+                  error: Callable[[str], FourWDError] = FourWDError) -> Any:
+    """Read a YAML file (rcl's scalar rules) or, by its ``.json`` extension, a JSON one."""
+    import json
+
+    path = Path(path)
+    if path.suffix.lower() != '.json':
+        return load_yaml(path, what, max_bytes, error)
+    text = read_text(path, what, max_bytes, error)
+    try:
+        return json.loads(text)
+    except (json.JSONDecodeError, RecursionError, ValueError) as exc:
+        raise error(f'{path}: {what} is not valid JSON '
+                    f'({str(exc).splitlines()[0][:120]})') from None
+
+
 def read_text(path: Path, what: str, max_bytes: int,
               error: Callable[[str], FourWDError] = FourWDError) -> str:
     """Return the UTF-8 text of a file no larger than max_bytes."""

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -14,7 +13,7 @@ from .errors import InputError
 from .integrator import check_step, run, Workspace
 from .jit import njit
 from .params import ModelParams
-from .rcl_yaml import load_yaml, read_text
+from .rcl_yaml import load_document
 from .vehicle import (DIAG_NAMES, dynamics, free_rolling_state, INPUT_NAMES, ND, NU, NX,
                       OMEGA_FL, STATE_NAMES, VX, VY, WHEEL_NAMES, X, Y, YAW, YAW_RATE)
 
@@ -30,7 +29,8 @@ class Scenario:
     inputs: np.ndarray            # (len(times), NU): steering rad, torques N m
 
 
-def _num(where: str, value: Any) -> float:
+def finite_number(where: str, value: Any) -> float:
+    """Return value as a finite float; :class:`InputError` naming ``where`` otherwise."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(f'{where}: must be a finite number, got {value!r:.40}')
     try:
@@ -54,15 +54,15 @@ def parse_scenario(doc: Any, where: str = 'scenario') -> Scenario:
             raise InputError(f"{where}: unknown key {k!r} (known: {', '.join(sorted(known))})")
     v0 = doc.get('initial_speed')
     if v0 is not None:
-        v0 = _num(f'{where}.initial_speed', v0)
+        v0 = finite_number(f'{where}.initial_speed', v0)
         if abs(v0) > 50.0:
             raise InputError(f'{where}.initial_speed: |v| must be <= 50 m/s, got {v0!r}')
     if 'duration' not in doc:
         raise InputError(f'{where}.duration: missing')
-    duration = _num(f'{where}.duration', doc['duration'])
+    duration = finite_number(f'{where}.duration', doc['duration'])
     if not 0.0 < duration <= 3600.0:
         raise InputError(f'{where}.duration: must be in (0, 3600] s, got {duration!r}')
-    rate = _num(f'{where}.output_rate', doc.get('output_rate', 100.0))
+    rate = finite_number(f'{where}.output_rate', doc.get('output_rate', 100.0))
     if not 0.0 < rate <= 1000.0:
         raise InputError(f'{where}.output_rate: must be in (0, 1000] Hz, got {rate!r}')
     raw = doc.get('inputs', [])
@@ -77,16 +77,16 @@ def parse_scenario(doc: Any, where: str = 'scenario') -> Scenario:
         extra = set(item) - {'t', 'steering', 'torques'}
         if extra:
             raise InputError(f'{w}: unknown key {sorted(extra)[0]!r}')
-        t = _num(f'{w}.t', item.get('t'))
+        t = finite_number(f'{w}.t', item.get('t'))
         if t < 0.0 or (times and t <= times[-1]):
             raise InputError(f'{w}.t: times must be >= 0 and strictly increasing, got {t!r}')
-        steer = _num(f'{w}.steering', item.get('steering', 0.0))
+        steer = finite_number(f'{w}.steering', item.get('steering', 0.0))
         if abs(steer) >= math.pi / 2:
             raise InputError(f'{w}.steering: |steering| must be < pi/2 rad, got {steer!r}')
         tq = item.get('torques', [0.0, 0.0, 0.0, 0.0])
         if not isinstance(tq, list) or len(tq) != 4:
             raise InputError(f'{w}.torques: expected 4 values [fl, fr, rl, rr], got {tq!r}')
-        tq = [_num(f'{w}.torques[{j}]', q) for j, q in enumerate(tq)]
+        tq = [finite_number(f'{w}.torques[{j}]', q) for j, q in enumerate(tq)]
         times.append(t)
         rows.append([steer] + tq)
     return Scenario(v0, duration, rate, np.array(times, dtype=float),
@@ -99,16 +99,7 @@ MAX_SCENARIO_BYTES = 16 * 1024 ** 2
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario file (YAML with rcl's number rules, or JSON by extension)."""
-    path = Path(path)
-    if path.suffix.lower() == '.json':
-        text = read_text(path, 'scenario', MAX_SCENARIO_BYTES, InputError)
-        try:
-            doc = json.loads(text)
-        except (json.JSONDecodeError, RecursionError, ValueError) as exc:
-            raise InputError(f'{path}: scenario is not valid JSON '
-                             f'({str(exc).splitlines()[0][:120]})') from None
-    else:
-        doc = load_yaml(path, 'scenario', MAX_SCENARIO_BYTES, InputError)
+    doc = load_document(path, 'scenario', MAX_SCENARIO_BYTES, InputError)
     return parse_scenario(doc, str(path))
 
 

@@ -212,8 +212,11 @@ def test_two_cars_on_one_clock_and_an_undriven_car_stays_at_rest(ros, tmp_path) 
     assert (first.header.frame_id, first.child_frame_id) == ('car1/odom', 'car1/base_link')
     assert speed(last) > 0.7 and last.twist.twist.angular.z > 0.1
     # car2 nobody drives: at rest at its default pose, 1 m to the side, on the same clock
-    c2 = o2[-1][1]
-    assert t_of(c2) == t_of(last)
+    # the loop may still be running: compare car2 at car1's stamp, not the latest of each
+    assert ros.spin_until(lambda: t_of(o2[-1][1]) >= t_of(last), 30)
+    same = [m for _, m in o2 if t_of(m) == t_of(last)]
+    assert len(same) >= 1, 'car2 has no state at the stamp of car1'
+    c2 = same[-1]
     assert speed(c2) == 0.0
     assert (c2.pose.pose.position.x, c2.pose.pose.position.y) == (0.0, 1.0)
 

@@ -90,8 +90,11 @@ def start_sim_time_loop(ros, initial_speed: float = 0.0):
     ref = ros.collect(TwistStamped, 'reference')
     ros.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
               '-p', f'initial_speed:={initial_speed}')
+    # the probe's plain driver topics are not part of the lockstep: on a loaded machine
+    # its demands can be more than 0.5 s of sim time apart, which is not what this tests
+    # (the driver timeout has its own tests)
     ros.start('reference_model', '-p', 'use_sim_time:=true', '-p',
-              f'initial_speed:={initial_speed}')
+              f'initial_speed:={initial_speed}', '-p', 'driver_timeout_s:=1000.0')
     ros.start('controller', '-p', 'use_sim_time:=true')
     accel = ros.publisher(Float64, 'driver/acceleration')
     steer = ros.publisher(Float64, 'driver/steering')

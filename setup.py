@@ -9,10 +9,15 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*']),
+    # the interface definitions: the bag tools register them, tools/build_interfaces.py
+    # builds them where no ROS distro provides them
+    package_data={PACKAGE: ['interfaces/*/msg/*.msg']},
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml'))),
+        (f'share/{PACKAGE}/launch', sorted(glob('launch/*.launch.py'))),
+        (f'share/{PACKAGE}/rviz', sorted(glob('rviz/*.rviz'))),
     ],
     python_requires='>=3.10',
     # ROS packages (rclpy, message packages) are deliberately not listed: on a
@@ -34,6 +39,8 @@ setup(
             'controller = fourwd_sim.nodes.controller:main',
             'recorder = fourwd_sim.nodes.recorder:main',
             'driver = fourwd_sim.nodes.driver:main',
+            'state_publisher = fourwd_sim.nodes.state_publisher:main',
+            'teleop = fourwd_sim.nodes.teleop:main',
         ],
     },
 )

@@ -75,6 +75,34 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_urdf(args: argparse.Namespace) -> int:
+    from .core.paramfile import load_params
+    from .description import urdf
+
+    print(urdf(load_params(args.params).vehicle, args.prefix), end='')
+    return 0
+
+
+def _cmd_up(args: argparse.Namespace) -> int:
+    from .bringup import up
+
+    return up(Path(args.params), args.namespace, args.use_sim_time,
+              Path(args.record) if args.record else None, run_for_s=args.run_for)
+
+
+def _cmd_node(args: argparse.Namespace) -> int:
+    from .bringup import node_main
+
+    return node_main([args.name, *args.ros_args])
+
+
+def _cmd_bag_info(args: argparse.Namespace) -> int:
+    from .bag.info import bag_info
+
+    print(bag_info(args.bag))
+    return 0
+
+
 def parameters_markdown() -> str:
     """Return docs/parameters.md: every parameter of every node, from the schema."""
     from .core.params import DYNAMIC_INDEX_RANGE, MIN_WHEEL_INERTIA_RATIO
@@ -89,7 +117,8 @@ def parameters_markdown() -> str:
              '| key | type | unit | default | valid | nodes | meaning |',
              '| --- | --- | --- | --- | --- | --- | --- |']
     short = {'simulator': 'sim', 'reference_model': 'ref', 'controller': 'ctrl',
-             'recorder': 'rec', 'driver': 'drv'}
+             'recorder': 'rec', 'driver': 'drv', 'state_publisher': 'state',
+             'teleop': 'teleop'}
     for key, s in ALL_SPECS.items():
         nodes = ', '.join(short[n] for n, specs in NODE_SPECS.items() if s in specs)
         default = 'unset' if s.default is None else f'`{s.default!r}`'
@@ -150,12 +179,34 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--json', action='store_true', help='print one JSON object')
     s.set_defaults(func=_cmd_linear_steady_state)
 
-    try:
-        from .analysis import commands
-    except ImportError:  # pragma: no cover - analysis extras missing
-        commands = None
-    if commands is not None:
-        commands.add_subcommands(sub, default)
+    s = sub.add_parser('urdf', help='print the URDF of the car in a parameters file')
+    s.add_argument('--params', default=default, help='ROS 2 parameters file')
+    s.add_argument('--prefix', default='', help="link name prefix, e.g. 'car1/'")
+    s.set_defaults(func=_cmd_urdf)
+
+    s = sub.add_parser('up', help='start simulator, reference model, controller and state '
+                       'publisher (what launch/sim.launch.py starts) and wait until connected')
+    s.add_argument('--params', default=default, help='ROS 2 parameters file')
+    s.add_argument('--namespace', default='', help='ROS namespace of every node, e.g. car1')
+    s.add_argument('--use-sim-time', action='store_true',
+                   help='the simulator publishes /clock at real time, the others follow it')
+    s.add_argument('--record', default='', help='also record a bag into this new directory')
+    s.add_argument('--run-for', type=float, default=None, help=argparse.SUPPRESS)
+    s.set_defaults(func=_cmd_up)
+
+    s = sub.add_parser('node', help='run one node: fourwd-sim node simulator --ros-args ... '
+                       "(the same as the 'simulator' executable, without a name clash)")
+    s.add_argument('name', help='simulator, reference_model, controller, recorder, driver, '
+                   'state_publisher or teleop')
+    s.add_argument('ros_args', nargs=argparse.REMAINDER, help='--ros-args ...')
+    s.set_defaults(func=_cmd_node)
+
+    from .analysis import commands
+    bag_sub = commands.add_subcommands(sub, default)
+    r = bag_sub.add_parser('info', help='what `ros2 bag info` prints: duration, counts, types, '
+                           'QoS')
+    r.add_argument('bag', type=Path, help='bag directory')
+    r.set_defaults(func=_cmd_bag_info)
     return ap
 
 

@@ -19,6 +19,8 @@ NODE_MODULES = {
     'controller': 'fourwd_sim.nodes.controller',
     'recorder': 'fourwd_sim.nodes.recorder',
     'driver': 'fourwd_sim.nodes.driver',
+    'state_publisher': 'fourwd_sim.nodes.state_publisher',
+    'teleop': 'fourwd_sim.nodes.teleop',
 }
 
 

@@ -1,16 +1,18 @@
 """Message <-> array conversions, in one place for the nodes and the bag tools (no physics)."""
 from __future__ import annotations
 
+from collections import deque
 import math
 
 from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point
 import numpy as np
 from std_msgs.msg import MultiArrayDimension
+from visualization_msgs.msg import Marker, MarkerArray
 
 from .core.vehicle import DIAG_NAMES, OMEGA_FL, VX, VY, WHEEL_NAMES, X, Y, YAW, YAW_RATE
+from .description import JOINT_STATE_NAMES, STEERING_JOINT, WHEEL_JOINTS  # noqa: F401
 
-WHEEL_JOINTS = tuple(f'wheel_{w}_joint' for w in WHEEL_NAMES)
-STEERING_JOINT = 'steering_joint'
 #: Layout of the ``tyre_states`` Float64MultiArray: 4 wheels x 6 quantities, row-major.
 TYRE_LAYOUT = (('wheel', WHEEL_NAMES), ('quantity', DIAG_NAMES))
 
@@ -39,6 +41,15 @@ def fill_odometry(msg, x: np.ndarray) -> None:
     msg.twist.twist.angular.z = float(x[YAW_RATE])
 
 
+def fill_transform(msg, x: np.ndarray) -> None:
+    """Fill the odom -> base_link transform of a state: the pose of :func:`fill_odometry`."""
+    msg.transform.translation.x = float(x[X])
+    msg.transform.translation.y = float(x[Y])
+    half = 0.5 * float(x[YAW])
+    msg.transform.rotation.z = math.sin(half)
+    msg.transform.rotation.w = math.cos(half)
+
+
 def fill_joint_state(msg, x: np.ndarray, wheel_angle: np.ndarray, torques: np.ndarray,
                      steering: float) -> None:
     """Wheel joints (angle, speed, applied torque) then the steering joint."""
@@ -53,3 +64,60 @@ def tyre_layout_dims() -> list[MultiArrayDimension]:
     return [MultiArrayDimension(label=f"{n0}:{','.join(l0)}", size=len(l0),
                                 stride=len(l0) * len(l1)),
             MultiArrayDimension(label=f"{n1}:{','.join(l1)}", size=len(l1), stride=len(l1))]
+
+
+#: Visualisation: arrow length per m/s of velocity, m/(m/s); path points kept.
+VELOCITY_SCALE_S = 0.1
+PATH_POINTS = 400
+MARKER_NAMESPACES = ('tyre_force', 'friction_circle', 'velocity', 'reference_velocity', 'path')
+
+
+class CarMarkers:
+    """The ``visualization`` MarkerArray of one car, built once and refilled."""
+
+    def __init__(self, base_frame: str, odom_frame: str) -> None:
+        def marker(ns: str, k: int, kind: int, frame: str, rgba: tuple, width: float):
+            m = Marker(ns=ns, id=k, type=kind, action=Marker.ADD)
+            m.header.frame_id = frame
+            m.pose.orientation.w = 1.0
+            m.color.r, m.color.g, m.color.b, m.color.a = rgba
+            m.scale.x, m.scale.y, m.scale.z = width, 2.5 * width, 2.5 * width
+            if kind == Marker.LINE_STRIP:
+                m.scale.y = m.scale.z = 0.0
+            return m
+
+        self.forces = [marker('tyre_force', k, Marker.ARROW, base_frame, (1.0, 0.3, 0.0, 1.0),
+                              0.008) for k in range(4)]
+        self.circles = [marker('friction_circle', k, Marker.LINE_STRIP, base_frame,
+                               (0.9, 0.9, 0.9, 0.8), 0.003) for k in range(4)]
+        self.velocity = marker('velocity', 0, Marker.ARROW, base_frame, (0.1, 0.9, 0.1, 1.0),
+                               0.01)
+        self.reference = marker('reference_velocity', 0, Marker.ARROW, base_frame,
+                                (0.2, 0.5, 1.0, 1.0), 0.01)
+        self.path = marker('path', 0, Marker.LINE_STRIP, odom_frame, (1.0, 1.0, 0.2, 1.0),
+                           0.01)
+        self._trail: deque = deque(maxlen=PATH_POINTS)
+        self.array = MarkerArray(markers=self.forces + self.circles
+                                 + [self.velocity, self.reference, self.path])
+
+    @staticmethod
+    def _points(xyz) -> list:
+        return [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in xyz]
+
+    def fill(self, t: Time, arrows: np.ndarray, circles: np.ndarray, x: np.ndarray,
+             reference_xy: tuple[float, float] | None) -> None:
+        """Refill every marker for the state x at stamp t (reference velocity in base_link)."""
+        for k in range(4):
+            self.forces[k].points = self._points(arrows[k])
+            self.circles[k].points = self._points(circles[k])
+        z = 0.12
+        self.velocity.points = self._points(((0.0, 0.0, z), (VELOCITY_SCALE_S * x[VX],
+                                                             VELOCITY_SCALE_S * x[VY], z)))
+        rx, ry = reference_xy if reference_xy is not None else (0.0, 0.0)
+        self.reference.points = self._points(((0.0, 0.0, z), (VELOCITY_SCALE_S * rx,
+                                                              VELOCITY_SCALE_S * ry, z)))
+        self.reference.color.a = 1.0 if reference_xy is not None else 0.0
+        self._trail.append((float(x[X]), float(x[Y]), 0.0))
+        self.path.points = self._points(self._trail)
+        for m in self.array.markers:
+            m.header.stamp = t

@@ -11,14 +11,28 @@ from __future__ import annotations
 ODOM = 'odom'
 JOINT_STATES = 'joint_states'
 TYRE_STATES = 'tyre_states'
-DIAGNOSTICS = 'diagnostics'
+#: absolute: where diagnostic aggregators and rqt listen
+DIAGNOSTICS = '/diagnostics'
 CLOCK = '/clock'
+#: absolute, as tf2 listens: odom -> base_link of every car (REP 105)
+TF = '/tf'
+TF_STATIC = '/tf_static'
+#: MarkerArray: tyre forces, friction circles, velocity, reference velocity, path
+VISUALIZATION = 'visualization'
+#: the URDF (std_msgs/String, transient local), as robot_state_publisher publishes it
+ROBOT_DESCRIPTION = 'robot_description'
+#: geometry_msgs/PoseWithCovarianceStamped (RViz's 2D Pose Estimate): place the car there
+INITIAL_POSE = 'initialpose'
 # commands the simulator takes
 CMD_STEERING = 'cmd/steering'
 CMD_TORQUES = 'cmd/wheel_torques'
 # driver demands the reference model takes
 DRIVER_STEERING = 'driver/steering'
 DRIVER_ACCELERATION = 'driver/acceleration'
+#: Standard commands the reference model takes: geometry_msgs/TwistStamped (or Twist with
+#: cmd_vel_stamped false) and ackermann_msgs/AckermannDriveStamped.
+CMD_VEL = 'cmd_vel'
+DRIVE = 'drive'
 #: Stamped demands of the ``driver`` executable: header.stamp = the time the
 #: demand holds from, vector.x = steering (rad), vector.y = acceleration (m/s^2).
 DRIVER_INPUT = 'driver/input'
@@ -51,11 +65,17 @@ TOPIC_TYPES = {
     MODEL_PARAMETERS: 'std_msgs/msg/String',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     CLOCK: 'rosgraph_msgs/msg/Clock',
+    CMD_VEL: 'geometry_msgs/msg/TwistStamped',
+    DRIVE: 'ackermann_msgs/msg/AckermannDriveStamped',
+    TF: 'tf2_msgs/msg/TFMessage',
+    TF_STATIC: 'tf2_msgs/msg/TFMessage',
+    ROBOT_DESCRIPTION: 'std_msgs/msg/String',
+    VISUALIZATION: 'visualization_msgs/msg/MarkerArray',
 }
 
 
 #: Topics published transient local (latched): recorded with that durability.
-LATCHED_TOPICS = frozenset((MODEL_PARAMETERS,))
+LATCHED_TOPICS = frozenset((MODEL_PARAMETERS, TF_STATIC, ROBOT_DESCRIPTION))
 
 
 def car_name(car: str, name: str) -> str:

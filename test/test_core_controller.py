@@ -129,3 +129,18 @@ def test_side_slip_bound_keeps_the_reference_a_steady_pair(car) -> None:
     beta, r = gen.steady(1.0, 0.3)
     assert beta == pytest.approx(car.reference.max_side_slip)
     assert r / beta == pytest.approx(ss.yaw_rate_rad_s / ss.beta_rad, rel=1e-9)
+
+
+def test_hard_braking_to_standstill_never_drives_backwards(car) -> None:
+    """
+    Brake v_r to 0 faster than the road allows: the car stops, it does not reverse.
+
+    (The speed error once used |v|: a car rolling backwards looked fast, and braking it
+    drove it backwards at 5-6 m/s.)
+    """
+    from fourwd_sim.core.closed_loop import constant_input, Manoeuvre
+
+    res = closed_loop.run(car, Manoeuvre(4.0, 2.0, constant_input(0.0), constant_input(-20.0)))
+    assert res.ref[-1, 0] == 0.0
+    assert np.max(res.x) - res.x[-1] < 0.02          # it never rolls back more than 2 cm
+    assert abs(res.v[-1]) < 0.02

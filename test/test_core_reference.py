@@ -24,11 +24,7 @@ def lateral_rates(params, v, beta, r, delta):
     """
     x = free_rolling_state(params, v)
     x[VX], x[VY], x[YAW_RATE] = v * math.cos(beta), v * math.sin(beta), r
-    veh = params.vehicle
-    for i, (px, py) in enumerate([(veh.cog_to_front_axle, veh.track_width / 2),
-                                  (veh.cog_to_front_axle, -veh.track_width / 2),
-                                  (-veh.cog_to_rear_axle, veh.track_width / 2),
-                                  (-veh.cog_to_rear_axle, -veh.track_width / 2)]):
+    for i, (px, py) in enumerate(params.vehicle.wheel_positions()):
         vbx, vby = x[VX] - r * py, x[VY] + r * px
         dl = delta if i < 2 else 0.0
         vxw = vbx * math.cos(dl) + vby * math.sin(dl)

@@ -106,8 +106,8 @@ def _load_run(path: Path):
 
 
 def add_subcommands(sub: 'argparse._SubParsersAction[argparse.ArgumentParser]',
-                    default_params: str) -> None:
-    """Register analysis subcommands on the CLI parser."""
+                    default_params: str) -> 'argparse._SubParsersAction[argparse.ArgumentParser]':
+    """Register analysis subcommands on the CLI parser; return the ``bag`` subparsers."""
     s = sub.add_parser('analyze', help='plots and report.md from a bag')
     s.add_argument('bag', type=Path, help='rosbag2 directory (or its .mcap file)')
     s.add_argument('--out', type=Path, required=True, help='output directory')
@@ -143,3 +143,4 @@ def add_subcommands(sub: 'argparse._SubParsersAction[argparse.ArgumentParser]',
     s.add_argument('--speeds', type=int, default=12, help='number of speeds (default 12)')
     s.add_argument('--out', type=Path, required=True)
     s.set_defaults(func=_cmd_limits)
+    return bag_sub

@@ -38,10 +38,24 @@ def scan_mcap(path: Path) -> tuple[dict[int, tuple[str, str]], list[tuple[int, i
     file whose writer was killed yields everything up to its last flush.
     Only uncompressed chunks are read (the recorder writes those).
     """
+    channels, messages, _ = _scan(path)
+    return channels, messages
+
+
+def mcap_schemas(path: Path) -> dict[str, tuple[str, str]]:
+    """{topic: (schema encoding, schema text)} of an MCAP file (what Foxglove decodes by)."""
+    channels, _, schemas = _scan(path)
+    by_name = {name: (encoding, text) for name, encoding, text in schemas.values()}
+    return {topic: by_name.get(msgtype, ('', '')) for topic, msgtype in channels.values()}
+
+
+def _scan(path: Path) -> tuple[dict[int, tuple[str, str]], list[tuple[int, int, bytes]],
+                               dict[int, tuple[str, str, str]]]:
     data = path.read_bytes()
     if not data.startswith(b'\x89MCAP0\r\n'):
         raise BagError(f'{path}: not an MCAP file')
     schemas: dict[int, str] = {}
+    full: dict[int, tuple[str, str, str]] = {}
     channels: dict[int, tuple[str, str]] = {}
     messages: list[tuple[int, int, bytes]] = []
 
@@ -60,6 +74,9 @@ def scan_mcap(path: Path) -> tuple[dict[int, tuple[str, str]], list[tuple[int, i
             sid, o = _u16(rec, 0)
             name, o = _str(rec, o)
             schemas[sid] = name
+            encoding, o = _str(rec, o)
+            text, o = _str(rec, o)
+            full[sid] = (name, encoding, text)
         elif op == 0x04:                                # Channel
             cid, o = _u16(rec, 0)
             sid, o = _u16(rec, o)
@@ -83,7 +100,7 @@ def scan_mcap(path: Path) -> tuple[dict[int, tuple[str, str]], list[tuple[int, i
 
     for op, rec in records(data, 8):
         handle(op, rec)
-    return channels, messages
+    return channels, messages, full
 
 
 def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> dict[str, list]:

@@ -7,11 +7,26 @@ from typing import Any, Iterable
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
                                 QosTime)
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import get_typestore, Stores
+from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 
 from ..core.errors import FourWDError
 
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+#: The project's own copies of interfaces Jazzy's typestore lacks (ackermann_msgs).
+INTERFACES = Path(__file__).resolve().parent.parent / 'interfaces'
+
+
+def _typestore() -> Any:
+    store = get_typestore(Stores.ROS2_JAZZY)
+    extra: dict = {}
+    for path in sorted(INTERFACES.glob('*/msg/*.msg')):
+        name = f'{path.parent.parent.name}/msg/{path.stem}'
+        if name not in store.types:
+            extra.update(get_types_from_msg(path.read_text(), name))
+    store.register(extra)
+    return store
+
+
+TYPESTORE = _typestore()
 #: What ``ros2 bag record`` on Jazzy writes as ``ros_distro`` (rosbags writes its own name).
 ROS_DISTRO = 'jazzy'
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}

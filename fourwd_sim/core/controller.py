@@ -263,7 +263,13 @@ class TrackingController:
         beta = math.atan2(vy, vx) if v > 0.1 else 0.0
         a_meas = self._measured_acceleration(vx, vy, yaw_rate, dt)
         # -- longitudinal ---------------------------------------------------
-        e_v = v_r - v
+        # the speed error on the signed speed: a car rolling backwards (vx < 0) is slower
+        # than one at rest, so braking toward v_r = 0 never drives it further backwards
+        e_v = v_r - math.copysign(v, vx)
+        if v_r <= 0.0:
+            # held at standstill: braking wound the integral negative, and what is left of it
+            # would drive the stopped car backwards; the proportional term holds it
+            self.speed_integral = max(self.speed_integral, 0.0)
         a_ff = accel_demand if (v_r > 0.0 or accel_demand > 0.0) else 0.0
         force = (self.mass_eff * a_ff + math.copysign(self.rolling_force, v_r) * (v_r > 0.05)
                  + c.speed_kp * e_v + self.speed_integral)
@@ -375,7 +381,7 @@ class TrackingController:
     def _allocate(self, force: float, m_z: float, v: float, yaw_rate: float, vx: float,
                   vy: float, omega: np.ndarray, delta: float, dt: float):
         c, p = self.config, self.params
-        half_w = 0.5 * p.vehicle.track_width
+        half_w = p.vehicle.half_track
         side = np.array([-1.0, 1.0, -1.0, 1.0])            # FL, FR, RL, RR: left -, right +
         share = np.array([self.front_share] * 2 + [1 - self.front_share] * 2)
         f_side = 0.5 * force + side * m_z / (2.0 * half_w)  # per side: F/2 -+ M/w

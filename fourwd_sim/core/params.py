@@ -135,6 +135,16 @@ class VehicleParams:
         """L = l_f + l_r, m."""
         return self.cog_to_front_axle + self.cog_to_rear_axle
 
+    @property
+    def half_track(self) -> float:
+        """Half the track width (the report's l_w / 2), m."""
+        return 0.5 * self.track_width
+
+    def wheel_positions(self) -> np.ndarray:
+        """(4, 2) x, y of the wheel centres from the CoG (FL, FR, RL, RR), m; Eq. 2.7-2.10."""
+        h, lf, lr = self.half_track, self.cog_to_front_axle, self.cog_to_rear_axle
+        return np.array([[lf, h], [lf, -h], [-lr, h], [-lr, -h]])
+
 
 @dataclass(frozen=True)
 class ReferenceParams:
@@ -227,7 +237,7 @@ class ModelParams:
         p[P_JZ] = v.yaw_inertia
         p[P_LF] = v.cog_to_front_axle
         p[P_LR] = v.cog_to_rear_axle
-        p[P_HALF_TRACK] = 0.5 * v.track_width
+        p[P_HALF_TRACK] = v.half_track
         p[P_JW] = v.wheel_inertia
         p[P_C1], p[P_C2], p[P_C3] = t.c1, t.c2, t.c3
         p[P_FZ_F] = self.front_wheel_load

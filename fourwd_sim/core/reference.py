@@ -163,7 +163,7 @@ def torque_vectoring_yaw_rate_limit(params: ModelParams, speed_m_s: float,
         lat = min(v * r / (mu * grav), 0.999)
         f_max = np.minimum(params.vehicle.max_wheel_torque / radius,
                            mu * fz * math.sqrt(1.0 - lat * lat))
-        m_max = 0.5 * params.vehicle.track_width * float(np.sum(f_max))
+        m_max = params.vehicle.half_track * float(np.sum(f_max))
         r = 0.5 * r + 0.5 * (m_max / g)
     return margin * r
 

@@ -28,6 +28,29 @@ from .reference import ReferenceGenerator
 
 #: Stamps within this are the same instant (stamps are whole nanoseconds).
 STAMP_EPS_S = 1e-6
+#: Below this reference speed a yaw-rate target does not steer (m/s).
+YAW_RATE_MIN_SPEED_M_S = 0.1
+#: Small steering angle that probes the linear model's steady yaw-rate gain (rad).
+_GAIN_PROBE_RAD = 1e-3
+
+
+@dataclass(frozen=True)
+class Target:
+    """
+    A speed target with either a steering or a yaw-rate target (cmd_vel, drive).
+
+    ``speed_m_s`` is reached at ``accel_limit_m_s2`` (None: the runner's max_accel), exactly
+    (the reference speed integrates the acceleration). A negative speed brakes to standstill
+    and holds: the reference drives forward only. ``steering_rad`` moves at
+    ``steering_rate_rad_s`` (None: at once); ``yaw_rate_rad_s`` is turned into the steering
+    whose steady yaw rate of the reference model it is, within the friction bound.
+    """
+
+    speed_m_s: float
+    accel_limit_m_s2: float | None = None
+    steering_rad: float | None = None
+    steering_rate_rad_s: float | None = None
+    yaw_rate_rad_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -62,6 +85,7 @@ class ReferenceRunner:
         self._stamped: deque[tuple[float, float, float]] = deque()
         self._stamped_until = -math.inf       # newest stamp of the stamped source
         self._rebase = False
+        self.target: Target | None = None     # a speed target in charge (cmd_vel, drive)
 
     # -- demands ------------------------------------------------------------
     def demand(self, now: float, steering: float | None = None,
@@ -72,7 +96,52 @@ class ReferenceRunner:
         if accel is not None:
             self.accel = min(max(accel, -self.max_accel_m_s2), self.max_accel_m_s2)
             self.accel_time = now
+            self.target = None                # the newest source is in charge
         self.demands += 1
+
+    def demand_target(self, now: float, target: Target) -> None:
+        """Take a speed target at node-clock time now (it counts as a fresh demand)."""
+        for name in ('speed_m_s', 'accel_limit_m_s2', 'steering_rad', 'steering_rate_rad_s',
+                     'yaw_rate_rad_s'):
+            value = getattr(target, name)
+            if value is not None and not math.isfinite(value):
+                raise InputError(f'{name}: must be finite, got {value!r}')
+        self.target = target
+        self.accel_time = now
+        self.demands += 1
+
+    def _follow_target(self, dt_s: float) -> None:
+        """Set the held steering and acceleration that move toward the target over dt_s."""
+        tg = self.target
+        assert tg is not None
+        # "as fast as allowed": what the road gives (the reference's friction bound)
+        limit = min(self.max_accel_m_s2, self.gen.max_lateral_accel)
+        if tg.accel_limit_m_s2:
+            limit = min(abs(tg.accel_limit_m_s2), limit)
+        v = float(self.gen.state[0])
+        # exact: the reference speed integrates a held acceleration (Eq. 3.26)
+        self.accel = min(max((max(tg.speed_m_s, 0.0) - v) / dt_s, -limit), limit)
+        if tg.yaw_rate_rad_s is not None:
+            self.steering = self._steering_for_yaw_rate(v, tg.yaw_rate_rad_s)
+        elif tg.steering_rad is not None:
+            goal = self._clamp_steering(tg.steering_rad)
+            if tg.steering_rate_rad_s:
+                step = abs(tg.steering_rate_rad_s) * dt_s
+                goal = min(max(goal, self.steering - step), self.steering + step)
+            self.steering = goal
+
+    def _steering_for_yaw_rate(self, v: float, yaw_rate: float) -> float:
+        """Steering whose steady reference yaw rate at v is ``yaw_rate`` (friction-bounded)."""
+        if v < YAW_RATE_MIN_SPEED_M_S:
+            return 0.0
+        gen = self.gen
+        r_max = gen.max_lateral_accel / v
+        r = min(max(yaw_rate, -r_max), r_max)
+        # the reference's own steady gain: below its dynamic speed r scales with v
+        vd = max(v, gen.MIN_DYNAMIC_SPEED_M_S)
+        gain = gen.model.steady_state(vd, _GAIN_PROBE_RAD).yaw_rate_rad_s / _GAIN_PROBE_RAD
+        gain *= v / vd
+        return self._clamp_steering(r / gain)
 
     def demand_stamped(self, stamp: float, steering: float, accel: float) -> None:
         """Take a stamped demand (the ``driver`` executable): it holds from its stamp on."""
@@ -136,6 +205,8 @@ class ReferenceRunner:
                 end = target                # the target exactly: no drift of the sum
             if self._stamped and self._stamped[0][0] < end - STAMP_EPS_S:
                 end = self._stamped[0][0]   # a demand changes inside: split there
+            if self.target is not None and not self.stale(self.t):
+                self._follow_target(end - self.t)
             accel = -self.decel_m_s2 if self.stale(self.t) else self.accel  # v_r stays >= 0
             self.gen.step(end - self.t, self.steering, accel)
             self.t = end

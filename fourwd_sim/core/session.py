@@ -29,6 +29,14 @@ def default_poses(n_cars: int, spacing_m: float = 1.0) -> list[Pose]:
     return [(0.0, k * spacing_m, 0.0) for k in range(n_cars)]
 
 
+def check_pose(pose: Sequence[float]) -> Pose:
+    """Return (x, y, yaw) as floats; raise :class:`InputError` unless three finite numbers."""
+    vals = tuple(float(v) for v in pose)
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise InputError(f'pose: expected finite (x, y, yaw), got {tuple(pose)!r}')
+    return vals
+
+
 def poses_from_flat(values: Sequence[float], n_cars: int) -> list[Pose]:
     """Return poses from a flat [x, y, yaw, x, y, yaw, ...] list (empty: the default)."""
     vals = [float(v) for v in values]
@@ -106,16 +114,29 @@ class Session:
         self.params = params
         self.batch.set_params(params)
 
-    def initial_state(self, car: int) -> np.ndarray:
-        """State of car ``car`` at start and after reset (free rolling at its pose)."""
-        x = free_rolling_state(self.params, self.initial_speed_m_s)
-        x[X], x[Y], x[YAW] = self.poses[car]
+    def initial_state(self, car: int, pose: Pose | None = None,
+                      speed_m_s: float | None = None) -> np.ndarray:
+        """
+        Return the state of car ``car`` at start and after reset (free rolling at its pose).
+
+        ``pose`` (x, y, yaw; m, m, rad) and ``speed_m_s`` replace the car's initial pose and
+        ``initial_speed_m_s`` (e.g. a pose an operator placed the car at).
+        """
+        speed = self.initial_speed_m_s if speed_m_s is None else speed_m_s
+        x = free_rolling_state(self.params, speed)
+        x[X], x[Y], x[YAW] = self.poses[car] if pose is None else check_pose(pose)
         return x
 
-    def reset(self, car: int | None = None) -> None:
-        """Put one car (None: every car) back to its initial state; commands cleared."""
+    def reset(self, car: int | None = None, pose: Pose | None = None,
+              speed_m_s: float | None = None) -> None:
+        """
+        Put one car (None: every car) back to its initial state; commands cleared.
+
+        With ``pose`` / ``speed_m_s`` the car restarts there instead (see
+        :meth:`initial_state`).
+        """
         for k in range(self.n_cars) if car is None else (self._car(car),):
-            self.batch.set_state(k, self.initial_state(k))
+            self.batch.set_state(k, self.initial_state(k, pose, speed_m_s))
             self.wheel_angle[k] = 0.0
             self.steering[k] = 0.0
             self.torques[k] = 0.0

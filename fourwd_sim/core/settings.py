@@ -53,6 +53,16 @@ SIMULATOR_SPECS = (
          'prefixed with several cars)', read_only=True),
     Spec('base_frame_id', STRING, 'base_link', '', 'child frame of the odometry',
          read_only=True),
+    Spec('publish_tf', BOOL, True, '', 'publish /tf odom -> base_link with each odometry '
+         'message (same stamp, same pose; REP 105)', read_only=True),
+    Spec('publish_map_odom_tf', BOOL, False, '', 'publish a static identity map -> odom on '
+         '/tf_static (one per car; for tools that want a map frame)', read_only=True),
+    Spec('map_frame_id', STRING, 'map', '', 'parent frame of publish_map_odom_tf',
+         read_only=True),
+    Spec('publish_markers', BOOL, True, '', 'publish visualization (MarkerArray): tyre forces '
+         'and friction circles, velocity and reference velocity, path trail', read_only=True),
+    Spec('markers_rate_hz', DOUBLE, 20.0, 'Hz', 'rate of the visualization markers',
+         low=1.0, high=20.0, read_only=True),
 )
 
 REFERENCE_MODEL_SPECS = (
@@ -66,6 +76,9 @@ REFERENCE_MODEL_SPECS = (
          high=3600.0),
     Spec('driver_timeout_deceleration', DOUBLE, 2.0, 'm/s^2',
          'deceleration of the reference after the driver timeout', low=0.1, high=100.0),
+    Spec('cmd_vel_stamped', BOOL, True, '',
+         'cmd_vel is geometry_msgs/TwistStamped (Jazzy ros2_control and Nav2); false: '
+         'geometry_msgs/Twist', read_only=True),
 )
 
 CONTROLLER_NODE_SPECS = (
@@ -95,6 +108,25 @@ DRIVER_SPECS = (
     PUBLISH_RATE,
 )
 
+STATE_PUBLISHER_SPECS = (
+    Spec('robot_description', STRING, '', '', 'the URDF to publish; empty: the car generated '
+         'from the model parameters (fourwd-sim urdf)', read_only=True),
+    Spec('frame_prefix', STRING, '', '', "prefix of every frame (e.g. 'car1/'), as "
+         "robot_state_publisher's frame_prefix", read_only=True),
+)
+
+TELEOP_SPECS = (
+    Spec('speed_step', DOUBLE, 0.25, 'm/s', 'speed change per key press', low=0.01, high=5.0),
+    Spec('steering_step', DOUBLE, 0.05, 'rad', 'steering change per key press', low=0.001,
+         high=0.5),
+    Spec('max_speed', DOUBLE, 5.0, 'm/s', 'largest speed teleop asks for', low=0.1,
+         high=30.0),
+    Spec('max_steering', DOUBLE, 0.4, 'rad', 'largest steering teleop asks for', low=0.01,
+         high=1.5),
+    Spec('rate_hz', DOUBLE, 10.0, 'Hz', 'the command is repeated this often (the reference '
+         "model's driver timeout needs a fresh one)", low=1.0, high=100.0, read_only=True),
+)
+
 #: The parameters each node declares, by node name.
 NODE_SPECS: dict[str, tuple[Spec, ...]] = {
     'simulator': MODEL_SPECS + SIMULATOR_SPECS,
@@ -102,6 +134,8 @@ NODE_SPECS: dict[str, tuple[Spec, ...]] = {
     'controller': MODEL_SPECS + CONTROLLER_NODE_SPECS,
     'recorder': RECORDER_SPECS,
     'driver': DRIVER_SPECS,
+    'state_publisher': MODEL_SPECS + STATE_PUBLISHER_SPECS,
+    'teleop': TELEOP_SPECS,
 }
 
 #: Every key some fourwd_sim node declares.

@@ -37,6 +37,14 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 #: Diagnostics at 1 Hz.
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE)
+#: /tf as tf2's TransformBroadcaster publishes it.
+TF_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                    reliability=ReliabilityPolicy.RELIABLE)
+#: Visualisation markers: the newest matter.
+MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                        reliability=ReliabilityPolicy.RELIABLE)
+#: Seconds between checks of who publishes on the topics a node subscribes.
+TOPIC_WATCH_PERIOD_S = 1.0
 
 
 def descriptor(spec: Spec) -> ParameterDescriptor:
@@ -191,6 +199,75 @@ class RejectionLog:
     @property
     def total(self) -> int:
         return sum(self.counts.values())
+
+
+def type_name(msg_class: Any) -> str:
+    """'pkg/msg/Name' of a message class, as the ROS graph names types."""
+    module = msg_class.__module__.split('.')
+    return f'{module[0]}/{module[1]}/{msg_class.__name__}'
+
+
+class TopicWatch:
+    """
+    Never silence on a command topic: warns about publishers the node cannot hear.
+
+    A publisher of another type on a subscribed topic (the graph knows its type) gets a
+    warning naming the expected type within ``TOPIC_WATCH_PERIOD_S``; a publisher whose QoS
+    cannot match the subscription gets one naming the topic and the policy (rmw's
+    incompatible-QoS event). Each (topic, type, node) is reported once.
+    """
+
+    def __init__(self, node: Node) -> None:
+        from rclpy.clock import Clock, ClockType
+
+        self._node = node
+        self._expected: dict[str, str] = {}      # resolved topic -> type name
+        self._reported: set[tuple[str, str, str]] = set()
+        self.warnings = 0
+        node.create_timer(TOPIC_WATCH_PERIOD_S, self.check,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def expect(self, topic: str, msg_class: Any) -> None:
+        """Watch a topic the node subscribes with ``msg_class``."""
+        self._expected[self._node.resolve_topic_name(topic)] = type_name(msg_class)
+
+    def events(self, topic: str) -> Any:
+        """Return subscription event callbacks that report incompatible QoS on ``topic``."""
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
+        resolved = self._node.resolve_topic_name(topic)
+
+        def incompatible(event: Any) -> None:
+            policy = getattr(event.last_policy_kind, 'name', str(event.last_policy_kind))
+            policy = policy.replace('RMW_QOS_POLICY_', '').lower()
+            self.warnings += 1
+            self._node.get_logger().warning(
+                f"a publisher on '{resolved}' offers a QoS incompatible with this subscription "
+                f'(policy: {policy}; {event.total_count} incompatible so far): its messages '
+                f'are not received; publish {policy} as this node subscribes '
+                f'(e.g. reliable, volatile)')
+        return SubscriptionEventCallbacks(incompatible_qos=incompatible)
+
+    def check(self) -> None:
+        """Warn about each publisher of an unexpected type (once per topic, type, node)."""
+        node = self._node
+        for topic, expected in self._expected.items():
+            try:
+                infos = node.get_publishers_info_by_topic(topic)
+            except Exception:  # noqa: BLE001 - the context is going down
+                return
+            for info in infos:
+                if info.topic_type == expected:
+                    continue
+                who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                key = (topic, info.topic_type, who)
+                if key in self._reported:
+                    continue
+                self._reported.add(key)
+                self.warnings += 1
+                node.get_logger().warning(
+                    f"'{who}' publishes {info.topic_type} on '{topic}', which expects "
+                    f'{expected}: its messages are ignored')
 
 
 def _die(message: str) -> None:

@@ -2,11 +2,15 @@
 ``reference_model``: the linearised model of report chapter 3 as a ROS 2 node.
 
 Takes the driver's demands from ``driver/steering`` and
-``driver/acceleration`` (std_msgs/Float64, rad and m/s^2) or stamped from
+``driver/acceleration`` (std_msgs/Float64, rad and m/s^2), stamped from
 ``driver/input`` (geometry_msgs/Vector3Stamped, what the ``driver``
-executable publishes); publishes ``reference`` (geometry_msgs/TwistStamped:
-linear.x = v_r cos(beta_r), linear.y = v_r sin(beta_r), angular.z = r_r) at
-``publish_rate_hz`` of the node clock; on sim time at every ``/clock`` tick.
+executable publishes), or as targets from ``cmd_vel`` (geometry_msgs/TwistStamped:
+linear.x target speed, angular.z target yaw rate) and ``drive``
+(ackermann_msgs/AckermannDriveStamped: speed, steering_angle, steering_angle_velocity,
+acceleration; jerk is ignored). The newest source is in charge. Publishes
+``reference`` (geometry_msgs/TwistStamped: linear.x = v_r cos(beta_r), linear.y =
+v_r sin(beta_r), angular.z = r_r) at ``publish_rate_hz`` of the node clock; on sim time
+at every ``/clock`` tick.
 Offers ``~/reset`` (std_srvs/Trigger). Time keeping and the driver timeout
 are :class:`~fourwd_sim.core.reference_loop.ReferenceRunner`.
 """
@@ -15,8 +19,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from ackermann_msgs.msg import AckermannDriveStamped
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import TwistStamped, Vector3Stamped
+from geometry_msgs.msg import Twist, TwistStamped, Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -24,15 +29,19 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, model_from_values, RejectionLog,
-                     spin_node, STATE_QOS, ValidatedParameters)
+                     spin_node, STATE_QOS, TopicWatch, ValidatedParameters)
 from .. import topics
 from ..core.commands import ABSURD_STEERING_RAD
 from ..core.driver_script import ABSURD_ACCELERATION_M_S2
 from ..core.errors import InputError
 from ..core.reference import ReferenceGenerator
-from ..core.reference_loop import ReferenceRunner
+from ..core.reference_loop import ReferenceRunner, Target
 from ..core.settings import NODE_SPECS
 from ..messages import stamp, stamp_to_seconds
+
+
+#: The plain driver topics are one source (steering and acceleration from one driver).
+DRIVER_TOPICS = f'{topics.DRIVER_STEERING} + {topics.DRIVER_ACCELERATION}'
 
 
 class ReferenceModelNode(Node):
@@ -58,12 +67,18 @@ class ReferenceModelNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                DIAGNOSTICS_QOS)
         self._input_topic = self.resolve_topic_name(topics.DRIVER_INPUT)
-        self.create_subscription(Float64, topics.DRIVER_STEERING, self._on_steering,
-                                 COMMAND_QOS)
-        self.create_subscription(Float64, topics.DRIVER_ACCELERATION, self._on_accel,
-                                 COMMAND_QOS)
-        self.create_subscription(Vector3Stamped, topics.DRIVER_INPUT, self._on_input,
-                                 STATE_QOS)
+        self._source = ''
+        self.topic_watch = watch = TopicWatch(self)
+        twist = TwistStamped if v['cmd_vel_stamped'] else Twist
+        for topic, kind, callback, qos in (
+                (topics.DRIVER_STEERING, Float64, self._on_steering, COMMAND_QOS),
+                (topics.DRIVER_ACCELERATION, Float64, self._on_accel, COMMAND_QOS),
+                (topics.DRIVER_INPUT, Vector3Stamped, self._on_input, STATE_QOS),
+                (topics.CMD_VEL, twist, self._on_cmd_vel, COMMAND_QOS),
+                (topics.DRIVE, AckermannDriveStamped, self._on_drive, COMMAND_QOS)):
+            watch.expect(topic, kind)
+            self.create_subscription(kind, topic, callback, qos,
+                                     event_callbacks=watch.events(topic))
         self.create_service(Trigger, topics.NODE_RESET, self._on_reset)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self._sim:
@@ -90,11 +105,46 @@ class ReferenceModelNode(Node):
             return self._target if self._target is not None else 0.0
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def _in_charge(self, source: str) -> None:
+        """Log a switch of the source the reference follows."""
+        if source != self._source:
+            if self._source:
+                self.get_logger().info(f"now following '{source}' (was '{self._source}')")
+            self._source = source
+
+    def _on_cmd_vel(self, msg: Any) -> None:
+        twist = msg.twist if hasattr(msg, 'twist') else msg
+        speed, yaw_rate = twist.linear.x, twist.angular.z
+        if not (math.isfinite(speed) and math.isfinite(yaw_rate)):
+            self._rejections.reject(topics.CMD_VEL, f'target ({speed!r} m/s, {yaw_rate!r} '
+                                    'rad/s) is not finite')
+            return
+        self._in_charge(topics.CMD_VEL)
+        self._runner.demand_target(self._now(), Target(speed, yaw_rate_rad_s=yaw_rate))
+        self._advance()
+
+    def _on_drive(self, msg: AckermannDriveStamped) -> None:
+        d = msg.drive
+        values = (d.speed, d.steering_angle, d.steering_angle_velocity, d.acceleration)
+        if not all(math.isfinite(x) for x in values) or abs(d.steering_angle) > \
+                ABSURD_STEERING_RAD:
+            self._rejections.reject(topics.DRIVE, f'drive (speed {d.speed!r} m/s, steering '
+                                    f'{d.steering_angle!r} rad, ...) is not finite/sane')
+            return
+        self._in_charge(topics.DRIVE)
+        # 0 = as fast as allowed for both (AckermannDrive's convention)
+        self._runner.demand_target(self._now(), Target(
+            d.speed, accel_limit_m_s2=abs(d.acceleration) or None,
+            steering_rad=d.steering_angle,
+            steering_rate_rad_s=abs(d.steering_angle_velocity) or None))
+        self._advance()
+
     def _on_steering(self, msg: Float64) -> None:
         if not (math.isfinite(msg.data) and abs(msg.data) <= ABSURD_STEERING_RAD):
             self._rejections.reject(topics.DRIVER_STEERING, f'steering {msg.data!r} rad is '
                                     'not a finite angle within +-pi/2')
             return
+        self._in_charge(DRIVER_TOPICS)
         self._runner.demand(self._now(), steering=msg.data)
         self._advance()
 
@@ -103,6 +153,7 @@ class ReferenceModelNode(Node):
             self._rejections.reject(topics.DRIVER_ACCELERATION, f'acceleration {msg.data!r} '
                                     'm/s^2 is not finite/sane')
             return
+        self._in_charge(DRIVER_TOPICS)
         self._runner.demand(self._now(), accel=msg.data)
         self._advance()
 
@@ -113,6 +164,7 @@ class ReferenceModelNode(Node):
             self._rejections.reject(topics.DRIVER_INPUT, f'demand ({s!r} rad, {a!r} m/s^2) is '
                                     'not finite/sane')
             return
+        self._in_charge(topics.DRIVER_INPUT)
         self._runner.demand_stamped(stamp_to_seconds(msg.header.stamp), s, a)
         self._advance()
 

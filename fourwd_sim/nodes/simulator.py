@@ -15,10 +15,12 @@ messages and makes one core call per callback.
 """
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -26,18 +28,22 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import MarkerArray
 
-from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, model_from_values,
-                     RejectionLog, spin_node, STATE_QOS, ValidatedParameters)
+from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, MARKER_QOS,
+                     model_from_values, RejectionLog, spin_node, STATE_QOS, TF_QOS,
+                     TopicWatch, ValidatedParameters)
 from .. import topics
 from ..core.errors import FourWDError, InputError
 from ..core.params import parameters_yaml
 from ..core.session import check_car_names, poses_from_flat, Session
 from ..core.settings import NODE_SPECS
 from ..core.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Throttle, WALL
-from ..core.vehicle import TAU_FL
-from ..messages import (fill_joint_state, fill_odometry, stamp, STEERING_JOINT,
-                        tyre_layout_dims, WHEEL_JOINTS)
+from ..core.vehicle import D_FX, D_FY, D_FZ, STEERING, TAU_FL
+from ..description import tyre_force_geometry
+from ..messages import (CarMarkers, fill_joint_state, fill_odometry, fill_transform,
+                        JOINT_STATE_NAMES, stamp, tyre_layout_dims)
 
 #: Seconds the simulator looks for another /clock publisher before it starts one.
 CLOCK_DISCOVERY_S = 0.5
@@ -50,40 +56,63 @@ ANNOUNCE_PERIOD_S = 0.5
 class CarPort:
     """One car's topics, service and loop-reset clients in the simulator."""
 
-    def __init__(self, node: 'SimulatorNode', index: int, car: str, odom_frame: str,
-                 base_frame: str) -> None:
+    def __init__(self, node: 'SimulatorNode', index: int, car: str, v: dict[str, Any]) -> None:
         self.index = index
         self.car = car
         name = lambda n: topics.car_name(car, n)  # noqa: E731
+        odom_frame, base_frame = v['odom_frame_id'], v['base_frame_id']
         #: (torques, steering) as the user names them, and resolved (graph queries)
         self.cmd_names = (name(topics.CMD_TORQUES), name(topics.CMD_STEERING))
         self.cmd_topics = tuple(node.resolve_topic_name(n) for n in self.cmd_names)
         self.odom = Odometry()
         self.odom.header.frame_id = name(odom_frame) if car else odom_frame
         self.odom.child_frame_id = name(base_frame) if car else base_frame
-        self.joints = JointState(name=list(WHEEL_JOINTS) + [STEERING_JOINT])
+        self.joints = JointState(name=list(JOINT_STATE_NAMES))
+        self.tf = TransformStamped()
+        self.tf.header.frame_id = self.odom.header.frame_id
+        self.tf.child_frame_id = self.odom.child_frame_id
+        self.markers = (CarMarkers(self.odom.child_frame_id, self.odom.header.frame_id)
+                        if v['publish_markers'] else None)
+        self.reference_xy: tuple[float, float] | None = None
         self.tyres = Float64MultiArray()
         self.tyres.layout.dim = tyre_layout_dims()
         self.pub_odom = node.create_publisher(Odometry, name(topics.ODOM), STATE_QOS)
         self.pub_joints = node.create_publisher(JointState, name(topics.JOINT_STATES), STATE_QOS)
         self.pub_tyres = node.create_publisher(Float64MultiArray, name(topics.TYRE_STATES),
                                                STATE_QOS)
-        node.create_subscription(Float64, name(topics.CMD_STEERING),
-                                 lambda m: node.on_steering(index, m), COMMAND_QOS)
-        node.create_subscription(Float64MultiArray, name(topics.CMD_TORQUES),
-                                 lambda m: node.on_torques(index, m), COMMAND_QOS)
+        watch = node.topic_watch
+        for topic, kind, callback in (
+                (topics.CMD_STEERING, Float64, lambda m: node.on_steering(index, m)),
+                (topics.CMD_TORQUES, Float64MultiArray, lambda m: node.on_torques(index, m)),
+                (topics.INITIAL_POSE, PoseWithCovarianceStamped,
+                 lambda m: node.on_initial_pose(index, m))):
+            watch.expect(name(topic), kind)
+            node.create_subscription(kind, name(topic), callback, COMMAND_QOS,
+                                     event_callbacks=watch.events(name(topic)))
         node.create_service(Trigger, name(topics.RESET),
                             lambda req, res: node.on_reset(index, req, res))
+        if self.markers is not None:
+            self.pub_markers = node.create_publisher(MarkerArray, name(topics.VISUALIZATION),
+                                                     MARKER_QOS)
+            node.create_subscription(TwistStamped, name(topics.REFERENCE), self._on_reference,
+                                     STATE_QOS)
         self.loop_reset = [node.create_client(Trigger, name(s))
                            for s in topics.LOOP_RESET_SERVICES]
         self.received = {topics.CMD_STEERING: 0, topics.CMD_TORQUES: 0}
 
-    def publish(self, session: Session, t) -> None:
-        """Publish this car's state stamped t."""
+    def _on_reference(self, msg: TwistStamped) -> None:
+        self.reference_xy = (msg.twist.linear.x, msg.twist.linear.y)
+
+    def publish(self, session: Session, t, tf: list | None) -> None:
+        """Publish this car's state stamped t; its odom -> base_link goes into ``tf``."""
         k = self.index
         x = session.state(k)
         self.odom.header.stamp = t
         fill_odometry(self.odom, x)
+        if tf is not None:
+            self.tf.header.stamp = t
+            fill_transform(self.tf, x)
+            tf.append(self.tf)
         self.joints.header.stamp = t
         u = session.applied_input(k, session.time_s)
         fill_joint_state(self.joints, x, session.wheel_angle[k], u[TAU_FL:TAU_FL + 4],
@@ -92,6 +121,18 @@ class CarPort:
         self.pub_odom.publish(self.odom)
         self.pub_joints.publish(self.joints)
         self.pub_tyres.publish(self.tyres)
+
+    def publish_markers(self, session: Session, t) -> None:
+        """Publish the visualization of the current state (tyre forces from tyre_states)."""
+        k = self.index
+        d = session.tyre_diagnostics(k)
+        p = session.params
+        mu_peak = p.tyre.peak_mu
+        steering = float(session.applied_input(k, session.time_s)[STEERING])
+        arrows, circles = tyre_force_geometry(p.vehicle, steering, d[:, D_FX], d[:, D_FY],
+                                              mu_peak * d[:, D_FZ])
+        self.markers.fill(t, arrows, circles, session.state(k), self.reference_xy)
+        self.pub_markers.publish(self.markers.array)
 
 
 class SimulatorNode(Node):
@@ -117,7 +158,7 @@ class SimulatorNode(Node):
         self._rejections = RejectionLog(self)
         self._warn = Throttle(5.0)
         self._failures_reported = 0
-        self._resets: dict[int, tuple[list, float]] = {}   # car -> (futures, wall started)
+        self._resets: dict[int, tuple] = {}   # car -> (futures, wall started, pose, speed)
         self._announced = -1.0
         self._ended = False
         self._rtf_window = (time.monotonic(), 0.0)
@@ -128,8 +169,15 @@ class SimulatorNode(Node):
             self._pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, CLOCK_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                DIAGNOSTICS_QOS)
-        self._ports = [CarPort(self, k, car, v['odom_frame_id'], v['base_frame_id'])
-                       for k, car in enumerate(cars or [''])]
+        self.topic_watch = TopicWatch(self)
+        self._ports = [CarPort(self, k, car, v) for k, car in enumerate(cars or [''])]
+        self._pub_tf = (self.create_publisher(TFMessage, topics.TF, TF_QOS)
+                        if v['publish_tf'] else None)
+        self._markers_period_s = 1.0 / v['markers_rate_hz']
+        self._next_markers_s = -math.inf
+        if v['publish_map_odom_tf']:
+            self._publish_map_odom(v['map_frame_id'])
+
         # what the cars are, for bags: identify and analyze read it from there
         self._pub_params = self.create_publisher(String, topics.MODEL_PARAMETERS, LATCHED_QOS)
         self._pub_params.publish(String(data=parameters_yaml(self._session.params)))
@@ -303,47 +351,89 @@ class SimulatorNode(Node):
             self._pub_clock.publish(ClockMsg(clock=t))
         else:
             t = self.get_clock().now().to_msg()
+        tf: list | None = [] if self._pub_tf is not None else None
         for port in self._ports:
-            port.publish(s, t)
+            port.publish(s, t, tf)
+        if tf:
+            self._pub_tf.publish(TFMessage(transforms=tf))
+        if s.time_s >= self._next_markers_s - 1e-9:
+            self._next_markers_s = s.time_s + self._markers_period_s
+            for port in self._ports:
+                if port.markers is not None:
+                    port.publish_markers(s, t)
         self._announced = time.monotonic()
 
-    # -- reset --------------------------------------------------------------
+    def _publish_map_odom(self, map_frame: str) -> None:
+        """Publish a static identity map -> odom of every car, latched on /tf_static."""
+        self._pub_tf_static = self.create_publisher(TFMessage, topics.TF_STATIC, LATCHED_QOS)
+        transforms = []
+        for port in self._ports:
+            tr = TransformStamped()
+            tr.header.stamp = stamp(0.0) if self._sim_mode else self.get_clock().now().to_msg()
+            tr.header.frame_id = map_frame
+            tr.child_frame_id = port.odom.header.frame_id
+            tr.transform.rotation.w = 1.0
+            transforms.append(tr)
+        self._pub_tf_static.publish(TFMessage(transforms=transforms))
+
+    # -- reset ------------------------------------------------------------
     def on_reset(self, car: int, request: Trigger.Request,
                  response: Trigger.Response) -> Trigger.Response:
         """Reset a car and its loop (reference model, controller)."""
+        names = self._begin_reset(car, None)
+        response.success = True
+        response.message = ('car reset to its initial state'
+                            + (f"; reset {', '.join(names)}" if names else ''))
+        return response
+
+    def on_initial_pose(self, car: int, msg: PoseWithCovarianceStamped) -> None:
+        """Place a car at a pose (RViz's 2D Pose Estimate), at rest; the loop restarts."""
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
         port = self._ports[car]
-        futures = [c.call_async(Trigger.Request()) for c in port.loop_reset
-                   if c.service_is_ready()]
+        frame = msg.header.frame_id
+        allowed = {'', port.odom.header.frame_id, self._params.values['map_frame_id']}
+        if not all(math.isfinite(c) for c in (p.x, p.y, yaw)) or frame not in allowed:
+            self._rejections.reject(topics.car_name(port.car, topics.INITIAL_POSE),
+                                    f'pose ({p.x!r}, {p.y!r}, yaw {yaw!r}) in frame {frame!r}: '
+                                    f'needs finite values in one of {sorted(allowed)}')
+            return
+        self._begin_reset(car, (p.x, p.y, yaw))
+        self.get_logger().info(f'{port.car or "car"} placed at x {p.x:.3f} m, y {p.y:.3f} m, '
+                               f'yaw {yaw:.3f} rad, at rest')
+
+    def _begin_reset(self, car: int, pose) -> list[str]:
+        """Reset a car's loop, then the car (at ``pose`` at rest, or its initial state)."""
+        port = self._ports[car]
+        ready = [c for c in port.loop_reset if c.service_is_ready()]
+        futures = [c.call_async(Trigger.Request()) for c in ready]
+        speed = None if pose is None else 0.0
         if self._pacer.mode == WALL:
-            self._session.reset(car)
+            self._session.reset(car, pose, speed)
             self._publish()                 # wall stamps: the reset state at once
         else:
             # sim time: the loop is reset, then one period on, the reset state is
             # published at the new stamp; in lockstep nothing steps before that
-            self._resets[car] = (futures, time.monotonic())
+            self._resets[car] = (futures, time.monotonic(), pose, speed)
             for f in futures:
                 f.add_done_callback(lambda _f: self._finish_resets(time.monotonic()))
             self._finish_resets(time.monotonic())
         self._failures_reported = 0
-        response.success = True
-        names = [c.srv_name for c in port.loop_reset if c.service_is_ready()]
-        response.message = ('car reset to its initial state'
-                            + (f"; reset {', '.join(names)}" if names else ''))
-        return response
+        return [c.srv_name for c in ready]
 
     def _finish_resets(self, now: float) -> None:
         """Lockstep: once every loop reset answered, one step puts the car(s) at rest."""
         if not self._resets:
             return
-        for car, (futures, started) in self._resets.items():
+        for car, (futures, started, _, _) in self._resets.items():
             if not all(f.done() for f in futures) and now - started < LOOP_RESET_TIMEOUT_S:
                 return
-        cars = list(self._resets)
+        resets = dict(self._resets)
         self._resets.clear()
         # a new stamp for the reset state: time moves on one period, never back
         self._session.advance_to(self._session.time_s + self._period_s)
-        for car in cars:
-            self._session.reset(car)
+        for car, (_, _, pose, speed) in resets.items():
+            self._session.reset(car, pose, speed)
         self._gate.stepped()
         self._pacer.rebase(self._session.time_s, now)
         self._publish()

@@ -1,0 +1,157 @@
+"""
+What a simulated car's ROS stack is, once, for ``launch/sim.launch.py`` and ``fourwd-sim up``.
+
+:func:`stack` lists the nodes (executable, arguments) for a parameters file, namespace and
+clock; the launch file turns them into ``launch_ros`` actions on a Jazzy install, and
+:func:`up` starts them as processes where ``ros2 launch`` is not installed (plain pip),
+waiting until every node is up and connected before it says so.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import os
+from pathlib import Path
+import signal
+import sys
+import time
+from typing import Sequence
+
+from . import topics
+from .core.errors import FourWDError
+
+#: Wall seconds every node gets to come up and connect (a fresh numba cache compiles).
+START_TIMEOUT_S = 120.0
+
+
+@dataclass(frozen=True)
+class StackNode:
+    """One node of the stack: its executable and its ``--ros-args`` parameters."""
+
+    executable: str
+    parameters: tuple[tuple[str, bool | str], ...] = ()
+
+    def ros_args(self, params_file: Path, namespace: str) -> list[str]:
+        """Return the node's arguments after ``--ros-args``."""
+        out = ['--params-file', str(params_file)]
+        if namespace:
+            out += ['-r', f'__ns:={namespace}']
+        for key, value in self.parameters:
+            text = str(value).lower() if isinstance(value, bool) else str(value)
+            out += ['-p', f'{key}:={text}']
+        return out
+
+
+def check_namespace(namespace: str) -> str:
+    """Return a namespace as ROS wants it ('' or '/name'); raise on a bad one."""
+    ns = namespace.strip()
+    if not ns:
+        return ''
+    ns = '/' + ns.strip('/')
+    if not all(part and (part[0].isalpha() or part[0] == '_')
+               and all(c.isalnum() or c == '_' for c in part) for part in ns[1:].split('/')):
+        raise FourWDError(f'namespace: {namespace!r} is not a ROS namespace (letters, digits, '
+                          '_, parts separated by /, not starting with a digit)')
+    return ns
+
+
+def stack(use_sim_time: bool = False, record: str | Path | None = None) -> list[StackNode]:
+    """
+    Return the nodes of one car: simulator, reference model, controller, state publisher.
+
+    On sim time the simulator is the clock (at real time) and the others follow it.
+    ``record``: a recorder writing that bag directory ('': the recorder's own dated name;
+    None: no recorder).
+    """
+    sim: tuple[tuple[str, bool | str], ...] = (('use_sim_time', True),) if use_sim_time else ()
+    nodes = [StackNode('simulator', (('publish_clock', True),) if use_sim_time else ()),
+             StackNode('reference_model', sim),
+             StackNode('controller', sim),
+             StackNode('state_publisher', sim)]
+    if record is not None:
+        nodes.append(StackNode('recorder', sim + ((('output', str(record)),) if str(record)
+                                                  else ())))
+    return nodes
+
+
+def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
+       record: Path | None = None, log_dir: Path | None = None,
+       start_timeout_s: float = START_TIMEOUT_S, run_for_s: float | None = None) -> int:
+    """Start the stack, wait until it is connected, run until Ctrl-C; returns an exit code."""
+    from .launch_util import NodeProcess, Probe
+
+    ns = check_namespace(namespace)
+    if not params_file.is_file():
+        raise FourWDError(f'{params_file}: no such parameters file')
+    if record is not None and record.exists():
+        raise FourWDError(f'{record}: exists already; a bag is never overwritten')
+    log_dir = log_dir or Path(os.environ.get('TMPDIR', '/tmp')) / f'fourwd_up_{os.getpid()}'
+    log_dir.mkdir(parents=True, exist_ok=True)
+    domain = int(os.environ.get('ROS_DOMAIN_ID', '0') or 0)
+    nodes = stack(use_sim_time, record)
+    procs = [NodeProcess(n.executable, n.ros_args(params_file, ns),
+                         log_dir / f'{n.executable}.log') for n in nodes]
+    probe = Probe(domain, 'fourwd_up')
+    stop = {'now': False}
+
+    def on_signal(signum, frame) -> None:     # noqa: ANN001 - signal handler signature
+        stop['now'] = True
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        from geometry_msgs.msg import TwistStamped
+        from nav_msgs.msg import Odometry
+
+        name = lambda t: f'{ns}/{t}' if ns else f'/{t}'  # noqa: E731
+        got = {'odom': [], 'reference': []}
+        probe.node.create_subscription(Odometry, name(topics.ODOM), got['odom'].append, 10)
+        probe.node.create_subscription(TwistStamped, name(topics.REFERENCE),
+                                       got['reference'].append, 10)
+        torques = name(topics.CMD_TORQUES)
+
+        def connected() -> bool:
+            node = probe.node
+            return bool(got['odom'] and got['reference']
+                        and node.count_publishers(torques) > 0
+                        and node.count_subscribers(torques) > 0
+                        and node.count_publishers(topics.TF) >= 2)
+        started = time.monotonic()
+        while not connected():
+            dead = [p.name for p in procs if not p.alive()]
+            if dead or stop['now'] or time.monotonic() - started > start_timeout_s:
+                why = (f'{", ".join(dead)} exited' if dead else 'interrupted' if stop['now']
+                       else f'not connected after {start_timeout_s:g} s')
+                print(f'fourwd-sim up: error: {why}; logs in {log_dir}', file=sys.stderr)
+                return 1
+            probe.spin_for(0.05)
+        print(f"fourwd-sim up: {', '.join(p.name for p in procs)} connected in "
+              f'{time.monotonic() - started:.1f} s (namespace {ns or "/"}, '
+              f"{'sim' if use_sim_time else 'wall'} time); logs in {log_dir}; Ctrl-C stops",
+              flush=True)
+        end = None if run_for_s is None else time.monotonic() + run_for_s
+        while not stop['now'] and (end is None or time.monotonic() < end):
+            dead = [p.name for p in procs if not p.alive()]
+            if dead:
+                print(f'fourwd-sim up: error: {", ".join(dead)} exited; logs in {log_dir}',
+                      file=sys.stderr)
+                return 1
+            probe.spin_for(0.1)
+        return 0
+    finally:
+        for p in reversed(procs):
+            p.stop()
+        probe.close()
+        for s, handler in old.items():
+            signal.signal(s, handler)
+
+
+def node_main(argv: Sequence[str]) -> int:
+    """``fourwd-sim node NAME [ROS args]``: run one node (no clash with other ``simulator``s)."""
+    import importlib
+
+    from .launch_util import NODE_MODULES
+
+    if not argv or argv[0] not in NODE_MODULES:
+        raise FourWDError(f"node: expected one of {', '.join(NODE_MODULES)}, got "
+                          f'{argv[0] if argv else "nothing"!r}')
+    module = importlib.import_module(NODE_MODULES[argv[0]])
+    module.main(list(argv))     # rclpy reads argv[0] as the program name
+    return 0

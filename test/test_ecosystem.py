@@ -1,0 +1,500 @@
+"""
+The ROS 2 tools people already use, with the simulator's nodes.
+
+TF (REP 105), the robot description, markers, standard command messages, /initialpose,
+/diagnostics, teleop, launch and bag info.
+
+Nodes run as processes on real DDS, each test on its own domain in the loopback namespace.
+"""
+from __future__ import annotations
+
+import ast
+import math
+import os
+from pathlib import Path
+import pty
+import re
+import select
+import subprocess
+import sys
+import time
+
+from ackermann_msgs.msg import AckermannDriveStamped
+from diagnostic_msgs.msg import DiagnosticArray
+from fourwd_sim.messages import stamp_to_seconds
+from geometry_msgs.msg import PoseWithCovarianceStamped, Twist, TwistStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from ros_harness import BIN, Harness, PARAMS
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray, String
+from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import MarkerArray
+
+ROOT = Path(__file__).resolve().parent.parent
+LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+JAZZY_HASHES = {
+    'tf2_msgs/msg/TFMessage':
+        'RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087',
+    'ackermann_msgs/msg/AckermannDriveStamped':
+        'RIHS01_48ca7612a08d3bb72744fd98b71b7cf2ea24c6ad50fa4e1aa0bbad963c90d8cf',
+}
+
+
+@pytest.fixture
+def ros():
+    h = Harness()
+    yield h
+    h.close()
+
+
+def t_of(m) -> float:
+    return stamp_to_seconds(m.header.stamp)
+
+
+def yaw_of(q) -> float:
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def speed(m: Odometry) -> float:
+    return math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y)
+
+
+def test_interface_packages_have_jazzys_type_hashes(ros) -> None:
+    for msg_type, topic in ((TFMessage, '/hash_tf'), (AckermannDriveStamped, 'hash_drive')):
+        ros.publisher(msg_type, topic)
+    got = {}
+    assert ros.spin_until(lambda: got.update({
+        i.topic_type: str(i.topic_type_hash) for t in ('/hash_tf', '/hash_drive')
+        for i in ros.node.get_publishers_info_by_topic(t)}) or len(got) == 2, 10)
+    assert got == JAZZY_HASHES
+
+
+# -- TF and the robot description ----------------------------------------------------------
+def test_tf_odom_to_base_link_is_the_odometry_pose_with_its_stamp(ros) -> None:
+    odom = ros.collect(Odometry, 'odom')
+    tf = ros.collect(TFMessage, '/tf')
+    ros.start('simulator', '-p', 'initial_speed:=1.0')
+    steer = ros.publisher(Float64, 'cmd/steering')
+    assert ros.spin_until(lambda: len(odom) > 150 and len(tf) > 150, 60,
+                          every=lambda: steer.publish(Float64(data=0.2)))
+    by_stamp = {t_of(m): m for _, m in odom}
+    matched = 0
+    for _, msg in tf:
+        assert len(msg.transforms) == 1
+        tr = msg.transforms[0]
+        assert (tr.header.frame_id, tr.child_frame_id) == ('odom', 'base_link')
+        o = by_stamp.get(t_of(tr))
+        if o is None:
+            continue
+        matched += 1
+        p = o.pose.pose
+        np.testing.assert_allclose(
+            [tr.transform.translation.x, tr.transform.translation.y, tr.transform.translation.z,
+             tr.transform.rotation.z, tr.transform.rotation.w],
+            [p.position.x, p.position.y, 0.0, p.orientation.z, p.orientation.w], atol=0.0)
+    assert matched > 100
+    # it turned: the transform carries a yaw, not only a translation
+    assert abs(yaw_of(tf[-1][1].transforms[0].transform.rotation)) > 0.05
+
+
+def test_several_cars_have_their_own_frames_and_a_static_map(ros) -> None:
+    tf = ros.collect(TFMessage, '/tf')
+    static = ros.collect(TFMessage, '/tf_static', LATCHED)
+    ros.start('simulator', '-p', 'cars:=[car1, car2]', '-p', 'publish_map_odom_tf:=true')
+    assert ros.spin_until(lambda: tf and static, 60)
+    frames = {(t.header.frame_id, t.child_frame_id) for t in tf[-1][1].transforms}
+    assert frames == {('car1/odom', 'car1/base_link'), ('car2/odom', 'car2/base_link')}
+    st = {(t.header.frame_id, t.child_frame_id): t for t in static[-1][1].transforms}
+    assert set(st) == {('map', 'car1/odom'), ('map', 'car2/odom')}
+    assert all(t.transform.rotation.w == 1.0 for t in st.values())
+    # the second car stands 1 m to the side in the shared frame
+    car2 = [t for t in tf[-1][1].transforms if t.child_frame_id == 'car2/base_link'][0]
+    assert car2.transform.translation.y == 1.0
+
+
+def test_urdf_is_read_by_urdfdom_with_wheels_on_the_ground(tmp_path) -> None:
+    from urdf_parser_py.urdf import URDF
+
+    from fourwd_sim.core.paramfile import load_params
+
+    params = load_params(PARAMS)
+    out = subprocess.run([str(BIN / 'fourwd-sim'), 'urdf', '--params', str(PARAMS), '--prefix',
+                          'car1/'], capture_output=True, text=True, check=True, timeout=120)
+    robot = URDF.from_xml_string(out.stdout)
+    links = {link.name for link in robot.links}
+    for w in ('fl', 'fr', 'rl', 'rr'):
+        assert f'car1/wheel_{w}_link' in links
+    assert {'car1/base_link', 'car1/imu_link', 'car1/steering_fl_link',
+            'car1/steering_fr_link'} <= links
+    joints = robot.joint_map
+    veh = params.vehicle
+    r0 = veh.wheel_radius
+    expected = {'steering_joint': (veh.cog_to_front_axle, veh.track_width / 2, r0),
+                'steering_fr_joint': (veh.cog_to_front_axle, -veh.track_width / 2, r0),
+                'wheel_rl_joint': (-veh.cog_to_rear_axle, veh.track_width / 2, r0),
+                'wheel_rr_joint': (-veh.cog_to_rear_axle, -veh.track_width / 2, r0)}
+    for name, xyz in expected.items():
+        np.testing.assert_allclose(joints[name].origin.xyz, xyz, rtol=1e-9)
+    for w in ('fl', 'fr', 'rl', 'rr'):
+        j = joints[f'wheel_{w}_joint']
+        assert j.type == 'continuous' and list(j.axis) == [0.0, 1.0, 0.0]
+        radius = robot.link_map[f'car1/wheel_{w}_link'].visual.geometry.radius
+        assert radius == pytest.approx(r0)   # centre at r0 above base_link: on the ground
+    assert joints['steering_fr_joint'].mimic.joint == 'steering_joint'
+    assert joints['steering_joint'].limit.upper == pytest.approx(veh.max_steering_angle)
+    bad = subprocess.run([str(BIN / 'fourwd-sim'), 'urdf', '--prefix', 'car1'],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and 'must end with "/"' in bad.stderr
+
+
+def test_state_publisher_turns_the_achieved_joint_angles_into_tf(ros) -> None:
+    joints = ros.collect(JointState, 'joint_states')
+    tf = ros.collect(TFMessage, '/tf')
+    static = ros.collect(TFMessage, '/tf_static', LATCHED)
+    desc = ros.collect(String, 'robot_description', LATCHED)
+    ros.start('simulator', '-p', 'initial_speed:=2.0')
+    ros.start('state_publisher')
+    steer = ros.publisher(Float64, 'cmd/steering')
+    wheels = {}
+
+    def moving_joints() -> bool:
+        for _, msg in tf:
+            for t in msg.transforms:
+                if t.header.frame_id != 'odom':
+                    wheels.setdefault(t_of(t), {})[t.child_frame_id] = t
+        return len(wheels) > 50 and bool(static) and bool(desc)
+    assert ros.spin_until(moving_joints, 60, every=lambda: steer.publish(Float64(data=0.15)))
+    assert '<robot name="fourwd_car">' in desc[-1][1].data
+    fixed = {t.child_frame_id: t for t in static[-1][1].transforms}
+    assert set(fixed) == {'imu_link'} and fixed['imu_link'].header.frame_id == 'base_link'
+    by_stamp = {t_of(m): m for _, m in joints}
+    checked = 0
+    for stamp_s, frames in wheels.items():
+        js = by_stamp.get(stamp_s)
+        if js is None or len(frames) < 6:
+            continue
+        pos = dict(zip(js.name, js.position))
+        # steering hinge: a rotation about z by the achieved angle, both sides alike
+        for hinge in ('steering_fl_link', 'steering_fr_link'):
+            assert yaw_of(frames[hinge].transform.rotation) == pytest.approx(
+                pos['steering_joint'], abs=1e-9)
+        # wheel: a rotation about y by its angle
+        q = frames['wheel_rl_link'].transform.rotation
+        angle = 2.0 * math.atan2(q.y, q.w)
+        assert math.remainder(angle - pos['wheel_rl_joint'], 2 * math.pi) == pytest.approx(
+            0.0, abs=1e-9)
+        assert frames['wheel_fl_link'].header.frame_id == 'steering_fl_link'
+        checked += 1
+    assert checked > 30
+    assert pos['steering_joint'] == pytest.approx(0.15)
+
+
+def test_markers_draw_the_tyre_forces_of_tyre_states(ros) -> None:
+    from fourwd_sim.core.paramfile import load_params
+    from fourwd_sim.core.vehicle import D_FX, D_FY, D_FZ, ND
+    from fourwd_sim.description import FORCE_SCALE_M_PER_N
+
+    params = load_params(PARAMS)
+    tyres = ros.collect(Float64MultiArray, 'tyre_states')
+    markers = ros.collect(MarkerArray, 'visualization')
+    ros.start('simulator', '-p', 'initial_speed:=2.0')
+    steer = ros.publisher(Float64, 'cmd/steering')
+    # coasting in a steady turn: the forces change slowly between two publishes
+    assert ros.spin_until(lambda: len(markers) > 40, 60,
+                          every=lambda: steer.publish(Float64(data=0.1)))
+    times = np.array([t for t, _ in markers])
+    rates = 1.0 / np.diff(times[10:])
+    assert np.median(rates) <= 21.0      # <= 20 Hz
+    t_rx, last = markers[-1]
+    before = [m for t, m in tyres if t <= t_rx]
+    d = np.array(before[-1].data).reshape(4, ND)
+    arrows = [m for m in last.markers if m.ns == 'tyre_force']
+    circles = [m for m in last.markers if m.ns == 'friction_circle']
+    assert len(arrows) == 4 and len(circles) == 4
+    assert {m.ns for m in last.markers} >= {'velocity', 'reference_velocity', 'path'}
+    pos = params.vehicle.wheel_positions()
+    for k in range(4):
+        a0, a1 = arrows[k].points
+        assert (a0.x, a0.y) == pytest.approx(tuple(pos[k]))
+        delta = 0.1 if k < 2 else 0.0
+        fx, fy = d[k, D_FX], d[k, D_FY]
+        body = np.array([fx * math.cos(delta) - fy * math.sin(delta),
+                         fx * math.sin(delta) + fy * math.cos(delta)])
+        drawn = np.array([a1.x - a0.x, a1.y - a0.y]) / FORCE_SCALE_M_PER_N
+        np.testing.assert_allclose(drawn, body, rtol=0.03, atol=0.05)
+        radius = math.hypot(circles[k].points[0].x - pos[k, 0], circles[k].points[0].y - pos[k, 1])
+        assert radius / FORCE_SCALE_M_PER_N == pytest.approx(params.tyre.peak_mu * d[k, D_FZ],
+                                                             rel=0.02)
+    assert np.sum(d[:, D_FY]) > 0.5, d    # it really corners: lateral forces to draw
+
+
+# -- standard commands ---------------------------------------------------------------------
+def start_loop(ros, *extra: str) -> tuple[list, list]:
+    odom = ros.collect(Odometry, 'odom')
+    ref = ros.collect(TwistStamped, 'reference')
+    ros.start('simulator')
+    ros.start('reference_model', *extra)
+    ros.start('controller')
+    assert ros.spin_until(lambda: odom and ros.node.count_subscribers('/cmd_vel') > 0
+                          and ros.node.count_subscribers('/drive') > 0, 60)
+    return odom, ref
+
+
+def settle(ros, odom, publish, seconds: float) -> None:
+    t0 = time.monotonic()
+    state = {'next': 0.0}
+
+    def feed() -> None:
+        if time.monotonic() >= state['next']:
+            state['next'] = time.monotonic() + 0.05
+            publish()
+    assert ros.spin_until(lambda: time.monotonic() - t0 > seconds, seconds + 30, every=feed)
+
+
+def test_cmd_vel_reaches_the_commanded_speed_and_yaw_rate(ros) -> None:
+    odom, ref = start_loop(ros)
+    pub = ros.publisher(TwistStamped, 'cmd_vel')
+    cmd = TwistStamped()
+    cmd.twist.linear.x, cmd.twist.angular.z = 2.0, 0.6
+    settle(ros, odom, lambda: pub.publish(cmd), 8.0)
+    v = np.array([speed(m) for _, m in odom[-50:]])
+    r = np.array([m.twist.twist.angular.z for _, m in odom[-50:]])
+    assert np.mean(v) == pytest.approx(2.0, rel=0.02)
+    assert np.mean(r) == pytest.approx(0.6, rel=0.05)
+    # backwards: a negative target speed brakes to standstill and holds, no division by zero
+    cmd.twist.linear.x, cmd.twist.angular.z = -1.0, 0.6
+    settle(ros, odom, lambda: pub.publish(cmd), 4.0)
+    assert speed(odom[-1][1]) < 0.05 and ref[-1][1].twist.linear.x == 0.0
+    assert abs(ref[-1][1].twist.angular.z) < 1e-9
+    assert ros.procs['reference_model'].poll() is None
+
+
+def test_unstamped_twist_when_asked_for(ros) -> None:
+    odom, _ = start_loop(ros, '-p', 'cmd_vel_stamped:=false')
+    pub = ros.publisher(Twist, 'cmd_vel')
+    settle(ros, odom, lambda: pub.publish(Twist()) if False else pub.publish(
+        Twist(linear=type(Twist().linear)(x=1.5))), 6.0)
+    assert speed(odom[-1][1]) == pytest.approx(1.5, rel=0.02)
+
+
+def test_ackermann_drive_speed_steering_and_acceleration_limit(ros) -> None:
+    odom, ref = start_loop(ros)
+    pub = ros.publisher(AckermannDriveStamped, 'drive')
+    cmd = AckermannDriveStamped()
+    cmd.drive.speed, cmd.drive.steering_angle, cmd.drive.acceleration = 2.5, 0.1, 1.0
+    n0 = len(ref)
+    settle(ros, odom, lambda: pub.publish(cmd), 5.0)
+    v_r = np.array([math.hypot(m.twist.linear.x, m.twist.linear.y) for _, m in ref[n0:]])
+    t_r = np.array([t_of(m) for _, m in ref[n0:]])
+    ramp = (v_r > 0.5) & (v_r < 2.0)
+    slope = np.polyfit(t_r[ramp], v_r[ramp], 1)[0]
+    assert slope == pytest.approx(1.0, rel=0.05)         # the acceleration limit asked for
+    assert speed(odom[-1][1]) == pytest.approx(2.5, rel=0.02)
+    assert odom[-1][1].twist.twist.angular.z > 0.3        # it turns left
+    # the newest valid source is in charge, and the switch is logged
+    accel = ros.publisher(Float64, 'driver/acceleration')
+    settle(ros, odom, lambda: accel.publish(Float64(data=-1.0)), 1.0)
+    assert "now following 'driver/steering + driver/acceleration' (was 'drive')" in \
+        ros.log('reference_model')
+
+
+def test_wrong_type_and_incompatible_qos_are_named_never_silent(ros) -> None:
+    ros.start('simulator')
+    ros.start('reference_model')
+    odom = ros.collect(Odometry, 'odom')
+    assert ros.spin_until(lambda: odom, 60)
+    ros.publisher(String, 'cmd_vel')              # a String where a TwistStamped belongs
+    best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    ros.publisher(Float64, 'cmd/steering', best_effort)
+    t0 = time.monotonic()
+    assert ros.spin_until(lambda: 'expects geometry_msgs/msg/TwistStamped' in
+                          ros.log('reference_model'), 20), ros.log('reference_model')
+    assert time.monotonic() - t0 < 4.0     # within the watch period and discovery
+    line = [ln for ln in ros.log('reference_model').splitlines() if 'expects' in ln][0]
+    assert 'std_msgs/msg/String' in line and '/cmd_vel' in line
+    assert ros.spin_until(lambda: 'incompatible' in ros.log('simulator'), 20), \
+        ros.log('simulator')
+    line = [ln for ln in ros.log('simulator').splitlines() if 'incompatible' in ln][0]
+    assert '/cmd/steering' in line and 'reliability' in line
+
+
+def test_initialpose_places_the_car_at_rest_and_restarts_the_loop(ros) -> None:
+    odom, ref = start_loop(ros, '-p', 'initial_speed:=2.0')
+    pose = ros.publisher(PoseWithCovarianceStamped, 'initialpose')
+    ros.wait_for_subscribers(pose)
+    msg = PoseWithCovarianceStamped()
+    msg.header.frame_id = 'odom'
+    msg.pose.pose.position.x, msg.pose.pose.position.y = 3.0, -2.0
+    msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = math.sin(0.4), math.cos(0.4)
+    accel = ros.publisher(Float64, 'driver/acceleration')
+    settle(ros, odom, lambda: accel.publish(Float64(data=0.0)), 1.0)
+    pose.publish(msg)
+    assert ros.spin_until(lambda: abs(odom[-1][1].pose.pose.position.x - 3.0) < 0.05, 20)
+    o = odom[-1][1]
+    assert o.pose.pose.position.y == pytest.approx(-2.0, abs=0.05)
+    assert yaw_of(o.pose.pose.orientation) == pytest.approx(0.8, abs=0.01)
+    assert speed(o) < 0.05
+    assert 'placed at x 3.000 m, y -2.000 m, yaw 0.800 rad' in ros.log('simulator')
+    # a pose in a frame the car does not know is refused, named
+    msg.header.frame_id = 'somewhere'
+    pose.publish(msg)
+    assert ros.spin_until(lambda: "in frame 'somewhere'" in ros.log('simulator'), 10)
+
+
+def test_diagnostics_on_the_absolute_topic_with_the_achieved_real_time_factor(ros) -> None:
+    diag = ros.collect(DiagnosticArray, '/diagnostics')
+    ros.start('simulator', '-r', '__ns:=/car7')
+    ros.start('reference_model', '-r', '__ns:=/car7')
+
+    def names() -> set:
+        return {s.name for _, m in diag for s in m.status}
+    assert ros.spin_until(lambda: {'simulator: simulation', 'reference_model: reference'}
+                          <= names() and len(diag) > 4, 30)
+    sim = [s for _, m in diag for s in m.status if s.name == 'simulator: simulation'][-1]
+    values = {kv.key: kv.value for kv in sim.values}
+    assert float(values['real_time_factor_achieved']) == pytest.approx(1.0, abs=0.2)
+
+
+# -- teleop, launch, bring-up ---------------------------------------------------------------
+def read_until(fd: int, pattern: str, timeout: float) -> str:
+    out, end = '', time.monotonic() + timeout
+    while time.monotonic() < end and pattern not in out:
+        if select.select([fd], [], [], 0.1)[0]:
+            try:
+                out += os.read(fd, 4096).decode(errors='ignore')
+            except OSError:
+                break
+    return out
+
+
+def test_teleop_drives_from_a_terminal(ros) -> None:
+    drive = ros.collect(AckermannDriveStamped, 'drive')
+    leader, follower = pty.openpty()
+    proc = subprocess.Popen([str(BIN / 'teleop')], stdin=follower, stdout=follower,
+                            stderr=follower, env=ros.env, close_fds=True)
+    os.close(follower)
+    try:
+        assert 'speed  0.00 m/s' in read_until(leader, 'speed  0.00 m/s', 60)
+        os.write(leader, b'www')
+        os.write(leader, b'\x1b[D')                     # left arrow
+        screen = read_until(leader, 'speed  0.75 m/s   steering +0.050 rad', 20)
+        assert 'speed  0.75 m/s   steering +0.050 rad' in screen
+        assert ros.spin_until(lambda: drive and drive[-1][1].drive.speed == 0.75, 20)
+        assert drive[-1][1].drive.steering_angle == pytest.approx(0.05)
+        os.write(leader, b' ')
+        assert ros.spin_until(lambda: drive[-1][1].drive.speed == 0.0, 20)
+        os.write(leader, b'd')
+        os.write(leader, b'q')
+        assert proc.wait(20) == 0
+        assert drive[-1][1].drive.speed == 0.0 and drive[-1][1].drive.steering_angle == 0.0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        os.close(leader)
+    no_tty = subprocess.run([str(BIN / 'teleop')], stdin=subprocess.DEVNULL, env=ros.env,
+                            capture_output=True, text=True, timeout=60)
+    assert no_tty.returncode == 2 and 'needs a terminal' in no_tty.stderr
+
+
+def test_launch_file_names_only_what_is_installed() -> None:
+    """`launch` is not on PyPI: check the file statically, and its node set is stack()'s."""
+    from fourwd_sim.bringup import stack
+
+    text = (ROOT / 'launch' / 'sim.launch.py').read_text()
+    tree = ast.parse(text)
+    setup = (ROOT / 'setup.py').read_text()
+    scripts = set(re.findall(r"'([a-z_\-]+) = fourwd_sim", setup))
+    args = {n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
+            and getattr(n.func, 'id', '') == 'DeclareLaunchArgument'}
+    assert args == {'params_file', 'namespace', 'use_sim_time', 'rviz', 'record'}
+    assert 'generate_launch_description' in {n.name for n in tree.body
+                                             if isinstance(n, ast.FunctionDef)}
+    for node in stack(True, record=''):
+        assert node.executable in scripts
+    # files it names exist and setup.py installs them
+    assert (ROOT / 'config' / 'model_car.yaml').is_file()
+    assert (ROOT / 'rviz' / 'fourwd_sim.rviz').is_file()
+    assert "glob('launch/*.launch.py')" in setup and "glob('rviz/*.rviz')" in setup
+    import yaml
+    rviz = yaml.safe_load((ROOT / 'rviz' / 'fourwd_sim.rviz').read_text())
+    vm = rviz['Visualization Manager']
+    assert vm['Global Options']['Fixed Frame'] == 'odom'
+    classes = {d['Class'] for d in vm['Displays']}
+    assert {'rviz_default_plugins/RobotModel', 'rviz_default_plugins/TF',
+            'rviz_default_plugins/Odometry', 'rviz_default_plugins/MarkerArray'} <= classes
+    for name in ('robot_state_publisher', 'rviz2', 'launch_ros'):
+        assert name in (ROOT / 'package.xml').read_text()
+
+
+def test_fourwd_sim_up_starts_a_connected_stack_that_drives(ros, tmp_path) -> None:
+    odom = ros.collect(Odometry, '/car3/odom')
+    desc = ros.collect(String, '/car3/robot_description', LATCHED)
+    bag = tmp_path / 'bag'
+    proc = subprocess.Popen([str(BIN / 'fourwd-sim'), 'up', '--params', str(PARAMS),
+                             '--namespace', 'car3', '--record', str(bag)], env=ros.env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        line = ''
+        fd = proc.stdout.fileno()
+        end = time.monotonic() + 120
+        while 'connected' not in line and time.monotonic() < end and proc.poll() is None:
+            if select.select([fd], [], [], 0.1)[0]:
+                line += proc.stdout.readline()
+            ros.spin_for(0.01)
+        assert 'simulator, reference_model, controller, state_publisher, recorder connected' \
+            in line, line
+        pub = ros.publisher(AckermannDriveStamped, '/car3/drive')
+        cmd = AckermannDriveStamped()
+        cmd.drive.speed = 1.0
+        settle(ros, odom, lambda: pub.publish(cmd), 4.0)
+        assert speed(odom[-1][1]) == pytest.approx(1.0, rel=0.02)
+        assert desc and '<robot' in desc[-1][1].data
+    finally:
+        proc.send_signal(2)
+        out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out
+    info = subprocess.run([str(BIN / 'fourwd-sim'), 'bag', 'info', str(bag)],
+                          capture_output=True, text=True, timeout=120)
+    assert info.returncode == 0, info.stderr
+    for topic, kind in (('/tf', 'tf2_msgs/msg/TFMessage'),
+                        ('/car3/robot_description', 'std_msgs/msg/String'),
+                        ('/tf_static', 'tf2_msgs/msg/TFMessage'),
+                        ('/car3/drive', 'ackermann_msgs/msg/AckermannDriveStamped')):
+        row = [ln for ln in info.stdout.splitlines() if f'Topic: {topic} |' in ln]
+        assert row and f'Type: {kind}' in row[0], info.stdout
+        count = int(re.search(r'Count: (\d+)', row[0]).group(1))
+        assert count >= 1
+    latched = [ln for ln in info.stdout.splitlines() if 'robot_description' in ln][0]
+    assert 'transient_local' in latched
+    assert re.search(r'Duration:\s+\d+\.\d+s', info.stdout)
+    # Foxglove decodes MCAP by the schemas in the file: every channel has one
+    from fourwd_sim.bag.reader import mcap_schemas
+    schemas = mcap_schemas(next(bag.glob('*.mcap')))
+    assert schemas['/tf'][0] == 'ros2msg'
+    assert 'geometry_msgs/TransformStamped[] transforms' in schemas['/tf'][1]
+    assert 'float32 steering_angle' in schemas['/car3/drive'][1]
+
+
+def test_fourwd_sim_node_runs_a_node_by_name(ros) -> None:
+    odom = ros.collect(Odometry, 'odom')
+    proc = subprocess.Popen([str(BIN / 'fourwd-sim'), 'node', 'simulator', '--ros-args',
+                             '--params-file', str(PARAMS)], env=ros.env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        assert ros.spin_until(lambda: len(odom) > 5, 60)
+    finally:
+        proc.send_signal(2)
+        assert proc.wait(30) == 0
+    bad = subprocess.run([str(BIN / 'fourwd-sim'), 'node', 'simulatr'], capture_output=True,
+                         text=True, timeout=60, env=ros.env)
+    assert bad.returncode == 2 and 'expected one of simulator' in bad.stderr
+
+
+def test_bag_info_refuses_what_is_not_a_bag(tmp_path) -> None:
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'bag', 'info', str(tmp_path)],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and 'no metadata.yaml' in res.stderr

@@ -117,7 +117,7 @@ class CarMarkers:
         self.reference.points = self._points(((0.0, 0.0, z), (VELOCITY_SCALE_S * rx,
                                                               VELOCITY_SCALE_S * ry, z)))
         self.reference.color.a = 1.0 if reference_xy is not None else 0.0
-        self._trail.append((float(x[X]), float(x[Y]), 0.0))
-        self.path.points = self._points(self._trail)
+        self._trail.append(Point(x=float(x[X]), y=float(x[Y])))   # each point made once
+        self.path.points = list(self._trail)
         for m in self.array.markers:
             m.header.stamp = t

@@ -244,7 +244,8 @@ def start_loop(ros, *extra: str) -> tuple[list, list]:
     return odom, ref
 
 
-def settle(ros, odom, publish, seconds: float) -> None:
+def settle(ros, odom, publish, seconds: float, until=None) -> None:
+    """Publish a command at 20 Hz for ``seconds``, then on until ``until(odom)`` (<= 30 s)."""
     t0 = time.monotonic()
     state = {'next': 0.0}
 
@@ -253,6 +254,14 @@ def settle(ros, odom, publish, seconds: float) -> None:
             state['next'] = time.monotonic() + 0.05
             publish()
     assert ros.spin_until(lambda: time.monotonic() - t0 > seconds, seconds + 30, every=feed)
+    if until is not None:
+        ros.spin_until(lambda: until(odom), 30, every=feed)
+
+
+def steady_at(value: float, rel: float, quantity=speed, n: int = 50):
+    """Predicate: the last n odometry messages all within rel of value (a settled car)."""
+    return lambda odom: len(odom) >= n and all(
+        abs(quantity(m) - value) <= rel * abs(value) for _, m in odom[-n:])
 
 
 def test_cmd_vel_reaches_the_commanded_speed_and_yaw_rate(ros) -> None:
@@ -260,7 +269,8 @@ def test_cmd_vel_reaches_the_commanded_speed_and_yaw_rate(ros) -> None:
     pub = ros.publisher(TwistStamped, 'cmd_vel')
     cmd = TwistStamped()
     cmd.twist.linear.x, cmd.twist.angular.z = 2.0, 0.6
-    settle(ros, odom, lambda: pub.publish(cmd), 8.0)
+    v_ok, r_ok = steady_at(2.0, 0.01), steady_at(0.6, 0.025, lambda m: m.twist.twist.angular.z)
+    settle(ros, odom, lambda: pub.publish(cmd), 4.0, lambda o: v_ok(o) and r_ok(o))
     v = np.array([speed(m) for _, m in odom[-50:]])
     r = np.array([m.twist.twist.angular.z for _, m in odom[-50:]])
     assert np.mean(v) == pytest.approx(2.0, rel=0.02)
@@ -276,8 +286,9 @@ def test_cmd_vel_reaches_the_commanded_speed_and_yaw_rate(ros) -> None:
 def test_unstamped_twist_when_asked_for(ros) -> None:
     odom, _ = start_loop(ros, '-p', 'cmd_vel_stamped:=false')
     pub = ros.publisher(Twist, 'cmd_vel')
-    settle(ros, odom, lambda: pub.publish(Twist()) if False else pub.publish(
-        Twist(linear=type(Twist().linear)(x=1.5))), 6.0)
+    cmd = Twist()
+    cmd.linear.x = 1.5
+    settle(ros, odom, lambda: pub.publish(cmd), 3.0, steady_at(1.5, 0.01))
     assert speed(odom[-1][1]) == pytest.approx(1.5, rel=0.02)
 
 
@@ -287,7 +298,7 @@ def test_ackermann_drive_speed_steering_and_acceleration_limit(ros) -> None:
     cmd = AckermannDriveStamped()
     cmd.drive.speed, cmd.drive.steering_angle, cmd.drive.acceleration = 2.5, 0.1, 1.0
     n0 = len(ref)
-    settle(ros, odom, lambda: pub.publish(cmd), 5.0)
+    settle(ros, odom, lambda: pub.publish(cmd), 3.0, steady_at(2.5, 0.01))
     v_r = np.array([math.hypot(m.twist.linear.x, m.twist.linear.y) for _, m in ref[n0:]])
     t_r = np.array([t_of(m) for _, m in ref[n0:]])
     ramp = (v_r > 0.5) & (v_r < 2.0)
@@ -450,7 +461,7 @@ def test_fourwd_sim_up_starts_a_connected_stack_that_drives(ros, tmp_path) -> No
         pub = ros.publisher(AckermannDriveStamped, '/car3/drive')
         cmd = AckermannDriveStamped()
         cmd.drive.speed = 1.0
-        settle(ros, odom, lambda: pub.publish(cmd), 4.0)
+        settle(ros, odom, lambda: pub.publish(cmd), 2.0, steady_at(1.0, 0.01))
         assert speed(odom[-1][1]) == pytest.approx(1.0, rel=0.02)
         assert desc and '<robot' in desc[-1][1].data
     finally:
@@ -498,3 +509,19 @@ def test_bag_info_refuses_what_is_not_a_bag(tmp_path) -> None:
     res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'bag', 'info', str(tmp_path)],
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and 'no metadata.yaml' in res.stderr
+
+
+def test_the_recorder_records_cmd_vel_as_it_is_published(ros, tmp_path) -> None:
+    """cmd_vel as a plain Twist (cmd_vel_stamped false): recorded as a Twist, not dropped."""
+    bag = tmp_path / 'bag'
+    ros.start('recorder', '-p', f'output:={bag}', params=None)
+    pub = ros.publisher(Twist, 'cmd_vel')
+    msg = Twist()
+    msg.linear.x = 1.25
+    assert ros.spin_until(lambda: pub.get_subscription_count() > 0, 30,
+                          every=lambda: pub.publish(msg))
+    ros.spin_until(lambda: False, 1.0, every=lambda: pub.publish(msg))
+    assert ros.stop('recorder') == 0
+    from fourwd_sim.bag.reader import read_bag
+    got = read_bag(bag, ['/cmd_vel'])['/cmd_vel']
+    assert len(got) > 10 and got[-1][1].linear.x == 1.25

@@ -66,16 +66,23 @@ class RecorderNode(Node):
                                               clock=self._steady)
 
     def _subscribe_known(self) -> None:
-        if not self._pending:
-            return
         graph = dict(self.get_topic_names_and_types())
+        for topic, (msgtype, _) in list(self._subs.items()):
+            # a topic published with another type than the table's (cmd_vel as a plain
+            # Twist): record what is published; a bag holds one type per topic
+            if topic in self._bag.counts or topic not in graph:
+                continue
+            types = sorted({i.topic_type for i in self.get_publishers_info_by_topic(topic)})
+            if types and msgtype not in types:
+                self.destroy_subscription(self._subs.pop(topic)[1])
+                self._pending[topic] = types[0]
         for topic, msgtype in list(self._pending.items()):
             msgtype = msgtype or (graph.get(topic) or [None])[0]
             if msgtype is None:
                 continue   # not seen yet; try again later
-            self._subs[topic] = self.create_subscription(
+            self._subs[topic] = (msgtype, self.create_subscription(
                 _message_class(msgtype), topic, self._writer_for(topic, msgtype),
-                RECORD_LATCHED_QOS if topic in self._latched else RECORD_QOS, raw=True)
+                RECORD_LATCHED_QOS if topic in self._latched else RECORD_QOS, raw=True))
             del self._pending[topic]
 
     def _writer_for(self, topic: str, msgtype: str):

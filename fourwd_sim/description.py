@@ -19,6 +19,7 @@ from xml.etree import ElementTree
 
 import numpy as np
 
+from . import topics
 from .core.errors import InputError
 from .core.params import VehicleParams
 from .core.vehicle import WHEEL_NAMES
@@ -29,7 +30,7 @@ STEERING_JOINT = 'steering_joint'
 #: the right front hinge follows steering_joint (URDF mimic)
 STEERING_FR_JOINT = 'steering_fr_joint'
 STEERING_LINKS = ('steering_fl_link', 'steering_fr_link')
-BASE_LINK = 'base_link'
+BASE_LINK = topics.BASE_FRAME
 IMU_LINK = 'imu_link'
 IMU_JOINT = 'imu_joint'
 #: The order of ``joint_states``: the four wheels, then the steering.

@@ -50,6 +50,11 @@ RESET = 'reset'
 NODE_RESET = '~/reset'
 LOOP_RESET_SERVICES = ('reference_model/reset', 'controller/reset')
 
+#: Default frames (REP 105): the simulator's odom_frame_id, base_frame_id, map_frame_id.
+ODOM_FRAME = 'odom'
+BASE_FRAME = 'base_link'
+MAP_FRAME = 'map'
+
 #: Message type of every topic the recorder records by default.
 TOPIC_TYPES = {
     ODOM: 'nav_msgs/msg/Odometry',

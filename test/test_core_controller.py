@@ -144,3 +144,18 @@ def test_hard_braking_to_standstill_never_drives_backwards(car) -> None:
     assert res.ref[-1, 0] == 0.0
     assert np.max(res.x) - res.x[-1] < 0.02          # it never rolls back more than 2 cm
     assert abs(res.v[-1]) < 0.02
+
+
+def test_the_lqr_schedule_is_rebuilt_only_when_what_it_depends_on_changes(car) -> None:
+    from dataclasses import replace
+
+    law = TrackingController(car)
+    assert law.schedule_builds == 1
+    law.set_params(car)                                          # the same car
+    law.set_config(replace(law.config, speed_kp=40.0))           # not an LQR input
+    assert law.schedule_builds == 1
+    gains = law.gains.copy()
+    law.set_config(replace(law.config, steering_scale=0.1))      # an LQR weight
+    assert law.schedule_builds == 2 and not np.allclose(law.gains, gains)
+    law.set_params(car.with_surface('snow'))                     # the plant's stiffness
+    assert law.schedule_builds == 3

@@ -138,7 +138,7 @@ def test_tiny_wheel_inertia_is_stable_at_every_speed(car) -> None:
         integ = drive(stiff, free_rolling_state(stiff, v0), u_of(0.03, 0.1, 0.1, 0.1, 0.1), 1.0)
         assert np.all(np.isfinite(integ.x)), v0
         assert int(integ.stats[4]) == 0
-        v, beta = speed_and_side_slip(integ.x)
+        v, beta = speed_and_side_slip(integ.x[VX], integ.x[VY])
         assert v > v0 and abs(beta) < 0.3
 
 

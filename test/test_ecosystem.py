@@ -324,7 +324,9 @@ def test_wrong_type_and_incompatible_qos_are_named_never_silent(ros) -> None:
     t0 = time.monotonic()
     assert ros.spin_until(lambda: 'expects geometry_msgs/msg/TwistStamped' in
                           ros.log('reference_model'), 20), ros.log('reference_model')
-    assert time.monotonic() - t0 < 4.0     # within the watch period and discovery
+    took = time.monotonic() - t0
+    print(f'wrong type on cmd_vel named after {took:.2f} s')
+    assert took < 3.0     # within about 2 s: the watch period (1 s) and discovery
     line = [ln for ln in ros.log('reference_model').splitlines() if 'expects' in ln][0]
     assert 'std_msgs/msg/String' in line and '/cmd_vel' in line
     assert ros.spin_until(lambda: 'incompatible' in ros.log('simulator'), 20), \

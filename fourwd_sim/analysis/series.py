@@ -9,6 +9,7 @@ import numpy as np
 
 from .. import topics
 from ..bag.reader import BagError, read_bag
+from ..core.vehicle import speed_and_side_slip
 
 
 def _ns_to_s(t: list[int], t0: int) -> np.ndarray:
@@ -66,11 +67,11 @@ class RunSeries:
 
     @property
     def v(self) -> np.ndarray:
-        return np.hypot(self.vx, self.vy)
+        return speed_and_side_slip(self.vx, self.vy)[0]
 
     @property
     def beta(self) -> np.ndarray:
-        return np.where(self.v > 1e-3, np.arctan2(self.vy, self.vx), 0.0)
+        return speed_and_side_slip(self.vx, self.vy)[1]
 
 
 def _ns(topic: str, names: list[str]) -> str | None:
@@ -136,8 +137,7 @@ def load_series(bag: str | Path) -> RunSeries:
         s.t_ref = _ns_to_s([t for t, _ in r], t0)
         lx = np.array([m.twist.linear.x for _, m in r])
         ly = np.array([m.twist.linear.y for _, m in r])
-        s.v_ref = np.hypot(lx, ly)
-        s.beta_ref = np.where(s.v_ref > 1e-6, np.arctan2(ly, lx), 0.0)
+        s.v_ref, s.beta_ref = speed_and_side_slip(lx, ly)
         s.r_ref = np.array([m.twist.angular.z for _, m in r])
     if (js := _ns(topics.JOINT_STATES, names)) and data[js]:
         j = [m for _, m in data[js] if len(m.velocity) >= 4]

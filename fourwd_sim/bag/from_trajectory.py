@@ -9,8 +9,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from .writer import BagWriter
+from .. import topics
 from ..core.params import ModelParams, parameters_yaml
 from ..core.scenario import Trajectory
+from ..core.vehicle import STEERING, TAU_FL
 
 
 def write_trajectory_bag(tr: Trajectory, path: str | Path,
@@ -20,19 +22,19 @@ def write_trajectory_bag(tr: Trajectory, path: str | Path,
     from nav_msgs.msg import Odometry
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
+    from std_msgs.msg import Float64MultiArray, String
 
-    from ..messages import (fill_joint_state, fill_odometry, stamp, STEERING_JOINT,
-                            tyre_layout_dims, WHEEL_JOINTS)
+    from ..messages import (fill_joint_state, fill_odometry, JOINT_STATE_NAMES, stamp,
+                            tyre_layout_dims)
 
     bag = BagWriter(path)
-    topics = {'/odom': 'nav_msgs/msg/Odometry', '/joint_states': 'sensor_msgs/msg/JointState',
-              '/tyre_states': 'std_msgs/msg/Float64MultiArray'}
-    for t, ty in topics.items():
-        bag.add_topic(t, ty)
+    names = {t: f'/{t}' for t in (topics.ODOM, topics.JOINT_STATES, topics.TYRE_STATES,
+                                  topics.MODEL_PARAMETERS)}
+    for t in (topics.ODOM, topics.JOINT_STATES, topics.TYRE_STATES):
+        bag.add_topic(names[t], topics.TOPIC_TYPES[t])
     odom = Odometry()
-    odom.header.frame_id, odom.child_frame_id = 'odom', 'base_link'
-    js = JointState(name=list(WHEEL_JOINTS) + [STEERING_JOINT])
+    odom.header.frame_id, odom.child_frame_id = topics.ODOM_FRAME, topics.BASE_FRAME
+    js = JointState(name=list(JOINT_STATE_NAMES))
     ty_msg = Float64MultiArray()
     ty_msg.layout.dim = tyre_layout_dims()
     zeros = np.zeros(4)
@@ -41,15 +43,14 @@ def write_trajectory_bag(tr: Trajectory, path: str | Path,
         st = stamp(tr.t[k])
         odom.header.stamp = js.header.stamp = st
         fill_odometry(odom, tr.x[k])
-        fill_joint_state(js, tr.x[k], zeros, tr.u[k, 1:], float(tr.u[k, 0]))
+        fill_joint_state(js, tr.x[k], zeros, tr.u[k, TAU_FL:TAU_FL + 4], float(tr.u[k, STEERING]))
         ty_msg.data = tr.diag[k].ravel().tolist()
-        bag.write('/odom', ns, serialize_message(odom))
-        bag.write('/joint_states', ns, serialize_message(js))
-        bag.write('/tyre_states', ns, serialize_message(ty_msg))
+        bag.write(names[topics.ODOM], ns, serialize_message(odom))
+        bag.write(names[topics.JOINT_STATES], ns, serialize_message(js))
+        bag.write(names[topics.TYRE_STATES], ns, serialize_message(ty_msg))
     if params is not None:
-        from std_msgs.msg import String
-
-        bag.add_topic('/model_parameters', 'std_msgs/msg/String')
-        bag.write('/model_parameters', 0, serialize_message(String(data=parameters_yaml(params))))
+        name = names[topics.MODEL_PARAMETERS]
+        bag.add_topic(name, topics.TOPIC_TYPES[topics.MODEL_PARAMETERS])
+        bag.write(name, 0, serialize_message(String(data=parameters_yaml(params))))
     bag.close()
     return Path(path)

@@ -16,8 +16,8 @@ from .controller import ControllerConfig, TrackingController
 from .integrator import Integrator
 from .params import ModelParams, surface
 from .reference import ReferenceGenerator
-from .vehicle import (diagnostics, free_rolling_state, NU, OMEGA_FL, STEERING, TAU_FL, VX, VY, X,
-                      Y, YAW_RATE)
+from .vehicle import (diagnostics, free_rolling_state, NU, OMEGA_FL, speed_and_side_slip,
+                      STEERING, TAU_FL, VX, VY, X, Y, YAW_RATE)
 
 
 def step_input(t0_s: float, value: float) -> Callable[[float], float]:
@@ -103,9 +103,8 @@ def run(params: ModelParams, man: Manoeuvre, mode: str = 'closed',
                               x[OMEGA_FL:OMEGA_FL + 4])
             u[STEERING] = cmd.steering_rad
             u[TAU_FL:TAU_FL + 4] = cmd.torques_nm
-        v = math.hypot(x[VX], x[VY])
-        out['t'][k], out['v'][k] = t, v
-        out['beta'][k] = math.atan2(x[VY], x[VX]) if v > 1e-3 else 0.0
+        out['t'][k] = t
+        out['v'][k], out['beta'][k] = speed_and_side_slip(x[VX], x[VY])
         out['r'][k], out['x'][k], out['y'][k] = x[YAW_RATE], x[X], x[Y]
         out['pk'][k] = plant_params.tyre.peak_slip
         ref[k] = r_state

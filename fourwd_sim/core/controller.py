@@ -47,6 +47,7 @@ from .errors import InputError, ParameterError
 from .params import ModelParams, STEERING_MODES
 from .reference import LinearModel
 from .schema import dataclass_specs, spec_field
+from .vehicle import speed_and_side_slip
 
 
 @dataclass(frozen=True)
@@ -102,6 +103,28 @@ class ControllerConfig:
     deficit_side_slip: float = spec_field(
         math.radians(1.0), 'rad', 'friction-deficit detector: |beta - beta_r| that confirms it',
         low=1e-4, high=0.5)
+    deficit_min_speed: float = spec_field(
+        1.0, 'm/s', 'friction-deficit detector: only above this speed', low=0.0, high=30.0)
+    deficit_rate_ratio: float = spec_field(
+        0.3, '1', 'friction-deficit detector: over-rotation beyond this fraction of |r| ...',
+        low=0.0, high=10.0)
+    deficit_rate_offset: float = spec_field(
+        0.1, 'rad/s', '... plus this counts as a deficit', low=0.0, high=10.0)
+    stabiliser_exit_ratio: float = spec_field(
+        0.5, '1', 'stabiliser hysteresis: it ends below this fraction of max_side_slip (or of '
+        'deficit_side_slip off the reference)', low=0.01, high=1.0)
+    min_friction_estimate: float = spec_field(
+        0.02, '1', 'the friction estimate never drops below this fraction of mu_peak',
+        low=1e-3, high=1.0)
+    yaw_rate_friction_margin: float = spec_field(
+        0.9, '1', 'the yaw-rate target is held to this fraction of mu_estimate g / v',
+        low=0.05, high=1.0)
+    rolling_feed_forward_speed: float = spec_field(
+        0.05, 'm/s', 'rolling resistance is fed forward above this reference speed',
+        low=0.0, high=5.0)
+    min_traction_scale: float = spec_field(
+        0.05, '1', 'traction control never cuts a wheel below this fraction of its cap',
+        low=0.0, high=1.0)
 
     def __post_init__(self) -> None:
         if self.steering_mode not in STEERING_MODES:
@@ -145,6 +168,9 @@ class TrackingController:
 
     SPEEDS = np.concatenate([np.linspace(0.5, 5.0, 19), np.linspace(5.5, 25.0, 40)])
     MIN_LATERAL_SPEED = 0.5   # m/s: below it, feed-forward only (1/v model)
+    LATERAL_BLEND_START = 0.2  # m/s: the lateral feedback fades in from here to MIN_LATERAL_SPEED
+    SLIP_SPEED_FLOOR = 0.5     # m/s: the slip's denominator at standstill (regularised)
+    MAX_LATERAL_USE = 0.99     # friction share lateral force may take before no drive is left
 
     def __init__(self, params: ModelParams, config: ControllerConfig | None = None) -> None:
         self.config = config or ControllerConfig()
@@ -167,6 +193,7 @@ class TrackingController:
         self.rolling_force = v.rolling_resistance * v.mass * v.gravity
         self.front_share = params.front_wheel_load / (params.front_wheel_load
                                                       + params.rear_wheel_load)
+        self.wheel_xy = v.wheel_positions()
         self._schedule()
 
     def set_config(self, config: ControllerConfig) -> None:
@@ -182,6 +209,19 @@ class TrackingController:
         return a, b
 
     def _schedule(self) -> None:
+        """Build the LQR gain schedule, unless nothing it depends on changed."""
+        c = self.config
+        key = (self.plant, self.params.vehicle.yaw_inertia, c.steering_mode,
+               c.control_period_s, c.beta_error_scale, c.yaw_rate_error_scale,
+               c.integral_beta_scale, c.integral_yaw_rate_scale, c.steering_scale,
+               c.yaw_moment_scale)
+        if key == getattr(self, '_schedule_key', None):
+            return
+        self._schedule_key = key
+        self.schedule_builds = getattr(self, 'schedule_builds', 0) + 1
+        self.gains = self._build_schedule()
+
+    def _build_schedule(self) -> np.ndarray:
         from scipy.linalg import solve_discrete_are
 
         c = self.config
@@ -213,7 +253,7 @@ class TrackingController:
             p = solve_discrete_are(ad, bd, q, r)
             k = np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad)
             gains.append(k)
-        self.gains = np.array(gains)          # (n_speeds, n_inputs, n_states)
+        return np.array(gains)                # (n_speeds, n_inputs, n_states)
 
     def reset(self) -> None:
         """Clear integrators and filters."""
@@ -253,47 +293,82 @@ class TrackingController:
     def update(self, ref: np.ndarray, accel_demand: float, vx: float, vy: float,
                yaw_rate: float, omega: np.ndarray, dt: float | None = None) -> ControlOutput:
         """One period: ref = [v_r, beta_r, r_r]; measured vx, vy, r and wheel speeds."""
-        c, p = self.config, self.params
+        c = self.config
         dt = c.control_period_s if dt is None else dt
         vals = (ref[0], ref[1], ref[2], accel_demand, vx, vy, yaw_rate, dt)
         if not all(math.isfinite(float(x)) for x in vals) or not np.all(np.isfinite(omega)):
             raise InputError('controller inputs must be finite')
         v_r, beta_r, r_r = (float(x) for x in ref)
-        v = math.hypot(vx, vy)
-        beta = math.atan2(vy, vx) if v > 0.1 else 0.0
+        v, beta = speed_and_side_slip(vx, vy)
         a_meas = self._measured_acceleration(vx, vy, yaw_rate, dt)
-        # -- longitudinal ---------------------------------------------------
-        # the speed error on the signed speed: a car rolling backwards (vx < 0) is slower
-        # than one at rest, so braking toward v_r = 0 never drives it further backwards
+        # 1. speed loop, on the signed speed
         e_v = v_r - math.copysign(v, vx)
+        force = self._speed_loop(v_r, accel_demand, e_v)
+        # 2. stabiliser mode and the friction the road shows
+        deficit = self._friction_deficit(v, beta, beta_r, yaw_rate, dt)
+        stabilising = self._stabiliser_mode(v, beta, beta_r, deficit)
+        self._estimate_friction(stabilising or deficit or bool(np.any(self._last_slip_over)),
+                                a_meas, dt)
+        beta_r, r_r = self._cap_yaw_rate(v, beta_r, r_r)
+        # 3. lateral law: LQR with feed-forward, or the stabiliser
+        e_beta, e_r = beta - beta_r, yaw_rate - r_r
+        lat_scale = min(max((v - self.LATERAL_BLEND_START) / (self.MIN_LATERAL_SPEED
+                                                              - self.LATERAL_BLEND_START),
+                            0.0), 1.0)
+        if stabilising:
+            delta_cmd, m_z = self._stabiliser(v, beta, yaw_rate)
+            force = min(force, 0.0) if v_r >= v else force   # no drive while sliding
+        else:
+            delta_cmd, m_z = self._tracking_law(v, beta_r, r_r, e_beta, e_r, lat_scale)
+        # 4. steering limits, 5. allocation with traction control, 6. anti-windup
+        delta_cmd, steer_sat = self._limit_steering(delta_cmd, v, beta, yaw_rate, dt)
+        torques, sat = self._allocate(force, m_z, v, yaw_rate, vx, vy, omega, delta_cmd, dt)
+        self._integrate(e_v, force, e_beta, e_r, lat_scale, stabilising,
+                        steer_sat or sat['moment'], sat['force'], dt)
+        return ControlOutput(delta_cmd, torques,
+                             np.array([v_r - v, beta_r - beta, r_r - yaw_rate]))
+
+    # -- the steps of the law ------------------------------------------------
+    def _speed_loop(self, v_r: float, accel_demand: float, e_v: float) -> float:
+        """Return the total longitudinal force: feed-forward plus PI on the speed error."""
+        c = self.config
         if v_r <= 0.0:
             # held at standstill: braking wound the integral negative, and what is left of it
             # would drive the stopped car backwards; the proportional term holds it
             self.speed_integral = max(self.speed_integral, 0.0)
         a_ff = accel_demand if (v_r > 0.0 or accel_demand > 0.0) else 0.0
-        force = (self.mass_eff * a_ff + math.copysign(self.rolling_force, v_r) * (v_r > 0.05)
-                 + c.speed_kp * e_v + self.speed_integral)
-        # -- lateral --------------------------------------------------------
-        lf = p.vehicle.cog_to_front_axle
+        rolling = math.copysign(self.rolling_force, v_r) * (v_r > c.rolling_feed_forward_speed)
+        return self.mass_eff * a_ff + rolling + c.speed_kp * e_v + self.speed_integral
+
+    def _friction_deficit(self, v: float, beta: float, beta_r: float, yaw_rate: float,
+                          dt: float) -> bool:
+        """
+        Tell whether the body turns faster than the path it can curve (r > a_y / v).
+
+        With beta off its reference that is a friction deficit: a car that grips does it
+        only briefly; a road that can no longer carry the corner does it at once, well
+        before beta reaches max_side_slip.
+        """
+        c = self.config
+        if self._a_y is None or v <= c.deficit_min_speed:
+            return False
+        over = (yaw_rate - self._a_y / v) * math.copysign(1.0, yaw_rate)
+        self._over_rotation += min(dt / c.deficit_filter_s, 1.0) * (over - self._over_rotation)
+        return (self._over_rotation > c.deficit_rate_ratio * abs(yaw_rate) + c.deficit_rate_offset
+                and abs(beta - beta_r) > c.deficit_side_slip)
+
+    def _stabiliser_mode(self, v: float, beta: float, beta_r: float, deficit: bool) -> bool:
+        """
+        Enter or leave the stabiliser; return whether it is on.
+
+        |beta| beyond max_side_slip counts only where beta is also off its reference (at
+        low speed and large steering the kinematic side slip alone exceeds it); a deficit
+        starts it at once when the controller steers (torque-only waits for max_side_slip).
+        Leaving: beta small, or back on its reference (with hysteresis), and no deficit.
+        """
+        c = self.config
         lateral_ok = v > self.MIN_LATERAL_SPEED
-        # Friction deficit: the body turns faster than the path it can curve
-        # (r > a_y / v, i.e. d(beta)/dt pushes |beta| up) and beta has left
-        # its reference. A car that grips does this only briefly; a road that
-        # can no longer carry the corner does it at once, well before beta
-        # reaches max_side_slip. The deficit lowers the friction estimate and,
-        # when the controller steers, starts the stabiliser (in torque-only
-        # mode the stabiliser cannot steer and waits for max_side_slip).
-        deficit = False
-        if a_meas is not None and v > 1.0 and self._a_y is not None:
-            over = (yaw_rate - self._a_y / v) * math.copysign(1.0, yaw_rate)
-            self._over_rotation += min(dt / c.deficit_filter_s, 1.0) * (over - self._over_rotation)
-            deficit = (self._over_rotation > 0.3 * abs(yaw_rate) + 0.1
-                       and abs(beta - beta_r) > c.deficit_side_slip)
         early = deficit and c.steering_mode != 'torque_only'
-        # |beta| beyond max_side_slip counts only where beta is also off its
-        # reference: at low speed and large steering the kinematic side slip
-        # alone exceeds it. Leaving: beta small, or back on its reference
-        # (with hysteresis), and no deficit.
         e_beta_abs = abs(beta - beta_r)
         if lateral_ok and ((abs(beta) > c.max_side_slip and e_beta_abs > c.deficit_side_slip)
                            or early):
@@ -301,49 +376,66 @@ class TrackingController:
                 self.lat_integral[:] = 0.0
             self.stabilising = True
         elif self.stabilising and (not lateral_ok or (not early and (
-                abs(beta) < 0.5 * c.max_side_slip
-                or e_beta_abs < 0.5 * c.deficit_side_slip))):
+                abs(beta) < c.stabiliser_exit_ratio * c.max_side_slip
+                or e_beta_abs < c.stabiliser_exit_ratio * c.deficit_side_slip))):
             self.stabilising = False
             self.lat_integral[:] = 0.0
-        stabilising = self.stabilising
-        sliding = stabilising or deficit or bool(np.any(self._last_slip_over))
-        mu_peak = p.tyre.peak_mu
+        return self.stabilising
+
+    def _estimate_friction(self, sliding: bool, a_meas: float | None, dt: float) -> None:
+        """While sliding, what the road gave is what it has; afterwards relax back up."""
+        c = self.config
+        mu_peak = self.params.tyre.peak_mu
         if sliding and a_meas is not None:
-            # what the road gave while sliding is what it has
             self.mu_estimate = min(self.mu_estimate,
-                                   max(a_meas / p.vehicle.gravity, 0.02 * mu_peak))
+                                   max(a_meas / self.params.vehicle.gravity,
+                                       c.min_friction_estimate * mu_peak))
         else:
             self.mu_estimate = min(self.mu_estimate + c.friction_recovery * dt, mu_peak)
-        r_cap = 0.9 * self.mu_estimate * p.vehicle.gravity / max(v, self.MIN_LATERAL_SPEED)
+
+    def _cap_yaw_rate(self, v: float, beta_r: float, r_r: float) -> tuple[float, float]:
+        """Hold the yaw-rate target to what the estimated friction carries (a steady pair)."""
+        c = self.config
+        r_cap = (c.yaw_rate_friction_margin * self.mu_estimate * self.params.vehicle.gravity
+                 / max(v, self.MIN_LATERAL_SPEED))
         if abs(r_r) > r_cap:
             beta_r *= r_cap / abs(r_r)
             r_r = math.copysign(r_cap, r_r)
-        front_align = beta + yaw_rate * lf / max(v, self.MIN_LATERAL_SPEED)
-        alpha_max = c.slip_margin * p.tyre.peak_slip
-        lat_scale = min(max((v - 0.2) / (self.MIN_LATERAL_SPEED - 0.2), 0.0), 1.0)
-        e_beta, e_r = beta - beta_r, yaw_rate - r_r
-        if stabilising:
-            delta_cmd = 0.0 if c.steering_mode == 'torque_only' else front_align
-            # the path's curvature r = a_y / v, with a_y bounded by the friction seen
-            a_y = 0.0 if self._a_y is None else self._a_y
-            a_lim = self.mu_estimate * p.vehicle.gravity
-            r_path = min(max(a_y, -a_lim), a_lim) / max(v, 0.5)
-            m_z = -p.vehicle.yaw_inertia * c.stability_yaw_damping * (yaw_rate - r_path)
-            force = min(force, 0.0) if v_r >= v else force   # no drive while sliding
-        else:
-            delta_ff, m_ff = self.feed_forward(v, beta_r, r_r)
-            k = self.gain(v)
-            if c.steering_mode == 'torque_only':
-                z = np.array([e_beta, e_r, self.lat_integral[0]])
-                delta_cmd, m_z = 0.0, m_ff + lat_scale * float(-(k @ z)[0])
-            else:
-                z = np.array([e_beta, e_r, self.lat_integral[0], self.lat_integral[1]])
-                u_fb = -(k @ z)
-                delta_cmd = delta_ff + lat_scale * float(u_fb[0])
-                m_z = m_ff + lat_scale * float(u_fb[1])
-        # steering limits: front slip angle below the friction peak, angle, rate
+        return beta_r, r_r
+
+    def _stabiliser(self, v: float, beta: float, yaw_rate: float) -> tuple[float, float]:
+        """Front wheels along their velocity; a yaw moment damps r toward the path's r."""
+        c, p = self.config, self.params
+        front_align = beta + yaw_rate * p.vehicle.cog_to_front_axle / max(
+            v, self.MIN_LATERAL_SPEED)
+        delta_cmd = 0.0 if c.steering_mode == 'torque_only' else front_align
+        # the path's curvature r = a_y / v, with a_y bounded by the friction seen
+        a_y = 0.0 if self._a_y is None else self._a_y
+        a_lim = self.mu_estimate * p.vehicle.gravity
+        r_path = min(max(a_y, -a_lim), a_lim) / max(v, self.MIN_LATERAL_SPEED)
+        m_z = -p.vehicle.yaw_inertia * c.stability_yaw_damping * (yaw_rate - r_path)
+        return delta_cmd, m_z
+
+    def _tracking_law(self, v: float, beta_r: float, r_r: float, e_beta: float, e_r: float,
+                      lat_scale: float) -> tuple[float, float]:
+        """Steady-state feed-forward plus the speed-scheduled LQR on the errors."""
+        delta_ff, m_ff = self.feed_forward(v, beta_r, r_r)
+        k = self.gain(v)
+        if self.config.steering_mode == 'torque_only':
+            z = np.array([e_beta, e_r, self.lat_integral[0]])
+            return 0.0, m_ff + lat_scale * float(-(k @ z)[0])
+        z = np.array([e_beta, e_r, self.lat_integral[0], self.lat_integral[1]])
+        u_fb = -(k @ z)
+        return delta_ff + lat_scale * float(u_fb[0]), m_ff + lat_scale * float(u_fb[1])
+
+    def _limit_steering(self, delta_cmd: float, v: float, beta: float, yaw_rate: float,
+                        dt: float) -> tuple[float, bool]:
+        """Front slip angle below the friction peak, then the angle and rate limits."""
+        c, p = self.config, self.params
         steer_sat = False
-        if lateral_ok and c.steering_mode != 'torque_only':
+        if v > self.MIN_LATERAL_SPEED and c.steering_mode != 'torque_only':
+            front_align = beta + yaw_rate * p.vehicle.cog_to_front_axle / v
+            alpha_max = c.slip_margin * p.tyre.peak_slip
             lo, hi = front_align - alpha_max, front_align + alpha_max
             steer_sat = not lo <= delta_cmd <= hi
             delta_cmd = min(max(delta_cmd, lo), hi)
@@ -353,20 +445,22 @@ class TrackingController:
         step = c.max_steering_rate * dt
         delta_cmd = min(max(delta_cmd, self.last_steering - step), self.last_steering + step)
         self.last_steering = delta_cmd
-        # -- allocation -----------------------------------------------------
-        torques, sat = self._allocate(force, m_z, v, yaw_rate, vx, vy, omega, delta_cmd, dt)
-        # -- integrators with anti-windup (conditional integration) --------
-        if not (sat['force'] and math.copysign(1.0, e_v) == math.copysign(1.0, force)):
+        return delta_cmd, steer_sat
+
+    def _integrate(self, e_v: float, force: float, e_beta: float, e_r: float,
+                   lat_scale: float, stabilising: bool, lateral_saturated: bool,
+                   force_saturated: bool, dt: float) -> None:
+        """Anti-windup by conditional integration: not while pushing into a limit."""
+        c = self.config
+        if not (force_saturated and math.copysign(1.0, e_v) == math.copysign(1.0, force)):
             self.speed_integral = min(max(self.speed_integral + c.speed_ki * e_v * dt,
                                           -c.speed_integral_limit), c.speed_integral_limit)
-        if lat_scale > 0.0 and not stabilising and not (steer_sat or sat['moment']):
+        if lat_scale > 0.0 and not stabilising and not lateral_saturated:
             if c.steering_mode == 'torque_only':
                 self.lat_integral[0] += e_r * dt
             else:
                 self.lat_integral[0] += e_beta * dt
                 self.lat_integral[1] += e_r * dt
-        return ControlOutput(delta_cmd, torques,
-                             np.array([v_r - v, beta_r - beta, r_r - yaw_rate]))
 
     def _measured_acceleration(self, vx: float, vy: float, r: float, dt: float) -> float | None:
         """Estimate |a| of the CoG from consecutive body velocities (None at first)."""
@@ -389,26 +483,25 @@ class TrackingController:
         # friction left after the lateral force each wheel needs (a_y = v r)
         mu = p.tyre.peak_mu
         a_y = abs(v * yaw_rate)
-        lat_use = min(a_y / (mu * p.vehicle.gravity), 0.99)
+        lat_use = min(a_y / (mu * p.vehicle.gravity), self.MAX_LATERAL_USE)
         f_cap = c.friction_margin * mu * self.fz * math.sqrt(1.0 - lat_use ** 2)
         # traction control: longitudinal slip of each wheel vs the peak
         s_peak = p.tyre.peak_slip
-        lf, lr = p.vehicle.cog_to_front_axle, p.vehicle.cog_to_rear_axle
-        px = np.array([lf, lf, -lr, -lr])
-        py = np.array([half_w, -half_w, half_w, -half_w])
+        px, py = self.wheel_xy.T
         vbx = vx - yaw_rate * py
         vby = vy + yaw_rate * px
         cd, sd = math.cos(delta), math.sin(delta)
         vxw = np.where([True, True, False, False], vbx * cd + vby * sd, vbx)
         v_roll = omega * self.radius
-        denom = np.maximum(np.maximum(np.abs(vxw), np.abs(v_roll)), 0.5)
+        denom = np.maximum(np.maximum(np.abs(vxw), np.abs(v_roll)), self.SLIP_SPEED_FLOOR)
         slip = (v_roll - vxw) / denom                       # > 0 driving, < 0 braking
         excess = np.abs(slip) - c.slip_margin * s_peak
         pushing = np.sign(slip) == np.sign(f)
         over = (excess > 0.0) & pushing
         self._last_slip_over = np.abs(slip) > s_peak
         self.traction_scale = np.where(
-            over, np.maximum(self.traction_scale - c.traction_gain * dt * excess / s_peak, 0.05),
+            over, np.maximum(self.traction_scale - c.traction_gain * dt * excess / s_peak,
+                             c.min_traction_scale),
             np.minimum(self.traction_scale + c.traction_recovery * dt, 1.0))
         cap = np.minimum(p.vehicle.max_wheel_torque / self.radius, f_cap) * self.traction_scale
         f_lim = np.clip(f, -cap, cap)

@@ -15,7 +15,8 @@ from .jit import njit
 from .params import ModelParams
 from .rcl_yaml import load_document
 from .vehicle import (DIAG_NAMES, dynamics, free_rolling_state, INPUT_NAMES, ND, NU, NX,
-                      OMEGA_FL, STATE_NAMES, VX, VY, WHEEL_NAMES, X, Y, YAW, YAW_RATE)
+                      OMEGA_FL, speed_and_side_slip, STATE_NAMES, VX, VY, WHEEL_NAMES, X, Y,
+                      YAW, YAW_RATE)
 
 
 @dataclass(frozen=True)
@@ -183,8 +184,7 @@ CSV_HEADER = ','.join(('t', 'x', 'y', 'yaw', 'v', 'beta', 'yaw_rate')
 def trajectory_table(tr: Trajectory) -> np.ndarray:
     """Columns of :data:`CSV_HEADER`."""
     x = tr.x
-    v = np.hypot(x[:, VX], x[:, VY])
-    beta = np.where(v > 0.0, np.arctan2(x[:, VY], x[:, VX]), 0.0)
+    v, beta = speed_and_side_slip(x[:, VX], x[:, VY])
     cols = [tr.t, x[:, X], x[:, Y], x[:, YAW], v, beta, x[:, YAW_RATE],
             *(x[:, OMEGA_FL + i] for i in range(4)), x[:, VX], x[:, VY],
             *(tr.u[:, j] for j in range(NU))]

@@ -13,6 +13,7 @@ from .controller import CONTROLLER_SPECS
 from .errors import ParameterError
 from .params import did_you_mean, MODEL_SPECS
 from .schema import BOOL, by_key, DOUBLE, DOUBLE_ARRAY, INTEGER, Spec, STRING, STRING_ARRAY
+from .. import topics
 
 PUBLISH_RATE = Spec('publish_rate_hz', INTEGER, 100, 'Hz',
                     'rate of the state outputs (simulator: odom, joint_states, tyre_states; '
@@ -49,15 +50,15 @@ SIMULATOR_SPECS = (
     Spec('initial_poses', DOUBLE_ARRAY, [], 'm, m, rad',
          'x, y, yaw of each car in the shared map frame, flat (3 per car); empty: side by '
          'side 1 m apart in y; applied at start and reset'),
-    Spec('odom_frame_id', STRING, 'odom', '', 'frame of the odometry pose (a car name is '
-         'prefixed with several cars)', read_only=True),
-    Spec('base_frame_id', STRING, 'base_link', '', 'child frame of the odometry',
+    Spec('odom_frame_id', STRING, topics.ODOM_FRAME, '', 'frame of the odometry pose (a car '
+         'name is prefixed with several cars)', read_only=True),
+    Spec('base_frame_id', STRING, topics.BASE_FRAME, '', 'child frame of the odometry',
          read_only=True),
     Spec('publish_tf', BOOL, True, '', 'publish /tf odom -> base_link with each odometry '
          'message (same stamp, same pose; REP 105)', read_only=True),
     Spec('publish_map_odom_tf', BOOL, False, '', 'publish a static identity map -> odom on '
          '/tf_static (one per car; for tools that want a map frame)', read_only=True),
-    Spec('map_frame_id', STRING, 'map', '', 'parent frame of publish_map_odom_tf',
+    Spec('map_frame_id', STRING, topics.MAP_FRAME, '', 'parent frame of publish_map_odom_tf',
          read_only=True),
     Spec('publish_markers', BOOL, True, '', 'publish visualization (MarkerArray): tyre forces '
          'and friction circles, velocity and reference velocity, path trail', read_only=True),

@@ -21,6 +21,7 @@ FL, FR, RL, RR.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -232,11 +233,23 @@ def free_rolling_state(params: ModelParams, speed_m_s: float = 0.0) -> np.ndarra
     return x
 
 
-def speed_and_side_slip(x: np.ndarray) -> tuple[float, float]:
-    """Return v = |(vx, vy)| (m/s) and beta = atan2(vy, vx) (rad), 0 at rest."""
-    vx, vy = float(x[VX]), float(x[VY])
-    v = math.hypot(vx, vy)
-    return v, (math.atan2(vy, vx) if v > 0.0 else 0.0)
+#: Below this speed the side slip is reported as 0 (m/s): the direction of a velocity this
+#: small is noise. The one threshold for every output, the controller and the analysis.
+SIDE_SLIP_MIN_SPEED_M_S = 0.1
+
+
+def speed_and_side_slip(vx: Any, vy: Any) -> tuple[Any, Any]:
+    """
+    Return v = |(vx, vy)| (m/s) and beta = atan2(vy, vx) (rad) of velocities in base_link.
+
+    Scalars give floats, arrays arrays; beta is 0 below ``SIDE_SLIP_MIN_SPEED_M_S``.
+    """
+    if np.ndim(vx) == 0 and np.ndim(vy) == 0:
+        vx, vy = float(vx), float(vy)
+        v = math.hypot(vx, vy)
+        return v, (math.atan2(vy, vx) if v > SIDE_SLIP_MIN_SPEED_M_S else 0.0)
+    v = np.hypot(vx, vy)
+    return v, np.where(v > SIDE_SLIP_MIN_SPEED_M_S, np.arctan2(vy, vx), 0.0)
 
 
 def kinetic_energy(x: np.ndarray, params: ModelParams) -> float:

@@ -35,6 +35,7 @@ from ..core.controller import CONTROLLER_SPECS, ControllerConfig, TrackingContro
 from ..core.errors import InputError
 from ..core.settings import NODE_SPECS
 from ..core.timekeeping import RateCap
+from ..core.vehicle import speed_and_side_slip
 from ..messages import stamp_to_seconds
 
 
@@ -80,7 +81,9 @@ class ControllerNode(Node):
         config_from_values(values)
 
     def _on_params(self, values: dict[str, Any]) -> None:
-        self._law.set_params(model_from_values(values))
+        params = model_from_values(values)
+        if params != self._law.params:
+            self._law.set_params(params)
         config = config_from_values(values)
         if config != self._law.config:
             self._law.set_config(config)
@@ -101,8 +104,8 @@ class ControllerNode(Node):
         if not all(math.isfinite(x) for x in (t.linear.x, t.linear.y, t.angular.z)):
             self._rejections.reject(topics.REFERENCE, 'non-finite reference')
             return
-        v_r = math.hypot(t.linear.x, t.linear.y)
-        ref = (v_r, math.atan2(t.linear.y, t.linear.x) if v_r > 0 else 0.0, t.angular.z)
+        v_r, beta_r = speed_and_side_slip(t.linear.x, t.linear.y)
+        ref = (v_r, beta_r, t.angular.z)
         self._sched.reference(stamp_to_seconds(msg.header.stamp), ref, self._now())
         self._run(self._sched.poll(self._now(), self._reference_present()))
 

@@ -62,7 +62,7 @@ class ReferenceModelNode(Node):
         self._target = None                  # newest node-clock time to advance to (s)
         self._was_stale = False
         self._msg = TwistStamped()
-        self._msg.header.frame_id = 'base_link'
+        self._msg.header.frame_id = topics.BASE_FRAME   # the reference is in the car frame
         self._pub = self.create_publisher(TwistStamped, topics.REFERENCE, STATE_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                DIAGNOSTICS_QOS)

@@ -19,7 +19,7 @@ import sys
 from fourwd_sim.core.integrator import (BatchIntegrator, S_FAILURES, S_NEWTON_ITERS, S_STEPS,
                                         S_SUBSTEPS)
 from fourwd_sim.core.paramfile import default_params
-from fourwd_sim.core.params import SURFACES
+from fourwd_sim.core.surfaces import SURFACES
 from fourwd_sim.core.vehicle import free_rolling_state, OMEGA_FL
 import numpy as np
 

@@ -24,7 +24,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     from .core.integrator import S_FAILURES
     from .core.paramfile import node_setting, read_params_file
-    from .core.params import from_flat
+    from .core.flat_keys import from_flat
     from .core.scenario import load_scenario, simulate, write_csv
 
     flat = read_params_file(args.params)
@@ -105,7 +105,7 @@ def _cmd_bag_info(args: argparse.Namespace) -> int:
 
 def parameters_markdown() -> str:
     """Return docs/parameters.md: every parameter of every node, from the schema."""
-    from .core.params import DYNAMIC_INDEX_RANGE, MIN_WHEEL_INERTIA_RATIO
+    from .core.validation import DYNAMIC_INDEX_RANGE, MIN_WHEEL_INERTIA_RATIO
     from .core.settings import ALL_SPECS, NODE_SPECS
 
     lines = ['# Parameters', '',

@@ -6,8 +6,9 @@ import subprocess
 import sys
 
 from fourwd_sim.core.errors import ParameterError
+from fourwd_sim.core.flat_keys import from_flat, to_flat
 from fourwd_sim.core.paramfile import load_params, read_params_file
-from fourwd_sim.core.params import from_flat, SURFACES, to_flat
+from fourwd_sim.core.surfaces import SURFACES
 from numpy.testing import assert_allclose
 import pytest
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 
-from fourwd_sim.core.params import SURFACES
+from fourwd_sim.core.surfaces import SURFACES
 from fourwd_sim.core.tyre import mu_over_slip, wheel_force
 import numpy as np
 from numpy.testing import assert_allclose

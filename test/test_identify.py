@@ -147,7 +147,7 @@ def _steady_corners(params, deltas, v0: float = 3.0, hold_s: float = 5.0):
 def test_cornering_intervals_contain_the_truth(name, intensity, surface, tmp_path) -> None:
     """Three cars, two surfaces, gentle and moderate corners: no curvature bias."""
     from fourwd_sim.analysis.report import steady_segments
-    from fourwd_sim.core.params import from_flat
+    from fourwd_sim.core.flat_keys import from_flat
 
     car = from_flat(CARS[name]).with_surface(surface)
     tr = simulate(car, _steady_corners(car, INTENSITY[intensity]))
@@ -170,7 +170,7 @@ def test_identify_uses_the_car_recorded_in_the_bag(tmp_path) -> None:
     """Without --params the bag's model_parameters are the car; the wrong file is far off."""
     import json
 
-    from fourwd_sim.core.params import from_flat
+    from fourwd_sim.core.flat_keys import from_flat
 
     car = from_flat(CARS['heavy'])
     tr = simulate(car, _steady_corners(car, INTENSITY['gentle']))
@@ -201,7 +201,7 @@ ROOT_CONFIG = __import__('pathlib').Path(__file__).resolve().parent.parent / 'co
 @pytest.mark.parametrize('surface', ['dry_asphalt', 'wet_asphalt', 'snow'])
 @pytest.mark.parametrize('name', sorted(CARS))
 def test_friction_slope_intervals_contain_the_truth(name, surface, tmp_path) -> None:
-    from fourwd_sim.core.params import from_flat
+    from fourwd_sim.core.flat_keys import from_flat
 
     car = from_flat(CARS[name]).with_surface(surface)
     write_csv(simulate(car, parse_scenario(STRAIGHT)), tmp_path / 'run.csv')

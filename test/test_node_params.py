@@ -10,8 +10,10 @@ from pathlib import Path
 import subprocess
 import sys
 
+from fourwd_sim.core.flat_keys import from_flat, to_flat
+from fourwd_sim.core.kernel_layout import P_C1
 from fourwd_sim.core.paramfile import load_params
-from fourwd_sim.core.params import from_flat, MODEL_SPECS, P_C1, to_flat
+from fourwd_sim.core.params import MODEL_SPECS
 from fourwd_sim.core.rcl_yaml import parse_yaml
 import pytest
 from rclpy.parameter import Parameter

@@ -8,11 +8,13 @@ import subprocess
 import sys
 
 from fourwd_sim.core.errors import ParameterError
+from fourwd_sim.core.flat_keys import from_flat, to_flat
 from fourwd_sim.core.paramfile import default_params, load_params, read_params_file
-from fourwd_sim.core.params import from_flat, MODEL_SPECS, SURFACES, to_flat
+from fourwd_sim.core.params import MODEL_SPECS
 from fourwd_sim.core.rcl_yaml import MAX_DEPTH, rcl_scalar
 from fourwd_sim.core.scenario import MAX_SCENARIO_BYTES
 from fourwd_sim.core.settings import ALL_SPECS, NODE_SPECS
+from fourwd_sim.core.surfaces import SURFACES
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest

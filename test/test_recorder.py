@@ -144,7 +144,7 @@ def test_bad_bag_paths_are_one_line_errors(tmp_path) -> None:
 def test_a_recorder_started_after_the_simulator_records_its_parameters(tmp_path) -> None:
     """model_parameters is latched: the bag knows its car, and identify/analyze use it."""
     from fourwd_sim.analysis.series import bag_params
-    from fourwd_sim.core.params import from_flat
+    from fourwd_sim.core.flat_keys import from_flat
 
     h = Harness()
     try:

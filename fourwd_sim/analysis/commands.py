@@ -59,7 +59,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 
 def _cmd_limits(args: argparse.Namespace) -> int:
     from ..core.paramfile import load_params
-    from ..core.params import surface
+    from ..core.surfaces import surface
     from .limits import run_limits
 
     params = load_params(args.params)

@@ -16,7 +16,8 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..core.errors import FourWDError
-from ..core.params import ModelParams, to_flat
+from ..core.flat_keys import to_flat
+from ..core.params import ModelParams
 
 Z95 = 1.959963984540054
 #: Relative error the steady axle balance of :func:`axle_forces` leaves in a

@@ -30,7 +30,8 @@ import sys
 import numpy as np
 
 from ..core.integrator import BatchIntegrator
-from ..core.params import ModelParams, SURFACES
+from ..core.params import ModelParams
+from ..core.surfaces import SURFACES
 from ..core.vehicle import (dynamics, free_rolling_state, ND, NX, NX_DYN, OMEGA_FL, STEERING,
                             TAU_FL, VX, VY, YAW_RATE)
 

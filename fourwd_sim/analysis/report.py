@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .series import bag_params, load_series, RunSeries
-from ..core.params import SURFACES
+from ..core.surfaces import SURFACES
 
 
 def steady_segments(s: RunSeries, min_duration_s: float = 1.0) -> list[dict]:

@@ -98,7 +98,7 @@ def _once(msgs: list) -> list:
 
 def bag_params(bag: str | Path):
     """Return the car a bag was recorded with (its ``model_parameters``), or None."""
-    from ..core.params import params_from_yaml
+    from ..core.flat_keys import params_from_yaml
     from ..topics import MODEL_PARAMETERS
 
     data = read_bag(bag)

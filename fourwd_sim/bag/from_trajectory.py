@@ -10,7 +10,8 @@ from pathlib import Path
 
 from .writer import BagWriter
 from .. import topics
-from ..core.params import ModelParams, parameters_yaml
+from ..core.flat_keys import parameters_yaml
+from ..core.params import ModelParams
 from ..core.scenario import Trajectory
 from ..core.vehicle import STEERING, TAU_FL
 

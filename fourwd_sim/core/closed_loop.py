@@ -14,8 +14,9 @@ import numpy as np
 
 from .controller import ControllerConfig, TrackingController
 from .integrator import Integrator
-from .params import ModelParams, surface
+from .params import ModelParams
 from .reference import ReferenceGenerator
+from .surfaces import surface
 from .vehicle import (diagnostics, free_rolling_state, NU, OMEGA_FL, speed_and_side_slip,
                       STEERING, TAU_FL, VX, VY, X, Y, YAW_RATE)
 

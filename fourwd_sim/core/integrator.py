@@ -51,7 +51,8 @@ import numpy as np
 
 from .errors import InputError
 from .jit import njit, prange
-from .params import ModelParams, NP
+from .kernel_layout import NP
+from .params import ModelParams
 from .vehicle import (NU, NX, NX_DYN, OMEGA_FL, OMEGA_FR, OMEGA_RL, OMEGA_RR, param_tuple, rates,
                       STEERING, TAU_FL, TAU_FR, TAU_RL, TAU_RR, VX, VY, X, Y, YAW, YAW_RATE)
 

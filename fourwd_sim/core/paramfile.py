@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .errors import ParameterError
-from .params import from_flat, ModelParams
+from .flat_keys import from_flat
+from .params import ModelParams
 from .rcl_yaml import load_yaml
 from .settings import check_known_key, node_specs
 

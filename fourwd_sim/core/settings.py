@@ -11,7 +11,8 @@ from __future__ import annotations
 
 from .controller import CONTROLLER_SPECS
 from .errors import ParameterError
-from .params import did_you_mean, MODEL_SPECS
+from .flat_keys import did_you_mean
+from .params import MODEL_SPECS
 from .schema import BOOL, by_key, DOUBLE, DOUBLE_ARRAY, INTEGER, Spec, STRING, STRING_ARRAY
 from .. import topics
 

@@ -27,8 +27,9 @@ import numpy as np
 
 from .errors import InputError
 from .jit import njit
-from .params import (ModelParams, NP, P_C1, P_C2, P_C3, P_FZ_F, P_FZ_R, P_HALF_TRACK, P_JW, P_JZ,
-                     P_LF, P_LR, P_MASS, P_ROLL, P_RSTAT_F, P_RSTAT_R, P_V_REG)
+from .kernel_layout import (NP, P_C1, P_C2, P_C3, P_FZ_F, P_FZ_R, P_HALF_TRACK, P_JW, P_JZ, P_LF,
+                            P_LR, P_MASS, P_ROLL, P_RSTAT_F, P_RSTAT_R, P_V_REG)
+from .params import ModelParams
 from .tyre import wheel_force
 
 # State indices. The first NX_DYN states are the force-generating dynamics;
@@ -68,8 +69,9 @@ def param_tuple(p: np.ndarray) -> tuple:
     The kernels take parameters as a tuple: a value, where an array argument
     of an inlined compiled function costs an atomic reference count per call.
     """
-    return (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11], p[12],
-            p[13], p[14])
+    # in slot order, so that pt[P_X] is p[P_X] (kernel_layout checks the order)
+    return (p[P_MASS], p[P_JZ], p[P_LF], p[P_LR], p[P_HALF_TRACK], p[P_JW], p[P_C1], p[P_C2],
+            p[P_C3], p[P_FZ_F], p[P_FZ_R], p[P_RSTAT_F], p[P_RSTAT_R], p[P_V_REG], p[P_ROLL])
 
 
 @njit(inline='always')

@@ -13,7 +13,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..core.errors import FourWDError, ParameterError
-from ..core.params import from_flat, MODEL_PREFIXES, ModelParams
+from ..core.flat_keys import from_flat, MODEL_PREFIXES
+from ..core.params import ModelParams
 from ..core.schema import by_key, DOUBLE, DOUBLE_ARRAY, INTEGER, Spec
 from ..core.settings import is_known_key, unknown_key_message
 from ..core.timekeeping import Throttle

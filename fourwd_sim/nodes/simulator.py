@@ -36,7 +36,7 @@ from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, MARKE
                      TopicWatch, ValidatedParameters)
 from .. import topics
 from ..core.errors import FourWDError, InputError
-from ..core.params import parameters_yaml
+from ..core.flat_keys import parameters_yaml
 from ..core.session import check_car_names, poses_from_flat, Session
 from ..core.settings import NODE_SPECS
 from ..core.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Throttle, WALL

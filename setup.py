@@ -34,13 +34,13 @@ setup(
     entry_points={
         'console_scripts': [
             'fourwd-sim = fourwd_sim.cli:main',
-            'simulator = fourwd_sim.nodes.simulator:main',
-            'reference_model = fourwd_sim.nodes.reference_model:main',
-            'controller = fourwd_sim.nodes.controller:main',
-            'recorder = fourwd_sim.nodes.recorder:main',
-            'driver = fourwd_sim.nodes.driver:main',
-            'state_publisher = fourwd_sim.nodes.state_publisher:main',
-            'teleop = fourwd_sim.nodes.teleop:main',
+            'simulator = fourwd_sim.entry:simulator',
+            'reference_model = fourwd_sim.entry:reference_model',
+            'controller = fourwd_sim.entry:controller',
+            'recorder = fourwd_sim.entry:recorder',
+            'driver = fourwd_sim.entry:driver',
+            'state_publisher = fourwd_sim.entry:state_publisher',
+            'teleop = fourwd_sim.entry:teleop',
         ],
     },
 )

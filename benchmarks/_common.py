@@ -5,7 +5,7 @@ import os
 from pathlib import Path
 
 from fourwd_sim import config_path
-from fourwd_sim.launch_util import NodeProcess, Probe  # noqa: F401 - re-exported
+from fourwd_sim.processes import NodeProcess, Probe  # noqa: F401 - re-exported
 
 PARAMS = str(config_path('model_car.yaml'))
 

@@ -20,7 +20,7 @@ import tempfile
 import time
 
 from fourwd_sim import config_path
-from fourwd_sim.launch_util import NodeProcess
+from fourwd_sim.processes import NodeProcess
 import numpy as np
 
 PARAMS = str(config_path('model_car.yaml'))

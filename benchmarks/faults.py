@@ -1,5 +1,5 @@
 """
-Fault injection on the running loop (wall clock); prints figures, exit 1 on failure.
+Fault injection on the running loop (wall clock): :func:`run_faults` returns the checks.
 
 1. Kill the controller (SIGKILL) mid-run: the simulator keeps publishing and
    the car coasts (zero torque after command_timeout_s).
@@ -13,6 +13,7 @@ Fault injection on the running loop (wall clock); prints figures, exit 1 on fail
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 from pathlib import Path
 import signal
@@ -23,7 +24,17 @@ import time
 from _common import Probe, start_car
 
 
-def main() -> int:
+@dataclass(frozen=True)
+class Check:
+    """One fault and whether the loop survived it as promised."""
+
+    name: str
+    ok: bool
+    detail: str
+
+
+def run_faults(domain: int = 72) -> list[Check]:
+    """Inject every fault into a running loop on ``domain``; return one check each."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Vector3Stamped
     from nav_msgs.msg import Odometry
@@ -33,8 +44,7 @@ def main() -> int:
 
     from fourwd_sim.bag.reader import read_bag
 
-    domain = 72
-    checks: list[tuple[str, bool, str]] = []
+    checks: list[Check] = []
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     with tempfile.TemporaryDirectory() as d:
         logdir = Path(d)
@@ -50,7 +60,7 @@ def main() -> int:
         p.node.create_subscription(Odometry, 'odom', odom.append, qos)
         p.node.create_subscription(JointState, 'joint_states', joints.append, qos)
         p.node.create_subscription(Vector3Stamped, 'tracking_error', err.append, qos)
-        p.node.create_subscription(DiagnosticArray, 'diagnostics', diag.append, qos)
+        p.node.create_subscription(DiagnosticArray, '/diagnostics', diag.append, qos)
         pa = p.node.create_publisher(Float64, 'driver/acceleration', 10)
         ps = p.node.create_publisher(Float64, 'driver/steering', 10)
         pt = p.node.create_publisher(Float64MultiArray, 'cmd/wheel_torques', 1000)
@@ -79,10 +89,14 @@ def main() -> int:
         v1 = math.hypot(odom[-1].twist.twist.linear.x, odom[-1].twist.twist.linear.y)
         rate = (len(odom) - n) / 2.0
         zero = all(abs(e) < 1e-12 for e in joints[-1].effort[:4])
-        checks.append(('controller killed: simulator keeps publishing', rate > 50,
-                       f'{rate:.1f} Hz'))
-        checks.append(('controller killed: zero torque, coasting', zero and v1 < v0,
-                       f'v {v0:.3f} -> {v1:.3f} m/s'))
+        checks.append(Check('controller killed: simulator keeps publishing', rate > 50,
+                            f'{rate:.1f} Hz'))
+        # the last torque holds for command_timeout_s (0.5 s), then it coasts down steadily
+        vs = [math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y) for m in odom[n + 60:]]
+        coasting = all(b - a <= 1e-9 for a, b in zip(vs, vs[1:]))
+        checks.append(Check('controller killed: zero torque, coasting',
+                            zero and v1 < v0 and coasting,
+                            f'v {v0:.3f} -> {v1:.3f} m/s, never faster: {coasting}'))
 
         # 2. restart the controller
         (ctl2,) = start_car(logdir, domain, names=('controller',))
@@ -90,21 +104,23 @@ def main() -> int:
         p.spin_until(lambda: len(err) > ne + 50, 60, every=feed)
         run(2.0)
         e_v = abs(err[-1].vector.x)
-        checks.append(('controller restarted: tracking resumes', e_v < 0.1,
-                       f'|v error| {e_v:.4f} m/s'))
+        checks.append(Check('controller restarted: tracking resumes', e_v < 0.1,
+                            f'|v error| {e_v:.4f} m/s'))
 
         # 3. kill / restart the reference model
         ref.stop(signal.SIGKILL)
         run(1.0)
         zero = all(abs(e) < 1e-12 for e in joints[-1].effort[:4])
-        checks.append(('reference killed: controller holds a safe (zero-torque) command', zero,
-                       f'effort {[round(float(e), 4) for e in joints[-1].effort[:4]]}'))
+        checks.append(Check('reference killed: controller holds a safe (zero-torque) command',
+                            zero,
+                            f'effort {[round(float(e), 4) for e in joints[-1].effort[:4]]}'))
         (ref2,) = start_car(logdir, domain, names=('reference_model',))
         ne = len(err)
         p.spin_until(lambda: len(err) > ne + 50 and abs(err[-1].vector.z) < 0.2, 60,
                      every=feed)
-        checks.append(('reference restarted: tracking resumes', abs(err[-1].vector.z) < 0.2,
-                       f'|r error| {abs(err[-1].vector.z):.4f} rad/s'))
+        checks.append(Check('reference restarted: tracking resumes',
+                            abs(err[-1].vector.z) < 0.2,
+                            f'|r error| {abs(err[-1].vector.z):.4f} rad/s'))
 
         # 5. a burst of 10,000 malformed commands. The command subscription
         # keeps the latest 10 (KEEP_LAST: a newer command supersedes older
@@ -139,29 +155,34 @@ def main() -> int:
         rejected = diag_value('rejected_total') - rej0
         finite = all(math.isfinite(m.twist.twist.linear.x) and math.isfinite(
             m.pose.pose.position.x) for m in odom)
-        checks.append(('10,000 malformed commands: no crash, no NaN, every one counted',
-                       sim.alive() and finite and rejected == delivered > 0,
-                       f'{delivered} delivered (KEEP_LAST 10), {rejected} rejected, '
-                       f'simulator alive {sim.alive()}'))
+        checks.append(Check('10,000 malformed commands: no crash, no NaN, every one counted',
+                            sim.alive() and finite and rejected == delivered > 0,
+                            f'{delivered} delivered (KEEP_LAST 10), {rejected} rejected, '
+                            f'simulator alive {sim.alive()}'))
 
         # 4. SIGTERM the recorder
         code = rec.stop(signal.SIGTERM)
         data = read_bag(bag)
         complete = (bag / 'metadata.yaml').is_file() and len(data.get('/odom', [])) > 500
-        checks.append(('recorder SIGTERM: bag closed and complete',
-                       code == 0 and complete,
-                       f'exit {code}, /odom {len(data.get("/odom", []))} messages, '
-                       f'{len(data)} topics'))
+        checks.append(Check('recorder SIGTERM: bag closed and complete',
+                            code == 0 and complete,
+                            f'exit {code}, /odom {len(data.get("/odom", []))} messages, '
+                            f'{len(data)} topics'))
         if code != 0:   # say why: the log goes with the temporary directory
             tail = rec.log_path.read_text().splitlines()[-25:]
             print('recorder log (last lines):\n  ' + '\n  '.join(tail))
         p.close()
         for proc in (sim, ref2):
             proc.stop()
-    width = max(len(c[0]) for c in checks)
-    for name, ok, detail in checks:
-        print(f'{"PASS" if ok else "FAIL"}  {name:{width}s}  {detail}')
-    ok = all(c[1] for c in checks)
+    return checks
+
+
+def main() -> int:
+    checks = run_faults()
+    width = max(len(c.name) for c in checks)
+    for c in checks:
+        print(f'{"PASS" if c.ok else "FAIL"}  {c.name:{width}s}  {c.detail}')
+    ok = all(c.ok for c in checks)
     print('faults: ' + ('PASS' if ok else 'FAIL'))
     return 0 if ok else 1
 

@@ -1,6 +1,7 @@
 """
 Soak: three nodes and the recorder in wall-clock mode under seeded random driving.
 
+:func:`run_soak` returns the figures (the test suite judges them); ``main`` prints them.
 Checks (exit code 1 if any fails): RSS of every process grows by <= 5 MB after
 the warm-up; no warnings in the nodes' logs other than the expected ones;
 odometry gaps p99 <= 15 ms. The full run is 10 minutes (``--seconds 600``,
@@ -13,6 +14,7 @@ gap figures are printed and only memory, warnings and liveness gate.
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 from pathlib import Path
 import re
 import sys
@@ -25,15 +27,45 @@ import numpy as np
 EXPECTED_WARNINGS: tuple[str, ...] = ()
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
-    ap.add_argument('--seconds', type=float, default=600.0)
-    ap.add_argument('--seed', type=int, default=5)
-    ap.add_argument('--domain', type=int, default=71)
-    ap.add_argument('--no-timing-gate', action='store_true',
-                    help='report the odometry gaps but do not fail on them')
-    args = ap.parse_args(argv)
-    warmup = 60.0 if args.seconds >= 300 else 15.0
+@dataclass
+class SoakResult:
+    """What a soak measured (the test and ``main`` judge it)."""
+
+    seconds: float
+    warmup_s: float
+    messages: int
+    rate_hz: float                  # odometry after the warm-up
+    gaps_ms: np.ndarray             # odometry inter-arrival gaps after the warm-up
+    rss_mb: dict[str, list[tuple[float, float]]]
+    rss_growth_mb: dict[str, float]  # after the warm-up
+    cpu_cores: dict[str, float]
+    alive: dict[str, bool]          # at the end, before the stop
+    exit_codes: dict[str, int]
+    warnings: list[str]             # unexpected WARN/ERROR/FATAL lines in the logs
+
+    @property
+    def gap_p99_ms(self) -> float:
+        return float(np.percentile(self.gaps_ms, 99))
+
+    def failures(self, timing_gate: bool = True) -> list[str]:
+        """Return what failed (empty: the soak passed)."""
+        out = []
+        if timing_gate and self.gap_p99_ms > 15.0:
+            out.append(f'odometry p99 gap {self.gap_p99_ms:.2f} ms > 15 ms')
+        out += [f'{n} RSS grew {g:+.2f} MB > 5 MB' for n, g in self.rss_growth_mb.items()
+                if not g <= 5.0]
+        out += [f'{n} died' for n, ok in self.alive.items() if not ok]
+        if self.warnings:
+            out.append(f'{len(self.warnings)} unexpected warnings, e.g. {self.warnings[0]}')
+        if self.gaps_ms.size <= 0.9 * 100 * (self.seconds - self.warmup_s):
+            out.append(f'{self.gaps_ms.size} odometry messages after the warm-up, '
+                       f'< 90 % of 100 Hz')
+        return out
+
+
+def run_soak(seconds: float, seed: int = 5, domain: int = 71) -> SoakResult:
+    """Run the loop and the recorder under seeded random driving for ``seconds``."""
+    warmup = 60.0 if seconds >= 300 else 15.0
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64
@@ -41,11 +73,10 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as d:
         logdir = Path(d)
         bag = logdir / 'soak_bag'
-        procs = start_car(logdir, args.domain, names=('simulator', 'reference_model',
-                                                      'controller'))
-        procs += start_car(logdir, args.domain, names=('recorder',),
+        procs = start_car(logdir, domain, names=('simulator', 'reference_model', 'controller'))
+        procs += start_car(logdir, domain, names=('recorder',),
                            extra={'recorder': ['-p', f'output:={bag}']})
-        probe = Probe(args.domain, 'soak')
+        probe = Probe(domain, 'soak')
         arrivals: list[float] = []
         probe.node.create_subscription(
             Odometry, 'odom', lambda m: arrivals.append(time.monotonic()),
@@ -54,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         ps = probe.node.create_publisher(Float64, 'driver/steering', 10)
         assert probe.spin_until(lambda: arrivals and pa.get_subscription_count() >= 2, 60), \
             'nodes did not come up'
-        rng = np.random.default_rng(args.seed)
+        rng = np.random.default_rng(seed)
         t0 = time.monotonic()
         rss: dict[str, list[tuple[float, float]]] = {p.name: [] for p in procs}
         cpu0 = {p.name: cpu_seconds(p.pid) for p in procs}
@@ -77,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
                     rss[p.name].append((now - t0, rss_mb(p.pid)))
                 state['next_rss'] += 1.0
 
-        while time.monotonic() - t0 < args.seconds:
+        while time.monotonic() - t0 < seconds:
             probe.spin_until(lambda: False, 0.5, every=drive)
             if not n_warm and time.monotonic() - t0 >= warmup:
                 n_warm = len(arrivals)
@@ -89,7 +120,6 @@ def main(argv: list[str] | None = None) -> int:
         logs = {p.name: p.log_path.read_text() for p in procs}
 
     gaps = np.diff(np.array(arrivals[n_warm:])) * 1e3
-    p99 = float(np.percentile(gaps, 99))
     growth = {}
     for name, series in rss.items():
         after = [m for t, m in series if t >= warmup]
@@ -97,26 +127,40 @@ def main(argv: list[str] | None = None) -> int:
     warnings = [ln for log in logs.values() for ln in log.splitlines()
                 if re.search(r'\[(WARN|ERROR|FATAL)\]', ln)
                 and not any(e in ln for e in EXPECTED_WARNINGS)]
-    print(f'soak {args.seconds:.0f} s (warm-up {warmup:.0f} s), seed {args.seed}')
-    print(f'  odometry: {len(arrivals)} messages, {gaps.size / (wall - warmup):.1f} Hz after '
-          f'warm-up, gap p50 {np.percentile(gaps, 50):.2f} ms, p99 {p99:.2f} ms, '
-          f'max {gaps.max():.2f} ms')
-    for name in rss:
-        first = rss[name][0][1]
-        last = rss[name][-1][1]
-        print(f'  {name:16s} RSS {first:7.1f} -> {last:7.1f} MB (growth after warm-up '
-              f'{growth[name]:+.2f} MB), CPU {cpu[name]:.2f} core, exit {codes[name]}')
-    print(f'  unexpected warnings/errors in logs: {len(warnings)}')
-    for w in warnings[:10]:
+    return SoakResult(seconds, warmup, len(arrivals), gaps.size / (wall - warmup), gaps, rss,
+                      growth, cpu, alive, codes, warnings)
+
+
+def report(r: SoakResult, seed: int) -> None:
+    """Print the figures of a soak."""
+    g = r.gaps_ms
+    print(f'soak {r.seconds:.0f} s (warm-up {r.warmup_s:.0f} s), seed {seed}')
+    print(f'  odometry: {r.messages} messages, {r.rate_hz:.1f} Hz after warm-up, gap p50 '
+          f'{np.percentile(g, 50):.2f} ms, p99 {r.gap_p99_ms:.2f} ms, max {g.max():.2f} ms')
+    for name, series in r.rss_mb.items():
+        print(f'  {name:16s} RSS {series[0][1]:7.1f} -> {series[-1][1]:7.1f} MB (growth after '
+              f'warm-up {r.rss_growth_mb[name]:+.2f} MB), CPU {r.cpu_cores[name]:.2f} core, '
+              f'exit {r.exit_codes[name]}')
+    print(f'  unexpected warnings/errors in logs: {len(r.warnings)}')
+    for w in r.warnings[:10]:
         print('   ', w)
-    timing_ok = p99 <= 15.0
-    if not timing_ok:
-        print(f'  odometry p99 gap {p99:.2f} ms > 15 ms'
-              + (' (reported only: --no-timing-gate)' if args.no_timing_gate else ''))
-    ok = ((timing_ok or args.no_timing_gate) and all(g <= 5.0 for g in growth.values())
-          and not warnings and all(alive.values()) and gaps.size > 0.9 * 100 * (wall - warmup))
-    print('soak: ' + ('PASS' if ok else 'FAIL'))
-    return 0 if ok else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    ap.add_argument('--seconds', type=float, default=600.0)
+    ap.add_argument('--seed', type=int, default=5)
+    ap.add_argument('--domain', type=int, default=71)
+    ap.add_argument('--no-timing-gate', action='store_true',
+                    help='report the odometry gaps but do not fail on them')
+    args = ap.parse_args(argv)
+    r = run_soak(args.seconds, args.seed, args.domain)
+    report(r, args.seed)
+    failures = r.failures(timing_gate=not args.no_timing_gate)
+    for f in failures:
+        print(f'  FAIL: {f}')
+    print('soak: ' + ('FAIL' if failures else 'PASS'))
+    return 1 if failures else 0
 
 
 if __name__ == '__main__':

@@ -77,7 +77,7 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
        record: Path | None = None, log_dir: Path | None = None,
        start_timeout_s: float = START_TIMEOUT_S, run_for_s: float | None = None) -> int:
     """Start the stack, wait until it is connected, run until Ctrl-C; returns an exit code."""
-    from .launch_util import NodeProcess, Probe
+    from .processes import NodeProcess, Probe
 
     ns = check_namespace(namespace)
     if not params_file.is_file():
@@ -145,13 +145,12 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
 
 def node_main(argv: Sequence[str]) -> int:
     """``fourwd-sim node NAME [ROS args]``: run one node (no clash with other ``simulator``s)."""
-    import importlib
-
-    from .launch_util import NODE_MODULES
+    from .entry import NODE_MODULES
 
     if not argv or argv[0] not in NODE_MODULES:
         raise FourWDError(f"node: expected one of {', '.join(NODE_MODULES)}, got "
                           f'{argv[0] if argv else "nothing"!r}')
-    module = importlib.import_module(NODE_MODULES[argv[0]])
-    module.main(list(argv))     # rclpy reads argv[0] as the program name
+    # a fresh interpreter: numpy is loaded here already, the node wants one BLAS thread
+    os.execv(sys.executable, [sys.executable, '-m', 'fourwd_sim.entry', *argv])
+    return 0    # pragma: no cover - execv does not return
     return 0

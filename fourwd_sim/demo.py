@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from . import config_path, topics
-from .launch_util import NodeProcess
+from .processes import NodeProcess
 
 #: (t s, steering rad, acceleration m/s^2) held from t on: to 3 m/s, cruise, step steer.
 MANOEUVRE = ((0.0, 0.0, 1.5), (2.0, 0.0, 0.0), (4.0, 0.1, 0.0))

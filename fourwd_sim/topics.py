@@ -49,6 +49,10 @@ RESET = 'reset'
 #: simulator calls these, under its car's name, when its car is reset.
 NODE_RESET = '~/reset'
 LOOP_RESET_SERVICES = ('reference_model/reset', 'controller/reset')
+#: The reference model's reset to standstill (``~/reset_at_rest``): the simulator calls it
+#: (with the controller's reset) when the car is placed at a pose at rest (initialpose).
+NODE_RESET_AT_REST = '~/reset_at_rest'
+LOOP_RESET_AT_REST_SERVICES = ('reference_model/reset_at_rest', 'controller/reset')
 
 #: Default frames (REP 105): the simulator's odom_frame_id, base_frame_id, map_frame_id.
 ODOM_FRAME = 'odom'

@@ -1,4 +1,4 @@
-"""Shared fixtures: the default car, a seeded RNG, the config directory."""
+"""Shared fixtures: the default car, a seeded RNG, the config directory, a DDS harness."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -38,3 +38,13 @@ def rng() -> np.random.Generator:
 def config_dir() -> Path:
     """Return the source tree's config/."""
     return ROOT / 'config'
+
+
+@pytest.fixture
+def ros():
+    """Return a DDS test harness on its own ROS domain; its processes stop afterwards."""
+    from ros_harness import Harness
+
+    h = Harness()
+    yield h
+    h.close()

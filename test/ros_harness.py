@@ -15,7 +15,7 @@ import sys
 import time
 from typing import Any
 
-from fourwd_sim.launch_util import Probe
+from fourwd_sim.processes import NodeProcess, Probe
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -57,23 +57,21 @@ class Harness:
         self.procs: dict[str, subprocess.Popen] = {}
         self.subscriptions: dict[str, Any] = {}
         self.logs: dict[str, Path] = {}
-        self._files: list = []
+        self._nodes: list[NodeProcess] = []
 
     # -- processes ----------------------------------------------------------
     def start(self, exe: str, *ros_args: str, key: str | None = None,
               params: Path | None = PARAMS, log_dir: Path | None = None) -> subprocess.Popen:
+        """Start an installed executable with ``--ros-args``; its log under ``key``."""
         key = key or exe
-        cmd = [str(BIN / exe), '--ros-args']
-        if params is not None:
-            cmd += ['--params-file', str(params)]
-        cmd += list(ros_args)
+        args = (['--params-file', str(params)] if params is not None else []) + list(ros_args)
         log = (log_dir or Path(os.environ.get('TMPDIR', '/tmp'))) / (
             f"fourwd_{self.domain_id}_{key.replace('/', '_')}.log")
         self.logs[key] = log
-        fh = open(log, 'w')
-        self._files.append(fh)
-        self.procs[key] = subprocess.Popen(cmd, env=self.env, stdout=fh, stderr=subprocess.STDOUT)
-        return self.procs[key]
+        node = NodeProcess(exe, args, log, self.env, entry_point=BIN / exe)
+        self._nodes.append(node)
+        self.procs[key] = node.proc
+        return node.proc
 
     def log(self, key: str) -> str:
         return self.logs[key].read_text()
@@ -143,6 +141,6 @@ class Harness:
     def close(self) -> None:
         for key in list(self.procs):
             self.stop(key)
-        for fh in self._files:
-            fh.close()
+        for node in self._nodes:
+            node.stop()
         self.probe.close()

@@ -3,13 +3,14 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 import subprocess
 import sys
 
 from fourwd_sim.core.errors import InputError
 from fourwd_sim.core.integrator import BatchIntegrator, Integrator
 from fourwd_sim.core.scenario import parse_scenario, simulate
-from fourwd_sim.core.vehicle import (dynamics, free_rolling_state, ND, NU, NX, OMEGA_FL, VX, VY, X,
+from fourwd_sim.core.vehicle import (dynamics, free_rolling_state, ND, NX, OMEGA_FL, VX, VY, X,
                                      Y, YAW_RATE)
 import numpy as np
 from numpy.testing import assert_allclose, assert_array_equal
@@ -94,19 +95,15 @@ def test_deterministic_bitwise(car) -> None:
 
 
 def test_batch_equals_single(car, rng) -> None:
-    n = 6
+    surfaces = ('dry_asphalt', 'wet_asphalt', 'snow', 'ice', 'dry_concrete', 'wet_cobblestones')
+    n = len(surfaces)
     x0 = np.stack([free_rolling_state(car, v) for v in rng.uniform(0.0, 5.0, n)])
     u = np.column_stack([rng.uniform(-0.2, 0.2, n), rng.uniform(-0.1, 0.2, (n, 4))])
-    batch = BatchIntegrator([car.with_surface(s) for s in
-                             ('dry_asphalt', 'wet_asphalt', 'snow', 'ice', 'dry_concrete',
-                              'wet_cobblestones')], x0)
+    batch = BatchIntegrator([car.with_surface(s) for s in surfaces], x0)
     batch.u[:] = u
     batch.advance(500)
     for k in range(n):
-        single = Integrator(batch_params := car.with_surface(
-            ('dry_asphalt', 'wet_asphalt', 'snow', 'ice', 'dry_concrete',
-             'wet_cobblestones')[k]), x0[k])
-        assert batch_params.tyre.surface
+        single = Integrator(car.with_surface(surfaces[k]), x0[k])
         single.set_input(u[k])
         single.advance(500)
         assert_array_equal(batch.x[k], single.x)
@@ -141,7 +138,7 @@ def test_pure_python_path_matches_compiled(car) -> None:
     integ.set_input(np.array([0.1, 0.05, 0.1, 0.05, 0.1]))
     integ.advance(200)
     assert_allclose(pure['x'], integ.x, rtol=1e-10, atol=1e-12)
-    assert integ.x[OMEGA_FL] > 0 and NU == 5
+    assert integ.x[OMEGA_FL] > 0         # the wheels were driven: a state worth comparing
 
 
 def test_hot_path_allocates_nothing_per_step() -> None:
@@ -218,3 +215,19 @@ def test_converges_beyond_the_friction_limit_at_tiny_wheel_inertia(car, rng) -> 
         batch.advance(100)
     assert np.all(np.isfinite(batch.x))
     assert int(batch.stats[:, S_FAILURES].sum()) == 0
+
+
+def test_kernels_are_cached_in_the_packages_cache_whoever_imported_numba_first(tmp_path) -> None:
+    """Cache kernels in our directory although numba was imported first (it read the env)."""
+    code = ('import numba\n'                  # before fourwd_sim: the variable comes too late
+            'from fourwd_sim.core import jit\n'
+            'from fourwd_sim.core.tyre import wheel_force\n'
+            'wheel_force(1.0, 0.0, 20.0, 0.05, 8.0, 1.28, 23.99, 0.52, 0.5)\n'
+            'print(jit.CACHE_DIR)\n')
+    env = {k: v for k, v in os.environ.items() if k != 'NUMBA_CACHE_DIR'} | {
+        'HOME': str(tmp_path)}
+    res = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
+                         check=True, timeout=300)
+    cache = Path(res.stdout.strip())
+    assert cache.is_relative_to(tmp_path / '.cache' / 'fourwd_sim' / 'numba')
+    assert any(cache.rglob('*wheel_force*.nbi')), sorted(cache.rglob('*'))[:5]

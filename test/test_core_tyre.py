@@ -24,6 +24,7 @@ def printed_forces(vw, alpha, lam, fz, c1, c2, c3):
 def test_vector_form_equals_printed_equations(surface, rng) -> None:
     t = SURFACES[surface]
     r_stat, fz = 0.0495, 8.8
+    checked = 0
     for _ in range(200):
         vw = rng.uniform(0.5, 20.0)          # above the regularisation speed
         alpha = rng.uniform(-0.3, 0.3)
@@ -36,6 +37,8 @@ def test_vector_form_equals_printed_equations(surface, rng) -> None:
         omega = lam * vw / r_stat            # Eq. 2.17 with Eq. 2.11
         fx, fy, s, _ = wheel_force(vxw, vyw, omega, r_stat, fz, t.c1, t.c2, t.c3, 0.5)
         assert_allclose([fx, fy, s], [fx_p, fy_p, s_p], rtol=1e-9, atol=1e-12)
+        checked += 1
+    assert checked >= 100      # most samples are inside the printed law's range
 
 
 def test_friction_is_bounded_and_never_pushes_along_sliding() -> None:

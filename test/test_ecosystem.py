@@ -27,7 +27,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from ros_harness import BIN, Harness, PARAMS
+from ros_harness import BIN, PARAMS
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 from tf2_msgs.msg import TFMessage
@@ -42,13 +42,6 @@ JAZZY_HASHES = {
     'ackermann_msgs/msg/AckermannDriveStamped':
         'RIHS01_48ca7612a08d3bb72744fd98b71b7cf2ea24c6ad50fa4e1aa0bbad963c90d8cf',
 }
-
-
-@pytest.fixture
-def ros():
-    h = Harness()
-    yield h
-    h.close()
 
 
 def t_of(m) -> float:
@@ -345,13 +338,17 @@ def test_initialpose_places_the_car_at_rest_and_restarts_the_loop(ros) -> None:
     msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = math.sin(0.4), math.cos(0.4)
     accel = ros.publisher(Float64, 'driver/acceleration')
     settle(ros, odom, lambda: accel.publish(Float64(data=0.0)), 1.0)
+    n = len(odom)
     pose.publish(msg)
     assert ros.spin_until(lambda: abs(odom[-1][1].pose.pose.position.x - 3.0) < 0.05, 20)
-    o = odom[-1][1]
+    o = [m for _, m in odom[n:] if abs(m.pose.pose.position.x - 3.0) < 0.05][0]   # placed
     assert o.pose.pose.position.y == pytest.approx(-2.0, abs=0.05)
     assert yaw_of(o.pose.pose.orientation) == pytest.approx(0.8, abs=0.01)
     assert speed(o) < 0.05
     assert 'placed at x 3.000 m, y -2.000 m, yaw 0.800 rad' in ros.log('simulator')
+    # the loop restarts from rest too: the reference at standstill, the car stays there
+    ros.spin_for(1.0)
+    assert ref[-1][1].twist.linear.x == 0.0 and speed(odom[-1][1]) < 0.05
     # a pose in a frame the car does not know is refused, named
     msg.header.frame_id = 'somewhere'
     pose.publish(msg)

@@ -27,13 +27,6 @@ LOCKSTEP = ('-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0')
 SIM_TIME = ('-p', 'use_sim_time:=true')
 
 
-@pytest.fixture
-def ros():
-    h = Harness()
-    yield h
-    h.close()
-
-
 def t_of(m) -> float:
     return stamp_to_seconds(m.header.stamp)
 

@@ -20,13 +20,6 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 
-@pytest.fixture
-def ros():
-    h = Harness()
-    yield h
-    h.close()
-
-
 def torques(*vals: float) -> Float64MultiArray:
     return Float64MultiArray(data=[float(v) for v in vals])
 
@@ -165,7 +158,10 @@ def test_invalid_parameter_file_fails_at_start_with_reason(ros, tmp_path) -> Non
     bad.write_text('/**:\n  ros__parameters:\n    vehicle:\n      mass: -2.0\n')
     p = ros.start('simulator', params=bad)
     assert p.wait(30) == 2
-    assert 'vehicle.mass' in ros.log('simulator')
+    # one line that names the key, the value and why
+    errors = [ln for ln in ros.log('simulator').splitlines() if ln.startswith('error:')]
+    assert len(errors) == 1, ros.log('simulator')
+    assert 'vehicle.mass' in errors[0] and '-2.0' in errors[0] and 'Min: 0.5' in errors[0]
 
 
 def test_namespaces_run_two_cars(ros) -> None:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .commands import ABSURD_STEERING_RAD
+from .actuator_commands import ABSURD_STEERING_RAD
 from .errors import InputError
 from .rcl_yaml import load_document
 from .scenario import finite_number

@@ -22,20 +22,23 @@ def _source_digest() -> str:
     return h.hexdigest()[:16]
 
 
-# numba reads its configuration at import time. An installed (read-only)
-# site-packages has no writable __pycache__, so the cache gets a home; and
-# numba only invalidates a cached kernel when its *own* file changes, not a
-# kernel it calls in another module, so the directory is keyed by a digest of
-# all core sources: any change to the physics recompiles everything.
-os.environ.setdefault(
-    'NUMBA_CACHE_DIR',
-    os.path.join(os.path.expanduser('~'), '.cache', 'fourwd_sim', 'numba', _source_digest()),
-)
+# An installed (read-only) site-packages has no writable __pycache__, so the
+# cache gets a home; and numba only invalidates a cached kernel when its *own*
+# file changes, not a kernel it calls in another module, so the directory is
+# keyed by a digest of all core sources: any change to the physics recompiles
+# everything. NUMBA_CACHE_DIR set by the user wins.
+CACHE_DIR = os.environ.get('NUMBA_CACHE_DIR') or os.path.join(
+    os.path.expanduser('~'), '.cache', 'fourwd_sim', 'numba', _source_digest())
+os.environ.setdefault('NUMBA_CACHE_DIR', CACHE_DIR)   # numba imported after this, children
 
 _numba: Any
 try:  # pragma: no cover - exercised by whichever path is installed
     import numba as _numba
 
+    # numba reads NUMBA_CACHE_DIR once, when it is first imported: if something imported
+    # it before us, the variable above came too late. Its cache locator reads the config
+    # when a kernel is decorated, so setting it here works whoever imported numba first.
+    _numba.config.CACHE_DIR = CACHE_DIR
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover
     _numba = None

@@ -189,9 +189,10 @@ class ReferenceGenerator:
         self.state = np.zeros(3)
         self.reset()
 
-    def reset(self) -> None:
-        """Back to straight driving at ``initial_speed_m_s`` (read now: it may have changed)."""
-        self.state[:] = (max(float(self.initial_speed_m_s), 0.0), 0.0, 0.0)
+    def reset(self, speed_m_s: float | None = None) -> None:
+        """Back to straight driving at ``initial_speed_m_s`` (read now), or at ``speed_m_s``."""
+        speed = self.initial_speed_m_s if speed_m_s is None else speed_m_s
+        self.state[:] = (max(float(speed), 0.0), 0.0, 0.0)
 
     def set_params(self, params: ModelParams) -> None:
         """Rebuild from parameters (e.g. a new surface changes c and mu_peak)."""

@@ -167,9 +167,9 @@ class ReferenceRunner:
         return t - self.accel_time > self.timeout_s + STAMP_EPS_S
 
     # -- time ---------------------------------------------------------------
-    def reset(self) -> None:
-        """Back to the initial state; the next target time is published as it is."""
-        self.gen.reset()
+    def reset(self, speed_m_s: float | None = None) -> None:
+        """Back to the initial state (or straight at ``speed_m_s``); the next time as it is."""
+        self.gen.reset(speed_m_s)
         self._rebase = True
 
     def ready(self) -> bool:

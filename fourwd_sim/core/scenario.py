@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .commands import clamp_inputs
+from .actuator_commands import clamp_inputs
 from .errors import InputError
 from .integrator import check_step, run, Workspace
 from .jit import njit

@@ -14,7 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .commands import check_steering, check_torques
+from .actuator_commands import check_steering, check_torques
 from .errors import InputError
 from .integrator import BatchIntegrator, S_FAILURES
 from .params import ModelParams

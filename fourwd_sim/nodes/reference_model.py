@@ -31,7 +31,7 @@ from std_srvs.srv import Trigger
 from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, model_from_values, RejectionLog,
                      spin_node, STATE_QOS, TopicWatch, ValidatedParameters)
 from .. import topics
-from ..core.commands import ABSURD_STEERING_RAD
+from ..core.actuator_commands import ABSURD_STEERING_RAD
 from ..core.driver_script import ABSURD_ACCELERATION_M_S2
 from ..core.errors import InputError
 from ..core.reference import ReferenceGenerator
@@ -80,6 +80,7 @@ class ReferenceModelNode(Node):
             self.create_subscription(kind, topic, callback, qos,
                                      event_callbacks=watch.events(topic))
         self.create_service(Trigger, topics.NODE_RESET, self._on_reset)
+        self.create_service(Trigger, topics.NODE_RESET_AT_REST, self._on_reset_at_rest)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self._sim:
             # one step per /clock tick, from the tick itself (not from a timer
@@ -214,6 +215,13 @@ class ReferenceModelNode(Node):
         self._runner.reset()
         response.success = True
         response.message = f'reference reset to {self._gen.initial_speed_m_s:g} m/s, straight'
+        return response
+
+    def _on_reset_at_rest(self, request: Trigger.Request,
+                          response: Trigger.Response) -> Trigger.Response:
+        self._runner.reset(0.0)
+        response.success = True
+        response.message = 'reference reset to standstill, straight'
         return response
 
     def _publish_diagnostics(self) -> None:

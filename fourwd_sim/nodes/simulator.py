@@ -98,6 +98,8 @@ class CarPort:
                                      STATE_QOS)
         self.loop_reset = [node.create_client(Trigger, name(s))
                            for s in topics.LOOP_RESET_SERVICES]
+        self.loop_reset_at_rest = [node.create_client(Trigger, name(s))
+                                   for s in topics.LOOP_RESET_AT_REST_SERVICES]
         self.received = {topics.CMD_STEERING: 0, topics.CMD_TORQUES: 0}
 
     def _on_reference(self, msg: TwistStamped) -> None:
@@ -405,7 +407,8 @@ class SimulatorNode(Node):
     def _begin_reset(self, car: int, pose) -> list[str]:
         """Reset a car's loop, then the car (at ``pose`` at rest, or its initial state)."""
         port = self._ports[car]
-        ready = [c for c in port.loop_reset if c.service_is_ready()]
+        clients = port.loop_reset if pose is None else port.loop_reset_at_rest
+        ready = [c for c in clients if c.service_is_ready()]
         futures = [c.call_async(Trigger.Request()) for c in ready]
         speed = None if pose is None else 0.0
         if self._pacer.mode == WALL:

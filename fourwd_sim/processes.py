@@ -13,26 +13,23 @@ import sys
 import time
 from typing import Any, Callable, Sequence
 
-NODE_MODULES = {
-    'simulator': 'fourwd_sim.nodes.simulator',
-    'reference_model': 'fourwd_sim.nodes.reference_model',
-    'controller': 'fourwd_sim.nodes.controller',
-    'recorder': 'fourwd_sim.nodes.recorder',
-    'driver': 'fourwd_sim.nodes.driver',
-    'state_publisher': 'fourwd_sim.nodes.state_publisher',
-    'teleop': 'fourwd_sim.nodes.teleop',
-}
-
 
 class NodeProcess:
-    """One node as a child process, its output in a log file."""
+    """
+    One node as a child process, its output in a log file.
+
+    By default the node's module runs under this interpreter; ``entry_point`` runs an
+    installed console script instead (what tests of the installed executables want).
+    """
 
     def __init__(self, exe: str, ros_args: Sequence[str], log_path: Path,
-                 env: dict[str, str] | None = None) -> None:
+                 env: dict[str, str] | None = None, entry_point: Path | None = None) -> None:
         self.name = exe
         self.log_path = log_path
         self._fh = open(log_path, 'w')
-        cmd = [sys.executable, '-m', NODE_MODULES[exe], '--ros-args', *ros_args]
+        head = ([str(entry_point)] if entry_point
+                else [sys.executable, '-m', 'fourwd_sim.entry', exe])
+        cmd = [*head, '--ros-args', *ros_args]
         self.proc = subprocess.Popen(cmd, stdout=self._fh, stderr=subprocess.STDOUT,
                                      env=dict(os.environ if env is None else env,
                                               PYTHONUNBUFFERED='1'))

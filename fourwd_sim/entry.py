@@ -1,0 +1,75 @@
+"""
+The nodes' console entry points (``simulator``, ``ros2 run fourwd_sim simulator``, ...).
+
+A node's numerical work is tiny (3x3 matrices, one car): multi-threaded BLAS would only
+spin idle threads on the other core after every call, stealing it from the other nodes.
+BLAS reads its thread count when numpy loads, so each entry point sets one thread here,
+before it imports its node (and numpy); importing a node module has no such side effect.
+``python -m fourwd_sim.entry NAME [ROS args]`` runs a node the same way.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+from typing import Sequence
+
+#: Node executable -> its module (each has a ``main(args)``).
+NODE_MODULES = {
+    'simulator': 'fourwd_sim.nodes.simulator',
+    'reference_model': 'fourwd_sim.nodes.reference_model',
+    'controller': 'fourwd_sim.nodes.controller',
+    'recorder': 'fourwd_sim.nodes.recorder',
+    'driver': 'fourwd_sim.nodes.driver',
+    'state_publisher': 'fourwd_sim.nodes.state_publisher',
+    'teleop': 'fourwd_sim.nodes.teleop',
+}
+
+
+def run_node(name: str, argv: Sequence[str] | None = None) -> None:
+    """Run one node by its executable name with one BLAS thread."""
+    for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+        os.environ.setdefault(var, '1')
+    importlib.import_module(NODE_MODULES[name]).main(None if argv is None else list(argv))
+
+
+def simulator() -> None:
+    """Console script ``simulator``."""
+    run_node('simulator')
+
+
+def reference_model() -> None:
+    """Console script ``reference_model``."""
+    run_node('reference_model')
+
+
+def controller() -> None:
+    """Console script ``controller``."""
+    run_node('controller')
+
+
+def recorder() -> None:
+    """Console script ``recorder``."""
+    run_node('recorder')
+
+
+def driver() -> None:
+    """Console script ``driver``."""
+    run_node('driver')
+
+
+def state_publisher() -> None:
+    """Console script ``state_publisher``."""
+    run_node('state_publisher')
+
+
+def teleop() -> None:
+    """Console script ``teleop``."""
+    run_node('teleop')
+
+
+if __name__ == '__main__':
+    if len(sys.argv) < 2 or sys.argv[1] not in NODE_MODULES:
+        sys.exit(f"usage: python -m fourwd_sim.entry {{{','.join(NODE_MODULES)}}} "
+                 '[--ros-args ...]')
+    run_node(sys.argv[1], [sys.argv[0]] + sys.argv[2:])

@@ -97,8 +97,8 @@ def test_friction_deficit_detection_limits_side_slip_on_ice(car, speed, steer) -
 
 
 def test_controller_rejects_bad_config_and_input(car) -> None:
-    with pytest.raises(InputError, match='steering_mode'):
-        ControllerConfig(steering_mode='fly')
+    with pytest.raises(InputError, match='control_period_s'):
+        ControllerConfig(control_period_s=0.0)
     with pytest.raises(InputError, match='speed_kp'):
         ControllerConfig(speed_kp=-1.0)
     ctrl = TrackingController(car)

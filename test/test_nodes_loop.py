@@ -119,8 +119,8 @@ def test_every_controller_gain_is_a_node_parameter() -> None:
     from fourwd_sim.core.settings import NODE_SPECS
 
     declared = {s.key for s in NODE_SPECS['controller']}
-    # steering_mode is reference.steering_mode, control_period_s is 1 / control_rate_hz
+    # control_period_s is 1 / control_rate_hz
     missing = {f'controller.{f.name}' for f in fields(ControllerConfig)} - declared - {
-        'controller.control_period_s', 'controller.steering_mode'}
+        'controller.control_period_s'}
     assert not missing, missing
     assert {'reference.steering_mode', 'control_rate_hz'} <= declared

@@ -59,7 +59,6 @@ def metric_sine_steer(params: ModelParams, mode: str,
 def metric_torque_only(params: ModelParams, mode: str,
                        config: ControllerConfig | None = None) -> dict:
     """5. Driver steering 0.1 rad at 2 m/s; the car may not steer."""
-    config = replace(config or ControllerConfig(), steering_mode='torque_only')
     p = replace(params, reference=replace(params.reference, steering_mode='torque_only'))
     res = run(p, Manoeuvre(5.0, 2.0, step_input(STEP_T, 0.1), constant_input(0.0)), mode, config)
     r_ref = float(res.ref[-1, 2])

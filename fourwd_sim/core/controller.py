@@ -44,7 +44,7 @@ import math
 import numpy as np
 
 from .errors import InputError, ParameterError
-from .params import ModelParams, STEERING_MODES
+from .params import ModelParams
 from .reference import LinearModel
 from .schema import dataclass_specs, spec_field
 from .vehicle import speed_and_side_slip
@@ -56,11 +56,10 @@ class ControllerConfig:
     Gains and limits (SI); parameters ``controller.<field>`` of the controller node.
 
     LQR weights are Bryson-style inverse squares of the "acceptable" scales.
-    ``steering_mode`` is ``reference.steering_mode`` and ``control_period_s``
-    is ``1 / control_rate_hz``: they are node settings, not gains.
+    ``control_period_s`` is ``1 / control_rate_hz``, a node setting, not a gain; the
+    steering mode is the car's ``reference.steering_mode`` (one key for both nodes).
     """
 
-    steering_mode: str = 'steer'
     control_period_s: float = 0.01
     speed_kp: float = spec_field(30.0, 'N/(m/s)', 'speed loop proportional gain',
                                  low=0.0, high=1e4, low_open=True)
@@ -127,9 +126,6 @@ class ControllerConfig:
         low=0.0, high=1.0)
 
     def __post_init__(self) -> None:
-        if self.steering_mode not in STEERING_MODES:
-            raise InputError(f'steering_mode: expected one of {STEERING_MODES}, '
-                             f'got {self.steering_mode!r}')
         if not (math.isfinite(self.control_period_s) and self.control_period_s > 0.0):
             raise InputError(f'control_period_s: must be > 0, got {self.control_period_s!r}')
         for s in CONTROLLER_SPECS:
@@ -178,8 +174,15 @@ class TrackingController:
         self.reset()
 
     # -- set-up -------------------------------------------------------------
+    @property
+    def steering_mode(self) -> str:
+        """``reference.steering_mode`` of the car: 'steer' or 'torque_only'."""
+        return self.params.reference.steering_mode
+
     def set_params(self, params: ModelParams) -> None:
         """(Re)build the plant model and the gain schedule for these parameters."""
+        mode_changed = hasattr(self, 'params') and params.reference.steering_mode != \
+            self.steering_mode
         self.params = params
         v = params.vehicle
         # the plant's own linear model: one c, static loads (not the reference's)
@@ -195,6 +198,8 @@ class TrackingController:
                                                       + params.rear_wheel_load)
         self.wheel_xy = v.wheel_positions()
         self._schedule()
+        if mode_changed:
+            self.reset()     # the lateral integrators differ between the modes
 
     def set_config(self, config: ControllerConfig) -> None:
         """Set new gains/modes (rebuilds the schedule)."""
@@ -211,7 +216,7 @@ class TrackingController:
     def _schedule(self) -> None:
         """Build the LQR gain schedule, unless nothing it depends on changed."""
         c = self.config
-        key = (self.plant, self.params.vehicle.yaw_inertia, c.steering_mode,
+        key = (self.plant, self.params.vehicle.yaw_inertia, self.steering_mode,
                c.control_period_s, c.beta_error_scale, c.yaw_rate_error_scale,
                c.integral_beta_scale, c.integral_yaw_rate_scale, c.steering_scale,
                c.yaw_moment_scale)
@@ -226,7 +231,7 @@ class TrackingController:
 
         c = self.config
         dt = c.control_period_s
-        torque_only = c.steering_mode == 'torque_only'
+        torque_only = self.steering_mode == 'torque_only'
         gains = []
         for v in self.SPEEDS:
             a, b = self._lateral(float(v))
@@ -258,7 +263,7 @@ class TrackingController:
     def reset(self) -> None:
         """Clear integrators and filters."""
         self.speed_integral = 0.0
-        n = 3 if self.config.steering_mode == 'torque_only' else 4
+        n = 3 if self.steering_mode == 'torque_only' else 4
         self.lat_integral = np.zeros(n - 2)
         self.last_steering = 0.0
         self.traction_scale = np.ones(4)
@@ -282,7 +287,7 @@ class TrackingController:
         """[delta, M_z] that make (beta_r, r_r) an equilibrium of the plant model."""
         a, b = self._lateral(max(speed, self.MIN_LATERAL_SPEED))
         x = np.array([beta_r, r_r])
-        if self.config.steering_mode == 'torque_only':
+        if self.steering_mode == 'torque_only':
             # delta = 0: beta settles where the plant puts it; solve for (beta, M)
             mat = np.column_stack([a[:, 0], b[:, 1]])
             _, m_z = np.linalg.solve(mat, -a[:, 1] * r_r)
@@ -368,7 +373,7 @@ class TrackingController:
         """
         c = self.config
         lateral_ok = v > self.MIN_LATERAL_SPEED
-        early = deficit and c.steering_mode != 'torque_only'
+        early = deficit and self.steering_mode != 'torque_only'
         e_beta_abs = abs(beta - beta_r)
         if lateral_ok and ((abs(beta) > c.max_side_slip and e_beta_abs > c.deficit_side_slip)
                            or early):
@@ -408,7 +413,7 @@ class TrackingController:
         c, p = self.config, self.params
         front_align = beta + yaw_rate * p.vehicle.cog_to_front_axle / max(
             v, self.MIN_LATERAL_SPEED)
-        delta_cmd = 0.0 if c.steering_mode == 'torque_only' else front_align
+        delta_cmd = 0.0 if self.steering_mode == 'torque_only' else front_align
         # the path's curvature r = a_y / v, with a_y bounded by the friction seen
         a_y = 0.0 if self._a_y is None else self._a_y
         a_lim = self.mu_estimate * p.vehicle.gravity
@@ -421,7 +426,7 @@ class TrackingController:
         """Steady-state feed-forward plus the speed-scheduled LQR on the errors."""
         delta_ff, m_ff = self.feed_forward(v, beta_r, r_r)
         k = self.gain(v)
-        if self.config.steering_mode == 'torque_only':
+        if self.steering_mode == 'torque_only':
             z = np.array([e_beta, e_r, self.lat_integral[0]])
             return 0.0, m_ff + lat_scale * float(-(k @ z)[0])
         z = np.array([e_beta, e_r, self.lat_integral[0], self.lat_integral[1]])
@@ -433,7 +438,7 @@ class TrackingController:
         """Front slip angle below the friction peak, then the angle and rate limits."""
         c, p = self.config, self.params
         steer_sat = False
-        if v > self.MIN_LATERAL_SPEED and c.steering_mode != 'torque_only':
+        if v > self.MIN_LATERAL_SPEED and self.steering_mode != 'torque_only':
             front_align = beta + yaw_rate * p.vehicle.cog_to_front_axle / v
             alpha_max = c.slip_margin * p.tyre.peak_slip
             lo, hi = front_align - alpha_max, front_align + alpha_max
@@ -456,7 +461,7 @@ class TrackingController:
             self.speed_integral = min(max(self.speed_integral + c.speed_ki * e_v * dt,
                                           -c.speed_integral_limit), c.speed_integral_limit)
         if lat_scale > 0.0 and not stabilising and not lateral_saturated:
-            if c.steering_mode == 'torque_only':
+            if self.steering_mode == 'torque_only':
                 self.lat_integral[0] += e_r * dt
             else:
                 self.lat_integral[0] += e_beta * dt

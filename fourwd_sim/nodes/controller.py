@@ -40,10 +40,9 @@ from ..messages import stamp_to_seconds
 
 
 def config_from_values(values: dict[str, Any]) -> ControllerConfig:
-    """Build the ControllerConfig from node parameters (``controller.*`` and two settings)."""
+    """Build the ControllerConfig from node parameters (``controller.*``, control_rate_hz)."""
     kw = {s.key.partition('.')[2]: values[s.key] for s in CONTROLLER_SPECS}
-    return ControllerConfig(steering_mode=values['reference.steering_mode'],
-                            control_period_s=1.0 / values['control_rate_hz'], **kw)
+    return ControllerConfig(control_period_s=1.0 / values['control_rate_hz'], **kw)
 
 
 class ControllerNode(Node):

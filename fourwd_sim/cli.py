@@ -22,7 +22,7 @@ class SimulationFailed(Exception):
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from .core.integrator import S_FAILURES
+    from .core.integrator import S_FAILURES, S_STEPS
     from .core.paramfile import node_setting, read_params_file
     from .core.flat_keys import from_flat
     from .core.scenario import load_scenario, simulate, write_csv
@@ -39,7 +39,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     failures = int(tr.stats[S_FAILURES])
     if failures:
         raise SimulationFailed(
-            f'{failures} of {int(tr.stats[0])} integrator steps did not converge '
+            f'{failures} of {int(tr.stats[S_STEPS])} integrator steps did not converge '
             '(parameters or inputs beyond the tested envelope); no CSV written')
     try:
         write_csv(tr, args.out)

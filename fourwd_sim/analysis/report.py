@@ -8,6 +8,7 @@ import numpy as np
 
 from .series import bag_params, load_series, RunSeries
 from ..core.surfaces import SURFACES
+from ..core.vehicle import D_ALPHA, D_FX, D_FY, D_FZ, D_SLIP
 
 
 def steady_segments(s: RunSeries, min_duration_s: float = 1.0) -> list[dict]:
@@ -48,8 +49,8 @@ def steady_segments(s: RunSeries, min_duration_s: float = 1.0) -> list[dict]:
             if s.t_tyre.size:
                 m = (s.t_tyre >= s.t_odom[sel][0]) & (s.t_tyre <= s.t_odom[sel][-1])
                 if m.any():
-                    row['alpha_f_deg'] = math.degrees(float(np.mean(s.tyre[m, :2, 1])))
-                    row['alpha_r_deg'] = math.degrees(float(np.mean(s.tyre[m, 2:, 1])))
+                    row['alpha_f_deg'] = math.degrees(float(np.mean(s.tyre[m, :2, D_ALPHA])))
+                    row['alpha_r_deg'] = math.degrees(float(np.mean(s.tyre[m, 2:, D_ALPHA])))
             rows.append(row)
         i = j
     return rows
@@ -112,9 +113,9 @@ def _plots(s: RunSeries, out: Path) -> list[tuple[str, str]]:
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     if s.t_tyre.size:
         for i, w in enumerate(('FL', 'FR', 'RL', 'RR')):
-            ax[0].plot(s.t_tyre, s.tyre[:, i, 0], label=w)
-            fz = np.maximum(s.tyre[:, i, 5], 1e-9)
-            ax[1].plot(s.t_tyre, np.hypot(s.tyre[:, i, 3], s.tyre[:, i, 4]) / fz, label=w)
+            ax[0].plot(s.t_tyre, s.tyre[:, i, D_SLIP], label=w)
+            fz = np.maximum(s.tyre[:, i, D_FZ], 1e-9)
+            ax[1].plot(s.t_tyre, np.hypot(s.tyre[:, i, D_FX], s.tyre[:, i, D_FY]) / fz, label=w)
     ax[0].set_ylabel('resultant slip s')
     ax[1].set_ylabel('friction used |F|/Fz')
     ax[1].set_xlabel('time (s)')
@@ -171,7 +172,8 @@ def write_report(bag: str | Path, out: str | Path) -> Path:
         lines += ['No reference in this bag.', '']
     if s.t_tyre.size:
         peak = max(t.peak_mu for t in SURFACES.values())
-        used = np.hypot(s.tyre[:, :, 3], s.tyre[:, :, 4]) / np.maximum(s.tyre[:, :, 5], 1e-9)
+        used = np.hypot(s.tyre[:, :, D_FX], s.tyre[:, :, D_FY]) / np.maximum(
+            s.tyre[:, :, D_FZ], 1e-9)
         lines += ['Max friction used per wheel (FL, FR, RL, RR): '
                   + ', '.join(f'{u:.3f}' for u in used.max(axis=0))
                   + f' (the highest peak of any surface is {peak:.3f}).', '']

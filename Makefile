@@ -9,13 +9,14 @@ PY       := $(VENV)/bin/python
 LOOPBACK := tools/loopback-only
 STAMP    := $(VENV)/.fourwd_installed
 
-.PHONY: venv test test-fast demo bench clean
+.PHONY: venv kernels test test-fast demo bench clean
 
 # node tests refuse to run outside the loopback namespace (colcon test does not set this)
 export FOURWD_REQUIRE_LOOPBACK := 1
 FAST_TESTS := test/test_core_params.py test/test_core_tyre.py test/test_core_vehicle.py \
 	test/test_core_reference.py test/test_core_controller.py test/test_core_integrator.py \
-	test/test_core_timekeeping.py test/test_core_commands.py test/test_param_files.py \
+	test/test_core_timekeeping.py test/test_core_commands.py test/test_core_aot.py \
+	test/test_param_files.py \
 	test/test_node_params.py test/test_cli.py
 
 venv: $(STAMP)
@@ -34,16 +35,21 @@ $(STAMP): setup.py setup.cfg requirements-ros.txt requirements-test.txt tools/bu
 	$(PY) -m pip install -e '.[test]'
 	touch $(STAMP)
 
-test: venv
+# Compile the kernels once per version of the core sources (about 20 s): ahead of time for
+# `fourwd-sim simulate`, into numba's cache for the nodes; nothing compiles after this.
+kernels: venv
+	$(PY) -m fourwd_sim.core.aot
+
+test: kernels
 	$(LOOPBACK) $(PY) -m pytest $(PYTEST_ARGS)
 
-test-fast: venv
+test-fast: kernels
 	$(LOOPBACK) $(PY) -m pytest -q $(FAST_TESTS) $(PYTEST_ARGS)
 
-demo: venv
+demo: kernels
 	$(LOOPBACK) $(PY) -m fourwd_sim.demo --out $(DEMO_OUT)
 
-bench: venv
+bench: kernels
 	$(LOOPBACK) $(PY) benchmarks/bench_core.py
 
 clean:

@@ -61,14 +61,15 @@ class Harness:
 
     # -- processes ----------------------------------------------------------
     def start(self, exe: str, *ros_args: str, key: str | None = None,
-              params: Path | None = PARAMS, log_dir: Path | None = None) -> subprocess.Popen:
+              params: Path | None = PARAMS, log_dir: Path | None = None,
+              env: dict[str, str] | None = None) -> subprocess.Popen:
         """Start an installed executable with ``--ros-args``; its log under ``key``."""
         key = key or exe
         args = (['--params-file', str(params)] if params is not None else []) + list(ros_args)
         log = (log_dir or Path(os.environ.get('TMPDIR', '/tmp'))) / (
             f"fourwd_{self.domain_id}_{key.replace('/', '_')}.log")
         self.logs[key] = log
-        node = NodeProcess(exe, args, log, self.env, entry_point=BIN / exe)
+        node = NodeProcess(exe, args, log, self.env | (env or {}), entry_point=BIN / exe)
         self._nodes.append(node)
         self.procs[key] = node.proc
         return node.proc

@@ -311,3 +311,14 @@ def test_shutdown_mid_callback_is_a_clean_exit_and_a_real_error_is_not(ros, case
     assert res.returncode == code, res.stderr[-2000:]
     if case == 'bug':
         assert 'a real bug' in res.stderr
+
+
+def test_after_set_up_the_simulator_compiles_nothing(ros) -> None:
+    """Start without compiling: set-up (make kernels) left every kernel in numba's cache."""
+    odom = ros.collect(Odometry, 'odom')
+    ros.start('simulator', env={'NUMBA_DEBUG_CACHE': '1'})
+    assert ros.spin_until(lambda: len(odom) > 10, 60)
+    ros.stop('simulator')
+    log = ros.log('simulator')
+    assert '[cache] data loaded' in log, log[-2000:]
+    assert '[cache] data saved' not in log, [ln for ln in log.splitlines() if 'saved' in ln]

@@ -5,12 +5,21 @@ Every kernel is written once in plain Python and decorated with :func:`njit`.
 With numba installed it is compiled (and cached on disk); with
 ``NUMBA_DISABLE_JIT=1`` or without numba the very same Python runs, which is
 the "pure path" the tests compare against.
+
+numba is imported only when a kernel is first called (importing it and loading its
+cached kernels costs about 0.7 s): until then a kernel is a :class:`LazyKernel`, and
+the first call turns every kernel of the package into a numba dispatcher at once, so
+that compiled kernels see each other as dispatchers. A path that never calls a JIT
+kernel, such as ``fourwd-sim simulate`` with the kernel compiled ahead of time
+(:mod:`fourwd_sim.core.aot`), never imports numba.
 """
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
 from pathlib import Path
+import sys
 from typing import Any, Callable
 
 
@@ -22,29 +31,77 @@ def _source_digest() -> str:
     return h.hexdigest()[:16]
 
 
+#: Digest of every core source: a cache built from other sources is never used.
+SOURCE_DIGEST = _source_digest()
 # An installed (read-only) site-packages has no writable __pycache__, so the
 # cache gets a home; and numba only invalidates a cached kernel when its *own*
 # file changes, not a kernel it calls in another module, so the directory is
 # keyed by a digest of all core sources: any change to the physics recompiles
 # everything. NUMBA_CACHE_DIR set by the user wins.
-CACHE_DIR = os.environ.get('NUMBA_CACHE_DIR') or os.path.join(
-    os.path.expanduser('~'), '.cache', 'fourwd_sim', 'numba', _source_digest())
+CACHE_ROOT = Path(os.path.expanduser('~')) / '.cache' / 'fourwd_sim'
+CACHE_DIR = os.environ.get('NUMBA_CACHE_DIR') or str(CACHE_ROOT / 'numba' / SOURCE_DIGEST)
 os.environ.setdefault('NUMBA_CACHE_DIR', CACHE_DIR)   # numba imported after this, children
 
-_numba: Any
-try:  # pragma: no cover - exercised by whichever path is installed
-    import numba as _numba
-
-    # numba reads NUMBA_CACHE_DIR once, when it is first imported: if something imported
-    # it before us, the variable above came too late. Its cache locator reads the config
-    # when a kernel is decorated, so setting it here works whoever imported numba first.
-    _numba.config.CACHE_DIR = CACHE_DIR
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover
-    _numba = None
-    HAVE_NUMBA = False
-
+HAVE_NUMBA = importlib.util.find_spec('numba') is not None
 JIT_ENABLED = HAVE_NUMBA and os.environ.get('NUMBA_DISABLE_JIT', '0') in ('', '0')
+
+_PENDING: list['LazyKernel'] = []
+_numba: Any = None
+
+
+def _import_numba() -> Any:
+    global _numba
+    if _numba is None:
+        import numba
+
+        # numba reads NUMBA_CACHE_DIR once, when it is first imported: if something
+        # imported it before us, the variable above came too late. Its cache locator
+        # reads the config when a kernel is made, so setting it here works either way.
+        numba.config.CACHE_DIR = CACHE_DIR  # type: ignore[attr-defined]
+        _numba = numba
+    return _numba
+
+
+class LazyKernel:
+    """A kernel before numba is imported; the first call compiles (or loads) them all."""
+
+    def __init__(self, func: Callable[..., Any], options: dict[str, Any]) -> None:
+        self.py_func = func
+        self.options = options
+        self.dispatcher: Any = None
+        self.__name__ = func.__name__
+        self.__doc__ = func.__doc__
+        self.__wrapped__ = func
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        if self.dispatcher is None:
+            materialise()
+        return self.dispatcher(*args, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith('__'):
+            raise AttributeError(name)
+        if self.dispatcher is None:
+            materialise()
+        return getattr(self.dispatcher, name)
+
+
+def materialise() -> None:
+    """Import numba and turn every pending kernel into a dispatcher, module globals too."""
+    numba = _import_numba()
+    for kernel in _PENDING:
+        kernel.dispatcher = numba.njit(**kernel.options)(kernel.py_func)
+    _PENDING.clear()
+    # A compiled kernel resolves the kernels it calls through its module's globals:
+    # those must be the dispatchers now, and prange numba's own.
+    for name, module in list(sys.modules.items()):
+        if not name.startswith('fourwd_sim') or module is None:
+            continue
+        for key, value in list(vars(module).items()):
+            if isinstance(value, LazyKernel) and value.dispatcher is not None:
+                setattr(module, key, value.dispatcher)
+            elif key == 'prange' and value is range:
+                setattr(module, key, numba.prange)
 
 
 def njit(*args: Any, **kwargs: Any) -> Callable[..., Any]:
@@ -57,11 +114,20 @@ def njit(*args: Any, **kwargs: Any) -> Callable[..., Any]:
     # the finiteness checks still work; reassociation and FMA contraction
     # change results only in the last bits (still bit-reproducible here).
     kwargs.setdefault('fastmath', {'nsz', 'arcp', 'contract', 'afn', 'reassoc'})
-    if not HAVE_NUMBA:
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
-    return _numba.njit(*args, **kwargs)
+
+    def wrap(func: Callable[..., Any]) -> Callable[..., Any]:
+        if not JIT_ENABLED:
+            return func
+        if _numba is not None and not _PENDING:
+            return _numba.njit(**kwargs)(func)     # numba is loaded: compile as usual
+        kernel = LazyKernel(func, kwargs)
+        _PENDING.append(kernel)
+        return kernel
+
+    if args and callable(args[0]):
+        return wrap(args[0])
+    return wrap
 
 
-prange: Any = _numba.prange if HAVE_NUMBA else range
+#: numba's prange once a kernel ran (kernels see it through their module globals).
+prange: Any = range

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from . import aot
 from .actuator_commands import clamp_inputs
 from .errors import InputError
 from .integrator import check_step, run, Workspace
@@ -149,8 +150,13 @@ class Trajectory:
 
 
 def simulate(params: ModelParams, scenario: Scenario, dt_s: float = 1e-3,
-             x0: np.ndarray | None = None) -> Trajectory:
-    """Run a scenario with the fixed-step integrator."""
+             x0: np.ndarray | None = None, use_aot: bool = True) -> Trajectory:
+    """
+    Run a scenario with the fixed-step integrator.
+
+    The kernel compiled ahead of time at set-up (:mod:`.aot`) runs when it exists for these
+    sources (``use_aot``), without importing numba; else the JIT kernel, the same physics.
+    """
     h = check_step(dt_s)
     ratio = 1.0 / (scenario.output_rate * h)
     steps_per_out = int(round(ratio))
@@ -166,10 +172,12 @@ def simulate(params: ModelParams, scenario: Scenario, dt_s: float = 1e-3,
     out_x = np.empty((n_out, NX))
     out_u = np.empty((n_out, NU))
     out_d = np.empty((n_out, 4, ND))
-    _simulate_kernel(x, params.to_array(), h, change_steps,
-                     clamp_inputs(scenario.inputs, params.vehicle), steps_per_out, n_out,
-                     out_x, out_u, out_d, work.ws, work.jac, work.m, work.piv, work.stats,
-                     np.zeros(NU), np.empty(NX))
+    module = aot.load() if use_aot else None
+    kernel = module.simulate_kernel if module is not None else _simulate_kernel
+    kernel(np.ascontiguousarray(x, dtype=np.float64), params.to_array(), h, change_steps,
+           np.ascontiguousarray(clamp_inputs(scenario.inputs, params.vehicle), dtype=np.float64),
+           steps_per_out, n_out, out_x, out_u, out_d, work.ws, work.jac, work.m, work.piv,
+           work.stats, np.zeros(NU), np.empty(NX))
     t = np.arange(n_out) * steps_per_out * h
     return Trajectory(t, out_x, out_u, out_d, work.stats.copy())
 

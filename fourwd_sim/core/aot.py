@@ -1,0 +1,156 @@
+"""
+Kernels compiled at set-up: ahead of time for ``simulate``, into numba's cache for the rest.
+
+``python -m fourwd_sim.core.aot`` (the Makefile's set-up runs it) does two things, so that
+nothing compiles when a user first runs a node or a command:
+
+1. compiles :func:`fourwd_sim.core.scenario._simulate_kernel` ahead of time with numba's
+   ``pycc`` into an extension module in the cache (keyed, like numba's cache, by a digest of
+   every core source). ``fourwd-sim simulate`` calls it without importing numba, which
+   alone costs more than the whole run of a 2-minute scenario; the physics stays one copy
+   (the same Python source, the same compiled callees);
+2. calls every JIT kernel the nodes and commands use once, so numba's cache holds them.
+
+Without a C compiler (or with ``pycc`` gone from a future numba) step 1 reports why and
+``simulate`` runs the JIT kernel: slower to start, the same numbers.
+"""
+from __future__ import annotations
+
+import importlib.machinery
+import importlib.util
+from pathlib import Path
+import sys
+import time
+from types import ModuleType
+from typing import Any
+
+from .jit import CACHE_ROOT, JIT_ENABLED, SOURCE_DIGEST
+
+MODULE_NAME = '_fourwd_aot'
+#: The exported simulate kernel's signature (C-contiguous arrays, as ``simulate`` makes them).
+SIMULATE_SIGNATURE = (
+    'void(f8[::1], f8[::1], f8, i8[::1], f8[:, ::1], i8, i8, f8[:, ::1], f8[:, ::1], '
+    'f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], i8[::1], i8[::1], f8[::1], f8[::1])')
+
+_loaded: dict[str, Any] = {}
+
+
+def aot_dir() -> Path:
+    """Return the directory of the ahead-of-time module for these sources."""
+    return CACHE_ROOT / 'aot' / SOURCE_DIGEST
+
+
+def load() -> ModuleType | None:
+    """Return the ahead-of-time module for these sources, or None (never imports numba)."""
+    if 'module' in _loaded:
+        return _loaded['module']
+    module = None
+    if JIT_ENABLED:     # NUMBA_DISABLE_JIT=1 asks for the pure-Python path
+        for path in sorted(aot_dir().glob(f'{MODULE_NAME}*.so')):
+            spec = importlib.util.spec_from_file_location(
+                MODULE_NAME, path, loader=importlib.machinery.ExtensionFileLoader(
+                    MODULE_NAME, str(path)))
+            if spec is None or spec.loader is None:
+                continue
+            try:
+                module = importlib.util.module_from_spec(spec)
+                spec.loader.exec_module(module)
+            except ImportError:
+                module = None       # a broken or foreign file: the JIT kernel does the job
+                continue
+            break
+    _loaded['module'] = module
+    return module
+
+
+def build() -> Path:
+    """Compile the simulate kernel ahead of time into :func:`aot_dir`; return the file."""
+    import shutil
+
+    from numba.pycc import CC
+
+    from . import scenario
+
+    out = aot_dir()
+    for old in out.parent.glob('*'):
+        if old != out and old.is_dir():
+            shutil.rmtree(old, ignore_errors=True)     # built from other sources
+    out.mkdir(parents=True, exist_ok=True)
+    cc = CC(MODULE_NAME)
+    cc.output_dir = str(out)
+    cc.verbose = False
+    # the JIT compiles for this CPU (FMA contraction and all): the same here, so that the
+    # ahead-of-time kernel gives the JIT's numbers bit for bit
+    cc.target_cpu = 'host'
+    kernel: Any = scenario._simulate_kernel
+    cc.export('simulate_kernel', SIMULATE_SIGNATURE)(kernel.py_func)
+    cc.compile()
+    _loaded.clear()
+    return next(out.glob(f'{MODULE_NAME}*.so'))
+
+
+def warm_jit_cache() -> None:
+    """Call every JIT kernel the nodes and commands use once (numba caches each)."""
+    import numpy as np
+
+    from .integrator import BatchIntegrator, Integrator
+    from .paramfile import default_params
+    from .scenario import parse_scenario, simulate
+    from .session import Session
+    from .vehicle import diagnostics, f, free_rolling_state
+
+    p = default_params()
+    x = free_rolling_state(p, 2.0)
+    u = np.array([0.1, 0.1, 0.1, 0.1, 0.1])
+    f(0.0, x, u, p)
+    diagnostics(x, u, p)
+    integ = Integrator(p, x)
+    integ.set_input(u)
+    integ.advance(5)
+    for parallel in (False, True):
+        batch = BatchIntegrator([p, p], np.stack([x, x]), parallel=parallel)
+        batch.advance(5)
+    s = Session(p, 1e-3, 1.0, 0.5)
+    s.set_torques(0, [0.1] * 4, 0.0)
+    s.advance_to(0.01)
+    s.tyre_diagnostics(0)
+    simulate(p, parse_scenario({'duration': 0.05, 'inputs': [{'t': 0.0, 'steering': 0.1}]}),
+             use_aot=False)
+
+
+def main() -> int:
+    """Build the ahead-of-time module and warm numba's cache (set-up; once per sources)."""
+    if not JIT_ENABLED:
+        print('aot: numba off (NUMBA_DISABLE_JIT or not installed): nothing to compile')
+        return 0
+    done = aot_dir() / 'set-up-done'
+    if done.is_file():
+        return 0        # these sources are compiled already
+    from .jit import CACHE_DIR
+    import shutil
+
+    numba_root = CACHE_ROOT / 'numba'
+    if Path(CACHE_DIR).parent == numba_root:        # our own cache: drop other sources'
+        for old in numba_root.glob('*'):
+            if old.is_dir() and old != Path(CACHE_DIR):
+                shutil.rmtree(old, ignore_errors=True)
+    t0 = time.monotonic()
+    warm_jit_cache()
+    print(f'aot: numba cache warm in {time.monotonic() - t0:.1f} s ({CACHE_ROOT})')
+    t0 = time.monotonic()
+    try:
+        path = build()
+    except Exception as exc:  # noqa: BLE001 - no compiler, no pycc: simulate uses the JIT
+        print(f'aot: simulate kernel not compiled ahead of time ({type(exc).__name__}: {exc}); '
+              'fourwd-sim simulate uses the JIT kernel', file=sys.stderr)
+        aot_dir().mkdir(parents=True, exist_ok=True)
+        done.write_text(SOURCE_DIGEST + '\n')
+        return 0
+    print(f'aot: simulate kernel compiled ahead of time in {time.monotonic() - t0:.1f} s: '
+          f'{path}')
+    done.write_text(SOURCE_DIGEST + '\n')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -41,6 +41,7 @@ setup(
             'driver = fourwd_sim.entry:driver',
             'state_publisher = fourwd_sim.entry:state_publisher',
             'teleop = fourwd_sim.entry:teleop',
+            'closed_loop = fourwd_sim.entry:closed_loop',
         ],
     },
 )

@@ -42,10 +42,13 @@ def scenario_doc(seed: int = 7, period_s: float = 0.5) -> dict:
     return {'initial_speed': 3.0, 'duration': DURATION, 'output_rate': 100, 'inputs': inputs}
 
 
-def time_cli(doc: dict) -> float:
+def time_cli(doc: dict, suffix: str = '.json') -> float:
+    """Best of three runs of the whole ``fourwd-sim simulate`` command, s."""
+    import yaml
+
     with tempfile.TemporaryDirectory() as d:
-        sc = Path(d) / 's.json'
-        sc.write_text(json.dumps(doc))
+        sc = Path(d) / f's{suffix}'
+        sc.write_text(json.dumps(doc) if suffix == '.json' else yaml.safe_dump(doc))
         cmd = [sys.executable, '-m', 'fourwd_sim.cli', 'simulate', '--scenario', str(sc),
                '--out', str(Path(d) / 'o.csv')]
         subprocess.run(cmd, check=True)          # warm the numba cache
@@ -109,6 +112,8 @@ def main() -> None:
     doc = scenario_doc()
     sc = parse_scenario(doc)
     t_cli = time_cli(doc)
+    doc20 = scenario_doc(period_s=0.05)
+    t_cli20 = {s: time_cli(doc20, s) for s in ('.json', '.yaml')}
     simulate(params, sc)                           # warm
     t_core = t_lsoda = float('inf')
     for _ in range(3):                             # best of 3, interleaved
@@ -133,6 +138,10 @@ def main() -> None:
     print(f'scenario: {DURATION:.0f} s of driving, {len(sc.times)} input changes, 1 ms steps')
     print(f'fourwd-sim simulate (whole command):  {t_cli:7.3f} s  -> '
           f'{DURATION / t_cli:7.1f}x real time')
+    for suffix, t in t_cli20.items():
+        print(f'  inputs at 20 Hz ({len(doc20["inputs"])}), {suffix[1:]:4s} scenario:  '
+              f'{t:7.3f} s  -> '
+              f'{DURATION / t:7.1f}x real time')
     print(f'core simulate() in process:           {t_core:7.3f} s  -> '
           f'{DURATION / t_core:7.1f}x real time')
     steps = stats[S_STEPS]
@@ -142,6 +151,9 @@ def main() -> None:
     print(f'  speed-up of the fixed-step core over LSODA: {t_lsoda / t_core:6.1f}x')
     print(f'inputs at 20 Hz ({len(sc20.times)} changes): core {t_core20:.3f} s, LSODA '
           f'{t_lsoda20:.3f} s ({nfev20} f-evals) -> {t_lsoda20 / t_core20:.1f}x')
+    print(f'  the whole simulate command vs LSODA alone at 20 Hz: '
+          f'{t_lsoda20 / t_cli20[".json"]:.1f}x (JSON), '
+          f'{t_lsoda20 / t_cli20[".yaml"]:.1f}x (YAML)')
     print(f'batch integrator (2000 cars):         {vsps:10.3e} vehicle-steps/s')
     print(f'pure-Python path (NUMBA_DISABLE_JIT): {rtf_pure:7.2f}x real time')
 

@@ -75,6 +75,53 @@ def run(n_cars: int, seconds: float, domain: int) -> list[dict]:
     return out
 
 
+def run_one_simulator(n_cars: int, seconds: float, domain: int,
+                      markers: bool = True) -> tuple[list[dict], float]:
+    """One simulator stepping ``n_cars`` (``cars``), torques for each from this process."""
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray
+
+    names = [f'car{i + 1}' for i in range(n_cars)]
+    with tempfile.TemporaryDirectory() as d:
+        (sim,) = start_car(Path(d), domain, names=('simulator',), extra={'simulator': [
+            '-p', f"cars:=[{', '.join(names)}]",
+            '-p', f'publish_markers:={str(markers).lower()}']})
+        p = Probe(domain, 'load1')
+        arrivals: dict[str, list[float]] = {n: [] for n in names}
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        pubs = {}
+        for n in names:
+            p.node.create_subscription(Odometry, f'/{n}/odom',
+                                       lambda m, n=n: arrivals[n].append(time.monotonic()), qos)
+            pubs[n] = p.node.create_publisher(Float64MultiArray, f'/{n}/cmd/wheel_torques', 10)
+        assert p.spin_until(lambda: all(arrivals.values()) and all(
+            q.get_subscription_count() >= 1 for q in pubs.values()), 120), 'simulator not up'
+        state = {'next': time.monotonic()}
+        msg = Float64MultiArray(data=[0.02, 0.02, 0.02, 0.02])
+
+        def drive() -> None:
+            if time.monotonic() >= state['next']:
+                for q in pubs.values():
+                    q.publish(msg)
+                state['next'] += 0.1           # 10 Hz: inside the command timeout
+        p.spin_until(lambda: False, 3.0, every=drive)
+        n0 = {n: len(a) for n, a in arrivals.items()}
+        cpu0 = cpu_seconds(sim.pid)
+        t0 = time.monotonic()
+        p.spin_until(lambda: False, seconds, every=drive)
+        wall = time.monotonic() - t0
+        cpu = (cpu_seconds(sim.pid) - cpu0) / wall
+        rows = []
+        for n in names:
+            gaps = np.diff(np.array(arrivals[n][n0[n]:])) * 1e3
+            rows.append({'car': n, 'rate_hz': gaps.size / wall,
+                         'p99_ms': float(np.percentile(gaps, 99))})
+        p.close()
+        sim.stop()
+    return rows, cpu
+
+
 def holds(rows: list[dict]) -> bool:
     return all(r['rate_hz'] >= 99.0 and r['p99_ms'] <= 15.0 for r in rows)
 
@@ -84,7 +131,19 @@ def main() -> int:
     ap.add_argument('--cars', type=int, default=4)
     ap.add_argument('--seconds', type=float, default=20.0)
     ap.add_argument('--find-max', action='store_true')
+    ap.add_argument('--one-simulator', type=int, default=0, metavar='N',
+                    help='instead: one simulator process stepping N cars (cars parameter)')
     args = ap.parse_args()
+    if args.one_simulator:
+        for markers in (True, False):
+            rows, cpu = run_one_simulator(args.one_simulator, args.seconds, 79, markers)
+            print(f'one simulator, {args.one_simulator} cars, markers {markers}, '
+                  f'{args.seconds:.0f} s, wall clock: simulator CPU {cpu:.2f} core')
+            print(f"  odom rate min {min(r['rate_hz'] for r in rows):.1f} Hz, p99 gap worst "
+                  f"{max(r['p99_ms'] for r in rows):.2f} ms, median "
+                  f"{float(np.median([r['p99_ms'] for r in rows])):.2f} ms; holds 100 Hz: "
+                  f'{holds(rows)}')
+        return 0
     rows = run(args.cars, args.seconds, 73)
     print(f'{args.cars} cars, {args.seconds:.0f} s, wall clock:')
     for r in rows:

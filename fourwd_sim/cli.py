@@ -213,7 +213,7 @@ def parameters_markdown() -> str:
              '| --- | --- | --- | --- | --- | --- | --- |']
     short = {'simulator': 'sim', 'reference_model': 'ref', 'controller': 'ctrl',
              'recorder': 'rec', 'driver': 'drv', 'state_publisher': 'state',
-             'teleop': 'teleop'}
+             'teleop': 'teleop', 'closed_loop': 'loop'}
     for key, s in ALL_SPECS.items():
         nodes = ', '.join(short[n] for n, specs in NODE_SPECS.items() if s in specs)
         default = 'unset' if s.default is None else f'`{s.default!r}`'

@@ -23,6 +23,7 @@ NODE_MODULES = {
     'driver': 'fourwd_sim.nodes.driver',
     'state_publisher': 'fourwd_sim.nodes.state_publisher',
     'teleop': 'fourwd_sim.nodes.teleop',
+    'closed_loop': 'fourwd_sim.nodes.closed_loop',
 }
 
 
@@ -66,6 +67,11 @@ def state_publisher() -> None:
 def teleop() -> None:
     """Console script ``teleop``."""
     run_node('teleop')
+
+
+def closed_loop() -> None:
+    """Console script ``closed_loop``."""
+    run_node('closed_loop')
 
 
 if __name__ == '__main__':

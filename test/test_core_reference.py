@@ -97,3 +97,25 @@ def test_full_matrices_and_bad_speed(car) -> None:
         lin.lateral_matrices(0.0)
     with pytest.raises(InputError, match='steering_angle_rad'):
         lin.steady_state(3.0, float('nan'))
+
+
+def test_closed_form_zero_order_hold_equals_expm(car, rng) -> None:
+    """zoh_2x2 (the reference's step) against scipy's expm of the augmented matrix."""
+    from scipy.linalg import expm
+
+    from fourwd_sim.core.reference import LinearModel, zoh_2x2
+
+    lin = LinearModel.from_params(car)
+    cases = [(*lin.lateral_matrices(v), dt) for v in np.linspace(0.5, 25.0, 25)
+             for dt in (1e-3, 1e-2, 0.1, 1.0)]
+    cases = [(a, b[:, 0], dt) for a, b, dt in cases]
+    cases += [(rng.normal(size=(2, 2)) * rng.uniform(0.01, 30.0), rng.normal(size=2),
+               rng.uniform(1e-3, 0.1)) for _ in range(300)]          # complex, unstable too
+    for a, b, dt in cases:
+        phi, gamma = zoh_2x2(a, b, dt)
+        aug = np.zeros((3, 3))
+        aug[:2, :2], aug[:2, 2] = a * dt, b * dt
+        full = expm(aug)
+        scale = max(1.0, float(np.max(np.abs(full))))
+        np.testing.assert_allclose(phi, full[:2, :2], rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(gamma, full[:2, 2], rtol=1e-10, atol=1e-14 * scale)

@@ -168,6 +168,45 @@ def torque_vectoring_yaw_rate_limit(params: ModelParams, speed_m_s: float,
     return margin * r
 
 
+def zoh_2x2(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the exact zero-order-hold discretisation of x' = A x + b u (A 2x2) over dt_s.
+
+    Phi = e^{A dt} in closed form (Cayley-Hamilton, M = A dt, s = tr M / 2, q^2 = |s^2 -
+    det M|): real eigenvalues l1,2 = s +- q give (e^l1 (M - l2 I) - e^l2 (M - l1 I)) /
+    (2 q) (no cosh of a stiff mode to overflow), complex ones e^s (cos q I + sin(q)/q (M -
+    s I)); a double eigenvalue the series. Gamma = A^-1 (Phi - I) b. scipy's expm of the
+    augmented 3x3 matrix gives the same to rounding (tested) at about a hundredth of the
+    cost, which was most of a reference step.
+    """
+    m = a * dt_s
+    s = 0.5 * (m[0, 0] + m[1, 1])
+    det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
+    disc = s * s - det
+    q = math.sqrt(abs(disc))
+    eye = np.eye(2)
+    if q < 1e-6:                                  # series: both branches agree there
+        phi = math.exp(s) * ((1.0 + disc / 2.0) * eye + (1.0 + disc / 6.0) * (m - s * eye))
+    elif disc > 0.0:
+        l1, l2 = s + q, s - q
+        phi = (math.exp(l1) * (m - l2 * eye) - math.exp(l2) * (m - l1 * eye)) / (2.0 * q)
+    else:
+        phi = math.exp(s) * (math.cos(q) * eye + math.sin(q) / q * (m - s * eye))
+    det_a = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+    if abs(det_a) * dt_s * dt_s < 1e-12:          # (nearly) singular A: the general way
+        from scipy.linalg import expm
+
+        aug = np.zeros((3, 3))
+        aug[:2, :2] = m
+        aug[:2, 2] = b * dt_s
+        full = expm(aug)
+        return full[:2, :2], full[:2, 2]
+    rhs = (phi - eye) @ b
+    gamma = np.array([a[1, 1] * rhs[0] - a[0, 1] * rhs[1],
+                      -a[1, 0] * rhs[0] + a[0, 0] * rhs[1]]) / det_a
+    return phi, gamma
+
+
 class ReferenceGenerator:
     """
     x_r = [v_r, beta_r, r_r] from the driver's steering and acceleration demand.
@@ -232,8 +271,6 @@ class ReferenceGenerator:
 
     def step(self, dt_s: float, steering_rad: float, accel_m_s2: float) -> np.ndarray:
         """Advance by dt_s with held inputs; returns the new [v_r, beta_r, r_r]."""
-        from scipy.linalg import expm
-
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise InputError(f'dt_s: must be > 0, got {dt_s!r}')
         for name, val in (('steering_rad', steering_rad), ('accel_m_s2', accel_m_s2)):
@@ -246,11 +283,8 @@ class ReferenceGenerator:
             beta, r = self.steady(v1, steering_rad)
         else:
             a, b = self.model.lateral_matrices(vm)
-            aug = np.zeros((3, 3))
-            aug[:2, :2] = a * dt_s
-            aug[:2, 2] = b[:, U_DELTA] * dt_s
-            phi = expm(aug)
-            xb = phi[:2, :2] @ self.state[1:] + phi[:2, 2] * steering_rad
+            phi, gamma = zoh_2x2(a, b[:, U_DELTA], dt_s)
+            xb = phi @ self.state[1:] + gamma * steering_rad
             beta, r = self._bound(v1, float(xb[0]), float(xb[1]))
         self.state[:] = (v1, beta, r)
         return self.state.copy()

@@ -129,6 +129,15 @@ TELEOP_SPECS = (
          "model's driver timeout needs a fresh one)", low=1.0, high=100.0, read_only=True),
 )
 
+#: Simulator settings that have no meaning in the one-process loop (one car, on sim time).
+_NOT_IN_CLOSED_LOOP = ('publish_clock', 'cars', 'initial_poses', 'publish_map_odom_tf',
+                       'map_frame_id', 'publish_markers', 'markers_rate_hz')
+CLOSED_LOOP_SPECS = (tuple(s for s in SIMULATOR_SPECS if s.key not in _NOT_IN_CLOSED_LOOP)
+                     + REFERENCE_MODEL_SPECS + CONTROLLER_NODE_SPECS + DRIVER_SPECS + (
+    Spec('wait_for_observers', INTEGER, 0, '', 'start the loop once this many subscriptions '
+         'listen to odom (a recorder, a test): a fast run starts without them otherwise',
+         low=0, high=100, read_only=True),))
+
 #: The parameters each node declares, by node name.
 NODE_SPECS: dict[str, tuple[Spec, ...]] = {
     'simulator': MODEL_SPECS + SIMULATOR_SPECS,
@@ -138,6 +147,7 @@ NODE_SPECS: dict[str, tuple[Spec, ...]] = {
     'driver': DRIVER_SPECS,
     'state_publisher': MODEL_SPECS + STATE_PUBLISHER_SPECS,
     'teleop': TELEOP_SPECS,
+    'closed_loop': MODEL_SPECS + tuple(by_key(CLOSED_LOOP_SPECS).values()),
 }
 
 #: Every key some fourwd_sim node declares.

@@ -160,6 +160,38 @@ def lockstep_with_driver(seconds: float, logdir: Path) -> dict:
     return {'real_time_factor': rtf}
 
 
+def closed_loop_rate(seconds: float, logdir: Path) -> dict:
+    """Measure the one-process loop (``closed_loop``, lockstep, the same script): its RTF."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+
+    domain = 65
+    script = logdir / 'drive_cl.yaml'
+    script.write_text('inputs:\n  - {t: 0.0, acceleration: 0.5}\n'
+                      '  - {t: 4.0, acceleration: 0.0}\n')
+    procs = start(('closed_loop',), {'closed_loop': [
+        '-p', 'real_time_factor:=0.0', '-p', f'scenario:={script}', '-p', 'hold_s:=3600.0']},
+        logdir, domain)
+    _, ctx, node = probe(domain)
+    clock: list[float] = []
+    node.create_subscription(Clock, '/clock',
+                             lambda m: clock.append(m.clock.sec + m.clock.nanosec * 1e-9), 10)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    while not clock or clock[-1] < 0.5:
+        ex.spin_once(timeout_sec=0.05)
+    t_sim0, t0 = clock[-1], time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        ex.spin_once(timeout_sec=0.05)
+    rtf = (clock[-1] - t_sim0) / (time.monotonic() - t0)
+    for p in procs:
+        p.stop()
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    return {'real_time_factor': rtf}
+
+
 def latency(n: int, logdir: Path) -> dict:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -217,6 +249,9 @@ def main() -> None:
         d = lockstep_with_driver(min(args.seconds, 20.0), logdir)
         print('lockstep with the driver executable (deterministic), 4 nodes: '
               f"{d['real_time_factor']:.2f}x real time")
+        c = closed_loop_rate(min(args.seconds, 20.0), logdir)
+        print('closed_loop (one process, the same deterministic loop): '
+              f"{c['real_time_factor']:.2f}x real time")
         lat = latency(60, logdir)
         print('torque command -> first joint_states/odom carrying it: '
               f"p50 {lat['p50_ms']:.2f} ms, "

@@ -463,7 +463,8 @@ def test_fourwd_sim_up_starts_a_connected_stack_that_drives(ros, tmp_path) -> No
         cmd.drive.speed = 1.0
         settle(ros, odom, lambda: pub.publish(cmd), 2.0, steady_at(1.0, 0.01))
         assert speed(odom[-1][1]) == pytest.approx(1.0, rel=0.02)
-        assert desc and '<robot' in desc[-1][1].data
+        # latched: it reaches this late joiner once discovery matched it (bounded wait)
+        assert ros.spin_until(lambda: desc, 30) and '<robot' in desc[-1][1].data
     finally:
         proc.send_signal(2)
         out, _ = proc.communicate(timeout=60)

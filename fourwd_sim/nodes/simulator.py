@@ -175,8 +175,10 @@ class SimulatorNode(Node):
         self._ports = [CarPort(self, k, car, v) for k, car in enumerate(cars or [''])]
         self._pub_tf = (self.create_publisher(TFMessage, topics.TF, TF_QOS)
                         if v['publish_tf'] else None)
-        self._markers_period_s = 1.0 / v['markers_rate_hz']
-        self._next_markers_s = -math.inf
+        # markers every n-th publish, the cars spread over the n publishes: 16 cars' markers
+        # at once would delay that tick's odometry by milliseconds
+        self._markers_every = max(1, round(v['publish_rate_hz'] / v['markers_rate_hz']))
+        self._publishes = 0
         if v['publish_map_odom_tf']:
             self._publish_map_odom(v['map_frame_id'])
 
@@ -358,11 +360,11 @@ class SimulatorNode(Node):
             port.publish(s, t, tf)
         if tf:
             self._pub_tf.publish(TFMessage(transforms=tf))
-        if s.time_s >= self._next_markers_s - 1e-9:
-            self._next_markers_s = s.time_s + self._markers_period_s
-            for port in self._ports:
-                if port.markers is not None:
-                    port.publish_markers(s, t)
+        for port in self._ports:
+            if port.markers is not None and (self._publishes + port.index) % \
+                    self._markers_every == 0:
+                port.publish_markers(s, t)
+        self._publishes += 1
         self._announced = time.monotonic()
 
     def _publish_map_odom(self, map_frame: str) -> None:

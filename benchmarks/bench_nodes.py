@@ -210,7 +210,9 @@ def latency(n: int, logdir: Path) -> dict:
     while not (seen and pt.get_subscription_count() >= 1):
         ex.spin_once(timeout_sec=0.05)
     lat = []
-    for k in range(n):
+    # the first command also waits for the simulator's side of discovery to match this
+    # publisher: a start-up cost, not the loop's latency; it is sent and not counted
+    for k in range(-1, n):
         value = 0.01 * (k % 5 + 1) * (1 if k % 2 else -1)
         n0 = len(seen)
         t_send = time.monotonic()
@@ -219,7 +221,8 @@ def latency(n: int, logdir: Path) -> dict:
             ex.spin_once(timeout_sec=0.001)
             hit = [t for t, e in seen[n0:] if abs(e - value) < 1e-12]
             if hit:
-                lat.append((hit[0] - t_send) * 1e3)
+                if k >= 0:
+                    lat.append((hit[0] - t_send) * 1e3)
                 break
         time.sleep(0.013 * (k % 3 + 1))   # de-phase from the 100 Hz tick
     for p in procs:

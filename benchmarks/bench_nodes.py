@@ -192,6 +192,34 @@ def closed_loop_rate(seconds: float, logdir: Path) -> dict:
     return {'real_time_factor': rtf}
 
 
+def startup(logdir: Path) -> dict:
+    """Wall seconds from starting a node's process to its first message at a probe."""
+    from geometry_msgs.msg import TwistStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+
+    out = {}
+    nodes = (('simulator', 'odom', Odometry), ('reference_model', 'reference', TwistStamped))
+    for k, (exe, topic, kind) in enumerate(nodes):
+        domain = 66 + k
+        rclpy, ctx, node = probe(domain)
+        got: list[float] = []
+        node.create_subscription(kind, topic, lambda m: got.append(time.monotonic()), 10)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        ex.spin_once(timeout_sec=0.1)
+        t0 = time.monotonic()
+        procs = start((exe,), {}, logdir, domain)
+        while not got and time.monotonic() - t0 < 60:
+            ex.spin_once(timeout_sec=0.01)
+        out[exe] = got[0] - t0 if got else float('nan')
+        for p in procs:
+            p.stop()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    return out
+
+
 def latency(n: int, logdir: Path) -> dict:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -252,6 +280,9 @@ def main() -> None:
         d = lockstep_with_driver(min(args.seconds, 20.0), logdir)
         print('lockstep with the driver executable (deterministic), 4 nodes: '
               f"{d['real_time_factor']:.2f}x real time")
+        up = startup(logdir)
+        print('process start -> first message at a probe (after set-up): '
+              + ', '.join(f'{k} {v:.2f} s' for k, v in up.items()))
         c = closed_loop_rate(min(args.seconds, 20.0), logdir)
         print('closed_loop (one process, the same deterministic loop): '
               f"{c['real_time_factor']:.2f}x real time")

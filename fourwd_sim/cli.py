@@ -67,11 +67,12 @@ def _cmd_linear_steady_state(args: argparse.Namespace) -> int:
 
 def _cmd_info(args: argparse.Namespace) -> int:
     from . import __version__, config_path
-    from .core import jit
+    from .core import aot, jit
 
     print(json.dumps({'version': __version__, 'package': str(Path(__file__).resolve().parent),
                       'default_params': str(config_path('model_car.yaml')),
-                      'numba': jit.JIT_ENABLED}))
+                      'numba': jit.JIT_ENABLED, 'kernel_cache': jit.CACHE_DIR,
+                      'simulate_kernel': 'ahead-of-time' if aot.load() else 'jit'}))
     return 0
 
 

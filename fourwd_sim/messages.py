@@ -50,6 +50,23 @@ def fill_transform(msg, x: np.ndarray) -> None:
     msg.transform.rotation.w = math.cos(half)
 
 
+def fill_imu(msg, sample, config) -> None:
+    """Fill sensor_msgs/Imu from a reading (REP 145; covariances from the noise settings)."""
+    half = 0.5 * sample.yaw
+    msg.orientation.z = math.sin(half)
+    msg.orientation.w = math.cos(half)
+    (msg.angular_velocity.x, msg.angular_velocity.y,
+     msg.angular_velocity.z) = sample.angular_velocity
+    (msg.linear_acceleration.x, msg.linear_acceleration.y,
+     msg.linear_acceleration.z) = sample.linear_acceleration
+    # orientation: the yaw on flat ground, taken as known to a small variance
+    msg.orientation_covariance = [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6]
+    g2 = max(config.gyro_noise ** 2, 1e-12)
+    a2 = max(config.accel_noise ** 2, 1e-12)
+    msg.angular_velocity_covariance = [g2, 0.0, 0.0, 0.0, g2, 0.0, 0.0, 0.0, g2]
+    msg.linear_acceleration_covariance = [a2, 0.0, 0.0, 0.0, a2, 0.0, 0.0, 0.0, a2]
+
+
 def fill_joint_state(msg, x: np.ndarray, wheel_angle: np.ndarray, torques: np.ndarray,
                      steering: float) -> None:
     """Wheel joints (angle, speed, applied torque) then the steering joint."""

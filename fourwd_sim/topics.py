@@ -17,6 +17,9 @@ CLOCK = '/clock'
 #: absolute, as tf2 listens: odom -> base_link of every car (REP 105)
 TF = '/tf'
 TF_STATIC = '/tf_static'
+#: sensor_msgs/Imu (frame imu_link) and the wheel encoders (sensor_msgs/JointState), when on
+IMU = 'imu'
+WHEEL_ENCODERS = 'wheel_encoders'
 #: MarkerArray: tyre forces, friction circles, velocity, reference velocity, path
 VISUALIZATION = 'visualization'
 #: the URDF (std_msgs/String, transient local), as robot_state_publisher publishes it
@@ -80,6 +83,8 @@ TOPIC_TYPES = {
     TF_STATIC: 'tf2_msgs/msg/TFMessage',
     ROBOT_DESCRIPTION: 'std_msgs/msg/String',
     VISUALIZATION: 'visualization_msgs/msg/MarkerArray',
+    IMU: 'sensor_msgs/msg/Imu',
+    WHEEL_ENCODERS: 'sensor_msgs/msg/JointState',
 }
 
 

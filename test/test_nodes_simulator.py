@@ -322,3 +322,39 @@ def test_after_set_up_the_simulator_compiles_nothing(ros) -> None:
     log = ros.log('simulator')
     assert '[cache] data loaded' in log, log[-2000:]
     assert '[cache] data saved' not in log, [ln for ln in log.splitlines() if 'saved' in ln]
+
+
+def test_imu_and_encoders_publish_what_the_car_does(ros) -> None:
+    """Sensors on: the IMU at 50 Hz (REP 145, 30 ms dead time), encoders at 100 Hz."""
+    from sensor_msgs.msg import Imu
+
+    imu = ros.collect(Imu, 'imu')
+    enc = ros.collect(JointState, 'wheel_encoders')
+    odom = ros.collect(Odometry, 'odom')
+    ros.start('simulator', '-p', 'initial_speed:=2.0', '-p', 'sensors.imu.rate_hz:=50.0',
+              '-p', 'sensors.imu.dead_time:=0.03', '-p', 'sensors.encoder.rate_hz:=100.0',
+              '-p', 'sensors.encoder.ticks_per_rev:=64')
+    assert ros.spin_until(lambda: len(imu) > 60 and len(enc) > 100, 60), ros.log('simulator')
+    m = imu[-1][1]
+    assert m.header.frame_id == 'imu_link'
+    assert m.linear_acceleration.z == pytest.approx(9.81)      # +g up (REP 145)
+    assert m.linear_acceleration.x < 0.0                         # coasting: it slows down
+    assert m.angular_velocity_covariance[0] > 0.0 and m.orientation.w > 0.99
+    # 50 Hz against the 100 Hz states; each reading is of a published state's stamp
+    odom_stamps = {stamp_to_seconds(o.header.stamp) for _, o in odom}
+    imu_stamps = [stamp_to_seconds(i.header.stamp) for _, i in imu]
+    assert set(imu_stamps[5:-5]) <= odom_stamps
+    assert np.median(np.diff(imu_stamps)) == pytest.approx(0.02, abs=0.004)   # wall stamps
+    # delivered 30 ms after it was taken: the state stamped t + 0.03 came first
+    t_rx, last = imu[-1]
+    later = [t for t, o in odom if stamp_to_seconds(o.header.stamp) >= stamp_to_seconds(
+        last.header.stamp) + 0.03 - 1e-6]
+    assert later and later[0] <= t_rx + 0.005
+    tick = 2 * math.pi / 64
+    for _, e in enc[-10:]:
+        np.testing.assert_allclose(np.mod(np.array(e.position) / tick + 1e-9, 1.0), 0.0,
+                                   atol=1e-6)
+    # speeds from tick differences: the wheel speed of the coasting car (~2 m/s / r_stat)
+    speed_enc = np.mean([e.velocity[0] for _, e in enc[-50:]])
+    speed_odom = math.hypot(odom[-1][1].twist.twist.linear.x, odom[-1][1].twist.twist.linear.y)
+    assert speed_enc * 0.0495 == pytest.approx(speed_odom, rel=0.05)

@@ -232,6 +232,11 @@ class Session:
             self.applied_input(k, self.time_s)   # what the outputs report from now on
         return n
 
+    def derivative(self, car: int = 0) -> np.ndarray:
+        """dx/dt (NX) of a car at its current state and applied input (an IMU reads it)."""
+        self.tyre_diagnostics(car)      # the same kernel call fills the derivative
+        return self._xdot
+
     def tyre_diagnostics(self, car: int = 0) -> np.ndarray:
         """(4, ND) slip, slip angle, mu, Fx, Fy, Fz per wheel of a car at its current state."""
         # the kernel directly, on the integrator's parameter rows: no per-call

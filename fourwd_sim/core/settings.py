@@ -65,6 +65,24 @@ SIMULATOR_SPECS = (
          'and friction circles, velocity and reference velocity, path trail', read_only=True),
     Spec('markers_rate_hz', DOUBLE, 20.0, 'Hz', 'rate of the visualization markers',
          low=1.0, high=20.0, read_only=True),
+    Spec('sensors.imu.rate_hz', DOUBLE, 0.0, 'Hz', 'IMU (imu, sensor_msgs/Imu, REP 145) '
+         'sampling rate, a divisor of publish_rate_hz; 0 = no IMU', low=0.0, high=1000.0,
+         read_only=True),
+    Spec('sensors.imu.dead_time', DOUBLE, 0.0, 's', 'IMU delivery delay (stamped when '
+         'taken)', low=0.0, high=1.0, read_only=True),
+    Spec('sensors.imu.gyro_noise', DOUBLE, 0.0, 'rad/s', 'IMU angular-velocity white noise '
+         '(standard deviation per sample)', low=0.0, high=10.0, read_only=True),
+    Spec('sensors.imu.accel_noise', DOUBLE, 0.0, 'm/s^2', 'IMU acceleration white noise '
+         '(standard deviation per sample)', low=0.0, high=100.0, read_only=True),
+    Spec('sensors.imu.gyro_bias_walk', DOUBLE, 0.0, 'rad/s/sqrt(s)', 'IMU gyro bias random '
+         'walk', low=0.0, high=10.0, read_only=True),
+    Spec('sensors.encoder.rate_hz', DOUBLE, 0.0, 'Hz', 'wheel encoders (wheel_encoders, '
+         'sensor_msgs/JointState) rate, a divisor of publish_rate_hz; 0 = none', low=0.0,
+         high=1000.0, read_only=True),
+    Spec('sensors.encoder.ticks_per_rev', INTEGER, 1024, '', 'encoder resolution', low=1,
+         high=1 << 20, read_only=True),
+    Spec('sensors.seed', INTEGER, 0, '', 'seed of the sensor noise: the same seed, the same '
+         'noise bit for bit', low=0, high=2 ** 31 - 1, read_only=True),
 )
 
 REFERENCE_MODEL_SPECS = (
@@ -132,7 +150,8 @@ TELEOP_SPECS = (
 #: Simulator settings that have no meaning in the one-process loop (one car, on sim time).
 _NOT_IN_CLOSED_LOOP = ('publish_clock', 'cars', 'initial_poses', 'publish_map_odom_tf',
                        'map_frame_id', 'publish_markers', 'markers_rate_hz')
-CLOSED_LOOP_SPECS = (tuple(s for s in SIMULATOR_SPECS if s.key not in _NOT_IN_CLOSED_LOOP)
+CLOSED_LOOP_SPECS = (tuple(s for s in SIMULATOR_SPECS if s.key not in _NOT_IN_CLOSED_LOOP
+                           and not s.key.startswith('sensors.'))
                      + REFERENCE_MODEL_SPECS + CONTROLLER_NODE_SPECS + DRIVER_SPECS + (
     Spec('wait_for_observers', INTEGER, 0, '', 'start the loop once this many subscriptions '
          'listen to odom (a recorder, a test): a fast run starts without them otherwise',

@@ -22,10 +22,11 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped, TwistStamped
 from nav_msgs.msg import Odometry
+import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu as ImuMsg, JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
@@ -37,13 +38,15 @@ from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, MARKE
 from .. import topics
 from ..core.errors import FourWDError, InputError
 from ..core.flat_keys import parameters_yaml
+from ..core.sensors import DelayLine, Encoders, every_nth, Imu, ImuConfig
 from ..core.session import check_car_names, poses_from_flat, Session
 from ..core.settings import NODE_SPECS
 from ..core.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Throttle, WALL
 from ..core.vehicle import D_FX, D_FY, D_FZ, STEERING, TAU_FL
-from ..description import tyre_force_geometry
-from ..messages import (CarMarkers, fill_joint_state, fill_odometry, fill_transform,
-                        JOINT_STATE_NAMES, stamp, tyre_layout_dims)
+from ..description import IMU_LINK, tyre_force_geometry
+from ..messages import (CarMarkers, fill_imu, fill_joint_state, fill_odometry, fill_transform,
+                        JOINT_STATE_NAMES, stamp, stamp_to_seconds, tyre_layout_dims,
+                        WHEEL_JOINTS)
 
 #: Seconds the simulator looks for another /clock publisher before it starts one.
 CLOCK_DISCOVERY_S = 0.5
@@ -74,6 +77,7 @@ class CarPort:
         self.markers = (CarMarkers(self.odom.child_frame_id, self.odom.header.frame_id)
                         if v['publish_markers'] else None)
         self.reference_xy: tuple[float, float] | None = None
+        self._sensor_setup(node, name, v)
         self.tyres = Float64MultiArray()
         self.tyres.layout.dim = tyre_layout_dims()
         self.pub_odom = node.create_publisher(Odometry, name(topics.ODOM), STATE_QOS)
@@ -101,6 +105,54 @@ class CarPort:
         self.loop_reset_at_rest = [node.create_client(Trigger, name(s))
                                    for s in topics.LOOP_RESET_AT_REST_SERVICES]
         self.received = {topics.CMD_STEERING: 0, topics.CMD_TORQUES: 0}
+
+    def _sensor_setup(self, node: 'SimulatorNode', name: Any, v: dict[str, Any]) -> None:
+        """Set up the IMU and encoders of this car, when configured (off by default)."""
+        rate = v['publish_rate_hz']
+        self.imu: Imu | None = None
+        self.encoders: Encoders | None = None
+        if v['sensors.imu.rate_hz'] > 0.0:
+            cfg = ImuConfig(v['sensors.imu.rate_hz'], v['sensors.imu.dead_time'],
+                            v['sensors.imu.gyro_noise'], v['sensors.imu.accel_noise'],
+                            v['sensors.imu.gyro_bias_walk'])
+            # one stream per car, from the seed: the same seed, the same noise
+            rng = np.random.default_rng([v['sensors.seed'], self.index])
+            self.imu = Imu(cfg, node.session_gravity, rng)
+            self.imu_every = every_nth(cfg.rate_hz, rate, 'sensors.imu.rate_hz')
+            self.imu_delay = DelayLine(cfg.dead_time_s)
+            self.imu_msg = ImuMsg()
+            self.imu_msg.header.frame_id = name(IMU_LINK) if self.car else IMU_LINK
+            self.pub_imu = node.create_publisher(ImuMsg, name(topics.IMU), STATE_QOS)
+        if v['sensors.encoder.rate_hz'] > 0.0:
+            self.encoders = Encoders(v['sensors.encoder.ticks_per_rev'])
+            self.enc_every = every_nth(v['sensors.encoder.rate_hz'], rate,
+                                       'sensors.encoder.rate_hz')
+            self.enc_msg = JointState(name=list(WHEEL_JOINTS))
+            self.pub_enc = node.create_publisher(JointState, name(topics.WHEEL_ENCODERS),
+                                                 STATE_QOS)
+        self.samples = 0
+
+    def publish_sensors(self, session: Session, t) -> None:
+        """Sample and deliver this car's sensors at the published state stamped t."""
+        k = self.index
+        t_s = stamp_to_seconds(t)
+        n = self.samples
+        self.samples += 1
+        if self.imu is not None:
+            if n % self.imu_every == 0:
+                x = session.state(k)
+                # the stamp of the state it read, exactly (wall stamps do not survive floats)
+                self.imu_delay.push(t_s, (self.imu.measure(t_s, x, session.derivative(k)), t))
+            for sample, taken in self.imu_delay.due(t_s):
+                fill_imu(self.imu_msg, sample, self.imu.config)
+                self.imu_msg.header.stamp = taken
+                self.pub_imu.publish(self.imu_msg)
+        if self.encoders is not None and n % self.enc_every == 0:
+            e = self.encoders.measure(t_s, session.wheel_angle[k])
+            self.enc_msg.header.stamp = t
+            self.enc_msg.position = list(e.angles)
+            self.enc_msg.velocity = list(e.speeds)
+            self.pub_enc.publish(self.enc_msg)
 
     def _on_reference(self, msg: TwistStamped) -> None:
         self.reference_xy = (msg.twist.linear.x, msg.twist.linear.y)
@@ -145,6 +197,7 @@ class SimulatorNode(Node):
         self._params = ValidatedParameters(self, NODE_SPECS['simulator'], self._validate,
                                            self._on_params)
         v = self._params.values
+        self.session_gravity = model_from_values(v).vehicle.gravity
         self._sim_mode = bool(v['publish_clock'])
         if self.get_parameter('use_sim_time').value and not self._sim_mode:
             raise FourWDError('use_sim_time: true needs publish_clock: true on the simulator '
@@ -214,6 +267,9 @@ class SimulatorNode(Node):
             raise FourWDError(f"real_time_factor: {values['real_time_factor']:g} needs "
                               'publish_clock: true (wall-clock mode runs at 1)')
         check_car_names(values['cars'])
+        for key in ('sensors.imu.rate_hz', 'sensors.encoder.rate_hz'):
+            if values[key] > 0.0:
+                every_nth(values[key], values['publish_rate_hz'], key)
         poses_from_flat(values['initial_poses'], max(len(values['cars']), 1))
 
     def _on_params(self, values: dict[str, Any]) -> None:
@@ -358,6 +414,8 @@ class SimulatorNode(Node):
         tf: list | None = [] if self._pub_tf is not None else None
         for port in self._ports:
             port.publish(s, t, tf)
+            if port.imu is not None or port.encoders is not None:
+                port.publish_sensors(s, t)
         if tf:
             self._pub_tf.publish(TFMessage(transforms=tf))
         for port in self._ports:

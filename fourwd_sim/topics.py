@@ -20,6 +20,9 @@ TF_STATIC = '/tf_static'
 #: sensor_msgs/Imu (frame imu_link) and the wheel encoders (sensor_msgs/JointState), when on
 IMU = 'imu'
 WHEEL_ENCODERS = 'wheel_encoders'
+#: nav_msgs/Odometry from encoders and IMU (dead reckoning), frame odom_estimated, no TF
+ODOM_ESTIMATED = 'odom/estimated'
+ESTIMATED_FRAME = 'odom_estimated'
 #: MarkerArray: tyre forces, friction circles, velocity, reference velocity, path
 VISUALIZATION = 'visualization'
 #: the URDF (std_msgs/String, transient local), as robot_state_publisher publishes it
@@ -85,6 +88,7 @@ TOPIC_TYPES = {
     VISUALIZATION: 'visualization_msgs/msg/MarkerArray',
     IMU: 'sensor_msgs/msg/Imu',
     WHEEL_ENCODERS: 'sensor_msgs/msg/JointState',
+    ODOM_ESTIMATED: 'nav_msgs/msg/Odometry',
 }
 
 

@@ -58,8 +58,8 @@ def test_encoders_quantise_angles_and_measure_speed_from_ticks() -> None:
     tick = 2 * math.pi / 100
     omega = np.array([10.0, 10.0, -5.0, 0.0])
     out = []
-    for k in range(60):                    # the simulator's angles wrap at 2 pi
-        out.append(enc.measure(0.01 * k, np.mod(omega * 0.01 * k + 0.001, 2 * math.pi)))
+    for k in range(60):                    # turned angles, not wrapped (Session.wheel_travel)
+        out.append(enc.measure(0.01 * k, omega * 0.01 * k + 0.001))
     ang = np.array([o.angles for o in out])
     assert_allclose(np.mod(ang / tick + 1e-9, 1.0), 0.0, atol=1e-6)   # whole ticks
     speeds = np.array([o.speeds for o in out[1:]])
@@ -78,3 +78,19 @@ def test_dead_time_and_rates_are_checked() -> None:
         every_nth(30.0, 100, 'sensors.imu.rate_hz')
     with pytest.raises(InputError, match='sensors.imu.gyro_noise'):
         ImuConfig(100.0, gyro_noise=-1.0)
+
+
+def test_dead_reckoning_follows_a_steady_turn_from_encoders_and_gyro() -> None:
+    from fourwd_sim.core.sensors import DeadReckoning
+
+    dr = DeadReckoning(0.05, (1.0, 2.0, 0.0))
+    v, r = 2.0, 0.5
+    for k in range(401):                   # 4 s at 100 Hz: a quarter of a circle and more
+        dr.update(0.01 * k, (v / 0.05,) * 4, r)
+    radius = v / r
+    assert dr.yaw == pytest.approx(r * 4.0)
+    # on the circle of radius v / r around (1, 2 + R)
+    assert math.hypot(dr.x - 1.0, dr.y - (2.0 + radius)) == pytest.approx(radius, rel=1e-6)
+    assert dr.x == pytest.approx(1.0 + radius * math.sin(2.0), rel=1e-6)
+    with pytest.raises(InputError, match='radius_m'):
+        DeadReckoning(0.0, (0.0, 0.0, 0.0))

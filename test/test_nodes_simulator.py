@@ -333,7 +333,7 @@ def test_imu_and_encoders_publish_what_the_car_does(ros) -> None:
     odom = ros.collect(Odometry, 'odom')
     ros.start('simulator', '-p', 'initial_speed:=2.0', '-p', 'sensors.imu.rate_hz:=50.0',
               '-p', 'sensors.imu.dead_time:=0.03', '-p', 'sensors.encoder.rate_hz:=100.0',
-              '-p', 'sensors.encoder.ticks_per_rev:=64')
+              '-p', 'sensors.encoder.ticks_per_rev:=512')
     assert ros.spin_until(lambda: len(imu) > 60 and len(enc) > 100, 60), ros.log('simulator')
     m = imu[-1][1]
     assert m.header.frame_id == 'imu_link'
@@ -345,15 +345,24 @@ def test_imu_and_encoders_publish_what_the_car_does(ros) -> None:
     imu_stamps = [stamp_to_seconds(i.header.stamp) for _, i in imu]
     assert set(imu_stamps[5:-5]) <= odom_stamps
     assert np.median(np.diff(imu_stamps)) == pytest.approx(0.02, abs=0.004)   # wall stamps
-    # delivered 30 ms after it was taken: the state stamped t + 0.03 came first
-    t_rx, last = imu[-1]
-    later = [t for t, o in odom if stamp_to_seconds(o.header.stamp) >= stamp_to_seconds(
-        last.header.stamp) + 0.03 - 1e-6]
-    assert later and later[0] <= t_rx + 0.005
-    tick = 2 * math.pi / 64
+    # delivered 30 ms after it was taken: against the wall stamps (offset from the odometry,
+    # which arrives within milliseconds) every reading came at least 25 ms after its stamp
+    offset = np.median([stamp_to_seconds(o.header.stamp) - t for t, o in odom])
+    delays = [t - (stamp_to_seconds(i.header.stamp) - offset) for t, i in imu[5:]]
+    assert np.median(delays) >= 0.025
+    tick = 2 * math.pi / 512
     for _, e in enc[-10:]:
         np.testing.assert_allclose(np.mod(np.array(e.position) / tick + 1e-9, 1.0), 0.0,
                                    atol=1e-6)
+    # dead reckoning on the measurements: odom/estimated in its own frame, no TF
+    est = ros.collect(Odometry, 'odom/estimated')
+    assert ros.spin_until(lambda: len(est) > 20, 20)
+    e_last = est[-1][1]
+    assert (e_last.header.frame_id, e_last.child_frame_id) == ('odom_estimated', 'base_link')
+    truth = [o for _, o in odom if o.header.stamp == e_last.header.stamp] or [odom[-1][1]]
+    assert e_last.twist.twist.linear.x == pytest.approx(truth[0].twist.twist.linear.x, rel=0.05)
+    assert e_last.pose.pose.position.x == pytest.approx(truth[0].pose.pose.position.x,
+                                                        rel=0.05)
     # speeds from tick differences: the wheel speed of the coasting car (~2 m/s / r_stat)
     speed_enc = np.mean([e.velocity[0] for _, e in enc[-50:]])
     speed_odom = math.hypot(odom[-1][1].twist.twist.linear.x, odom[-1][1].twist.twist.linear.y)

@@ -96,17 +96,10 @@ class Encoders:
                              f'{ticks_per_rev!r}')
         self.rad_per_tick = 2.0 * math.pi / ticks_per_rev
         self._last: tuple[float, np.ndarray] | None = None
-        self._turns = np.zeros(4)          # unwrap the simulator's angles mod 2 pi
-        self._prev_raw: np.ndarray | None = None
 
-    def measure(self, t: float, wheel_angle: np.ndarray) -> EncoderSample:
-        """Return the reading at t of the wheel angles (rad, any wrap)."""
-        raw = np.asarray(wheel_angle, dtype=float)
-        if self._prev_raw is not None:
-            jump = raw - self._prev_raw
-            self._turns -= np.round(jump / (2.0 * math.pi))   # a wrap, not a motion
-        self._prev_raw = raw.copy()
-        ticks = np.floor((raw + 2.0 * math.pi * self._turns) / self.rad_per_tick)
+    def measure(self, t: float, wheel_travel: np.ndarray) -> EncoderSample:
+        """Return the reading at t of the wheels' turned angles (rad, not wrapped)."""
+        ticks = np.floor(np.asarray(wheel_travel, dtype=float) / self.rad_per_tick)
         if self._last is not None and t > self._last[0]:
             speeds = (ticks - self._last[1]) * self.rad_per_tick / (t - self._last[0])
         else:
@@ -143,3 +136,44 @@ def every_nth(rate_hz: float, publish_rate_hz: float, what: str) -> int:
         raise InputError(f'{what}: {rate_hz:g} Hz must divide publish_rate_hz '
                          f'{publish_rate_hz:g} (a sensor samples the published states)')
     return int(round(n))
+
+
+class DeadReckoning:
+    """
+    What an on-board estimator gets from encoders and the IMU: pose and twist in its own frame.
+
+    Speed = the mean wheel speed from the encoders times the static radius (spin and slip
+    corrupt it, as on the car); yaw rate = the IMU's gyro; the pose integrates both with no
+    side slip (the estimator cannot see it). Kept apart from the ground-truth odometry.
+    """
+
+    def __init__(self, radius_m: float, pose: tuple[float, float, float]) -> None:
+        if not (math.isfinite(radius_m) and radius_m > 0.0):
+            raise InputError(f'radius_m: must be > 0, got {radius_m!r}')
+        self.radius_m = radius_m
+        self.x, self.y, self.yaw = (float(c) for c in pose)
+        self.speed = 0.0
+        self.yaw_rate = 0.0
+        self._t: float | None = None
+
+    def update(self, t: float, wheel_speeds: tuple[float, ...],
+               yaw_rate: float | None) -> None:
+        """
+        Advance to t with the newest encoder speeds and gyro reading (None: none yet).
+
+        The speeds from tick differences are the mean over the interval just ended, so
+        that interval is integrated with them.
+        """
+        self.speed = self.radius_m * float(np.mean(wheel_speeds))
+        if self._t is not None and t > self._t:
+            dt = t - self._t
+            # the chord of the arc at the held speed and rate: exact for a steady turn
+            half = 0.5 * self.yaw_rate * dt
+            chord = self.speed * dt * (math.sin(half) / half if abs(half) > 1e-12 else 1.0)
+            mid = self.yaw + half
+            self.x += chord * math.cos(mid)
+            self.y += chord * math.sin(mid)
+            self.yaw += self.yaw_rate * dt
+        self._t = t
+        if yaw_rate is not None:
+            self.yaw_rate = float(yaw_rate)

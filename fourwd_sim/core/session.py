@@ -90,6 +90,8 @@ class Session:
         self.dt_s = self.batch.dt_s
         self.steps = 0
         self.wheel_angle = np.zeros((n, 4))
+        #: wheel angle not wrapped (rad, since start or reset): what an encoder counts
+        self.wheel_travel = np.zeros((n, 4))
         self.steering = np.zeros(n)
         self.torques = np.zeros((n, 4))
         self.last_torque_time = np.full(n, -math.inf)
@@ -138,6 +140,7 @@ class Session:
         for k in range(self.n_cars) if car is None else (self._car(car),):
             self.batch.set_state(k, self.initial_state(k, pose, speed_m_s))
             self.wheel_angle[k] = 0.0
+            self.wheel_travel[k] = 0.0
             self.steering[k] = 0.0
             self.torques[k] = 0.0
             self.last_torque_time[k] = -math.inf
@@ -226,8 +229,10 @@ class Session:
             left -= chunk
             omega1 = self.batch.x[:, OMEGA_FL:OMEGA_FL + 4]
             # wheel angle by the trapezoid rule over the chunk (outputs only)
-            self.wheel_angle[:] = np.mod(self.wheel_angle + 0.5 * (omega0 + omega1) * chunk
-                                         * self.dt_s + math.pi, 2 * math.pi) - math.pi
+            turned = 0.5 * (omega0 + omega1) * chunk * self.dt_s
+            self.wheel_travel += turned
+            self.wheel_angle[:] = np.mod(self.wheel_angle + turned + math.pi,
+                                         2 * math.pi) - math.pi
         for k in range(self.n_cars):
             self.applied_input(k, self.time_s)   # what the outputs report from now on
         return n

@@ -38,11 +38,11 @@ from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, MARKE
 from .. import topics
 from ..core.errors import FourWDError, InputError
 from ..core.flat_keys import parameters_yaml
-from ..core.sensors import DelayLine, Encoders, every_nth, Imu, ImuConfig
+from ..core.sensors import DeadReckoning, DelayLine, Encoders, every_nth, Imu, ImuConfig
 from ..core.session import check_car_names, poses_from_flat, Session
 from ..core.settings import NODE_SPECS
 from ..core.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Throttle, WALL
-from ..core.vehicle import D_FX, D_FY, D_FZ, STEERING, TAU_FL
+from ..core.vehicle import D_FX, D_FY, D_FZ, STEERING, TAU_FL, X, Y, YAW
 from ..description import IMU_LINK, tyre_force_geometry
 from ..messages import (CarMarkers, fill_imu, fill_joint_state, fill_odometry, fill_transform,
                         JOINT_STATE_NAMES, stamp, stamp_to_seconds, tyre_layout_dims,
@@ -130,6 +130,15 @@ class CarPort:
             self.enc_msg = JointState(name=list(WHEEL_JOINTS))
             self.pub_enc = node.create_publisher(JointState, name(topics.WHEEL_ENCODERS),
                                                  STATE_QOS)
+        self.estimator: DeadReckoning | None = None
+        if self.imu is not None and self.encoders is not None:
+            self.est_msg = Odometry()
+            self.est_msg.header.frame_id = name(topics.ESTIMATED_FRAME) if self.car else \
+                topics.ESTIMATED_FRAME
+            self.est_msg.child_frame_id = self.odom.child_frame_id
+            self.pub_est = node.create_publisher(Odometry, name(topics.ODOM_ESTIMATED),
+                                                 STATE_QOS)
+        self.gyro: float | None = None
         self.samples = 0
 
     def publish_sensors(self, session: Session, t) -> None:
@@ -147,12 +156,38 @@ class CarPort:
                 fill_imu(self.imu_msg, sample, self.imu.config)
                 self.imu_msg.header.stamp = taken
                 self.pub_imu.publish(self.imu_msg)
+                self.gyro = sample.angular_velocity[2]
         if self.encoders is not None and n % self.enc_every == 0:
-            e = self.encoders.measure(t_s, session.wheel_angle[k])
+            e = self.encoders.measure(t_s, session.wheel_travel[k])
             self.enc_msg.header.stamp = t
             self.enc_msg.position = list(e.angles)
             self.enc_msg.velocity = list(e.speeds)
             self.pub_enc.publish(self.enc_msg)
+            if self.imu is not None:
+                self._estimate(session, t, t_s, e.speeds)
+
+    def _estimate(self, session: Session, t, t_s: float, speeds: tuple) -> None:
+        """Dead reckoning on the measurements only (started at the car's pose)."""
+        p = session.params
+        if self.estimator is None:
+            x0 = session.state(self.index)
+            self.estimator = DeadReckoning(
+                0.5 * (p.front_static_radius + p.rear_static_radius),
+                (float(x0[X]), float(x0[Y]), float(x0[YAW])))
+        est = self.estimator
+        est.update(t_s, speeds, self.gyro)
+        m = self.est_msg
+        m.header.stamp = t
+        m.pose.pose.position.x, m.pose.pose.position.y = est.x, est.y
+        m.pose.pose.orientation.z = math.sin(0.5 * est.yaw)
+        m.pose.pose.orientation.w = math.cos(0.5 * est.yaw)
+        m.twist.twist.linear.x = est.speed
+        m.twist.twist.angular.z = est.yaw_rate
+        self.pub_est.publish(m)
+
+    def reset_sensors(self) -> None:
+        """Forget the estimate (the car was reset or placed): it restarts at the new pose."""
+        self.estimator = None
 
     def _on_reference(self, msg: TwistStamped) -> None:
         self.reference_xy = (msg.twist.linear.x, msg.twist.linear.y)
@@ -473,6 +508,7 @@ class SimulatorNode(Node):
         speed = None if pose is None else 0.0
         if self._pacer.mode == WALL:
             self._session.reset(car, pose, speed)
+            port.reset_sensors()
             self._publish()                 # wall stamps: the reset state at once
         else:
             # sim time: the loop is reset, then one period on, the reset state is
@@ -497,6 +533,7 @@ class SimulatorNode(Node):
         self._session.advance_to(self._session.time_s + self._period_s)
         for car, (_, _, pose, speed) in resets.items():
             self._session.reset(car, pose, speed)
+            self._ports[car].reset_sensors()
         self._gate.stepped()
         self._pacer.rebase(self._session.time_s, now)
         self._publish()

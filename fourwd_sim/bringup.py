@@ -117,7 +117,9 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
         while not connected():
             dead = [p.name for p in procs if not p.alive()]
             if dead or stop['now'] or time.monotonic() - started > start_timeout_s:
-                why = (f'{", ".join(dead)} exited' if dead else 'interrupted' if stop['now']
+                if dead:
+                    probe.spin_for(0.5)     # the others may be going for the same reason
+                why = (_exited(procs) if dead else 'interrupted' if stop['now']
                        else f'not connected after {start_timeout_s:g} s')
                 print(f'fourwd-sim up: error: {why}; logs in {log_dir}', file=sys.stderr)
                 return 1
@@ -128,9 +130,8 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
               flush=True)
         end = None if run_for_s is None else time.monotonic() + run_for_s
         while not stop['now'] and (end is None or time.monotonic() < end):
-            dead = [p.name for p in procs if not p.alive()]
-            if dead:
-                print(f'fourwd-sim up: error: {", ".join(dead)} exited; logs in {log_dir}',
+            if any(not p.alive() for p in procs):
+                print(f'fourwd-sim up: error: {_exited(procs)}; logs in {log_dir}',
                       file=sys.stderr)
                 return 1
             probe.spin_for(0.1)
@@ -141,6 +142,21 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
         probe.close()
         for s, handler in old.items():
             signal.signal(s, handler)
+
+
+def _exited(procs: list) -> str:
+    """Name the nodes that exited and the first one's own error line, if it wrote one."""
+    dead = [p for p in procs if not p.alive()]
+    text = f"{', '.join(p.name for p in dead)} exited"
+    for p in dead:
+        try:
+            errors = [ln for ln in p.log_path.read_text().splitlines()
+                      if ln.startswith('error:')]
+        except OSError:
+            errors = []
+        if errors:
+            return f'{text} ({p.name}: {errors[0]})'
+    return text
 
 
 def node_main(argv: Sequence[str]) -> int:

@@ -526,3 +526,19 @@ def test_the_recorder_records_cmd_vel_as_it_is_published(ros, tmp_path) -> None:
     from fourwd_sim.bag.reader import read_bag
     got = read_bag(bag, ['/cmd_vel'])['/cmd_vel']
     assert len(got) > 10 and got[-1][1].linear.x == 1.25
+
+
+def test_fourwd_sim_up_says_which_node_failed(ros, tmp_path) -> None:
+    """A node that cannot start ends the bring-up: one line naming it, exit code 1."""
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/**:\n  ros__parameters:\n    vehicle:\n      mass: -2.0\n')
+    res = subprocess.run([str(BIN / 'fourwd-sim'), 'up', '--params', str(bad)], env=ros.env,
+                         capture_output=True, text=True, timeout=180)
+    assert res.returncode == 1, res.stdout + res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if ln.startswith('fourwd-sim up: error:')]
+    # every node reads the car: they all refuse it, and the line says why
+    assert len(lines) == 1 and 'simulator' in lines[0] and 'exited' in lines[0], res.stderr
+    assert 'vehicle.mass' in lines[0] and '-2.0' in lines[0], lines[0]
+    missing = subprocess.run([str(BIN / 'fourwd-sim'), 'up', '--params', str(tmp_path / 'no')],
+                             env=ros.env, capture_output=True, text=True, timeout=60)
+    assert missing.returncode == 2 and 'no such parameters file' in missing.stderr

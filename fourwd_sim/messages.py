@@ -5,12 +5,15 @@ from collections import deque
 import math
 
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point
+from geometry_msgs.msg import Point, TransformStamped
+from nav_msgs.msg import Odometry
 import numpy as np
-from std_msgs.msg import MultiArrayDimension
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .core.vehicle import DIAG_NAMES, OMEGA_FL, VX, VY, WHEEL_NAMES, X, Y, YAW, YAW_RATE
+from .core.vehicle import (DIAG_NAMES, OMEGA_FL, TAU_FL, VX, VY, WHEEL_NAMES, X, Y, YAW,
+                           YAW_RATE)
 from .description import JOINT_STATE_NAMES, STEERING_JOINT, WHEEL_JOINTS  # noqa: F401
 
 #: Layout of the ``tyre_states`` Float64MultiArray: 4 wheels x 6 quantities, row-major.
@@ -81,6 +84,36 @@ def tyre_layout_dims() -> list[MultiArrayDimension]:
     return [MultiArrayDimension(label=f"{n0}:{','.join(l0)}", size=len(l0),
                                 stride=len(l0) * len(l1)),
             MultiArrayDimension(label=f"{n1}:{','.join(l1)}", size=len(l1), stride=len(l1))]
+
+
+class CarStateMessages:
+    """
+    One car's state messages (odom, odom -> base_link, joint_states, tyre_states).
+
+    Built once with their frames and filled per published state from a core
+    :class:`~fourwd_sim.core.session.Session`: the simulator and ``closed_loop`` publish
+    the same messages for the same state.
+    """
+
+    def __init__(self, odom_frame: str, base_frame: str) -> None:
+        self.odom = Odometry()
+        self.odom.header.frame_id, self.odom.child_frame_id = odom_frame, base_frame
+        self.tf = TransformStamped()
+        self.tf.header.frame_id, self.tf.child_frame_id = odom_frame, base_frame
+        self.joints = JointState(name=list(JOINT_STATE_NAMES))
+        self.tyres = Float64MultiArray()
+        self.tyres.layout.dim = tyre_layout_dims()
+
+    def fill(self, session, car: int, t: Time) -> None:
+        """Fill every message with car ``car``'s current state, stamped t."""
+        x = session.state(car)
+        self.odom.header.stamp = self.tf.header.stamp = self.joints.header.stamp = t
+        fill_odometry(self.odom, x)
+        fill_transform(self.tf, x)
+        u = session.applied_input(car, session.time_s)
+        fill_joint_state(self.joints, x, session.wheel_angle[car], u[TAU_FL:TAU_FL + 4],
+                         float(session.steering[car]))
+        self.tyres.data = session.tyre_diagnostics(car).ravel().tolist()
 
 
 #: Visualisation: arrow length per m/s of velocity, m/(m/s); path points kept.

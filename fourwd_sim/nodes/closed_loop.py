@@ -19,7 +19,7 @@ from typing import Any
 
 from ackermann_msgs.msg import AckermannDriveStamped
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import TransformStamped, Twist, TwistStamped, Vector3Stamped
+from geometry_msgs.msg import Twist, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -41,9 +41,8 @@ from ..core.reference import ReferenceGenerator
 from ..core.reference_loop import ReferenceRunner, Target
 from ..core.session import Session
 from ..core.settings import NODE_SPECS
-from ..core.vehicle import OMEGA_FL, speed_and_side_slip, TAU_FL, VX, VY, YAW_RATE
-from ..messages import (fill_joint_state, fill_odometry, fill_transform, JOINT_STATE_NAMES,
-                        stamp, stamp_to_seconds, tyre_layout_dims)
+from ..core.vehicle import OMEGA_FL, speed_and_side_slip, VX, VY, YAW_RATE
+from ..messages import CarStateMessages, stamp, stamp_to_seconds
 
 #: Wall seconds of stepping between two turns of the executor (services, parameters, Ctrl-C).
 SLICE_S = 0.02
@@ -77,13 +76,7 @@ class ClosedLoopNode(Node):
         self._steering = 0.0
         self._pace_start = (time.monotonic(), 0.0)
         name_odom, name_base = v['odom_frame_id'], v['base_frame_id']
-        self._odom = Odometry()
-        self._odom.header.frame_id, self._odom.child_frame_id = name_odom, name_base
-        self._tf = TransformStamped()
-        self._tf.header.frame_id, self._tf.child_frame_id = name_odom, name_base
-        self._joints = JointState(name=list(JOINT_STATE_NAMES))
-        self._tyres = Float64MultiArray()
-        self._tyres.layout.dim = tyre_layout_dims()
+        self._state = CarStateMessages(name_odom, name_base)
         self._ref = TwistStamped()
         self._ref.header.frame_id = name_base
         self._err = Vector3Stamped()
@@ -197,7 +190,7 @@ class ClosedLoopNode(Node):
         sample = self._runner.advance(t_s, self._script is not None)
         x = s.state(0)
         self._pub['clock'].publish(ClockMsg(clock=t_msg))
-        self._publish_state(t_msg, x)
+        self._publish_state(t_msg)
         if sample is not None:
             r = self._ref
             r.header.stamp = t_msg
@@ -242,21 +235,14 @@ class ClosedLoopNode(Node):
         self._err.vector.x, self._err.vector.y, self._err.vector.z = (float(e) for e in err)
         self._pub['err'].publish(self._err)
 
-    def _publish_state(self, t_msg: Any, x: Any) -> None:
-        s = self._session
-        self._odom.header.stamp = self._joints.header.stamp = t_msg
-        fill_odometry(self._odom, x)
-        u = s.applied_input(0, s.time_s)
-        fill_joint_state(self._joints, x, s.wheel_angle[0], u[TAU_FL:TAU_FL + 4],
-                         float(s.steering[0]))
-        self._tyres.data = s.tyre_diagnostics(0).ravel().tolist()
-        self._pub['odom'].publish(self._odom)
-        self._pub['joints'].publish(self._joints)
-        self._pub['tyres'].publish(self._tyres)
+    def _publish_state(self, t_msg: Any) -> None:
+        m = self._state
+        m.fill(self._session, 0, t_msg)
+        self._pub['odom'].publish(m.odom)
+        self._pub['joints'].publish(m.joints)
+        self._pub['tyres'].publish(m.tyres)
         if self._pub['tf'] is not None:
-            self._tf.header.stamp = t_msg
-            fill_transform(self._tf, x)
-            self._pub['tf'].publish(TFMessage(transforms=[self._tf]))
+            self._pub['tf'].publish(TFMessage(transforms=[m.tf]))
 
     def _publish_diagnostics(self) -> None:
         s = self._session

@@ -42,10 +42,9 @@ from ..core.sensors import DeadReckoning, DelayLine, Encoders, every_nth, Imu, I
 from ..core.session import check_car_names, poses_from_flat, Session
 from ..core.settings import NODE_SPECS
 from ..core.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Throttle, WALL
-from ..core.vehicle import D_FX, D_FY, D_FZ, STEERING, TAU_FL, X, Y, YAW
+from ..core.vehicle import D_FX, D_FY, D_FZ, STEERING, X, Y, YAW
 from ..description import IMU_LINK, tyre_force_geometry
-from ..messages import (CarMarkers, fill_imu, fill_joint_state, fill_odometry, fill_transform,
-                        JOINT_STATE_NAMES, stamp, stamp_to_seconds, tyre_layout_dims,
+from ..messages import (CarMarkers, CarStateMessages, fill_imu, stamp, stamp_to_seconds,
                         WHEEL_JOINTS)
 
 #: Seconds the simulator looks for another /clock publisher before it starts one.
@@ -67,19 +66,13 @@ class CarPort:
         #: (torques, steering) as the user names them, and resolved (graph queries)
         self.cmd_names = (name(topics.CMD_TORQUES), name(topics.CMD_STEERING))
         self.cmd_topics = tuple(node.resolve_topic_name(n) for n in self.cmd_names)
-        self.odom = Odometry()
-        self.odom.header.frame_id = name(odom_frame) if car else odom_frame
-        self.odom.child_frame_id = name(base_frame) if car else base_frame
-        self.joints = JointState(name=list(JOINT_STATE_NAMES))
-        self.tf = TransformStamped()
-        self.tf.header.frame_id = self.odom.header.frame_id
-        self.tf.child_frame_id = self.odom.child_frame_id
+        self.state = CarStateMessages(name(odom_frame) if car else odom_frame,
+                                      name(base_frame) if car else base_frame)
+        self.odom = self.state.odom
         self.markers = (CarMarkers(self.odom.child_frame_id, self.odom.header.frame_id)
                         if v['publish_markers'] else None)
         self.reference_xy: tuple[float, float] | None = None
         self._sensor_setup(node, name, v)
-        self.tyres = Float64MultiArray()
-        self.tyres.layout.dim = tyre_layout_dims()
         self.pub_odom = node.create_publisher(Odometry, name(topics.ODOM), STATE_QOS)
         self.pub_joints = node.create_publisher(JointState, name(topics.JOINT_STATES), STATE_QOS)
         self.pub_tyres = node.create_publisher(Float64MultiArray, name(topics.TYRE_STATES),
@@ -194,22 +187,13 @@ class CarPort:
 
     def publish(self, session: Session, t, tf: list | None) -> None:
         """Publish this car's state stamped t; its odom -> base_link goes into ``tf``."""
-        k = self.index
-        x = session.state(k)
-        self.odom.header.stamp = t
-        fill_odometry(self.odom, x)
+        m = self.state
+        m.fill(session, self.index, t)
         if tf is not None:
-            self.tf.header.stamp = t
-            fill_transform(self.tf, x)
-            tf.append(self.tf)
-        self.joints.header.stamp = t
-        u = session.applied_input(k, session.time_s)
-        fill_joint_state(self.joints, x, session.wheel_angle[k], u[TAU_FL:TAU_FL + 4],
-                         float(session.steering[k]))
-        self.tyres.data = session.tyre_diagnostics(k).ravel().tolist()
-        self.pub_odom.publish(self.odom)
-        self.pub_joints.publish(self.joints)
-        self.pub_tyres.publish(self.tyres)
+            tf.append(m.tf)
+        self.pub_odom.publish(m.odom)
+        self.pub_joints.publish(m.joints)
+        self.pub_tyres.publish(m.tyres)
 
     def publish_markers(self, session: Session, t) -> None:
         """Publish the visualization of the current state (tyre forces from tyre_states)."""

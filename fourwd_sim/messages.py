@@ -12,6 +12,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
+from .core.reference_loop import Target
 from .core.vehicle import (DIAG_NAMES, OMEGA_FL, TAU_FL, VX, VY, WHEEL_NAMES, X, Y, YAW,
                            YAW_RATE)
 from .description import JOINT_STATE_NAMES, STEERING_JOINT, WHEEL_JOINTS  # noqa: F401
@@ -51,6 +52,35 @@ def fill_transform(msg, x: np.ndarray) -> None:
     half = 0.5 * float(x[YAW])
     msg.transform.rotation.z = math.sin(half)
     msg.transform.rotation.w = math.cos(half)
+
+
+def fill_reference(msg, sample) -> None:
+    """Fill the ``reference`` TwistStamped from a ReferenceSample (velocity in base_link)."""
+    msg.header.stamp = stamp(sample.t)
+    msg.twist.linear.x = sample.v_r * math.cos(sample.beta_r)
+    msg.twist.linear.y = sample.v_r * math.sin(sample.beta_r)
+    msg.twist.angular.z = sample.r_r
+
+
+def twist_target(msg) -> Target | None:
+    """Return the speed and yaw-rate target of a Twist or TwistStamped (None: not finite)."""
+    twist = msg.twist if hasattr(msg, 'twist') else msg
+    speed, yaw_rate = twist.linear.x, twist.angular.z
+    if not (math.isfinite(speed) and math.isfinite(yaw_rate)):
+        return None
+    return Target(speed, yaw_rate_rad_s=yaw_rate)
+
+
+def drive_target(drive) -> Target | None:
+    """Return the target of an AckermannDrive (None: not finite); jerk is ignored."""
+    values = (drive.speed, drive.steering_angle, drive.steering_angle_velocity,
+              drive.acceleration)
+    if not all(math.isfinite(x) for x in values):
+        return None
+    # 0 = as fast as allowed for both limits (AckermannDrive's convention)
+    return Target(drive.speed, accel_limit_m_s2=abs(drive.acceleration) or None,
+                  steering_rad=drive.steering_angle,
+                  steering_rate_rad_s=abs(drive.steering_angle_velocity) or None)
 
 
 def fill_imu(msg, sample, config) -> None:

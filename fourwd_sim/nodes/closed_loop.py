@@ -38,11 +38,12 @@ from ..core.driver_script import load_driver_script
 from ..core.errors import FourWDError
 from ..core.flat_keys import parameters_yaml
 from ..core.reference import ReferenceGenerator
-from ..core.reference_loop import ReferenceRunner, Target
+from ..core.reference_loop import ReferenceRunner
 from ..core.session import Session
 from ..core.settings import NODE_SPECS
 from ..core.vehicle import OMEGA_FL, speed_and_side_slip, VX, VY, YAW_RATE
-from ..messages import CarStateMessages, stamp, stamp_to_seconds
+from ..messages import (CarStateMessages, drive_target, fill_reference, stamp,
+                        stamp_to_seconds, twist_target)
 
 #: Wall seconds of stepping between two turns of the executor (services, parameters, Ctrl-C).
 SLICE_S = 0.02
@@ -148,19 +149,14 @@ class ClosedLoopNode(Node):
             self._runner.demand(self._session.time_s, steering=steering, accel=accel)
 
     def _on_cmd_vel(self, msg: Any) -> None:
-        t = msg.twist if hasattr(msg, 'twist') else msg
-        if math.isfinite(t.linear.x) and math.isfinite(t.angular.z):
-            self._runner.demand_target(self._session.time_s,
-                                       Target(t.linear.x, yaw_rate_rad_s=t.angular.z))
+        target = twist_target(msg)
+        if target is not None:
+            self._runner.demand_target(self._session.time_s, target)
 
     def _on_drive(self, msg: AckermannDriveStamped) -> None:
-        d = msg.drive
-        if all(math.isfinite(x) for x in (d.speed, d.steering_angle, d.acceleration,
-                                          d.steering_angle_velocity)):
-            self._runner.demand_target(self._session.time_s, Target(
-                d.speed, accel_limit_m_s2=abs(d.acceleration) or None,
-                steering_rad=d.steering_angle,
-                steering_rate_rad_s=abs(d.steering_angle_velocity) or None))
+        target = drive_target(msg.drive)
+        if target is not None:
+            self._runner.demand_target(self._session.time_s, target)
 
     # -- the loop -----------------------------------------------------------
     def _on_timer(self) -> None:
@@ -193,10 +189,7 @@ class ClosedLoopNode(Node):
         self._publish_state(t_msg)
         if sample is not None:
             r = self._ref
-            r.header.stamp = t_msg
-            r.twist.linear.x = sample.v_r * math.cos(sample.beta_r)
-            r.twist.linear.y = sample.v_r * math.sin(sample.beta_r)
-            r.twist.angular.z = sample.r_r
+            fill_reference(r, sample)
             self._pub['ref'].publish(r)
             # what the controller node gets from the message
             v_r, beta_r = speed_and_side_slip(r.twist.linear.x, r.twist.linear.y)

@@ -35,9 +35,9 @@ from ..core.actuator_commands import ABSURD_STEERING_RAD
 from ..core.driver_script import ABSURD_ACCELERATION_M_S2
 from ..core.errors import InputError
 from ..core.reference import ReferenceGenerator
-from ..core.reference_loop import ReferenceRunner, Target
+from ..core.reference_loop import ReferenceRunner
 from ..core.settings import NODE_SPECS
-from ..messages import stamp, stamp_to_seconds
+from ..messages import drive_target, fill_reference, stamp_to_seconds, twist_target
 
 
 #: The plain driver topics are one source (steering and acceleration from one driver).
@@ -114,30 +114,25 @@ class ReferenceModelNode(Node):
             self._source = source
 
     def _on_cmd_vel(self, msg: Any) -> None:
-        twist = msg.twist if hasattr(msg, 'twist') else msg
-        speed, yaw_rate = twist.linear.x, twist.angular.z
-        if not (math.isfinite(speed) and math.isfinite(yaw_rate)):
-            self._rejections.reject(topics.CMD_VEL, f'target ({speed!r} m/s, {yaw_rate!r} '
-                                    'rad/s) is not finite')
+        target = twist_target(msg)
+        if target is None:
+            t = msg.twist if hasattr(msg, 'twist') else msg
+            self._rejections.reject(topics.CMD_VEL, f'target ({t.linear.x!r} m/s, '
+                                    f'{t.angular.z!r} rad/s) is not finite')
             return
         self._in_charge(topics.CMD_VEL)
-        self._runner.demand_target(self._now(), Target(speed, yaw_rate_rad_s=yaw_rate))
+        self._runner.demand_target(self._now(), target)
         self._advance()
 
     def _on_drive(self, msg: AckermannDriveStamped) -> None:
         d = msg.drive
-        values = (d.speed, d.steering_angle, d.steering_angle_velocity, d.acceleration)
-        if not all(math.isfinite(x) for x in values) or abs(d.steering_angle) > \
-                ABSURD_STEERING_RAD:
+        target = drive_target(d)
+        if target is None or abs(d.steering_angle) > ABSURD_STEERING_RAD:
             self._rejections.reject(topics.DRIVE, f'drive (speed {d.speed!r} m/s, steering '
                                     f'{d.steering_angle!r} rad, ...) is not finite/sane')
             return
         self._in_charge(topics.DRIVE)
-        # 0 = as fast as allowed for both (AckermannDrive's convention)
-        self._runner.demand_target(self._now(), Target(
-            d.speed, accel_limit_m_s2=abs(d.acceleration) or None,
-            steering_rad=d.steering_angle,
-            steering_rate_rad_s=abs(d.steering_angle_velocity) or None))
+        self._runner.demand_target(self._now(), target)
         self._advance()
 
     def _on_steering(self, msg: Float64) -> None:
@@ -193,10 +188,7 @@ class ReferenceModelNode(Node):
         if sample is None or (sample.t == before and not force_publish):
             return
         self._log_staleness()
-        self._msg.header.stamp = stamp(sample.t)
-        self._msg.twist.linear.x = sample.v_r * math.cos(sample.beta_r)
-        self._msg.twist.linear.y = sample.v_r * math.sin(sample.beta_r)
-        self._msg.twist.angular.z = sample.r_r
+        fill_reference(self._msg, sample)
         self._pub.publish(self._msg)
 
     def _log_staleness(self) -> None:

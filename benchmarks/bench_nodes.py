@@ -91,104 +91,92 @@ def wall_mode(seconds: float, logdir: Path) -> dict:
             'cpu': cpu}
 
 
-def sim_mode(seconds: float, logdir: Path) -> dict:
+def clock_probe(domain: int):
+    """Return a probe subscribed to /clock: (rclpy, context, node, executor, clock times)."""
+    from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64
 
-    domain = 62
-    procs = start(('simulator', 'reference_model', 'controller'),
-                  {'simulator': ['-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0'],
-                   'reference_model': ['-p', 'use_sim_time:=true'],
-                   'controller': ['-p', 'use_sim_time:=true']}, logdir, domain)
     rclpy, ctx, node = probe(domain)
     clock: list[float] = []
     node.create_subscription(Clock, '/clock',
                              lambda m: clock.append(m.clock.sec + m.clock.nanosec * 1e-9), 10)
-    pa = node.create_publisher(Float64, 'driver/acceleration', 10)
-    from rclpy.executors import SingleThreadedExecutor
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    while not (clock and pa.get_subscription_count() >= 1):
-        ex.spin_once(timeout_sec=0.05)
-    pa.publish(Float64(data=0.5))
+    return rclpy, ctx, node, ex, clock
+
+
+def sim_rate(ex, clock: list[float], seconds: float) -> float:
+    """Sim seconds per wall second over the next ``seconds`` (the loop is running)."""
     t_sim0, t0 = clock[-1], time.monotonic()
     while time.monotonic() - t0 < seconds:
         ex.spin_once(timeout_sec=0.05)
-    rtf = (clock[-1] - t_sim0) / (time.monotonic() - t0)
+    return (clock[-1] - t_sim0) / (time.monotonic() - t0)
+
+
+def finish(procs, rclpy, ctx, node) -> None:
+    """Stop the processes and the probe."""
     for p in procs:
         p.stop()
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)
+
+
+THREE_NODES_LOCKSTEP = {'simulator': ['-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0'],
+                        'reference_model': ['-p', 'use_sim_time:=true'],
+                        'controller': ['-p', 'use_sim_time:=true']}
+SCRIPT = 'inputs:\n  - {t: 0.0, acceleration: 0.5}\n  - {t: 4.0, acceleration: 0.0}\n'
+
+
+def sim_mode(seconds: float, logdir: Path) -> dict:
+    """Measure the three nodes in lockstep driven by plain driver topics."""
+    from std_msgs.msg import Float64
+
+    domain = 62
+    procs = start(('simulator', 'reference_model', 'controller'), THREE_NODES_LOCKSTEP, logdir,
+                  domain)
+    rclpy, ctx, node, ex, clock = clock_probe(domain)
+    pa = node.create_publisher(Float64, 'driver/acceleration', 10)
+    while not (clock and pa.get_subscription_count() >= 1):
+        ex.spin_once(timeout_sec=0.05)
+    pa.publish(Float64(data=0.5))
+    rtf = sim_rate(ex, clock, seconds)
+    finish(procs, rclpy, ctx, node)
     return {'real_time_factor': rtf}
 
 
 def lockstep_with_driver(seconds: float, logdir: Path) -> dict:
     """Measure the deterministic loop: the three nodes and the driver executable."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rosgraph_msgs.msg import Clock
-
     domain = 64
-    procs = start(('simulator', 'reference_model', 'controller'),
-                  {'simulator': ['-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0'],
-                   'reference_model': ['-p', 'use_sim_time:=true'],
-                   'controller': ['-p', 'use_sim_time:=true']}, logdir, domain)
-    _, ctx, node = probe(domain)
-    clock: list[float] = []
-    node.create_subscription(Clock, '/clock',
-                             lambda m: clock.append(m.clock.sec + m.clock.nanosec * 1e-9), 10)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
+    procs = start(('simulator', 'reference_model', 'controller'), THREE_NODES_LOCKSTEP, logdir,
+                  domain)
+    rclpy, ctx, node, ex, clock = clock_probe(domain)
     while not clock:
         ex.spin_once(timeout_sec=0.05)
     script = logdir / 'drive.yaml'
-    script.write_text('inputs:\n  - {t: 0.0, acceleration: 0.5}\n'
-                      '  - {t: 4.0, acceleration: 0.0}\n')
+    script.write_text(SCRIPT)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     procs.append(NodeProcess('driver', ['-p', 'use_sim_time:=true', '-p', f'scenario:={script}',
                                         '-p', 'hold_s:=3600.0'], logdir / 'driver.log', env))
     while clock[-1] < 0.5:
         ex.spin_once(timeout_sec=0.05)
-    t_sim0, t0 = clock[-1], time.monotonic()
-    while time.monotonic() - t0 < seconds:
-        ex.spin_once(timeout_sec=0.05)
-    rtf = (clock[-1] - t_sim0) / (time.monotonic() - t0)
-    for p in procs:
-        p.stop()
-    node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
+    rtf = sim_rate(ex, clock, seconds)
+    finish(procs, rclpy, ctx, node)
     return {'real_time_factor': rtf}
 
 
 def closed_loop_rate(seconds: float, logdir: Path) -> dict:
     """Measure the one-process loop (``closed_loop``, lockstep, the same script): its RTF."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rosgraph_msgs.msg import Clock
-
     domain = 65
     script = logdir / 'drive_cl.yaml'
-    script.write_text('inputs:\n  - {t: 0.0, acceleration: 0.5}\n'
-                      '  - {t: 4.0, acceleration: 0.0}\n')
+    script.write_text(SCRIPT)
     procs = start(('closed_loop',), {'closed_loop': [
         '-p', 'real_time_factor:=0.0', '-p', f'scenario:={script}', '-p', 'hold_s:=3600.0']},
         logdir, domain)
-    _, ctx, node = probe(domain)
-    clock: list[float] = []
-    node.create_subscription(Clock, '/clock',
-                             lambda m: clock.append(m.clock.sec + m.clock.nanosec * 1e-9), 10)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
+    rclpy, ctx, node, ex, clock = clock_probe(domain)
     while not clock or clock[-1] < 0.5:
         ex.spin_once(timeout_sec=0.05)
-    t_sim0, t0 = clock[-1], time.monotonic()
-    while time.monotonic() - t0 < seconds:
-        ex.spin_once(timeout_sec=0.05)
-    rtf = (clock[-1] - t_sim0) / (time.monotonic() - t0)
-    for p in procs:
-        p.stop()
-    node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
+    rtf = sim_rate(ex, clock, seconds)
+    finish(procs, rclpy, ctx, node)
     return {'real_time_factor': rtf}
 
 

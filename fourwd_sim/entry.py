@@ -9,6 +9,7 @@ before it imports its node (and numpy); importing a node module has no such side
 """
 from __future__ import annotations
 
+from functools import partial
 import importlib
 import os
 import sys
@@ -34,44 +35,15 @@ def run_node(name: str, argv: Sequence[str] | None = None) -> None:
     importlib.import_module(NODE_MODULES[name]).main(None if argv is None else list(argv))
 
 
-def simulator() -> None:
-    """Console script ``simulator``."""
-    run_node('simulator')
-
-
-def reference_model() -> None:
-    """Console script ``reference_model``."""
-    run_node('reference_model')
-
-
-def controller() -> None:
-    """Console script ``controller``."""
-    run_node('controller')
-
-
-def recorder() -> None:
-    """Console script ``recorder``."""
-    run_node('recorder')
-
-
-def driver() -> None:
-    """Console script ``driver``."""
-    run_node('driver')
-
-
-def state_publisher() -> None:
-    """Console script ``state_publisher``."""
-    run_node('state_publisher')
-
-
-def teleop() -> None:
-    """Console script ``teleop``."""
-    run_node('teleop')
-
-
-def closed_loop() -> None:
-    """Console script ``closed_loop``."""
-    run_node('closed_loop')
+# the console scripts (setup.py): each a call of run_node with its name
+simulator = partial(run_node, 'simulator')
+reference_model = partial(run_node, 'reference_model')
+controller = partial(run_node, 'controller')
+recorder = partial(run_node, 'recorder')
+driver = partial(run_node, 'driver')
+state_publisher = partial(run_node, 'state_publisher')
+teleop = partial(run_node, 'teleop')
+closed_loop = partial(run_node, 'closed_loop')
 
 
 if __name__ == '__main__':

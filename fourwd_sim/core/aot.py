@@ -16,13 +16,15 @@ Without a C compiler (or with ``pycc`` gone from a future numba) step 1 reports 
 """
 from __future__ import annotations
 
+import contextlib
 import importlib.machinery
 import importlib.util
+import os
 from pathlib import Path
 import sys
 import time
 from types import ModuleType
-from typing import Any
+from typing import Any, Iterator
 
 from .jit import CACHE_ROOT, JIT_ENABLED, SOURCE_DIGEST
 
@@ -35,9 +37,34 @@ SIMULATE_SIGNATURE = (
 _loaded: dict[str, Any] = {}
 
 
+def _cpu_key() -> str:
+    """
+    Return a short digest of this CPU as the JIT sees it (without importing numba).
+
+    The module is compiled for this CPU's features: a home directory shared by machines
+    with other CPUs must not load it (an illegal instruction, or other last bits).
+    """
+    import hashlib
+    import platform
+
+    flags = ''
+    try:
+        with open('/proc/cpuinfo', encoding='utf-8', errors='replace') as fh:
+            for line in fh:
+                if line.startswith(('flags', 'Features', 'model name')):
+                    flags += line
+                if line.strip() == '':
+                    break       # the first processor's block is enough
+    except OSError:
+        pass
+    seen = '\n'.join([platform.machine(), flags, os.environ.get('NUMBA_CPU_NAME', ''),
+                      os.environ.get('NUMBA_CPU_FEATURES', '')])
+    return hashlib.sha256(seen.encode()).hexdigest()[:12]
+
+
 def aot_dir() -> Path:
-    """Return the directory of the ahead-of-time module for these sources."""
-    return CACHE_ROOT / 'aot' / SOURCE_DIGEST
+    """Return the directory of the ahead-of-time module for these sources and this CPU."""
+    return CACHE_ROOT / 'aot' / f'{SOURCE_DIGEST}-{_cpu_key()}'
 
 
 def load() -> ModuleType | None:
@@ -63,6 +90,20 @@ def load() -> ModuleType | None:
     return module
 
 
+@contextlib.contextmanager
+def _host_features() -> Iterator[None]:
+    """Give pycc's code generator the JIT's CPU features while it compiles."""
+    from numba.core import codegen
+
+    cls: Any = codegen.AOTCPUCodegen
+    saved = cls._customize_tm_features
+    cls._customize_tm_features = lambda self: self._get_host_cpu_features()
+    try:
+        yield
+    finally:
+        cls._customize_tm_features = saved
+
+
 def build() -> Path:
     """Compile the simulate kernel ahead of time into :func:`aot_dir`; return the file."""
     import shutil
@@ -73,18 +114,21 @@ def build() -> Path:
 
     out = aot_dir()
     for old in out.parent.glob('*'):
-        if old != out and old.is_dir():
+        if not old.name.startswith(SOURCE_DIGEST) and old.is_dir():
             shutil.rmtree(old, ignore_errors=True)     # built from other sources
     out.mkdir(parents=True, exist_ok=True)
     cc = CC(MODULE_NAME)
     cc.output_dir = str(out)
     cc.verbose = False
-    # the JIT compiles for this CPU (FMA contraction and all): the same here, so that the
-    # ahead-of-time kernel gives the JIT's numbers bit for bit
+    # The JIT compiles for this CPU's name *and* its feature list (FMA contraction and
+    # all); pycc takes the name only and the name's default features, which differ from the
+    # host's on virtual machines (a CI runner gave 1-ulp differences). Same name, same
+    # features here, so that the ahead-of-time kernel gives the JIT's numbers bit for bit.
     cc.target_cpu = 'host'
     kernel: Any = scenario._simulate_kernel
     cc.export('simulate_kernel', SIMULATE_SIGNATURE)(kernel.py_func)
-    cc.compile()
+    with _host_features():
+        cc.compile()
     _loaded.clear()
     return next(out.glob(f'{MODULE_NAME}*.so'))
 

@@ -39,7 +39,7 @@ def test_simulate_as_a_command_never_imports_numba(tmp_path) -> None:
     assert (tmp_path / 'o.csv').read_text().count('\n') == 2 * 100 + 2
 
 
-_OTHER_CPU_CHECK = '''
+_OTHER_CPU_CHECK = """
 import numpy as np
 from fourwd_sim.core import aot
 from fourwd_sim.core.paramfile import default_params
@@ -52,7 +52,7 @@ sc = parse_scenario({'duration': 1.0, 'initial_speed': 2.0, 'inputs': inputs})
 car = default_params()
 fast, jit = simulate(car, sc), simulate(car, sc, use_aot=False)
 print(np.array_equal(fast.x, jit.x), np.array_equal(fast.diag, jit.diag))
-'''
+"""
 
 
 def test_the_ahead_of_time_kernel_matches_the_jit_when_the_cpu_name_hides_its_features(

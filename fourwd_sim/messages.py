@@ -13,7 +13,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .core.reference_loop import Target
-from .core.vehicle import (DIAG_NAMES, OMEGA_FL, TAU_FL, VX, VY, WHEEL_NAMES, X, Y, YAW,
+from .core.vehicle import (DIAG_NAMES, OMEGA_FL, STEERING, VX, VY, WHEEL_NAMES, X, Y, YAW,
                            YAW_RATE)
 from .description import JOINT_STATE_NAMES, STEERING_JOINT, WHEEL_JOINTS  # noqa: F401
 
@@ -101,10 +101,10 @@ def fill_imu(msg, sample, config) -> None:
 
 
 def fill_joint_state(msg, x: np.ndarray, wheel_angle: np.ndarray, torques: np.ndarray,
-                     steering: float) -> None:
-    """Wheel joints (angle, speed, applied torque) then the steering joint."""
+                     steering: float, steering_rate: float = 0.0) -> None:
+    """Wheel joints (angle, speed, achieved torque) then the steering joint (achieved)."""
     msg.position = [float(a) for a in wheel_angle] + [float(steering)]
-    msg.velocity = [float(w) for w in x[OMEGA_FL:OMEGA_FL + 4]] + [0.0]
+    msg.velocity = [float(w) for w in x[OMEGA_FL:OMEGA_FL + 4]] + [float(steering_rate)]
     msg.effort = [float(t) for t in torques] + [0.0]
 
 
@@ -140,9 +140,9 @@ class CarStateMessages:
         self.odom.header.stamp = self.tf.header.stamp = self.joints.header.stamp = t
         fill_odometry(self.odom, x)
         fill_transform(self.tf, x)
-        u = session.applied_input(car, session.time_s)
-        fill_joint_state(self.joints, x, session.wheel_angle[car], u[TAU_FL:TAU_FL + 4],
-                         float(session.steering[car]))
+        fill_joint_state(self.joints, x, session.wheel_angle[car], session.achieved_torques(car),
+                         float(session.achieved_input(car)[STEERING]),
+                         session.achieved_steering_rate(car))
         self.tyres.data = session.tyre_diagnostics(car).ravel().tolist()
 
 

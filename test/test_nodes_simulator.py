@@ -367,3 +367,34 @@ def test_imu_and_encoders_publish_what_the_car_does(ros) -> None:
     speed_enc = np.mean([e.velocity[0] for _, e in enc[-50:]])
     speed_odom = math.hypot(odom[-1][1].twist.twist.linear.x, odom[-1][1].twist.twist.linear.y)
     assert speed_enc * 0.0495 == pytest.approx(speed_odom, rel=0.05)
+
+
+def test_joint_states_report_the_servo_and_motor_as_achieved_not_as_commanded(ros) -> None:
+    joints = ros.collect(JointState, 'joint_states')
+    # on its own clock: stamps are simulated time, exact multiples of the period
+    ros.start('simulator', '-p', 'command_timeout_s:=30.0', '-p', 'publish_clock:=true',
+              '-p', 'actuators.steering.rate_limit:=2.0',
+              '-p', 'actuators.steering.time_constant:=0.02',
+              '-p', 'actuators.motor.time_constant:=0.05')
+    assert ros.spin_until(lambda: len(joints) > 0, 30.0), 'no joint_states'
+    steer = ros.publisher(Float64, 'cmd/steering')
+    tq = ros.publisher(Float64MultiArray, 'cmd/wheel_torques')
+    ros.wait_for_subscribers(steer)
+    ros.wait_for_subscribers(tq)
+    n0 = len(joints)
+    steer.publish(Float64(data=0.3))
+    tq.publish(torques(0.2, 0.2, 0.2, 0.2))
+    assert ros.spin_until(lambda: joints[-1][1].position[4] > 0.299, 10.0)
+    seen = [m for _, m in joints[n0:]]
+    angle = np.array([m.position[4] for m in seen])
+    rate = np.array([m.velocity[4] for m in seen])
+    ramp = (angle > 0.01) & (angle < 0.25)
+    assert ramp.sum() >= 5, angle                           # it took > 50 ms, not a jump
+    np.testing.assert_allclose(rate[ramp], 2.0, rtol=1e-9)  # on the rate limit
+    stamps = np.array([stamp_to_seconds(m.header.stamp) for m in seen])
+    np.testing.assert_allclose(np.diff(angle[ramp]) / np.diff(stamps[ramp]), 2.0, rtol=1e-6)
+    assert ros.spin_until(lambda: abs(joints[-1][1].velocity[4]) < 1e-3, 5.0)
+    # the motor's lag: the effort rises towards the 0.2 N m command, reaching it late
+    effort = np.array([m.effort[0] for _, m in joints[n0:]])
+    assert np.any((effort > 0.02) & (effort < 0.18))
+    assert ros.spin_until(lambda: joints[-1][1].effort[0] == pytest.approx(0.2, rel=1e-3), 5.0)

@@ -32,7 +32,8 @@ MODULE_NAME = '_fourwd_aot'
 #: The exported simulate kernel's signature (C-contiguous arrays, as ``simulate`` makes them).
 SIMULATE_SIGNATURE = (
     'void(f8[::1], f8[::1], f8, i8[::1], f8[:, ::1], i8, i8, f8[:, ::1], f8[:, ::1], '
-    'f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], i8[::1], i8[::1], f8[::1], f8[::1])')
+    'f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], i8[::1], i8[::1], f8[::1], f8[::1], '
+    'f8[::1], f8[::1], f8[:, ::1], f8[::1], b1)')
 
 _loaded: dict[str, Any] = {}
 
@@ -135,6 +136,8 @@ def build() -> Path:
 
 def warm_jit_cache() -> None:
     """Call every JIT kernel the nodes and commands use once (numba caches each)."""
+    from dataclasses import replace
+
     import numpy as np
 
     from .integrator import BatchIntegrator, Integrator
@@ -154,10 +157,12 @@ def warm_jit_cache() -> None:
     for parallel in (False, True):
         batch = BatchIntegrator([p, p], np.stack([x, x]), parallel=parallel)
         batch.advance(5)
-    s = Session(p, 1e-3, 1.0, 0.5)
-    s.set_torques(0, [0.1] * 4, 0.0)
-    s.advance_to(0.01)
-    s.tyre_diagnostics(0)
+    for q in (p, replace(p, motor=replace(p.motor, time_constant=0.01))):   # ideal, actuated
+        s = Session(q, 1e-3, 1.0, 0.5)
+        s.set_torques(0, [0.1] * 4, 0.0)
+        s.advance_to(0.01)
+        s.tyre_diagnostics(0)
+        s.achieved_torques(0)
     simulate(p, parse_scenario({'duration': 0.05, 'inputs': [{'t': 0.0, 'steering': 0.1}]}),
              use_aot=False)
 

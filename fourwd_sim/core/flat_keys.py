@@ -8,26 +8,26 @@ from __future__ import annotations
 from typing import Any, Iterable, Mapping
 
 from .errors import ParameterError
-from .params import (MODEL_SPECS, ModelParams, REFERENCE_SPECS, ReferenceParams, VEHICLE_SPECS,
-                     VehicleParams)
+from .params import group_specs, GROUPS, MODEL_SPECS, ModelParams
 from .schema import by_key
 from .surfaces import surface, SURFACES, TyreParams
 
 
 _MODEL = by_key(MODEL_SPECS)
-MODEL_PREFIXES = ('vehicle.', 'tyre.', 'reference.')
+MODEL_PREFIXES = ('vehicle.', 'tyre.', 'reference.', 'actuators.')
 
 
 def from_flat(values: Mapping[str, Any]) -> ModelParams:
     """
     Build :class:`ModelParams` from dotted keys (``vehicle.mass`` ...).
 
-    Keys outside ``vehicle.``, ``tyre.`` and ``reference.`` are ignored (they
+    Keys outside ``vehicle.``, ``tyre.``, ``reference.`` and ``actuators.`` are ignored (they
     belong to the nodes); unknown keys inside them are an error, so a typo in
     a parameters file is never silently dropped. Absent keys take the
     schema's default (the default car); ``None`` means absent.
     """
-    groups: dict[str, dict[str, Any]] = {'vehicle': {}, 'reference': {}, 'tyre': {}}
+    groups: dict[str, dict[str, Any]] = {name: {} for name, _, _ in GROUPS}
+    tyre: dict[str, Any] = {}
     for key, value in values.items():
         if not key.startswith(MODEL_PREFIXES):
             continue
@@ -36,9 +36,11 @@ def from_flat(values: Mapping[str, Any]) -> ModelParams:
             raise ParameterError(f'{key}: unknown parameter{did_you_mean(key, _MODEL)}')
         if value is None:
             continue
-        group, _, name = key.partition('.')
-        groups[group][name] = spec.check(value)
-    tyre = groups['tyre']
+        if key.startswith('tyre.'):
+            tyre[key.partition('.')[2]] = spec.check(value)
+            continue
+        name, prefix = next((n, pre) for n, _, pre in GROUPS if key.startswith(pre))
+        groups[name][key[len(prefix):]] = spec.check(value)
     explicit = [k for k in ('c1', 'c2', 'c3') if k in tyre]
     if explicit:
         if len(explicit) != 3:
@@ -47,22 +49,24 @@ def from_flat(values: Mapping[str, Any]) -> ModelParams:
         t = TyreParams(tyre['c1'], tyre['c2'], tyre['c3'], 'custom')
     else:
         t = surface(tyre.get('surface', _MODEL['tyre.surface'].default))
-    return ModelParams(VehicleParams(**groups['vehicle']), t,
-                       ReferenceParams(**groups['reference']))
+    parts = {name: cls(**groups[name]) for name, cls, _ in GROUPS}
+    return ModelParams(tyre=t, **parts)
 
 
 def to_flat(p: ModelParams) -> dict[str, Any]:
     """Inverse of :func:`from_flat` (``None`` left out; a Table 2 curve by its name)."""
     out: dict[str, Any] = {}
-    for group, specs in ((p.vehicle, VEHICLE_SPECS), (p.reference, REFERENCE_SPECS)):
-        for s in specs:
-            value = getattr(group, s.key.partition('.')[2])
+    for name, _, prefix in GROUPS:
+        group = getattr(p, name)
+        for s in group_specs(prefix):
+            value = getattr(group, s.key[len(prefix):])
             if value is not None:
                 out[s.key] = value
-    if SURFACES.get(p.tyre.surface) == p.tyre:
-        out['tyre.surface'] = p.tyre.surface
-    else:
-        out['tyre.c1'], out['tyre.c2'], out['tyre.c3'] = p.tyre.c1, p.tyre.c2, p.tyre.c3
+        if name == 'reference':
+            if SURFACES.get(p.tyre.surface) == p.tyre:
+                out['tyre.surface'] = p.tyre.surface
+            else:
+                out['tyre.c1'], out['tyre.c2'], out['tyre.c3'] = p.tyre.c1, p.tyre.c2, p.tyre.c3
     return out
 
 

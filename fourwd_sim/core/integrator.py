@@ -69,6 +69,7 @@ _U_HG = NU          # h * gamma of the factored Newton matrix, -1 if none
 _U_CD = NU + 1      # cos(steering)
 _U_SD = NU + 2      # sin(steering)
 _U_F0 = NU + 3      # 1 if the _W_F0 row holds f(x) for the current x and input
+_U_SMOOTH = NU + 4  # 1: the input is a continuous function of time (actuator outputs)
 # Columns of the _W_META row: BDF2 history.
 _M_COUNT = 0        # consecutive states spaced by _M_H ending at _W_YN (capped)
 _M_H = 1
@@ -191,8 +192,11 @@ def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
             ws[_W_UH, _U_CD] = math.cos(u[STEERING])
             ws[_W_UH, _U_SD] = math.sin(u[STEERING])
             ws[_W_UH, _U_F0] = 0.0
-            stats[S_JAC_AGE] = _JAC_MAX_AGE
-            history = 1           # restart: BDF2 never straddles an input step
+            if ws[_W_UH, _U_SMOOTH] != 1.0:
+                stats[S_JAC_AGE] = _JAC_MAX_AGE
+                history = 1       # restart: BDF2 never straddles an input step
+            # else: an actuator's output, sampled at the step's end: continuous in time,
+            # BDF2 (which evaluates f there) goes on, the Jacobian ages as usual
         if ws[_W_META, _M_H] != h:
             history = 1
         for i in range(NX):
@@ -398,6 +402,12 @@ def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
         ws[_W_META, _M_COUNT] = float(min(history + 1, _SDIRK_START + 1))
         ws[_W_META, _M_H] = h
     return all_ok
+
+
+@njit(inline='always')
+def mark_input_smooth(ws: np.ndarray, smooth: bool) -> None:
+    """Tell :func:`run` whether the next input change is continuous (no restart)."""
+    ws[_W_UH, _U_SMOOTH] = 1.0 if smooth else 0.0
 
 
 @njit(parallel=True)

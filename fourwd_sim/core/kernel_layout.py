@@ -18,10 +18,13 @@ P_MASS, P_JZ, P_LF, P_LR, P_HALF_TRACK, P_JW = 0, 1, 2, 3, 4, 5
 P_C1, P_C2, P_C3 = 6, 7, 8
 P_FZ_F, P_FZ_R, P_RSTAT_F, P_RSTAT_R = 9, 10, 11, 12
 P_V_REG, P_ROLL = 13, 14
-NP = 15
+P_COG_H, P_ROLL_SHARE_F = 15, 16          # load transfer (h = 0: static loads)
+P_STALL, P_NO_LOAD_SPEED, P_MAX_POWER = 17, 18, 19   # motor envelope (inf: none)
+NP = 20
 #: The slots in order (param_tuple unpacks them by position).
 SLOTS = (P_MASS, P_JZ, P_LF, P_LR, P_HALF_TRACK, P_JW, P_C1, P_C2, P_C3, P_FZ_F, P_FZ_R,
-         P_RSTAT_F, P_RSTAT_R, P_V_REG, P_ROLL)
+         P_RSTAT_F, P_RSTAT_R, P_V_REG, P_ROLL, P_COG_H, P_ROLL_SHARE_F, P_STALL,
+         P_NO_LOAD_SPEED, P_MAX_POWER)
 assert SLOTS == tuple(range(NP)), 'the P_* slots are 0 .. NP - 1 in order'
 
 
@@ -42,4 +45,9 @@ def param_array(p: 'ModelParams') -> np.ndarray:
     out[P_RSTAT_R] = p.rear_static_radius
     out[P_V_REG] = v.low_speed_regularisation
     out[P_ROLL] = v.rolling_resistance
+    out[P_COG_H] = v.cog_height
+    out[P_ROLL_SHARE_F] = v.roll_stiffness_front_share
+    out[P_STALL] = p.motor.stall_torque
+    out[P_NO_LOAD_SPEED] = p.motor.no_load_speed
+    out[P_MAX_POWER] = p.motor.max_power
     return out

@@ -71,6 +71,11 @@ class VehicleParams:
     low_speed_regularisation: float = spec_field(
         0.5, 'm/s', 'below this speed the slip is regularised (standstill)',
         low=0.1, high=2.0)
+    cog_height: float = spec_field(
+        0.0, 'm', 'CoG height h for quasi-static load transfer (0: the static loads of the '
+        'report)', low=0.0, high=0.5)
+    roll_stiffness_front_share: float = spec_field(
+        0.5, '1', 'share of the lateral load transfer the front axle takes', low=0.0, high=1.0)
 
     @property
     def wheelbase(self) -> float:
@@ -120,12 +125,68 @@ class ReferenceParams:
 
 
 @dataclass(frozen=True)
+class SteeringServoParams:
+    """
+    The steering servo between the command and the front wheels (defaults: ideal).
+
+    Dead time, then a dead band (a play operator on the command), then a first-order lag
+    whose rate is limited; ``bias`` offsets the achieved angle (a mis-centred servo).
+    """
+
+    dead_time: float = spec_field(0.0, 's', 'steering dead time (in seconds at any physics '
+                                  'rate)', low=0.0, high=1.0)
+    time_constant: float = spec_field(0.0, 's', 'steering first-order lag time constant',
+                                      low=0.0, high=2.0)
+    rate_limit: float = spec_field(math.inf, 'rad/s', 'largest steering rate (.inf: none)',
+                                   low=0.0, high=100.0, low_open=True, allow_inf=True)
+    dead_band: float = spec_field(0.0, 'rad', 'commands that move less than this from where '
+                                  'the servo stands are not followed (play)', low=0.0, high=0.1)
+    bias: float = spec_field(0.0, 'rad', 'offset of the achieved angle', low=-0.1, high=0.1)
+
+    @property
+    def ideal(self) -> bool:
+        """Tell whether the achieved angle is the command (the report's model)."""
+        return self == SteeringServoParams()
+
+
+@dataclass(frozen=True)
+class MotorParams:
+    """
+    The four hub motors (the same each), torques at the wheel; defaults: ideal.
+
+    The available torque, driving or braking, is min(stall (1 - |omega| / no_load_speed),
+    max_power / |omega|) (back-EMF and the power limit); the command reaches it after a dead
+    time and a first-order lag (the current loop).
+    """
+
+    stall_torque: float = spec_field(math.inf, 'N m', 'torque at standstill (at the wheel; '
+                                     '.inf: no limit)', low=0.0, high=20.0, low_open=True,
+                                     allow_inf=True)
+    no_load_speed: float = spec_field(math.inf, 'rad/s', 'wheel speed where the available '
+                                      'torque reaches 0 (.inf: no back-EMF)', low=0.0,
+                                      high=1e4, low_open=True, allow_inf=True)
+    max_power: float = spec_field(math.inf, 'W', 'mechanical power limit per motor '
+                                  '(.inf: none)', low=0.0, high=1e4, low_open=True,
+                                  allow_inf=True)
+    time_constant: float = spec_field(0.0, 's', 'torque first-order lag time constant',
+                                      low=0.0, high=1.0)
+    dead_time: float = spec_field(0.0, 's', 'torque dead time', low=0.0, high=1.0)
+
+    @property
+    def ideal(self) -> bool:
+        """Tell whether the achieved torque is the command (the report's model)."""
+        return self == MotorParams()
+
+
+@dataclass(frozen=True)
 class ModelParams:
-    """Everything the core needs: vehicle, tyre and reference settings."""
+    """Everything the core needs: vehicle, tyre, reference and actuator settings."""
 
     vehicle: VehicleParams
     tyre: TyreParams = field(default_factory=lambda: SURFACES['dry_asphalt'])
     reference: ReferenceParams = field(default_factory=ReferenceParams)
+    steering_servo: SteeringServoParams = field(default_factory=SteeringServoParams)
+    motor: MotorParams = field(default_factory=MotorParams)
 
     def __post_init__(self) -> None:
         from .validation import validate   # it reads the specs defined below
@@ -178,7 +239,21 @@ class ModelParams:
         return param_array(self)
 
 
+#: The dataclass groups of :class:`ModelParams` with keys: (field, class, key prefix).
+GROUPS: tuple[tuple[str, type, str], ...] = (
+    ('vehicle', VehicleParams, 'vehicle.'),
+    ('reference', ReferenceParams, 'reference.'),
+    ('steering_servo', SteeringServoParams, 'actuators.steering.'),
+    ('motor', MotorParams, 'actuators.motor.'),
+)
 VEHICLE_SPECS = dataclass_specs(VehicleParams, 'vehicle.')
 REFERENCE_SPECS = dataclass_specs(ReferenceParams, 'reference.')
+ACTUATOR_SPECS = (dataclass_specs(SteeringServoParams, 'actuators.steering.')
+                  + dataclass_specs(MotorParams, 'actuators.motor.'))
 #: Every key of the car model (what the CLI reads and every node declares).
-MODEL_SPECS: tuple[Spec, ...] = VEHICLE_SPECS + TYRE_SPECS + REFERENCE_SPECS
+MODEL_SPECS: tuple[Spec, ...] = VEHICLE_SPECS + TYRE_SPECS + REFERENCE_SPECS + ACTUATOR_SPECS
+
+
+def group_specs(prefix: str) -> tuple[Spec, ...]:
+    """Return the specs of one :data:`GROUPS` prefix."""
+    return tuple(s for s in MODEL_SPECS if s.key.startswith(prefix) and s not in TYRE_SPECS)

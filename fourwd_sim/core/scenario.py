@@ -10,14 +10,15 @@ import numpy as np
 
 from . import aot
 from .actuator_commands import clamp_inputs
+from .actuators import A_STEER, Actuators, is_ideal, run_actuated
 from .errors import InputError
 from .integrator import check_step, run, Workspace
 from .jit import njit
 from .params import ModelParams
 from .rcl_yaml import load_document
 from .vehicle import (DIAG_NAMES, dynamics, free_rolling_state, INPUT_NAMES, ND, NU, NX,
-                      OMEGA_FL, speed_and_side_slip, STATE_NAMES, VX, VY, WHEEL_NAMES, X, Y,
-                      YAW, YAW_RATE)
+                      OMEGA_FL, speed_and_side_slip, STATE_NAMES, STEERING, VX, VY, WHEEL_NAMES,
+                      X, Y, YAW, YAW_RATE)
 
 
 @dataclass(frozen=True)
@@ -110,10 +111,18 @@ def _simulate_kernel(x: np.ndarray, p: np.ndarray, h: float, change_steps: np.nd
                      change_inputs: np.ndarray, steps_per_out: int, n_out: int,
                      out_x: np.ndarray, out_u: np.ndarray, out_d: np.ndarray,
                      ws: np.ndarray, jac: np.ndarray, m: np.ndarray, piv: np.ndarray,
-                     stats: np.ndarray, u: np.ndarray, xdot: np.ndarray) -> None:
+                     stats: np.ndarray, u: np.ndarray, xdot: np.ndarray, c: np.ndarray,
+                     act: np.ndarray, buf: np.ndarray, ua: np.ndarray,
+                     actuated: bool) -> None:
+    """
+    Run the scenario; with ``actuated`` the commands ``u`` pass the actuators (into ``ua``).
+
+    ``out_u`` gets the input the car sees: the command, or the actuators' output.
+    """
     k_change = 0
     n_change = change_steps.shape[0]
     step_i = 0
+    seen = ua if actuated else u
     for k in range(n_out):
         target = k * steps_per_out
         while step_i < target:
@@ -125,7 +134,10 @@ def _simulate_kernel(x: np.ndarray, p: np.ndarray, h: float, change_steps: np.nd
             nxt = target
             if k_change < n_change and change_steps[k_change] < nxt:
                 nxt = change_steps[k_change]
-            run(x, u, p, h, nxt - step_i, ws, jac, m, piv, stats)
+            if actuated:
+                run_actuated(x, u, p, c, act, buf, h, nxt - step_i, ws, jac, m, piv, stats, ua)
+            else:
+                run(x, u, p, h, nxt - step_i, ws, jac, m, piv, stats)
             step_i = nxt
         while k_change < n_change and change_steps[k_change] <= step_i:
             for j in range(NU):
@@ -134,8 +146,8 @@ def _simulate_kernel(x: np.ndarray, p: np.ndarray, h: float, change_steps: np.nd
         for j in range(NX):
             out_x[k, j] = x[j]
         for j in range(NU):
-            out_u[k, j] = u[j]
-        dynamics(x, u, p, xdot, out_d[k], True)
+            out_u[k, j] = seen[j]
+        dynamics(x, seen, p, xdot, out_d[k], True)
 
 
 @dataclass(frozen=True)
@@ -169,6 +181,10 @@ def simulate(params: ModelParams, scenario: Scenario, dt_s: float = 1e-3,
     # an input given at t acts from the first step starting at or after t
     change_steps = np.ceil(scenario.times / h - 1e-9).astype(np.int64)
     work = Workspace()
+    actuators = Actuators(params, h, 1)
+    actuated = not is_ideal(params)
+    ua = np.zeros(NU)
+    ua[STEERING] = actuators.act[0, A_STEER]      # the servo at its bias
     out_x = np.empty((n_out, NX))
     out_u = np.empty((n_out, NU))
     out_d = np.empty((n_out, 4, ND))
@@ -177,7 +193,8 @@ def simulate(params: ModelParams, scenario: Scenario, dt_s: float = 1e-3,
     kernel(np.ascontiguousarray(x, dtype=np.float64), params.to_array(), h, change_steps,
            np.ascontiguousarray(clamp_inputs(scenario.inputs, params.vehicle), dtype=np.float64),
            steps_per_out, n_out, out_x, out_u, out_d, work.ws, work.jac, work.m, work.piv,
-           work.stats, np.zeros(NU), np.empty(NX))
+           work.stats, np.zeros(NU), np.empty(NX), actuators.settings, actuators.act[0],
+           actuators.buf[0], ua, actuated)
     t = np.arange(n_out) * steps_per_out * h
     return Trajectory(t, out_x, out_u, out_d, work.stats.copy())
 

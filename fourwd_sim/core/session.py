@@ -15,10 +15,12 @@ from typing import Sequence
 import numpy as np
 
 from .actuator_commands import check_steering, check_torques
+from .actuators import A_STEER, A_STEER_RATE, Actuators, is_ideal, run_actuated
 from .errors import InputError
 from .integrator import BatchIntegrator, S_FAILURES
 from .params import ModelParams
-from .vehicle import dynamics, free_rolling_state, ND, NX, OMEGA_FL, STEERING, TAU_FL, X, Y, YAW
+from .vehicle import (dynamics, free_rolling_state, motor_limit, ND, NU, NX, OMEGA_FL, STEERING,
+                      TAU_FL, X, Y, YAW)
 
 #: (x m, y m, yaw rad) of a car at rest and after reset.
 Pose = tuple[float, float, float]
@@ -95,9 +97,13 @@ class Session:
         self.steering = np.zeros(n)
         self.torques = np.zeros((n, 4))
         self.last_torque_time = np.full(n, -math.inf)
-        self._u = self.batch.u                 # (n, NU), the held input of each car
+        self._u = self.batch.u                 # (n, NU), the input the car sees
+        self._cmd = np.zeros((n, NU))          # (n, NU), the commands (held, timed out)
         self._xdot = np.zeros(NX)
         self._diag = np.zeros((4, ND))
+        self.actuators = Actuators(params, self.dt_s, n)
+        self._ideal = is_ideal(params)
+        self._u[:, STEERING] = self.actuators.act[:, A_STEER]     # a servo starts at its bias
 
     # -- configuration ------------------------------------------------------
     @property
@@ -115,6 +121,8 @@ class Session:
         """Change parameters (e.g. surface) of every car from the next step on."""
         self.params = params
         self.batch.set_params(params)
+        self.actuators.reconfigure(params, self.dt_s)
+        self._ideal = is_ideal(params)
 
     def initial_state(self, car: int, pose: Pose | None = None,
                       speed_m_s: float | None = None) -> np.ndarray:
@@ -144,6 +152,10 @@ class Session:
             self.steering[k] = 0.0
             self.torques[k] = 0.0
             self.last_torque_time[k] = -math.inf
+            self.actuators.reset(k)
+            self._cmd[k] = 0.0
+            self._u[k] = 0.0
+            self._u[k, STEERING] = self.actuators.act[k, A_STEER]
 
     # -- state --------------------------------------------------------------
     @property
@@ -183,11 +195,28 @@ class Session:
         return bool(now_s - self.last_torque_time[car] > self._command_timeout_s)
 
     def applied_input(self, car: int, now_s: float) -> np.ndarray:
-        """Input [steering, torques] car ``car`` sees at now_s; a view, do not keep."""
-        u = self._u[car]
+        """Command [steering, torques] car ``car`` is given at now_s; a view, do not keep."""
+        u = self._cmd[car]
         u[STEERING] = self.steering[car]
         u[TAU_FL:TAU_FL + 4] = 0.0 if self.timed_out(car, now_s) else self.torques[car]
         return u
+
+    def achieved_input(self, car: int) -> np.ndarray:
+        """Input [steering, torques] the car sees now (after the actuators); do not modify."""
+        return self._u[car]
+
+    def achieved_steering_rate(self, car: int) -> float:
+        """Return the servo's angular rate now, rad/s (0 with an ideal servo)."""
+        return 0.0 if self._ideal else float(self.actuators.act[car, A_STEER_RATE])
+
+    def achieved_torques(self, car: int) -> np.ndarray:
+        """Return the wheel torques the motors deliver now (their envelope applied), N m."""
+        m = self.params.motor
+        x = self.batch.x[car]
+        return np.array([motor_limit(float(t), float(w), m.stall_torque, m.no_load_speed,
+                                     m.max_power)
+                         for t, w in zip(self._u[car, TAU_FL:TAU_FL + 4],
+                                         x[OMEGA_FL:OMEGA_FL + 4])])
 
     # -- time ---------------------------------------------------------------
     def steps_due(self, target_time_s: float) -> int:
@@ -224,7 +253,7 @@ class Session:
             for k in range(self.n_cars):
                 self.applied_input(k, self.time_s)
             omega0 = self.batch.x[:, OMEGA_FL:OMEGA_FL + 4].copy()
-            self.batch.advance(chunk)
+            self._advance(chunk)
             self.steps += chunk
             left -= chunk
             omega1 = self.batch.x[:, OMEGA_FL:OMEGA_FL + 4]
@@ -235,7 +264,21 @@ class Session:
                                          2 * math.pi) - math.pi
         for k in range(self.n_cars):
             self.applied_input(k, self.time_s)   # what the outputs report from now on
+            if self._ideal:
+                self._u[k] = self._cmd[k]
         return n
+
+    def _advance(self, n_steps: int) -> None:
+        """Step every car n_steps with its held command (through its actuators)."""
+        if self._ideal:
+            self._u[:] = self._cmd
+            self.batch.advance(n_steps)
+            return
+        b, w, a = self.batch, self.batch._work, self.actuators
+        for k in range(self.n_cars):
+            run_actuated(b.x[k], self._cmd[k], b.p[k], a.settings, a.act[k], a.buf[k],
+                         self.dt_s, n_steps, w.ws[k], w.jac[k], w.m[k], w.piv[k], w.stats[k],
+                         self._u[k])
 
     def derivative(self, car: int = 0) -> np.ndarray:
         """dx/dt (NX) of a car at its current state and applied input (an IMU reads it)."""

@@ -4,13 +4,16 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from .errors import ParameterError
-from .params import REFERENCE_SPECS, TYRE_SPECS, VEHICLE_SPECS
+from .params import group_specs, GROUPS, TYRE_SPECS
 
 if TYPE_CHECKING:
     from .params import ModelParams
 
 #: Valid J_z / (m l_f l_r) (the tested envelope; checked across keys).
 DYNAMIC_INDEX_RANGE = (0.1, 10.0)
+#: Largest CoG height against min(wheelbase, track width): above it a grippy tyre tips the
+#: car over or onto its rear axle, which a model on four wheels does not represent.
+MAX_COG_HEIGHT_RATIO = 0.25
 #: Smallest J_w / (m_wheel r_0^2), m_wheel = the heaviest static wheel load / g
 #: (the default car: 0.046; the tested envelope's edge).
 MIN_WHEEL_INERTIA_RATIO = 2e-3
@@ -18,9 +21,10 @@ MIN_WHEEL_INERTIA_RATIO = 2e-3
 
 def validate(p: ModelParams) -> None:
     """Raise :class:`ParameterError` naming the first invalid key (ranges: the schema)."""
-    for group, specs in ((p.vehicle, VEHICLE_SPECS), (p.reference, REFERENCE_SPECS)):
-        for s in specs:
-            s.check(getattr(group, s.key.partition('.')[2]))
+    for name, _, prefix in GROUPS:
+        group = getattr(p, name)
+        for s in group_specs(prefix):
+            s.check(getattr(group, s.key[len(prefix):]))
     v, t = p.vehicle, p.tyre
     if not v.wheelbase >= 0.05:
         raise ParameterError(
@@ -44,6 +48,11 @@ def validate(p: ModelParams) -> None:
             f'vehicle.wheel_inertia: J_w / (m_wheel r_0^2) = {ratio:.3g} is below '
             f'{MIN_WHEEL_INERTIA_RATIO} (wheel_inertia {v.wheel_inertia!r} kg m^2 against '
             f'wheel_radius {v.wheel_radius!r} m and a wheel load of {fz_max:.4g} N)')
+    h_max = MAX_COG_HEIGHT_RATIO * min(v.wheelbase, v.track_width)
+    if v.cog_height > h_max:
+        raise ParameterError(
+            f'vehicle.cog_height: {v.cog_height!r} m is above {MAX_COG_HEIGHT_RATIO} x '
+            f'min(wheelbase, track_width) = {h_max:.4g} m (the car would tip over)')
     for s, value in zip(TYRE_SPECS[1:], (t.c1, t.c2, t.c3)):
         s.check(value)
     if t.initial_slope <= 0.0:

@@ -201,7 +201,7 @@ class CarPort:
         d = session.tyre_diagnostics(k)
         p = session.params
         mu_peak = p.tyre.peak_mu
-        steering = float(session.applied_input(k, session.time_s)[STEERING])
+        steering = float(session.achieved_input(k)[STEERING])   # the wheels drawn where they are
         arrows, circles = tyre_force_geometry(p.vehicle, steering, d[:, D_FX], d[:, D_FY],
                                               mu_peak * d[:, D_FZ])
         self.markers.fill(t, arrows, circles, session.state(k), self.reference_xy)

@@ -8,7 +8,7 @@ import subprocess
 import sys
 
 from fourwd_sim.core.errors import InputError
-from fourwd_sim.core.integrator import BatchIntegrator, Integrator
+from fourwd_sim.core.integrator import BatchIntegrator, Integrator, S_SPIN_STEPS, S_SUBSTEPS
 from fourwd_sim.core.scenario import parse_scenario, simulate
 from fourwd_sim.core.vehicle import (dynamics, free_rolling_state, ND, NX, OMEGA_FL, VX, VY, X,
                                      Y, YAW_RATE)
@@ -231,3 +231,24 @@ def test_kernels_are_cached_in_the_packages_cache_whoever_imported_numba_first(t
     cache = Path(res.stdout.strip())
     assert cache.is_relative_to(tmp_path / '.cache' / 'fourwd_sim' / 'numba')
     assert any(cache.rglob('*wheel_force*.nbi')), sorted(cache.rglob('*'))[:5]
+
+
+def test_a_spinning_car_is_as_accurate_as_a_driven_one(chapter2_car) -> None:
+    # Torque vectoring +-0.5 N m spins the car up to 110 rad/s (0.11 rad per 1 ms step):
+    # before the spin sub-steps its speed was 1.9 % off and its position 0.16 m after 2 s.
+    doc = {'initial_speed': 2.0, 'duration': 2.0, 'output_rate': 100, 'inputs': [
+        {'t': 0.0, 'steering': 0.1, 'torques': [-0.5, 0.5, -0.5, 0.5]}]}
+    sc = parse_scenario(doc)
+    t_out = np.arange(0, 201) * 0.01
+    ref = radau_reference(chapter2_car, sc, t_out)
+    tr = simulate(chapter2_car, sc)
+    assert abs(ref[-1, YAW_RATE]) > 100.0                        # it does spin
+    v, v_ref = np.hypot(tr.x[:, VX], tr.x[:, VY]), np.hypot(ref[:, VX], ref[:, VY])
+    assert np.max(np.abs(v - v_ref)) < 2e-4 * np.max(v_ref)
+    assert np.max(np.hypot(tr.x[:, X] - ref[:, X], tr.x[:, Y] - ref[:, Y])) < 1e-3
+    assert tr.stats[S_SPIN_STEPS] > 1500
+
+
+def test_driving_within_the_friction_peak_never_sub_steps_for_spin(chapter2_car) -> None:
+    tr = simulate(chapter2_car, parse_scenario(SCENARIO))
+    assert tr.stats[S_SPIN_STEPS] == 0 and tr.stats[S_SUBSTEPS] == 0

@@ -77,6 +77,11 @@ _M_H = 1
 # three states are there for its predictor).
 _SDIRK_START = 2
 
+# Largest turn of the body frame per (sub-)step, rad. The body-frame equations rotate the
+# velocity at the yaw rate r; BDF2's error on a rotation grows as (r h)^3 per step, so a car
+# spinning at 110 rad/s (0.11 rad per 1 ms step) lost 1.6 % of its speed in 2 s. Steps with
+# |r| h above this are taken in 2, 4, ... 64 sub-steps; driving (|r| < 10 rad/s) never is.
+SPIN_TURN_PER_STEP_RAD = 0.01
 _NEWTON_MAX = 12
 _RTOL = 1e-9
 _ATOL = 1e-9
@@ -84,7 +89,8 @@ _ATOL = 1e-9
 # Newton statistics slots (``stats`` array of int64). S_JAC_AGE is state:
 # steps since the Jacobian was formed.
 S_STEPS, S_NEWTON_ITERS, S_JAC_EVALS, S_SUBSTEPS, S_FAILURES, S_JAC_AGE = 0, 1, 2, 3, 4, 5
-NSTATS = 6
+S_SPIN_STEPS = 6    # steps taken in sub-steps because the car turned too fast (see run)
+NSTATS = 7
 # The Jacobian is reused across steps, as stiff solvers do (Hairer & Wanner,
 # IV.8): simplified Newton converges to the same tolerance with a stale
 # matrix, so accuracy does not depend on it. It is rebuilt after this many
@@ -210,6 +216,11 @@ def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
         for i in range(NX):
             ws[_W_SAVE, i] = x[i]
         n_sub = 1
+        turn = abs(x[YAW_RATE]) * h
+        if turn > SPIN_TURN_PER_STEP_RAD:
+            while n_sub < 64 and turn > SPIN_TURN_PER_STEP_RAD * n_sub:
+                n_sub *= 2
+            stats[S_SPIN_STEPS] += 1
         while True:
             ok = True
             for _sub in range(n_sub):

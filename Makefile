@@ -17,6 +17,7 @@ FAST_TESTS := test/test_core_params.py test/test_core_tyre.py test/test_core_veh
 	test/test_core_reference.py test/test_core_controller.py test/test_core_integrator.py \
 	test/test_core_timekeeping.py test/test_core_commands.py test/test_core_aot.py \
 	test/test_core_sensors.py test/test_core_actuators.py test/test_core_load_transfer.py \
+	test/test_core_observer.py \
 	test/test_param_files.py \
 	test/test_node_params.py test/test_cli.py
 

@@ -30,7 +30,7 @@ def check_steering(value: float, max_steering_angle_rad: float) -> float:
     return min(max(value, -max_steering_angle_rad), max_steering_angle_rad)
 
 
-def check_torques(values: Sequence[float], max_wheel_torque_nm: float) -> np.ndarray:
+def check_torques(values: Sequence[float] | np.ndarray, max_wheel_torque_nm: float) -> np.ndarray:
     """Validate [FL, FR, RL, RR] torques and clamp each to +-max_wheel_torque_nm."""
     arr = np.asarray(values, dtype=np.float64)
     if arr.shape != (4,):

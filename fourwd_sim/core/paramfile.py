@@ -10,13 +10,16 @@ fourwd_sim node knows is an error naming the closest known key.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, TYPE_CHECKING
 
 from .errors import ParameterError
 from .flat_keys import from_flat
 from .params import ModelParams
 from .rcl_yaml import load_yaml
 from .settings import check_known_key, node_specs
+
+if TYPE_CHECKING:
+    from .sensors import SensorSuite
 
 #: Largest parameters file read, bytes (real ones are a few kB).
 MAX_PARAMS_FILE_BYTES = 1024 ** 2
@@ -94,3 +97,13 @@ def default_params_path() -> Path:
 def default_params() -> ModelParams:
     """Load the default 1:10 car of ``config/model_car.yaml``."""
     return load_params(default_params_path())
+
+
+def load_sensors(path: str | Path) -> 'SensorSuite | None':
+    """Return the simulator's sensors of a parameters file (None unless IMU and encoders)."""
+    from .sensors import SensorSuite
+
+    flat = read_params_file(path, 'simulator')
+    values = {k: node_setting(flat, k) for k in node_specs('simulator')
+              if k.startswith('sensors.')}
+    return SensorSuite.from_values(values)

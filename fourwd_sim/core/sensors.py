@@ -14,6 +14,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 import math
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -177,3 +178,24 @@ class DeadReckoning:
         self._t = t
         if yaw_rate is not None:
             self.yaw_rate = float(yaw_rate)
+
+
+@dataclass(frozen=True)
+class SensorSuite:
+    """The IMU and encoders a controller on the car reads (``sensors.*`` settings)."""
+
+    imu: ImuConfig
+    ticks_per_rev: int
+    encoder_rate_hz: float
+    seed: int = 0
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any]) -> 'SensorSuite | None':
+        """Build from the simulator's ``sensors.*`` keys; None unless IMU and encoders are on."""
+        if not (values['sensors.imu.rate_hz'] > 0.0 and values['sensors.encoder.rate_hz'] > 0.0):
+            return None
+        imu = ImuConfig(values['sensors.imu.rate_hz'], values['sensors.imu.dead_time'],
+                        values['sensors.imu.gyro_noise'], values['sensors.imu.accel_noise'],
+                        values['sensors.imu.gyro_bias_walk'])
+        return cls(imu, int(values['sensors.encoder.ticks_per_rev']),
+                   float(values['sensors.encoder.rate_hz']), int(values['sensors.seed']))

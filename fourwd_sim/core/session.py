@@ -184,7 +184,8 @@ class Session:
             float(value), self.params.vehicle.max_steering_angle)
         return float(self.steering[car])
 
-    def set_torques(self, car: int, values: Sequence[float], now_s: float) -> np.ndarray:
+    def set_torques(self, car: int, values: Sequence[float] | np.ndarray,
+                    now_s: float) -> np.ndarray:
         """Accept [FL, FR, RL, RR] torques (N m) for a car at session time now_s."""
         self.torques[self._car(car)] = check_torques(values, self.params.vehicle.max_wheel_torque)
         self.last_torque_time[car] = now_s

@@ -1,0 +1,75 @@
+"""The side-slip observer and the controller on sensors: the realistic car still tracks."""
+from __future__ import annotations
+
+import math
+
+from fourwd_sim.analysis.acceptance import metric_step_steer, metric_surface_jump
+from fourwd_sim.core.closed_loop import constant_input, Manoeuvre, run, step_input
+from fourwd_sim.core.errors import InputError
+from fourwd_sim.core.integrator import Integrator
+from fourwd_sim.core.observer import ObserverConfig, SideSlipObserver
+from fourwd_sim.core.paramfile import load_params, load_sensors
+from fourwd_sim.core.vehicle import f, free_rolling_state, OMEGA_FL, VX, VY, YAW_RATE
+import numpy as np
+from numpy.testing import assert_allclose, assert_array_equal
+import pytest
+
+
+@pytest.fixture(scope='module')
+def realistic(config_dir):
+    path = config_dir / 'model_car_realistic.yaml'
+    return load_params(path), load_sensors(path)
+
+
+def test_the_observer_finds_the_side_slip_of_a_steady_circle_from_clean_sensors(car) -> None:
+    integ = Integrator(car, free_rolling_state(car, 3.0))
+    u = np.array([0.08, 0.01, 0.01, 0.01, 0.01])
+    obs = SideSlipObserver(car, vx0_m_s=3.0)
+    for _ in range(300):             # 3 s at 100 Hz, the observer told only what the car measures
+        integ.set_input(u)
+        integ.advance(10)
+        x = integ.x
+        xd = f(0.0, x, u, car)
+        a_x, a_y = xd[VX] - x[YAW_RATE] * x[VY], xd[VY] + x[YAW_RATE] * x[VX]
+        vx, vy = obs.update(0.01, x[YAW_RATE], a_x, a_y, x[OMEGA_FL:OMEGA_FL + 4], u[0],
+                            u[1:])
+    assert abs(x[VY]) > 0.005
+    assert_allclose(vx, x[VX], rtol=2e-3)
+    assert_allclose(vy, x[VY], rtol=5e-3)     # the model is the car's: exact when right
+    assert obs.model_weight == pytest.approx(1.0)
+
+
+def test_the_realistic_car_on_sensors_tracks_a_step_steer(realistic) -> None:
+    params, sensors = realistic
+    m = metric_step_steer(params, 'closed', sensors=sensors)
+    res = m['result']
+    late = res.t >= 1.0
+    # what the controller believed: within a few tenths of a degree of the truth
+    assert np.max(np.abs(res.seen[late, 1] - res.beta[late])) < math.radians(0.3)
+    assert np.max(np.abs(res.seen[late, 0] - res.v[late])) < 0.05
+    assert m['yaw_rms_pct'] < 5.0 and m['beta_err_max_deg'] < 0.5
+
+
+def test_on_sensors_a_jump_to_ice_does_not_spin_the_car(realistic) -> None:
+    params, sensors = realistic
+    m = metric_surface_jump(params, 'closed', sensors=sensors)
+    assert m['beta_max_deg'] < 10.0
+
+
+def test_the_sensor_noise_is_seeded(realistic) -> None:
+    from dataclasses import replace
+
+    params, sensors = realistic
+    man = Manoeuvre(1.0, 3.0, step_input(0.2, 0.1), constant_input(0.0))
+    a = run(params, man, sensors=sensors)
+    b = run(params, man, sensors=sensors)
+    c = run(params, man, sensors=replace(sensors, seed=sensors.seed + 1))
+    assert_array_equal(a.torques, b.torques)
+    assert not np.array_equal(a.torques, c.torques)
+
+
+def test_observer_settings_are_checked() -> None:
+    with pytest.raises(InputError, match='speed_gain: must be > 0'):
+        ObserverConfig(speed_gain=0.0)
+    with pytest.raises(InputError, match='mismatch_start, mismatch_end'):
+        ObserverConfig(mismatch_start=0.6, mismatch_end=0.5)

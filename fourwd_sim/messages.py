@@ -100,6 +100,12 @@ def fill_imu(msg, sample, config) -> None:
     msg.linear_acceleration_covariance = [a2, 0.0, 0.0, 0.0, a2, 0.0, 0.0, 0.0, a2]
 
 
+def imu_reading(msg) -> tuple[float, float, float]:
+    """Return (yaw rate rad/s, a_x, a_y m/s^2) of a sensor_msgs/Imu in imu_link."""
+    return (float(msg.angular_velocity.z), float(msg.linear_acceleration.x),
+            float(msg.linear_acceleration.y))
+
+
 def fill_joint_state(msg, x: np.ndarray, wheel_angle: np.ndarray, torques: np.ndarray,
                      steering: float, steering_rate: float = 0.0) -> None:
     """Wheel joints (angle, speed, achieved torque) then the steering joint (achieved)."""

@@ -124,3 +124,59 @@ def test_every_controller_gain_is_a_node_parameter() -> None:
         'controller.control_period_s'}
     assert not missing, missing
     assert {'reference.steering_mode', 'control_rate_hz'} <= declared
+
+
+def test_the_realistic_car_on_sensors_tracks_over_dds(ros) -> None:
+    """
+    The realistic car (servo, motors, load transfer), its controller on IMU and encoders.
+
+    config/model_car_realistic.yaml sets feedback: sensors; the controller never reads the
+    simulator's ground truth.
+    """
+    from pathlib import Path
+
+    from fourwd_sim.core.paramfile import load_params
+
+    realistic = Path(__file__).resolve().parent.parent / 'config' / 'model_car_realistic.yaml'
+    odom = ros.collect(Odometry, 'odom')
+    clock = ros.collect(Clock, '/clock')
+    ref = ros.collect(TwistStamped, 'reference')
+    ros.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
+              '-p', 'initial_speed:=3.0', params=realistic)
+    ros.start('reference_model', '-p', 'use_sim_time:=true', '-p', 'initial_speed:=3.0',
+              '-p', 'driver_timeout_s:=1000.0', params=realistic)
+    ros.start('controller', '-p', 'use_sim_time:=true', params=realistic)
+    accel = ros.publisher(Float64, 'driver/acceleration')
+    steer = ros.publisher(Float64, 'driver/steering')
+    ros.wait_for_subscribers(accel, 1)
+    ros.wait_for_subscribers(steer, 1)
+    assert ros.spin_until(lambda: clock and odom and ref, 30,
+                          every=lambda: (accel.publish(Float64(data=0.0)),
+                                         steer.publish(Float64(data=0.0))))
+    now = lambda: stamp_to_seconds(clock[-1][1].clock)  # noqa: E731
+    t_step = now() + 1.0
+
+    def feed() -> None:
+        accel.publish(Float64(data=0.0))
+        steer.publish(Float64(data=0.1 if now() >= t_step else 0.0))
+
+    assert ros.spin_until(lambda: now() > t_step + 3.0, 180, every=feed)
+    # the controller listens to the sensors, not to the truth
+    subs = {i.node_name for i in ros.node.get_subscriptions_info_by_topic('/odom')}
+    assert 'controller' not in subs
+    imu_subs = {i.node_name for i in ros.node.get_subscriptions_info_by_topic('/imu')}
+    assert 'controller' in imu_subs
+    assert ros.spin_until(lambda: 'feedback from imu and wheel_encoders'
+                          in ros.log('controller'), 10.0)
+    refs = {round(stamp_to_seconds(m.header.stamp), 3): m.twist for _, m in ref}
+    err = []
+    for _, m in odom:
+        t = round(stamp_to_seconds(m.header.stamp), 3)
+        if t >= t_step + 1.0 and t in refs:
+            err.append(m.twist.twist.angular.z - refs[t].angular.z)
+    r_ss = refs[max(refs)].angular.z
+    assert len(err) > 150 and r_ss > 0.5
+    yaw_rms_pct = 100 * float(np.sqrt(np.mean(np.square(err)))) / r_ss
+    print(f'DDS realistic car on sensors: yaw RMS {yaw_rms_pct:.2f} % of r_ss {r_ss:.3f}')
+    assert yaw_rms_pct <= 10.0
+    assert load_params(realistic).steering_servo.time_constant > 0.0      # it was realistic

@@ -101,12 +101,20 @@ REFERENCE_MODEL_SPECS = (
          'geometry_msgs/Twist', read_only=True),
 )
 
+#: Valid values of the controller's ``feedback``.
+FEEDBACK_MODES = ('ground_truth', 'sensors')
+
 CONTROLLER_NODE_SPECS = (
     Spec('control_rate_hz', DOUBLE, 100.0, 'Hz',
          'cap on the control law rate (it answers each odometry message, at most this often '
          'on average)', low=1.0, high=1000.0),
     Spec('reference_timeout_s', DOUBLE, 0.3, 's',
          'without a fresh reference for this long: coast safely', low=0.01, high=60.0),
+    Spec('feedback', STRING, 'ground_truth', '',
+         "ground_truth: the simulator's odom and joint_states; sensors: what the real car "
+         'has, imu and wheel_encoders through a side-slip observer (the simulator needs '
+         'sensors.imu.rate_hz and sensors.encoder.rate_hz)', choices=FEEDBACK_MODES,
+         read_only=True),
 ) + CONTROLLER_SPECS
 
 RECORDER_SPECS = (
@@ -149,10 +157,12 @@ TELEOP_SPECS = (
 
 #: Simulator settings that have no meaning in the one-process loop (one car, on sim time).
 _NOT_IN_CLOSED_LOOP = ('publish_clock', 'cars', 'initial_poses', 'publish_map_odom_tf',
-                       'map_frame_id', 'publish_markers', 'markers_rate_hz')
+                       'map_frame_id', 'publish_markers', 'markers_rate_hz', 'feedback')
 CLOSED_LOOP_SPECS = (tuple(s for s in SIMULATOR_SPECS if s.key not in _NOT_IN_CLOSED_LOOP
                            and not s.key.startswith('sensors.'))
-                     + REFERENCE_MODEL_SPECS + CONTROLLER_NODE_SPECS + DRIVER_SPECS + (
+                     + REFERENCE_MODEL_SPECS + tuple(
+                         s for s in CONTROLLER_NODE_SPECS if s.key not in _NOT_IN_CLOSED_LOOP)
+                     + DRIVER_SPECS + (
     Spec('wait_for_observers', INTEGER, 0, '', 'start the loop once this many subscriptions '
          'listen to odom (a recorder, a test): a fast run starts without them otherwise',
          low=0, high=100, read_only=True),))

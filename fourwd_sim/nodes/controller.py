@@ -1,10 +1,13 @@
 """
 ``controller``: makes the simulated car follow the reference (report Figure 1).
 
-Subscribes ``reference`` (TwistStamped), ``odom`` and ``joint_states``;
-publishes ``cmd/steering``, ``cmd/wheel_torques`` and ``tracking_error``
-(geometry_msgs/Vector3Stamped, the odometry's stamp: x = v_r - v (m/s),
-y = beta_r - beta (rad), z = r_r - r (rad/s)). Offers ``~/reset``.
+Subscribes ``reference`` (TwistStamped), ``odom`` and ``joint_states`` (ground truth);
+with ``feedback: sensors`` instead ``imu`` and ``wheel_encoders``, what the real car has,
+from which a :class:`~fourwd_sim.core.observer.SideSlipObserver` estimates v and beta.
+Publishes ``cmd/steering``, ``cmd/wheel_torques`` and ``tracking_error``
+(geometry_msgs/Vector3Stamped, the state's stamp: x = v_r - v (m/s),
+y = beta_r - beta (rad), z = r_r - r (rad/s), of the state the law used). Offers
+``~/reset``.
 
 The law (:class:`fourwd_sim.core.controller.TrackingController`) answers
 every odometry message once; which reference goes with it, and when, is
@@ -23,7 +26,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
@@ -33,10 +36,11 @@ from .. import topics
 from ..core.control_loop import ControlScheduler, Job
 from ..core.controller import CONTROLLER_SPECS, ControllerConfig, TrackingController
 from ..core.errors import InputError
+from ..core.observer import SideSlipObserver
 from ..core.settings import NODE_SPECS
 from ..core.timekeeping import RateCap
 from ..core.vehicle import speed_and_side_slip
-from ..messages import stamp_to_seconds
+from ..messages import imu_reading, stamp_to_seconds
 
 
 def config_from_values(values: dict[str, Any]) -> ControllerConfig:
@@ -64,8 +68,21 @@ class ControllerNode(Node):
                                                  COMMAND_QOS)
         self._pub_err = self.create_publisher(Vector3Stamped, topics.TRACKING_ERROR, STATE_QOS)
         self.create_subscription(TwistStamped, topics.REFERENCE, self._on_reference, STATE_QOS)
-        self.create_subscription(Odometry, topics.ODOM, self._on_odom, STATE_QOS)
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints, STATE_QOS)
+        self._observer: SideSlipObserver | None = None
+        self._torques = np.zeros(4)         # the last command (the observer's model input)
+        if v['feedback'] == 'sensors':
+            self._observer = SideSlipObserver(self._law.params)
+            self._imu_t: float | None = None
+            self._encoder_speeds: np.ndarray | None = None
+            self.create_subscription(Imu, topics.IMU, self._on_imu, STATE_QOS)
+            self.create_subscription(JointState, topics.WHEEL_ENCODERS, self._on_encoders,
+                                     STATE_QOS)
+            self.get_logger().info(f'feedback from {topics.IMU} and {topics.WHEEL_ENCODERS} '
+                                   'through the side-slip observer')
+        else:
+            self.create_subscription(Odometry, topics.ODOM, self._on_odom, STATE_QOS)
+            self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints,
+                                     STATE_QOS)
         self.create_service(Trigger, topics.NODE_RESET, self._on_reset)
         self._err = Vector3Stamped()
         self._torque_msg = Float64MultiArray()
@@ -83,6 +100,8 @@ class ControllerNode(Node):
         params = model_from_values(values)
         if params != self._law.params:
             self._law.set_params(params)
+            if self._observer is not None:
+                self._observer.set_params(params)
         config = config_from_values(values)
         if config != self._law.config:
             self._law.set_config(config)
@@ -124,6 +143,40 @@ class ControllerNode(Node):
         self._run(self._sched.odometry(stamp_to_seconds(msg.header.stamp), state, self._now(),
                                        self._reference_present(), ident=msg.header.stamp))
 
+    def _on_encoders(self, msg: JointState) -> None:
+        if not (len(msg.velocity) >= 4 and all(math.isfinite(w) for w in msg.velocity[:4])):
+            self._rejections.reject(topics.WHEEL_ENCODERS, 'fewer than 4 finite wheel speeds')
+            return
+        speeds = np.array(msg.velocity[:4], dtype=float)
+        if self._encoder_speeds is None and self._observer is not None:
+            self._observer.reset(self._observer.wheel_speed(speeds))   # start at their speed
+        self._encoder_speeds = speeds
+        t = stamp_to_seconds(msg.header.stamp)
+        self._sched.wheels(t, speeds)
+        if self._imu_t is None:
+            # the IMU's first sample is on its way (its dead time): answer with the safe
+            # command meanwhile, so that a lockstep simulator is not left waiting
+            self._answer(Job(t, False, (0.0, 0.0, 0.0), None, None, 0.0, 0.0,
+                             ident=msg.header.stamp))
+            return
+        self._run(self._sched.poll(self._now(), self._reference_present()))
+
+    def _on_imu(self, msg: Imu) -> None:
+        reading = imu_reading(msg)
+        if not all(math.isfinite(q) for q in reading):
+            self._rejections.reject(topics.IMU, 'non-finite IMU reading')
+            return
+        if self._encoder_speeds is None or self._observer is None:
+            return          # no wheel speed yet: nothing to estimate the speed from
+        t = stamp_to_seconds(msg.header.stamp)
+        dt = 0.0 if self._imu_t is None else min(max(t - self._imu_t, 0.0), 0.1)
+        self._imu_t = t
+        yaw_rate, a_x, a_y = reading
+        vx, vy = self._observer.update(dt, yaw_rate, a_x, a_y, self._encoder_speeds,
+                                       self._steering, self._torques)
+        self._run(self._sched.odometry(t, (vx, vy, yaw_rate), self._now(),
+                                       self._reference_present(), ident=msg.header.stamp))
+
     def _poll(self) -> None:
         if self._sched.waiting:
             self._run(self._sched.poll(self._now(), self._reference_present()))
@@ -147,6 +200,7 @@ class ControllerNode(Node):
             self._law.reset()
             steer, torques, err = self._steering, np.zeros(4), np.zeros(3)
         self._steering = float(steer)
+        self._torques = np.asarray(torques, dtype=float)
         self._pub_steer.publish(Float64(data=self._steering))
         self._torque_msg.data = [float(q) for q in torques]
         self._pub_torque.publish(self._torque_msg)
@@ -158,6 +212,11 @@ class ControllerNode(Node):
         self._sched.reset()
         self._law.reset()
         self._steering = 0.0
+        self._torques = np.zeros(4)
+        if self._observer is not None:
+            self._observer.reset()
+            self._encoder_speeds = None
+            self._imu_t = None
         response.success = True
         response.message = 'controller reset'
         return response

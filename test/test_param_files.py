@@ -290,3 +290,26 @@ def test_failed_steps_exit_3_and_leave_no_csv(tmp_path, monkeypatch, capsys) -> 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and '7 of 500 integrator steps did not converge' in err[0]
     assert not out.exists()
+
+
+def test_the_realistic_file_turns_every_effect_on_for_every_node() -> None:
+    from fourwd_sim.core.actuators import is_ideal
+    from fourwd_sim.core.paramfile import load_sensors, node_setting
+
+    path = ROOT / 'config' / 'model_car_realistic.yaml'
+    for node in NODE_SPECS:
+        read_params_file(path, node)           # every node reads it without complaint
+    p = load_params(path)
+    ideal = default_params()
+    assert not is_ideal(p) and p.vehicle.cog_height > 0.0
+    assert p.motor.stall_torque < math.inf and p.steering_servo.rate_limit < math.inf
+    # the same car otherwise: only what the real car adds differs
+    assert from_flat({k: v for k, v in to_flat(p).items()
+                      if not k.startswith('actuators.')
+                      and k not in ('vehicle.cog_height',
+                                    'vehicle.roll_stiffness_front_share')}) == ideal
+    sensors = load_sensors(path)
+    assert sensors is not None and sensors.imu.gyro_noise > 0.0
+    assert node_setting(read_params_file(path, 'controller'), 'feedback', 'controller') \
+        == 'sensors'
+    assert load_sensors(ROOT / 'config' / 'model_car.yaml') is None

@@ -159,3 +159,18 @@ def test_the_lqr_schedule_is_rebuilt_only_when_what_it_depends_on_changes(car) -
     assert law.schedule_builds == 2 and not np.allclose(law.gains, gains)
     law.set_params(car.with_surface('snow'))                     # the plant's stiffness
     assert law.schedule_builds == 3
+
+
+def test_the_steering_leads_a_lagging_servo_and_leaves_an_ideal_one_alone(car) -> None:
+    from dataclasses import replace
+
+    servo = replace(car, steering_servo=replace(car.steering_servo, dead_time=0.02,
+                                                time_constant=0.03, rate_limit=3.2))
+    lead = metric_sine_steer(servo, 'closed')['yaw_rms_pct_of_amp']
+    none = metric_sine_steer(servo, 'closed', ControllerConfig(servo_lead=0.0))
+    ideal = metric_sine_steer(car, 'closed')['yaw_rms_pct_of_amp']
+    assert lead < 0.6 * none['yaw_rms_pct_of_amp']
+    assert lead < 10.0
+    # an ideal servo: the lead is nothing, bit for bit
+    assert ideal == metric_sine_steer(car, 'closed',
+                                      ControllerConfig(servo_lead=0.0))['yaw_rms_pct_of_amp']

@@ -124,6 +124,9 @@ class ControllerConfig:
     min_traction_scale: float = spec_field(
         0.05, '1', 'traction control never cuts a wheel below this fraction of its cap',
         low=0.0, high=1.0)
+    servo_lead: float = spec_field(
+        1.0, '1', "the steering command leads by this fraction of the servo's dead time plus "
+        'time constant (actuators.steering.*; 0: no compensation)', low=0.0, high=2.0)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.control_period_s) and self.control_period_s > 0.0):
@@ -266,6 +269,7 @@ class TrackingController:
         n = 3 if self.steering_mode == 'torque_only' else 4
         self.lat_integral = np.zeros(n - 2)
         self.last_steering = 0.0
+        self._prev_delta = 0.0
         self.traction_scale = np.ones(4)
         self.stabilising = False
         self.mu_estimate = self.params.tyre.peak_mu
@@ -330,7 +334,8 @@ class TrackingController:
         torques, sat = self._allocate(force, m_z, v, yaw_rate, vx, vy, omega, delta_cmd, dt)
         self._integrate(e_v, force, e_beta, e_r, lat_scale, stabilising,
                         steer_sat or sat['moment'], sat['force'], dt)
-        return ControlOutput(delta_cmd, torques,
+        # 7. the servo's lag: command ahead of the angle the wheels should have
+        return ControlOutput(self._lead_servo(delta_cmd, dt), torques,
                              np.array([v_r - v, beta_r - beta, r_r - yaw_rate]))
 
     # -- the steps of the law ------------------------------------------------
@@ -451,6 +456,22 @@ class TrackingController:
         delta_cmd = min(max(delta_cmd, self.last_steering - step), self.last_steering + step)
         self.last_steering = delta_cmd
         return delta_cmd, steer_sat
+
+    def _lead_servo(self, delta: float, dt: float) -> float:
+        """
+        Return the command that makes a lagging servo reach ``delta`` on time (rad).
+
+        A dead time d plus a lag T delay the angle by about d + T at the frequencies the car
+        steers at; a lead of that much (delta + (d + T) d(delta)/dt) cancels it to first order.
+        The ideal servo of the report: the command is delta.
+        """
+        servo = self.params.steering_servo
+        lead = self.config.servo_lead * (servo.dead_time + servo.time_constant)
+        prev, self._prev_delta = self._prev_delta, delta
+        if lead <= 0.0 or dt <= 0.0:
+            return delta
+        lim = self.params.vehicle.max_steering_angle
+        return min(max(delta + lead * (delta - prev) / dt, -lim), lim)
 
     def _integrate(self, e_v: float, force: float, e_beta: float, e_r: float,
                    lat_scale: float, stabilising: bool, lateral_saturated: bool,

@@ -6,6 +6,7 @@ its three processes; with ``--find-max`` it adds cars until one no longer
 holds 100 Hz with p99 <= 15 ms and reports how many this machine holds.
 
     tools/loopback-only .venv/bin/python benchmarks/load.py --cars 4 [--find-max]
+    tools/loopback-only .venv/bin/python benchmarks/load.py --closed-loop 4 --find-max
 """
 from __future__ import annotations
 
@@ -122,6 +123,60 @@ def run_one_simulator(n_cars: int, seconds: float, domain: int,
     return rows, cpu
 
 
+def run_closed_loop(n_cars: int, seconds: float, domain: int) -> tuple[list[dict], float]:
+    """One ``closed_loop`` process with ``n_cars`` loops paced at real time, driven from here."""
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64
+
+    names = [f'car{i + 1}' for i in range(n_cars)]
+    poses = ', '.join(f'0.0, {2.0 * i:.1f}, 0.0' for i in range(n_cars))
+    with tempfile.TemporaryDirectory() as d:
+        (loop,) = start_car(Path(d), domain, names=('closed_loop',), extra={'closed_loop': [
+            '-p', f"cars:=[{', '.join(names)}]", '-p', f'initial_poses:=[{poses}]',
+            '-p', 'real_time_factor:=1.0', '-p', 'driver_timeout_s:=1000.0']})
+        p = Probe(domain, 'load_cl')
+        arrivals: dict[str, list[float]] = {n: [] for n in names}
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        pubs = {}
+        for n in names:
+            p.node.create_subscription(Odometry, f'/{n}/odom',
+                                       lambda m, n=n: arrivals[n].append(time.monotonic()), qos)
+            pubs[n] = (p.node.create_publisher(Float64, f'/{n}/driver/acceleration', 10),
+                       p.node.create_publisher(Float64, f'/{n}/driver/steering', 10))
+        assert p.spin_until(lambda: all(arrivals.values()), 120), 'closed_loop not up'
+        rng = np.random.default_rng(5)
+        state = {'next': time.monotonic(), 'change': time.monotonic()}
+        cmd = {n: (0.5, 0.0) for n in names}
+
+        def drive() -> None:
+            now = time.monotonic()
+            if now >= state['change']:
+                for n in names:
+                    cmd[n] = (float(rng.uniform(-0.5, 0.8)), float(rng.uniform(-0.2, 0.2)))
+                state['change'] += 2.0
+            if now >= state['next']:
+                for n, (pa, ps) in pubs.items():
+                    pa.publish(Float64(data=cmd[n][0]))
+                    ps.publish(Float64(data=cmd[n][1]))
+                state['next'] += 0.05
+        p.spin_until(lambda: False, 3.0, every=drive)
+        n0 = {n: len(a) for n, a in arrivals.items()}
+        cpu0 = cpu_seconds(loop.pid)
+        t0 = time.monotonic()
+        p.spin_until(lambda: False, seconds, every=drive)
+        wall = time.monotonic() - t0
+        cpu = (cpu_seconds(loop.pid) - cpu0) / wall
+        rows = []
+        for n in names:
+            gaps = np.diff(np.array(arrivals[n][n0[n]:])) * 1e3
+            rows.append({'car': n, 'rate_hz': gaps.size / wall,
+                         'p99_ms': float(np.percentile(gaps, 99))})
+        p.close()
+        loop.stop()
+    return rows, cpu
+
+
 def holds(rows: list[dict]) -> bool:
     return all(r['rate_hz'] >= 99.0 and r['p99_ms'] <= 15.0 for r in rows)
 
@@ -133,7 +188,29 @@ def main() -> int:
     ap.add_argument('--find-max', action='store_true')
     ap.add_argument('--one-simulator', type=int, default=0, metavar='N',
                     help='instead: one simulator process stepping N cars (cars parameter)')
+    ap.add_argument('--closed-loop', type=int, default=0, metavar='N',
+                    help='instead: one closed_loop process with N cars, each with its loop, at '
+                    'real time; with --find-max, as many cars as hold')
     args = ap.parse_args()
+    if args.closed_loop:
+        counts = [args.closed_loop]
+        if args.find_max:
+            counts = list(range(args.closed_loop, 65, args.closed_loop))
+        best = 0
+        for i, n in enumerate(counts):
+            rows, cpu = run_closed_loop(n, args.seconds, 90 + i)
+            ok = holds(rows)
+            print(f'closed_loop, {n} cars with their loops, {args.seconds:.0f} s at real time: '
+                  f'CPU {cpu:.2f} core, odom rate min {min(r["rate_hz"] for r in rows):.1f} Hz, '
+                  f'p99 gap worst {max(r["p99_ms"] for r in rows):.2f} ms -> '
+                  f'{"holds" if ok else "does not hold"}')
+            if not ok:
+                break
+            best = n
+        if args.find_max:
+            print(f'one closed_loop process holds {best} cars with their loops at 100 Hz '
+                  '(p99 <= 15 ms)')
+        return 0
     if args.one_simulator:
         for markers in (True, False):
             rows, cpu = run_one_simulator(args.one_simulator, args.seconds, 79, markers)

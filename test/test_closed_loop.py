@@ -82,3 +82,36 @@ def test_closed_loop_runs_are_bit_identical(ros, tmp_path) -> None:
     finally:
         again.close()
     assert first == second
+
+
+def test_closed_loop_with_cars_runs_each_car_s_loop_as_the_one_car_loop(ros, tmp_path) -> None:
+    from ros_harness import Harness
+    from tf2_msgs.msg import TFMessage
+
+    script = tmp_path / 'drive.yaml'
+    script.write_text(SCRIPT)
+    odom = {car: ros.collect(Odometry, f'{car}/odom') for car in ('car1', 'car2')}
+    errors = ros.collect(TwistStamped, 'car2/reference')
+    tf = ros.collect(TFMessage, '/tf')
+    ros.start('closed_loop', '-p', 'real_time_factor:=0.0', '-p', f'scenario:={script}',
+              '-p', f'hold_s:={END_S - 2.5}', '-p', 'wait_for_observers:=1',
+              '-p', 'cars:=[car1, car2]', '-p', 'initial_poses:=[0.0, 0.0, 0.0, 0.0, 2.0, 0.0]')
+    assert ros.spin_until(lambda: ros.procs['closed_loop'].poll() is not None, 120), \
+        ros.log('closed_loop')
+    assert ros.procs['closed_loop'].returncode == 0, ros.log('closed_loop')
+    assert ros.spin_until(lambda: all(o and stamp_to_seconds(o[-1][1].header.stamp)
+                                      >= END_S - 1e-9 for o in odom.values()), 10)
+    tables = {car: odometry_table(o) for car, o in odom.items()}
+    solo = Harness()
+    try:
+        alone, _ = run_closed_loop(solo, script)
+    finally:
+        solo.close()
+    assert len(tables['car1']) == len(alone) == int(END_S * 100) + 1
+    for t, row in alone.items():
+        assert tables['car1'][t] == row                              # bit for bit
+        twin = tables['car2'][t]
+        assert twin[4:] == row[4:] and twin[1] == pytest.approx(row[1] + 2.0, abs=1e-9)
+    assert errors and odom['car2'][-1][1].header.frame_id == 'car2/odom'
+    frames = {tr.child_frame_id for _, m in tf for tr in m.transforms}
+    assert frames == {'car1/base_link', 'car2/base_link'}

@@ -156,8 +156,8 @@ TELEOP_SPECS = (
 )
 
 #: Simulator settings that have no meaning in the one-process loop (one car, on sim time).
-_NOT_IN_CLOSED_LOOP = ('publish_clock', 'cars', 'initial_poses', 'publish_map_odom_tf',
-                       'map_frame_id', 'publish_markers', 'markers_rate_hz', 'feedback')
+_NOT_IN_CLOSED_LOOP = ('publish_clock', 'publish_map_odom_tf', 'map_frame_id',
+                       'publish_markers', 'markers_rate_hz', 'feedback')
 CLOSED_LOOP_SPECS = (tuple(s for s in SIMULATOR_SPECS if s.key not in _NOT_IN_CLOSED_LOOP
                            and not s.key.startswith('sensors.'))
                      + REFERENCE_MODEL_SPECS + tuple(

@@ -1,6 +1,10 @@
 """
 ``closed_loop``: simulator, reference model and controller in one process (report Figure 1).
 
+With ``cars`` (e.g. ``[car1, car2]``) every car has its own loop, its topics and frames
+under its name as the simulator names them, all on one clock and one batch integrator;
+the driver script (``scenario``) drives every car.
+
 The three nodes' cores hand their values to each other directly, once per period on sim
 time: the reference at t_k from the driver's demands, the controller's command for the
 state at t_k, the car integrated to t_k+1. It publishes what the three nodes publish, for
@@ -39,7 +43,7 @@ from ..core.errors import FourWDError
 from ..core.flat_keys import parameters_yaml
 from ..core.reference import ReferenceGenerator
 from ..core.reference_loop import ReferenceRunner
-from ..core.session import Session
+from ..core.session import check_car_names, poses_from_flat, Session
 from ..core.settings import NODE_SPECS
 from ..core.vehicle import OMEGA_FL, speed_and_side_slip, VX, VY, YAW_RATE
 from ..messages import (CarStateMessages, drive_target, fill_reference, stamp,
@@ -49,8 +53,115 @@ from ..messages import (CarStateMessages, drive_target, fill_reference, stamp,
 SLICE_S = 0.02
 
 
+class _CarLoop:
+    """One car's reference model, controller and messages inside :class:`ClosedLoopNode`."""
+
+    def __init__(self, node: 'ClosedLoopNode', index: int, car: str, v: dict[str, Any],
+                 model: Any, scripted: bool) -> None:
+        self.index = index
+        name = lambda n: topics.car_name(car, n)  # noqa: E731
+        self.runner = ReferenceRunner(ReferenceGenerator(model, v['initial_speed']),
+                                      1.0 / v['publish_rate_hz'], v['driver_timeout_s'],
+                                      v['driver_timeout_deceleration'], v['max_acceleration'])
+        self.law = TrackingController(model, config_from_values(v))
+        self.sched = ControlScheduler(True, v['control_rate_hz'], v['reference_timeout_s'])
+        self.steering = 0.0
+        odom_frame, base_frame = v['odom_frame_id'], v['base_frame_id']
+        self.state = CarStateMessages(name(odom_frame) if car else odom_frame,
+                                      name(base_frame) if car else base_frame)
+        self.ref = TwistStamped()
+        self.ref.header.frame_id = self.state.odom.child_frame_id
+        self.err = Vector3Stamped()
+        self.torques = Float64MultiArray()
+        pub = node.create_publisher
+        self.pub = {
+            'odom': pub(Odometry, name(topics.ODOM), STATE_QOS),
+            'joints': pub(JointState, name(topics.JOINT_STATES), STATE_QOS),
+            'tyres': pub(Float64MultiArray, name(topics.TYRE_STATES), STATE_QOS),
+            'ref': pub(TwistStamped, name(topics.REFERENCE), STATE_QOS),
+            'err': pub(Vector3Stamped, name(topics.TRACKING_ERROR), STATE_QOS),
+            'steer': pub(Float64, name(topics.CMD_STEERING), COMMAND_QOS),
+            'torques': pub(Float64MultiArray, name(topics.CMD_TORQUES), COMMAND_QOS),
+        }
+        if not scripted:
+            sub = node.create_subscription
+            sub(Float64, name(topics.DRIVER_STEERING),
+                lambda m: self._demand(node, steering=m.data), COMMAND_QOS)
+            sub(Float64, name(topics.DRIVER_ACCELERATION),
+                lambda m: self._demand(node, accel=m.data), COMMAND_QOS)
+            sub(TwistStamped if v['cmd_vel_stamped'] else Twist, name(topics.CMD_VEL),
+                lambda m: self._target(node, twist_target(m)), COMMAND_QOS)
+            sub(AckermannDriveStamped, name(topics.DRIVE),
+                lambda m: self._target(node, drive_target(m.drive)), COMMAND_QOS)
+
+    def _demand(self, node: 'ClosedLoopNode', steering: float | None = None,
+                accel: float | None = None) -> None:
+        if all(x is None or math.isfinite(x) for x in (steering, accel)):
+            self.runner.demand(node.session.time_s, steering=steering, accel=accel)
+
+    def _target(self, node: 'ClosedLoopNode', target: Any) -> None:
+        if target is not None:
+            self.runner.demand_target(node.session.time_s, target)
+
+    def set_params(self, model: Any, values: dict[str, Any]) -> None:
+        """Apply changed parameters to this car's reference model and controller."""
+        if model != self.law.params:
+            self.runner.gen.set_params(model)
+            self.law.set_params(model)
+        config = config_from_values(values)
+        if config != self.law.config:
+            self.law.set_config(config)
+        r = self.runner
+        r.timeout_s = values['driver_timeout_s']
+        r.decel_m_s2 = values['driver_timeout_deceleration']
+        r.max_accel_m_s2 = values['max_acceleration']
+        self.sched.reference_timeout_s = values['reference_timeout_s']
+
+    def publish_state(self, session: Session, t_msg: Any) -> Any:
+        """Publish odom, joint_states, tyre_states; return the odom -> base_link transform."""
+        m = self.state
+        m.fill(session, self.index, t_msg)
+        self.pub['odom'].publish(m.odom)
+        self.pub['joints'].publish(m.joints)
+        self.pub['tyres'].publish(m.tyres)
+        return m.tf
+
+    def close_loop(self, session: Session, sample: Any, t_s: float, t_msg: Any) -> None:
+        """Publish the reference of t_s and answer the state at t_s, as the two nodes do."""
+        x = session.state(self.index)
+        if sample is not None:
+            r = self.ref
+            fill_reference(r, sample)
+            self.pub['ref'].publish(r)
+            # what the controller node gets from the message
+            v_r, beta_r = speed_and_side_slip(r.twist.linear.x, r.twist.linear.y)
+            self.sched.reference(sample.t, (v_r, beta_r, sample.r_r), t_s)
+        self.sched.wheels(t_s, [float(w) for w in x[OMEGA_FL:OMEGA_FL + 4]])
+        for job in self.sched.odometry(t_s, (float(x[VX]), float(x[VY]), float(x[YAW_RATE])),
+                                       t_s, True, t_msg):
+            self._answer(session, job)
+
+    def _answer(self, session: Session, job: Any) -> None:
+        if job.track:
+            vx, vy, r = job.state
+            out = self.law.update(job.ref, job.accel_ff, vx, vy, r, job.omega, job.dt)
+            steering, torques, err = out.steering_rad, out.torques_nm, out.error
+        else:
+            self.law.reset()
+            steering, torques, err = self.steering, [0.0] * 4, (0.0, 0.0, 0.0)
+        self.steering = float(steering)
+        self.torques.data = [float(q) for q in torques]
+        session.set_steering(self.index, self.steering)
+        session.set_torques(self.index, self.torques.data, session.time_s)
+        self.pub['steer'].publish(Float64(data=self.steering))
+        self.pub['torques'].publish(self.torques)
+        self.err.header.stamp = job.ident
+        self.err.vector.x, self.err.vector.y, self.err.vector.z = (float(e) for e in err)
+        self.pub['err'].publish(self.err)
+
+
 class ClosedLoopNode(Node):
-    """One car's whole loop, one period per step; observers see the three nodes' topics."""
+    """Every car's whole loop, one period per step; observers see the three nodes' topics."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('closed_loop', **kwargs)
@@ -58,14 +169,11 @@ class ClosedLoopNode(Node):
                                            self._on_params)
         v = self._params.values
         model = model_from_values(v)
+        names = list(v['cars']) or ['']
         self._period_s = 1.0 / v['publish_rate_hz']
-        self._session = Session(model, 1.0 / v['physics_rate_hz'], v['initial_speed'],
-                                v['command_timeout_s'])
-        self._runner = ReferenceRunner(ReferenceGenerator(model, v['initial_speed']),
-                                       self._period_s, v['driver_timeout_s'],
-                                       v['driver_timeout_deceleration'], v['max_acceleration'])
-        self._law = TrackingController(model, config_from_values(v))
-        self._sched = ControlScheduler(True, v['control_rate_hz'], v['reference_timeout_s'])
+        self.session = Session(model, 1.0 / v['physics_rate_hz'], v['initial_speed'],
+                               v['command_timeout_s'],
+                               poses_from_flat(v['initial_poses'], len(names)))
         self._script = load_driver_script(v['scenario']) if v['scenario'] else None
         end = v['end_time_s']
         if self._script is not None:
@@ -74,45 +182,24 @@ class ClosedLoopNode(Node):
         self._end_s = end
         self._k = 0
         self._done = False
-        self._steering = 0.0
         self._pace_start = (time.monotonic(), 0.0)
-        name_odom, name_base = v['odom_frame_id'], v['base_frame_id']
-        self._state = CarStateMessages(name_odom, name_base)
-        self._ref = TwistStamped()
-        self._ref.header.frame_id = name_base
-        self._err = Vector3Stamped()
-        self._torques = Float64MultiArray()
+        self._cars = [_CarLoop(self, k, car, v, model, self._script is not None)
+                      for k, car in enumerate(names)]
         pub = self.create_publisher
         self._pub = {
             'clock': pub(ClockMsg, topics.CLOCK, CLOCK_QOS),
-            'odom': pub(Odometry, topics.ODOM, STATE_QOS),
-            'joints': pub(JointState, topics.JOINT_STATES, STATE_QOS),
-            'tyres': pub(Float64MultiArray, topics.TYRE_STATES, STATE_QOS),
             'tf': pub(TFMessage, topics.TF, TF_QOS) if v['publish_tf'] else None,
-            'ref': pub(TwistStamped, topics.REFERENCE, STATE_QOS),
-            'err': pub(Vector3Stamped, topics.TRACKING_ERROR, STATE_QOS),
-            'steer': pub(Float64, topics.CMD_STEERING, COMMAND_QOS),
-            'torques': pub(Float64MultiArray, topics.CMD_TORQUES, COMMAND_QOS),
             'diag': pub(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS_QOS),
         }
         self._pub_params = pub(String, topics.MODEL_PARAMETERS, LATCHED_QOS)
         self._pub_params.publish(String(data=parameters_yaml(model)))
-        if self._script is None:
-            self.create_subscription(Float64, topics.DRIVER_STEERING,
-                                     lambda m: self._demand(steering=m.data), COMMAND_QOS)
-            self.create_subscription(Float64, topics.DRIVER_ACCELERATION,
-                                     lambda m: self._demand(accel=m.data), COMMAND_QOS)
-            self.create_subscription(TwistStamped if v['cmd_vel_stamped'] else Twist,
-                                     topics.CMD_VEL, self._on_cmd_vel, COMMAND_QOS)
-            self.create_subscription(AckermannDriveStamped, topics.DRIVE, self._on_drive,
-                                     COMMAND_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wall0 = time.monotonic()
         self.create_timer(0.002, self._on_timer, clock=steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self.get_logger().info(
-            f"closed loop at {v['physics_rate_hz']} Hz physics, {v['publish_rate_hz']} Hz loop, "
-            f"real_time_factor {v['real_time_factor']:g}"
+            f"closed loop of {len(names)} car(s) at {v['physics_rate_hz']} Hz physics, "
+            f"{v['publish_rate_hz']} Hz loop, real_time_factor {v['real_time_factor']:g}"
             + (f", script {v['scenario']} ({self._end_s:g} s)" if self._script else ''))
 
     # -- parameters ---------------------------------------------------------
@@ -124,45 +211,24 @@ class ClosedLoopNode(Node):
         if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
             raise FourWDError(f"publish_rate_hz: {values['publish_rate_hz']} must divide "
                               f"physics_rate_hz {values['physics_rate_hz']}")
+        check_car_names(values['cars'])
+        poses_from_flat(values['initial_poses'], max(len(values['cars']), 1))
 
     def _on_params(self, values: dict[str, Any]) -> None:
         model = model_from_values(values)
-        if model != self._session.params:
-            self._session.set_params(model)
-            self._runner.gen.set_params(model)
-            self._law.set_params(model)
+        if model != self.session.params:
+            self.session.set_params(model)
             self._pub_params.publish(String(data=parameters_yaml(model)))
-        config = config_from_values(values)
-        if config != self._law.config:
-            self._law.set_config(config)
-        self._session.command_timeout_s = values['command_timeout_s']
-        r = self._runner
-        r.timeout_s = values['driver_timeout_s']
-        r.decel_m_s2 = values['driver_timeout_deceleration']
-        r.max_accel_m_s2 = values['max_acceleration']
-        self._sched.reference_timeout_s = values['reference_timeout_s']
-        self._pace_start = (time.monotonic(), self._session.time_s)
-
-    # -- driver inputs without a script ----------------------------------------
-    def _demand(self, steering: float | None = None, accel: float | None = None) -> None:
-        if all(x is None or math.isfinite(x) for x in (steering, accel)):
-            self._runner.demand(self._session.time_s, steering=steering, accel=accel)
-
-    def _on_cmd_vel(self, msg: Any) -> None:
-        target = twist_target(msg)
-        if target is not None:
-            self._runner.demand_target(self._session.time_s, target)
-
-    def _on_drive(self, msg: AckermannDriveStamped) -> None:
-        target = drive_target(msg.drive)
-        if target is not None:
-            self._runner.demand_target(self._session.time_s, target)
+        for car in self._cars:
+            car.set_params(model, values)
+        self.session.command_timeout_s = values['command_timeout_s']
+        self._pace_start = (time.monotonic(), self.session.time_s)
 
     # -- the loop -----------------------------------------------------------
     def _on_timer(self) -> None:
         if self._done:
             return
-        if self._k == 0 and self._pub['odom'].get_subscription_count() < \
+        if self._k == 0 and self._cars[0].pub['odom'].get_subscription_count() < \
                 self._params.values['wait_for_observers']:
             return                      # not everybody who wants the start is there yet
         rtf = self._params.values['real_time_factor']
@@ -175,29 +241,23 @@ class ClosedLoopNode(Node):
             self._step()
 
     def _step(self) -> None:
-        """Publish the state at t_k with its reference and command, then integrate a period."""
-        s = self._session
+        """Publish the states at t_k with their references and commands, then integrate."""
+        s = self.session
         t = self._k * self._period_s
         t_msg = stamp(t)
         t_s = stamp_to_seconds(t_msg)        # the stamp's time, as the separate nodes see it
-        if self._script is not None:
-            steering, accel = self._script.at(t_s)
-            self._runner.demand_stamped(t_s, steering, accel)
-        sample = self._runner.advance(t_s, self._script is not None)
-        x = s.state(0)
+        samples = []
+        for car in self._cars:
+            if self._script is not None:
+                steering, accel = self._script.at(t_s)
+                car.runner.demand_stamped(t_s, steering, accel)
+            samples.append(car.runner.advance(t_s, self._script is not None))
         self._pub['clock'].publish(ClockMsg(clock=t_msg))
-        self._publish_state(t_msg)
-        if sample is not None:
-            r = self._ref
-            fill_reference(r, sample)
-            self._pub['ref'].publish(r)
-            # what the controller node gets from the message
-            v_r, beta_r = speed_and_side_slip(r.twist.linear.x, r.twist.linear.y)
-            self._sched.reference(sample.t, (v_r, beta_r, sample.r_r), t_s)
-        self._sched.wheels(t_s, [float(w) for w in x[OMEGA_FL:OMEGA_FL + 4]])
-        for job in self._sched.odometry(t_s, (float(x[VX]), float(x[VY]), float(x[YAW_RATE])),
-                                        t_s, True, t_msg):
-            self._answer(job)
+        transforms = [car.publish_state(s, t_msg) for car in self._cars]
+        if self._pub['tf'] is not None:
+            self._pub['tf'].publish(TFMessage(transforms=transforms))
+        for car, sample in zip(self._cars, samples):
+            car.close_loop(s, sample, t_s, t_msg)
         if self._end_s > 0.0 and t >= self._end_s - 1e-9:
             self._done = True
             self.get_logger().info(f'end reached: t = {t:.3f} s, '
@@ -209,36 +269,8 @@ class ClosedLoopNode(Node):
         s.advance_to((self._k + 1) * self._period_s)
         self._k += 1
 
-    def _answer(self, job: Any) -> None:
-        s = self._session
-        if job.track:
-            vx, vy, r = job.state
-            out = self._law.update(job.ref, job.accel_ff, vx, vy, r, job.omega, job.dt)
-            steering, torques, err = out.steering_rad, out.torques_nm, out.error
-        else:
-            self._law.reset()
-            steering, torques, err = self._steering, [0.0] * 4, (0.0, 0.0, 0.0)
-        self._steering = float(steering)
-        self._torques.data = [float(q) for q in torques]
-        s.set_steering(0, self._steering)
-        s.set_torques(0, self._torques.data, s.time_s)
-        self._pub['steer'].publish(Float64(data=self._steering))
-        self._pub['torques'].publish(self._torques)
-        self._err.header.stamp = job.ident
-        self._err.vector.x, self._err.vector.y, self._err.vector.z = (float(e) for e in err)
-        self._pub['err'].publish(self._err)
-
-    def _publish_state(self, t_msg: Any) -> None:
-        m = self._state
-        m.fill(self._session, 0, t_msg)
-        self._pub['odom'].publish(m.odom)
-        self._pub['joints'].publish(m.joints)
-        self._pub['tyres'].publish(m.tyres)
-        if self._pub['tf'] is not None:
-            self._pub['tf'].publish(TFMessage(transforms=[m.tf]))
-
     def _publish_diagnostics(self) -> None:
-        s = self._session
+        s = self.session
         wall = max(time.monotonic() - self._wall0, 1e-9)
         st = DiagnosticStatus(name=f'{self.get_name()}: closed loop', hardware_id='fourwd_sim')
         failures = s.failures

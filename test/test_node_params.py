@@ -305,3 +305,30 @@ def test_every_writable_parameter_takes_effect_at_once(context, name, tmp_path) 
             assert res.successful and _model(name, node).vehicle.mass == 4.25
     finally:
         node.destroy_node()
+
+
+def test_actuator_and_load_transfer_keys_are_validated_and_applied_at_run_time(context) -> None:
+    from fourwd_sim.core.actuators import C_STEER_DELAY, C_STEER_T
+
+    node = _node('simulator', context('-p', 'publish_clock:=true'))
+    try:
+        s = node._session
+        res = node.set_parameters([Parameter('actuators.steering.time_constant', value=-0.1)])[0]
+        assert not res.successful and 'actuators.steering.time_constant' in res.reason
+        res = node.set_parameters([Parameter('vehicle.cog_height', value=0.2)])[0]
+        assert not res.successful and 'tip over' in res.reason
+        assert s.params.vehicle.cog_height == 0.0 and s.params.steering_servo.ideal
+        res = node.set_parameters([Parameter('actuators.steering.time_constant', value=0.05),
+                                   Parameter('actuators.steering.dead_time', value=0.03),
+                                   Parameter('vehicle.cog_height', value=0.05)])
+        assert all(r.successful for r in res), [r.reason for r in res]
+        assert s.params.steering_servo.time_constant == 0.05
+        assert s.actuators.settings[C_STEER_T] == 0.05
+        assert s.actuators.settings[C_STEER_DELAY] == 30          # 30 ms at 1 kHz
+        assert s.params.vehicle.cog_height == 0.05
+        # the car in the session is the new one: a step steer now lags
+        s.set_steering(0, 0.2)
+        s.advance_to(s.time_s + 0.02)
+        assert s.achieved_input(0)[0] == 0.0                      # still in the dead time
+    finally:
+        node.destroy_node()

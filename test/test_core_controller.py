@@ -174,3 +174,15 @@ def test_the_steering_leads_a_lagging_servo_and_leaves_an_ideal_one_alone(car) -
     # an ideal servo: the lead is nothing, bit for bit
     assert ideal == metric_sine_steer(car, 'closed',
                                       ControllerConfig(servo_lead=0.0))['yaw_rms_pct_of_amp']
+
+
+def test_the_torques_lead_lagging_motors_and_leave_ideal_ones_alone(car) -> None:
+    from dataclasses import replace
+
+    lagging = replace(car, motor=replace(car.motor, time_constant=0.005, dead_time=0.005))
+    lead = metric_acceleration(lagging, 'closed')['speed_err_max']
+    none = metric_acceleration(lagging, 'closed', ControllerConfig(motor_lead=0.0))
+    assert lead < 0.95 * none['speed_err_max']
+    ideal = metric_acceleration(car, 'closed')['result']
+    same = metric_acceleration(car, 'closed', ControllerConfig(motor_lead=0.0))['result']
+    assert np.array_equal(ideal.torques, same.torques)

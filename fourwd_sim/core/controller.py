@@ -124,6 +124,9 @@ class ControllerConfig:
     min_traction_scale: float = spec_field(
         0.05, '1', 'traction control never cuts a wheel below this fraction of its cap',
         low=0.0, high=1.0)
+    motor_lead: float = spec_field(
+        1.0, '1', "the torque commands lead by this fraction of the motors' dead time plus "
+        'time constant (actuators.motor.*; 0: no compensation)', low=0.0, high=2.0)
     servo_lead: float = spec_field(
         1.0, '1', "the steering command leads by this fraction of the servo's dead time plus "
         'time constant (actuators.steering.*; 0: no compensation)', low=0.0, high=2.0)
@@ -270,6 +273,7 @@ class TrackingController:
         self.lat_integral = np.zeros(n - 2)
         self.last_steering = 0.0
         self._prev_delta = 0.0
+        self._prev_torques = np.zeros(4)
         self.traction_scale = np.ones(4)
         self.stabilising = False
         self.mu_estimate = self.params.tyre.peak_mu
@@ -335,7 +339,7 @@ class TrackingController:
         self._integrate(e_v, force, e_beta, e_r, lat_scale, stabilising,
                         steer_sat or sat['moment'], sat['force'], dt)
         # 7. the servo's lag: command ahead of the angle the wheels should have
-        return ControlOutput(self._lead_servo(delta_cmd, dt), torques,
+        return ControlOutput(self._lead_servo(delta_cmd, dt), self._lead_motors(torques, dt),
                              np.array([v_r - v, beta_r - beta, r_r - yaw_rate]))
 
     # -- the steps of the law ------------------------------------------------
@@ -472,6 +476,16 @@ class TrackingController:
             return delta
         lim = self.params.vehicle.max_steering_angle
         return min(max(delta + lead * (delta - prev) / dt, -lim), lim)
+
+    def _lead_motors(self, torques: np.ndarray, dt: float) -> np.ndarray:
+        """Return torque commands that make lagging motors deliver ``torques`` on time (N m)."""
+        m = self.params.motor
+        lead = self.config.motor_lead * (m.dead_time + m.time_constant)
+        prev, self._prev_torques = self._prev_torques, np.array(torques, dtype=float)
+        if lead <= 0.0 or dt <= 0.0:
+            return torques
+        lim = self.params.vehicle.max_wheel_torque
+        return np.clip(torques + lead * (torques - prev) / dt, -lim, lim)
 
     def _integrate(self, e_v: float, force: float, e_beta: float, e_r: float,
                    lat_scale: float, stabilising: bool, lateral_saturated: bool,

@@ -157,7 +157,9 @@ def warm_jit_cache() -> None:
     for parallel in (False, True):
         batch = BatchIntegrator([p, p], np.stack([x, x]), parallel=parallel)
         batch.advance(5)
-    for q in (p, replace(p, motor=replace(p.motor, time_constant=0.01))):   # ideal, actuated
+    actuated = replace(p, motor=replace(p.motor, time_constant=0.01, stall_torque=0.6,
+                                        no_load_speed=250.0, max_power=30.0))
+    for q in (p, actuated):
         s = Session(q, 1e-3, 1.0, 0.5)
         s.set_torques(0, [0.1] * 4, 0.0)
         s.advance_to(0.01)

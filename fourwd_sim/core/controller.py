@@ -481,11 +481,13 @@ class TrackingController:
         """Return torque commands that make lagging motors deliver ``torques`` on time (N m)."""
         m = self.params.motor
         lead = self.config.motor_lead * (m.dead_time + m.time_constant)
-        prev, self._prev_torques = self._prev_torques, np.array(torques, dtype=float)
         if lead <= 0.0 or dt <= 0.0:
+            self._prev_torques[:] = torques
             return torques
+        out = torques + lead * (torques - self._prev_torques) / dt
+        self._prev_torques[:] = torques
         lim = self.params.vehicle.max_wheel_torque
-        return np.clip(torques + lead * (torques - prev) / dt, -lim, lim)
+        return np.clip(out, -lim, lim)
 
     def _integrate(self, e_v: float, force: float, e_beta: float, e_r: float,
                    lat_scale: float, stabilising: bool, lateral_saturated: bool,

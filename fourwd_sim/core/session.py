@@ -213,11 +213,13 @@ class Session:
     def achieved_torques(self, car: int) -> np.ndarray:
         """Return the wheel torques the motors deliver now (their envelope applied), N m."""
         m = self.params.motor
+        torques = self._u[car, TAU_FL:TAU_FL + 4]
+        if m.stall_torque == math.inf and m.max_power == math.inf:
+            return torques          # the report's motor: what it is told (a view)
         x = self.batch.x[car]
         return np.array([motor_limit(float(t), float(w), m.stall_torque, m.no_load_speed,
                                      m.max_power)
-                         for t, w in zip(self._u[car, TAU_FL:TAU_FL + 4],
-                                         x[OMEGA_FL:OMEGA_FL + 4])])
+                         for t, w in zip(torques, x[OMEGA_FL:OMEGA_FL + 4])])
 
     # -- time ---------------------------------------------------------------
     def steps_due(self, target_time_s: float) -> int:

@@ -10,6 +10,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 
+from ros_harness import PARAMS
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
@@ -18,19 +19,20 @@ def speed(m: Odometry) -> float:
     return math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y)
 
 
-def start_sim_time_loop(ros, initial_speed: float = 0.0):
+def start_sim_time_loop(ros, initial_speed: float = 0.0, params=PARAMS):
     """Three nodes on sim time in lockstep; returns (odom, clock, ref, accel, steer)."""
     odom = ros.collect(Odometry, 'odom')
     clock = ros.collect(Clock, '/clock')
     ref = ros.collect(TwistStamped, 'reference')
     ros.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
-              '-p', f'initial_speed:={initial_speed}')
+              '-p', f'initial_speed:={initial_speed}', params=params)
     # the probe's plain driver topics are not part of the lockstep: on a loaded machine
     # its demands can be more than 0.5 s of sim time apart, which is not what this tests
     # (the driver timeout has its own tests)
     ros.start('reference_model', '-p', 'use_sim_time:=true', '-p',
-              f'initial_speed:={initial_speed}', '-p', 'driver_timeout_s:=1000.0')
-    ros.start('controller', '-p', 'use_sim_time:=true')
+              f'initial_speed:={initial_speed}', '-p', 'driver_timeout_s:=1000.0',
+              params=params)
+    ros.start('controller', '-p', 'use_sim_time:=true', params=params)
     accel = ros.publisher(Float64, 'driver/acceleration')
     steer = ros.publisher(Float64, 'driver/steering')
     ros.wait_for_subscribers(accel, 1)
@@ -138,21 +140,7 @@ def test_the_realistic_car_on_sensors_tracks_over_dds(ros) -> None:
     from fourwd_sim.core.paramfile import load_params
 
     realistic = Path(__file__).resolve().parent.parent / 'config' / 'model_car_realistic.yaml'
-    odom = ros.collect(Odometry, 'odom')
-    clock = ros.collect(Clock, '/clock')
-    ref = ros.collect(TwistStamped, 'reference')
-    ros.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
-              '-p', 'initial_speed:=3.0', params=realistic)
-    ros.start('reference_model', '-p', 'use_sim_time:=true', '-p', 'initial_speed:=3.0',
-              '-p', 'driver_timeout_s:=1000.0', params=realistic)
-    ros.start('controller', '-p', 'use_sim_time:=true', params=realistic)
-    accel = ros.publisher(Float64, 'driver/acceleration')
-    steer = ros.publisher(Float64, 'driver/steering')
-    ros.wait_for_subscribers(accel, 1)
-    ros.wait_for_subscribers(steer, 1)
-    assert ros.spin_until(lambda: clock and odom and ref, 30,
-                          every=lambda: (accel.publish(Float64(data=0.0)),
-                                         steer.publish(Float64(data=0.0))))
+    odom, clock, ref, accel, steer = start_sim_time_loop(ros, 3.0, realistic)
     now = lambda: stamp_to_seconds(clock[-1][1].clock)  # noqa: E731
     t_step = now() + 1.0
 

@@ -20,67 +20,88 @@ from _common import cpu_seconds, Probe, start_car
 import numpy as np
 
 
-def run(n_cars: int, seconds: float, domain: int) -> list[dict]:
+def listen(p, topics: dict[str, str]) -> dict[str, list[float]]:
+    """Subscribe the probe to each car's odometry; arrival times accumulate per car."""
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    arrivals: dict[str, list[float]] = {car: [] for car in topics}
+    for car, topic in topics.items():
+        p.node.create_subscription(Odometry, topic,
+                                   lambda m, car=car: arrivals[car].append(time.monotonic()),
+                                   qos)
+    return arrivals
+
+
+def random_driver(p, prefixes: dict[str, str], seed: int):
+    """Return (publishers, drive): random demands on each car's driver topics at 20 Hz."""
     from std_msgs.msg import Float64
 
+    pubs = {car: (p.node.create_publisher(Float64, f'{pre}/driver/acceleration', 10),
+                  p.node.create_publisher(Float64, f'{pre}/driver/steering', 10))
+            for car, pre in prefixes.items()}
+    rng = np.random.default_rng(seed)
+    cmd = {car: (0.5, 0.0) for car in prefixes}
+    state = {'next': time.monotonic(), 'change': time.monotonic()}
+
+    def drive() -> None:
+        now = time.monotonic()
+        if now >= state['change']:
+            for car in prefixes:
+                cmd[car] = (float(rng.uniform(-0.5, 0.8)), float(rng.uniform(-0.2, 0.2)))
+            state['change'] += 2.0
+        if now >= state['next']:
+            for car, (pa, ps) in pubs.items():
+                pa.publish(Float64(data=cmd[car][0]))
+                ps.publish(Float64(data=cmd[car][1]))
+            state['next'] += 0.05
+    return pubs, drive
+
+
+def measure(p, arrivals: dict[str, list[float]], seconds: float, drive,
+            pids: dict[str, list[int]]) -> tuple[list[dict], dict[str, float]]:
+    """Settle 3 s, then measure: per car rate and p99 gap; CPU (cores) per group of pids."""
+    p.spin_until(lambda: False, 3.0, every=drive)     # settle
+    n0 = {car: len(a) for car, a in arrivals.items()}
+    cpu0 = {k: sum(cpu_seconds(q) for q in v) for k, v in pids.items()}
+    t0 = time.monotonic()
+    p.spin_until(lambda: False, seconds, every=drive)
+    wall = time.monotonic() - t0
+    cpu = {k: (sum(cpu_seconds(q) for q in v) - cpu0[k]) / wall for k, v in pids.items()}
+    rows = []
+    for car, a in arrivals.items():
+        gaps = np.diff(np.array(a[n0[car]:])) * 1e3
+        rows.append({'car': car, 'rate_hz': gaps.size / wall,
+                     'p99_ms': float(np.percentile(gaps, 99))})
+    return rows, cpu
+
+
+def run(n_cars: int, seconds: float, domain: int) -> list[dict]:
+    """N cars, each its three nodes in its namespace; per car rate, p99 gap and CPU."""
     with tempfile.TemporaryDirectory() as d:
         logdir = Path(d)
         cars = {f'/car{i + 1}': start_car(logdir, domain, f'/car{i + 1}')
                 for i in range(n_cars)}
         p = Probe(domain, 'load')
-        arrivals: dict[str, list[float]] = {ns: [] for ns in cars}
-        pubs = {}
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        for ns in cars:
-            p.node.create_subscription(Odometry, f'{ns}/odom',
-                                       lambda m, ns=ns: arrivals[ns].append(time.monotonic()),
-                                       qos)
-            pubs[ns] = (p.node.create_publisher(Float64, f'{ns}/driver/acceleration', 10),
-                        p.node.create_publisher(Float64, f'{ns}/driver/steering', 10))
+        arrivals = listen(p, {ns: f'{ns}/odom' for ns in cars})
+        pubs, drive = random_driver(p, {ns: ns for ns in cars}, 3)
         assert p.spin_until(lambda: all(arrivals.values()) and all(
             a.get_subscription_count() >= 1 for a, _ in pubs.values()), 120), 'cars not up'
-        rng = np.random.default_rng(3)
-        cmd = {ns: (0.5, 0.0) for ns in cars}
-        state = {'next': time.monotonic(), 'change': time.monotonic()}
-
-        def drive() -> None:
-            now = time.monotonic()
-            if now >= state['change']:
-                for ns in cars:
-                    cmd[ns] = (float(rng.uniform(-0.5, 0.8)), float(rng.uniform(-0.2, 0.2)))
-                state['change'] += 2.0
-            if now >= state['next']:
-                for ns, (pa, ps) in pubs.items():
-                    pa.publish(Float64(data=cmd[ns][0]))
-                    ps.publish(Float64(data=cmd[ns][1]))
-                state['next'] += 0.05
-        p.spin_until(lambda: False, 3.0, every=drive)     # settle
-        n0 = {ns: len(a) for ns, a in arrivals.items()}
-        cpu0 = {ns: sum(cpu_seconds(q.pid) for q in procs) for ns, procs in cars.items()}
-        t0 = time.monotonic()
-        p.spin_until(lambda: False, seconds, every=drive)
-        wall = time.monotonic() - t0
-        out = []
-        for ns, procs in cars.items():
-            a = np.array(arrivals[ns][n0[ns]:])
-            gaps = np.diff(a) * 1e3
-            out.append({'car': ns, 'rate_hz': gaps.size / wall,
-                        'p99_ms': float(np.percentile(gaps, 99)),
-                        'cpu': (sum(cpu_seconds(q.pid) for q in procs) - cpu0[ns]) / wall})
+        rows, cpu = measure(p, arrivals, seconds, drive,
+                            {ns: [q.pid for q in procs] for ns, procs in cars.items()})
+        for r in rows:
+            r['cpu'] = cpu[r['car']]
         p.close()
         for procs in cars.values():
             for q in procs:
                 q.stop()
-    return out
+    return rows
 
 
 def run_one_simulator(n_cars: int, seconds: float, domain: int,
                       markers: bool = True) -> tuple[list[dict], float]:
     """One simulator stepping ``n_cars`` (``cars``), torques for each from this process."""
-    from nav_msgs.msg import Odometry
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
 
     names = [f'car{i + 1}' for i in range(n_cars)]
@@ -89,13 +110,9 @@ def run_one_simulator(n_cars: int, seconds: float, domain: int,
             '-p', f"cars:=[{', '.join(names)}]",
             '-p', f'publish_markers:={str(markers).lower()}']})
         p = Probe(domain, 'load1')
-        arrivals: dict[str, list[float]] = {n: [] for n in names}
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        pubs = {}
-        for n in names:
-            p.node.create_subscription(Odometry, f'/{n}/odom',
-                                       lambda m, n=n: arrivals[n].append(time.monotonic()), qos)
-            pubs[n] = p.node.create_publisher(Float64MultiArray, f'/{n}/cmd/wheel_torques', 10)
+        arrivals = listen(p, {n: f'/{n}/odom' for n in names})
+        pubs = {n: p.node.create_publisher(Float64MultiArray, f'/{n}/cmd/wheel_torques', 10)
+                for n in names}
         assert p.spin_until(lambda: all(arrivals.values()) and all(
             q.get_subscription_count() >= 1 for q in pubs.values()), 120), 'simulator not up'
         state = {'next': time.monotonic()}
@@ -106,29 +123,14 @@ def run_one_simulator(n_cars: int, seconds: float, domain: int,
                 for q in pubs.values():
                     q.publish(msg)
                 state['next'] += 0.1           # 10 Hz: inside the command timeout
-        p.spin_until(lambda: False, 3.0, every=drive)
-        n0 = {n: len(a) for n, a in arrivals.items()}
-        cpu0 = cpu_seconds(sim.pid)
-        t0 = time.monotonic()
-        p.spin_until(lambda: False, seconds, every=drive)
-        wall = time.monotonic() - t0
-        cpu = (cpu_seconds(sim.pid) - cpu0) / wall
-        rows = []
-        for n in names:
-            gaps = np.diff(np.array(arrivals[n][n0[n]:])) * 1e3
-            rows.append({'car': n, 'rate_hz': gaps.size / wall,
-                         'p99_ms': float(np.percentile(gaps, 99))})
+        rows, cpu = measure(p, arrivals, seconds, drive, {'simulator': [sim.pid]})
         p.close()
         sim.stop()
-    return rows, cpu
+    return rows, cpu['simulator']
 
 
 def run_closed_loop(n_cars: int, seconds: float, domain: int) -> tuple[list[dict], float]:
     """One ``closed_loop`` process with ``n_cars`` loops paced at real time, driven from here."""
-    from nav_msgs.msg import Odometry
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import Float64
-
     names = [f'car{i + 1}' for i in range(n_cars)]
     poses = ', '.join(f'0.0, {2.0 * i:.1f}, 0.0' for i in range(n_cars))
     with tempfile.TemporaryDirectory() as d:
@@ -136,45 +138,13 @@ def run_closed_loop(n_cars: int, seconds: float, domain: int) -> tuple[list[dict
             '-p', f"cars:=[{', '.join(names)}]", '-p', f'initial_poses:=[{poses}]',
             '-p', 'real_time_factor:=1.0', '-p', 'driver_timeout_s:=1000.0']})
         p = Probe(domain, 'load_cl')
-        arrivals: dict[str, list[float]] = {n: [] for n in names}
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        pubs = {}
-        for n in names:
-            p.node.create_subscription(Odometry, f'/{n}/odom',
-                                       lambda m, n=n: arrivals[n].append(time.monotonic()), qos)
-            pubs[n] = (p.node.create_publisher(Float64, f'/{n}/driver/acceleration', 10),
-                       p.node.create_publisher(Float64, f'/{n}/driver/steering', 10))
+        arrivals = listen(p, {n: f'/{n}/odom' for n in names})
+        _, drive = random_driver(p, {n: f'/{n}' for n in names}, 5)
         assert p.spin_until(lambda: all(arrivals.values()), 120), 'closed_loop not up'
-        rng = np.random.default_rng(5)
-        state = {'next': time.monotonic(), 'change': time.monotonic()}
-        cmd = {n: (0.5, 0.0) for n in names}
-
-        def drive() -> None:
-            now = time.monotonic()
-            if now >= state['change']:
-                for n in names:
-                    cmd[n] = (float(rng.uniform(-0.5, 0.8)), float(rng.uniform(-0.2, 0.2)))
-                state['change'] += 2.0
-            if now >= state['next']:
-                for n, (pa, ps) in pubs.items():
-                    pa.publish(Float64(data=cmd[n][0]))
-                    ps.publish(Float64(data=cmd[n][1]))
-                state['next'] += 0.05
-        p.spin_until(lambda: False, 3.0, every=drive)
-        n0 = {n: len(a) for n, a in arrivals.items()}
-        cpu0 = cpu_seconds(loop.pid)
-        t0 = time.monotonic()
-        p.spin_until(lambda: False, seconds, every=drive)
-        wall = time.monotonic() - t0
-        cpu = (cpu_seconds(loop.pid) - cpu0) / wall
-        rows = []
-        for n in names:
-            gaps = np.diff(np.array(arrivals[n][n0[n]:])) * 1e3
-            rows.append({'car': n, 'rate_hz': gaps.size / wall,
-                         'p99_ms': float(np.percentile(gaps, 99))})
+        rows, cpu = measure(p, arrivals, seconds, drive, {'closed_loop': [loop.pid]})
         p.close()
         loop.stop()
-    return rows, cpu
+    return rows, cpu['closed_loop']
 
 
 def holds(rows: list[dict]) -> bool:

@@ -17,11 +17,11 @@ from .controller import ControllerConfig, TrackingController
 from .observer import SideSlipObserver
 from .params import ModelParams
 from .reference import ReferenceGenerator
-from .sensors import DelayLine, Encoders, Imu, SensorSuite
+from .sensors import DelayLine, Encoders, Imu, noise_generator, SensorSuite
 from .session import Session
 from .surfaces import surface
-from .vehicle import (D_SLIP, diagnostics, NU, OMEGA_FL, speed_and_side_slip, STEERING, TAU_FL,
-                      VX, VY, X, Y, YAW_RATE)
+from .vehicle import (D_SLIP, diagnostics, free_rolling_state, NU, OMEGA_FL,
+                      speed_and_side_slip, STEERING, TAU_FL, VX, VY, X, Y, YAW_RATE)
 
 
 def step_input(t0_s: float, value: float) -> Callable[[float], float]:
@@ -146,15 +146,13 @@ class _SensorFeedback:
     """The IMU, the encoders and the observer between the car and the controller."""
 
     def __init__(self, params: ModelParams, sensors: SensorSuite, v0: float) -> None:
-        rng = np.random.default_rng([sensors.seed, 0])
-        self.imu = Imu(sensors.imu, params.vehicle.gravity, rng)
+        self.imu = Imu(sensors.imu, params.vehicle.gravity, noise_generator(sensors.seed, 0))
         self.encoders = Encoders(sensors.ticks_per_rev)
         self.imu_line = DelayLine(sensors.imu.dead_time_s)
         self.observer = SideSlipObserver(params, vx0_m_s=v0)
         self.gyro = 0.0
         self.acc = (0.0, 0.0)
-        self.omega = np.full(4, v0 / params.front_static_radius)
-        self.omega[2:] = v0 / params.rear_static_radius
+        self.omega = free_rolling_state(params, v0)[OMEGA_FL:OMEGA_FL + 4]
 
     def measure(self, car: Session, t: float, period: float,
                 command: np.ndarray) -> tuple[float, float, float, np.ndarray]:

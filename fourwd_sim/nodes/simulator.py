@@ -22,7 +22,6 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped, TwistStamped
 from nav_msgs.msg import Odometry
-import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -38,7 +37,8 @@ from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, MARKE
 from .. import topics
 from ..core.errors import FourWDError, InputError
 from ..core.flat_keys import parameters_yaml
-from ..core.sensors import DeadReckoning, DelayLine, Encoders, every_nth, Imu, ImuConfig
+from ..core.sensors import (DeadReckoning, DelayLine, Encoders, every_nth, Imu, ImuConfig,
+                            noise_generator)
 from ..core.session import check_car_names, poses_from_flat, Session
 from ..core.settings import NODE_SPECS
 from ..core.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Throttle, WALL
@@ -104,13 +104,10 @@ class CarPort:
         rate = v['publish_rate_hz']
         self.imu: Imu | None = None
         self.encoders: Encoders | None = None
-        if v['sensors.imu.rate_hz'] > 0.0:
-            cfg = ImuConfig(v['sensors.imu.rate_hz'], v['sensors.imu.dead_time'],
-                            v['sensors.imu.gyro_noise'], v['sensors.imu.accel_noise'],
-                            v['sensors.imu.gyro_bias_walk'])
-            # one stream per car, from the seed: the same seed, the same noise
-            rng = np.random.default_rng([v['sensors.seed'], self.index])
-            self.imu = Imu(cfg, node.session_gravity, rng)
+        cfg = ImuConfig.from_values(v)
+        if cfg is not None:
+            self.imu = Imu(cfg, node.session_gravity, noise_generator(v['sensors.seed'],
+                                                                      self.index))
             self.imu_every = every_nth(cfg.rate_hz, rate, 'sensors.imu.rate_hz')
             self.imu_delay = DelayLine(cfg.dead_time_s)
             self.imu_msg = ImuMsg()

@@ -20,6 +20,7 @@ import tempfile
 import time
 
 from fourwd_sim import config_path
+from fourwd_sim.nodes.common import EXECUTOR_ENV
 from fourwd_sim.processes import NodeProcess
 import numpy as np
 
@@ -31,8 +32,9 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def start(names, extra: dict[str, list[str]], logdir: Path, domain: int) -> list[NodeProcess]:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+def start(names, extra: dict[str, list[str]], logdir: Path, domain: int,
+          env_extra: dict[str, str] | None = None) -> list[NodeProcess]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), **(env_extra or {}))
     return [NodeProcess(n, ['--params-file', PARAMS, *extra.get(n, [])],
                         logdir / f'{n}_{domain}.log', env) for n in names]
 
@@ -127,21 +129,50 @@ THREE_NODES_LOCKSTEP = {'simulator': ['-p', 'publish_clock:=true', '-p', 'real_t
 SCRIPT = 'inputs:\n  - {t: 0.0, acceleration: 0.5}\n  - {t: 4.0, acceleration: 0.0}\n'
 
 
-def sim_mode(seconds: float, logdir: Path) -> dict:
-    """Measure the three nodes in lockstep driven by plain driver topics."""
+def sim_mode(seconds: float, logdir: Path, executor: str = '') -> dict:
+    """
+    Measure the three nodes in lockstep driven by plain driver topics.
+
+    ``executor='rclpy'`` spins them in rclpy's own executor (``FOURWD_SIM_EXECUTOR``).
+    Returns the real-time factor and each node's CPU per simulated step (µs).
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64
 
     domain = 62
     procs = start(('simulator', 'reference_model', 'controller'), THREE_NODES_LOCKSTEP, logdir,
-                  domain)
-    rclpy, ctx, node, ex, clock = clock_probe(domain)
+                  domain, {EXECUTOR_ENV: executor})
+    # the probe reads the simulator's 1 Hz diagnostics, not /clock: a 600 Hz subscriber
+    # would be a fourth process in the loop's budget on this 2-core machine
+    rclpy, ctx, node = probe(domain)
+    sim_t: list[tuple[float, float, dict]] = []
+
+    def on_diag(m: DiagnosticArray) -> None:
+        for st in m.status:
+            kv = {k.key: k.value for k in st.values}
+            if 'sim_time_s' in kv:
+                cpu = {p.name: cpu_seconds(p.pid) for p in procs}
+                sim_t.append((time.monotonic(), float(kv['sim_time_s']), cpu))
+
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
     pa = node.create_publisher(Float64, 'driver/acceleration', 10)
-    while not (clock and pa.get_subscription_count() >= 1):
+    while not (sim_t and pa.get_subscription_count() >= 1):
         ex.spin_once(timeout_sec=0.05)
     pa.publish(Float64(data=0.5))
-    rtf = sim_rate(ex, clock, seconds)
+    n0 = len(sim_t)
+    while len(sim_t) < n0 + 2:           # running (the first window may hold the start)
+        ex.spin_once(timeout_sec=0.05)
+    w0, s0, cpu0 = sim_t[-1]
+    while time.monotonic() - w0 < seconds:
+        ex.spin_once(timeout_sec=0.1)
+    w1, s1, cpu1 = sim_t[-1]
+    steps = (s1 - s0) / 0.01
+    cpu = {k: (cpu1[k] - cpu0[k]) / steps * 1e6 for k in cpu0}
     finish(procs, rclpy, ctx, node)
-    return {'real_time_factor': rtf}
+    return {'real_time_factor': (s1 - s0) / (w1 - w0), 'cpu_us_per_step': cpu}
 
 
 def lockstep_with_driver(seconds: float, logdir: Path) -> dict:
@@ -262,9 +293,12 @@ def main() -> None:
               f"max {w['gap_max_ms']:.2f} ms")
         print('  CPU per node (fraction of one core): '
               + ', '.join(f'{k} {v:.2f}' for k, v in w['cpu'].items()))
-        s = sim_mode(min(args.seconds, 20.0), logdir)
-        print(f'sim time, real_time_factor 0 (lockstep), 3 nodes: '
-              f"{s['real_time_factor']:.2f}x real time")
+        for label, executor in (('FastExecutor', ''), ("rclpy's executor", 'rclpy'),
+                                ('FastExecutor', '')):
+            s = sim_mode(min(args.seconds, 20.0), logdir, executor)
+            print(f'sim time, real_time_factor 0 (lockstep), 3 nodes, {label}: '
+                  f"{s['real_time_factor']:.2f}x real time; CPU per step "
+                  + ', '.join(f'{k} {v:.0f} us' for k, v in s['cpu_us_per_step'].items()))
         d = lockstep_with_driver(min(args.seconds, 20.0), logdir)
         print('lockstep with the driver executable (deterministic), 4 nodes: '
               f"{d['real_time_factor']:.2f}x real time")

@@ -140,8 +140,8 @@ class CarStateMessages:
         self.tyres = Float64MultiArray()
         self.tyres.layout.dim = tyre_layout_dims()
 
-    def fill(self, session, car: int, t: Time) -> None:
-        """Fill every message with car ``car``'s current state, stamped t."""
+    def fill(self, session, car: int, t: Time, tyres: bool = True) -> None:
+        """Fill the messages with car ``car``'s current state, stamped t (``tyres``: those too)."""
         x = session.state(car)
         self.odom.header.stamp = self.tf.header.stamp = self.joints.header.stamp = t
         fill_odometry(self.odom, x)
@@ -149,7 +149,8 @@ class CarStateMessages:
         fill_joint_state(self.joints, x, session.wheel_angle[car], session.achieved_torques(car),
                          float(session.achieved_input(car)[STEERING]),
                          session.achieved_steering_rate(car))
-        self.tyres.data = session.tyre_diagnostics(car).ravel().tolist()
+        if tyres:
+            self.tyres.data = session.tyre_diagnostics(car).ravel().tolist()
 
 
 #: Visualisation: arrow length per m/s of velocity, m/(m/s); path points kept.
@@ -186,6 +187,10 @@ class CarMarkers:
         self.array = MarkerArray(markers=self.forces + self.circles
                                  + [self.velocity, self.reference, self.path])
 
+    def record(self, x: np.ndarray) -> None:
+        """Add the state's position to the path trail (also when nobody is watching)."""
+        self._trail.append(Point(x=float(x[X]), y=float(x[Y])))   # each point made once
+
     @staticmethod
     def _points(xyz) -> list:
         return [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in xyz]
@@ -203,7 +208,7 @@ class CarMarkers:
         self.reference.points = self._points(((0.0, 0.0, z), (VELOCITY_SCALE_S * rx,
                                                               VELOCITY_SCALE_S * ry, z)))
         self.reference.color.a = 1.0 if reference_xy is not None else 0.0
-        self._trail.append(Point(x=float(x[X]), y=float(x[Y])))   # each point made once
+        self.record(x)
         self.path.points = list(self._trail)
         for m in self.array.markers:
             m.header.stamp = t

@@ -65,14 +65,15 @@ class Probe:
     def __init__(self, domain_id: int, name: str = 'probe') -> None:
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
+
+        from .nodes.common import make_executor
 
         self._rclpy = rclpy
         self.domain_id = domain_id
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=domain_id)
         self.node = rclpy.create_node(f'{name}_{domain_id}', context=self.ctx)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor = make_executor(self.ctx)
         self.executor.add_node(self.node)
 
     def spin_until(self, pred: Callable[[], bool], timeout: float,

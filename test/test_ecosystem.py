@@ -186,6 +186,39 @@ def test_state_publisher_turns_the_achieved_joint_angles_into_tf(ros) -> None:
     assert pos['steering_joint'] == pytest.approx(0.15)
 
 
+def test_markers_only_while_watched_and_the_path_kept_meanwhile(ros) -> None:
+    def simulator_takes_reference() -> bool:
+        return any(i.node_name == 'simulator'
+                   for i in ros.node.get_subscriptions_info_by_topic('/reference'))
+
+    odom = ros.collect(Odometry, 'odom')
+    ros.start('simulator', '-p', 'initial_speed:=2.0')
+    ref = ros.publisher(TwistStamped, 'reference')
+    # nobody watches: no markers are built, the reference (for its arrow) is not taken
+    assert ros.spin_until(lambda: len(odom) > 100, 60)
+    assert not simulator_takes_reference()
+    markers = ros.collect(MarkerArray, 'visualization')
+    tyres = ros.collect(Float64MultiArray, 'tyre_states')     # also sent only when read
+    msg = TwistStamped()
+    msg.twist.linear.x = 1.5
+    assert ros.spin_until(lambda: len(markers) > 5 and len(tyres) > 5, 30,
+                          every=lambda: ref.publish(msg))
+    assert all(len(m.data) == 24 and np.all(np.isfinite(m.data)) for _, m in tyres)
+    assert simulator_takes_reference()
+    t_first = t_of(markers[0][1].markers[0])
+    first_path = next(m for m in markers[0][1].markers if m.ns == 'path')
+    # the trail was kept while nobody watched: it reaches back before the first markers
+    assert len(first_path.points) > 10
+    x0 = [o for _, o in odom if t_of(o) < t_first - 0.4][0].pose.pose.position.x
+    assert min(p.x for p in first_path.points) <= x0 + 1e-9
+    arrow = next(m for _, a in markers[-3:] for m in a.markers if m.ns == 'reference_velocity'
+                 and m.color.a == 1.0)
+    assert arrow.points[1].x == pytest.approx(0.1 * 1.5)     # 0.1 m per m/s
+    # the viewer leaves: the simulator lets the reference go again
+    ros.node.destroy_subscription(ros.subscriptions.pop('visualization'))
+    assert ros.spin_until(lambda: not simulator_takes_reference(), 30)
+
+
 def test_markers_draw_the_tyre_forces_of_tyre_states(ros) -> None:
     from fourwd_sim.core.paramfile import load_params
     from fourwd_sim.core.vehicle import D_FX, D_FY, D_FZ, ND

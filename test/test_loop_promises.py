@@ -201,7 +201,10 @@ def test_two_cars_on_one_clock_and_an_undriven_car_stays_at_rest(ros, tmp_path) 
     t = np.array([stamp_to_seconds(m.clock) for _, m in clock])
     assert np.all(np.diff(t) >= 0.0), 'clock jumped back'
     assert t[-1] >= 2.0
-    first, last = o1[0][1], o1[-1][1]
+    # at the end of the script (the loop runs on after the driver left: its timeout slows
+    # the reference down, so the newest state depends on how fast this machine is)
+    first = o1[0][1]
+    last = next(m for _, m in o1 if t_of(m) >= 2.0 - 1e-9)
     assert (first.header.frame_id, first.child_frame_id) == ('car1/odom', 'car1/base_link')
     assert speed(last) > 0.7 and last.twist.twist.angular.z > 0.1
     # car2 nobody drives: at rest at its default pose, 1 m to the side, on the same clock

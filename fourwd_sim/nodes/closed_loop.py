@@ -33,7 +33,7 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 from tf2_msgs.msg import TFMessage
 
 from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, model_from_values,
-                     spin_node, STATE_QOS, TF_QOS, ValidatedParameters)
+                     spin_node, STATE_QOS, TF_QOS, ValidatedParameters, watched)
 from .controller import config_from_values
 from .. import topics
 from ..core.control_loop import ControlScheduler
@@ -120,10 +120,12 @@ class _CarLoop:
     def publish_state(self, session: Session, t_msg: Any) -> Any:
         """Publish odom, joint_states, tyre_states; return the odom -> base_link transform."""
         m = self.state
-        m.fill(session, self.index, t_msg)
+        tyres = watched(self.pub['tyres'])
+        m.fill(session, self.index, t_msg, tyres)
         self.pub['odom'].publish(m.odom)
         self.pub['joints'].publish(m.joints)
-        self.pub['tyres'].publish(m.tyres)
+        if tyres:
+            self.pub['tyres'].publish(m.tyres)
         return m.tf
 
     def close_loop(self, session: Session, sample: Any, t_s: float, t_msg: Any) -> None:
@@ -155,9 +157,10 @@ class _CarLoop:
         session.set_torques(self.index, self.torques.data, session.time_s)
         self.pub['steer'].publish(Float64(data=self.steering))
         self.pub['torques'].publish(self.torques)
-        self.err.header.stamp = job.ident
-        self.err.vector.x, self.err.vector.y, self.err.vector.z = (float(e) for e in err)
-        self.pub['err'].publish(self.err)
+        if watched(self.pub['err']):
+            self.err.header.stamp = job.ident
+            self.err.vector.x, self.err.vector.y, self.err.vector.z = (float(e) for e in err)
+            self.pub['err'].publish(self.err)
 
 
 class ClosedLoopNode(Node):
@@ -254,7 +257,7 @@ class ClosedLoopNode(Node):
             samples.append(car.runner.advance(t_s, self._script is not None))
         self._pub['clock'].publish(ClockMsg(clock=t_msg))
         transforms = [car.publish_state(s, t_msg) for car in self._cars]
-        if self._pub['tf'] is not None:
+        if self._pub['tf'] is not None and watched(self._pub['tf']):
             self._pub['tf'].publish(TFMessage(transforms=transforms))
         for car, sample in zip(self._cars, samples):
             car.close_loop(s, sample, t_s, t_msg)

@@ -1,6 +1,7 @@
 """Shared pieces of the nodes: QoS profiles, schema parameters, throttled warnings, spin."""
 from __future__ import annotations
 
+import os
 import re
 import sys
 import time
@@ -280,6 +281,34 @@ def _die(message: str) -> None:
     sys.exit(2)
 
 
+def watched(publisher: Any) -> bool:
+    """
+    Tell whether anything subscribes to ``publisher`` now.
+
+    The nodes skip building and sending what nobody reads (tyre states, TF, markers,
+    tracking error): the graph query costs a few µs, the message tens.
+    """
+    return publisher.get_subscription_count() > 0
+
+
+#: set to ``rclpy`` to spin the nodes in rclpy's own executor
+EXECUTOR_ENV = 'FOURWD_SIM_EXECUTOR'
+
+
+def make_executor(context: Any) -> Any:
+    """
+    Return the executor a node spins in: :class:`~fourwd_sim.nodes.executor.FastExecutor`.
+
+    ``FOURWD_SIM_EXECUTOR=rclpy`` in the environment gives rclpy's own
+    ``SingleThreadedExecutor`` instead (to compare, or to rule ours out).
+    """
+    if os.environ.get(EXECUTOR_ENV, '') == 'rclpy':
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor(context=context)
+    from .executor import FastExecutor
+    return FastExecutor(context=context)
+
+
 def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> None:
     """Init rclpy, spin the node until Ctrl-C or shutdown, clean up."""
     import gc
@@ -302,7 +331,7 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
         # collections stay short and do not show up as gaps in the 100 Hz output.
         gc.collect()
         gc.freeze()
-        rclpy.spin(node)
+        rclpy.spin(node, executor=make_executor(node.context))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (InvalidParameterValueException, InvalidParameterTypeException) as exc:

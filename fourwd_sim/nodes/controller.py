@@ -31,7 +31,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from .common import (COMMAND_QOS, model_from_values, RejectionLog, spin_node, STATE_QOS,
-                     ValidatedParameters)
+                     ValidatedParameters, watched)
 from .. import topics
 from ..core.control_loop import ControlScheduler, Job
 from ..core.controller import CONTROLLER_SPECS, ControllerConfig, TrackingController
@@ -204,9 +204,10 @@ class ControllerNode(Node):
         self._pub_steer.publish(Float64(data=self._steering))
         self._torque_msg.data = [float(q) for q in torques]
         self._pub_torque.publish(self._torque_msg)
-        self._err.header.stamp = job.ident     # the odometry's own stamp, exactly
-        self._err.vector.x, self._err.vector.y, self._err.vector.z = (float(e) for e in err)
-        self._pub_err.publish(self._err)
+        if watched(self._pub_err):
+            self._err.header.stamp = job.ident     # the odometry's own stamp, exactly
+            self._err.vector.x, self._err.vector.y, self._err.vector.z = (float(e) for e in err)
+            self._pub_err.publish(self._err)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self._sched.reset()

@@ -33,7 +33,7 @@ from visualization_msgs.msg import MarkerArray
 
 from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, MARKER_QOS,
                      model_from_values, RejectionLog, spin_node, STATE_QOS, TF_QOS,
-                     TopicWatch, ValidatedParameters)
+                     TopicWatch, ValidatedParameters, watched)
 from .. import topics
 from ..core.errors import FourWDError, InputError
 from ..core.flat_keys import parameters_yaml
@@ -88,11 +88,12 @@ class CarPort:
                                      event_callbacks=watch.events(name(topic)))
         node.create_service(Trigger, name(topics.RESET),
                             lambda req, res: node.on_reset(index, req, res))
+        self._node = node
+        self._reference_topic = name(topics.REFERENCE)
+        self._sub_reference = None
         if self.markers is not None:
             self.pub_markers = node.create_publisher(MarkerArray, name(topics.VISUALIZATION),
                                                      MARKER_QOS)
-            node.create_subscription(TwistStamped, name(topics.REFERENCE), self._on_reference,
-                                     STATE_QOS)
         self.loop_reset = [node.create_client(Trigger, name(s))
                            for s in topics.LOOP_RESET_SERVICES]
         self.loop_reset_at_rest = [node.create_client(Trigger, name(s))
@@ -185,16 +186,35 @@ class CarPort:
     def publish(self, session: Session, t, tf: list | None) -> None:
         """Publish this car's state stamped t; its odom -> base_link goes into ``tf``."""
         m = self.state
-        m.fill(session, self.index, t)
+        tyres = watched(self.pub_tyres)
+        m.fill(session, self.index, t, tyres)
         if tf is not None:
             tf.append(m.tf)
         self.pub_odom.publish(m.odom)
         self.pub_joints.publish(m.joints)
-        self.pub_tyres.publish(m.tyres)
+        if tyres:
+            self.pub_tyres.publish(m.tyres)
 
     def publish_markers(self, session: Session, t) -> None:
-        """Publish the visualization of the current state (tyre forces from tyre_states)."""
+        """
+        Publish the visualization of the current state (tyre forces from tyre_states).
+
+        Only while something subscribes to it: building the markers and taking the
+        reference (for its arrow) cost more than the rest of a lockstep step together. The
+        path trail is kept meanwhile, so a viewer that comes later sees the whole path.
+        """
         k = self.index
+        seen = watched(self.pub_markers)
+        if seen != (self._sub_reference is not None):
+            if seen:
+                self._sub_reference = self._node.create_subscription(
+                    TwistStamped, self._reference_topic, self._on_reference, STATE_QOS)
+            else:
+                self._node.destroy_subscription(self._sub_reference)
+                self._sub_reference, self.reference_xy = None, None
+        if not seen:
+            self.markers.record(session.state(k))
+            return
         d = session.tyre_diagnostics(k)
         p = session.params
         mu_peak = p.tyre.peak_mu
@@ -427,7 +447,7 @@ class SimulatorNode(Node):
             self._pub_clock.publish(ClockMsg(clock=t))
         else:
             t = self.get_clock().now().to_msg()
-        tf: list | None = [] if self._pub_tf is not None else None
+        tf: list | None = [] if self._pub_tf is not None and watched(self._pub_tf) else None
         for port in self._ports:
             port.publish(s, t, tf)
             if port.imu is not None or port.encoders is not None:

@@ -3,9 +3,10 @@ from __future__ import annotations
 
 from collections import deque
 import math
+import struct
 
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, TransformStamped
+from geometry_msgs.msg import Point, TransformStamped, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from sensor_msgs.msg import JointState
@@ -31,6 +32,87 @@ def stamp(seconds: float) -> Time:
 def stamp_to_seconds(t: Time) -> float:
     """Seconds from builtin_interfaces/Time."""
     return t.sec + t.nanosec * 1e-9
+
+
+# -- the controller's inputs, read from their serialized (CDR) bytes ---------------------
+# The controller subscribes raw and reads only the fields it uses: rclpy's conversion to a
+# Python message costs 10-40 µs per message (an Odometry builds two 36-element covariance
+# arrays it never reads), a third of what the controller spends per lockstep step. The
+# layout is the ROS 2 IDL's in plain CDR (XCDR1): after the 4-byte encapsulation header,
+# each primitive aligned to its size counted from there. Any other encapsulation (big
+# endian) goes through rclpy's deserialisation: the same values either way.
+_CDR_LE = (b'\x00\x01', b'\x00\x03')     # CDR_LE, PL_CDR_LE
+_STAMP = struct.Struct('<iI')
+_U32 = struct.Struct('<I')
+_F64X3 = struct.Struct('<3d')
+
+
+def _after_string(raw: bytes, o: int) -> int:
+    """Offset after the string at o (aligned to 4: a uint32 length, then the bytes)."""
+    o += -(o - 4) % 4
+    return o + 4 + _U32.unpack_from(raw, o)[0]
+
+
+def _align8(o: int) -> int:
+    return o + (-(o - 4) % 8)
+
+
+def _header(raw: bytes) -> tuple[Time, int]:
+    """Return the header's stamp and the offset after its frame_id."""
+    sec, nanosec = _STAMP.unpack_from(raw, 4)
+    return Time(sec=sec, nanosec=nanosec), _after_string(raw, 12)
+
+
+def odometry_twist(raw: bytes) -> tuple[Time, float, float, float]:
+    """From a serialized nav_msgs/Odometry: (stamp, twist linear.x, linear.y, angular.z)."""
+    if raw[:2] not in _CDR_LE:
+        m = _deserialize(raw, Odometry)
+        t = m.twist.twist
+        return m.header.stamp, t.linear.x, t.linear.y, t.angular.z
+    t, o = _header(raw)
+    o = _align8(_after_string(raw, o)) + 8 * (3 + 4 + 36)    # past child_frame_id, pose
+    vx, vy = struct.unpack_from('<2d', raw, o)
+    return t, vx, vy, struct.unpack_from('<d', raw, o + 40)[0]
+
+
+def twist_stamped(raw: bytes) -> tuple[Time, float, float, float]:
+    """From a serialized geometry_msgs/TwistStamped: (stamp, linear.x, linear.y, angular.z)."""
+    if raw[:2] not in _CDR_LE:
+        m = _deserialize(raw, TwistStamped)
+        return m.header.stamp, m.twist.linear.x, m.twist.linear.y, m.twist.angular.z
+    t, o = _header(raw)
+    o = _align8(o)
+    vx, vy = struct.unpack_from('<2d', raw, o)
+    return t, vx, vy, struct.unpack_from('<d', raw, o + 40)[0]
+
+
+def _doubles_at(raw: bytes, o: int) -> tuple[int, int]:
+    """Return (count, offset of the first element) of the sequence<double> at o."""
+    o += -(o - 4) % 4
+    n = _U32.unpack_from(raw, o)[0]
+    return n, (_align8(o + 4) if n else o + 4)   # no padding before no elements
+
+
+def joint_velocities(raw: bytes) -> tuple[Time, tuple[float, ...]]:
+    """From a serialized sensor_msgs/JointState: (stamp, velocity)."""
+    if raw[:2] not in _CDR_LE:
+        m = _deserialize(raw, JointState)
+        return m.header.stamp, tuple(m.velocity)
+    t, o = _header(raw)
+    o += -(o - 4) % 4
+    names = _U32.unpack_from(raw, o)[0]
+    o += 4
+    for _ in range(names):
+        o = _after_string(raw, o)
+    n, o = _doubles_at(raw, o)                                # position
+    n, o = _doubles_at(raw, o + 8 * n)                        # velocity
+    return t, struct.unpack_from(f'<{n}d', raw, o)
+
+
+def _deserialize(raw: bytes, kind: type):
+    from rclpy.serialization import deserialize_message   # rclpy only where needed
+
+    return deserialize_message(raw, kind)
 
 
 def fill_odometry(msg, x: np.ndarray) -> None:

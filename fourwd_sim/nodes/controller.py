@@ -40,7 +40,8 @@ from ..core.observer import SideSlipObserver
 from ..core.settings import NODE_SPECS
 from ..core.timekeeping import RateCap
 from ..core.vehicle import speed_and_side_slip
-from ..messages import imu_reading, stamp_to_seconds
+from ..messages import (imu_reading, joint_velocities, odometry_twist, stamp_to_seconds,
+                        twist_stamped)
 
 
 def config_from_values(values: dict[str, Any]) -> ControllerConfig:
@@ -67,7 +68,9 @@ class ControllerNode(Node):
         self._pub_torque = self.create_publisher(Float64MultiArray, topics.CMD_TORQUES,
                                                  COMMAND_QOS)
         self._pub_err = self.create_publisher(Vector3Stamped, topics.TRACKING_ERROR, STATE_QOS)
-        self.create_subscription(TwistStamped, topics.REFERENCE, self._on_reference, STATE_QOS)
+        # raw: the callbacks read the few fields they use from the bytes (messages.py)
+        self.create_subscription(TwistStamped, topics.REFERENCE, self._on_reference, STATE_QOS,
+                                 raw=True)
         self._observer: SideSlipObserver | None = None
         self._torques = np.zeros(4)         # the last command (the observer's model input)
         if v['feedback'] == 'sensors':
@@ -80,9 +83,9 @@ class ControllerNode(Node):
             self.get_logger().info(f'feedback from {topics.IMU} and {topics.WHEEL_ENCODERS} '
                                    'through the side-slip observer')
         else:
-            self.create_subscription(Odometry, topics.ODOM, self._on_odom, STATE_QOS)
+            self.create_subscription(Odometry, topics.ODOM, self._on_odom, STATE_QOS, raw=True)
             self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints,
-                                     STATE_QOS)
+                                     STATE_QOS, raw=True)
         self.create_service(Trigger, topics.NODE_RESET, self._on_reset)
         self._err = Vector3Stamped()
         self._torque_msg = Float64MultiArray()
@@ -117,31 +120,31 @@ class ControllerNode(Node):
     def _reference_present(self) -> bool:
         return not self._sim or self.count_publishers(self._ref_topic) > 0
 
-    def _on_reference(self, msg: TwistStamped) -> None:
-        t = msg.twist
-        if not all(math.isfinite(x) for x in (t.linear.x, t.linear.y, t.angular.z)):
+    def _on_reference(self, raw: bytes) -> None:
+        stamp, vx, vy, r = twist_stamped(raw)
+        if not all(math.isfinite(x) for x in (vx, vy, r)):
             self._rejections.reject(topics.REFERENCE, 'non-finite reference')
             return
-        v_r, beta_r = speed_and_side_slip(t.linear.x, t.linear.y)
-        ref = (v_r, beta_r, t.angular.z)
-        self._sched.reference(stamp_to_seconds(msg.header.stamp), ref, self._now())
+        v_r, beta_r = speed_and_side_slip(vx, vy)
+        self._sched.reference(stamp_to_seconds(stamp), (v_r, beta_r, r), self._now())
         self._run(self._sched.poll(self._now(), self._reference_present()))
 
-    def _on_joints(self, msg: JointState) -> None:
-        if len(msg.velocity) >= 4 and all(math.isfinite(w) for w in msg.velocity[:4]):
-            self._sched.wheels(stamp_to_seconds(msg.header.stamp), msg.velocity[:4])
+    def _on_joints(self, raw: bytes) -> None:
+        stamp, velocity = joint_velocities(raw)
+        if len(velocity) >= 4 and all(math.isfinite(w) for w in velocity[:4]):
+            self._sched.wheels(stamp_to_seconds(stamp), velocity[:4])
             self._run(self._sched.poll(self._now(), self._reference_present()))
         else:
             self._rejections.reject(topics.JOINT_STATES, 'fewer than 4 finite wheel speeds')
 
-    def _on_odom(self, msg: Odometry) -> None:
-        tw = msg.twist.twist
-        state = (tw.linear.x, tw.linear.y, tw.angular.z)
+    def _on_odom(self, raw: bytes) -> None:
+        stamp, vx, vy, r = odometry_twist(raw)
+        state = (vx, vy, r)
         if not all(math.isfinite(q) for q in state):
             self._rejections.reject(topics.ODOM, 'non-finite odometry twist')
             return
-        self._run(self._sched.odometry(stamp_to_seconds(msg.header.stamp), state, self._now(),
-                                       self._reference_present(), ident=msg.header.stamp))
+        self._run(self._sched.odometry(stamp_to_seconds(stamp), state, self._now(),
+                                       self._reference_present(), ident=stamp))
 
     def _on_encoders(self, msg: JointState) -> None:
         if not (len(msg.velocity) >= 4 and all(math.isfinite(w) for w in msg.velocity[:4])):

@@ -4,8 +4,11 @@ Node performance, measured over real DDS (run inside tools/loopback-only).
 1. Wall-clock mode, all three nodes, seeded random driver input: odometry
    rate and inter-message gaps (p50/p99/max) at a subscriber, CPU per node.
 2. Sim-time mode with real_time_factor 0 (lockstep): simulated seconds per
-   wall second of the three-node loop, and of the deterministic four-node loop
-   with the ``driver`` executable.
+   wall second of the three-node loop (in this package's executor and in
+   rclpy's, interleaved), of the deterministic four-node loop with the
+   ``driver`` executable, and of ``closed_loop``; CPU per simulated step of
+   each process. Read from the simulator's 1 Hz diagnostics, so that the probe
+   adds no per-step hop.
 3. Latency from a torque command to the first joint_states/odometry tick
    that carries it (the simulator alone).
 
@@ -93,28 +96,6 @@ def wall_mode(seconds: float, logdir: Path) -> dict:
             'cpu': cpu}
 
 
-def clock_probe(domain: int):
-    """Return a probe subscribed to /clock: (rclpy, context, node, executor, clock times)."""
-    from rclpy.executors import SingleThreadedExecutor
-    from rosgraph_msgs.msg import Clock
-
-    rclpy, ctx, node = probe(domain)
-    clock: list[float] = []
-    node.create_subscription(Clock, '/clock',
-                             lambda m: clock.append(m.clock.sec + m.clock.nanosec * 1e-9), 10)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    return rclpy, ctx, node, ex, clock
-
-
-def sim_rate(ex, clock: list[float], seconds: float) -> float:
-    """Sim seconds per wall second over the next ``seconds`` (the loop is running)."""
-    t_sim0, t0 = clock[-1], time.monotonic()
-    while time.monotonic() - t0 < seconds:
-        ex.spin_once(timeout_sec=0.05)
-    return (clock[-1] - t_sim0) / (time.monotonic() - t0)
-
-
 def finish(procs, rclpy, ctx, node) -> None:
     """Stop the processes and the probe."""
     for p in procs:
@@ -123,28 +104,18 @@ def finish(procs, rclpy, ctx, node) -> None:
     rclpy.try_shutdown(context=ctx)
 
 
-THREE_NODES_LOCKSTEP = {'simulator': ['-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0'],
-                        'reference_model': ['-p', 'use_sim_time:=true'],
-                        'controller': ['-p', 'use_sim_time:=true']}
-SCRIPT = 'inputs:\n  - {t: 0.0, acceleration: 0.5}\n  - {t: 4.0, acceleration: 0.0}\n'
-
-
-def sim_mode(seconds: float, logdir: Path, executor: str = '') -> dict:
+def diagnostics_rate(procs: list[NodeProcess], domain: int, seconds: float,
+                     kick=None) -> dict:
     """
-    Measure the three nodes in lockstep driven by plain driver topics.
+    Real-time factor of a running lockstep loop and each process's CPU per step (µs).
 
-    ``executor='rclpy'`` spins them in rclpy's own executor (``FOURWD_SIM_EXECUTOR``).
-    Returns the real-time factor and each node's CPU per simulated step (µs).
+    The probe reads the 1 Hz ``/diagnostics`` (``sim_time_s``), not ``/clock``: a
+    subscriber at 600+ Hz would be one more process in the loop's budget on 2 cores.
+    ``kick(node)`` runs once the loop's clock is up (e.g. publishes a driver input).
     """
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
-    from std_msgs.msg import Float64
 
-    domain = 62
-    procs = start(('simulator', 'reference_model', 'controller'), THREE_NODES_LOCKSTEP, logdir,
-                  domain, {EXECUTOR_ENV: executor})
-    # the probe reads the simulator's 1 Hz diagnostics, not /clock: a 600 Hz subscriber
-    # would be a fourth process in the loop's budget on this 2-core machine
     rclpy, ctx, node = probe(domain)
     sim_t: list[tuple[float, float, dict]] = []
 
@@ -158,12 +129,11 @@ def sim_mode(seconds: float, logdir: Path, executor: str = '') -> dict:
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    pa = node.create_publisher(Float64, 'driver/acceleration', 10)
-    while not (sim_t and pa.get_subscription_count() >= 1):
+    while not sim_t:
         ex.spin_once(timeout_sec=0.05)
-    pa.publish(Float64(data=0.5))
-    n0 = len(sim_t)
-    while len(sim_t) < n0 + 2:           # running (the first window may hold the start)
+    if kick is not None:
+        kick(node, ex)
+    while len(sim_t) < 3 or sim_t[-1][1] < 0.5:     # running, past the start
         ex.spin_once(timeout_sec=0.05)
     w0, s0, cpu0 = sim_t[-1]
     while time.monotonic() - w0 < seconds:
@@ -175,24 +145,44 @@ def sim_mode(seconds: float, logdir: Path, executor: str = '') -> dict:
     return {'real_time_factor': (s1 - s0) / (w1 - w0), 'cpu_us_per_step': cpu}
 
 
+THREE_NODES_LOCKSTEP = {'simulator': ['-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0'],
+                        'reference_model': ['-p', 'use_sim_time:=true'],
+                        'controller': ['-p', 'use_sim_time:=true']}
+SCRIPT = 'inputs:\n  - {t: 0.0, acceleration: 0.5}\n  - {t: 4.0, acceleration: 0.0}\n'
+
+
+def sim_mode(seconds: float, logdir: Path, executor: str = '') -> dict:
+    """
+    Measure the three nodes in lockstep driven by plain driver topics.
+
+    ``executor='rclpy'`` spins them in rclpy's own executor (``FOURWD_SIM_EXECUTOR``).
+    """
+    from std_msgs.msg import Float64
+
+    domain = 62
+    procs = start(('simulator', 'reference_model', 'controller'), THREE_NODES_LOCKSTEP, logdir,
+                  domain, {EXECUTOR_ENV: executor})
+
+    def kick(node, ex) -> None:
+        pa = node.create_publisher(Float64, 'driver/acceleration', 10)
+        while pa.get_subscription_count() < 1:
+            ex.spin_once(timeout_sec=0.05)
+        pa.publish(Float64(data=0.5))
+
+    return diagnostics_rate(procs, domain, seconds, kick)
+
+
 def lockstep_with_driver(seconds: float, logdir: Path) -> dict:
     """Measure the deterministic loop: the three nodes and the driver executable."""
     domain = 64
     procs = start(('simulator', 'reference_model', 'controller'), THREE_NODES_LOCKSTEP, logdir,
                   domain)
-    rclpy, ctx, node, ex, clock = clock_probe(domain)
-    while not clock:
-        ex.spin_once(timeout_sec=0.05)
     script = logdir / 'drive.yaml'
     script.write_text(SCRIPT)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     procs.append(NodeProcess('driver', ['-p', 'use_sim_time:=true', '-p', f'scenario:={script}',
                                         '-p', 'hold_s:=3600.0'], logdir / 'driver.log', env))
-    while clock[-1] < 0.5:
-        ex.spin_once(timeout_sec=0.05)
-    rtf = sim_rate(ex, clock, seconds)
-    finish(procs, rclpy, ctx, node)
-    return {'real_time_factor': rtf}
+    return diagnostics_rate(procs, domain, seconds)
 
 
 def closed_loop_rate(seconds: float, logdir: Path) -> dict:
@@ -203,12 +193,7 @@ def closed_loop_rate(seconds: float, logdir: Path) -> dict:
     procs = start(('closed_loop',), {'closed_loop': [
         '-p', 'real_time_factor:=0.0', '-p', f'scenario:={script}', '-p', 'hold_s:=3600.0']},
         logdir, domain)
-    rclpy, ctx, node, ex, clock = clock_probe(domain)
-    while not clock or clock[-1] < 0.5:
-        ex.spin_once(timeout_sec=0.05)
-    rtf = sim_rate(ex, clock, seconds)
-    finish(procs, rclpy, ctx, node)
-    return {'real_time_factor': rtf}
+    return diagnostics_rate(procs, domain, seconds)
 
 
 def startup(logdir: Path) -> dict:

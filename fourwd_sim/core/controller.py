@@ -165,6 +165,11 @@ def _discretise(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np
     return phi[:n, :n], phi[:n, n:]
 
 
+def _sign(x: float) -> float:
+    """Return numpy's sign of a float: -1, 0 or 1."""
+    return (x > 0.0) - (x < 0.0)
+
+
 class TrackingController:
     """The control law; ``update`` is called once per control period."""
 
@@ -516,38 +521,48 @@ class TrackingController:
 
     def _allocate(self, force: float, m_z: float, v: float, yaw_rate: float, vx: float,
                   vy: float, omega: np.ndarray, delta: float, dt: float):
+        # per wheel in plain floats: numpy on 4-vectors costs more in call overhead than the
+        # arithmetic (the same IEEE operations in the same order, so the same numbers)
         c, p = self.config, self.params
         half_w = p.vehicle.half_track
-        side = np.array([-1.0, 1.0, -1.0, 1.0])            # FL, FR, RL, RR: left -, right +
-        share = np.array([self.front_share] * 2 + [1 - self.front_share] * 2)
-        f_side = 0.5 * force + side * m_z / (2.0 * half_w)  # per side: F/2 -+ M/w
-        f = f_side * share
-        # friction left after the lateral force each wheel needs (a_y = v r)
+        fs = self.front_share
         mu = p.tyre.peak_mu
         a_y = abs(v * yaw_rate)
         lat_use = min(a_y / (mu * p.vehicle.gravity), self.MAX_LATERAL_USE)
-        f_cap = c.friction_margin * mu * self.fz * math.sqrt(1.0 - lat_use ** 2)
+        # friction left after the lateral force each wheel needs (a_y = v r)
+        cap_scale = c.friction_margin * mu
+        root = math.sqrt(1.0 - lat_use ** 2)
         # traction control: longitudinal slip of each wheel vs the peak
         s_peak = p.tyre.peak_slip
-        px, py = self.wheel_xy.T
-        vbx = vx - yaw_rate * py
-        vby = vy + yaw_rate * px
+        slip_limit = c.slip_margin * s_peak
         cd, sd = math.cos(delta), math.sin(delta)
-        vxw = np.where([True, True, False, False], vbx * cd + vby * sd, vbx)
-        v_roll = omega * self.radius
-        denom = np.maximum(np.maximum(np.abs(vxw), np.abs(v_roll)), self.SLIP_SPEED_FLOOR)
-        slip = (v_roll - vxw) / denom                       # > 0 driving, < 0 braking
-        excess = np.abs(slip) - c.slip_margin * s_peak
-        pushing = np.sign(slip) == np.sign(f)
-        over = (excess > 0.0) & pushing
-        self._last_slip_over = np.abs(slip) > s_peak
-        self.traction_scale = np.where(
-            over, np.maximum(self.traction_scale - c.traction_gain * dt * excess / s_peak,
-                             c.min_traction_scale),
-            np.minimum(self.traction_scale + c.traction_recovery * dt, 1.0))
-        cap = np.minimum(p.vehicle.max_wheel_torque / self.radius, f_cap) * self.traction_scale
-        f_lim = np.clip(f, -cap, cap)
-        clipped = np.abs(f) > cap + 1e-12
-        sat = {'force': bool(np.any(clipped)),
-               'moment': bool(np.any(clipped & (np.sign(f) == np.sign(side * m_z))))}
-        return f_lim * self.radius, sat
+        lower, gain = c.min_traction_scale, c.traction_gain * dt
+        recovery = c.traction_recovery * dt
+        torque_cap = p.vehicle.max_wheel_torque
+        torques = np.empty(4)
+        force_sat = moment_sat = False
+        for k in range(4):
+            side = -1.0 if k % 2 == 0 else 1.0               # FL, FR, RL, RR: left -, right +
+            share = fs if k < 2 else 1 - fs
+            f = (0.5 * force + side * m_z / (2.0 * half_w)) * share   # per side: F/2 -+ M/w
+            f_cap = cap_scale * float(self.fz[k]) * root
+            px, py = float(self.wheel_xy[k, 0]), float(self.wheel_xy[k, 1])
+            vbx = vx - yaw_rate * py
+            vby = vy + yaw_rate * px
+            vxw = vbx * cd + vby * sd if k < 2 else vbx
+            radius = float(self.radius[k])
+            v_roll = float(omega[k]) * radius
+            denom = max(max(abs(vxw), abs(v_roll)), self.SLIP_SPEED_FLOOR)
+            slip = (v_roll - vxw) / denom                     # > 0 driving, < 0 braking
+            excess = abs(slip) - slip_limit
+            over = excess > 0.0 and _sign(slip) == _sign(f)
+            self._last_slip_over[k] = abs(slip) > s_peak
+            ts = float(self.traction_scale[k])
+            ts = max(ts - gain * excess / s_peak, lower) if over else min(ts + recovery, 1.0)
+            self.traction_scale[k] = ts
+            cap = min(torque_cap / radius, f_cap) * ts
+            clipped = abs(f) > cap + 1e-12
+            force_sat = force_sat or clipped
+            moment_sat = moment_sat or (clipped and _sign(f) == _sign(side * m_z))
+            torques[k] = min(max(f, -cap), cap) * radius
+        return torques, {'force': force_sat, 'moment': moment_sat}

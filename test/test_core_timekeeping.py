@@ -119,6 +119,35 @@ def test_the_gate_waits_for_every_driven_car_and_ignores_undriven_ones() -> None
     assert not g.ready([1, 1], [1, 0]) and g.steps == 1
 
 
+def test_the_gate_decides_without_counts_only_where_counts_cannot_change_it() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(2000):
+        n = int(rng.integers(1, 4))
+        g = LockstepGate(n)
+        for k in range(n):
+            if rng.random() < 0.6:
+                g.torques(k)
+            if rng.random() < 0.6:
+                g.steering(k)
+        quick = g.decided()
+        if quick is None:
+            continue
+        # whatever the graph shows, as long as every car that sent torques has a publisher
+        for _ in range(10):
+            tq = [int(rng.integers(1 if g._torques[k] else 0, 3)) for k in range(n)]
+            st = [int(rng.integers(0, 3)) for k in range(n)]
+            assert g.ready(tq, st) == quick, (g._torques, g._steering, tq, st)
+    g = LockstepGate(1)
+    assert g.decided() is False
+    g.steering(0)
+    assert g.decided() is False                 # the controller's order: steering first
+    g.torques(0)
+    assert g.decided() is True
+    g = LockstepGate(1)
+    g.torques(0)
+    assert g.decided() is None                  # does anything publish steering? ask
+
+
 def test_rate_cap_lets_jittery_odometry_through_and_cuts_a_fast_stream() -> None:
     rng = np.random.default_rng(3)
     cap = RateCap(100.0)

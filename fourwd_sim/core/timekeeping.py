@@ -136,6 +136,21 @@ class LockstepGate:
         driven = [k for k in range(self.n_cars) if torque_publishers[k] > 0]
         return bool(driven) and all(self.answered(k, steering_publishers[k]) for k in driven)
 
+    def decided(self) -> bool | None:
+        """
+        Tell ``ready`` without the publisher counts where the answers alone decide it.
+
+        False while no car has its torques (no driven car can have answered); True once
+        every car has both commands (whoever publishes, all answered); else None: the
+        counts decide (:meth:`ready`). The simulator asks this first: in the usual order
+        (steering, then torques) no step needs a graph query.
+        """
+        if not any(self._torques):
+            return False
+        if all(self._torques) and all(self._steering):
+            return True
+        return None
+
     def waiting_for(self, torque_publishers: Sequence[int],
                     steering_publishers: Sequence[int]) -> list[int]:
         """Return the cars whose answer is missing."""

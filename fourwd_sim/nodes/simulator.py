@@ -385,7 +385,10 @@ class SimulatorNode(Node):
     def _maybe_step(self) -> None:
         if self._pacer.mode != LOCKSTEP or self._resets:
             return
-        if self._gate.ready(*self._publisher_counts()):
+        ready = self._gate.decided()
+        if ready is None:
+            ready = self._gate.ready(*self._publisher_counts())
+        if ready:
             self._step_one_period()
 
     def _at_end(self) -> bool:

@@ -21,6 +21,8 @@ from .core.errors import FourWDError
 
 #: Wall seconds every node gets to come up and connect (a fresh numba cache compiles).
 START_TIMEOUT_S = 120.0
+#: after a node died at start-up, how long the others get to die too (to name them all)
+OTHERS_EXIT_WAIT_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -118,7 +120,10 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
             dead = [p.name for p in procs if not p.alive()]
             if dead or stop['now'] or time.monotonic() - started > start_timeout_s:
                 if dead:
-                    probe.spin_for(0.5)     # the others may be going for the same reason
+                    # the others may be going for the same reason (a bad parameters file:
+                    # the simulator, loading its kernels, refuses it last): name them all
+                    probe.spin_until(lambda: not any(p.alive() for p in procs),
+                                     OTHERS_EXIT_WAIT_S)
                 why = (_exited(procs) if dead else 'interrupted' if stop['now']
                        else f'not connected after {start_timeout_s:g} s')
                 print(f'fourwd-sim up: error: {why}; logs in {log_dir}', file=sys.stderr)

@@ -323,7 +323,7 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
         # e.g. a missing or malformed --params-file: rcl's reason, one line
         reason = ' '.join(str(exc).split())
         _die(f'cannot start: {reason}')
-    node = None
+    node = executor = None
     try:
         node = node_factory()
         # Everything allocated so far (modules, the node, numba kernels) lives
@@ -331,7 +331,8 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
         # collections stay short and do not show up as gaps in the 100 Hz output.
         gc.collect()
         gc.freeze()
-        rclpy.spin(node, executor=make_executor(node.context))
+        executor = make_executor(node.context)
+        rclpy.spin(node, executor=executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
@@ -346,6 +347,8 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
         if node is None or node.context.ok():
             raise
     finally:
+        if executor is not None:
+            executor.shutdown()         # before the node and the context go
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

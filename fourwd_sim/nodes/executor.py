@@ -91,6 +91,7 @@ class FastExecutor(SingleThreadedExecutor):
         if self._is_shutdown:
             return                      # rclpy's spin_once returns quietly then too
         if not self._context.ok():
+            self._release()
             raise ExternalShutdownException()   # what rclpy's wait raises
         now = time.monotonic()
         if now >= self._next_sweep:
@@ -110,6 +111,7 @@ class FastExecutor(SingleThreadedExecutor):
             add(handle)
         ws.wait(int(wait_s * 1e9))
         if not self._context.ok():
+            self._release()
             raise ExternalShutdownException()   # shut down while waiting (its guard woke us)
         subs_ready = ws.get_ready_entities('subscription')
         timers_ready = ws.get_ready_entities('timer')
@@ -140,6 +142,23 @@ class FastExecutor(SingleThreadedExecutor):
                         gc.trigger()  # this wait consumed it: rclpy's wait must see it
             # one of the batch; what is still ready wakes the next wait at once
             super().spin_once(timeout_sec=0.0)
+
+    def _release(self) -> None:
+        """
+        Let go of the wait set and the handles it was filled with.
+
+        rclpy's wait sets live for one wait, inside the context; this one would otherwise
+        outlive the context and the nodes, and finalising it then crashes the process.
+        """
+        ws, self._wait_set = self._wait_set, None
+        self._key, self._subs, self._timers, self._adds = (), [], [], []
+        if ws is not None:
+            ws.destroy_when_not_in_use()
+
+    def shutdown(self, timeout_sec: float | None = None) -> bool:
+        """Release the fast path's wait set, then shut down as rclpy's executor does."""
+        self._release()
+        return super().shutdown(timeout_sec)
 
     @staticmethod
     def _take_and_call(sub: Subscription) -> None:

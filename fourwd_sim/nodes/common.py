@@ -295,22 +295,23 @@ def watched(publisher: Any) -> bool:
 EXECUTOR_ENV = 'FOURWD_SIM_EXECUTOR'
 
 
-def make_executor(context: Any) -> Any:
+def make_executor(context: Any, kind: str | None = None) -> Any:
     """
     Return the executor a node spins in: :class:`~fourwd_sim.nodes.executor.FastExecutor`.
 
-    ``FOURWD_SIM_EXECUTOR=rclpy`` in the environment gives rclpy's own
-    ``SingleThreadedExecutor`` instead (to compare, or to rule ours out).
+    ``kind='rclpy'``, or ``FOURWD_SIM_EXECUTOR=rclpy`` in the environment, gives rclpy's
+    own ``SingleThreadedExecutor`` instead (to compare, or to rule ours out).
     """
-    if os.environ.get(EXECUTOR_ENV, '') == 'rclpy':
+    if (kind or os.environ.get(EXECUTOR_ENV, '')) == 'rclpy':
         from rclpy.executors import SingleThreadedExecutor
         return SingleThreadedExecutor(context=context)
     from .executor import FastExecutor
     return FastExecutor(context=context)
 
 
-def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> None:
-    """Init rclpy, spin the node until Ctrl-C or shutdown, clean up."""
+def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
+              executor_kind: str | None = None) -> None:
+    """Init rclpy, spin the node until Ctrl-C or shutdown, clean up (see make_executor)."""
     import gc
 
     import rclpy
@@ -331,7 +332,7 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
         # collections stay short and do not show up as gaps in the 100 Hz output.
         gc.collect()
         gc.freeze()
-        executor = make_executor(node.context)
+        executor = make_executor(node.context, executor_kind)
         rclpy.spin(node, executor=executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -112,7 +112,8 @@ class RecorderNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Console script ``recorder``."""
-    spin_node(RecorderNode, args)
+    # not in any loop's path: rclpy's own executor, whose every edge case a bag relies on
+    spin_node(RecorderNode, args, executor_kind='rclpy')
 
 
 if __name__ == '__main__':

@@ -116,6 +116,10 @@ class FastExecutor(SingleThreadedExecutor):
         subs_ready = ws.get_ready_entities('subscription')
         timers_ready = ws.get_ready_entities('timer')
         guards_ready = ws.get_ready_entities('guard_condition')
+        others_ready = ws.get_ready_entities('service') or ws.get_ready_entities('client')
+        # hold no entity while callbacks run: one may destroy another (rclpy's wait set
+        # lives for one wait only, for the same reason)
+        ws.clear_entities()
         taken = 0
         for sub in self._subs:
             try:
@@ -134,8 +138,7 @@ class FastExecutor(SingleThreadedExecutor):
                         tmr.callback()
             except InvalidHandle:
                 pass
-        if (guards_ready or len(subs_ready) + len(timers_ready) > taken
-                or ws.get_ready_entities('service') or ws.get_ready_entities('client')):
+        if guards_ready or others_ready or len(subs_ready) + len(timers_ready) > taken:
             for node in self.get_nodes():
                 for gc in node.guards:
                     if gc.handle.pointer in guards_ready:

@@ -44,17 +44,21 @@ def stamp_to_seconds(t: Time) -> float:
 _CDR_LE = (b'\x00\x01', b'\x00\x03')     # CDR_LE, PL_CDR_LE
 _STAMP = struct.Struct('<iI')
 _U32 = struct.Struct('<I')
-_F64X3 = struct.Struct('<3d')
+_TWIST_XYZ = struct.Struct('<2d24xd')    # linear.x, linear.y, (linear.z, angular.x, .y), .z
 
 
-def _after_string(raw: bytes, o: int) -> int:
-    """Offset after the string at o (aligned to 4: a uint32 length, then the bytes)."""
-    o += -(o - 4) % 4
-    return o + 4 + _U32.unpack_from(raw, o)[0]
+def _align4(o: int) -> int:
+    return o + (-(o - 4) % 4)
 
 
 def _align8(o: int) -> int:
     return o + (-(o - 4) % 8)
+
+
+def _after_string(raw: bytes, o: int) -> int:
+    """Offset after the string at o (aligned to 4: a uint32 length, then the bytes)."""
+    o = _align4(o)
+    return o + 4 + _U32.unpack_from(raw, o)[0]
 
 
 def _header(raw: bytes) -> tuple[Time, int]:
@@ -71,8 +75,7 @@ def odometry_twist(raw: bytes) -> tuple[Time, float, float, float]:
         return m.header.stamp, t.linear.x, t.linear.y, t.angular.z
     t, o = _header(raw)
     o = _align8(_after_string(raw, o)) + 8 * (3 + 4 + 36)    # past child_frame_id, pose
-    vx, vy = struct.unpack_from('<2d', raw, o)
-    return t, vx, vy, struct.unpack_from('<d', raw, o + 40)[0]
+    return (t, *_TWIST_XYZ.unpack_from(raw, o))
 
 
 def twist_stamped(raw: bytes) -> tuple[Time, float, float, float]:
@@ -81,14 +84,12 @@ def twist_stamped(raw: bytes) -> tuple[Time, float, float, float]:
         m = _deserialize(raw, TwistStamped)
         return m.header.stamp, m.twist.linear.x, m.twist.linear.y, m.twist.angular.z
     t, o = _header(raw)
-    o = _align8(o)
-    vx, vy = struct.unpack_from('<2d', raw, o)
-    return t, vx, vy, struct.unpack_from('<d', raw, o + 40)[0]
+    return (t, *_TWIST_XYZ.unpack_from(raw, _align8(o)))
 
 
 def _doubles_at(raw: bytes, o: int) -> tuple[int, int]:
     """Return (count, offset of the first element) of the sequence<double> at o."""
-    o += -(o - 4) % 4
+    o = _align4(o)
     n = _U32.unpack_from(raw, o)[0]
     return n, (_align8(o + 4) if n else o + 4)   # no padding before no elements
 
@@ -99,7 +100,7 @@ def joint_velocities(raw: bytes) -> tuple[Time, tuple[float, ...]]:
         m = _deserialize(raw, JointState)
         return m.header.stamp, tuple(m.velocity)
     t, o = _header(raw)
-    o += -(o - 4) % 4
+    o = _align4(o)
     names = _U32.unpack_from(raw, o)[0]
     o += 4
     for _ in range(names):

@@ -24,6 +24,26 @@ import time
 from _common import Probe, start_car
 
 
+def _default(node: str, key: str) -> float:
+    from fourwd_sim.core.settings import NODE_SPECS
+    return float(next(sp.default for sp in NODE_SPECS[node] if sp.key == key))
+
+
+#: The nodes' timeouts as the parameters file leaves them (the schema's defaults), s.
+COMMAND_TIMEOUT_S = _default('simulator', 'command_timeout_s')
+REFERENCE_TIMEOUT_S = _default('controller', 'reference_timeout_s')
+
+
+def stamp(msg) -> float:
+    """Return a stamped message's header stamp, s."""
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def speed(msg) -> float:
+    """Return an odometry message's planar speed, m/s."""
+    return math.hypot(msg.twist.twist.linear.x, msg.twist.twist.linear.y)
+
+
 @dataclass(frozen=True)
 class Check:
     """One fault and whether the loop survived it as promised."""
@@ -77,26 +97,49 @@ def run_faults(domain: int = 72) -> list[Check]:
                 feed()
                 p.spin_until(lambda: False, 0.02)
 
+        def run_until_stamped(msgs: list, t: float, timeout: float = 30.0) -> bool:
+            """Drive on until a message stamped t or later is in (bounded)."""
+            end = time.monotonic() + timeout
+            while time.monotonic() < end:
+                if msgs and stamp(msgs[-1]) >= t:
+                    return True
+                feed()
+                p.spin_until(lambda: False, 0.02)
+            return bool(msgs) and stamp(msgs[-1]) >= t
+
+        def max_torque(states: list) -> float:
+            return max((abs(e) for m in states for e in m.effort[:4]), default=math.nan)
+
         run(1.5)
         drive['a'] = 0.0
         run(1.0)
-        v0 = math.hypot(odom[-1].twist.twist.linear.x, odom[-1].twist.twist.linear.y)
+        v0 = speed(odom[-1])
 
-        # 1. kill the controller
+        # 1. kill the controller. Judged by the stamps of what the simulator
+        # published (its clock is the system clock here), not by when the
+        # probe read it. After a SIGKILL, Fast DDS's shared-memory transport
+        # can hold up a writer to the dead process for a second or more (see
+        # the README); the simulator must carry on once it is let go.
+        t_kill = time.time()
         ctl.stop(signal.SIGKILL)
-        n = len(odom)
-        run(2.0)
-        v1 = math.hypot(odom[-1].twist.twist.linear.x, odom[-1].twist.twist.linear.y)
-        rate = (len(odom) - n) / 2.0
-        zero = all(abs(e) < 1e-12 for e in joints[-1].effort[:4])
-        checks.append(Check('controller killed: simulator keeps publishing', rate > 50,
-                            f'{rate:.1f} Hz'))
-        # the last torque holds for command_timeout_s (0.5 s), then it coasts down steadily
-        vs = [math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y) for m in odom[n + 60:]]
-        coasting = all(b - a <= 1e-9 for a, b in zip(vs, vs[1:]))
+        ran_on = run_until_stamped(odom, t_kill + 4.0) and run_until_stamped(joints, t_kill + 4.0)
+        ts = [stamp(m) for m in odom if stamp(m) > t_kill]
+        gap = max((b - a for a, b in zip(ts, ts[1:])), default=math.inf)
+        fourth = sum(1 for t in ts if t_kill + 3.0 < t <= t_kill + 4.0)
+        checks.append(Check('controller killed: simulator keeps publishing',
+                            ran_on and fourth >= 50,
+                            f'{fourth} Hz in the 4th second, {len(ts) / 4.0:.1f} Hz over 4 s '
+                            f'(longest gap {gap:.3f} s)'))
+        # the last torque holds for command_timeout_s, then it coasts down steadily
+        t_zero = t_kill + COMMAND_TIMEOUT_S + 0.1
+        late = [m for m in joints if stamp(m) >= t_zero]
+        vs = [speed(m) for m in odom if stamp(m) >= t_zero]
+        coasting = len(vs) > 50 and all(b - a <= 1e-9 for a, b in zip(vs, vs[1:]))
+        v1 = vs[-1] if vs else math.nan
         checks.append(Check('controller killed: zero torque, coasting',
-                            zero and v1 < v0 and coasting,
-                            f'v {v0:.3f} -> {v1:.3f} m/s, never faster: {coasting}'))
+                            len(late) > 50 and max_torque(late) < 1e-12 and v1 < v0 and coasting,
+                            f'v {v0:.3f} -> {v1:.3f} m/s, never faster: {coasting}, '
+                            f'largest torque {max_torque(late):.4f} N m'))
 
         # 2. restart the controller
         (ctl2,) = start_car(logdir, domain, names=('controller',))
@@ -107,13 +150,16 @@ def run_faults(domain: int = 72) -> list[Check]:
         checks.append(Check('controller restarted: tracking resumes', e_v < 0.1,
                             f'|v error| {e_v:.4f} m/s'))
 
-        # 3. kill / restart the reference model
+        # 3. kill / restart the reference model: no torque in any wheel state
+        # stamped reference_timeout_s (and a step or two) after the kill
+        t_kill = time.time()
         ref.stop(signal.SIGKILL)
-        run(1.0)
-        zero = all(abs(e) < 1e-12 for e in joints[-1].effort[:4])
+        run_until_stamped(joints, t_kill + 1.5)
+        late = [m for m in joints if stamp(m) >= t_kill + REFERENCE_TIMEOUT_S + 0.2]
         checks.append(Check('reference killed: controller holds a safe (zero-torque) command',
-                            zero,
-                            f'effort {[round(float(e), 4) for e in joints[-1].effort[:4]]}'))
+                            len(late) > 50 and max_torque(late) < 1e-12,
+                            f'{len(late)} wheel states from +{REFERENCE_TIMEOUT_S + 0.2:.1f} s, '
+                            f'largest torque {max_torque(late):.4f} N m'))
         (ref2,) = start_car(logdir, domain, names=('reference_model',))
         ne = len(err)
         p.spin_until(lambda: len(err) > ne + 50 and abs(err[-1].vector.z) < 0.2, 60,

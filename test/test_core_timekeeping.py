@@ -10,7 +10,8 @@ from fourwd_sim.core.paramfile import default_params
 from fourwd_sim.core.reference import ReferenceGenerator
 from fourwd_sim.core.reference_loop import ReferenceRunner
 from fourwd_sim.core.session import check_car_names, poses_from_flat, Session
-from fourwd_sim.core.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, RateCap, Throttle
+from fourwd_sim.core.timekeeping import (arrival_time, LOCKSTEP, LockstepGate, PACED, Pacer,
+                                         RateCap, Throttle)
 from fourwd_sim.core.vehicle import VX, X, Y, YAW
 import numpy as np
 import pytest
@@ -299,3 +300,28 @@ def test_a_driver_script_holds_each_field_until_it_changes(tmp_path) -> None:
 def test_a_bad_driver_script_is_refused_naming_the_value(doc, needle) -> None:
     with pytest.raises(InputError, match=needle):
         parse_driver_script(doc)
+
+
+def test_arrival_time_counts_a_queued_message_from_its_arrival() -> None:
+    # received 0.8 s before its callback ran: it arrived 0.8 s ago on the steady clock
+    assert arrival_time(100.0, 5000.0, 4999.2) == pytest.approx(99.2)
+    # no reception stamp, or one after now (the system clock stepped back): now
+    assert arrival_time(100.0, 5000.0, 0.0) == 100.0
+    assert arrival_time(100.0, 5000.0, 5000.5) == 100.0
+
+
+def test_wall_clock_controller_goes_safe_on_a_backlog_of_old_references() -> None:
+    # the reference model died 0.5 s ago; its last references waited in this
+    # process's queue and are handed over only now: timed by their arrival
+    # they are stale (the safe command), timed by the callback they look fresh
+    s = ControlScheduler(False, 100.0, reference_timeout_s=0.3)
+    now, wall = 50.0, 1000.0
+    for k in range(10):
+        s.reference(0.01 * k, (2.0, 0.0, 0.0), arrival_time(now, wall, wall - 0.59 + 0.01 * k))
+    s.wheels(1.0, [40.0] * 4)
+    (job,) = s.odometry(1.0, (2.0, 0.0, 0.0), now)
+    assert not job.track
+    fresh = ControlScheduler(False, 100.0, reference_timeout_s=0.3)
+    fresh.reference(0.0, (2.0, 0.0, 0.0), now)
+    fresh.wheels(1.0, [40.0] * 4)
+    assert fresh.odometry(1.0, (2.0, 0.0, 0.0), now)[0].track

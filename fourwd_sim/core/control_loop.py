@@ -9,7 +9,7 @@ returns. The rules:
   answered again), at most at ``rate_hz`` on average (a token bucket: clock
   jitter cannot trip it);
 * **wall clock**: at once, with the newest reference if it is fresher than
-  ``reference_timeout_s`` (its age on arrival), else with the safe command
+  ``reference_timeout_s`` (its age since it arrived), else with the safe command
   (no torque);
 * **sim time**: with the reference and wheel speeds of the *same* stamp, as
   soon as both are in, whatever the wall clock does (a lockstep loop is then

@@ -6,7 +6,8 @@ Time keeping of the nodes, free of ROS so that it is unit tested in milliseconds
 * :class:`LockstepGate`: when a lockstep simulator may take its next step;
 * :class:`RateCap`: the controller's rate cap, which clock jitter cannot trip;
 * :class:`Throttle`: one warning per topic and kind of problem per period,
-  in bounded memory.
+  in bounded memory;
+* :func:`arrival_time`: when a message arrived, not when its callback ran.
 
 All times are seconds; ``wall`` arguments are readings of a steady clock.
 """
@@ -166,6 +167,22 @@ class LockstepGate:
     def forgive(self, car: int) -> None:
         """Count a car as answered (after its loop was reset, its answer is void)."""
         self._torques[car] = self._steering[car] = True
+
+
+def arrival_time(now_s: float, now_wall_s: float, received_wall_s: float) -> float:
+    """
+    Return the steady-clock time (s) at which a message arrived.
+
+    ``received_wall_s`` is the middleware's reception stamp on the system clock
+    (``now_wall_s`` the same clock read now, ``now_s`` the steady clock). A
+    message that waited in the queue while the process was busy or stalled is
+    as old as it is, not as old as its callback; a missing stamp (0) or one
+    after now counts as now.
+    """
+    waited = now_wall_s - received_wall_s
+    if received_wall_s <= 0.0 or not waited > 0.0:
+        return now_s
+    return now_s - waited
 
 
 class RateCap:

@@ -38,7 +38,7 @@ from ..core.controller import CONTROLLER_SPECS, ControllerConfig, TrackingContro
 from ..core.errors import InputError
 from ..core.observer import SideSlipObserver
 from ..core.settings import NODE_SPECS
-from ..core.timekeeping import RateCap
+from ..core.timekeeping import arrival_time, RateCap
 from ..core.vehicle import speed_and_side_slip
 from ..messages import (imu_reading, joint_velocities, odometry_twist, stamp_to_seconds,
                         twist_stamped)
@@ -120,13 +120,17 @@ class ControllerNode(Node):
     def _reference_present(self) -> bool:
         return not self._sim or self.count_publishers(self._ref_topic) > 0
 
-    def _on_reference(self, raw: bytes) -> None:
+    def _on_reference(self, raw: bytes, info: dict[str, int]) -> None:
         stamp, vx, vy, r = twist_stamped(raw)
         if not all(math.isfinite(x) for x in (vx, vy, r)):
             self._rejections.reject(topics.REFERENCE, 'non-finite reference')
             return
         v_r, beta_r = speed_and_side_slip(vx, vy)
-        self._sched.reference(stamp_to_seconds(stamp), (v_r, beta_r, r), self._now())
+        # its age counts from its arrival: a backlog of references queued while
+        # this process was held up must not look fresh (wall-clock timeout)
+        arrived = arrival_time(self._now(), time.time(),
+                               info.get('received_timestamp', 0) * 1e-9)
+        self._sched.reference(stamp_to_seconds(stamp), (v_r, beta_r, r), arrived)
         self._run(self._sched.poll(self._now(), self._reference_present()))
 
     def _on_joints(self, raw: bytes) -> None:

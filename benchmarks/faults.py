@@ -22,21 +22,17 @@ import tempfile
 import time
 
 from _common import Probe, start_car
-
-
-def _default(node: str, key: str) -> float:
-    from fourwd_sim.core.settings import NODE_SPECS
-    return float(next(sp.default for sp in NODE_SPECS[node] if sp.key == key))
-
+from fourwd_sim.core.settings import node_specs
+from fourwd_sim.messages import stamp_to_seconds
 
 #: The nodes' timeouts as the parameters file leaves them (the schema's defaults), s.
-COMMAND_TIMEOUT_S = _default('simulator', 'command_timeout_s')
-REFERENCE_TIMEOUT_S = _default('controller', 'reference_timeout_s')
+COMMAND_TIMEOUT_S = float(node_specs('simulator')['command_timeout_s'].default)
+REFERENCE_TIMEOUT_S = float(node_specs('controller')['reference_timeout_s'].default)
 
 
 def stamp(msg) -> float:
     """Return a stamped message's header stamp, s."""
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    return stamp_to_seconds(msg.header.stamp)
 
 
 def speed(msg) -> float:

@@ -14,7 +14,7 @@ from pathlib import Path
 import signal
 import sys
 import time
-from typing import Sequence
+from typing import Callable, Mapping, Sequence
 
 from . import topics
 from .core.errors import FourWDError
@@ -108,15 +108,43 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
         probe.node.create_subscription(TwistStamped, name(topics.REFERENCE),
                                        got['reference'].append, 10)
         torques = name(topics.CMD_TORQUES)
+        recording: dict[str, int] = {}
+        if record is not None:
+            from diagnostic_msgs.msg import DiagnosticArray
 
-        def connected() -> bool:
+            from .nodes.common import DIAGNOSTICS_QOS
+            from .nodes.recorder import RECORDING_TASK, topic_status
+
+            status_name = topics.diagnostic_name(name('recorder'), RECORDING_TASK)
+
+            def on_diagnostics(msg: DiagnosticArray) -> None:
+                for st in msg.status:
+                    if st.name == status_name:
+                        recording.clear()
+                        recording.update({t: n for t, (n, _) in topic_status(
+                            {kv.key: kv.value for kv in st.values}).items()})
+            probe.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
+                                           on_diagnostics, DIAGNOSTICS_QOS)
+
+        def waiting_for() -> str:
+            """Return what the stack is not connected on yet ('' once it is)."""
             node = probe.node
-            return bool(got['odom'] and got['reference']
-                        and node.count_publishers(torques) > 0
-                        and node.count_subscribers(torques) > 0
-                        and node.count_publishers(topics.TF) >= 2)
+            if not got['odom']:
+                return f'no {name(topics.ODOM)} yet'
+            if not got['reference']:
+                return f'no {name(topics.REFERENCE)} yet'
+            if node.count_publishers(torques) == 0 or node.count_subscribers(torques) == 0:
+                return f'{torques} has no publisher or no subscriber'
+            if node.count_publishers(topics.TF) < 2:
+                return f'{topics.TF} has fewer than 2 publishers'
+            if record is None:
+                return ''
+            if not recording:
+                return 'no status from the recorder yet'
+            short = unmatched(recording, node.count_publishers)
+            return f"the recorder is not matched on {', '.join(short)}" if short else ''
         started = time.monotonic()
-        while not connected():
+        while waiting_for():
             dead = [p.name for p in procs if not p.alive()]
             if dead or stop['now'] or time.monotonic() - started > start_timeout_s:
                 if dead:
@@ -125,7 +153,7 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
                     probe.spin_until(lambda: not any(p.alive() for p in procs),
                                      OTHERS_EXIT_WAIT_S)
                 why = (_exited(procs) if dead else 'interrupted' if stop['now']
-                       else f'not connected after {start_timeout_s:g} s')
+                       else f'not connected after {start_timeout_s:g} s: {waiting_for()}')
                 print(f'fourwd-sim up: error: {why}; logs in {log_dir}', file=sys.stderr)
                 return 1
             probe.spin_for(0.05)
@@ -147,6 +175,18 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
         probe.close()
         for s, handler in old.items():
             signal.signal(s, handler)
+
+
+def unmatched(recording: Mapping[str, int], publishers: Callable[[str], int]) -> list[str]:
+    """
+    Return the topics the recorder is matched with fewer publishers on than ``publishers``.
+
+    ``recording``: topic -> publishers the recorder is matched with (its status).
+    The recorder discovers the others on its own, sometimes seconds after the probe
+    that counts ``publishers``: connected means it records every publisher seen.
+    """
+    return [f'{t} ({n} of {publishers(t)} publishers)' for t, n in recording.items()
+            if n < publishers(t)]
 
 
 def _exited(procs: list) -> str:

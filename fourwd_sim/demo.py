@@ -86,10 +86,28 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
     subs = [node.create_subscription(Odometry, topics.ODOM, odom.append, qos),
             node.create_subscription(TwistStamped, topics.REFERENCE, ref.append, qos),
             node.create_subscription(Vector3Stamped, topics.TRACKING_ERROR, err.append, qos)]
-    # topic -> subscribers once the recorder is there (we observe the first three too)
-    counts = ((topics.ODOM, 2), (topics.REFERENCE, 2), (topics.TRACKING_ERROR, 2),
-              (topics.JOINT_STATES, 1), (topics.TYRE_STATES, 1))
-    observed = {f'/{t}': n for t, n in counts}
+    recording: dict[str, tuple[int, int]] = {}    # the recorder's status (record only)
+    if record:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from .bringup import unmatched
+        from .nodes.common import DIAGNOSTICS_QOS
+        from .nodes.recorder import RECORDING_TASK, topic_status
+
+        def on_diagnostics(msg: DiagnosticArray) -> None:
+            for st in msg.status:
+                if st.name == topics.diagnostic_name('/recorder', RECORDING_TASK):
+                    recording.clear()
+                    recording.update(topic_status({kv.key: kv.value for kv in st.values}))
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics,
+                                 DIAGNOSTICS_QOS)
+
+        def recorder_matched() -> bool:
+            matched = {t: n for t, (n, _) in recording.items()}
+            return bool(matched) and not unmatched(matched, node.count_publishers)
+
+        def recorded(topic: str) -> int:
+            return recording.get(f'/{topic}', (0, 0))[1]
 
     def wait(pred, timeout: float, what: str) -> None:
         deadline = time.monotonic() + timeout
@@ -107,9 +125,9 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
         wait(lambda: odom and all(s.get_publisher_count() > 0 for s in subs), START_TIMEOUT_S,
              'the nodes did not come up and connect')
         if record:
-            wait(lambda: all(node.count_subscribers(t) >= n for t, n in observed.items()),
-                 START_TIMEOUT_S, 'the recorder did not subscribe')
-            time.sleep(1.0)   # its subscriptions reach the publishers too
+            # the recorder discovers the others on its own, sometimes seconds later
+            wait(recorder_matched, START_TIMEOUT_S,
+                 'the recorder was not matched with every publisher')
         procs.append(NodeProcess('driver', sim_time + ['-p', f'scenario:={script}', '-p',
                                                        f'hold_s:={DURATION_S - MANOEUVRE[-1][0]}'],
                                  logs / 'driver.log', env))
@@ -120,7 +138,11 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
         wait(lambda: odom and _stamp(odom[-1]) >= DURATION_S - 1e-9 and err
              and _stamp(err[-1]) >= DURATION_S - 1e-9, 30.0, 'the loop did not reach the end')
         if record:
-            time.sleep(0.5)   # the recorder's last flush period
+            # the recorder has what we have (it reports once a second)
+            n_odom, n_err = len(odom), len(err)
+            wait(lambda: recorded(topics.ODOM) >= n_odom
+                 and recorded(topics.TRACKING_ERROR) >= n_err, 30.0,
+                 'the recorder did not record the whole run')
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

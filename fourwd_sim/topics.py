@@ -11,7 +11,8 @@ from __future__ import annotations
 ODOM = 'odom'
 JOINT_STATES = 'joint_states'
 TYRE_STATES = 'tyre_states'
-#: absolute: where diagnostic aggregators and rqt listen
+#: absolute: where diagnostic aggregators and rqt listen (one status per node and task,
+#: named by :func:`diagnostic_name`)
 DIAGNOSTICS = '/diagnostics'
 CLOCK = '/clock'
 #: absolute, as tf2 listens: odom -> base_link of every car (REP 105)
@@ -99,3 +100,13 @@ LATCHED_TOPICS = frozenset((MODEL_PARAMETERS, TF_STATIC, ROBOT_DESCRIPTION))
 def car_name(car: str, name: str) -> str:
     """Return a relative topic, service or frame name under a car (``''``: as it is)."""
     return f'{car}/{name}' if car else name
+
+
+def diagnostic_name(node_fqn: str, task: str) -> str:
+    """
+    Return the ``DiagnosticStatus.name`` of a node's task, e.g. ``'car1/simulator: simulation'``.
+
+    diagnostic_updater's ``'<node>: <task>'``, with the node's namespace: the statuses of
+    two cars share ``/diagnostics`` and must not be taken for one another.
+    """
+    return f"{node_fqn.lstrip('/')}: {task}"

@@ -21,7 +21,9 @@ import time
 
 from ackermann_msgs.msg import AckermannDriveStamped
 from diagnostic_msgs.msg import DiagnosticArray
+from fourwd_sim.bag.reader import read_bag
 from fourwd_sim.messages import stamp_to_seconds
+from fourwd_sim.nodes.recorder import topic_status
 from geometry_msgs.msg import PoseWithCovarianceStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -159,7 +161,11 @@ def test_state_publisher_turns_the_achieved_joint_angles_into_tf(ros) -> None:
             for t in msg.transforms:
                 if t.header.frame_id != 'odom':
                     wheels.setdefault(t_of(t), {})[t.child_frame_id] = t
-        return len(wheels) > 50 and bool(static) and bool(desc)
+        # this probe may match the joint states later than the TF (discovery): wait
+        # for 30 instants it has both of
+        stamps = {t_of(m) for _, m in joints}
+        both = [s for s, frames in wheels.items() if s in stamps and len(frames) >= 6]
+        return len(both) > 30 and bool(static) and bool(desc)
     assert ros.spin_until(moving_joints, 60, every=lambda: steer.publish(Float64(data=0.15)))
     assert '<robot name="fourwd_car">' in desc[-1][1].data
     fixed = {t.child_frame_id: t for t in static[-1][1].transforms}
@@ -396,9 +402,10 @@ def test_diagnostics_on_the_absolute_topic_with_the_achieved_real_time_factor(ro
 
     def names() -> set:
         return {s.name for _, m in diag for s in m.status}
-    assert ros.spin_until(lambda: {'simulator: simulation', 'reference_model: reference'}
+    # named with the namespace: another car's statuses on /diagnostics are not these
+    assert ros.spin_until(lambda: {'car7/simulator: simulation', 'car7/reference_model: reference'}
                           <= names() and len(diag) > 4, 30)
-    sim = [s for _, m in diag for s in m.status if s.name == 'simulator: simulation'][-1]
+    sim = [s for _, m in diag for s in m.status if s.name == 'car7/simulator: simulation'][-1]
     values = {kv.key: kv.value for kv in sim.values}
     assert float(values['real_time_factor_achieved']) == pytest.approx(1.0, abs=0.2)
 
@@ -474,9 +481,22 @@ def test_launch_file_names_only_what_is_installed() -> None:
         assert name in (ROOT / 'package.xml').read_text()
 
 
+def test_up_waits_until_the_recorder_is_matched_with_every_publisher_seen() -> None:
+    from fourwd_sim.bringup import unmatched
+
+    seen = {'/tf': 2, '/car3/odom': 1, '/car3/drive': 0}.get
+    assert unmatched({'/tf': 2, '/car3/odom': 1, '/car3/drive': 0}, seen) == []
+    # the probe saw the state publisher's /tf before the recorder did
+    assert unmatched({'/tf': 1, '/car3/odom': 1, '/car3/drive': 0}, seen) == [
+        '/tf (1 of 2 publishers)']
+    # matched with more than the probe has seen yet (it discovered one first): fine
+    assert unmatched({'/tf': 3, '/car3/odom': 1, '/car3/drive': 1}, seen) == []
+
+
 def test_fourwd_sim_up_starts_a_connected_stack_that_drives(ros, tmp_path) -> None:
     odom = ros.collect(Odometry, '/car3/odom')
     desc = ros.collect(String, '/car3/robot_description', LATCHED)
+    diag = ros.collect(DiagnosticArray, '/diagnostics')
     bag = tmp_path / 'bag'
     proc = subprocess.Popen([str(BIN / 'fourwd-sim'), 'up', '--params', str(PARAMS),
                              '--namespace', 'car3', '--record', str(bag)], env=ros.env,
@@ -491,7 +511,15 @@ def test_fourwd_sim_up_starts_a_connected_stack_that_drives(ros, tmp_path) -> No
             ros.spin_for(0.01)
         assert 'simulator, reference_model, controller, state_publisher, recorder connected' \
             in line, line
+        t_connected = time.time()     # wall time: the odometry's stamps
         pub = ros.publisher(AckermannDriveStamped, '/car3/drive')
+
+        def recorder_drive_publishers() -> int:
+            status = [s for _, m in diag for s in m.status if s.name == 'car3/recorder: recording']
+            values = {kv.key: kv.value for kv in status[-1].values} if status else {}
+            return topic_status(values).get('/car3/drive', (0, 0))[0]
+        # what a user does before driving a recorded run: wait until the recorder has it
+        assert ros.spin_until(lambda: recorder_drive_publishers() == 1, 30), diag[-1:]
         cmd = AckermannDriveStamped()
         cmd.drive.speed = 1.0
         settle(ros, odom, lambda: pub.publish(cmd), 2.0, steady_at(1.0, 0.01))
@@ -502,6 +530,15 @@ def test_fourwd_sim_up_starts_a_connected_stack_that_drives(ros, tmp_path) -> No
         proc.send_signal(2)
         out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 0, out
+    # "connected" promises the recorder is matched: every odometry message published from
+    # then on is in the bag, up to the last 0.5 s (which may be in flight at Ctrl-C)
+    recorded = {(m.header.stamp.sec, m.header.stamp.nanosec)
+                for _, m in read_bag(bag, ['/car3/odom'])['/car3/odom']}
+    last = max(stamp_to_seconds(m.header.stamp) for _, m in odom)
+    seen = [(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in odom
+            if t_connected < stamp_to_seconds(m.header.stamp) < last - 0.5]
+    assert len(seen) >= 20
+    assert [s for s in seen if s not in recorded] == []
     info = subprocess.run([str(BIN / 'fourwd-sim'), 'bag', 'info', str(bag)],
                           capture_output=True, text=True, timeout=120)
     assert info.returncode == 0, info.stderr

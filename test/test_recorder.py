@@ -5,6 +5,7 @@ import signal
 import time
 
 from fourwd_sim.bag.reader import read_bag
+from fourwd_sim.nodes.recorder import topic_status
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 import pytest
@@ -164,6 +165,43 @@ def test_a_recorder_started_after_the_simulator_records_its_parameters(tmp_path)
     car = bag_params(bag)
     assert car is not None and car.vehicle.mass == 4.25 and car.tyre.surface == 'snow'
     assert car == from_flat({'vehicle.mass': 4.25, 'tyre.surface': 'snow'})
+
+
+def test_the_recorder_reports_the_publishers_it_is_matched_with(tmp_path) -> None:
+    """Its /diagnostics status counts matched publishers per topic, gained and lost."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    h = Harness()
+    try:
+        diag = h.collect(DiagnosticArray, '/diagnostics')
+        h.start('recorder', '-r', '__ns:=/car5', '-p', f"output:={tmp_path / 'bag'}")
+
+        def values() -> dict:
+            status = [s for _, m in diag for s in m.status if s.name == 'car5/recorder: recording']
+            return {kv.key: kv.value for kv in status[-1].values} if status else {}
+
+        def odom() -> tuple | None:
+            return topic_status(values()).get('/car5/odom')
+        assert h.spin_until(lambda: odom() == (0, 0), 60), h.log('recorder')
+        assert values()['output'] == str(tmp_path / 'bag')
+        pubs = [h.publisher(Odometry, '/car5/odom') for _ in range(2)]
+        assert h.spin_until(lambda: odom() == (2, 0), 30), values()
+        for _ in range(3):
+            pubs[0].publish(Odometry())
+        assert h.spin_until(lambda: odom() == (2, 3), 30), values()
+        h.node.destroy_publisher(pubs.pop())
+        assert h.spin_until(lambda: odom() == (1, 3), 30), values()
+        other = h.publisher(DiagnosticArray, '/diagnostics')
+        assert h.spin_until(lambda: topic_status(values())['/diagnostics'][0] == 2, 30)
+        other.publish(DiagnosticArray(status=[DiagnosticStatus(name='other: thing')]))
+        assert h.spin_until(lambda: topic_status(values())['/diagnostics'][1] == 1, 30)
+        assert h.stop('recorder', signal.SIGINT) == 0
+    finally:
+        h.close()
+    # the others' statuses are recorded, its own are not
+    names = {s.name for _, m in read_bag(tmp_path / 'bag').get('/diagnostics', [])
+             for s in m.status}
+    assert names == {'other: thing'}
 
 
 def test_identify_on_a_bag_recorded_over_dds(tmp_path) -> None:

@@ -275,7 +275,8 @@ class ClosedLoopNode(Node):
     def _publish_diagnostics(self) -> None:
         s = self.session
         wall = max(time.monotonic() - self._wall0, 1e-9)
-        st = DiagnosticStatus(name=f'{self.get_name()}: closed loop', hardware_id='fourwd_sim')
+        st = DiagnosticStatus(name=topics.diagnostic_name(
+            self.get_fully_qualified_name(), 'closed loop'), hardware_id='fourwd_sim')
         failures = s.failures
         st.level = DiagnosticStatus.ERROR if failures else DiagnosticStatus.OK
         st.message = f'{failures} integrator steps did not converge' if failures else 'ok'

@@ -5,22 +5,50 @@ Messages are stored as the CDR bytes rclpy receives (raw subscriptions), with
 the node clock's receive time (sim time under ``use_sim_time``). The pending
 chunk is flushed every ``flush_period_s``: a SIGKILL loses at most that much;
 SIGINT/SIGTERM close the bag cleanly.
+
+Its status on ``/diagnostics`` (``<namespace>/recorder: recording``, every second and at
+once when a publisher is matched or lost) gives, for each recorded topic, how many
+publishers its subscription is matched with and the messages recorded: what ``fourwd-sim
+up --record`` and the demo wait on (discovery can take a few seconds). Its own status is
+not recorded.
 """
 from __future__ import annotations
 
+from collections import deque
 from datetime import datetime
 import importlib
 import sys
-from typing import Any
+from typing import Any, Mapping
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 
-from .common import spin_node, ValidatedParameters
+from .common import DIAGNOSTICS_QOS, spin_node, ValidatedParameters
+from .. import topics
 from ..bag.writer import bag_qos, BagWriter
 from ..core.settings import NODE_SPECS
 from ..topics import LATCHED_TOPICS, TOPIC_TYPES
+
+#: The task of the recorder's DiagnosticStatus (see :func:`fourwd_sim.topics.diagnostic_name`).
+RECORDING_TASK = 'recording'
+#: Status values: one per subscribed topic (the key), e.g. '2 publishers, 901 messages'
+_TOPIC_VALUE = '{} publishers, {} messages'
+#: the status messages it published last: not recorded (the bag holds what others said)
+_OWN_STATUS_KEPT = 8
+
+
+def topic_status(values: Mapping[str, str]) -> dict[str, tuple[int, int]]:
+    """Return topic -> (matched publishers, messages recorded) from the status's values."""
+    out = {}
+    for key, text in values.items():
+        if key.startswith('/'):
+            publishers, messages = (int(part.split()[0]) for part in text.split(','))
+            out[key] = (publishers, messages)
+    return out
+
 
 #: Topic (relative to the namespace) -> type of everything the project publishes.
 PROJECT_TOPICS = TOPIC_TYPES
@@ -51,10 +79,17 @@ class RecorderNode(Node):
         self._pending = {self.resolve_topic_name(t): PROJECT_TOPICS.get(t) for t in wanted}
         self._latched = {self.resolve_topic_name(t) for t in LATCHED_TOPICS}
         self._subs: dict[str, Any] = {}
+        self._matched: dict[str, int] = {}
+        self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                               DIAGNOSTICS_QOS)
+        self._own_status: deque[bytes] = deque(maxlen=_OWN_STATUS_KEPT)
         n_topics = len(self._pending)
         self._subscribe_known()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        # matching is checked often: a publisher matched late is reported within 0.1 s
+        self.create_timer(0.1, self._check_matched, clock=steady)
         self.create_timer(0.5, self._subscribe_known, clock=steady)
+        self.create_timer(1.0, self._publish_status, clock=steady)
         self._steady = steady
         self._flush_timer = self.create_timer(v['flush_period_s'], self._bag.flush, clock=steady)
         self.get_logger().info(f'recording {n_topics} topics into {out}')
@@ -85,11 +120,37 @@ class RecorderNode(Node):
                 RECORD_LATCHED_QOS if topic in self._latched else RECORD_QOS, raw=True))
             del self._pending[topic]
 
+    def _check_matched(self) -> None:
+        """Publish the status at once when a subscription gains or loses a publisher."""
+        matched = {t: sub.get_publisher_count() for t, (_, sub) in self._subs.items()}
+        if matched != self._matched:
+            self._matched = matched
+            self._publish_status()
+
+    def _publish_status(self) -> None:
+        st = DiagnosticStatus(name=topics.diagnostic_name(self.get_fully_qualified_name(),
+                                                          RECORDING_TASK),
+                              hardware_id='fourwd_sim', level=DiagnosticStatus.OK)
+        counts = self._bag.counts
+        st.message = f'{sum(counts.values())} messages on {len(counts)} topics'
+        st.values = [KeyValue(key='output', value=str(self._bag.path))] + [
+            KeyValue(key=t, value=_TOPIC_VALUE.format(n, counts.get(t, 0)))
+            for t, n in sorted(self._matched.items())]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        raw = serialize_message(arr)
+        self._own_status.append(raw)
+        self._pub_diag.publish(raw)
+
     def _writer_for(self, topic: str, msgtype: str):
         clock = self.get_clock()
         bag = self._bag
 
+        own = self._own_status if topic == topics.DIAGNOSTICS else ()
+
         def write(data: bytes) -> None:
+            if data in own:
+                return      # its own status, come back through its subscription
             if topic not in bag.counts:
                 # registered with its first message, when its publishers are known: the
                 # bag keeps their QoS, which `ros2 bag play` replays with

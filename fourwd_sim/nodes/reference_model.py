@@ -218,7 +218,8 @@ class ReferenceModelNode(Node):
 
     def _publish_diagnostics(self) -> None:
         r = self._runner
-        st = DiagnosticStatus(name=f'{self.get_name()}: reference', hardware_id='fourwd_sim')
+        st = DiagnosticStatus(name=topics.diagnostic_name(
+            self.get_fully_qualified_name(), 'reference'), hardware_id='fourwd_sim')
         t = r.t if r.t is not None else self._now()
         if not math.isfinite(r.accel_time):
             st.level, st.message = DiagnosticStatus.WARN, 'no driver demand yet'

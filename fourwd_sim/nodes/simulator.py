@@ -552,7 +552,8 @@ class SimulatorNode(Node):
         if now > w0:
             self._achieved_rtf = (s.time_s - t0) / (now - w0)
         self._rtf_window = (now, s.time_s)
-        st = DiagnosticStatus(name=f'{self.get_name()}: simulation', hardware_id='fourwd_sim')
+        st = DiagnosticStatus(name=topics.diagnostic_name(
+            self.get_fully_qualified_name(), 'simulation'), hardware_id='fourwd_sim')
         failures = s.failures
         timed_out = [p.car or 'car' for p in self._ports if s.timed_out(p.index, s.time_s)]
         if failures:

@@ -4,7 +4,9 @@ from __future__ import annotations
 import signal
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from fourwd_sim.bag.reader import read_bag
+from fourwd_sim.bringup import unmatched
 from fourwd_sim.nodes.recorder import topic_status
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
@@ -46,9 +48,16 @@ def _number(topic: str, m) -> int:
     return int(m.data[0])
 
 
+def recorder_status(diag: list, name: str = 'recorder: recording') -> dict:
+    """Return topic -> (matched publishers, messages) from the recorder's last status."""
+    status = [s for _, m in diag for s in m.status if s.name == name]
+    return topic_status({kv.key: kv.value for kv in status[-1].values}) if status else {}
+
+
 def record(tmp_path, seconds: float, stop_signal: int, storage: str = 'mcap'):
     h = Harness()
     try:
+        diag = h.collect(DiagnosticArray, '/diagnostics')
         bag = tmp_path / 'bag'
         h.start('recorder', '-p', f'output:={bag}', '-p', 'flush_period_s:=0.2', '-p',
                 f'storage:={storage}')
@@ -64,7 +73,11 @@ def record(tmp_path, seconds: float, stop_signal: int, storage: str = 'mcap'):
             delay = t0 + (i + 1) * 0.01 - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-        h.spin_for(1.0)             # let the last ones arrive
+        # the recorder has them all (its status, once a second)
+        assert h.spin_until(lambda: all(recorder_status(diag).get(f'/{t}', (0, 0))[1] == n
+                                        for t in TOPICS), 30), recorder_status(diag)
+        if stop_signal == signal.SIGKILL:
+            h.spin_for(1.0)         # five flush periods (0.2 s) before the kill
         code = h.stop('recorder', stop_signal)
         return bag, n, code
     finally:
@@ -169,7 +182,7 @@ def test_a_recorder_started_after_the_simulator_records_its_parameters(tmp_path)
 
 def test_the_recorder_reports_the_publishers_it_is_matched_with(tmp_path) -> None:
     """Its /diagnostics status counts matched publishers per topic, gained and lost."""
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from diagnostic_msgs.msg import DiagnosticStatus
 
     h = Harness()
     try:
@@ -225,9 +238,14 @@ def test_identify_on_a_bag_recorded_over_dds(tmp_path) -> None:
         h.start('recorder', '-p', f'output:={bag}', '-p', 'use_sim_time:=true')
         tq = h.publisher(Float64MultiArray, 'cmd/wheel_torques')
         h.wait_for_subscribers(tq)
-        assert h.spin_until(lambda: odom and h.node.count_subscribers('/odom') >= 2
-                            and h.node.count_subscribers('/joint_states') >= 1, 30)
-        h.spin_for(1.0)                       # the recorder's subscriptions reach the simulator
+        diag = h.collect(DiagnosticArray, '/diagnostics')
+
+        def recorder_matched() -> bool:
+            matched = {t: n for t, (n, _) in recorder_status(diag).items()}
+            return bool(matched) and not unmatched(matched, h.node.count_publishers)
+        # the recorder is matched with the simulator and with us before the run starts
+        assert h.spin_until(lambda: odom and h.node.count_publishers('/joint_states') >= 1
+                            and recorder_matched(), 60), recorder_status(diag)
         answered: set = set()
 
         def answer() -> None:
@@ -238,7 +256,8 @@ def test_identify_on_a_bag_recorded_over_dds(tmp_path) -> None:
 
         assert h.spin_until(lambda: stamp_to_seconds(odom[-1][1].header.stamp) >= 8.0, 120,
                             every=answer)
-        h.spin_for(1.0)
+        n_odom = len(odom)
+        assert h.spin_until(lambda: recorder_status(diag)['/odom'][1] >= n_odom, 30)
         assert h.stop('recorder', signal.SIGINT) == 0
     finally:
         h.close()

@@ -19,7 +19,26 @@ import pytest
 CAR = default_params()
 
 
-# -- Session: catch-up across the command timeout ---------------------------------
+# -- Session: warm-up, catch-up across the command timeout ---------------------------------
+def test_warm_up_leaves_the_session_as_it_was() -> None:
+    """The kernels run on a spare car: same time, state and outputs as without it."""
+    from dataclasses import replace
+
+    for params in (CAR, replace(CAR, motor=replace(CAR.motor, time_constant=0.02))):
+        warmed = Session(params, 1e-3, 1.5, poses=[(0.0, 0.0, 0.0), (2.0, 1.0, 0.3)])
+        plain = Session(params, 1e-3, 1.5, poses=[(0.0, 0.0, 0.0), (2.0, 1.0, 0.3)])
+        warmed.set_torques(1, [0.2] * 4, 0.0)
+        plain.set_torques(1, [0.2] * 4, 0.0)
+        warmed.warm_up()
+        assert warmed.time_s == 0.0 and warmed.steps == 0
+        for s in (warmed, plain):
+            s.advance_to(0.3)
+        for k in range(2):
+            np.testing.assert_array_equal(warmed.state(k), plain.state(k))
+            np.testing.assert_array_equal(warmed.achieved_torques(k), plain.achieved_torques(k))
+        np.testing.assert_array_equal(warmed.wheel_travel, plain.wheel_travel)
+
+
 def test_a_catch_up_applies_the_held_torque_only_until_its_timeout() -> None:
     """3 s stall after a torque command: the car gets 0.5 s of torque, not 3 s."""
     stalled = Session(CAR, 1e-3, 0.0, command_timeout_s=0.5)

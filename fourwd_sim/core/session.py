@@ -105,6 +105,19 @@ class Session:
         self._ideal = is_ideal(params)
         self._u[:, STEERING] = self.actuators.act[:, A_STEER]     # a servo starts at its bias
 
+    def warm_up(self) -> None:
+        """
+        Run the stepping kernels once, on a throw-away session of one car.
+
+        numba loads a cached kernel at its first call (0.4 s here): a caller that paces
+        by the clock warms up before it anchors time, so its first tick is not late.
+        This session's state is not touched.
+        """
+        spare = Session(self.params, self.dt_s, self.initial_speed_m_s, self.command_timeout_s,
+                        self.poses[:1])
+        spare.set_torques(0, np.zeros(4), 0.0)
+        spare.advance_to(spare.dt_s)
+
     # -- configuration ------------------------------------------------------
     @property
     def command_timeout_s(self) -> float:

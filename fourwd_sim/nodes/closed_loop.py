@@ -177,6 +177,7 @@ class ClosedLoopNode(Node):
         self.session = Session(model, 1.0 / v['physics_rate_hz'], v['initial_speed'],
                                v['command_timeout_s'],
                                poses_from_flat(v['initial_poses'], len(names)))
+        self.session.warm_up()      # before the pace is anchored (a cached kernel loads)
         self._script = load_driver_script(v['scenario']) if v['scenario'] else None
         end = v['end_time_s']
         if self._script is not None:
@@ -221,6 +222,7 @@ class ClosedLoopNode(Node):
         model = model_from_values(values)
         if model != self.session.params:
             self.session.set_params(model)
+            self.session.warm_up()
             self._pub_params.publish(String(data=parameters_yaml(model)))
         for car in self._cars:
             car.set_params(model, values)

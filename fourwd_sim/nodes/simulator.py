@@ -243,6 +243,8 @@ class SimulatorNode(Node):
         self._session = Session(model_from_values(v), 1.0 / v['physics_rate_hz'],
                                 v['initial_speed'], v['command_timeout_s'],
                                 poses_from_flat(v['initial_poses'], max(len(cars), 1)))
+        # loaded before time is anchored: the first tick is then not 0.4 s late
+        self._session.warm_up()
         self._pacer = Pacer(self._period_s, self._sim_mode, v['real_time_factor'],
                             time.monotonic())
         self._gate = LockstepGate(self._session.n_cars)
@@ -313,6 +315,7 @@ class SimulatorNode(Node):
         params = model_from_values(values)
         if params != s.params:
             s.set_params(params)
+            s.warm_up()         # actuators switched on or off: another kernel
             self._pub_params.publish(String(data=parameters_yaml(params)))
             self.get_logger().info(f'parameters changed; surface {params.tyre.surface}')
         s.command_timeout_s = values['command_timeout_s']

@@ -105,8 +105,10 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
         name = lambda t: f'{ns}/{t}' if ns else f'/{t}'  # noqa: E731
         got = {'odom': [], 'reference': []}
         probe.node.create_subscription(Odometry, name(topics.ODOM), got['odom'].append, 10)
-        probe.node.create_subscription(TwistStamped, name(topics.REFERENCE),
-                                       got['reference'].append, 10)
+        # on sim time the reference model publishes from the first driver demand on:
+        # it is connected once its publisher is matched
+        ref_sub = probe.node.create_subscription(TwistStamped, name(topics.REFERENCE),
+                                                 got['reference'].append, 10)
         torques = name(topics.CMD_TORQUES)
         recording: dict[str, int] = {}
         if record is not None:
@@ -131,8 +133,8 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
             node = probe.node
             if not got['odom']:
                 return f'no {name(topics.ODOM)} yet'
-            if not got['reference']:
-                return f'no {name(topics.REFERENCE)} yet'
+            if not (got['reference'] or ref_sub.get_publisher_count() > 0):
+                return f'no {name(topics.REFERENCE)} publisher yet'
             if node.count_publishers(torques) == 0 or node.count_subscribers(torques) == 0:
                 return f'{torques} has no publisher or no subscriber'
             if node.count_publishers(topics.TF) < 2:

@@ -561,6 +561,30 @@ def test_fourwd_sim_up_starts_a_connected_stack_that_drives(ros, tmp_path) -> No
     assert 'float32 steering_angle' in schemas['/car3/drive'][1]
 
 
+def test_fourwd_sim_up_on_sim_time_connects_before_any_demand_and_drives(ros) -> None:
+    """On sim time the reference is silent until the first demand: up must not wait for it."""
+    odom = ros.collect(Odometry, '/car4/odom')
+    ref = ros.collect(TwistStamped, '/car4/reference')
+    proc = subprocess.Popen([str(BIN / 'fourwd-sim'), 'up', '--params', str(PARAMS),
+                             '--namespace', 'car4', '--use-sim-time'], env=ros.env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        line = read_until(proc.stdout.fileno(), 'connected', 120)
+        assert 'connected' in line and 'sim time' in line, line
+        assert ref == []
+        pub = ros.publisher(AckermannDriveStamped, '/car4/drive')
+        cmd = AckermannDriveStamped()
+        cmd.drive.speed = 1.0
+        settle(ros, odom, lambda: pub.publish(cmd), 2.0, steady_at(1.0, 0.01))
+        assert speed(odom[-1][1]) == pytest.approx(1.0, rel=0.02)
+        # sim time: the stamps count from the simulator's start, not the epoch
+        assert 0.0 < t_of(odom[-1][1]) < 600.0 and ref and t_of(ref[-1][1]) < 600.0
+    finally:
+        proc.send_signal(2)
+        out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out
+
+
 def test_fourwd_sim_node_runs_a_node_by_name(ros) -> None:
     odom = ros.collect(Odometry, 'odom')
     proc = subprocess.Popen([str(BIN / 'fourwd-sim'), 'node', 'simulator', '--ros-args',

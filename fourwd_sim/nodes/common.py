@@ -317,6 +317,7 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
     import rclpy
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import uninstall_signal_handlers
 
     try:
         rclpy.init(args=args)
@@ -348,6 +349,10 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
         if node is None or node.context.ok():
             raise
     finally:
+        # rclpy's signal thread triggers the executors' SIGINT guard conditions from a
+        # lock-free list: destroying one while it does crashed the recorder (SIGSEGV in
+        # rcl_trigger_guard_condition, 1 exit in ~60). Uninstalling joins that thread.
+        uninstall_signal_handlers()
         if executor is not None:
             executor.shutdown()         # before the node and the context go
         if node is not None:

@@ -351,7 +351,7 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
     finally:
         # rclpy's signal thread triggers the executors' SIGINT guard conditions from a
         # lock-free list: destroying one while it does crashed the recorder (SIGSEGV in
-        # rcl_trigger_guard_condition, 1 exit in ~60). Uninstalling joins that thread.
+        # rcl_trigger_guard_condition, 2 exits in ~360 here). Uninstalling joins the thread.
         uninstall_signal_handlers()
         if executor is not None:
             executor.shutdown()         # before the node and the context go

@@ -149,11 +149,14 @@ def test_the_realistic_car_on_sensors_tracks_over_dds(ros) -> None:
         steer.publish(Float64(data=0.1 if now() >= t_step else 0.0))
 
     assert ros.spin_until(lambda: now() > t_step + 3.0, 180, every=feed)
-    # the controller listens to the sensors, not to the truth
-    subs = {i.node_name for i in ros.node.get_subscriptions_info_by_topic('/odom')}
-    assert 'controller' not in subs
-    imu_subs = {i.node_name for i in ros.node.get_subscriptions_info_by_topic('/imu')}
-    assert 'controller' in imu_subs
+    # the controller listens to the sensors, not to the truth (once this probe has
+    # discovered its endpoints: the loop runs without the probe knowing the controller)
+
+    def subscribers(topic: str) -> set:
+        return {i.node_name for i in ros.node.get_subscriptions_info_by_topic(topic)}
+    assert ros.spin_until(lambda: 'controller' in subscribers('/imu'), 30), subscribers('/imu')
+    assert 'controller' in subscribers('/wheel_encoders')
+    assert 'controller' not in subscribers('/odom')
     assert ros.spin_until(lambda: 'feedback from imu and wheel_encoders'
                           in ros.log('controller'), 10.0)
     refs = {round(stamp_to_seconds(m.header.stamp), 3): m.twist for _, m in ref}

@@ -128,6 +128,9 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
             # the recorder discovers the others on its own, sometimes seconds later
             wait(recorder_matched, START_TIMEOUT_S,
                  'the recorder was not matched with every publisher')
+            # from here on it records what we receive (the state re-announced while the
+            # nodes came up may have reached us only)
+            before = {topics.ODOM: len(odom), topics.TRACKING_ERROR: len(err)}
         procs.append(NodeProcess('driver', sim_time + ['-p', f'scenario:={script}', '-p',
                                                        f'hold_s:={DURATION_S - MANOEUVRE[-1][0]}'],
                                  logs / 'driver.log', env))
@@ -138,10 +141,11 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
         wait(lambda: odom and _stamp(odom[-1]) >= DURATION_S - 1e-9 and err
              and _stamp(err[-1]) >= DURATION_S - 1e-9, 30.0, 'the loop did not reach the end')
         if record:
-            # the recorder has what we have (it reports once a second)
-            n_odom, n_err = len(odom), len(err)
-            wait(lambda: recorded(topics.ODOM) >= n_odom
-                 and recorded(topics.TRACKING_ERROR) >= n_err, 30.0,
+            # the recorder has what we received since it was matched (it reports once a
+            # second)
+            since = {topics.ODOM: len(odom) - before[topics.ODOM],
+                     topics.TRACKING_ERROR: len(err) - before[topics.TRACKING_ERROR]}
+            wait(lambda: all(recorded(t) >= n for t, n in since.items()), 30.0,
                  'the recorder did not record the whole run')
     finally:
         node.destroy_node()

@@ -532,13 +532,15 @@ def test_fourwd_sim_up_starts_a_connected_stack_that_drives(ros, tmp_path) -> No
     assert proc.returncode == 0, out
     # "connected" promises the recorder is matched: every odometry message published from
     # then on is in the bag, up to the last 0.5 s (which may be in flight at Ctrl-C)
-    recorded = {(m.header.stamp.sec, m.header.stamp.nanosec)
-                for _, m in read_bag(bag, ['/car3/odom'])['/car3/odom']}
+    bag_odom = [m for _, m in read_bag(bag, ['/car3/odom'])['/car3/odom']]
+    recorded = {(m.header.stamp.sec, m.header.stamp.nanosec) for m in bag_odom}
     last = max(stamp_to_seconds(m.header.stamp) for _, m in odom)
+    # (this probe may have received them late: then fewer are in the window)
     seen = [(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in odom
             if t_connected < stamp_to_seconds(m.header.stamp) < last - 0.5]
-    assert len(seen) >= 20
     assert [s for s in seen if s not in recorded] == []
+    # and the bag has the drive: the settled 1 m/s this probe saw
+    assert sum(1 for m in bag_odom if abs(speed(m) - 1.0) <= 0.01) >= 50
     info = subprocess.run([str(BIN / 'fourwd-sim'), 'bag', 'info', str(bag)],
                           capture_output=True, text=True, timeout=120)
     assert info.returncode == 0, info.stderr

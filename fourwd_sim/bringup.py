@@ -110,23 +110,10 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
         ref_sub = probe.node.create_subscription(TwistStamped, name(topics.REFERENCE),
                                                  got['reference'].append, 10)
         torques = name(topics.CMD_TORQUES)
-        recording: dict[str, int] = {}
+        recording: dict[str, tuple[int, int]] = {}
         if record is not None:
-            from diagnostic_msgs.msg import DiagnosticArray
-
-            from .nodes.common import DIAGNOSTICS_QOS
-            from .nodes.recorder import RECORDING_TASK, topic_status
-
-            status_name = topics.diagnostic_name(name('recorder'), RECORDING_TASK)
-
-            def on_diagnostics(msg: DiagnosticArray) -> None:
-                for st in msg.status:
-                    if st.name == status_name:
-                        recording.clear()
-                        recording.update({t: n for t, (n, _) in topic_status(
-                            {kv.key: kv.value for kv in st.values}).items()})
-            probe.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
-                                           on_diagnostics, DIAGNOSTICS_QOS)
+            from .nodes.recorder import watch_status
+            recording = watch_status(probe.node, name('recorder'))
 
         def waiting_for() -> str:
             """Return what the stack is not connected on yet ('' once it is)."""
@@ -143,7 +130,7 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
                 return ''
             if not recording:
                 return 'no status from the recorder yet'
-            short = unmatched(recording, node.count_publishers)
+            short = unmatched({t: n for t, (n, _) in recording.items()}, node.count_publishers)
             return f"the recorder is not matched on {', '.join(short)}" if short else ''
         started = time.monotonic()
         while waiting_for():

@@ -88,19 +88,9 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
             node.create_subscription(Vector3Stamped, topics.TRACKING_ERROR, err.append, qos)]
     recording: dict[str, tuple[int, int]] = {}    # the recorder's status (record only)
     if record:
-        from diagnostic_msgs.msg import DiagnosticArray
-
         from .bringup import unmatched
-        from .nodes.common import DIAGNOSTICS_QOS
-        from .nodes.recorder import RECORDING_TASK, topic_status
-
-        def on_diagnostics(msg: DiagnosticArray) -> None:
-            for st in msg.status:
-                if st.name == topics.diagnostic_name('/recorder', RECORDING_TASK):
-                    recording.clear()
-                    recording.update(topic_status({kv.key: kv.value for kv in st.values}))
-        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics,
-                                 DIAGNOSTICS_QOS)
+        from .nodes.recorder import watch_status
+        recording = watch_status(node, '/recorder')
 
         def recorder_matched() -> bool:
             matched = {t: n for t, (n, _) in recording.items()}

@@ -50,6 +50,26 @@ def topic_status(values: Mapping[str, str]) -> dict[str, tuple[int, int]]:
     return out
 
 
+def watch_status(node: Node, recorder_fqn: str) -> dict[str, tuple[int, int]]:
+    """
+    Subscribe ``node`` to a recorder's status; return the dict it keeps up to date.
+
+    topic -> (matched publishers, messages recorded), from the newest status of the
+    recorder named ``recorder_fqn`` (e.g. '/car1/recorder'); empty until one arrives.
+    """
+    name = topics.diagnostic_name(recorder_fqn, RECORDING_TASK)
+    status: dict[str, tuple[int, int]] = {}
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.name == name:
+                status.clear()
+                status.update(topic_status({kv.key: kv.value for kv in st.values}))
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics,
+                             DIAGNOSTICS_QOS)
+    return status
+
+
 #: Topic (relative to the namespace) -> type of everything the project publishes.
 PROJECT_TOPICS = TOPIC_TYPES
 

@@ -1,0 +1,172 @@
+"""
+Golden outputs: what the package computes, kept at full precision to catch any change.
+
+Each function returns a dict of float64 arrays. ``python test/golden.py`` writes them to
+``test/data/golden/`` (the offline ones; ``--ros`` adds the node runs, inside
+``tools/loopback-only``). ``test_golden_outputs.py`` compares today's code with them bit
+for bit. They were written from the commit before the core was split into subjects, so
+that the split is shown to move code, not to change what it computes. Rewrite them only
+with a behaviour change that the README states with numbers before and after.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+import sys
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+DATA = ROOT / 'test' / 'data' / 'golden'
+CONFIG = ROOT / 'config'
+
+SCENARIO = {'duration': 3.0, 'initial_speed': 2.0,
+            'inputs': [{'t': 0.0, 'steering': 0.0, 'torques': [0.1, 0.1, 0.1, 0.1]},
+                       {'t': 0.5, 'steering': 0.12, 'torques': [0.05, 0.15, 0.05, 0.15]},
+                       {'t': 2.0, 'steering': -0.05, 'torques': [-0.1, -0.1, 0.2, 0.2]}]}
+#: The driver script of the lockstep and closed_loop runs.
+DRIVER_SCRIPT = ('inputs:\n  - {t: 0.0, acceleration: 2.0}\n  - {t: 1.5, acceleration: 0.0}\n'
+                 '  - {t: 2.5, steering: 0.1}\n')
+DRIVER_END_S = 5.0
+LIMIT_SPEEDS = (1.0, 3.0, 5.0)
+
+
+def _cars() -> dict:
+    from fourwd_sim.core import load_params
+
+    return {'default': load_params(CONFIG / 'model_car.yaml'),
+            'realistic': load_params(CONFIG / 'model_car_realistic.yaml')}
+
+
+def simulate_outputs() -> dict[str, np.ndarray]:
+    """``fourwd-sim simulate``'s table (every CSV column), ahead of time and JIT."""
+    from fourwd_sim.core.scenario import parse_scenario, simulate, trajectory_table
+
+    out = {}
+    scenario = parse_scenario(SCENARIO)
+    for name, p in _cars().items():
+        for aot in (True, False):
+            tr = simulate(p, scenario, use_aot=aot)
+            out[f'{name}_{"aot" if aot else "jit"}'] = trajectory_table(tr)
+    return out
+
+
+def closed_loop_outputs() -> dict[str, np.ndarray]:
+    """The offline closed loop of the acceptance figures (ground truth and sensors)."""
+    from fourwd_sim.analysis.acceptance import metric_sine_steer, metric_step_steer
+    from fourwd_sim.core.paramfile import load_sensors
+
+    cars = _cars()
+    sensors = load_sensors(CONFIG / 'model_car_realistic.yaml')
+    runs = {'default_step_closed': metric_step_steer(cars['default'], 'closed'),
+            'default_step_open': metric_step_steer(cars['default'], 'open'),
+            'default_sine_closed': metric_sine_steer(cars['default'], 'closed'),
+            'realistic_step_sensors': metric_step_steer(cars['realistic'], 'closed',
+                                                        sensors=sensors)}
+    out = {}
+    for name, m in runs.items():
+        r = m['result']
+        out[name] = np.column_stack([r.t, r.v, r.beta, r.yaw_rate, r.x, r.y, r.ref, r.steering,
+                                     r.torques, r.slip, r.peak_slip, r.seen])
+    return out
+
+
+def limits_outputs() -> dict[str, np.ndarray]:
+    """``fourwd-sim limits``'s numeric columns, default car, dry and ice."""
+    from fourwd_sim.analysis.limits import compute_limits
+
+    out = {}
+    p = _cars()['default']
+    for surface in ('dry_asphalt', 'ice'):
+        lim = compute_limits(p.with_surface(surface), math.radians(5.0),
+                             np.array(LIMIT_SPEEDS), show_progress=False)
+        out[surface] = np.column_stack([
+            lim.speed, lim.max_steering, lim.max_lateral_accel, lim.beta_at_max,
+            lim.max_longitudinal_accel, lim.max_torque_only_yaw_rate, lim.departure_steering,
+            lim.max_longitudinal_accel_split, lim.best_front_torque, lim.best_rear_torque])
+        out[surface + '_limited_by'] = np.array(
+            [f'{a}|{b}' for a, b in zip(lim.steering_limited_by, lim.torque_only_limited_by)])
+    return out
+
+
+def _odometry_array(msgs) -> np.ndarray:
+    from fourwd_sim.messages import stamp_to_seconds
+
+    seen: dict[float, tuple] = {}
+    for _, m in msgs:
+        p, q, tw = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
+        seen.setdefault(stamp_to_seconds(m.header.stamp),
+                        (stamp_to_seconds(m.header.stamp), p.x, p.y, q.z, q.w, tw.linear.x,
+                         tw.linear.y, tw.angular.z))
+    return np.array([seen[t] for t in sorted(seen)])
+
+
+def closed_loop_node_odometry(h, script: Path) -> np.ndarray:
+    """The ``closed_loop`` node on the driver script, every odometry message."""
+    from nav_msgs.msg import Odometry
+
+    odom = h.collect(Odometry, 'odom')
+    h.start('closed_loop', '-p', 'real_time_factor:=0.0', '-p', f'scenario:={script}',
+            '-p', f'hold_s:={DRIVER_END_S - 2.5}', '-p', 'wait_for_observers:=1')
+    assert h.spin_until(lambda: h.procs['closed_loop'].poll() is not None, 120), \
+        h.log('closed_loop')
+    assert h.procs['closed_loop'].returncode == 0, h.log('closed_loop')
+    assert h.spin_until(lambda: odom and _odometry_array(odom)[-1, 0] >= DRIVER_END_S - 1e-9, 10)
+    return _odometry_array(odom)
+
+
+def lockstep_odometry(h, script: Path) -> np.ndarray:
+    """Simulator, reference model, controller and driver in lockstep: every odometry."""
+    from nav_msgs.msg import Odometry
+
+    odom = h.collect(Odometry, 'odom')
+    h.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
+            '-p', f'end_time_s:={DRIVER_END_S}')
+    for exe in ('reference_model', 'controller'):
+        h.start(exe, '-p', 'use_sim_time:=true')
+    assert h.spin_until(lambda: odom, 60), h.log('simulator')
+    h.wait_for_publishers('odom')
+    h.start('driver', '-p', 'use_sim_time:=true', '-p', f'scenario:={script}', '-p',
+            f'hold_s:={DRIVER_END_S - 2.5}', params=None)
+    assert h.spin_until(lambda: h.procs['driver'].poll() is not None, 120), h.log('driver')
+    assert h.spin_until(lambda: _odometry_array(odom)[-1, 0] >= DRIVER_END_S - 1e-9, 30)
+    return _odometry_array(odom)
+
+
+def ros_outputs(tmp: Path) -> dict[str, np.ndarray]:
+    from ros_harness import Harness
+
+    script = tmp / 'drive.yaml'
+    script.write_text(DRIVER_SCRIPT)
+    out = {}
+    for name, run in (('closed_loop_node', closed_loop_node_odometry),
+                      ('lockstep', lockstep_odometry)):
+        h = Harness()
+        try:
+            out[name] = run(h, script)
+        finally:
+            h.close()
+    return out
+
+
+def load(name: str) -> dict[str, np.ndarray]:
+    with np.load(DATA / f'{name}.npz') as z:
+        return {k: z[k] for k in z.files}
+
+
+def write(name: str, arrays: dict[str, np.ndarray]) -> None:
+    DATA.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(DATA / f'{name}.npz', **arrays)
+    print(f'wrote {DATA / name}.npz: ' + ', '.join(f'{k} {v.shape}' for k, v in arrays.items()))
+
+
+if __name__ == '__main__':
+    import tempfile
+
+    sys.path.insert(0, str(ROOT / 'test'))
+    write('simulate', simulate_outputs())
+    write('closed_loop', closed_loop_outputs())
+    write('limits', limits_outputs())
+    if '--ros' in sys.argv:
+        with tempfile.TemporaryDirectory() as d:
+            write('nodes', ros_outputs(Path(d)))

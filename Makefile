@@ -40,7 +40,7 @@ $(STAMP): setup.py setup.cfg requirements-ros.txt requirements-test.txt tools/bu
 # Compile the kernels once per version of the core sources (about 20 s): ahead of time for
 # `fourwd-sim simulate`, into numba's cache for the nodes; nothing compiles after this.
 kernels: venv
-	$(PY) -m fourwd_sim.core.aot
+	$(PY) -m fourwd_sim.core.kernels
 
 test: kernels
 	$(LOOPBACK) $(PY) -m pytest $(PYTEST_ARGS)

@@ -17,9 +17,9 @@ from fourwd_sim import config_path
 from fourwd_sim.analysis.acceptance import (metric_acceleration, metric_sine_steer,
                                             metric_step_steer, metric_surface_jump,
                                             metric_torque_only)
-from fourwd_sim.core.paramfile import default_params, load_params, load_sensors
-from fourwd_sim.core.params import ModelParams
-from fourwd_sim.core.sensors import SensorSuite
+from fourwd_sim.params.files import default_params, load_params, load_sensors
+from fourwd_sim.params.model_params import ModelParams
+from fourwd_sim.params.sensor_settings import SensorSuite
 
 
 def rows_for(p: ModelParams, mode: str, sensors: SensorSuite | None = None) -> list:

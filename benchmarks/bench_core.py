@@ -20,10 +20,11 @@ import sys
 import tempfile
 import time
 
-from fourwd_sim.core.integrator import BatchIntegrator, S_JAC_EVALS, S_NEWTON_ITERS, S_STEPS
-from fourwd_sim.core.paramfile import default_params
-from fourwd_sim.core.scenario import parse_scenario, simulate
-from fourwd_sim.core.vehicle import dynamics, free_rolling_state, ND, NX
+from fourwd_sim.core.loop.scenario import parse_scenario, simulate
+from fourwd_sim.core.model.kernel_layout import param_array
+from fourwd_sim.core.model.vehicle import dynamics, free_rolling_state, ND, NX
+from fourwd_sim.core.solver.integrator import BatchIntegrator, S_JAC_EVALS, S_NEWTON_ITERS, S_STEPS
+from fourwd_sim.params.files import default_params
 import numpy as np
 from scipy.integrate import solve_ivp
 
@@ -61,7 +62,7 @@ def time_cli(doc: dict, suffix: str = '.json') -> float:
 
 
 def time_lsoda(params, sc) -> tuple[float, int]:
-    p = params.to_array()
+    p = param_array(params)
     diag = np.empty((4, ND))
     x = free_rolling_state(params, sc.initial_speed)
     bounds = list(sc.times) + [sc.duration]
@@ -96,9 +97,9 @@ def time_batch(params, n: int = 2000, steps: int = 500) -> float:
 
 
 def time_pure(seconds: float = 1.0) -> float:
-    code = ('import time\nfrom fourwd_sim.core.paramfile import default_params\n'
-            'from fourwd_sim.core.integrator import Integrator\n'
-            'from fourwd_sim.core.vehicle import free_rolling_state\n'
+    code = ('import time\nfrom fourwd_sim.params.files import default_params\n'
+            'from fourwd_sim.core.solver.integrator import Integrator\n'
+            'from fourwd_sim.core.model.vehicle import free_rolling_state\n'
             'p = default_params(); i = Integrator(p, free_rolling_state(p, 3.0))\n'
             'i.set_input([0.1, 0.03, 0.03, 0.03, 0.03]); t0 = time.perf_counter()\n'
             f'i.advance({int(seconds * 1000)}); print(time.perf_counter() - t0)\n')

@@ -22,8 +22,8 @@ import tempfile
 import time
 
 from _common import Probe, start_car
-from fourwd_sim.core.settings import node_specs
 from fourwd_sim.messages import stamp_to_seconds
+from fourwd_sim.params.node_settings import node_specs
 
 #: The nodes' timeouts as the parameters file leaves them (the schema's defaults), s.
 COMMAND_TIMEOUT_S = float(node_specs('simulator')['command_timeout_s'].default)

@@ -16,11 +16,11 @@ from __future__ import annotations
 from dataclasses import replace
 import sys
 
-from fourwd_sim.core.integrator import (BatchIntegrator, S_FAILURES, S_NEWTON_ITERS, S_STEPS,
-                                        S_SUBSTEPS)
-from fourwd_sim.core.paramfile import default_params
-from fourwd_sim.core.surfaces import SURFACES
-from fourwd_sim.core.vehicle import free_rolling_state, OMEGA_FL
+from fourwd_sim.core.model.vehicle import free_rolling_state, OMEGA_FL
+from fourwd_sim.core.solver.integrator import (BatchIntegrator, S_FAILURES, S_NEWTON_ITERS,
+                                               S_STEPS, S_SUBSTEPS)
+from fourwd_sim.params.files import default_params
+from fourwd_sim.params.surfaces import SURFACES
 import numpy as np
 
 

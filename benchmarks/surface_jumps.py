@@ -13,8 +13,8 @@ from __future__ import annotations
 import math
 import sys
 
-from fourwd_sim.core.closed_loop import constant_input, Manoeuvre, run, step_input
-from fourwd_sim.core.paramfile import default_params
+from fourwd_sim.core.loop.manoeuvres import constant_input, Manoeuvre, run, step_input
+from fourwd_sim.params.files import default_params
 import numpy as np
 
 

@@ -17,7 +17,7 @@ import time
 from typing import Callable, Mapping, Sequence
 
 from . import topics
-from .core.errors import FourWDError
+from .errors import FourWDError
 
 #: Wall seconds every node gets to come up and connect (a fresh numba cache compiles).
 START_TIMEOUT_S = 120.0

@@ -12,7 +12,7 @@ from pathlib import Path
 import sys
 from typing import Sequence
 
-from .core.errors import FourWDError
+from .errors import FourWDError
 
 
 class SimulationFailed(Exception):
@@ -22,10 +22,10 @@ class SimulationFailed(Exception):
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from .core.integrator import S_FAILURES, S_STEPS
-    from .core.paramfile import node_setting, read_params_file
-    from .core.flat_keys import from_flat
-    from .core.scenario import load_scenario, simulate, write_csv
+    from .core.solver.integrator import S_FAILURES, S_STEPS
+    from .params.files import node_setting, read_params_file
+    from .params.flat_keys import from_flat
+    from .core.loop.scenario import load_scenario, simulate, write_csv
 
     flat = read_params_file(args.params)
     try:
@@ -49,8 +49,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_linear_steady_state(args: argparse.Namespace) -> int:
-    from .core.paramfile import load_params
-    from .core.reference import LinearModel
+    from .params.files import load_params
+    from .core.control.reference import LinearModel
 
     params = load_params(args.params)
     ss = LinearModel.from_params(params).steady_state(args.speed, math.radians(args.steering_deg))
@@ -77,7 +77,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_urdf(args: argparse.Namespace) -> int:
-    from .core.paramfile import load_params
+    from .params.files import load_params
     from .description import urdf
 
     print(urdf(load_params(args.params).vehicle, args.prefix), end='')
@@ -152,8 +152,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 
 
 def _cmd_limits(args: argparse.Namespace) -> int:
-    from .core.paramfile import load_params
-    from .core.surfaces import surface
+    from .params.files import load_params
+    from .params.surfaces import surface
     from .analysis.limits import run_limits
 
     params = load_params(args.params)
@@ -177,7 +177,7 @@ def _cmd_bag_repair(args: argparse.Namespace) -> int:
 
 def _params_for(args: argparse.Namespace):
     """Return the car to assume: --params, else the bag's own, else the default file."""
-    from .core.paramfile import load_params
+    from .params.files import load_params
 
     if args.params is not None:
         return load_params(args.params), args.params
@@ -201,8 +201,8 @@ def _load_run(path: Path):
 
 def parameters_markdown() -> str:
     """Return docs/parameters.md: every parameter of every node, from the schema."""
-    from .core.validation import DYNAMIC_INDEX_RANGE, MIN_WHEEL_INERTIA_RATIO
-    from .core.settings import ALL_SPECS, NODE_SPECS
+    from .params.validation import DYNAMIC_INDEX_RANGE, MIN_WHEEL_INERTIA_RATIO
+    from .params.node_settings import ALL_SPECS, NODE_SPECS
 
     lines = ['# Parameters', '',
              'Generated from the schema (`fourwd-sim params --markdown > docs/parameters.md`;',
@@ -233,8 +233,8 @@ def _cmd_params(args: argparse.Namespace) -> int:
     if args.markdown:
         print(parameters_markdown(), end='')
         return 0
-    from .core.paramfile import node_setting, read_params_file
-    from .core.settings import node_specs
+    from .params.files import node_setting, read_params_file
+    from .params.node_settings import node_specs
 
     flat = read_params_file(args.params, args.node)
     values = {k: node_setting(flat, k, args.node) for k in node_specs(args.node)}

@@ -20,9 +20,9 @@ from xml.etree import ElementTree
 import numpy as np
 
 from . import topics
-from .core.errors import InputError
-from .core.params import VehicleParams
-from .core.vehicle import WHEEL_NAMES
+from .core.model.vehicle import WHEEL_NAMES
+from .errors import InputError
+from .params.groups import VehicleParams
 
 WHEEL_JOINTS = tuple(f'wheel_{w}_joint' for w in WHEEL_NAMES)
 WHEEL_LINKS = tuple(f'wheel_{w}_link' for w in WHEEL_NAMES)

@@ -13,9 +13,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .core.reference_loop import Target
-from .core.vehicle import (DIAG_NAMES, OMEGA_FL, STEERING, VX, VY, WHEEL_NAMES, X, Y, YAW,
-                           YAW_RATE)
+from .core.loop.reference_loop import Target
+from .core.model.vehicle import (DIAG_NAMES, OMEGA_FL, STEERING, VX, VY, WHEEL_NAMES, X, Y, YAW,
+                                 YAW_RATE)
 from .description import JOINT_STATE_NAMES, STEERING_JOINT, WHEEL_JOINTS  # noqa: F401
 
 #: Layout of the ``tyre_states`` Float64MultiArray: 4 wheels x 6 quantities, row-major.
@@ -210,8 +210,8 @@ class CarStateMessages:
     One car's state messages (odom, odom -> base_link, joint_states, tyre_states).
 
     Built once with their frames and filled per published state from a core
-    :class:`~fourwd_sim.core.session.Session`: the simulator and ``closed_loop`` publish
-    the same messages for the same state.
+    :class:`~fourwd_sim.core.loop.stepping.SteppingSession`: the simulator and ``closed_loop``
+    publish the same messages for the same state.
     """
 
     def __init__(self, odom_frame: str, base_frame: str) -> None:

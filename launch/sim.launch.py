@@ -24,7 +24,7 @@ PACKAGE = 'fourwd_sim'
 
 def _nodes(context, *args, **kwargs):
     from fourwd_sim.bringup import check_namespace, stack
-    from fourwd_sim.core.paramfile import load_params
+    from fourwd_sim.params.files import load_params
     from fourwd_sim.description import urdf
 
     share = get_package_share_directory(PACKAGE)

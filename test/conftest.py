@@ -4,8 +4,8 @@ from __future__ import annotations
 from pathlib import Path
 import sys
 
-from fourwd_sim.core.paramfile import default_params
-from fourwd_sim.core.params import ModelParams
+from fourwd_sim.params.files import default_params
+from fourwd_sim.params.model_params import ModelParams
 import numpy as np
 import pytest
 

@@ -39,8 +39,8 @@ def _cars() -> dict:
 
 
 def simulate_outputs() -> dict[str, np.ndarray]:
-    """``fourwd-sim simulate``'s table (every CSV column), ahead of time and JIT."""
-    from fourwd_sim.core.scenario import parse_scenario, simulate, trajectory_table
+    """Return ``fourwd-sim simulate``'s table (every CSV column), ahead of time and JIT."""
+    from fourwd_sim.core.loop.scenario import parse_scenario, simulate, trajectory_table
 
     out = {}
     scenario = parse_scenario(SCENARIO)
@@ -52,9 +52,9 @@ def simulate_outputs() -> dict[str, np.ndarray]:
 
 
 def closed_loop_outputs() -> dict[str, np.ndarray]:
-    """The offline closed loop of the acceptance figures (ground truth and sensors)."""
+    """Return the offline closed loop of the acceptance figures (ground truth, sensors)."""
     from fourwd_sim.analysis.acceptance import metric_sine_steer, metric_step_steer
-    from fourwd_sim.core.paramfile import load_sensors
+    from fourwd_sim.params.files import load_sensors
 
     cars = _cars()
     sensors = load_sensors(CONFIG / 'model_car_realistic.yaml')
@@ -102,7 +102,7 @@ def _odometry_array(msgs) -> np.ndarray:
 
 
 def closed_loop_node_odometry(h, script: Path) -> np.ndarray:
-    """The ``closed_loop`` node on the driver script, every odometry message."""
+    """Return every odometry message of the ``closed_loop`` node on the driver script."""
     from nav_msgs.msg import Odometry
 
     odom = h.collect(Odometry, 'odom')
@@ -116,7 +116,7 @@ def closed_loop_node_odometry(h, script: Path) -> np.ndarray:
 
 
 def lockstep_odometry(h, script: Path) -> np.ndarray:
-    """Simulator, reference model, controller and driver in lockstep: every odometry."""
+    """Return every odometry of simulator, reference model, controller and driver in lockstep."""
     from nav_msgs.msg import Odometry
 
     odom = h.collect(Odometry, 'odom')

@@ -8,7 +8,7 @@ import sys
 from fourwd_sim.analysis.report import steady_segments, write_report
 from fourwd_sim.analysis.series import load_series
 from fourwd_sim.bag.from_trajectory import write_trajectory_bag
-from fourwd_sim.core.scenario import parse_scenario, simulate
+from fourwd_sim.core.loop.scenario import parse_scenario, simulate
 import pytest
 
 

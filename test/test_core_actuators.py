@@ -4,12 +4,12 @@ from __future__ import annotations
 from dataclasses import replace
 import math
 
-from fourwd_sim.core.actuators import is_ideal
-from fourwd_sim.core.errors import ParameterError
-from fourwd_sim.core.flat_keys import from_flat, to_flat
-from fourwd_sim.core.scenario import parse_scenario, simulate
-from fourwd_sim.core.session import Session
-from fourwd_sim.core.vehicle import motor_limit, OMEGA_FL, STEERING, TAU_FL
+from fourwd_sim.core.loop.scenario import parse_scenario, simulate
+from fourwd_sim.core.loop.stepping import SteppingSession
+from fourwd_sim.core.model.vehicle import motor_limit, OMEGA_FL, STEERING, TAU_FL
+from fourwd_sim.core.solver.actuators import is_ideal
+from fourwd_sim.errors import ParameterError
+from fourwd_sim.params.flat_keys import from_flat, to_flat
 import numpy as np
 from numpy.testing import assert_allclose, assert_array_equal
 import pytest
@@ -39,7 +39,7 @@ def servo_step_analytic(t: float, step: float) -> float:
 @pytest.mark.parametrize('dt_s', [1e-3, 5e-4, 2e-3])
 def test_the_servo_follows_dead_time_rate_limit_and_lag_exactly_at_any_physics_rate(
         car, dt_s) -> None:
-    s = Session(servo(car, dead_time=DEAD, time_constant=LAG, rate_limit=RATE), dt_s, 2.0)
+    s = SteppingSession(servo(car, dead_time=DEAD, time_constant=LAG, rate_limit=RATE), dt_s, 2.0)
     s.set_steering(0, 0.3)
     got, want = [], []
     for k in range(1, 41):
@@ -55,7 +55,7 @@ def test_the_servo_follows_dead_time_rate_limit_and_lag_exactly_at_any_physics_r
 
 
 def test_a_rate_limited_servo_without_lag_ramps_and_stops_on_the_target(car) -> None:
-    s = Session(servo(car, rate_limit=2.0), 1e-3, 2.0)
+    s = SteppingSession(servo(car, rate_limit=2.0), 1e-3, 2.0)
     s.set_steering(0, -0.1)
     s.advance_to(0.03)
     assert_allclose(s.achieved_input(0)[STEERING], -0.06, atol=1e-12)
@@ -66,7 +66,7 @@ def test_a_rate_limited_servo_without_lag_ramps_and_stops_on_the_target(car) -> 
 
 
 def test_dead_band_holds_small_changes_and_bias_offsets_the_angle(car) -> None:
-    s = Session(servo(car, dead_band=0.01, bias=0.005, time_constant=0.01), 1e-3, 2.0)
+    s = SteppingSession(servo(car, dead_band=0.01, bias=0.005, time_constant=0.01), 1e-3, 2.0)
     assert s.achieved_input(0)[STEERING] == 0.005      # centred on its bias at start
     s.set_steering(0, 0.008)                           # inside the band: stays
     s.advance_to(0.3)
@@ -94,7 +94,7 @@ def test_motor_envelope_points() -> None:
 
 def test_motor_lag_and_dead_time_are_exact_and_the_effort_is_the_envelope(car) -> None:
     p = motor(car, time_constant=0.02, dead_time=0.01)
-    s = Session(p, 1e-3, 2.0, command_timeout_s=10.0)
+    s = SteppingSession(p, 1e-3, 2.0, command_timeout_s=10.0)
     s.set_torques(0, [0.4] * 4, 0.0)
     for t in (0.005, 0.01, 0.03, 0.05):
         s.advance_to(t)
@@ -102,7 +102,7 @@ def test_motor_lag_and_dead_time_are_exact_and_the_effort_is_the_envelope(car) -
         assert_allclose(s.achieved_input(0)[TAU_FL:], [want] * 4, atol=1e-12)
     # a motor with a low no-load speed delivers less than is asked at speed
     q = motor(car, stall_torque=0.6, no_load_speed=60.0)
-    s = Session(q, 1e-3, 2.0, command_timeout_s=10.0)
+    s = SteppingSession(q, 1e-3, 2.0, command_timeout_s=10.0)
     s.set_torques(0, [0.5] * 4, 0.0)
     s.advance_to(0.2)
     w = s.state(0)[OMEGA_FL:OMEGA_FL + 4]
@@ -111,12 +111,12 @@ def test_motor_lag_and_dead_time_are_exact_and_the_effort_is_the_envelope(car) -
 
 def test_the_motors_cap_the_wheel_speed_at_no_load(car) -> None:
     q = motor(car, stall_torque=0.6, no_load_speed=80.0)
-    s = Session(q, 1e-3, 0.0, command_timeout_s=100.0)
+    s = SteppingSession(q, 1e-3, 0.0, command_timeout_s=100.0)
     s.set_torques(0, [0.6] * 4, 0.0)
     s.advance_to(8.0)
     w = s.state(0)[OMEGA_FL:OMEGA_FL + 4]
     assert np.all(w < 80.0) and np.all(w > 60.0)         # near, never past no-load
-    ideal = Session(car, 1e-3, 0.0, command_timeout_s=100.0)
+    ideal = SteppingSession(car, 1e-3, 0.0, command_timeout_s=100.0)
     ideal.set_torques(0, [0.6] * 4, 0.0)
     ideal.advance_to(2.0)
     assert np.all(ideal.state(0)[OMEGA_FL:OMEGA_FL + 4] > 100.0)   # no limit: it goes on
@@ -131,7 +131,7 @@ def test_simulate_and_the_session_give_the_same_actuated_car_bit_for_bit(car) ->
                'torques': [0.3 + 0.2 * math.sin(0.05 * k)] * 4} for k in range(200)]
     tr = simulate(p, parse_scenario({'duration': 2.0, 'initial_speed': 2.0,
                                      'output_rate': 100, 'inputs': inputs}))
-    s = Session(p, 1e-3, 2.0)
+    s = SteppingSession(p, 1e-3, 2.0)
     xs = []
     for k, step in enumerate(inputs):
         s.set_steering(0, step['steering'])
@@ -151,7 +151,7 @@ def test_actuated_integration_converges_with_the_step(car) -> None:
               time_constant=0.02, dead_time=0.005)
     end = {}
     for dt in (1e-3, 1e-4):
-        s = Session(p, dt, 2.0)
+        s = SteppingSession(p, dt, 2.0)
         for k in range(1, 201):
             s.set_steering(0, 0.15 * math.sin(0.03 * k))
             s.set_torques(0, [0.2 + 0.1 * math.sin(0.05 * k)] * 4, s.time_s)

@@ -6,8 +6,8 @@ import os
 import subprocess
 import sys
 
-from fourwd_sim.core import aot
-from fourwd_sim.core.scenario import parse_scenario, simulate
+from fourwd_sim.core.loop.scenario import parse_scenario, simulate
+from fourwd_sim.core.solver import aot
 from numpy.testing import assert_array_equal
 
 
@@ -41,9 +41,9 @@ def test_simulate_as_a_command_never_imports_numba(tmp_path) -> None:
 
 _OTHER_CPU_CHECK = """
 import numpy as np
-from fourwd_sim.core import aot
-from fourwd_sim.core.paramfile import default_params
-from fourwd_sim.core.scenario import parse_scenario, simulate
+from fourwd_sim.core.solver import aot
+from fourwd_sim.params.files import default_params
+from fourwd_sim.core.loop.scenario import parse_scenario, simulate
 assert aot.load() is not None, 'set-up did not build the module'
 rng = np.random.default_rng(3)
 inputs = [{'t': 0.05 * k, 'steering': float(rng.uniform(-0.3, 0.3)),
@@ -64,7 +64,7 @@ def test_the_ahead_of_time_kernel_matches_the_jit_when_the_cpu_name_hides_its_fe
     # compile in the process that ran pycc can reuse pycc's compiled callees)
     env = dict(os.environ, HOME=str(tmp_path), NUMBA_CPU_NAME='x86-64')
     env.pop('NUMBA_CACHE_DIR', None)
-    subprocess.run([sys.executable, '-m', 'fourwd_sim.core.aot'], capture_output=True,
+    subprocess.run([sys.executable, '-m', 'fourwd_sim.core.kernels'], capture_output=True,
                    timeout=600, env=env, check=True)
     res = subprocess.run([sys.executable, '-c', _OTHER_CPU_CHECK], capture_output=True,
                          text=True, timeout=600, env=env)

@@ -4,13 +4,13 @@ from __future__ import annotations
 import math
 
 from fourwd_sim.bringup import check_namespace, stack
-from fourwd_sim.core.errors import FourWDError, InputError
-from fourwd_sim.core.paramfile import default_params
-from fourwd_sim.core.reference import ReferenceGenerator
-from fourwd_sim.core.reference_loop import ReferenceRunner, Target
-from fourwd_sim.core.teleop import apply_key, split_keys, TeleopCommand, TeleopLimits
+from fourwd_sim.core.control.reference import ReferenceGenerator
+from fourwd_sim.core.loop.reference_loop import ReferenceRunner, Target
 from fourwd_sim.description import (DescriptionError, joint_positions, joint_transform,
                                     parse_joints, quaternion_from_rpy, tyre_force_geometry, urdf)
+from fourwd_sim.errors import FourWDError, InputError
+from fourwd_sim.nodes.teleop_keys import apply_key, split_keys, TeleopCommand, TeleopLimits
+from fourwd_sim.params.files import default_params
 import numpy as np
 import pytest
 

@@ -6,10 +6,11 @@ import math
 from fourwd_sim.analysis.acceptance import (metric_acceleration, metric_sine_steer,
                                             metric_step_steer, metric_surface_jump,
                                             metric_torque_only)
-from fourwd_sim.core import closed_loop
-from fourwd_sim.core.controller import ControllerConfig, TrackingController
-from fourwd_sim.core.errors import InputError
-from fourwd_sim.core.reference import LinearModel, ReferenceGenerator, with_understeer
+from fourwd_sim.core.control.reference import LinearModel, ReferenceGenerator, with_understeer
+from fourwd_sim.core.control.tracking import TrackingController
+from fourwd_sim.core.loop import manoeuvres
+from fourwd_sim.errors import InputError
+from fourwd_sim.params.controller_gains import ControllerConfig
 import numpy as np
 import pytest
 
@@ -83,10 +84,10 @@ def test_surface_jump_to_ice_does_not_spin(car) -> None:
 def test_friction_deficit_detection_limits_side_slip_on_ice(car, speed, steer) -> None:
     """Dry -> ice in a steady corner: the slide stays small; wet and snow are untouched."""
     def ice_run(surface: str):
-        man = closed_loop.Manoeuvre(5.0, speed, closed_loop.step_input(0.5, steer),
-                                    closed_loop.constant_input(0.0),
-                                    surface_switch=(2.0, surface))
-        return closed_loop.run(car, man)
+        man = manoeuvres.Manoeuvre(5.0, speed, manoeuvres.step_input(0.5, steer),
+                                   manoeuvres.constant_input(0.0),
+                                   surface_switch=(2.0, surface))
+        return manoeuvres.run(car, man)
 
     res = ice_run('ice')
     assert math.degrees(np.max(np.abs(res.beta))) <= 7.5
@@ -112,8 +113,8 @@ def test_controller_rejects_bad_config_and_input(car) -> None:
 @pytest.mark.parametrize('speed, steer', [(1.0, 0.3), (1.5, 0.25), (2.0, 0.2)])
 def test_low_speed_kinematic_side_slip_does_not_start_the_stabiliser(car, speed, steer) -> None:
     """At low speed and large steering |beta| > max_side_slip is normal: keep tracking r_r."""
-    res = closed_loop.run(car, closed_loop.Manoeuvre(
-        6.0, speed, closed_loop.step_input(0.5, steer), closed_loop.constant_input(0.0)))
+    res = manoeuvres.run(car, manoeuvres.Manoeuvre(
+        6.0, speed, manoeuvres.step_input(0.5, steer), manoeuvres.constant_input(0.0)))
     assert math.degrees(abs(res.beta[-1])) > 5.0           # beyond max_side_slip
     late = res.t > 3.0
     rms = np.sqrt(np.mean((res.yaw_rate[late] - res.ref[late, 2]) ** 2))
@@ -138,9 +139,9 @@ def test_hard_braking_to_standstill_never_drives_backwards(car) -> None:
     (The speed error once used |v|: a car rolling backwards looked fast, and braking it
     drove it backwards at 5-6 m/s.)
     """
-    from fourwd_sim.core.closed_loop import constant_input, Manoeuvre
+    from fourwd_sim.core.loop.manoeuvres import constant_input, Manoeuvre
 
-    res = closed_loop.run(car, Manoeuvre(4.0, 2.0, constant_input(0.0), constant_input(-20.0)))
+    res = manoeuvres.run(car, Manoeuvre(4.0, 2.0, constant_input(0.0), constant_input(-20.0)))
     assert res.ref[-1, 0] == 0.0
     assert np.max(res.x) - res.x[-1] < 0.02          # it never rolls back more than 2 cm
     assert abs(res.v[-1]) < 0.02

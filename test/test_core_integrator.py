@@ -7,11 +7,12 @@ from pathlib import Path
 import subprocess
 import sys
 
-from fourwd_sim.core.errors import InputError
-from fourwd_sim.core.integrator import BatchIntegrator, Integrator, S_SPIN_STEPS, S_SUBSTEPS
-from fourwd_sim.core.scenario import parse_scenario, simulate
-from fourwd_sim.core.vehicle import (dynamics, free_rolling_state, ND, NX, OMEGA_FL, VX, VY, X,
-                                     Y, YAW_RATE)
+from fourwd_sim.core.loop.scenario import parse_scenario, simulate
+from fourwd_sim.core.model.kernel_layout import param_array
+from fourwd_sim.core.model.vehicle import (dynamics, free_rolling_state, ND, NX, OMEGA_FL, VX, VY,
+                                           X, Y, YAW_RATE)
+from fourwd_sim.core.solver.integrator import BatchIntegrator, Integrator, S_SPIN_STEPS, S_SUBSTEPS
+from fourwd_sim.errors import InputError
 import numpy as np
 from numpy.testing import assert_allclose, assert_array_equal
 import pytest
@@ -26,7 +27,7 @@ SCENARIO = {'initial_speed': 3.0, 'duration': 5.0, 'output_rate': 100, 'inputs':
 
 
 def radau_reference(params, sc, t_out):
-    p = params.to_array()
+    p = param_array(params)
     diag = np.empty((4, ND))
 
     def rhs_for(u):
@@ -122,10 +123,10 @@ def test_pure_python_path_matches_compiled(car) -> None:
     """NUMBA_DISABLE_JIT=1 runs the same source uncompiled: results agree."""
     code = (
         'import json, numpy as np\n'
-        'from fourwd_sim.core.paramfile import default_params\n'
-        'from fourwd_sim.core.integrator import Integrator\n'
-        'from fourwd_sim.core.vehicle import free_rolling_state\n'
-        'from fourwd_sim.core import jit\n'
+        'from fourwd_sim.params.files import default_params\n'
+        'from fourwd_sim.core.solver.integrator import Integrator\n'
+        'from fourwd_sim.core.model.vehicle import free_rolling_state\n'
+        'from fourwd_sim.core.model import jit\n'
         'p = default_params(); i = Integrator(p, free_rolling_state(p, 2.0))\n'
         'i.set_input([0.1, 0.05, 0.1, 0.05, 0.1]); i.advance(200)\n'
         "print(json.dumps({'jit': jit.JIT_ENABLED, 'x': i.x.tolist()}))\n")
@@ -146,9 +147,9 @@ def test_hot_path_allocates_nothing_per_step() -> None:
     code = (
         'import json\n'
         'from numba.core.runtime import rtsys\n'
-        'from fourwd_sim.core.paramfile import default_params\n'
-        'from fourwd_sim.core.integrator import Integrator\n'
-        'from fourwd_sim.core.vehicle import free_rolling_state\n'
+        'from fourwd_sim.params.files import default_params\n'
+        'from fourwd_sim.core.solver.integrator import Integrator\n'
+        'from fourwd_sim.core.model.vehicle import free_rolling_state\n'
         'p = default_params(); i = Integrator(p, free_rolling_state(p, 2.0))\n'
         'i.set_input([0.1, 0.05, 0.1, 0.05, 0.1]); i.advance(10)\n'
         'counts = []\n'
@@ -201,7 +202,7 @@ def test_converges_beyond_the_friction_limit_at_tiny_wheel_inertia(car, rng) -> 
     """Full drive/brake torque above mu Fz r, J_w = 1e-5, from creeping speeds: no failed step."""
     from dataclasses import replace
 
-    from fourwd_sim.core.integrator import S_FAILURES
+    from fourwd_sim.core.solver.integrator import S_FAILURES
 
     stiff = replace(car, vehicle=replace(car.vehicle, wheel_inertia=1e-5))
     limit = stiff.tyre.peak_mu * stiff.front_wheel_load * stiff.front_static_radius
@@ -220,8 +221,8 @@ def test_converges_beyond_the_friction_limit_at_tiny_wheel_inertia(car, rng) -> 
 def test_kernels_are_cached_in_the_packages_cache_whoever_imported_numba_first(tmp_path) -> None:
     """Cache kernels in our directory although numba was imported first (it read the env)."""
     code = ('import numba\n'                  # before fourwd_sim: the variable comes too late
-            'from fourwd_sim.core import jit\n'
-            'from fourwd_sim.core.tyre import wheel_force\n'
+            'from fourwd_sim.core.model import jit\n'
+            'from fourwd_sim.core.model.tyre import wheel_force\n'
             'wheel_force(1.0, 0.0, 20.0, 0.05, 8.0, 1.28, 23.99, 0.52, 0.5)\n'
             'print(jit.CACHE_DIR)\n')
     env = {k: v for k, v in os.environ.items() if k != 'NUMBA_CACHE_DIR'} | {

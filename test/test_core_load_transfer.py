@@ -3,10 +3,10 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from fourwd_sim.core.errors import ParameterError
-from fourwd_sim.core.integrator import Integrator
-from fourwd_sim.core.vehicle import (D_FX, D_FY, D_FZ, diagnostics, f, free_rolling_state, NX,
-                                     OMEGA_FL, STEERING, VX, VY, YAW_RATE)
+from fourwd_sim.core.model.vehicle import (D_FX, D_FY, D_FZ, diagnostics, f, free_rolling_state,
+                                           NX, OMEGA_FL, STEERING, VX, VY, YAW_RATE)
+from fourwd_sim.core.solver.integrator import Integrator
+from fourwd_sim.errors import ParameterError
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest

@@ -4,12 +4,12 @@ from __future__ import annotations
 import math
 
 from fourwd_sim.analysis.acceptance import metric_step_steer, metric_surface_jump
-from fourwd_sim.core.closed_loop import constant_input, Manoeuvre, run, step_input
-from fourwd_sim.core.errors import InputError
-from fourwd_sim.core.integrator import Integrator
-from fourwd_sim.core.observer import ObserverConfig, SideSlipObserver
-from fourwd_sim.core.paramfile import load_params, load_sensors
-from fourwd_sim.core.vehicle import f, free_rolling_state, OMEGA_FL, VX, VY, YAW_RATE
+from fourwd_sim.core.control.observer import ObserverConfig, SideSlipObserver
+from fourwd_sim.core.loop.manoeuvres import constant_input, Manoeuvre, run, step_input
+from fourwd_sim.core.model.vehicle import f, free_rolling_state, OMEGA_FL, VX, VY, YAW_RATE
+from fourwd_sim.core.solver.integrator import Integrator
+from fourwd_sim.errors import InputError
+from fourwd_sim.params.files import load_params, load_sensors
 import numpy as np
 from numpy.testing import assert_allclose, assert_array_equal
 import pytest

@@ -5,17 +5,18 @@ from pathlib import Path
 import subprocess
 import sys
 
-from fourwd_sim.core.errors import ParameterError
-from fourwd_sim.core.flat_keys import from_flat, to_flat
-from fourwd_sim.core.paramfile import load_params, read_params_file
-from fourwd_sim.core.surfaces import SURFACES
+from fourwd_sim.errors import ParameterError
+from fourwd_sim.params.files import load_params, read_params_file
+from fourwd_sim.params.flat_keys import from_flat, to_flat
+from fourwd_sim.params.surfaces import SURFACES
 from numpy.testing import assert_allclose
 import pytest
 
 
 def test_core_import_loads_no_rclpy() -> None:
-    code = ('import sys; import fourwd_sim.core, fourwd_sim.core.integrator, '
-            'fourwd_sim.core.reference, fourwd_sim.core.scenario, fourwd_sim.core.vehicle; '
+    code = ('import sys; import fourwd_sim.core, fourwd_sim.core.solver.integrator, '
+            'fourwd_sim.core.control.reference, fourwd_sim.core.loop.scenario, '
+            'fourwd_sim.core.model.vehicle; '
             'import fourwd_sim.cli; '
             "bad = [m for m in sys.modules if m.startswith(('rclpy', 'rosidl', 'std_msgs'))]; "
             'print(bad); sys.exit(1 if bad else 0)')

@@ -4,11 +4,11 @@ from __future__ import annotations
 import math
 
 from fourwd_sim.analysis.report_tables import ALL_TABLES
-from fourwd_sim.core.errors import InputError
-from fourwd_sim.core.paramfile import load_params
-from fourwd_sim.core.reference import LinearModel, U_DELTA
-from fourwd_sim.core.vehicle import (diagnostics, f, free_rolling_state, NU, OMEGA_FL, STEERING,
-                                     VX, VY, YAW_RATE)
+from fourwd_sim.core.control.reference import LinearModel, U_DELTA
+from fourwd_sim.core.model.vehicle import (diagnostics, f, free_rolling_state, NU, OMEGA_FL,
+                                           STEERING, VX, VY, YAW_RATE)
+from fourwd_sim.errors import InputError
+from fourwd_sim.params.files import load_params
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest
@@ -103,7 +103,7 @@ def test_closed_form_zero_order_hold_equals_expm(car, rng) -> None:
     """zoh_2x2 (the reference's step) against scipy's expm of the augmented matrix."""
     from scipy.linalg import expm
 
-    from fourwd_sim.core.reference import LinearModel, zoh_2x2
+    from fourwd_sim.core.control.reference import LinearModel, zoh_2x2
 
     lin = LinearModel.from_params(car)
     cases = [(*lin.lateral_matrices(v), dt) for v in np.linspace(0.5, 25.0, 25)

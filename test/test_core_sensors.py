@@ -3,10 +3,12 @@ from __future__ import annotations
 
 import math
 
-from fourwd_sim.core.errors import InputError
-from fourwd_sim.core.integrator import Integrator
-from fourwd_sim.core.sensors import DelayLine, Encoders, every_nth, Imu, ImuConfig
-from fourwd_sim.core.vehicle import f, free_rolling_state, NU, STEERING, TAU_FL, VX, VY, YAW_RATE
+from fourwd_sim.core.loop.sensors import DelayLine, Encoders, every_nth, Imu
+from fourwd_sim.core.model.vehicle import (f, free_rolling_state, NU, STEERING, TAU_FL, VX, VY,
+                                           YAW_RATE)
+from fourwd_sim.core.solver.integrator import Integrator
+from fourwd_sim.errors import InputError
+from fourwd_sim.params.sensor_settings import ImuConfig
 import numpy as np
 from numpy.testing import assert_allclose, assert_array_equal
 import pytest
@@ -58,7 +60,7 @@ def test_encoders_quantise_angles_and_measure_speed_from_ticks() -> None:
     tick = 2 * math.pi / 100
     omega = np.array([10.0, 10.0, -5.0, 0.0])
     out = []
-    for k in range(60):                    # turned angles, not wrapped (Session.wheel_travel)
+    for k in range(60):                    # turned angles, not wrapped (wheel_travel)
         out.append(enc.measure(0.01 * k, omega * 0.01 * k + 0.001))
     ang = np.array([o.angles for o in out])
     assert_allclose(np.mod(ang / tick + 1e-9, 1.0), 0.0, atol=1e-6)   # whole ticks
@@ -81,7 +83,7 @@ def test_dead_time_and_rates_are_checked() -> None:
 
 
 def test_dead_reckoning_follows_a_steady_turn_from_encoders_and_gyro() -> None:
-    from fourwd_sim.core.sensors import DeadReckoning
+    from fourwd_sim.core.loop.sensors import DeadReckoning
 
     dr = DeadReckoning(0.05, (1.0, 2.0, 0.0))
     v, r = 2.0, 0.5

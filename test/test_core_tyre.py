@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import math
 
-from fourwd_sim.core.surfaces import SURFACES
-from fourwd_sim.core.tyre import mu_over_slip, wheel_force
+from fourwd_sim.core.model.tyre import mu_over_slip, wheel_force
+from fourwd_sim.params.surfaces import SURFACES
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest

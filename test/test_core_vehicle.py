@@ -4,11 +4,12 @@ from __future__ import annotations
 from dataclasses import replace
 import math
 
-from fourwd_sim.core.errors import InputError
-from fourwd_sim.core.integrator import Integrator
-from fourwd_sim.core.vehicle import (diagnostics, f, free_rolling_state, kinetic_energy, NU, NX,
-                                     OMEGA_FL, OMEGA_RR, speed_and_side_slip, STEERING, TAU_FL,
-                                     TAU_FR, TAU_RL, TAU_RR, VX, VY, X, Y, YAW, YAW_RATE)
+from fourwd_sim.core.model.vehicle import (diagnostics, f, free_rolling_state, kinetic_energy, NU,
+                                           NX, OMEGA_FL, OMEGA_RR, speed_and_side_slip, STEERING,
+                                           TAU_FL, TAU_FR, TAU_RL, TAU_RR, VX, VY, X, Y, YAW,
+                                           YAW_RATE)
+from fourwd_sim.core.solver.integrator import Integrator
+from fourwd_sim.errors import InputError
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest

@@ -114,7 +114,7 @@ def test_several_cars_have_their_own_frames_and_a_static_map(ros) -> None:
 def test_urdf_is_read_by_urdfdom_with_wheels_on_the_ground(tmp_path) -> None:
     from urdf_parser_py.urdf import URDF
 
-    from fourwd_sim.core.paramfile import load_params
+    from fourwd_sim.params.files import load_params
 
     params = load_params(PARAMS)
     out = subprocess.run([str(BIN / 'fourwd-sim'), 'urdf', '--params', str(PARAMS), '--prefix',
@@ -226,8 +226,8 @@ def test_markers_only_while_watched_and_the_path_kept_meanwhile(ros) -> None:
 
 
 def test_markers_draw_the_tyre_forces_of_tyre_states(ros) -> None:
-    from fourwd_sim.core.paramfile import load_params
-    from fourwd_sim.core.vehicle import D_FX, D_FY, D_FZ, ND
+    from fourwd_sim.params.files import load_params
+    from fourwd_sim.core.model.vehicle import D_FX, D_FY, D_FZ, ND
     from fourwd_sim.description import FORCE_SCALE_M_PER_N
 
     params = load_params(PARAMS)

@@ -7,8 +7,8 @@ import sys
 from fourwd_sim.analysis.identify import identify_series
 from fourwd_sim.analysis.series import load_series, series_from_csv
 from fourwd_sim.bag.from_trajectory import write_trajectory_bag
-from fourwd_sim.core.paramfile import load_params
-from fourwd_sim.core.scenario import parse_scenario, simulate, write_csv
+from fourwd_sim.core.loop.scenario import parse_scenario, simulate, write_csv
+from fourwd_sim.params.files import load_params
 import pytest
 import yaml
 
@@ -120,7 +120,7 @@ INTENSITY = {'gentle': (0.007, -0.014, 0.021), 'moderate': (0.028, -0.065, 0.10)
 
 def _steady_corners(params, deltas, v0: float = 3.0, hold_s: float = 5.0):
     """Corners at held speed: per corner the equal torque that holds it (3 secant steps)."""
-    from fourwd_sim.core.vehicle import free_rolling_state, VX, VY
+    from fourwd_sim.core.model.vehicle import free_rolling_state, VX, VY
     import numpy as np
 
     x = free_rolling_state(params, v0)
@@ -147,7 +147,7 @@ def _steady_corners(params, deltas, v0: float = 3.0, hold_s: float = 5.0):
 def test_cornering_intervals_contain_the_truth(name, intensity, surface, tmp_path) -> None:
     """Three cars, two surfaces, gentle and moderate corners: no curvature bias."""
     from fourwd_sim.analysis.report import steady_segments
-    from fourwd_sim.core.flat_keys import from_flat
+    from fourwd_sim.params.flat_keys import from_flat
 
     car = from_flat(CARS[name]).with_surface(surface)
     tr = simulate(car, _steady_corners(car, INTENSITY[intensity]))
@@ -170,7 +170,7 @@ def test_identify_uses_the_car_recorded_in_the_bag(tmp_path) -> None:
     """Without --params the bag's model_parameters are the car; the wrong file is far off."""
     import json
 
-    from fourwd_sim.core.flat_keys import from_flat
+    from fourwd_sim.params.flat_keys import from_flat
 
     car = from_flat(CARS['heavy'])
     tr = simulate(car, _steady_corners(car, INTENSITY['gentle']))
@@ -201,7 +201,7 @@ ROOT_CONFIG = __import__('pathlib').Path(__file__).resolve().parent.parent / 'co
 @pytest.mark.parametrize('surface', ['dry_asphalt', 'wet_asphalt', 'snow'])
 @pytest.mark.parametrize('name', sorted(CARS))
 def test_friction_slope_intervals_contain_the_truth(name, surface, tmp_path) -> None:
-    from fourwd_sim.core.flat_keys import from_flat
+    from fourwd_sim.params.flat_keys import from_flat
 
     car = from_flat(CARS[name]).with_surface(surface)
     write_csv(simulate(car, parse_scenario(STRAIGHT)), tmp_path / 'run.csv')

@@ -14,7 +14,7 @@ import subprocess
 import sys
 
 from fourwd_sim.analysis.limits import compute_limits, longitudinal_limits
-from fourwd_sim.core.vehicle import f, free_rolling_state, VX, VY
+from fourwd_sim.core.model.vehicle import f, free_rolling_state, VX, VY
 import numpy as np
 import pytest
 
@@ -177,7 +177,7 @@ def test_torque_only_yaw_rate_limit_matches_the_reference(car) -> None:
 def test_the_longitudinal_limit_is_the_best_torque_not_a_grid_point(car) -> None:
     """Snow, 0.5 m/s: a brute-force scan of 400 torques of the same measure."""
     from fourwd_sim.analysis.limits import LONG_WINDOW
-    from fourwd_sim.core.integrator import BatchIntegrator
+    from fourwd_sim.core.solver.integrator import BatchIntegrator
 
     p = car.with_surface('snow')
     equal, split, tf, tr = longitudinal_limits(p, np.array([0.5, 5.0]))

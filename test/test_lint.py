@@ -33,7 +33,8 @@ def test_ament_pep257() -> None:
 
 def test_mypy_core() -> None:
     res = subprocess.run([sys.executable, '-m', 'mypy', '--config-file',
-                          str(ROOT / 'setup.cfg'), str(ROOT / 'fourwd_sim' / 'core')],
+                          str(ROOT / 'setup.cfg'), str(ROOT / 'fourwd_sim' / 'core'),
+                          str(ROOT / 'fourwd_sim' / 'params')],
                          capture_output=True, text=True, cwd=ROOT)
     assert res.returncode == 0, res.stdout + res.stderr
 

@@ -10,11 +10,11 @@ from pathlib import Path
 import subprocess
 import sys
 
-from fourwd_sim.core.flat_keys import from_flat, to_flat
-from fourwd_sim.core.kernel_layout import P_C1
-from fourwd_sim.core.paramfile import load_params
-from fourwd_sim.core.params import MODEL_SPECS
-from fourwd_sim.core.rcl_yaml import parse_yaml
+from fourwd_sim.core.model.kernel_layout import P_C1
+from fourwd_sim.params.files import load_params
+from fourwd_sim.params.flat_keys import from_flat, to_flat
+from fourwd_sim.params.groups import MODEL_SPECS
+from fourwd_sim.params.rcl_yaml import parse_yaml
 import pytest
 from rclpy.parameter import Parameter
 from ros_harness import next_domain, require_loopback_namespace
@@ -117,7 +117,7 @@ TRICKY = {'a': '1e-05', 'b': '1.0e3', 'c': '3', 'd': '0x10', 'e': '017', 'f': '0
 
 
 def test_rcl_and_the_cli_type_every_scalar_alike(tmp_path, context) -> None:
-    """The real rcl parser (a node's overrides) against :mod:`fourwd_sim.core.rcl_yaml`."""
+    """The real rcl parser (a node's overrides) against :mod:`fourwd_sim.params.rcl_yaml`."""
     from rclpy.node import Node
 
     text = '/**:\n  ros__parameters:\n' + ''.join(f'    {k}: {v}\n' for k, v in TRICKY.items())
@@ -210,7 +210,7 @@ def test_the_recorder_refuses_an_existing_directory(tmp_path) -> None:
 def test_a_failed_integrator_step_turns_diagnostics_error(context, capfd) -> None:
     """What the simulator reports once a step did not converge (the count: the kernel's)."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-    from fourwd_sim.core.integrator import S_FAILURES
+    from fourwd_sim.core.solver.integrator import S_FAILURES
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
@@ -282,8 +282,8 @@ APPLIED = {
 
 @pytest.mark.parametrize('name', sorted(APPLIED))
 def test_every_writable_parameter_takes_effect_at_once(context, name, tmp_path) -> None:
-    from fourwd_sim.core.controller import CONTROLLER_SPECS
-    from fourwd_sim.core.settings import NODE_SPECS
+    from fourwd_sim.params.controller_gains import CONTROLLER_SPECS
+    from fourwd_sim.params.node_settings import NODE_SPECS
 
     args = {'simulator': ('-p', 'publish_clock:=true'),
             'recorder': ('-p', f"output:={tmp_path / 'bag'}")}.get(name, ())
@@ -308,7 +308,7 @@ def test_every_writable_parameter_takes_effect_at_once(context, name, tmp_path) 
 
 
 def test_actuator_and_load_transfer_keys_are_validated_and_applied_at_run_time(context) -> None:
-    from fourwd_sim.core.actuators import C_STEER_DELAY, C_STEER_T
+    from fourwd_sim.core.solver.actuators import C_STEER_DELAY, C_STEER_T
 
     node = _node('simulator', context('-p', 'publish_clock:=true'))
     try:

@@ -117,8 +117,8 @@ def test_every_controller_gain_is_a_node_parameter() -> None:
     """A ControllerConfig field that the node does not declare could not be tuned over ROS."""
     from dataclasses import fields
 
-    from fourwd_sim.core.controller import ControllerConfig
-    from fourwd_sim.core.settings import NODE_SPECS
+    from fourwd_sim.params.controller_gains import ControllerConfig
+    from fourwd_sim.params.node_settings import NODE_SPECS
 
     declared = {s.key for s in NODE_SPECS['controller']}
     # control_period_s is 1 / control_rate_hz
@@ -137,7 +137,7 @@ def test_the_realistic_car_on_sensors_tracks_over_dds(ros) -> None:
     """
     from pathlib import Path
 
-    from fourwd_sim.core.paramfile import load_params
+    from fourwd_sim.params.files import load_params
 
     realistic = Path(__file__).resolve().parent.parent / 'config' / 'model_car_realistic.yaml'
     odom, clock, ref, accel, steer = start_sim_time_loop(ros, 3.0, realistic)

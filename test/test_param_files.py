@@ -7,14 +7,14 @@ from pathlib import Path
 import subprocess
 import sys
 
-from fourwd_sim.core.errors import ParameterError
-from fourwd_sim.core.flat_keys import from_flat, to_flat
-from fourwd_sim.core.paramfile import default_params, load_params, read_params_file
-from fourwd_sim.core.params import MODEL_SPECS
-from fourwd_sim.core.rcl_yaml import MAX_DEPTH, rcl_scalar
-from fourwd_sim.core.scenario import MAX_SCENARIO_BYTES
-from fourwd_sim.core.settings import ALL_SPECS, NODE_SPECS
-from fourwd_sim.core.surfaces import SURFACES
+from fourwd_sim.core.loop.scenario import MAX_SCENARIO_BYTES
+from fourwd_sim.errors import ParameterError
+from fourwd_sim.params.files import default_params, load_params, read_params_file
+from fourwd_sim.params.flat_keys import from_flat, to_flat
+from fourwd_sim.params.groups import MODEL_SPECS
+from fourwd_sim.params.node_settings import ALL_SPECS, NODE_SPECS
+from fourwd_sim.params.rcl_yaml import MAX_DEPTH, rcl_scalar
+from fourwd_sim.params.surfaces import SURFACES
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest
@@ -145,9 +145,9 @@ def test_values_out_of_the_envelope_are_refused(tmp_path) -> None:
 
 def test_the_integrator_converges_everywhere_in_the_envelope(rng) -> None:
     """Random cars in the schema's box (a third at its faces), torques far past friction."""
-    from fourwd_sim.core.integrator import BatchIntegrator, S_FAILURES
-    from fourwd_sim.core.params import VEHICLE_SPECS
-    from fourwd_sim.core.vehicle import free_rolling_state, OMEGA_FL
+    from fourwd_sim.core.solver.integrator import BatchIntegrator, S_FAILURES
+    from fourwd_sim.params.groups import VEHICLE_SPECS
+    from fourwd_sim.core.model.vehicle import free_rolling_state, OMEGA_FL
 
     fixed = {'vehicle.max_steering_angle', 'vehicle.max_wheel_torque', 'vehicle.gravity'}
     cars = []
@@ -272,8 +272,8 @@ def test_initial_speed_from_the_file_unless_the_scenario_gives_one(tmp_path) -> 
 def test_failed_steps_exit_3_and_leave_no_csv(tmp_path, monkeypatch, capsys) -> None:
     """The CLI's handling of a non-converged run (the counter itself: test_core_integrator)."""
     from fourwd_sim import cli as cli_mod
-    from fourwd_sim.core import scenario
-    from fourwd_sim.core.integrator import S_FAILURES
+    from fourwd_sim.core.loop import scenario
+    from fourwd_sim.core.solver.integrator import S_FAILURES
 
     real = scenario.simulate
 
@@ -293,8 +293,8 @@ def test_failed_steps_exit_3_and_leave_no_csv(tmp_path, monkeypatch, capsys) -> 
 
 
 def test_the_realistic_file_turns_every_effect_on_for_every_node() -> None:
-    from fourwd_sim.core.actuators import is_ideal
-    from fourwd_sim.core.paramfile import load_sensors, node_setting
+    from fourwd_sim.core.solver.actuators import is_ideal
+    from fourwd_sim.params.files import load_sensors, node_setting
 
     path = ROOT / 'config' / 'model_car_realistic.yaml'
     for node in NODE_SPECS:

@@ -158,7 +158,7 @@ def test_bad_bag_paths_are_one_line_errors(tmp_path) -> None:
 def test_a_recorder_started_after_the_simulator_records_its_parameters(tmp_path) -> None:
     """model_parameters is latched: the bag knows its car, and identify/analyze use it."""
     from fourwd_sim.analysis.series import bag_params
-    from fourwd_sim.core.flat_keys import from_flat
+    from fourwd_sim.params.flat_keys import from_flat
 
     h = Harness()
     try:
@@ -223,7 +223,7 @@ def test_identify_on_a_bag_recorded_over_dds(tmp_path) -> None:
     import subprocess
     import sys
 
-    from fourwd_sim.core.paramfile import default_params
+    from fourwd_sim.params.files import default_params
     from fourwd_sim.messages import stamp_to_seconds
 
     def torque(t: float) -> float:        # the straight launch of test_identify.STRAIGHT

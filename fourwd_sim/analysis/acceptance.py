@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 
-from ..core.closed_loop import constant_input, LoopResult, Manoeuvre, run, step_input
-from ..core.controller import ControllerConfig
-from ..core.params import ModelParams
-from ..core.sensors import SensorSuite
+from ..core.loop.manoeuvres import constant_input, LoopResult, Manoeuvre, run, step_input
+from ..params.controller_gains import ControllerConfig
+from ..params.model_params import ModelParams
+from ..params.sensor_settings import SensorSuite
 
 
 STEP_T = 0.5

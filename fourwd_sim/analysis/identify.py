@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
-from ..core.errors import FourWDError
-from ..core.flat_keys import to_flat
-from ..core.params import ModelParams
+from ..errors import FourWDError
+from ..params.flat_keys import to_flat
+from ..params.model_params import ModelParams
 
 Z95 = 1.959963984540054
 #: Relative error the steady axle balance of :func:`axle_forces` leaves in a

@@ -29,11 +29,12 @@ import sys
 
 import numpy as np
 
-from ..core.integrator import BatchIntegrator
-from ..core.params import ModelParams
-from ..core.surfaces import SURFACES
-from ..core.vehicle import (dynamics, free_rolling_state, ND, NX, NX_DYN, OMEGA_FL, STEERING,
-                            TAU_FL, VX, VY, YAW_RATE)
+from ..core.model.kernel_layout import param_array
+from ..core.model.vehicle import (dynamics, free_rolling_state, ND, NX, NX_DYN, OMEGA_FL, STEERING,
+                                  TAU_FL, VX, VY, YAW_RATE)
+from ..core.solver.integrator import BatchIntegrator
+from ..params.model_params import ModelParams
+from ..params.surfaces import SURFACES
 
 #: Left/right sign of each wheel (FL, FR, RL, RR) for a torque difference: right
 #: wheels get +diff, left wheels -diff, so a positive difference turns left.
@@ -118,7 +119,7 @@ class SteadySolver:
 
     def __init__(self, params: ModelParams, speed_m_s: float) -> None:
         self.params = params
-        self.p = params.to_array()
+        self.p = param_array(params)
         self.v = float(speed_m_s)
         veh = params.vehicle
         self.scale = np.array([veh.mass, veh.mass, veh.yaw_inertia] + [veh.wheel_inertia] * 4)
@@ -405,7 +406,7 @@ def write_limits(lim: Limits, out: Path) -> tuple[Path, Path]:
 def run_limits(params: ModelParams, out: Path, surfaces: list[str] | None,
                max_side_slip_deg: float, max_speed: float, n_speeds: int) -> list[Path]:
     """All requested surfaces; returns the files written."""
-    from ..core.errors import FourWDError
+    from ..errors import FourWDError
 
     if not (0.0 < max_side_slip_deg < 45.0):
         raise FourWDError(f'--max-side-slip-deg: must be in (0, 45), got {max_side_slip_deg!r}')

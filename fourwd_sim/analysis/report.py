@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from .series import bag_params, load_series, RunSeries
-from ..core.surfaces import SURFACES
-from ..core.vehicle import D_ALPHA, D_FX, D_FY, D_FZ, D_SLIP
+from ..core.model.vehicle import D_ALPHA, D_FX, D_FY, D_FZ, D_SLIP
+from ..params.surfaces import SURFACES
 
 
 def steady_segments(s: RunSeries, min_duration_s: float = 1.0) -> list[dict]:

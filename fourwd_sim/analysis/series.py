@@ -9,7 +9,7 @@ import numpy as np
 
 from .. import topics
 from ..bag.reader import BagError, read_bag
-from ..core.vehicle import speed_and_side_slip
+from ..core.model.vehicle import speed_and_side_slip
 
 
 def _ns_to_s(t: list[int], t0: int) -> np.ndarray:
@@ -98,7 +98,7 @@ def _once(msgs: list) -> list:
 
 def bag_params(bag: str | Path):
     """Return the car a bag was recorded with (its ``model_parameters``), or None."""
-    from ..core.flat_keys import params_from_yaml
+    from ..params.flat_keys import params_from_yaml
     from ..topics import MODEL_PARAMETERS
 
     data = read_bag(bag)
@@ -158,7 +158,7 @@ def load_series(bag: str | Path) -> RunSeries:
 
 def series_from_csv(path: str | Path) -> RunSeries:
     """Read a ``fourwd-sim simulate`` CSV as a :class:`RunSeries`."""
-    from ..core.errors import FourWDError
+    from ..errors import FourWDError
 
     try:
         with open(path) as fh:

@@ -10,10 +10,10 @@ from pathlib import Path
 
 from .writer import BagWriter
 from .. import topics
-from ..core.flat_keys import parameters_yaml
-from ..core.params import ModelParams
-from ..core.scenario import Trajectory
-from ..core.vehicle import STEERING, TAU_FL
+from ..core.loop.scenario import Trajectory
+from ..core.model.vehicle import STEERING, TAU_FL
+from ..params.flat_keys import parameters_yaml
+from ..params.model_params import ModelParams
 
 
 def write_trajectory_bag(tr: Trajectory, path: str | Path,

@@ -6,7 +6,7 @@ import struct
 from typing import Iterable
 
 from .writer import TYPESTORE
-from ..core.errors import FourWDError
+from ..errors import FourWDError
 
 
 class BagError(FourWDError):

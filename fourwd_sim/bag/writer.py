@@ -9,7 +9,7 @@ from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, Q
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 
-from ..core.errors import FourWDError
+from ..errors import FourWDError
 
 #: The project's own copies of interfaces Jazzy's typestore lacks (ackermann_msgs).
 INTERFACES = Path(__file__).resolve().parent.parent / 'interfaces'

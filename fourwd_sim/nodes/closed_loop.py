@@ -36,18 +36,18 @@ from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, model
                      spin_node, STATE_QOS, TF_QOS, ValidatedParameters, watched)
 from .controller import config_from_values
 from .. import topics
-from ..core.control_loop import ControlScheduler
-from ..core.controller import TrackingController
-from ..core.driver_script import load_driver_script
-from ..core.errors import FourWDError
-from ..core.flat_keys import parameters_yaml
-from ..core.reference import ReferenceGenerator
-from ..core.reference_loop import ReferenceRunner
-from ..core.session import check_car_names, poses_from_flat, Session
-from ..core.settings import NODE_SPECS
-from ..core.vehicle import OMEGA_FL, speed_and_side_slip, VX, VY, YAW_RATE
+from ..core.control.reference import ReferenceGenerator
+from ..core.control.tracking import TrackingController
+from ..core.loop.control_loop import ControlScheduler
+from ..core.loop.driver_script import load_driver_script
+from ..core.loop.reference_loop import ReferenceRunner
+from ..core.loop.stepping import check_car_names, poses_from_flat, SteppingSession
+from ..core.model.vehicle import OMEGA_FL, speed_and_side_slip, VX, VY, YAW_RATE
+from ..errors import FourWDError
 from ..messages import (CarStateMessages, drive_target, fill_reference, stamp,
                         stamp_to_seconds, twist_target)
+from ..params.flat_keys import parameters_yaml
+from ..params.node_settings import NODE_SPECS
 
 #: Wall seconds of stepping between two turns of the executor (services, parameters, Ctrl-C).
 SLICE_S = 0.02
@@ -117,7 +117,7 @@ class _CarLoop:
         r.max_accel_m_s2 = values['max_acceleration']
         self.sched.reference_timeout_s = values['reference_timeout_s']
 
-    def publish_state(self, session: Session, t_msg: Any) -> Any:
+    def publish_state(self, session: SteppingSession, t_msg: Any) -> Any:
         """Publish odom, joint_states, tyre_states; return the odom -> base_link transform."""
         m = self.state
         tyres = watched(self.pub['tyres'])
@@ -128,7 +128,7 @@ class _CarLoop:
             self.pub['tyres'].publish(m.tyres)
         return m.tf
 
-    def close_loop(self, session: Session, sample: Any, t_s: float, t_msg: Any) -> None:
+    def close_loop(self, session: SteppingSession, sample: Any, t_s: float, t_msg: Any) -> None:
         """Publish the reference of t_s and answer the state at t_s, as the two nodes do."""
         x = session.state(self.index)
         if sample is not None:
@@ -143,7 +143,7 @@ class _CarLoop:
                                        t_s, True, t_msg):
             self._answer(session, job)
 
-    def _answer(self, session: Session, job: Any) -> None:
+    def _answer(self, session: SteppingSession, job: Any) -> None:
         if job.track:
             vx, vy, r = job.state
             out = self.law.update(job.ref, job.accel_ff, vx, vy, r, job.omega, job.dt)
@@ -174,9 +174,9 @@ class ClosedLoopNode(Node):
         model = model_from_values(v)
         names = list(v['cars']) or ['']
         self._period_s = 1.0 / v['publish_rate_hz']
-        self.session = Session(model, 1.0 / v['physics_rate_hz'], v['initial_speed'],
-                               v['command_timeout_s'],
-                               poses_from_flat(v['initial_poses'], len(names)))
+        self.session = SteppingSession(model, 1.0 / v['physics_rate_hz'], v['initial_speed'],
+                                       v['command_timeout_s'],
+                                       poses_from_flat(v['initial_poses'], len(names)))
         self.session.warm_up()      # before the pace is anchored (a cached kernel loads)
         self._script = load_driver_script(v['scenario']) if v['scenario'] else None
         end = v['end_time_s']

@@ -13,12 +13,12 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..core.errors import FourWDError, ParameterError
-from ..core.flat_keys import from_flat, MODEL_PREFIXES
-from ..core.params import ModelParams
-from ..core.schema import by_key, DOUBLE, DOUBLE_ARRAY, INTEGER, Spec
-from ..core.settings import is_known_key, unknown_key_message
-from ..core.timekeeping import Throttle
+from ..core.loop.timekeeping import Throttle
+from ..errors import FourWDError, ParameterError
+from ..params.flat_keys import from_flat, MODEL_PREFIXES
+from ..params.model_params import ModelParams
+from ..params.node_settings import is_known_key, unknown_key_message
+from ..params.schema import by_key, DOUBLE, DOUBLE_ARRAY, INTEGER, Spec
 
 #: State outputs (odom, joint_states, tyre states, reference): reliable, so
 #: that a recorder loses nothing; depth covers a second of scheduling hiccups.

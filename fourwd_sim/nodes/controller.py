@@ -3,15 +3,15 @@
 
 Subscribes ``reference`` (TwistStamped), ``odom`` and ``joint_states`` (ground truth);
 with ``feedback: sensors`` instead ``imu`` and ``wheel_encoders``, what the real car has,
-from which a :class:`~fourwd_sim.core.observer.SideSlipObserver` estimates v and beta.
+from which a :class:`~fourwd_sim.core.control.observer.SideSlipObserver` estimates v and beta.
 Publishes ``cmd/steering``, ``cmd/wheel_torques`` and ``tracking_error``
 (geometry_msgs/Vector3Stamped, the state's stamp: x = v_r - v (m/s),
 y = beta_r - beta (rad), z = r_r - r (rad/s), of the state the law used). Offers
 ``~/reset``.
 
-The law (:class:`fourwd_sim.core.controller.TrackingController`) answers
+The law (:class:`fourwd_sim.core.control.tracking.TrackingController`) answers
 every odometry message once; which reference goes with it, and when, is
-:class:`fourwd_sim.core.control_loop.ControlScheduler` (on sim time: the
+:class:`fourwd_sim.core.loop.control_loop.ControlScheduler` (on sim time: the
 reference of the same stamp, however long it takes). The acceleration
 feed-forward comes from the reference alone.
 """
@@ -33,15 +33,16 @@ from std_srvs.srv import Trigger
 from .common import (COMMAND_QOS, model_from_values, RejectionLog, spin_node, STATE_QOS,
                      ValidatedParameters, watched)
 from .. import topics
-from ..core.control_loop import ControlScheduler, Job
-from ..core.controller import CONTROLLER_SPECS, ControllerConfig, TrackingController
-from ..core.errors import InputError
-from ..core.observer import SideSlipObserver
-from ..core.settings import NODE_SPECS
-from ..core.timekeeping import arrival_time, RateCap
-from ..core.vehicle import speed_and_side_slip
+from ..core.control.observer import SideSlipObserver
+from ..core.control.tracking import TrackingController
+from ..core.loop.control_loop import ControlScheduler, Job
+from ..core.loop.timekeeping import arrival_time, RateCap
+from ..core.model.vehicle import speed_and_side_slip
+from ..errors import InputError
 from ..messages import (imu_reading, joint_velocities, odometry_twist, stamp_to_seconds,
                         twist_stamped)
+from ..params.controller_gains import CONTROLLER_SPECS, ControllerConfig
+from ..params.node_settings import NODE_SPECS
 
 
 def config_from_values(values: dict[str, Any]) -> ControllerConfig:

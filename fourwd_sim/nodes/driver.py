@@ -20,10 +20,10 @@ from std_msgs.msg import Float64
 
 from .common import CLOCK_QOS, COMMAND_QOS, spin_node, STATE_QOS, ValidatedParameters
 from .. import topics
-from ..core.driver_script import load_driver_script
-from ..core.errors import FourWDError
-from ..core.settings import NODE_SPECS
+from ..core.loop.driver_script import load_driver_script
+from ..errors import FourWDError
 from ..messages import stamp_to_seconds
+from ..params.node_settings import NODE_SPECS
 
 
 class DriverNode(Node):

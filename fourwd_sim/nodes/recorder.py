@@ -29,7 +29,7 @@ from rclpy.serialization import serialize_message
 from .common import DIAGNOSTICS_QOS, spin_node, ValidatedParameters
 from .. import topics
 from ..bag.writer import bag_qos, BagWriter
-from ..core.settings import NODE_SPECS
+from ..params.node_settings import NODE_SPECS
 from ..topics import LATCHED_TOPICS, TOPIC_TYPES
 
 #: The task of the recorder's DiagnosticStatus (see :func:`fourwd_sim.topics.diagnostic_name`).

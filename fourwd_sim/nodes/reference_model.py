@@ -12,7 +12,7 @@ acceleration; jerk is ignored). The newest source is in charge. Publishes
 v_r sin(beta_r), angular.z = r_r) at ``publish_rate_hz`` of the node clock; on sim time
 at every ``/clock`` tick.
 Offers ``~/reset`` (std_srvs/Trigger). Time keeping and the driver timeout
-are :class:`~fourwd_sim.core.reference_loop.ReferenceRunner`.
+are :class:`~fourwd_sim.core.loop.reference_loop.ReferenceRunner`.
 """
 from __future__ import annotations
 
@@ -31,13 +31,13 @@ from std_srvs.srv import Trigger
 from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, model_from_values, RejectionLog,
                      spin_node, STATE_QOS, TopicWatch, ValidatedParameters)
 from .. import topics
-from ..core.actuator_commands import ABSURD_STEERING_RAD
-from ..core.driver_script import ABSURD_ACCELERATION_M_S2
-from ..core.errors import InputError
-from ..core.reference import ReferenceGenerator
-from ..core.reference_loop import ReferenceRunner
-from ..core.settings import NODE_SPECS
+from ..core.control.reference import ReferenceGenerator
+from ..core.loop.driver_script import ABSURD_ACCELERATION_M_S2
+from ..core.loop.reference_loop import ReferenceRunner
+from ..core.model.commands import ABSURD_STEERING_RAD
+from ..errors import InputError
 from ..messages import drive_target, fill_reference, stamp_to_seconds, twist_target
+from ..params.node_settings import NODE_SPECS
 
 
 #: The plain driver topics are one source (steering and acceleration from one driver).

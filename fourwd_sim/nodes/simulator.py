@@ -9,8 +9,8 @@ which resets the car's reference model and controller too). ``diagnostics``
 once a second; ``/clock`` in sim-time mode, where the simulator is the one
 clock of the ROS graph.
 
-Time keeping is :class:`~fourwd_sim.core.timekeeping.Pacer` and
-:class:`~fourwd_sim.core.timekeeping.LockstepGate`; this file converts
+Time keeping is :class:`~fourwd_sim.core.loop.timekeeping.Pacer` and
+:class:`~fourwd_sim.core.loop.timekeeping.LockstepGate`; this file converts
 messages and makes one core call per callback.
 """
 from __future__ import annotations
@@ -35,17 +35,17 @@ from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, MARKE
                      model_from_values, RejectionLog, spin_node, STATE_QOS, TF_QOS,
                      TopicWatch, ValidatedParameters, watched)
 from .. import topics
-from ..core.errors import FourWDError, InputError
-from ..core.flat_keys import parameters_yaml
-from ..core.sensors import (DeadReckoning, DelayLine, Encoders, every_nth, Imu, ImuConfig,
-                            noise_generator)
-from ..core.session import check_car_names, poses_from_flat, Session
-from ..core.settings import NODE_SPECS
-from ..core.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Throttle, WALL
-from ..core.vehicle import D_FX, D_FY, D_FZ, STEERING, X, Y, YAW
+from ..core.loop.sensors import DeadReckoning, DelayLine, Encoders, every_nth, Imu, noise_generator
+from ..core.loop.stepping import check_car_names, poses_from_flat, SteppingSession
+from ..core.loop.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Throttle, WALL
+from ..core.model.vehicle import D_FX, D_FY, D_FZ, STEERING, X, Y, YAW
 from ..description import IMU_LINK, tyre_force_geometry
+from ..errors import FourWDError, InputError
 from ..messages import (CarMarkers, CarStateMessages, fill_imu, stamp, stamp_to_seconds,
                         WHEEL_JOINTS)
+from ..params.flat_keys import parameters_yaml
+from ..params.node_settings import NODE_SPECS
+from ..params.sensor_settings import ImuConfig
 
 #: Seconds the simulator looks for another /clock publisher before it starts one.
 CLOCK_DISCOVERY_S = 0.5
@@ -132,7 +132,7 @@ class CarPort:
         self.gyro: float | None = None
         self.samples = 0
 
-    def publish_sensors(self, session: Session, t) -> None:
+    def publish_sensors(self, session: SteppingSession, t) -> None:
         """Sample and deliver this car's sensors at the published state stamped t."""
         k = self.index
         t_s = stamp_to_seconds(t)
@@ -157,7 +157,7 @@ class CarPort:
             if self.imu is not None:
                 self._estimate(session, t, t_s, e.speeds)
 
-    def _estimate(self, session: Session, t, t_s: float, speeds: tuple) -> None:
+    def _estimate(self, session: SteppingSession, t, t_s: float, speeds: tuple) -> None:
         """Dead reckoning on the measurements only (started at the car's pose)."""
         p = session.params
         if self.estimator is None:
@@ -183,7 +183,7 @@ class CarPort:
     def _on_reference(self, msg: TwistStamped) -> None:
         self.reference_xy = (msg.twist.linear.x, msg.twist.linear.y)
 
-    def publish(self, session: Session, t, tf: list | None) -> None:
+    def publish(self, session: SteppingSession, t, tf: list | None) -> None:
         """Publish this car's state stamped t; its odom -> base_link goes into ``tf``."""
         m = self.state
         tyres = watched(self.pub_tyres)
@@ -195,7 +195,7 @@ class CarPort:
         if tyres:
             self.pub_tyres.publish(m.tyres)
 
-    def publish_markers(self, session: Session, t) -> None:
+    def publish_markers(self, session: SteppingSession, t) -> None:
         """
         Publish the visualization of the current state (tyre forces from tyre_states).
 
@@ -240,9 +240,9 @@ class SimulatorNode(Node):
                               '(it is the clock; nothing else publishes /clock)')
         cars = v['cars']
         self._period_s = 1.0 / v['publish_rate_hz']
-        self._session = Session(model_from_values(v), 1.0 / v['physics_rate_hz'],
-                                v['initial_speed'], v['command_timeout_s'],
-                                poses_from_flat(v['initial_poses'], max(len(cars), 1)))
+        self._session = SteppingSession(model_from_values(v), 1.0 / v['physics_rate_hz'],
+                                        v['initial_speed'], v['command_timeout_s'],
+                                        poses_from_flat(v['initial_poses'], max(len(cars), 1)))
         # loaded before time is anchored: the first tick is then not 0.4 s late
         self._session.warm_up()
         self._pacer = Pacer(self._period_s, self._sim_mode, v['real_time_factor'],

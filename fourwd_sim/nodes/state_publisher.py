@@ -20,10 +20,10 @@ from tf2_msgs.msg import TFMessage
 from .common import LATCHED_QOS, model_from_values, spin_node, STATE_QOS, TF_QOS, \
     ValidatedParameters
 from .. import topics
-from ..core.errors import FourWDError
-from ..core.settings import NODE_SPECS
 from ..description import DescriptionError, Joint, joint_positions, joint_transform, \
     parse_joints, urdf
+from ..errors import FourWDError
+from ..params.node_settings import NODE_SPECS
 
 
 def _fill(msg: TransformStamped, prefix: str, joint: Joint, position: float) -> None:

@@ -3,7 +3,7 @@
 
 ``drive`` is ackermann_msgs/AckermannDriveStamped (speed, steering_angle), repeated at
 ``rate_hz`` so that the reference model's driver timeout sees a live driver; the current
-command stays on screen. Keys: :data:`fourwd_sim.core.teleop.HELP`. Needs a terminal (stdin
+command stays on screen. Keys: :data:`fourwd_sim.nodes.teleop_keys.HELP`. Needs a terminal (stdin
 a TTY); exits 2 with one line otherwise.
 """
 from __future__ import annotations
@@ -19,10 +19,10 @@ from ackermann_msgs.msg import AckermannDriveStamped
 from rclpy.node import Node
 
 from .common import COMMAND_QOS, spin_node, ValidatedParameters
+from .teleop_keys import apply_key, HELP, split_keys, TeleopCommand, TeleopLimits
 from .. import topics
-from ..core.errors import FourWDError
-from ..core.settings import NODE_SPECS
-from ..core.teleop import apply_key, HELP, split_keys, TeleopCommand, TeleopLimits
+from ..errors import FourWDError
+from ..params.node_settings import NODE_SPECS
 
 
 class TeleopNode(Node):

@@ -1,0 +1,1 @@
+"""Chapter 3: the linear reference model, the tracking controller, the side-slip observer."""

@@ -1,0 +1,473 @@
+"""
+Tracking controller (no ROS) for steering and four wheel torques.
+
+It makes the nonlinear car follow x_r = [v_r, beta_r, r_r] (the report's
+Figure 1).
+
+Structure, per control period:
+
+1. Longitudinal: total force = m_eff a_demand + rolling resistance
+   (feed-forward) + PI on the speed error, m_eff including the wheels' spin
+   inertia 4 J_w / r^2.
+2. Lateral/yaw: on the chapter 3 model of the *plant* (C = 2 c Fz of the
+   surface, Eq. 3.27-3.31), a steady-state feed-forward [delta, M_z] that
+   makes (beta_r, r_r) an equilibrium, plus discrete LQR feedback on the
+   errors and their integrals, gain-scheduled on speed (scipy's Riccati
+   solver on a speed grid). ``steering_mode='torque_only'`` keeps delta = 0
+   and uses the yaw moment alone, on r.
+3. Friction-aware steering: the front slip angle the command implies,
+   delta - beta - r l_f / v, is kept within ``slip_margin`` of the peak slip,
+   so steering more never pushes the front tyres past their friction peak.
+   Stability: beyond ``max_side_slip`` with beta off its reference (at low
+   speed the kinematic side slip alone exceeds it), or as soon as the body
+   out-turns the path the measured lateral acceleration allows while beta
+   leaves its reference (a friction deficit), tracking is suspended until
+   beta is small or back on its reference; the front wheels are aligned
+   with their velocity (no front slip angle), and a yaw moment damps the yaw
+   rate towards the path's curvature, so a car on a surface that suddenly
+   cannot carry the corner slides but does not spin. While sliding, the
+   friction actually available is estimated from the measured acceleration,
+   and afterwards the yaw-rate target is held to what it can carry (the
+   estimate relaxes back slowly).
+4. Allocation: total force and yaw moment to the four wheels (left/right
+   difference for M_z, front/rear split by static load), each wheel capped by
+   the torque limit and the friction left by its lateral force; traction
+   control lowers a wheel's cap while its longitudinal slip is beyond
+   ``slip_margin`` of the friction peak.
+5. Anti-windup (conditional integration) and steering angle and rate limits.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+import math
+
+import numpy as np
+
+from .reference import LinearModel
+from ..model.vehicle import speed_and_side_slip
+from ...errors import InputError
+from ...params.controller_gains import ControllerConfig
+from ...params.model_params import ModelParams
+
+
+@dataclass
+class ControlOutput:
+    """One control period's command and the tracking error it answered."""
+
+    steering_rad: float
+    torques_nm: np.ndarray
+    error: np.ndarray = field(default_factory=lambda: np.zeros(3))   # v, beta, r
+
+
+def _discretise(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    from scipy.linalg import expm
+
+    n, m = a.shape[0], b.shape[1]
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n] = a * dt
+    aug[:n, n:] = b * dt
+    phi = expm(aug)
+    return phi[:n, :n], phi[:n, n:]
+
+
+def _sign(x: float) -> float:
+    """Return numpy's sign of a float: -1, 0 or 1."""
+    return (x > 0.0) - (x < 0.0)
+
+
+class TrackingController:
+    """The control law; ``update`` is called once per control period."""
+
+    SPEEDS = np.concatenate([np.linspace(0.5, 5.0, 19), np.linspace(5.5, 25.0, 40)])
+    MIN_LATERAL_SPEED = 0.5   # m/s: below it, feed-forward only (1/v model)
+    LATERAL_BLEND_START = 0.2  # m/s: the lateral feedback fades in from here to MIN_LATERAL_SPEED
+    SLIP_SPEED_FLOOR = 0.5     # m/s: the slip's denominator at standstill (regularised)
+    MAX_LATERAL_USE = 0.99     # friction share lateral force may take before no drive is left
+
+    def __init__(self, params: ModelParams, config: ControllerConfig | None = None) -> None:
+        self.config = config or ControllerConfig()
+        self.set_params(params)
+        self.reset()
+
+    # -- set-up -------------------------------------------------------------
+    @property
+    def steering_mode(self) -> str:
+        """``reference.steering_mode`` of the car: 'steer' or 'torque_only'."""
+        return self.params.reference.steering_mode
+
+    def set_params(self, params: ModelParams) -> None:
+        """(Re)build the plant model and the gain schedule for these parameters."""
+        mode_changed = hasattr(self, 'params') and params.reference.steering_mode != \
+            self.steering_mode
+        self.params = params
+        v = params.vehicle
+        # the plant's own linear model: one c, static loads (not the reference's)
+        plant_params = replace(params, reference=replace(
+            params.reference, front_axle_cornering_stiffness=None,
+            rear_axle_cornering_stiffness=None))
+        self.plant = LinearModel.from_params(plant_params)
+        self.radius = np.array([params.front_static_radius] * 2 + [params.rear_static_radius] * 2)
+        self.fz = np.array([params.front_wheel_load] * 2 + [params.rear_wheel_load] * 2)
+        self.mass_eff = v.mass + float(np.sum(v.wheel_inertia / self.radius ** 2))
+        self.rolling_force = v.rolling_resistance * v.mass * v.gravity
+        self.front_share = params.front_wheel_load / (params.front_wheel_load
+                                                      + params.rear_wheel_load)
+        self.wheel_xy = v.wheel_positions()
+        self._schedule()
+        if mode_changed:
+            self.reset()     # the lateral integrators differ between the modes
+
+    def set_config(self, config: ControllerConfig) -> None:
+        """Set new gains/modes (rebuilds the schedule)."""
+        self.config = config
+        self._schedule()
+        self.reset()
+
+    def _lateral(self, speed: float) -> tuple[np.ndarray, np.ndarray]:
+        """Return A (2x2) and B (2x2: delta, M_z) of the plant at speed."""
+        a, b5 = self.plant.lateral_matrices(speed)
+        b = np.column_stack([b5[:, 0], [0.0, 1.0 / self.params.vehicle.yaw_inertia]])
+        return a, b
+
+    def _schedule(self) -> None:
+        """Build the LQR gain schedule, unless nothing it depends on changed."""
+        c = self.config
+        key = (self.plant, self.params.vehicle.yaw_inertia, self.steering_mode,
+               c.control_period_s, c.beta_error_scale, c.yaw_rate_error_scale,
+               c.integral_beta_scale, c.integral_yaw_rate_scale, c.steering_scale,
+               c.yaw_moment_scale)
+        if key == getattr(self, '_schedule_key', None):
+            return
+        self._schedule_key = key
+        self.schedule_builds = getattr(self, 'schedule_builds', 0) + 1
+        self.gains = self._build_schedule()
+
+    def _build_schedule(self) -> np.ndarray:
+        from scipy.linalg import solve_discrete_are
+
+        c = self.config
+        dt = c.control_period_s
+        torque_only = self.steering_mode == 'torque_only'
+        gains = []
+        for v in self.SPEEDS:
+            a, b = self._lateral(float(v))
+            if torque_only:
+                b = b[:, 1:]
+                # states [e_beta, e_r, int e_r]
+                aa = np.zeros((3, 3))
+                aa[:2, :2] = a
+                aa[2, 1] = 1.0
+                bb = np.vstack([b, [[0.0]]])
+                q = np.diag([1 / c.beta_error_scale ** 2 * 0.01, 1 / c.yaw_rate_error_scale ** 2,
+                             1 / c.integral_yaw_rate_scale ** 2])
+                r = np.diag([1 / c.yaw_moment_scale ** 2])
+            else:
+                aa = np.zeros((4, 4))
+                aa[:2, :2] = a
+                aa[2, 0] = 1.0
+                aa[3, 1] = 1.0
+                bb = np.vstack([b, np.zeros((2, 2))])
+                q = np.diag([1 / c.beta_error_scale ** 2, 1 / c.yaw_rate_error_scale ** 2,
+                             1 / c.integral_beta_scale ** 2, 1 / c.integral_yaw_rate_scale ** 2])
+                r = np.diag([1 / c.steering_scale ** 2, 1 / c.yaw_moment_scale ** 2])
+            ad, bd = _discretise(aa, bb, dt)
+            p = solve_discrete_are(ad, bd, q, r)
+            k = np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad)
+            gains.append(k)
+        return np.array(gains)                # (n_speeds, n_inputs, n_states)
+
+    def reset(self) -> None:
+        """Clear integrators and filters."""
+        self.speed_integral = 0.0
+        n = 3 if self.steering_mode == 'torque_only' else 4
+        self.lat_integral = np.zeros(n - 2)
+        self.last_steering = 0.0
+        self._prev_delta = 0.0
+        self._prev_torques = np.zeros(4)
+        self.traction_scale = np.ones(4)
+        self.stabilising = False
+        self.mu_estimate = self.params.tyre.peak_mu
+        self._prev_v: tuple[float, float] | None = None
+        self._a_y: float | None = None
+        self._over_rotation = 0.0
+        self._last_slip_over = np.zeros(4, dtype=bool)
+
+    # -- the law ------------------------------------------------------------
+    def gain(self, speed: float) -> np.ndarray:
+        """LQR gain interpolated in speed (clamped to the grid)."""
+        v = min(max(speed, self.SPEEDS[0]), self.SPEEDS[-1])
+        i = int(np.searchsorted(self.SPEEDS, v) - 1)
+        i = min(max(i, 0), len(self.SPEEDS) - 2)
+        w = (v - self.SPEEDS[i]) / (self.SPEEDS[i + 1] - self.SPEEDS[i])
+        return (1 - w) * self.gains[i] + w * self.gains[i + 1]
+
+    def feed_forward(self, speed: float, beta_r: float, r_r: float) -> tuple[float, float]:
+        """[delta, M_z] that make (beta_r, r_r) an equilibrium of the plant model."""
+        a, b = self._lateral(max(speed, self.MIN_LATERAL_SPEED))
+        x = np.array([beta_r, r_r])
+        if self.steering_mode == 'torque_only':
+            # delta = 0: beta settles where the plant puts it; solve for (beta, M)
+            mat = np.column_stack([a[:, 0], b[:, 1]])
+            _, m_z = np.linalg.solve(mat, -a[:, 1] * r_r)
+            return 0.0, float(m_z)
+        delta, m_z = np.linalg.solve(b, -a @ x)
+        return float(delta), float(m_z)
+
+    def update(self, ref: np.ndarray, accel_demand: float, vx: float, vy: float,
+               yaw_rate: float, omega: np.ndarray, dt: float | None = None) -> ControlOutput:
+        """One period: ref = [v_r, beta_r, r_r]; measured vx, vy, r and wheel speeds."""
+        c = self.config
+        dt = c.control_period_s if dt is None else dt
+        vals = (ref[0], ref[1], ref[2], accel_demand, vx, vy, yaw_rate, dt)
+        if not all(math.isfinite(float(x)) for x in vals) or not np.all(np.isfinite(omega)):
+            raise InputError('controller inputs must be finite')
+        v_r, beta_r, r_r = (float(x) for x in ref)
+        v, beta = speed_and_side_slip(vx, vy)
+        a_meas = self._measured_acceleration(vx, vy, yaw_rate, dt)
+        # 1. speed loop, on the signed speed
+        e_v = v_r - math.copysign(v, vx)
+        force = self._speed_loop(v_r, accel_demand, e_v)
+        # 2. stabiliser mode and the friction the road shows
+        deficit = self._friction_deficit(v, beta, beta_r, yaw_rate, dt)
+        stabilising = self._stabiliser_mode(v, beta, beta_r, deficit)
+        self._estimate_friction(stabilising or deficit or bool(np.any(self._last_slip_over)),
+                                a_meas, dt)
+        beta_r, r_r = self._cap_yaw_rate(v, beta_r, r_r)
+        # 3. lateral law: LQR with feed-forward, or the stabiliser
+        e_beta, e_r = beta - beta_r, yaw_rate - r_r
+        lat_scale = min(max((v - self.LATERAL_BLEND_START) / (self.MIN_LATERAL_SPEED
+                                                              - self.LATERAL_BLEND_START),
+                            0.0), 1.0)
+        if stabilising:
+            delta_cmd, m_z = self._stabiliser(v, beta, yaw_rate)
+            force = min(force, 0.0) if v_r >= v else force   # no drive while sliding
+        else:
+            delta_cmd, m_z = self._tracking_law(v, beta_r, r_r, e_beta, e_r, lat_scale)
+        # 4. steering limits, 5. allocation with traction control, 6. anti-windup
+        delta_cmd, steer_sat = self._limit_steering(delta_cmd, v, beta, yaw_rate, dt)
+        torques, sat = self._allocate(force, m_z, v, yaw_rate, vx, vy, omega, delta_cmd, dt)
+        self._integrate(e_v, force, e_beta, e_r, lat_scale, stabilising,
+                        steer_sat or sat['moment'], sat['force'], dt)
+        # 7. the servo's lag: command ahead of the angle the wheels should have
+        return ControlOutput(self._lead_servo(delta_cmd, dt), self._lead_motors(torques, dt),
+                             np.array([v_r - v, beta_r - beta, r_r - yaw_rate]))
+
+    # -- the steps of the law ------------------------------------------------
+    def _speed_loop(self, v_r: float, accel_demand: float, e_v: float) -> float:
+        """Return the total longitudinal force: feed-forward plus PI on the speed error."""
+        c = self.config
+        if v_r <= 0.0:
+            # held at standstill: braking wound the integral negative, and what is left of it
+            # would drive the stopped car backwards; the proportional term holds it
+            self.speed_integral = max(self.speed_integral, 0.0)
+        a_ff = accel_demand if (v_r > 0.0 or accel_demand > 0.0) else 0.0
+        rolling = math.copysign(self.rolling_force, v_r) * (v_r > c.rolling_feed_forward_speed)
+        return self.mass_eff * a_ff + rolling + c.speed_kp * e_v + self.speed_integral
+
+    def _friction_deficit(self, v: float, beta: float, beta_r: float, yaw_rate: float,
+                          dt: float) -> bool:
+        """
+        Tell whether the body turns faster than the path it can curve (r > a_y / v).
+
+        With beta off its reference that is a friction deficit: a car that grips does it
+        only briefly; a road that can no longer carry the corner does it at once, well
+        before beta reaches max_side_slip.
+        """
+        c = self.config
+        if self._a_y is None or v <= c.deficit_min_speed:
+            return False
+        over = (yaw_rate - self._a_y / v) * math.copysign(1.0, yaw_rate)
+        self._over_rotation += min(dt / c.deficit_filter_s, 1.0) * (over - self._over_rotation)
+        return (self._over_rotation > c.deficit_rate_ratio * abs(yaw_rate) + c.deficit_rate_offset
+                and abs(beta - beta_r) > c.deficit_side_slip)
+
+    def _stabiliser_mode(self, v: float, beta: float, beta_r: float, deficit: bool) -> bool:
+        """
+        Enter or leave the stabiliser; return whether it is on.
+
+        |beta| beyond max_side_slip counts only where beta is also off its reference (at
+        low speed and large steering the kinematic side slip alone exceeds it); a deficit
+        starts it at once when the controller steers (torque-only waits for max_side_slip).
+        Leaving: beta small, or back on its reference (with hysteresis), and no deficit.
+        """
+        c = self.config
+        lateral_ok = v > self.MIN_LATERAL_SPEED
+        early = deficit and self.steering_mode != 'torque_only'
+        e_beta_abs = abs(beta - beta_r)
+        if lateral_ok and ((abs(beta) > c.max_side_slip and e_beta_abs > c.deficit_side_slip)
+                           or early):
+            if not self.stabilising:
+                self.lat_integral[:] = 0.0
+            self.stabilising = True
+        elif self.stabilising and (not lateral_ok or (not early and (
+                abs(beta) < c.stabiliser_exit_ratio * c.max_side_slip
+                or e_beta_abs < c.stabiliser_exit_ratio * c.deficit_side_slip))):
+            self.stabilising = False
+            self.lat_integral[:] = 0.0
+        return self.stabilising
+
+    def _estimate_friction(self, sliding: bool, a_meas: float | None, dt: float) -> None:
+        """While sliding, what the road gave is what it has; afterwards relax back up."""
+        c = self.config
+        mu_peak = self.params.tyre.peak_mu
+        if sliding and a_meas is not None:
+            self.mu_estimate = min(self.mu_estimate,
+                                   max(a_meas / self.params.vehicle.gravity,
+                                       c.min_friction_estimate * mu_peak))
+        else:
+            self.mu_estimate = min(self.mu_estimate + c.friction_recovery * dt, mu_peak)
+
+    def _cap_yaw_rate(self, v: float, beta_r: float, r_r: float) -> tuple[float, float]:
+        """Hold the yaw-rate target to what the estimated friction carries (a steady pair)."""
+        c = self.config
+        r_cap = (c.yaw_rate_friction_margin * self.mu_estimate * self.params.vehicle.gravity
+                 / max(v, self.MIN_LATERAL_SPEED))
+        if abs(r_r) > r_cap:
+            beta_r *= r_cap / abs(r_r)
+            r_r = math.copysign(r_cap, r_r)
+        return beta_r, r_r
+
+    def _stabiliser(self, v: float, beta: float, yaw_rate: float) -> tuple[float, float]:
+        """Front wheels along their velocity; a yaw moment damps r toward the path's r."""
+        c, p = self.config, self.params
+        front_align = beta + yaw_rate * p.vehicle.cog_to_front_axle / max(
+            v, self.MIN_LATERAL_SPEED)
+        delta_cmd = 0.0 if self.steering_mode == 'torque_only' else front_align
+        # the path's curvature r = a_y / v, with a_y bounded by the friction seen
+        a_y = 0.0 if self._a_y is None else self._a_y
+        a_lim = self.mu_estimate * p.vehicle.gravity
+        r_path = min(max(a_y, -a_lim), a_lim) / max(v, self.MIN_LATERAL_SPEED)
+        m_z = -p.vehicle.yaw_inertia * c.stability_yaw_damping * (yaw_rate - r_path)
+        return delta_cmd, m_z
+
+    def _tracking_law(self, v: float, beta_r: float, r_r: float, e_beta: float, e_r: float,
+                      lat_scale: float) -> tuple[float, float]:
+        """Steady-state feed-forward plus the speed-scheduled LQR on the errors."""
+        delta_ff, m_ff = self.feed_forward(v, beta_r, r_r)
+        k = self.gain(v)
+        if self.steering_mode == 'torque_only':
+            z = np.array([e_beta, e_r, self.lat_integral[0]])
+            return 0.0, m_ff + lat_scale * float(-(k @ z)[0])
+        z = np.array([e_beta, e_r, self.lat_integral[0], self.lat_integral[1]])
+        u_fb = -(k @ z)
+        return delta_ff + lat_scale * float(u_fb[0]), m_ff + lat_scale * float(u_fb[1])
+
+    def _limit_steering(self, delta_cmd: float, v: float, beta: float, yaw_rate: float,
+                        dt: float) -> tuple[float, bool]:
+        """Front slip angle below the friction peak, then the angle and rate limits."""
+        c, p = self.config, self.params
+        steer_sat = False
+        if v > self.MIN_LATERAL_SPEED and self.steering_mode != 'torque_only':
+            front_align = beta + yaw_rate * p.vehicle.cog_to_front_axle / v
+            alpha_max = c.slip_margin * p.tyre.peak_slip
+            lo, hi = front_align - alpha_max, front_align + alpha_max
+            steer_sat = not lo <= delta_cmd <= hi
+            delta_cmd = min(max(delta_cmd, lo), hi)
+        lim = p.vehicle.max_steering_angle
+        steer_sat = steer_sat or abs(delta_cmd) > lim
+        delta_cmd = min(max(delta_cmd, -lim), lim)
+        step = c.max_steering_rate * dt
+        delta_cmd = min(max(delta_cmd, self.last_steering - step), self.last_steering + step)
+        self.last_steering = delta_cmd
+        return delta_cmd, steer_sat
+
+    def _lead_servo(self, delta: float, dt: float) -> float:
+        """
+        Return the command that makes a lagging servo reach ``delta`` on time (rad).
+
+        A dead time d plus a lag T delay the angle by about d + T at the frequencies the car
+        steers at; a lead of that much (delta + (d + T) d(delta)/dt) cancels it to first order.
+        The ideal servo of the report: the command is delta.
+        """
+        servo = self.params.steering_servo
+        lead = self.config.servo_lead * (servo.dead_time + servo.time_constant)
+        prev, self._prev_delta = self._prev_delta, delta
+        if lead <= 0.0 or dt <= 0.0:
+            return delta
+        lim = self.params.vehicle.max_steering_angle
+        return min(max(delta + lead * (delta - prev) / dt, -lim), lim)
+
+    def _lead_motors(self, torques: np.ndarray, dt: float) -> np.ndarray:
+        """Return torque commands that make lagging motors deliver ``torques`` on time (N m)."""
+        m = self.params.motor
+        lead = self.config.motor_lead * (m.dead_time + m.time_constant)
+        if lead <= 0.0 or dt <= 0.0:
+            self._prev_torques[:] = torques
+            return torques
+        out = torques + lead * (torques - self._prev_torques) / dt
+        self._prev_torques[:] = torques
+        lim = self.params.vehicle.max_wheel_torque
+        return np.clip(out, -lim, lim)
+
+    def _integrate(self, e_v: float, force: float, e_beta: float, e_r: float,
+                   lat_scale: float, stabilising: bool, lateral_saturated: bool,
+                   force_saturated: bool, dt: float) -> None:
+        """Anti-windup by conditional integration: not while pushing into a limit."""
+        c = self.config
+        if not (force_saturated and math.copysign(1.0, e_v) == math.copysign(1.0, force)):
+            self.speed_integral = min(max(self.speed_integral + c.speed_ki * e_v * dt,
+                                          -c.speed_integral_limit), c.speed_integral_limit)
+        if lat_scale > 0.0 and not stabilising and not lateral_saturated:
+            if self.steering_mode == 'torque_only':
+                self.lat_integral[0] += e_r * dt
+            else:
+                self.lat_integral[0] += e_beta * dt
+                self.lat_integral[1] += e_r * dt
+
+    def _measured_acceleration(self, vx: float, vy: float, r: float, dt: float) -> float | None:
+        """Estimate |a| of the CoG from consecutive body velocities (None at first)."""
+        prev, self._prev_v = self._prev_v, (vx, vy)
+        if prev is None or dt <= 0.0:
+            return None
+        ax = (vx - prev[0]) / dt - r * vy
+        ay = (vy - prev[1]) / dt + r * vx
+        self._a_y = ay
+        return math.hypot(ax, ay)
+
+    def _allocate(self, force: float, m_z: float, v: float, yaw_rate: float, vx: float,
+                  vy: float, omega: np.ndarray, delta: float, dt: float):
+        # per wheel in plain floats: numpy on 4-vectors costs more in call overhead than the
+        # arithmetic (the same IEEE operations in the same order, so the same numbers)
+        c, p = self.config, self.params
+        half_w = p.vehicle.half_track
+        fs = self.front_share
+        mu = p.tyre.peak_mu
+        a_y = abs(v * yaw_rate)
+        lat_use = min(a_y / (mu * p.vehicle.gravity), self.MAX_LATERAL_USE)
+        # friction left after the lateral force each wheel needs (a_y = v r)
+        cap_scale = c.friction_margin * mu
+        root = math.sqrt(1.0 - lat_use ** 2)
+        # traction control: longitudinal slip of each wheel vs the peak
+        s_peak = p.tyre.peak_slip
+        slip_limit = c.slip_margin * s_peak
+        cd, sd = math.cos(delta), math.sin(delta)
+        lower, gain = c.min_traction_scale, c.traction_gain * dt
+        recovery = c.traction_recovery * dt
+        torque_cap = p.vehicle.max_wheel_torque
+        torques = np.empty(4)
+        force_sat = moment_sat = False
+        for k in range(4):
+            side = -1.0 if k % 2 == 0 else 1.0               # FL, FR, RL, RR: left -, right +
+            share = fs if k < 2 else 1 - fs
+            f = (0.5 * force + side * m_z / (2.0 * half_w)) * share   # per side: F/2 -+ M/w
+            f_cap = cap_scale * float(self.fz[k]) * root
+            px, py = float(self.wheel_xy[k, 0]), float(self.wheel_xy[k, 1])
+            vbx = vx - yaw_rate * py
+            vby = vy + yaw_rate * px
+            vxw = vbx * cd + vby * sd if k < 2 else vbx
+            radius = float(self.radius[k])
+            v_roll = float(omega[k]) * radius
+            denom = max(max(abs(vxw), abs(v_roll)), self.SLIP_SPEED_FLOOR)
+            slip = (v_roll - vxw) / denom                     # > 0 driving, < 0 braking
+            excess = abs(slip) - slip_limit
+            over = excess > 0.0 and _sign(slip) == _sign(f)
+            self._last_slip_over[k] = abs(slip) > s_peak
+            ts = float(self.traction_scale[k])
+            ts = max(ts - gain * excess / s_peak, lower) if over else min(ts + recovery, 1.0)
+            self.traction_scale[k] = ts
+            cap = min(torque_cap / radius, f_cap) * ts
+            clipped = abs(f) > cap + 1e-12
+            force_sat = force_sat or clipped
+            moment_sat = moment_sat or (clipped and _sign(f) == _sign(side * m_z))
+            torques[k] = min(max(f, -cap), cap) * radius
+        return torques, {'force': force_sat, 'moment': moment_sat}

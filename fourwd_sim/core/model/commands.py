@@ -1,0 +1,58 @@
+"""
+Validation and limiting of actuator commands (shared by nodes and tests).
+
+A command is *rejected* (``InputError`` with the reason) when it is malformed
+or absurd, and *clamped* when it is merely beyond the actuator's limits.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from .vehicle import STEERING, TAU_FL
+from ...errors import InputError
+from ...params.groups import VehicleParams
+
+#: Above this magnitude a torque command is taken for garbage, not saturation.
+ABSURD_TORQUE_NM = 1.0e3
+#: A front-wheel angle beyond +-90 deg is not a steering command.
+ABSURD_STEERING_RAD = math.pi / 2
+
+
+def check_steering(value: float, max_steering_angle_rad: float) -> float:
+    """Validate a steering angle and clamp it to +-max_steering_angle_rad."""
+    if not math.isfinite(value):
+        raise InputError(f'steering is not finite ({value!r})')
+    if abs(value) > ABSURD_STEERING_RAD:
+        raise InputError(f'steering {value:.6g} rad is beyond +-pi/2')
+    return min(max(value, -max_steering_angle_rad), max_steering_angle_rad)
+
+
+def check_torques(values: Sequence[float] | np.ndarray, max_wheel_torque_nm: float) -> np.ndarray:
+    """Validate [FL, FR, RL, RR] torques and clamp each to +-max_wheel_torque_nm."""
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.shape != (4,):
+        raise InputError(f'expected 4 wheel torques [FL, FR, RL, RR], got {arr.size}')
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f'wheel torques not finite ({arr.tolist()})')
+    if np.any(np.abs(arr) > ABSURD_TORQUE_NM):
+        raise InputError(f'wheel torque {float(np.max(np.abs(arr))):.6g} N m is absurd '
+                         f'(> {ABSURD_TORQUE_NM:g})')
+    return np.clip(arr, -max_wheel_torque_nm, max_wheel_torque_nm)
+
+
+def clamp_inputs(inputs: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
+    """
+    Rows [steering, FL, FR, RL, RR] clamped to the car's command limits (a new array).
+
+    The simulator node clamps each command the same way (:func:`check_steering`,
+    :func:`check_torques`), so a file and its inputs give the same car offline.
+    """
+    out = np.array(inputs, dtype=np.float64, order='C', copy=True)
+    np.clip(out[:, STEERING], -vehicle.max_steering_angle, vehicle.max_steering_angle,
+            out=out[:, STEERING])
+    np.clip(out[:, TAU_FL:], -vehicle.max_wheel_torque, vehicle.max_wheel_torque,
+            out=out[:, TAU_FL:])
+    return out

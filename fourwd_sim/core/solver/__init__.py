@@ -1,0 +1,1 @@
+"""Time integration of the model: the implicit integrator, actuators, the scenario kernel."""

@@ -1,0 +1,99 @@
+"""
+Dotted keys (``vehicle.mass`` ...) <-> the model dataclasses, and their YAML form.
+
+The form of ROS 2 parameters and of the ``model_parameters`` text bags carry.
+"""
+from __future__ import annotations
+
+from typing import Any, Iterable, Mapping
+
+from .groups import group_specs, GROUPS, MODEL_SPECS
+from .model_params import ModelParams
+from .schema import by_key
+from .surfaces import surface, SURFACES, TyreParams
+from ..errors import ParameterError
+
+
+_MODEL = by_key(MODEL_SPECS)
+MODEL_PREFIXES = ('vehicle.', 'tyre.', 'reference.', 'actuators.')
+
+
+def from_flat(values: Mapping[str, Any]) -> ModelParams:
+    """
+    Build :class:`ModelParams` from dotted keys (``vehicle.mass`` ...).
+
+    Keys outside ``vehicle.``, ``tyre.``, ``reference.`` and ``actuators.`` are ignored (they
+    belong to the nodes); unknown keys inside them are an error, so a typo in
+    a parameters file is never silently dropped. Absent keys take the
+    schema's default (the default car); ``None`` means absent.
+    """
+    groups: dict[str, dict[str, Any]] = {name: {} for name, _, _ in GROUPS}
+    tyre: dict[str, Any] = {}
+    for key, value in values.items():
+        if not key.startswith(MODEL_PREFIXES):
+            continue
+        spec = _MODEL.get(key)
+        if spec is None:
+            raise ParameterError(f'{key}: unknown parameter{did_you_mean(key, _MODEL)}')
+        if value is None:
+            continue
+        if key.startswith('tyre.'):
+            tyre[key.partition('.')[2]] = spec.check(value)
+            continue
+        name, prefix = next((n, pre) for n, _, pre in GROUPS if key.startswith(pre))
+        groups[name][key[len(prefix):]] = spec.check(value)
+    explicit = [k for k in ('c1', 'c2', 'c3') if k in tyre]
+    if explicit:
+        if len(explicit) != 3:
+            lacking = sorted({'c1', 'c2', 'c3'} - set(explicit))[0]
+            raise ParameterError(f'tyre.{lacking}: missing (give all of c1, c2, c3)')
+        t = TyreParams(tyre['c1'], tyre['c2'], tyre['c3'], 'custom')
+    else:
+        t = surface(tyre.get('surface', _MODEL['tyre.surface'].default))
+    parts = {name: cls(**groups[name]) for name, cls, _ in GROUPS}
+    return ModelParams(tyre=t, **parts)
+
+
+def to_flat(p: ModelParams) -> dict[str, Any]:
+    """Inverse of :func:`from_flat` (``None`` left out; a Table 2 curve by its name)."""
+    out: dict[str, Any] = {}
+    for name, _, prefix in GROUPS:
+        group = getattr(p, name)
+        for s in group_specs(prefix):
+            value = getattr(group, s.key[len(prefix):])
+            if value is not None:
+                out[s.key] = value
+        if name == 'reference':
+            if SURFACES.get(p.tyre.surface) == p.tyre:
+                out['tyre.surface'] = p.tyre.surface
+            else:
+                out['tyre.c1'], out['tyre.c2'], out['tyre.c3'] = p.tyre.c1, p.tyre.c2, p.tyre.c3
+    return out
+
+
+def did_you_mean(key: str, known: Iterable[str]) -> str:
+    """`` (did you mean 'x'?)`` for the closest known key, or ''."""
+    import difflib
+
+    close = difflib.get_close_matches(key, list(known), n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ''
+
+
+def parameters_yaml(params: ModelParams) -> str:
+    """Return the flat keys of a car as YAML (``key: value`` lines; what bags carry)."""
+    import yaml
+
+    return yaml.safe_dump(to_flat(params), sort_keys=False)
+
+
+def params_from_yaml(text: str, where: str = 'parameters') -> ModelParams:
+    """Return the car of :func:`parameters_yaml` text (validated like every file)."""
+    import yaml
+
+    try:
+        flat = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ParameterError(f'{where}: not YAML ({str(exc).splitlines()[0]})') from None
+    if not isinstance(flat, dict):
+        raise ParameterError(f'{where}: expected key: value lines')
+    return from_flat(flat)

@@ -67,7 +67,8 @@ def _cmd_linear_steady_state(args: argparse.Namespace) -> int:
 
 def _cmd_info(args: argparse.Namespace) -> int:
     from . import __version__, config_path
-    from .core import aot, jit
+    from .core.model import jit
+    from .core.solver import aot
 
     print(json.dumps({'version': __version__, 'package': str(Path(__file__).resolve().parent),
                       'default_params': str(config_path('model_car.yaml')),

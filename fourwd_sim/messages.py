@@ -6,6 +6,7 @@ import math
 import struct
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, TransformStamped, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -116,13 +117,33 @@ def _deserialize(raw: bytes, kind: type):
     return deserialize_message(raw, kind)
 
 
+def set_yaw(q, yaw_rad: float) -> None:
+    """Set a quaternion message to a rotation by ``yaw_rad`` about z (x and y untouched)."""
+    half = 0.5 * yaw_rad
+    q.z = math.sin(half)
+    q.w = math.cos(half)
+
+
+def yaw_of(q) -> float:
+    """Return the yaw (rad, about z) of a quaternion message (ZYX Euler angles)."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def diagnostic_array(name: str, level: bytes, message: str, values: dict[str, str],
+                     t: Time) -> DiagnosticArray:
+    """Return a one-status ``/diagnostics`` message of this package's nodes."""
+    st = DiagnosticStatus(name=name, hardware_id='fourwd_sim', level=level, message=message,
+                          values=[KeyValue(key=k, value=v) for k, v in values.items()])
+    arr = DiagnosticArray(status=[st])
+    arr.header.stamp = t
+    return arr
+
+
 def fill_odometry(msg, x: np.ndarray) -> None:
     """Pose of the CoG in odom, twist in base_link (vx, vy, yaw rate)."""
     msg.pose.pose.position.x = float(x[X])
     msg.pose.pose.position.y = float(x[Y])
-    half = 0.5 * float(x[YAW])
-    msg.pose.pose.orientation.z = math.sin(half)
-    msg.pose.pose.orientation.w = math.cos(half)
+    set_yaw(msg.pose.pose.orientation, float(x[YAW]))
     msg.twist.twist.linear.x = float(x[VX])
     msg.twist.twist.linear.y = float(x[VY])
     msg.twist.twist.angular.z = float(x[YAW_RATE])
@@ -132,9 +153,7 @@ def fill_transform(msg, x: np.ndarray) -> None:
     """Fill the odom -> base_link transform of a state: the pose of :func:`fill_odometry`."""
     msg.transform.translation.x = float(x[X])
     msg.transform.translation.y = float(x[Y])
-    half = 0.5 * float(x[YAW])
-    msg.transform.rotation.z = math.sin(half)
-    msg.transform.rotation.w = math.cos(half)
+    set_yaw(msg.transform.rotation, float(x[YAW]))
 
 
 def fill_reference(msg, sample) -> None:
@@ -168,9 +187,7 @@ def drive_target(drive) -> Target | None:
 
 def fill_imu(msg, sample, config) -> None:
     """Fill sensor_msgs/Imu from a reading (REP 145; covariances from the noise settings)."""
-    half = 0.5 * sample.yaw
-    msg.orientation.z = math.sin(half)
-    msg.orientation.w = math.cos(half)
+    set_yaw(msg.orientation, sample.yaw)
     (msg.angular_velocity.x, msg.angular_velocity.y,
      msg.angular_velocity.z) = sample.angular_velocity
     (msg.linear_acceleration.x, msg.linear_acceleration.y,

@@ -187,6 +187,14 @@ def test_the_cache_key_covers_what_the_kernels_import_and_nothing_else() -> None
     assert 'fourwd_sim.params.rcl_yaml' not in want            # no kernel reads a file
 
 
+def _copy_tree(tmp_path: Path) -> Path:
+    """Copy the package and its config (read through the source tree) to tmp_path/src."""
+    tree = tmp_path / 'src'
+    shutil.copytree(PKG, tree / 'fourwd_sim', ignore=shutil.ignore_patterns('__pycache__'))
+    shutil.copytree(ROOT / 'config', tree / 'config')
+    return tree
+
+
 _DIGEST = ('import sys; sys.path.insert(0, sys.argv[1]); '
            'from fourwd_sim.core.model.cache_key import source_digest; '
            'import fourwd_sim.core.model.cache_key as c; assert c.PACKAGE_DIR.parent == '
@@ -201,8 +209,7 @@ def _digest(tree: Path) -> str:
 
 def test_a_comment_outside_the_kernels_keeps_the_key_a_constant_they_read_changes_it(
         tmp_path) -> None:
-    tree = tmp_path / 'src'
-    shutil.copytree(PKG, tree / 'fourwd_sim', ignore=shutil.ignore_patterns('__pycache__'))
+    tree = _copy_tree(tmp_path)
     key = _digest(tree)
     assert key == _digest(ROOT)
     for rel in ('params/rcl_yaml.py', 'params/files.py', 'core/loop/stepping.py',
@@ -210,13 +217,19 @@ def test_a_comment_outside_the_kernels_keeps_the_key_a_constant_they_read_change
         path = tree / 'fourwd_sim' / rel
         path.write_text(path.read_text() + '\n# a comment\n')
     assert _digest(tree) == key
+    # the P_* slots live in another file than the kernels that read them
     layout = tree / 'fourwd_sim' / 'core' / 'model' / 'kernel_layout.py'
     text = layout.read_text()
-    assert 'P_STALL, P_NO_LOAD_SPEED, P_MAX_POWER = 17, 18, 19' in text
-    layout.write_text(text.replace('= 17, 18, 19', '= 17, 19, 18'))
-    changed = _digest(tree)
-    assert changed != key
+    layout.write_text(text + '\n# a comment\n')
+    assert _digest(tree) != key
     layout.write_text(text)
+    assert _digest(tree) == key
+    vehicle = tree / 'fourwd_sim' / 'core' / 'model' / 'vehicle.py'
+    text = vehicle.read_text()
+    assert '_ROLL_OMEGA_EPS = 0.5' in text
+    vehicle.write_text(text.replace('_ROLL_OMEGA_EPS = 0.5', '_ROLL_OMEGA_EPS = 0.25'))
+    assert _digest(tree) != key
+    vehicle.write_text(text)
     assert _digest(tree) == key
     # a lazy import into a module outside the closure brings that module in
     vehicle = tree / 'fourwd_sim' / 'core' / 'model' / 'vehicle.py'
@@ -232,8 +245,7 @@ def test_set_up_compiles_once_then_nothing_after_a_comment_outside_the_kernels(
         tmp_path) -> None:
     import os
 
-    tree = tmp_path / 'src'
-    shutil.copytree(PKG, tree / 'fourwd_sim', ignore=shutil.ignore_patterns('__pycache__'))
+    tree = _copy_tree(tmp_path)
     env = {k: v for k, v in os.environ.items() if k != 'NUMBA_CACHE_DIR'} | {
         'HOME': str(tmp_path / 'home'), 'PYTHONPATH': str(tree)}
 

@@ -251,8 +251,8 @@ def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.
     t = series.t_joint
     vx = np.interp(t, series.t_odom, series.vx)
     r = np.interp(t, series.t_odom, series.yaw_rate)
-    radius = np.array([params.front_static_radius] * 2 + [params.rear_static_radius] * 2)
-    fz = np.array([params.front_wheel_load] * 2 + [params.rear_wheel_load] * 2)
+    radius = np.array(params.static_radii)
+    fz = np.array(params.wheel_loads)
     jw = params.vehicle.wheel_inertia
     v_roll = omega * radius
     # the model's slip: the patch's sliding speed over the wheel-centre speed (Eq. 2.17)

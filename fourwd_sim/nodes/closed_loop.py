@@ -22,7 +22,7 @@ import time
 from typing import Any
 
 from ackermann_msgs.msg import AckermannDriveStamped
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -44,8 +44,8 @@ from ..core.loop.reference_loop import ReferenceRunner
 from ..core.loop.stepping import check_car_names, poses_from_flat, SteppingSession
 from ..core.model.vehicle import OMEGA_FL, speed_and_side_slip, VX, VY, YAW_RATE
 from ..errors import FourWDError
-from ..messages import (CarStateMessages, drive_target, fill_reference, stamp,
-                        stamp_to_seconds, twist_target)
+from ..messages import (CarStateMessages, diagnostic_array, drive_target, fill_reference,
+                        stamp, stamp_to_seconds, twist_target)
 from ..params.flat_keys import parameters_yaml
 from ..params.node_settings import NODE_SPECS
 
@@ -277,17 +277,14 @@ class ClosedLoopNode(Node):
     def _publish_diagnostics(self) -> None:
         s = self.session
         wall = max(time.monotonic() - self._wall0, 1e-9)
-        st = DiagnosticStatus(name=topics.diagnostic_name(
-            self.get_fully_qualified_name(), 'closed loop'), hardware_id='fourwd_sim')
         failures = s.failures
-        st.level = DiagnosticStatus.ERROR if failures else DiagnosticStatus.OK
-        st.message = f'{failures} integrator steps did not converge' if failures else 'ok'
-        st.values = [KeyValue(key='sim_time_s', value=f'{s.time_s:.3f}'),
-                     KeyValue(key='real_time_factor_achieved', value=f'{s.time_s / wall:.3f}'),
-                     KeyValue(key='newton_failures', value=str(failures))]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = stamp(s.time_s)
-        self._pub['diag'].publish(arr)
+        self._pub['diag'].publish(diagnostic_array(
+            topics.diagnostic_name(self.get_fully_qualified_name(), 'closed loop'),
+            DiagnosticStatus.ERROR if failures else DiagnosticStatus.OK,
+            f'{failures} integrator steps did not converge' if failures else 'ok',
+            {'sim_time_s': f'{s.time_s:.3f}',
+             'real_time_factor_achieved': f'{s.time_s / wall:.3f}',
+             'newton_failures': str(failures)}, stamp(s.time_s)))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -20,7 +20,7 @@ import importlib
 import sys
 from typing import Any, Mapping
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -29,6 +29,7 @@ from rclpy.serialization import serialize_message
 from .common import DIAGNOSTICS_QOS, spin_node, ValidatedParameters
 from .. import topics
 from ..bag.writer import bag_qos, BagWriter
+from ..messages import diagnostic_array
 from ..params.node_settings import NODE_SPECS
 from ..topics import LATCHED_TOPICS, TOPIC_TYPES
 
@@ -148,16 +149,13 @@ class RecorderNode(Node):
             self._publish_status()
 
     def _publish_status(self) -> None:
-        st = DiagnosticStatus(name=topics.diagnostic_name(self.get_fully_qualified_name(),
-                                                          RECORDING_TASK),
-                              hardware_id='fourwd_sim', level=DiagnosticStatus.OK)
         counts = self._bag.counts
-        st.message = f'{sum(counts.values())} messages on {len(counts)} topics'
-        st.values = [KeyValue(key='output', value=str(self._bag.path))] + [
-            KeyValue(key=t, value=_TOPIC_VALUE.format(n, counts.get(t, 0)))
-            for t, n in sorted(self._matched.items())]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
+        values = {'output': str(self._bag.path)} | {
+            t: _TOPIC_VALUE.format(n, counts.get(t, 0)) for t, n in sorted(self._matched.items())}
+        arr = diagnostic_array(
+            topics.diagnostic_name(self.get_fully_qualified_name(), RECORDING_TASK),
+            DiagnosticStatus.OK, f'{sum(counts.values())} messages on {len(counts)} topics',
+            values, self.get_clock().now().to_msg())
         raw = serialize_message(arr)
         self._own_status.append(raw)
         self._pub_diag.publish(raw)

@@ -20,7 +20,7 @@ import math
 from typing import Any
 
 from ackermann_msgs.msg import AckermannDriveStamped
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist, TwistStamped, Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -36,7 +36,8 @@ from ..core.loop.driver_script import ABSURD_ACCELERATION_M_S2
 from ..core.loop.reference_loop import ReferenceRunner
 from ..core.model.commands import ABSURD_STEERING_RAD
 from ..errors import InputError
-from ..messages import drive_target, fill_reference, stamp_to_seconds, twist_target
+from ..messages import (diagnostic_array, drive_target, fill_reference, stamp_to_seconds,
+                        twist_target)
 from ..params.node_settings import NODE_SPECS
 
 
@@ -218,23 +219,20 @@ class ReferenceModelNode(Node):
 
     def _publish_diagnostics(self) -> None:
         r = self._runner
-        st = DiagnosticStatus(name=topics.diagnostic_name(
-            self.get_fully_qualified_name(), 'reference'), hardware_id='fourwd_sim')
         t = r.t if r.t is not None else self._now()
         if not math.isfinite(r.accel_time):
-            st.level, st.message = DiagnosticStatus.WARN, 'no driver demand yet'
+            level, message = DiagnosticStatus.WARN, 'no driver demand yet'
         elif r.stale(t):
-            st.level = DiagnosticStatus.WARN
-            st.message = f'driver timeout: braking at {r.decel_m_s2:g} m/s^2'
+            level = DiagnosticStatus.WARN
+            message = f'driver timeout: braking at {r.decel_m_s2:g} m/s^2'
         else:
-            st.level, st.message = DiagnosticStatus.OK, 'ok'
+            level, message = DiagnosticStatus.OK, 'ok'
         kv = {'v_r': f'{r.gen.state[0]:.3f}', 'steering_demand': f'{r.steering:.4f}',
               'acceleration_demand': f'{r.accel:.3f}',
               'rejected_total': str(self._rejections.total)}
-        st.values = [KeyValue(key=k, value=val) for k, val in kv.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self._pub_diag.publish(arr)
+        self._pub_diag.publish(diagnostic_array(
+            topics.diagnostic_name(self.get_fully_qualified_name(), 'reference'), level,
+            message, kv, self.get_clock().now().to_msg()))
 
 
 def main(args: list[str] | None = None) -> None:

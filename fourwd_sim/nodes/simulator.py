@@ -19,7 +19,7 @@ import math
 import time
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -41,8 +41,8 @@ from ..core.loop.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Thrott
 from ..core.model.vehicle import D_FX, D_FY, D_FZ, STEERING, X, Y, YAW
 from ..description import IMU_LINK, tyre_force_geometry
 from ..errors import FourWDError, InputError
-from ..messages import (CarMarkers, CarStateMessages, fill_imu, stamp, stamp_to_seconds,
-                        WHEEL_JOINTS)
+from ..messages import (CarMarkers, CarStateMessages, diagnostic_array, fill_imu, set_yaw,
+                        stamp, stamp_to_seconds, WHEEL_JOINTS, yaw_of)
 from ..params.flat_keys import parameters_yaml
 from ..params.node_settings import NODE_SPECS
 from ..params.sensor_settings import ImuConfig
@@ -170,8 +170,7 @@ class CarPort:
         m = self.est_msg
         m.header.stamp = t
         m.pose.pose.position.x, m.pose.pose.position.y = est.x, est.y
-        m.pose.pose.orientation.z = math.sin(0.5 * est.yaw)
-        m.pose.pose.orientation.w = math.cos(0.5 * est.yaw)
+        set_yaw(m.pose.pose.orientation, est.yaw)
         m.twist.twist.linear.x = est.speed
         m.twist.twist.angular.z = est.yaw_rate
         self.pub_est.publish(m)
@@ -493,7 +492,7 @@ class SimulatorNode(Node):
     def on_initial_pose(self, car: int, msg: PoseWithCovarianceStamped) -> None:
         """Place a car at a pose (RViz's 2D Pose Estimate), at rest; the loop restarts."""
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
-        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+        yaw = yaw_of(q)
         port = self._ports[car]
         frame = msg.header.frame_id
         allowed = {'', port.odom.header.frame_id, self._params.values['map_frame_id']}
@@ -555,24 +554,22 @@ class SimulatorNode(Node):
         if now > w0:
             self._achieved_rtf = (s.time_s - t0) / (now - w0)
         self._rtf_window = (now, s.time_s)
-        st = DiagnosticStatus(name=topics.diagnostic_name(
-            self.get_fully_qualified_name(), 'simulation'), hardware_id='fourwd_sim')
         failures = s.failures
         timed_out = [p.car or 'car' for p in self._ports if s.timed_out(p.index, s.time_s)]
         if failures:
             # a step that did not converge left the state as it was: not a solution
-            st.level = DiagnosticStatus.ERROR
-            st.message = f'{failures} integrator steps did not converge'
+            level = DiagnosticStatus.ERROR
+            message = f'{failures} integrator steps did not converge'
             if failures > self._failures_reported:
                 self.get_logger().error(f'{failures - self._failures_reported} integrator steps '
                                         f'did not converge (total {failures}): the state is '
                                         'not a solution of the model')
                 self._failures_reported = failures
         elif timed_out:
-            st.level = DiagnosticStatus.WARN
-            st.message = f"command timeout, zero torque: {', '.join(timed_out)}"
+            level = DiagnosticStatus.WARN
+            message = f"command timeout, zero torque: {', '.join(timed_out)}"
         else:
-            st.level, st.message = DiagnosticStatus.OK, 'ok'
+            level, message = DiagnosticStatus.OK, 'ok'
         kv = {'sim_time_s': f'{s.time_s:.3f}', 'steps': str(s.steps),
               'real_time_factor_achieved': f'{self._achieved_rtf:.3f}',
               'newton_failures': str(failures), 'rejected_total': str(self._rejections.total),
@@ -581,10 +578,10 @@ class SimulatorNode(Node):
             kv.update({f'received[{topics.car_name(p.car, k)}]': str(n)
                        for k, n in p.received.items()})
         kv.update({f'rejected[{k}]': str(n) for k, n in self._rejections.counts.items()})
-        st.values = [KeyValue(key=k, value=val) for k, val in kv.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = stamp(s.time_s) if self._sim_mode else self.get_clock().now().to_msg()
-        self._pub_diag.publish(arr)
+        self._pub_diag.publish(diagnostic_array(
+            topics.diagnostic_name(self.get_fully_qualified_name(), 'simulation'), level,
+            message, kv,
+            stamp(s.time_s) if self._sim_mode else self.get_clock().now().to_msg()))
 
 
 def main(args: list[str] | None = None) -> None:

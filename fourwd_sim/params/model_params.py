@@ -52,6 +52,16 @@ class ModelParams:
         return v.wheel_radius - self.rear_wheel_load / v.tyre_vertical_stiffness
 
     @property
+    def wheel_loads(self) -> tuple[float, float, float, float]:
+        """Static Fz of the wheels FL, FR, RL, RR, N (the kernels' wheel order)."""
+        return (self.front_wheel_load,) * 2 + (self.rear_wheel_load,) * 2
+
+    @property
+    def static_radii(self) -> tuple[float, float, float, float]:
+        """r_stat of the wheels FL, FR, RL, RR, m (Eq. 2.12)."""
+        return (self.front_static_radius,) * 2 + (self.rear_static_radius,) * 2
+
+    @property
     def front_axle_cornering_stiffness(self) -> float:
         """C_f, N/rad: explicit value or 2 c Fz_f."""
         c = self.reference.front_axle_cornering_stiffness

@@ -155,8 +155,8 @@ def torque_vectoring_yaw_rate_limit(params: ModelParams, speed_m_s: float,
     jz = params.vehicle.yaw_inertia
     mat = np.column_stack([a[:, 0], [0.0, 1.0 / jz]])
     g = abs(float(np.linalg.solve(mat, -a[:, 1])[1]))     # M per unit r
-    fz = np.array([params.front_wheel_load] * 2 + [params.rear_wheel_load] * 2)
-    radius = np.array([params.front_static_radius] * 2 + [params.rear_static_radius] * 2)
+    fz = np.array(params.wheel_loads)
+    radius = np.array(params.static_radii)
     mu, grav = params.tyre.peak_mu, params.vehicle.gravity
     r = 0.0
     for _ in range(30):   # fixed point: the lateral force uses friction too

@@ -106,8 +106,8 @@ class TrackingController:
             params.reference, front_axle_cornering_stiffness=None,
             rear_axle_cornering_stiffness=None))
         self.plant = LinearModel.from_params(plant_params)
-        self.radius = np.array([params.front_static_radius] * 2 + [params.rear_static_radius] * 2)
-        self.fz = np.array([params.front_wheel_load] * 2 + [params.rear_wheel_load] * 2)
+        self.radius = np.array(params.static_radii)
+        self.fz = np.array(params.wheel_loads)
         self.mass_eff = v.mass + float(np.sum(v.wheel_inertia / self.radius ** 2))
         self.rolling_force = v.rolling_resistance * v.mass * v.gravity
         self.front_share = params.front_wheel_load / (params.front_wheel_load

@@ -53,12 +53,12 @@ class ModelParams:
 
     @property
     def wheel_loads(self) -> tuple[float, float, float, float]:
-        """Static Fz of the wheels FL, FR, RL, RR, N (the kernels' wheel order)."""
+        """Return the static Fz of the wheels FL, FR, RL, RR, N (the kernels' order)."""
         return (self.front_wheel_load,) * 2 + (self.rear_wheel_load,) * 2
 
     @property
     def static_radii(self) -> tuple[float, float, float, float]:
-        """r_stat of the wheels FL, FR, RL, RR, m (Eq. 2.12)."""
+        """Return r_stat of the wheels FL, FR, RL, RR, m (Eq. 2.12)."""
         return (self.front_static_radius,) * 2 + (self.rear_static_radius,) * 2
 
     @property

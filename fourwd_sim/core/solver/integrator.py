@@ -39,9 +39,9 @@ SDIRK steps after an input change let the stiff transient of the input step
 decay before BDF2 takes over, so wheel speeds do not ring.
 
 Speed: everything is preallocated (a step allocates nothing) and the hot path
-is one compiled function (:func:`run`) that calls the physics with scalars
-(:func:`vehicle.rates`), never with array views, so a step does no reference
-counting. ``benchmarks/bench_core.py`` measures it.
+compiles to one function (:func:`run`, its step helpers inlined) that calls the
+physics with scalars (:func:`vehicle.rates`), never with array views, so a step
+does no reference counting. ``benchmarks/bench_core.py`` measures it.
 """
 from __future__ import annotations
 
@@ -170,6 +170,117 @@ def _newton_matrix(jac: np.ndarray, m: np.ndarray, piv: np.ndarray, hg: float) -
     return _lu_factor(m, piv, NX_DYN)
 
 
+@njit(inline='always')
+def _lu_solve(m: np.ndarray, piv: np.ndarray, ws: np.ndarray, row: int) -> None:
+    """Solve (I - hg J) d = ws[row] in place with the factors of :func:`_lu_factor`."""
+    for k in range(NX_DYN):
+        pk = piv[k]
+        if pk != k:
+            tmp = ws[row, k]
+            ws[row, k] = ws[row, pk]
+            ws[row, pk] = tmp
+    for i in range(1, NX_DYN):
+        acc = ws[row, i]
+        for j in range(i):
+            acc -= m[i, j] * ws[row, j]
+        ws[row, i] = acc
+    for i in range(NX_DYN - 1, -1, -1):
+        acc = ws[row, i]
+        for j in range(i + 1, NX_DYN):
+            acc -= m[i, j] * ws[row, j]
+        ws[row, i] = acc * m[i, i]   # the diagonal holds 1/U_ii
+
+
+@njit(inline='always')
+def _spin_substeps(x: np.ndarray, h: float, stats: np.ndarray) -> int:
+    """Return 1, or 2, 4, ... 64 sub-steps when the body turns too far in one step."""
+    n_sub = 1
+    turn = abs(x[YAW_RATE]) * h
+    if turn > SPIN_TURN_PER_STEP_RAD:
+        while n_sub < 64 and turn > SPIN_TURN_PER_STEP_RAD * n_sub:
+            n_sub *= 2
+        stats[S_SPIN_STEPS] += 1
+    return n_sub
+
+
+@njit(inline='always')
+def _stage_setup(ws: np.ndarray, bdf: bool, stage: int, hs: float, hg: float) -> None:
+    """The stage's right-hand side ws[_W_RHS] and Newton's first guess ws[_W_Z]."""
+    if bdf:
+        # y1 = (4 y0 - y_-1)/3 + hg f(y1); guess: the parabola
+        # through the last three states, at t + h
+        for i in range(NX_DYN):
+            y0 = ws[_W_Y0, i]
+            ym1 = ws[_W_YN1, i]
+            ws[_W_RHS, i] = (4.0 * y0 - ym1) / 3.0
+            ws[_W_Z, i] = 3.0 * (y0 - ym1) + ws[_W_YN2, i]
+    elif stage == 0:
+        # Z1 = y0 + hg f(Z1); guess y0 + hg f(y0)
+        for i in range(NX_DYN):
+            ws[_W_RHS, i] = ws[_W_Y0, i]
+            ws[_W_Z, i] = ws[_W_Y0, i] + hg * ws[_W_F0, i]
+    else:
+        # Z2 = y0 + h (1-g) K1 + hg f(Z2); guess: f at t + h
+        # extrapolated from f(y0) (at t) and K1 (at t + g h)
+        a21 = hs * (1.0 - GAMMA)
+        for i in range(NX_DYN):
+            k1 = ws[_W_K1, i]
+            ws[_W_RHS, i] = ws[_W_Y0, i] + a21 * k1
+            ws[_W_Z, i] = ws[_W_RHS, i] + hg * (
+                ws[_W_F0, i] + (k1 - ws[_W_F0, i]) / GAMMA)
+
+
+@njit(inline='always')
+def _first_stage_rates(ws: np.ndarray, hg: float) -> None:
+    """K1 = f(Z1) and the pose derivative at Z1, for the second SDIRK stage."""
+    for i in range(NX_DYN):
+        # f(Z1) from the stage equation: Newton error not amplified
+        ws[_W_K1, i] = (ws[_W_Z, i] - ws[_W_Y0, i]) / hg
+    # pose derivative of stage 1 (explicit given Z1)
+    yaw1 = ws[_W_Y0, YAW] + hg * ws[_W_Z, YAW_RATE]
+    c, s = math.cos(yaw1), math.sin(yaw1)
+    ws[_W_PK1, X] = ws[_W_Z, VX] * c - ws[_W_Z, VY] * s
+    ws[_W_PK1, Y] = ws[_W_Z, VX] * s + ws[_W_Z, VY] * c
+    ws[_W_PK1, YAW] = ws[_W_Z, YAW_RATE]
+
+
+@njit(inline='always')
+def _finish_step(x: np.ndarray, ws: np.ndarray, bdf: bool, hs: float, hg: float) -> None:
+    """x = the new state: the solved z, and its pose, explicit given z."""
+    vx1 = ws[_W_Z, VX]
+    vy1 = ws[_W_Z, VY]
+    if bdf:
+        yaw = (4.0 * ws[_W_Y0, YAW] - ws[_W_YN1, YAW]) / 3.0 + hg * ws[_W_Z, YAW_RATE]
+        c, s = math.cos(yaw), math.sin(yaw)
+        x[X] = (4.0 * ws[_W_Y0, X] - ws[_W_YN1, X]) / 3.0 + hg * (vx1 * c - vy1 * s)
+        x[Y] = (4.0 * ws[_W_Y0, Y] - ws[_W_YN1, Y]) / 3.0 + hg * (vx1 * s + vy1 * c)
+    else:
+        a21 = hs * (1.0 - GAMMA)
+        yaw = ws[_W_Y0, YAW] + a21 * ws[_W_PK1, YAW] + hg * ws[_W_Z, YAW_RATE]
+        c, s = math.cos(yaw), math.sin(yaw)
+        x[X] = ws[_W_Y0, X] + a21 * ws[_W_PK1, X] + hg * (vx1 * c - vy1 * s)
+        x[Y] = ws[_W_Y0, Y] + a21 * ws[_W_PK1, Y] + hg * (vx1 * s + vy1 * c)
+    x[YAW] = yaw
+    inv_hg = 1.0 / hg
+    for i in range(NX_DYN):
+        x[i] = ws[_W_Z, i]
+        # f(y1) from the last stage equation (both methods are
+        # stiffly accurate): the next SDIRK step's predictor
+        ws[_W_F0, i] = (ws[_W_Z, i] - ws[_W_RHS, i]) * inv_hg
+    ws[_W_UH, _U_F0] = 1.0
+
+
+@njit(inline='always')
+def _push_history(x: np.ndarray, h: float, history: int, ws: np.ndarray) -> None:
+    """BDF2's history: the states at t - h, t and t + h (t + h is x)."""
+    for i in range(NX):
+        ws[_W_YN2, i] = ws[_W_YN1, i]
+        ws[_W_YN1, i] = ws[_W_SAVE, i]
+        ws[_W_YN, i] = x[i]
+    ws[_W_META, _M_COUNT] = float(min(history + 1, _SDIRK_START + 1))
+    ws[_W_META, _M_H] = h
+
+
 @njit
 def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
         ws: np.ndarray, jac: np.ndarray, m: np.ndarray, piv: np.ndarray,
@@ -178,10 +289,15 @@ def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
     Take n_steps fixed steps of size h with a constant (zero-order-held) input.
 
     False if a step failed to converge even in 64 sub-steps (x is then left
-    at its value before that step). The whole step is written out in this one
-    function on purpose: an array passed to a compiled helper costs atomic
-    reference counting on every call, which was a third of the step time.
-    Only rare work (Jacobian, LU factorisation) is in separate functions.
+    at its value before that step). A compiled call with array arguments
+    costs atomic reference counting per call, so the step's parts (sub-steps
+    for a fast spin, stage set-up, LU solve, pose update, history) are
+    helpers numba inlines (``inline='always'``), and the input bookkeeping
+    and the Newton iteration stay written out here: even inlined, as helpers
+    they kept reference counts of their array arguments, 10 % and 48 % of a
+    step. ``benchmarks/bench_inlining.py`` measures the inlining against plain
+    calls, run and compile time. Rare work (Jacobian, LU factorisation) is
+    called.
     """
     pt = param_tuple(p)
     all_ok = True
@@ -216,12 +332,7 @@ def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
         sd = ws[_W_UH, _U_SD]
         for i in range(NX):
             ws[_W_SAVE, i] = x[i]
-        n_sub = 1
-        turn = abs(x[YAW_RATE]) * h
-        if turn > SPIN_TURN_PER_STEP_RAD:
-            while n_sub < 64 and turn > SPIN_TURN_PER_STEP_RAD * n_sub:
-                n_sub *= 2
-            stats[S_SPIN_STEPS] += 1
+        n_sub = _spin_substeps(x, h, stats)
         while True:
             ok = True
             for _sub in range(n_sub):
@@ -248,28 +359,7 @@ def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
                     _eval_row(ws, _W_Y0, _W_F0, u, cd, sd, pt)
                 ws[_W_UH, _U_F0] = 0.0
                 for stage in range(1 if bdf else 2):
-                    if bdf:
-                        # y1 = (4 y0 - y_-1)/3 + hg f(y1); guess: the parabola
-                        # through the last three states, at t + h
-                        for i in range(NX_DYN):
-                            y0 = ws[_W_Y0, i]
-                            ym1 = ws[_W_YN1, i]
-                            ws[_W_RHS, i] = (4.0 * y0 - ym1) / 3.0
-                            ws[_W_Z, i] = 3.0 * (y0 - ym1) + ws[_W_YN2, i]
-                    elif stage == 0:
-                        # Z1 = y0 + hg f(Z1); guess y0 + hg f(y0)
-                        for i in range(NX_DYN):
-                            ws[_W_RHS, i] = ws[_W_Y0, i]
-                            ws[_W_Z, i] = ws[_W_Y0, i] + hg * ws[_W_F0, i]
-                    else:
-                        # Z2 = y0 + h (1-g) K1 + hg f(Z2); guess: f at t + h
-                        # extrapolated from f(y0) (at t) and K1 (at t + g h)
-                        a21 = hs * (1.0 - GAMMA)
-                        for i in range(NX_DYN):
-                            k1 = ws[_W_K1, i]
-                            ws[_W_RHS, i] = ws[_W_Y0, i] + a21 * k1
-                            ws[_W_Z, i] = ws[_W_RHS, i] + hg * (
-                                ws[_W_F0, i] + (k1 - ws[_W_F0, i]) / GAMMA)
+                    _stage_setup(ws, bdf, stage, hs, hg)
                     # -- simplified Newton on z = rhs + hg f(z) --------------
                     # Stops when the last correction is within tolerance, or
                     # when it is close (<= 10 tol) and the observed rate theta
@@ -296,23 +386,7 @@ def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
                                    u[TAU_RL], u[TAU_RR], pt)
                         for i in range(NX_DYN):
                             ws[_W_D, i] = ws[_W_RHS, i] + hg * fz[i] - ws[_W_Z, i]
-                        # LU solve of (I - hg J) d = residual, in place
-                        for k in range(NX_DYN):
-                            pk = piv[k]
-                            if pk != k:
-                                tmp = ws[_W_D, k]
-                                ws[_W_D, k] = ws[_W_D, pk]
-                                ws[_W_D, pk] = tmp
-                        for i in range(1, NX_DYN):
-                            acc = ws[_W_D, i]
-                            for j in range(i):
-                                acc -= m[i, j] * ws[_W_D, j]
-                            ws[_W_D, i] = acc
-                        for i in range(NX_DYN - 1, -1, -1):
-                            acc = ws[_W_D, i]
-                            for j in range(i + 1, NX_DYN):
-                                acc -= m[i, j] * ws[_W_D, j]
-                            ws[_W_D, i] = acc * m[i, i]   # the diagonal holds 1/U_ii
+                        _lu_solve(m, piv, ws, _W_D)
                         err = 0.0
                         for i in range(NX_DYN):
                             zi = ws[_W_Z, i] + ws[_W_D, i]
@@ -355,39 +429,10 @@ def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
                         ok = False
                         break
                     if not bdf and stage == 0:
-                        for i in range(NX_DYN):
-                            # f(Z1) from the stage equation: Newton error not amplified
-                            ws[_W_K1, i] = (ws[_W_Z, i] - ws[_W_Y0, i]) / hg
-                        # pose derivative of stage 1 (explicit given Z1)
-                        yaw1 = ws[_W_Y0, YAW] + hg * ws[_W_Z, YAW_RATE]
-                        c, s = math.cos(yaw1), math.sin(yaw1)
-                        ws[_W_PK1, X] = ws[_W_Z, VX] * c - ws[_W_Z, VY] * s
-                        ws[_W_PK1, Y] = ws[_W_Z, VX] * s + ws[_W_Z, VY] * c
-                        ws[_W_PK1, YAW] = ws[_W_Z, YAW_RATE]
+                        _first_stage_rates(ws, hg)
                 if not ok:
                     break
-                # -- the pose of the new state, explicit given the solved z ----
-                vx1 = ws[_W_Z, VX]
-                vy1 = ws[_W_Z, VY]
-                if bdf:
-                    yaw = (4.0 * ws[_W_Y0, YAW] - ws[_W_YN1, YAW]) / 3.0 + hg * ws[_W_Z, YAW_RATE]
-                    c, s = math.cos(yaw), math.sin(yaw)
-                    x[X] = (4.0 * ws[_W_Y0, X] - ws[_W_YN1, X]) / 3.0 + hg * (vx1 * c - vy1 * s)
-                    x[Y] = (4.0 * ws[_W_Y0, Y] - ws[_W_YN1, Y]) / 3.0 + hg * (vx1 * s + vy1 * c)
-                else:
-                    a21 = hs * (1.0 - GAMMA)
-                    yaw = ws[_W_Y0, YAW] + a21 * ws[_W_PK1, YAW] + hg * ws[_W_Z, YAW_RATE]
-                    c, s = math.cos(yaw), math.sin(yaw)
-                    x[X] = ws[_W_Y0, X] + a21 * ws[_W_PK1, X] + hg * (vx1 * c - vy1 * s)
-                    x[Y] = ws[_W_Y0, Y] + a21 * ws[_W_PK1, Y] + hg * (vx1 * s + vy1 * c)
-                x[YAW] = yaw
-                inv_hg = 1.0 / hg
-                for i in range(NX_DYN):
-                    x[i] = ws[_W_Z, i]
-                    # f(y1) from the last stage equation (both methods are
-                    # stiffly accurate): the next SDIRK step's predictor
-                    ws[_W_F0, i] = (ws[_W_Z, i] - ws[_W_RHS, i]) * inv_hg
-                ws[_W_UH, _U_F0] = 1.0
+                _finish_step(x, ws, bdf, hs, hg)
             if ok:
                 break
             # -- fallback: retry from the start in halved SDIRK sub-steps ------
@@ -406,13 +451,7 @@ def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
                 ws[_W_YN, i] = x[i]
             ws[_W_META, _M_COUNT] = 1.0
             continue
-        # -- history for BDF2: states at t - h, t and t + h ------------------
-        for i in range(NX):
-            ws[_W_YN2, i] = ws[_W_YN1, i]
-            ws[_W_YN1, i] = ws[_W_SAVE, i]
-            ws[_W_YN, i] = x[i]
-        ws[_W_META, _M_COUNT] = float(min(history + 1, _SDIRK_START + 1))
-        ws[_W_META, _M_H] = h
+        _push_history(x, h, history, ws)
     return all_ok
 
 

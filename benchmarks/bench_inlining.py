@@ -25,7 +25,7 @@ import fourwd_sim
 PACKAGE = Path(fourwd_sim.__file__).parent
 INTEGRATOR = Path('core') / 'solver' / 'integrator.py'
 
-CHILD = r'''
+CHILD = r"""
 import json, sys, time
 t0 = time.perf_counter()
 from fourwd_sim.params.files import default_params
@@ -47,7 +47,7 @@ for _ in range(5):
     simulate(p, sc, use_aot=False)
     best = min(best, time.perf_counter() - t1)
 print(json.dumps({'compile_s': compile_s, 'simulate_120s_s': best}))
-'''
+"""
 
 
 def make_variant(root: Path, inline: bool) -> Path:
@@ -55,6 +55,7 @@ def make_variant(root: Path, inline: bool) -> Path:
     dst = root / ('inline' if inline else 'calls')
     shutil.copytree(PACKAGE, dst / 'fourwd_sim',
                     ignore=shutil.ignore_patterns('__pycache__'))
+    shutil.copytree(PACKAGE.parent / 'config', dst / 'config')
     src = dst / 'fourwd_sim' / INTEGRATOR
     text = src.read_text()
     if not inline:
@@ -70,7 +71,9 @@ def measure(tree: Path, cache: Path) -> dict:
     env = {'PYTHONPATH': str(tree), 'NUMBA_CACHE_DIR': str(cache), 'HOME': str(cache.parent),
            'PATH': '/usr/bin:/bin'}
     out = subprocess.run([sys.executable, '-c', CHILD, str(Path(__file__).parent)],
-                         check=True, capture_output=True, text=True, env=env, cwd=tree)
+                         capture_output=True, text=True, env=env, cwd=tree)
+    if out.returncode:
+        raise SystemExit(f'bench_inlining: the {tree.name} run failed:\n{out.stderr}')
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 

@@ -256,7 +256,8 @@ def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.
     jw = params.vehicle.wheel_inertia
     v_roll = omega * radius
     # the model's slip: the patch's sliding speed over the wheel-centre speed (Eq. 2.17)
-    slip = (v_roll - vx[:, None]) / np.maximum(np.abs(vx[:, None]), 0.5)
+    slip = (v_roll - vx[:, None]) / np.maximum(np.abs(vx[:, None]),
+                                               params.vehicle.low_speed_regularisation)
     # Per interval [t_k-1, t_k] with the torque that acted over it (RunSeries
     # convention: torque[k]): omega-dot by the difference, the slip at the middle.
     dt = np.diff(t)

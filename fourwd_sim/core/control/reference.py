@@ -25,6 +25,20 @@ V, BETA, R = 0, 1, 2
 U_DELTA, U_FX_FL, U_FX_FR, U_FX_RL, U_FX_RR = 0, 1, 2, 3, 4
 
 MIN_SPEED_M_S = 0.05  # the linear model has 1/v terms; below this it is undefined
+#: The largest share of the peak friction the controller and the torque-vectoring limit let
+#: the lateral force take: beyond it no longitudinal force would be left at all.
+MAX_LATERAL_SHARE = 0.99
+
+
+def longitudinal_share_left(lateral_share: float) -> float:
+    """
+    Share of the peak friction left for longitudinal force (friction circle), 0-1.
+
+    ``lateral_share`` is the lateral force over mu Fz (|a_y| / (mu g) for the car); it is
+    clipped at :data:`MAX_LATERAL_SHARE`.
+    """
+    lat = min(lateral_share, MAX_LATERAL_SHARE)
+    return math.sqrt(1.0 - lat * lat)
 
 
 @dataclass(frozen=True)
@@ -56,6 +70,19 @@ class LinearModel:
         return cls(v.mass, v.yaw_inertia, v.cog_to_front_axle, v.cog_to_rear_axle,
                    v.track_width, p.front_axle_cornering_stiffness,
                    p.rear_axle_cornering_stiffness)
+
+    @classmethod
+    def of_plant(cls, p: ModelParams) -> 'LinearModel':
+        """
+        Build the chapter 3 model of the car itself: C = 2 c Fz at the static loads.
+
+        The reference may use other axle stiffnesses (``reference.*_cornering_stiffness``,
+        a softer reference car); the controller and the torque-vectoring limit model the
+        plant, so they ignore those.
+        """
+        return cls.from_params(replace(p, reference=replace(
+            p.reference, front_axle_cornering_stiffness=None,
+            rear_axle_cornering_stiffness=None)))
 
     @staticmethod
     def _speed(v: float) -> float:
@@ -148,10 +175,7 @@ def torque_vectoring_yaw_rate_limit(params: ModelParams, speed_m_s: float,
     the reference inside that.
     """
     v = max(speed_m_s, MIN_SPEED_M_S)
-    lin = LinearModel.from_params(replace(params, reference=replace(
-        params.reference, front_axle_cornering_stiffness=None,
-        rear_axle_cornering_stiffness=None)))
-    a, b = lin.lateral_matrices(v)
+    a, b = LinearModel.of_plant(params).lateral_matrices(v)
     jz = params.vehicle.yaw_inertia
     mat = np.column_stack([a[:, 0], [0.0, 1.0 / jz]])
     g = abs(float(np.linalg.solve(mat, -a[:, 1])[1]))     # M per unit r
@@ -160,9 +184,8 @@ def torque_vectoring_yaw_rate_limit(params: ModelParams, speed_m_s: float,
     mu, grav = params.tyre.peak_mu, params.vehicle.gravity
     r = 0.0
     for _ in range(30):   # fixed point: the lateral force uses friction too
-        lat = min(v * r / (mu * grav), 0.999)
         f_max = np.minimum(params.vehicle.max_wheel_torque / radius,
-                           mu * fz * math.sqrt(1.0 - lat * lat))
+                           mu * fz * longitudinal_share_left(v * r / (mu * grav)))
         m_max = params.vehicle.half_track * float(np.sum(f_max))
         r = 0.5 * r + 0.5 * (m_max / g)
     return margin * r

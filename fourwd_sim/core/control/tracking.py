@@ -38,11 +38,14 @@ Structure, per control period:
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 import math
 
 import numpy as np
 
+from .allocation import TractionAllocator
+from .gain_schedule import GainSchedule, MIN_LATERAL_SPEED
+from .leads import ActuatorLeads
 from .reference import LinearModel
 from ..model.vehicle import speed_and_side_slip
 from ...errors import InputError
@@ -59,33 +62,17 @@ class ControlOutput:
     error: np.ndarray = field(default_factory=lambda: np.zeros(3))   # v, beta, r
 
 
-def _discretise(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    from scipy.linalg import expm
-
-    n, m = a.shape[0], b.shape[1]
-    aug = np.zeros((n + m, n + m))
-    aug[:n, :n] = a * dt
-    aug[:n, n:] = b * dt
-    phi = expm(aug)
-    return phi[:n, :n], phi[:n, n:]
-
-
-def _sign(x: float) -> float:
-    """Return numpy's sign of a float: -1, 0 or 1."""
-    return (x > 0.0) - (x < 0.0)
-
-
 class TrackingController:
     """The control law; ``update`` is called once per control period."""
 
-    SPEEDS = np.concatenate([np.linspace(0.5, 5.0, 19), np.linspace(5.5, 25.0, 40)])
-    MIN_LATERAL_SPEED = 0.5   # m/s: below it, feed-forward only (1/v model)
+    MIN_LATERAL_SPEED = MIN_LATERAL_SPEED   # m/s: below it, feed-forward only (1/v model)
     LATERAL_BLEND_START = 0.2  # m/s: the lateral feedback fades in from here to MIN_LATERAL_SPEED
-    SLIP_SPEED_FLOOR = 0.5     # m/s: the slip's denominator at standstill (regularised)
-    MAX_LATERAL_USE = 0.99     # friction share lateral force may take before no drive is left
 
     def __init__(self, params: ModelParams, config: ControllerConfig | None = None) -> None:
         self.config = config or ControllerConfig()
+        self.schedule = GainSchedule()
+        self.allocator = TractionAllocator(params, self.config)
+        self.leads = ActuatorLeads(params, self.config)
         self.set_params(params)
         self.reset()
 
@@ -95,24 +82,28 @@ class TrackingController:
         """``reference.steering_mode`` of the car: 'steer' or 'torque_only'."""
         return self.params.reference.steering_mode
 
+    @property
+    def gains(self) -> np.ndarray:
+        """LQR gains on :data:`gain_schedule.SPEEDS`, (n_speeds, n_inputs, n_states)."""
+        return self.schedule.gains
+
+    @property
+    def schedule_builds(self) -> int:
+        """How often the gain schedule was built (the Riccati solves ran)."""
+        return self.schedule.builds
+
     def set_params(self, params: ModelParams) -> None:
         """(Re)build the plant model and the gain schedule for these parameters."""
         mode_changed = hasattr(self, 'params') and params.reference.steering_mode != \
             self.steering_mode
         self.params = params
         v = params.vehicle
-        # the plant's own linear model: one c, static loads (not the reference's)
-        plant_params = replace(params, reference=replace(
-            params.reference, front_axle_cornering_stiffness=None,
-            rear_axle_cornering_stiffness=None))
-        self.plant = LinearModel.from_params(plant_params)
-        self.radius = np.array(params.static_radii)
-        self.fz = np.array(params.wheel_loads)
-        self.mass_eff = v.mass + float(np.sum(v.wheel_inertia / self.radius ** 2))
+        self.plant = LinearModel.of_plant(params)
+        radius = np.array(params.static_radii)
+        self.mass_eff = v.mass + float(np.sum(v.wheel_inertia / radius ** 2))
         self.rolling_force = v.rolling_resistance * v.mass * v.gravity
-        self.front_share = params.front_wheel_load / (params.front_wheel_load
-                                                      + params.rear_wheel_load)
-        self.wheel_xy = v.wheel_positions()
+        self.allocator.set_params(params)
+        self.leads.params = params
         self._schedule()
         if mode_changed:
             self.reset()     # the lateral integrators differ between the modes
@@ -120,61 +111,14 @@ class TrackingController:
     def set_config(self, config: ControllerConfig) -> None:
         """Set new gains/modes (rebuilds the schedule)."""
         self.config = config
+        self.allocator.config = config
+        self.leads.config = config
         self._schedule()
         self.reset()
 
-    def _lateral(self, speed: float) -> tuple[np.ndarray, np.ndarray]:
-        """Return A (2x2) and B (2x2: delta, M_z) of the plant at speed."""
-        a, b5 = self.plant.lateral_matrices(speed)
-        b = np.column_stack([b5[:, 0], [0.0, 1.0 / self.params.vehicle.yaw_inertia]])
-        return a, b
-
     def _schedule(self) -> None:
-        """Build the LQR gain schedule, unless nothing it depends on changed."""
-        c = self.config
-        key = (self.plant, self.params.vehicle.yaw_inertia, self.steering_mode,
-               c.control_period_s, c.beta_error_scale, c.yaw_rate_error_scale,
-               c.integral_beta_scale, c.integral_yaw_rate_scale, c.steering_scale,
-               c.yaw_moment_scale)
-        if key == getattr(self, '_schedule_key', None):
-            return
-        self._schedule_key = key
-        self.schedule_builds = getattr(self, 'schedule_builds', 0) + 1
-        self.gains = self._build_schedule()
-
-    def _build_schedule(self) -> np.ndarray:
-        from scipy.linalg import solve_discrete_are
-
-        c = self.config
-        dt = c.control_period_s
-        torque_only = self.steering_mode == 'torque_only'
-        gains = []
-        for v in self.SPEEDS:
-            a, b = self._lateral(float(v))
-            if torque_only:
-                b = b[:, 1:]
-                # states [e_beta, e_r, int e_r]
-                aa = np.zeros((3, 3))
-                aa[:2, :2] = a
-                aa[2, 1] = 1.0
-                bb = np.vstack([b, [[0.0]]])
-                q = np.diag([1 / c.beta_error_scale ** 2 * 0.01, 1 / c.yaw_rate_error_scale ** 2,
-                             1 / c.integral_yaw_rate_scale ** 2])
-                r = np.diag([1 / c.yaw_moment_scale ** 2])
-            else:
-                aa = np.zeros((4, 4))
-                aa[:2, :2] = a
-                aa[2, 0] = 1.0
-                aa[3, 1] = 1.0
-                bb = np.vstack([b, np.zeros((2, 2))])
-                q = np.diag([1 / c.beta_error_scale ** 2, 1 / c.yaw_rate_error_scale ** 2,
-                             1 / c.integral_beta_scale ** 2, 1 / c.integral_yaw_rate_scale ** 2])
-                r = np.diag([1 / c.steering_scale ** 2, 1 / c.yaw_moment_scale ** 2])
-            ad, bd = _discretise(aa, bb, dt)
-            p = solve_discrete_are(ad, bd, q, r)
-            k = np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad)
-            gains.append(k)
-        return np.array(gains)                # (n_speeds, n_inputs, n_states)
+        self.schedule.update(self.plant, self.params.vehicle.yaw_inertia,
+                             self.steering_mode == 'torque_only', self.config)
 
     def reset(self) -> None:
         """Clear integrators and filters."""
@@ -182,36 +126,22 @@ class TrackingController:
         n = 3 if self.steering_mode == 'torque_only' else 4
         self.lat_integral = np.zeros(n - 2)
         self.last_steering = 0.0
-        self._prev_delta = 0.0
-        self._prev_torques = np.zeros(4)
-        self.traction_scale = np.ones(4)
+        self.leads.reset()
+        self.allocator.reset()
         self.stabilising = False
         self.mu_estimate = self.params.tyre.peak_mu
         self._prev_v: tuple[float, float] | None = None
         self._a_y: float | None = None
         self._over_rotation = 0.0
-        self._last_slip_over = np.zeros(4, dtype=bool)
 
     # -- the law ------------------------------------------------------------
     def gain(self, speed: float) -> np.ndarray:
         """LQR gain interpolated in speed (clamped to the grid)."""
-        v = min(max(speed, self.SPEEDS[0]), self.SPEEDS[-1])
-        i = int(np.searchsorted(self.SPEEDS, v) - 1)
-        i = min(max(i, 0), len(self.SPEEDS) - 2)
-        w = (v - self.SPEEDS[i]) / (self.SPEEDS[i + 1] - self.SPEEDS[i])
-        return (1 - w) * self.gains[i] + w * self.gains[i + 1]
+        return self.schedule.gain(speed)
 
     def feed_forward(self, speed: float, beta_r: float, r_r: float) -> tuple[float, float]:
         """[delta, M_z] that make (beta_r, r_r) an equilibrium of the plant model."""
-        a, b = self._lateral(max(speed, self.MIN_LATERAL_SPEED))
-        x = np.array([beta_r, r_r])
-        if self.steering_mode == 'torque_only':
-            # delta = 0: beta settles where the plant puts it; solve for (beta, M)
-            mat = np.column_stack([a[:, 0], b[:, 1]])
-            _, m_z = np.linalg.solve(mat, -a[:, 1] * r_r)
-            return 0.0, float(m_z)
-        delta, m_z = np.linalg.solve(b, -a @ x)
-        return float(delta), float(m_z)
+        return self.schedule.feed_forward(speed, beta_r, r_r)
 
     def update(self, ref: np.ndarray, accel_demand: float, vx: float, vy: float,
                yaw_rate: float, omega: np.ndarray, dt: float | None = None) -> ControlOutput:
@@ -230,8 +160,8 @@ class TrackingController:
         # 2. stabiliser mode and the friction the road shows
         deficit = self._friction_deficit(v, beta, beta_r, yaw_rate, dt)
         stabilising = self._stabiliser_mode(v, beta, beta_r, deficit)
-        self._estimate_friction(stabilising or deficit or bool(np.any(self._last_slip_over)),
-                                a_meas, dt)
+        self._estimate_friction(stabilising or deficit
+                                or bool(np.any(self.allocator.slip_over_peak)), a_meas, dt)
         beta_r, r_r = self._cap_yaw_rate(v, beta_r, r_r)
         # 3. lateral law: LQR with feed-forward, or the stabiliser
         e_beta, e_r = beta - beta_r, yaw_rate - r_r
@@ -245,11 +175,12 @@ class TrackingController:
             delta_cmd, m_z = self._tracking_law(v, beta_r, r_r, e_beta, e_r, lat_scale)
         # 4. steering limits, 5. allocation with traction control, 6. anti-windup
         delta_cmd, steer_sat = self._limit_steering(delta_cmd, v, beta, yaw_rate, dt)
-        torques, sat = self._allocate(force, m_z, v, yaw_rate, vx, vy, omega, delta_cmd, dt)
+        alloc = self.allocator.allocate(force, m_z, v, yaw_rate, vx, vy, omega, delta_cmd, dt)
         self._integrate(e_v, force, e_beta, e_r, lat_scale, stabilising,
-                        steer_sat or sat['moment'], sat['force'], dt)
-        # 7. the servo's lag: command ahead of the angle the wheels should have
-        return ControlOutput(self._lead_servo(delta_cmd, dt), self._lead_motors(torques, dt),
+                        steer_sat or alloc.moment_saturated, alloc.force_saturated, dt)
+        # 7. the actuators' lag: commands ahead of what the wheels should have
+        return ControlOutput(self.leads.servo(delta_cmd, dt),
+                             self.leads.motors(alloc.torques_nm, dt),
                              np.array([v_r - v, beta_r - beta, r_r - yaw_rate]))
 
     # -- the steps of the law ------------------------------------------------
@@ -371,34 +302,6 @@ class TrackingController:
         self.last_steering = delta_cmd
         return delta_cmd, steer_sat
 
-    def _lead_servo(self, delta: float, dt: float) -> float:
-        """
-        Return the command that makes a lagging servo reach ``delta`` on time (rad).
-
-        A dead time d plus a lag T delay the angle by about d + T at the frequencies the car
-        steers at; a lead of that much (delta + (d + T) d(delta)/dt) cancels it to first order.
-        The ideal servo of the report: the command is delta.
-        """
-        servo = self.params.steering_servo
-        lead = self.config.servo_lead * (servo.dead_time + servo.time_constant)
-        prev, self._prev_delta = self._prev_delta, delta
-        if lead <= 0.0 or dt <= 0.0:
-            return delta
-        lim = self.params.vehicle.max_steering_angle
-        return min(max(delta + lead * (delta - prev) / dt, -lim), lim)
-
-    def _lead_motors(self, torques: np.ndarray, dt: float) -> np.ndarray:
-        """Return torque commands that make lagging motors deliver ``torques`` on time (N m)."""
-        m = self.params.motor
-        lead = self.config.motor_lead * (m.dead_time + m.time_constant)
-        if lead <= 0.0 or dt <= 0.0:
-            self._prev_torques[:] = torques
-            return torques
-        out = torques + lead * (torques - self._prev_torques) / dt
-        self._prev_torques[:] = torques
-        lim = self.params.vehicle.max_wheel_torque
-        return np.clip(out, -lim, lim)
-
     def _integrate(self, e_v: float, force: float, e_beta: float, e_r: float,
                    lat_scale: float, stabilising: bool, lateral_saturated: bool,
                    force_saturated: bool, dt: float) -> None:
@@ -423,51 +326,3 @@ class TrackingController:
         ay = (vy - prev[1]) / dt + r * vx
         self._a_y = ay
         return math.hypot(ax, ay)
-
-    def _allocate(self, force: float, m_z: float, v: float, yaw_rate: float, vx: float,
-                  vy: float, omega: np.ndarray, delta: float, dt: float):
-        # per wheel in plain floats: numpy on 4-vectors costs more in call overhead than the
-        # arithmetic (the same IEEE operations in the same order, so the same numbers)
-        c, p = self.config, self.params
-        half_w = p.vehicle.half_track
-        fs = self.front_share
-        mu = p.tyre.peak_mu
-        a_y = abs(v * yaw_rate)
-        lat_use = min(a_y / (mu * p.vehicle.gravity), self.MAX_LATERAL_USE)
-        # friction left after the lateral force each wheel needs (a_y = v r)
-        cap_scale = c.friction_margin * mu
-        root = math.sqrt(1.0 - lat_use ** 2)
-        # traction control: longitudinal slip of each wheel vs the peak
-        s_peak = p.tyre.peak_slip
-        slip_limit = c.slip_margin * s_peak
-        cd, sd = math.cos(delta), math.sin(delta)
-        lower, gain = c.min_traction_scale, c.traction_gain * dt
-        recovery = c.traction_recovery * dt
-        torque_cap = p.vehicle.max_wheel_torque
-        torques = np.empty(4)
-        force_sat = moment_sat = False
-        for k in range(4):
-            side = -1.0 if k % 2 == 0 else 1.0               # FL, FR, RL, RR: left -, right +
-            share = fs if k < 2 else 1 - fs
-            f = (0.5 * force + side * m_z / (2.0 * half_w)) * share   # per side: F/2 -+ M/w
-            f_cap = cap_scale * float(self.fz[k]) * root
-            px, py = float(self.wheel_xy[k, 0]), float(self.wheel_xy[k, 1])
-            vbx = vx - yaw_rate * py
-            vby = vy + yaw_rate * px
-            vxw = vbx * cd + vby * sd if k < 2 else vbx
-            radius = float(self.radius[k])
-            v_roll = float(omega[k]) * radius
-            denom = max(max(abs(vxw), abs(v_roll)), self.SLIP_SPEED_FLOOR)
-            slip = (v_roll - vxw) / denom                     # > 0 driving, < 0 braking
-            excess = abs(slip) - slip_limit
-            over = excess > 0.0 and _sign(slip) == _sign(f)
-            self._last_slip_over[k] = abs(slip) > s_peak
-            ts = float(self.traction_scale[k])
-            ts = max(ts - gain * excess / s_peak, lower) if over else min(ts + recovery, 1.0)
-            self.traction_scale[k] = ts
-            cap = min(torque_cap / radius, f_cap) * ts
-            clipped = abs(f) > cap + 1e-12
-            force_sat = force_sat or clipped
-            moment_sat = moment_sat or (clipped and _sign(f) == _sign(side * m_z))
-            torques[k] = min(max(f, -cap), cap) * radius
-        return torques, {'force': force_sat, 'moment': moment_sat}

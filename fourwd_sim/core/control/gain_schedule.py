@@ -1,0 +1,118 @@
+"""
+The tracking controller's lateral law on the plant's linear model, scheduled on speed.
+
+On the chapter 3 model of the *plant* (C = 2 c Fz of the surface, Eq. 3.27-3.31): the
+steady-state feed-forward [delta, M_z] that makes (beta_r, r_r) an equilibrium, and the
+discrete LQR gains on the errors and their integrals, from scipy's Riccati solver on a
+speed grid and interpolated in between. ``torque_only`` keeps delta = 0 and uses the yaw
+moment alone, on r.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .reference import LinearModel
+from ...params.controller_gains import ControllerConfig
+
+#: Speeds of the gain grid, m/s.
+SPEEDS = np.concatenate([np.linspace(0.5, 5.0, 19), np.linspace(5.5, 25.0, 40)])
+#: Below this speed (m/s) the 1/v model is evaluated at this speed.
+MIN_LATERAL_SPEED = 0.5
+
+
+def _discretise(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    from scipy.linalg import expm
+
+    n, m = a.shape[0], b.shape[1]
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n] = a * dt
+    aug[:n, n:] = b * dt
+    phi = expm(aug)
+    return phi[:n, :n], phi[:n, n:]
+
+
+class GainSchedule:
+    """LQR gains of the lateral law on a speed grid, rebuilt only when an input changed."""
+
+    SPEEDS = SPEEDS
+
+    def __init__(self) -> None:
+        self._key: tuple | None = None
+        self.builds = 0
+        self.gains = np.zeros((0, 0, 0))     # (n_speeds, n_inputs, n_states)
+        self.plant: LinearModel | None = None
+        self.yaw_inertia = 0.0
+        self.torque_only = False
+
+    def update(self, plant: LinearModel, yaw_inertia_kg_m2: float, torque_only: bool,
+               config: ControllerConfig) -> None:
+        """Use this plant and these weights; the Riccati solves run only if they changed."""
+        c = config
+        key = (plant, yaw_inertia_kg_m2, torque_only, c.control_period_s,
+               c.beta_error_scale, c.yaw_rate_error_scale, c.integral_beta_scale,
+               c.integral_yaw_rate_scale, c.steering_scale, c.yaw_moment_scale)
+        self.plant, self.yaw_inertia, self.torque_only = plant, yaw_inertia_kg_m2, torque_only
+        if key == self._key:
+            return
+        self._key = key
+        self.builds += 1
+        self.gains = self._build(c)
+
+    def lateral(self, speed_m_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Return A (2x2) and B (2x2: delta, M_z) of the plant at speed, x = [beta, r]."""
+        assert self.plant is not None
+        a, b5 = self.plant.lateral_matrices(speed_m_s)
+        b = np.column_stack([b5[:, 0], [0.0, 1.0 / self.yaw_inertia]])
+        return a, b
+
+    def _build(self, c: ControllerConfig) -> np.ndarray:
+        from scipy.linalg import solve_discrete_are
+
+        dt = c.control_period_s
+        gains = []
+        for v in SPEEDS:
+            a, b = self.lateral(float(v))
+            if self.torque_only:
+                b = b[:, 1:]
+                # states [e_beta, e_r, int e_r]
+                aa = np.zeros((3, 3))
+                aa[:2, :2] = a
+                aa[2, 1] = 1.0
+                bb = np.vstack([b, [[0.0]]])
+                q = np.diag([1 / c.beta_error_scale ** 2 * 0.01, 1 / c.yaw_rate_error_scale ** 2,
+                             1 / c.integral_yaw_rate_scale ** 2])
+                r = np.diag([1 / c.yaw_moment_scale ** 2])
+            else:
+                aa = np.zeros((4, 4))
+                aa[:2, :2] = a
+                aa[2, 0] = 1.0
+                aa[3, 1] = 1.0
+                bb = np.vstack([b, np.zeros((2, 2))])
+                q = np.diag([1 / c.beta_error_scale ** 2, 1 / c.yaw_rate_error_scale ** 2,
+                             1 / c.integral_beta_scale ** 2, 1 / c.integral_yaw_rate_scale ** 2])
+                r = np.diag([1 / c.steering_scale ** 2, 1 / c.yaw_moment_scale ** 2])
+            ad, bd = _discretise(aa, bb, dt)
+            p = solve_discrete_are(ad, bd, q, r)
+            k = np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad)
+            gains.append(k)
+        return np.array(gains)
+
+    def gain(self, speed_m_s: float) -> np.ndarray:
+        """LQR gain interpolated in speed (clamped to the grid)."""
+        v = min(max(speed_m_s, SPEEDS[0]), SPEEDS[-1])
+        i = int(np.searchsorted(SPEEDS, v) - 1)
+        i = min(max(i, 0), len(SPEEDS) - 2)
+        w = (v - SPEEDS[i]) / (SPEEDS[i + 1] - SPEEDS[i])
+        return (1 - w) * self.gains[i] + w * self.gains[i + 1]
+
+    def feed_forward(self, speed_m_s: float, beta_r: float, r_r: float) -> tuple[float, float]:
+        """[delta (rad), M_z (N m)] that make (beta_r, r_r) an equilibrium of the plant."""
+        a, b = self.lateral(max(speed_m_s, MIN_LATERAL_SPEED))
+        x = np.array([beta_r, r_r])
+        if self.torque_only:
+            # delta = 0: beta settles where the plant puts it; solve for (beta, M)
+            mat = np.column_stack([a[:, 0], b[:, 1]])
+            _, m_z = np.linalg.solve(mat, -a[:, 1] * r_r)
+            return 0.0, float(m_z)
+        delta, m_z = np.linalg.solve(b, -a @ x)
+        return float(delta), float(m_z)

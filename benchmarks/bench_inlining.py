@@ -1,9 +1,10 @@
 """
-Inlined step helpers of the integrator against plain compiled calls: run and compile time.
+The integrator's step helpers inlined against plain compiled calls: run and compile time.
 
-:func:`fourwd_sim.core.solver.integrator.run` calls its step helpers with
-``inline='always'``. This benchmark copies the package to a temporary directory twice,
-once as it is and once with the helpers' ``inline='always'`` removed, and in a fresh
+:func:`fourwd_sim.core.solver.integrator.run` has numba inline its step helpers
+(``integrator.STEP_HELPERS``, ``inline='always'``). This benchmark copies the package to
+a temporary directory twice, once with the helpers inlined and once as plain compiled
+calls, and in a fresh
 process each (empty numba cache) times the compilation of the integrator and then 120 s
 of driving through ``simulate`` (JIT, best of 5). Alternating rounds; medians and spread.
 
@@ -21,6 +22,7 @@ import sys
 import tempfile
 
 import fourwd_sim
+from fourwd_sim.core.solver.integrator import STEP_HELPERS
 
 PACKAGE = Path(fourwd_sim.__file__).parent
 INTEGRATOR = Path('core') / 'solver' / 'integrator.py'
@@ -51,17 +53,19 @@ print(json.dumps({'compile_s': compile_s, 'simulate_120s_s': best}))
 
 
 def make_variant(root: Path, inline: bool) -> Path:
-    """Copy the package below root; without ``inline`` the helpers are plain calls."""
+    """Copy the package below root, its step helpers inlined or plain calls."""
     dst = root / ('inline' if inline else 'calls')
     shutil.copytree(PACKAGE, dst / 'fourwd_sim',
                     ignore=shutil.ignore_patterns('__pycache__'))
     shutil.copytree(PACKAGE.parent / 'config', dst / 'config')
     src = dst / 'fourwd_sim' / INTEGRATOR
     text = src.read_text()
-    if not inline:
-        text, n = re.subn(r"@njit\(inline='always'\)\ndef (_\w+)\(", r'@njit\ndef \1(', text)
-        if n == 0:
-            raise SystemExit('bench_inlining: no inlined helper found in integrator.py')
+    for name in STEP_HELPERS:
+        text, n = re.subn(rf"@njit(\(inline='always'\))?\ndef {name}\(",
+                          (f"@njit(inline='always')\\ndef {name}(" if inline
+                           else f'@njit\\ndef {name}('), text)
+        if n != 1:
+            raise SystemExit(f'bench_inlining: no @njit {name} in integrator.py')
     src.write_text(text)
     return dst
 
@@ -81,7 +85,7 @@ def main() -> None:
     rounds = int(sys.argv[1]) if len(sys.argv) > 1 else 3
     with tempfile.TemporaryDirectory() as d:
         root = Path(d)
-        trees = {'inline': make_variant(root, True), 'calls': make_variant(root, False)}
+        trees = {'calls': make_variant(root, False), 'inline': make_variant(root, True)}
         res: dict[str, list[dict]] = {k: [] for k in trees}
         for r in range(rounds):
             for name, tree in trees.items():

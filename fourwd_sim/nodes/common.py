@@ -13,7 +13,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..core.loop.timekeeping import Throttle
+from ..core.loop.timekeeping import clock_conflict, Throttle
 from ..errors import FourWDError, ParameterError
 from ..params.flat_keys import from_flat, MODEL_PREFIXES
 from ..params.model_params import ModelParams
@@ -279,6 +279,33 @@ def _die(message: str) -> None:
     print(f'error: {message}', file=sys.stderr)
     rclpy.try_shutdown()
     sys.exit(2)
+
+
+def refuse_second_clock(node: Node, clock_topic: str, wait_s: float,
+                        own_publisher: bool) -> None:
+    """
+    Raise FourWDError naming the other node if someone else publishes ``clock_topic``.
+
+    Looks for ``wait_s`` (discovery takes time); an endpoint whose node name the graph
+    does not know yet gets 1 s more for the name.
+    """
+    deadline = time.monotonic() + wait_s
+    names_deadline: float | None = None
+    me = (node.get_name(), node.get_namespace())
+    while True:
+        now = time.monotonic()
+        others = [(i.node_name, i.node_namespace)
+                  for i in node.get_publishers_info_by_topic(clock_topic)]
+        if own_publisher and me in others:
+            others.remove(me)
+        if others:
+            names_deadline = names_deadline or now + 1.0
+            error = clock_conflict(others, clock_topic, now >= names_deadline)
+            if error:
+                raise FourWDError(error)
+        elif now >= deadline:
+            return
+        time.sleep(0.05)
 
 
 def watched(publisher: Any) -> bool:

@@ -32,9 +32,11 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, MARKER_QOS,
-                     model_from_values, RejectionLog, spin_node, STATE_QOS, TF_QOS,
-                     TopicWatch, ValidatedParameters, watched)
+                     model_from_values, refuse_second_clock, RejectionLog, spin_node,
+                     STATE_QOS, TF_QOS, TopicWatch, ValidatedParameters, watched)
 from .. import topics
+from ..core.loop.health import ERROR, HealthMonitor, OK, WARN
+from ..core.loop.resets import PendingReset, PendingResets
 from ..core.loop.sensors import DeadReckoning, DelayLine, Encoders, every_nth, Imu, noise_generator
 from ..core.loop.stepping import check_car_names, poses_from_flat, SteppingSession
 from ..core.loop.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Throttle, WALL
@@ -249,15 +251,13 @@ class SimulatorNode(Node):
         self._gate = LockstepGate(self._session.n_cars)
         self._rejections = RejectionLog(self)
         self._warn = Throttle(5.0)
-        self._failures_reported = 0
-        self._resets: dict[int, tuple] = {}   # car -> (futures, wall started, pose, speed)
+        self._health = HealthMonitor(time.monotonic())
+        self._resets = PendingResets(LOOP_RESET_TIMEOUT_S)
         self._announced = -1.0
         self._ended = False
-        self._rtf_window = (time.monotonic(), 0.0)
-        self._achieved_rtf = 0.0
         self._pub_clock = None
         if self._sim_mode:
-            self._check_sole_clock(wait_s=CLOCK_DISCOVERY_S)
+            refuse_second_clock(self, topics.CLOCK, CLOCK_DISCOVERY_S, own_publisher=False)
             self._pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, CLOCK_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                DIAGNOSTICS_QOS)
@@ -328,30 +328,6 @@ class SimulatorNode(Node):
             self._timer = self.create_timer(self._pacer.timer_period_s(), self._on_timer,
                                             clock=self._steady)
             self.get_logger().info(f'real_time_factor {self._pacer.real_time_factor:g}')
-
-    def _check_sole_clock(self, wait_s: float) -> None:
-        """Refuse to be a second /clock: the other node's name, exit code 2."""
-        deadline = time.monotonic() + wait_s
-        name_deadline = None      # the graph may know an endpoint before its node's name
-        me = (self.get_name(), self.get_namespace())
-        while True:
-            now = time.monotonic()
-            names = [(i.node_name, i.node_namespace)
-                     for i in self.get_publishers_info_by_topic(topics.CLOCK)]
-            if self._pub_clock is not None and me in names:
-                names.remove(me)      # our own publisher (once it exists)
-            if names:
-                unknown = any(n == '_NODE_NAME_UNKNOWN_' for n, _ in names)
-                name_deadline = name_deadline or now + 1.0
-                if not unknown or now >= name_deadline:
-                    others = ', '.join('an unnamed node' if n == '_NODE_NAME_UNKNOWN_'
-                                       else f"{ns.rstrip('/')}/{n}" for n, ns in names)
-                    raise FourWDError(f'another node publishes {topics.CLOCK} ({others}): one '
-                                      'simulator steps every car on one clock (use its cars '
-                                      'parameter)')
-            elif now >= deadline:
-                return
-            time.sleep(0.05)
 
     # -- commands -----------------------------------------------------------
     def on_steering(self, car: int, msg: Float64) -> None:
@@ -519,26 +495,22 @@ class SimulatorNode(Node):
         else:
             # sim time: the loop is reset, then one period on, the reset state is
             # published at the new stamp; in lockstep nothing steps before that
-            self._resets[car] = (futures, time.monotonic(), pose, speed)
+            self._resets.add(car, PendingReset(futures, time.monotonic(), pose, speed))
             for f in futures:
                 f.add_done_callback(lambda _f: self._finish_resets(time.monotonic()))
             self._finish_resets(time.monotonic())
-        self._failures_reported = 0
+        self._health.forget_failures()
         return [c.srv_name for c in ready]
 
     def _finish_resets(self, now: float) -> None:
         """Lockstep: once every loop reset answered, one step puts the car(s) at rest."""
-        if not self._resets:
+        resets = self._resets.take_due(now)
+        if not resets:
             return
-        for car, (futures, started, _, _) in self._resets.items():
-            if not all(f.done() for f in futures) and now - started < LOOP_RESET_TIMEOUT_S:
-                return
-        resets = dict(self._resets)
-        self._resets.clear()
         # a new stamp for the reset state: time moves on one period, never back
         self._session.advance_to(self._session.time_s + self._period_s)
-        for car, (_, _, pose, speed) in resets.items():
-            self._session.reset(car, pose, speed)
+        for car, r in resets.items():
+            self._session.reset(car, r.pose, r.speed_m_s)
             self._ports[car].reset_sensors()
         self._gate.stepped()
         self._pacer.rebase(self._session.time_s, now)
@@ -547,41 +519,24 @@ class SimulatorNode(Node):
     # -- diagnostics --------------------------------------------------------
     def _publish_diagnostics(self) -> None:
         if self._sim_mode:
-            self._check_sole_clock(wait_s=0.0)
+            refuse_second_clock(self, topics.CLOCK, 0.0, own_publisher=True)
         s = self._session
-        now = time.monotonic()
-        w0, t0 = self._rtf_window
-        if now > w0:
-            self._achieved_rtf = (s.time_s - t0) / (now - w0)
-        self._rtf_window = (now, s.time_s)
-        failures = s.failures
-        timed_out = [p.car or 'car' for p in self._ports if s.timed_out(p.index, s.time_s)]
-        if failures:
-            # a step that did not converge left the state as it was: not a solution
-            level = DiagnosticStatus.ERROR
-            message = f'{failures} integrator steps did not converge'
-            if failures > self._failures_reported:
-                self.get_logger().error(f'{failures - self._failures_reported} integrator steps '
-                                        f'did not converge (total {failures}): the state is '
-                                        'not a solution of the model')
-                self._failures_reported = failures
-        elif timed_out:
-            level = DiagnosticStatus.WARN
-            message = f"command timeout, zero torque: {', '.join(timed_out)}"
-        else:
-            level, message = DiagnosticStatus.OK, 'ok'
-        kv = {'sim_time_s': f'{s.time_s:.3f}', 'steps': str(s.steps),
-              'real_time_factor_achieved': f'{self._achieved_rtf:.3f}',
-              'newton_failures': str(failures), 'rejected_total': str(self._rejections.total),
-              'surface': s.params.tyre.surface}
-        for p in self._ports:
-            kv.update({f'received[{topics.car_name(p.car, k)}]': str(n)
-                       for k, n in p.received.items()})
-        kv.update({f'rejected[{k}]': str(n) for k, n in self._rejections.counts.items()})
+        counters = {f'received[{topics.car_name(p.car, k)}]': n
+                    for p in self._ports for k, n in p.received.items()}
+        counters.update({f'rejected[{k}]': n for k, n in self._rejections.counts.items()})
+        h = self._health.report(
+            time.monotonic(), s.time_s, s.steps, s.failures,
+            [p.car or 'car' for p in self._ports if s.timed_out(p.index, s.time_s)],
+            s.params.tyre.surface, self._rejections.total, counters)
+        if h.log_error:
+            self.get_logger().error(h.log_error)
         self._pub_diag.publish(diagnostic_array(
-            topics.diagnostic_name(self.get_fully_qualified_name(), 'simulation'), level,
-            message, kv,
+            topics.diagnostic_name(self.get_fully_qualified_name(), 'simulation'),
+            _LEVELS[h.level], h.message, h.values,
             stamp(s.time_s) if self._sim_mode else self.get_clock().now().to_msg()))
+
+
+_LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}
 
 
 def main(args: list[str] | None = None) -> None:

@@ -254,3 +254,26 @@ class Throttle:
     def take_suppressed(self, topic: str, kind: str) -> int:
         """Return and clear how many were suppressed since the last log of this key."""
         return self.suppressed.pop((topic, kind), 0)
+
+
+#: The node name the ROS graph reports for an endpoint before it knows the node.
+UNKNOWN_NODE_NAME = '_NODE_NAME_UNKNOWN_'
+
+
+def clock_conflict(others: list[tuple[str, str]], clock_topic: str,
+                   names_due: bool) -> str | None:
+    """
+    Return why this simulator must not be a clock, or None.
+
+    ``others`` are (node name, namespace) of the other publishers of ``clock_topic``; an
+    endpoint may be known before its node's name, so while a name is unknown the answer
+    waits for ``names_due`` (the caller's grace period is over).
+    """
+    if not others:
+        return None
+    if any(n == UNKNOWN_NODE_NAME for n, _ in others) and not names_due:
+        return None
+    who = ', '.join('an unnamed node' if n == UNKNOWN_NODE_NAME else f"{ns.rstrip('/')}/{n}"
+                    for n, ns in others)
+    return (f'another node publishes {clock_topic} ({who}): one simulator steps every car '
+            'on one clock (use its cars parameter)')

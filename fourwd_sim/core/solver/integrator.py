@@ -170,6 +170,11 @@ def _newton_matrix(jac: np.ndarray, m: np.ndarray, piv: np.ndarray, hg: float) -
     return _lu_factor(m, piv, NX_DYN)
 
 
+#: The parts of a step :func:`run` inlines (``benchmarks/bench_inlining.py`` calls them).
+STEP_HELPERS = ('_lu_solve', '_spin_substeps', '_stage_setup', '_first_stage_rates',
+                '_finish_step', '_push_history')
+
+
 @njit(inline='always')
 def _lu_solve(m: np.ndarray, piv: np.ndarray, ws: np.ndarray, row: int) -> None:
     """Solve (I - hg J) d = ws[row] in place with the factors of :func:`_lu_factor`."""
@@ -205,7 +210,7 @@ def _spin_substeps(x: np.ndarray, h: float, stats: np.ndarray) -> int:
 
 @njit(inline='always')
 def _stage_setup(ws: np.ndarray, bdf: bool, stage: int, hs: float, hg: float) -> None:
-    """The stage's right-hand side ws[_W_RHS] and Newton's first guess ws[_W_Z]."""
+    """Set the stage's right-hand side ws[_W_RHS] and Newton's first guess ws[_W_Z]."""
     if bdf:
         # y1 = (4 y0 - y_-1)/3 + hg f(y1); guess: the parabola
         # through the last three states, at t + h
@@ -246,7 +251,7 @@ def _first_stage_rates(ws: np.ndarray, hg: float) -> None:
 
 @njit(inline='always')
 def _finish_step(x: np.ndarray, ws: np.ndarray, bdf: bool, hs: float, hg: float) -> None:
-    """x = the new state: the solved z, and its pose, explicit given z."""
+    """Make x the new state: the solved z, and its pose, explicit given z."""
     vx1 = ws[_W_Z, VX]
     vy1 = ws[_W_Z, VY]
     if bdf:
@@ -289,15 +294,15 @@ def run(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n_steps: int,
     Take n_steps fixed steps of size h with a constant (zero-order-held) input.
 
     False if a step failed to converge even in 64 sub-steps (x is then left
-    at its value before that step). A compiled call with array arguments
-    costs atomic reference counting per call, so the step's parts (sub-steps
-    for a fast spin, stage set-up, LU solve, pose update, history) are
-    helpers numba inlines (``inline='always'``), and the input bookkeeping
-    and the Newton iteration stay written out here: even inlined, as helpers
-    they kept reference counts of their array arguments, 10 % and 48 % of a
-    step. ``benchmarks/bench_inlining.py`` measures the inlining against plain
-    calls, run and compile time. Rare work (Jacobian, LU factorisation) is
-    called.
+    at its value before that step). The step's parts (:data:`STEP_HELPERS`)
+    are inlined by numba (``inline='always'``): as plain calls they run as
+    fast (``benchmarks/bench_inlining.py`` measures both, run and compile
+    time) but LLVM optimises the calls otherwise, and the closed loop's
+    states changed in their last bits (``test/test_golden_outputs.py``). The
+    input bookkeeping and the Newton iteration stay written out here: a call
+    with array arguments costs atomic reference counting, and as helpers,
+    inlined or not, they made a step 10 % and 48 % slower
+    (``benchmarks/bench_core.py`` on that variant of this file).
     """
     pt = param_tuple(p)
     all_ok = True

@@ -1,6 +1,6 @@
 # Quick start:  make demo   (closed-loop demo: bag + report under DEMO_OUT)
 #               make test   (the whole test suite, what CI runs)
-#               make test-fast (core, CLI and in-process node tests: the inner loop)
+#               make test-fast (-m "not ros and not slow and not install": the inner loop)
 # Everything that starts ROS 2 nodes runs inside tools/loopback-only.
 VENV     ?= .venv
 PYTHON   ?= python3
@@ -13,13 +13,8 @@ STAMP    := $(VENV)/.fourwd_installed
 
 # node tests refuse to run outside the loopback namespace (colcon test does not set this)
 export FOURWD_REQUIRE_LOOPBACK := 1
-FAST_TESTS := test/test_core_params.py test/test_core_tyre.py test/test_core_vehicle.py \
-	test/test_core_reference.py test/test_core_controller.py test/test_core_integrator.py \
-	test/test_core_timekeeping.py test/test_core_commands.py test/test_core_aot.py \
-	test/test_core_sensors.py test/test_core_actuators.py test/test_core_load_transfer.py \
-	test/test_core_observer.py \
-	test/test_param_files.py \
-	test/test_node_params.py test/test_cli.py
+# the inner loop: no node processes, nothing slow, no installs (markers in setup.cfg)
+FAST_MARKERS := not ros and not slow and not install
 
 venv: $(STAMP)
 
@@ -46,7 +41,7 @@ test: kernels
 	$(LOOPBACK) $(PY) -m pytest $(PYTEST_ARGS)
 
 test-fast: kernels
-	$(LOOPBACK) $(PY) -m pytest -q $(FAST_TESTS) $(PYTEST_ARGS)
+	$(LOOPBACK) $(PY) -m pytest -q -m "$(FAST_MARKERS)" $(PYTEST_ARGS)
 
 demo: kernels
 	$(LOOPBACK) $(PY) -m fourwd_sim.demo --out $(DEMO_OUT)

@@ -22,8 +22,10 @@ setup(
     python_requires='>=3.10',
     # ROS packages (rclpy, message packages) are deliberately not listed: on a
     # ROS install they come from apt, in a plain venv from requirements-ros.txt.
-    install_requires=['numpy>=1.24', 'scipy>=1.10', 'PyYAML>=6', 'numba>=0.58',
-                      'matplotlib>=3.6', 'rosbags>=0.10'],
+    # numba, rosbags and mcap up to the next minor version after the one tested: the
+    # package reaches into numba's cache/pycc and rosbags' storage (test_bag_files.py)
+    install_requires=['numpy>=1.24', 'scipy>=1.10', 'PyYAML>=6', 'numba>=0.58,<0.69',
+                      'matplotlib>=3.6', 'rosbags>=0.10,<0.12', 'mcap>=1.2,<1.7'],
     extras_require={'test': ['pytest>=7', 'mypy>=1.5', 'flake8>=6']},
     zip_safe=True,
     maintainer='fourwd_sim developers',

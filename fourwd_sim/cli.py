@@ -171,8 +171,10 @@ def _cmd_limits(args: argparse.Namespace) -> int:
 def _cmd_bag_repair(args: argparse.Namespace) -> int:
     from .bag.repair import repair_bag
 
-    damaged, n = repair_bag(args.bag)
+    damaged, n, lost = repair_bag(args.bag)
     print(f'{args.bag}: complete bag with {n} messages (the damaged original: {damaged})')
+    for line in lost:
+        print(f'  cut short: {line}')
     return 0
 
 

@@ -37,8 +37,10 @@ def stamp_to_seconds(t: Time) -> float:
 
 # -- the controller's inputs, read from their serialized (CDR) bytes ---------------------
 # The controller subscribes raw and reads only the fields it uses: rclpy's conversion to a
-# Python message costs 10-40 µs per message (an Odometry builds two 36-element covariance
-# arrays it never reads), a third of what the controller spends per lockstep step. The
+# Python message costs 4-20 times what these readers do (an Odometry builds two 36-element
+# covariance arrays it never reads; ``benchmarks/bench_messages.py`` measures each, and a
+# reader is kept only where it is at least twice as fast), a third of what the controller
+# spent per lockstep step. The
 # layout is the ROS 2 IDL's in plain CDR (XCDR1): after the 4-byte encapsulation header,
 # each primitive aligned to its size counted from there. Any other encapsulation (big
 # endian) goes through rclpy's deserialisation: the same values either way.

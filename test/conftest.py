@@ -48,3 +48,13 @@ def ros():
     h = Harness()
     yield h
     h.close()
+
+
+@pytest.fixture(autouse=True)
+def _node_processes_only_in_ros_tests(request, monkeypatch):
+    """Forbid node processes to tests not marked ``ros``: ``-m "not ros"`` starts none."""
+    if request.node.get_closest_marker('ros') is None:
+        monkeypatch.setenv('FOURWD_NODES_FORBIDDEN', '1')
+    else:
+        monkeypatch.delenv('FOURWD_NODES_FORBIDDEN', raising=False)
+    yield

@@ -47,6 +47,8 @@ class Harness:
 
     def __init__(self, name: str = 'probe') -> None:
         require_loopback_namespace()
+        assert os.environ.get('FOURWD_NODES_FORBIDDEN') != '1', (
+            'a test that starts node processes is marked @pytest.mark.ros')
         self.domain_id = next_domain()
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id), PYTHONUNBUFFERED='1')
         self.probe = Probe(self.domain_id, name)

@@ -11,6 +11,8 @@ from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 import pytest
 
+pytestmark = pytest.mark.ros
+
 SCRIPT = ('inputs:\n  - {t: 0.0, acceleration: 2.0}\n  - {t: 1.5, acceleration: 0.0}\n'
           '  - {t: 2.5, steering: 0.1}\n')
 END_S = 5.0

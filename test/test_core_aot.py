@@ -9,6 +9,7 @@ import sys
 from fourwd_sim.core.loop.scenario import parse_scenario, simulate
 from fourwd_sim.core.solver import aot
 from numpy.testing import assert_array_equal
+import pytest
 
 
 def test_the_ahead_of_time_kernel_gives_the_jits_numbers_bit_for_bit(car, rng) -> None:
@@ -55,6 +56,7 @@ print(np.array_equal(fast.x, jit.x), np.array_equal(fast.diag, jit.diag))
 """
 
 
+@pytest.mark.slow     # compiles the kernel ahead of time again, about 40 s
 def test_the_ahead_of_time_kernel_matches_the_jit_when_the_cpu_name_hides_its_features(
         tmp_path) -> None:
     # A CI runner's CPU name had default features other than its own (no FMA contraction
@@ -77,3 +79,31 @@ def test_the_ahead_of_time_module_is_kept_per_cpu(monkeypatch) -> None:
     monkeypatch.setenv('NUMBA_CPU_NAME', 'x86-64')
     assert aot.aot_dir() != here
     assert aot.aot_dir().name.split('-')[0] == here.name.split('-')[0]    # same sources
+
+
+def test_without_a_c_compiler_simulate_gives_the_same_csv_through_the_jit(tmp_path) -> None:
+    # numba.pycc is deprecated and needs a C compiler: the ahead-of-time build is optional
+    from fourwd_sim.core.model import jit
+
+    scenario = tmp_path / 's.json'
+    scenario.write_text(json.dumps({'duration': 3.0, 'initial_speed': 2.0, 'inputs': [
+        {'t': 0.0, 'steering': 0.1, 'torques': [0.2] * 4},
+        {'t': 1.5, 'steering': -0.2, 'torques': [-0.1, 0.1, -0.1, 0.1]}]}))
+    (tmp_path / 'bin').mkdir()           # PATH: no cc, gcc or clang
+    no_cc = dict(os.environ, HOME=str(tmp_path / 'home'), PATH=str(tmp_path / 'bin'),
+                 NUMBA_CACHE_DIR=jit.CACHE_DIR)   # the JIT kernels of this set-up
+    setup = subprocess.run([sys.executable, '-m', 'fourwd_sim.core.kernels'], env=no_cc,
+                           capture_output=True, text=True, timeout=600)
+    assert setup.returncode == 0, setup.stderr
+    assert 'simulate kernel not compiled ahead of time' in setup.stderr, setup.stderr
+    assert not list((tmp_path / 'home').rglob('_fourwd_aot*.so'))
+
+    def csv(env: dict, name: str) -> bytes:
+        out = tmp_path / name
+        subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'simulate', '--scenario',
+                        str(scenario), '--out', str(out)], env=env, check=True, timeout=600,
+                       capture_output=True)
+        return out.read_bytes()
+
+    assert aot.load() is not None
+    assert csv(no_cc, 'jit.csv') == csv(dict(os.environ), 'aot.csv')

@@ -1,15 +1,11 @@
-"""Standard command inputs and tools, free of ROS: speed targets, the URDF's kinematics, teleop."""
+"""Standard command inputs, free of ROS: speed, yaw-rate and steering targets and their timeout."""
 from __future__ import annotations
 
 import math
 
-from fourwd_sim.bringup import check_namespace, stack
 from fourwd_sim.core.control.reference import ReferenceGenerator
 from fourwd_sim.core.loop.reference_loop import ReferenceRunner, Target
-from fourwd_sim.description import (DescriptionError, joint_positions, joint_transform,
-                                    parse_joints, quaternion_from_rpy, tyre_force_geometry, urdf)
-from fourwd_sim.errors import FourWDError, InputError
-from fourwd_sim.nodes.teleop_keys import apply_key, split_keys, TeleopCommand, TeleopLimits
+from fourwd_sim.errors import InputError
 from fourwd_sim.params.files import default_params
 import numpy as np
 import pytest
@@ -91,66 +87,3 @@ def test_a_target_times_out_like_every_driver_source() -> None:
         r.demand_target(r.t, Target(math.nan))
     r.demand(r.t, accel=0.5)
     assert r.target is None                             # the newest source is in charge
-
-
-# -- robot description ---------------------------------------------------------------------
-def test_joint_transforms_rotate_about_their_axes_and_mimic_their_leader() -> None:
-    joints = {j.name: j for j in parse_joints(urdf(CAR.vehicle))}
-    t, q = joint_transform(joints['steering_joint'], 0.3)
-    np.testing.assert_allclose(t, [CAR.vehicle.cog_to_front_axle, CAR.vehicle.half_track,
-                                   CAR.vehicle.wheel_radius])
-    np.testing.assert_allclose(q, [0.0, 0.0, math.sin(0.15), math.cos(0.15)], atol=1e-15)
-    _, q = joint_transform(joints['wheel_rr_joint'], 1.0)
-    np.testing.assert_allclose(q, [0.0, math.sin(0.5), 0.0, math.cos(0.5)], atol=1e-15)
-    pos = joint_positions(list(joints.values()), ['steering_joint', 'wheel_fl_joint'],
-                          [0.2, 3.0])
-    assert pos == {'steering_joint': 0.2, 'steering_fr_joint': 0.2, 'wheel_fl_joint': 3.0}
-    # URDF rpy is fixed-axis roll, pitch, yaw: a pure yaw is a rotation about z
-    np.testing.assert_allclose(quaternion_from_rpy(0.0, 0.0, 1.0),
-                               [0.0, 0.0, math.sin(0.5), math.cos(0.5)])
-
-
-@pytest.mark.parametrize('doc, needle', [
-    ('not xml', 'not XML'), ('<robots/>', 'not <robot>'),
-    ('<robot><joint name="j" type="ball"/></robot>', "joint 'j'"),
-    ('<robot><joint name="j" type="fixed"><parent link="a"/><child link="b"/>'
-     '<origin xyz="1 2"/></joint></robot>', 'is not three'),
-])
-def test_a_bad_robot_description_is_refused_naming_what(doc, needle) -> None:
-    with pytest.raises(DescriptionError, match=needle):
-        parse_joints(doc)
-
-
-def test_tyre_force_arrows_turn_with_the_front_wheels() -> None:
-    fx, fy = np.array([1.0, 1.0, 1.0, 1.0]), np.zeros(4)
-    arrows, circles = tyre_force_geometry(CAR.vehicle, 0.5, fx, fy, np.full(4, 10.0), scale=1.0)
-    d = arrows[:, 1] - arrows[:, 0]
-    np.testing.assert_allclose(d[0, :2], [math.cos(0.5), math.sin(0.5)])
-    np.testing.assert_allclose(d[2, :2], [1.0, 0.0])
-    r = np.hypot(circles[1, :, 0] - arrows[1, 0, 0], circles[1, :, 1] - arrows[1, 0, 1])
-    np.testing.assert_allclose(r, 10.0)
-
-
-# -- teleop and bring-up -------------------------------------------------------------------
-def test_teleop_keys_step_and_clamp_the_command() -> None:
-    lim = TeleopLimits(speed_step=0.5, steering_step=0.1, max_speed=1.0, max_steering=0.15)
-    cmd = TeleopCommand()
-    for key in split_keys('www\x1b[D\x1b[Dx'):
-        cmd = apply_key(cmd, key, lim)
-    assert cmd == TeleopCommand(1.0, 0.15)              # clamped; unknown 'x' ignored
-    assert apply_key(cmd, 's', lim).speed_m_s == 0.5
-    assert apply_key(cmd, ' ', lim) == TeleopCommand()
-    assert apply_key(cmd, 'S', lim).speed_m_s == 0.5     # caps lock
-    assert apply_key(cmd, 'q', lim) is None
-
-
-def test_namespaces_and_the_stack() -> None:
-    assert check_namespace('car1') == '/car1' and check_namespace('/a/b/') == '/a/b'
-    assert check_namespace('') == ''
-    with pytest.raises(FourWDError, match="'1car' is not a ROS namespace"):
-        check_namespace('1car')
-    names = [n.executable for n in stack(True, record='')]
-    assert names == ['simulator', 'reference_model', 'controller', 'state_publisher',
-                     'recorder']
-    args = stack(True)[0].ros_args('p.yaml', '/car1')
-    assert args == ['--params-file', 'p.yaml', '-r', '__ns:=/car1', '-p', 'publish_clock:=true']

@@ -62,6 +62,7 @@ def reference(chapter2_car):
     return sc, t_out, radau_reference(chapter2_car, sc, t_out)
 
 
+@pytest.mark.slow     # the Radau reference takes about 20 s
 def test_agrees_with_radau(chapter2_car, reference) -> None:
     sc, t_out, ref = reference
     tr = simulate(chapter2_car, sc, dt_s=1e-3)

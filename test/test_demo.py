@@ -9,6 +9,8 @@ import sys
 import pytest
 from ros_harness import next_domain, require_loopback_namespace
 
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
 
 def _demo(out, *extra: str) -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))

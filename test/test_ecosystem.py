@@ -58,6 +58,7 @@ def speed(m: Odometry) -> float:
     return math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y)
 
 
+@pytest.mark.ros
 def test_interface_packages_have_jazzys_type_hashes(ros) -> None:
     for msg_type, topic in ((TFMessage, '/hash_tf'), (AckermannDriveStamped, 'hash_drive')):
         ros.publisher(msg_type, topic)
@@ -69,6 +70,7 @@ def test_interface_packages_have_jazzys_type_hashes(ros) -> None:
 
 
 # -- TF and the robot description ----------------------------------------------------------
+@pytest.mark.ros
 def test_tf_odom_to_base_link_is_the_odometry_pose_with_its_stamp(ros) -> None:
     odom = ros.collect(Odometry, 'odom')
     tf = ros.collect(TFMessage, '/tf')
@@ -96,6 +98,7 @@ def test_tf_odom_to_base_link_is_the_odometry_pose_with_its_stamp(ros) -> None:
     assert abs(yaw_of(tf[-1][1].transforms[0].transform.rotation)) > 0.05
 
 
+@pytest.mark.ros
 def test_several_cars_have_their_own_frames_and_a_static_map(ros) -> None:
     tf = ros.collect(TFMessage, '/tf')
     static = ros.collect(TFMessage, '/tf_static', LATCHED)
@@ -146,6 +149,7 @@ def test_urdf_is_read_by_urdfdom_with_wheels_on_the_ground(tmp_path) -> None:
     assert bad.returncode == 2 and 'must end with "/"' in bad.stderr
 
 
+@pytest.mark.ros
 def test_state_publisher_turns_the_achieved_joint_angles_into_tf(ros) -> None:
     joints = ros.collect(JointState, 'joint_states')
     tf = ros.collect(TFMessage, '/tf')
@@ -192,6 +196,7 @@ def test_state_publisher_turns_the_achieved_joint_angles_into_tf(ros) -> None:
     assert pos['steering_joint'] == pytest.approx(0.15)
 
 
+@pytest.mark.ros
 def test_markers_only_while_watched_and_the_path_kept_meanwhile(ros) -> None:
     def simulator_takes_reference() -> bool:
         return any(i.node_name == 'simulator'
@@ -225,6 +230,7 @@ def test_markers_only_while_watched_and_the_path_kept_meanwhile(ros) -> None:
     assert ros.spin_until(lambda: not simulator_takes_reference(), 30)
 
 
+@pytest.mark.ros
 def test_markers_draw_the_tyre_forces_of_tyre_states(ros) -> None:
     from fourwd_sim.params.files import load_params
     from fourwd_sim.core.model.vehicle import D_FX, D_FY, D_FZ, ND
@@ -296,6 +302,7 @@ def steady_at(value: float, rel: float, quantity=speed, n: int = 50):
         abs(quantity(m) - value) <= rel * abs(value) for _, m in odom[-n:])
 
 
+@pytest.mark.ros
 def test_cmd_vel_reaches_the_commanded_speed_and_yaw_rate(ros) -> None:
     odom, ref = start_loop(ros)
     pub = ros.publisher(TwistStamped, 'cmd_vel')
@@ -315,6 +322,7 @@ def test_cmd_vel_reaches_the_commanded_speed_and_yaw_rate(ros) -> None:
     assert ros.procs['reference_model'].poll() is None
 
 
+@pytest.mark.ros
 def test_unstamped_twist_when_asked_for(ros) -> None:
     odom, _ = start_loop(ros, '-p', 'cmd_vel_stamped:=false')
     pub = ros.publisher(Twist, 'cmd_vel')
@@ -324,6 +332,7 @@ def test_unstamped_twist_when_asked_for(ros) -> None:
     assert speed(odom[-1][1]) == pytest.approx(1.5, rel=0.02)
 
 
+@pytest.mark.ros
 def test_ackermann_drive_speed_steering_and_acceleration_limit(ros) -> None:
     odom, ref = start_loop(ros)
     pub = ros.publisher(AckermannDriveStamped, 'drive')
@@ -345,6 +354,7 @@ def test_ackermann_drive_speed_steering_and_acceleration_limit(ros) -> None:
                           "(was 'drive')" in ros.log('reference_model'), 10)
 
 
+@pytest.mark.ros
 def test_wrong_type_and_incompatible_qos_are_named_never_silent(ros) -> None:
     ros.start('simulator')
     ros.start('reference_model')
@@ -367,6 +377,7 @@ def test_wrong_type_and_incompatible_qos_are_named_never_silent(ros) -> None:
     assert '/cmd/steering' in line and 'reliability' in line
 
 
+@pytest.mark.ros
 def test_initialpose_places_the_car_at_rest_and_restarts_the_loop(ros) -> None:
     odom, ref = start_loop(ros, '-p', 'initial_speed:=2.0')
     pose = ros.publisher(PoseWithCovarianceStamped, 'initialpose')
@@ -395,6 +406,7 @@ def test_initialpose_places_the_car_at_rest_and_restarts_the_loop(ros) -> None:
     assert ros.spin_until(lambda: "in frame 'somewhere'" in ros.log('simulator'), 10)
 
 
+@pytest.mark.ros
 def test_diagnostics_on_the_absolute_topic_with_the_achieved_real_time_factor(ros) -> None:
     diag = ros.collect(DiagnosticArray, '/diagnostics')
     ros.start('simulator', '-r', '__ns:=/car7')
@@ -422,6 +434,7 @@ def read_until(fd: int, pattern: str, timeout: float) -> str:
     return out
 
 
+@pytest.mark.ros
 def test_teleop_drives_from_a_terminal(ros) -> None:
     drive = ros.collect(AckermannDriveStamped, 'drive')
     leader, follower = pty.openpty()
@@ -493,6 +506,7 @@ def test_up_waits_until_the_recorder_is_matched_with_every_publisher_seen() -> N
     assert unmatched({'/tf': 3, '/car3/odom': 1, '/car3/drive': 1}, seen) == []
 
 
+@pytest.mark.ros
 def test_fourwd_sim_up_starts_a_connected_stack_that_drives(ros, tmp_path) -> None:
     odom = ros.collect(Odometry, '/car3/odom')
     desc = ros.collect(String, '/car3/robot_description', LATCHED)
@@ -563,6 +577,7 @@ def test_fourwd_sim_up_starts_a_connected_stack_that_drives(ros, tmp_path) -> No
     assert 'float32 steering_angle' in schemas['/car3/drive'][1]
 
 
+@pytest.mark.ros
 def test_fourwd_sim_up_on_sim_time_connects_before_any_demand_and_drives(ros) -> None:
     """On sim time the reference is silent until the first demand: up must not wait for it."""
     odom = ros.collect(Odometry, '/car4/odom')
@@ -587,6 +602,7 @@ def test_fourwd_sim_up_on_sim_time_connects_before_any_demand_and_drives(ros) ->
     assert proc.returncode == 0, out
 
 
+@pytest.mark.ros
 def test_fourwd_sim_node_runs_a_node_by_name(ros) -> None:
     odom = ros.collect(Odometry, 'odom')
     proc = subprocess.Popen([str(BIN / 'fourwd-sim'), 'node', 'simulator', '--ros-args',
@@ -608,6 +624,7 @@ def test_bag_info_refuses_what_is_not_a_bag(tmp_path) -> None:
     assert res.returncode == 2 and 'no metadata.yaml' in res.stderr
 
 
+@pytest.mark.ros
 def test_the_recorder_records_cmd_vel_as_it_is_published(ros, tmp_path) -> None:
     """cmd_vel as a plain Twist (cmd_vel_stamped false): recorded as a Twist, not dropped."""
     bag = tmp_path / 'bag'
@@ -624,6 +641,7 @@ def test_the_recorder_records_cmd_vel_as_it_is_published(ros, tmp_path) -> None:
     assert len(got) > 10 and got[-1][1].linear.x == 1.25
 
 
+@pytest.mark.ros
 def test_fourwd_sim_up_says_which_node_failed(ros, tmp_path) -> None:
     """A node that cannot start ends the bring-up: one line naming it, exit code 1."""
     bad = tmp_path / 'bad.yaml'

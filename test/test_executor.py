@@ -7,15 +7,18 @@ ROS nodes).
 """
 from __future__ import annotations
 
+import re
 import threading
 import time
+import warnings
 
+from fourwd_sim.nodes import executor
 from fourwd_sim.nodes.executor import FastExecutor
 import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_harness import next_domain, require_loopback_namespace
 from std_msgs.msg import Int64
@@ -187,3 +190,70 @@ def test_shutdown_from_another_thread_wakes_a_blocked_spin(ctx) -> None:
         for _ in range(1000):
             ex.spin_once()          # nothing to do: blocks until the shutdown
     assert time.monotonic() - t0 < 5.0
+
+
+# -- the fence: what the fast path reads of rclpy --------------------------------------
+def test_the_installed_rclpy_has_everything_the_fast_path_reads(ctx) -> None:
+    # fails loudly (naming the attribute) when an rclpy update removes one
+    assert executor.fast_path_unsupported(SingleThreadedExecutor(context=ctx)) is None
+    assert executor.rclpy_version() is not None
+    with warnings.catch_warnings():
+        warnings.simplefilter('error', executor.FastPathWarning)
+        assert FastExecutor(context=ctx).fallback_reason is None
+
+
+def _delivers(ex, a, b) -> list[int]:
+    got: list[int] = []
+    b.create_subscription(Int64, 'numbers', lambda m: got.append(m.data), RELIABLE)
+    pub = a.create_publisher(Int64, 'numbers', RELIABLE)
+    assert spin_until(ex, lambda: pub.get_subscription_count() == 1)
+    for k in range(20):
+        pub.publish(Int64(data=k))
+    assert spin_until(ex, lambda: len(got) == 20)
+    return got
+
+
+@pytest.mark.parametrize('what, patch', [
+    ('_rclpy.WaitSet', lambda mp: mp.setattr(executor, '_rclpy', object())),
+    ('WaitSet.get_ready_entities', lambda mp: mp.delattr(
+        executor._rclpy.WaitSet, 'get_ready_entities')),
+    ('Subscription._callback_type', lambda mp: mp.setattr(
+        executor.Subscription, 'callback', property(lambda self: self._callback))),
+    ('outside the tested range', lambda mp: mp.setattr(executor, 'rclpy_version',
+                                                       lambda: '8.0.0')),
+])
+def test_a_missing_internal_falls_back_to_rclpys_executor_with_one_warning(
+        ctx, monkeypatch, what, patch) -> None:
+    patch(monkeypatch)
+    with pytest.warns(executor.FastPathWarning, match=re.escape(what)) as record:
+        ex = FastExecutor(context=ctx)
+    assert len(record) == 1 and what in ex.fallback_reason
+    monkeypatch.undo()        # the nodes below are rclpy's own again
+    nodes = [rclpy.create_node(n, context=ctx) for n in ('talker', 'listener')]
+    for n in nodes:
+        ex.add_node(n)
+    assert _delivers(ex, *nodes) == list(range(20))     # rclpy's path, the same messages
+
+
+def test_the_rclpy_version_comes_from_package_xml_without_metadata(monkeypatch,
+                                                                   tmp_path) -> None:
+    import importlib.metadata
+
+    def no_metadata(name: str) -> str:
+        raise importlib.metadata.PackageNotFoundError(name)
+    monkeypatch.setattr(importlib.metadata, 'version', no_metadata)
+    share = tmp_path / 'share' / 'rclpy'
+    share.mkdir(parents=True)
+    (share / 'package.xml').write_text('<package><name>rclpy</name>'
+                                       '<version>7.1.9</version></package>')
+    pkg = tmp_path / 'lib' / 'python3' / 'site-packages' / 'rclpy'
+    pkg.mkdir(parents=True)
+    monkeypatch.setattr(executor.rclpy, '__file__', str(pkg / '__init__.py'))
+    assert executor.rclpy_version() == '7.1.9'
+
+
+def test_executor_internals_are_checked_by_name() -> None:
+    # rclpy uses them itself, so their loss is seen at construction, named
+    reason = executor.fast_path_unsupported(object())
+    for attr in ('_is_shutdown', '_context', '_guard', '_sigint_gc'):
+        assert f'SingleThreadedExecutor.{attr}' in reason

@@ -12,6 +12,8 @@ from nav_msgs.msg import Odometry
 import pytest
 from ros_harness import Harness
 
+pytestmark = [pytest.mark.install, pytest.mark.slow]
+
 ROOT = Path(__file__).resolve().parent.parent
 IGNORE = shutil.ignore_patterns('.venv', '.git', 'build', 'install', 'log', 'demo_output',
                                 '__pycache__', '*.egg-info', '.pytest_cache', '.mypy_cache')
@@ -58,6 +60,7 @@ def test_colcon_install_layout_and_config_by_installed_path(colcon_ws) -> None:
     assert info['package'].startswith(str(prefix))
 
 
+@pytest.mark.ros
 def test_colcon_installed_simulator_runs_like_ros2_run(colcon_ws) -> None:
     h = Harness()
     try:

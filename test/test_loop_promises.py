@@ -23,6 +23,8 @@ from ros_harness import Harness, PARAMS
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, Float64MultiArray
 
+pytestmark = pytest.mark.ros
+
 LOCKSTEP = ('-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0')
 SIM_TIME = ('-p', 'use_sim_time:=true')
 

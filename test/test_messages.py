@@ -91,3 +91,19 @@ def test_truncated_bytes_raise() -> None:
     raw = serialize_message(Odometry())
     with pytest.raises(struct.error, match='buffer'):
         odometry_twist(raw[:100])
+
+
+def test_each_raw_reader_is_at_least_twice_as_fast_as_rclpys(monkeypatch) -> None:
+    # the reason they exist (benchmarks/bench_messages.py); a ratio within one run
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'benchmarks'))
+    import bench_messages
+
+    monkeypatch.setattr(bench_messages, 'N', 2000)
+    for name, (fast, slow) in bench_messages.measure().items():
+        print(f'{name}: raw {fast:.2f} us, deserialize_message {slow:.2f} us')
+        assert slow / fast >= bench_messages.KEEP_RATIO, name
+    for name, (raw, _, fast, slow) in bench_messages.samples().items():
+        assert fast(raw) == slow(raw), name

@@ -179,6 +179,7 @@ def _run_node(exe: str, *args: str, env_domain: int) -> subprocess.CompletedProc
                           capture_output=True, text=True, timeout=60, env=env)
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize('body, needle', [
     (None, 'cannot start'),
     ('/**:\n  ros__parameters:\n    vehicle: [unclosed\n', 'cannot start'),
@@ -198,6 +199,7 @@ def test_a_bad_parameters_file_stops_the_node_with_one_line_and_exit_2(tmp_path,
     assert len(lines) == 1 and needle in lines[0] and 'Traceback' not in res.stderr, res.stderr
 
 
+@pytest.mark.ros
 def test_the_recorder_refuses_an_existing_directory(tmp_path) -> None:
     require_loopback_namespace()
     (tmp_path / 'bag').mkdir()
@@ -332,3 +334,11 @@ def test_actuator_and_load_transfer_keys_are_validated_and_applied_at_run_time(c
         assert s.achieved_input(0)[0] == 0.0                      # still in the dead time
     finally:
         node.destroy_node()
+
+
+def test_a_test_not_marked_ros_cannot_start_a_node_process() -> None:
+    # conftest forbids it, so that -m "not ros" (make test-fast) starts no node at all
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.nodes.simulator'],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2
+    assert 'FOURWD_NODES_FORBIDDEN=1' in res.stderr and 'pytest.mark.ros' in res.stderr

@@ -44,6 +44,7 @@ def start_sim_time_loop(ros, initial_speed: float = 0.0, params=PARAMS):
     return odom, clock, ref, accel, steer
 
 
+@pytest.mark.ros
 def test_sim_time_three_node_loop(ros) -> None:
     """/clock from the simulator; the others on use_sim_time; the car follows r_r."""
     odom, clock, ref, accel, steer = start_sim_time_loop(ros)
@@ -80,6 +81,7 @@ def test_sim_time_three_node_loop(ros) -> None:
     assert last.twist.twist.angular.z == pytest.approx(r_r, rel=0.1)
 
 
+@pytest.mark.ros
 def test_sim_time_loop_meets_step_steer_metric_within_twice_tolerance(ros) -> None:
     """Metric 1 (step steer 0.1 rad at 3 m/s) over DDS: yaw RMS <= 10 %, |beta err| <= 1 deg."""
     odom, clock, ref, accel, steer = start_sim_time_loop(ros, initial_speed=3.0)
@@ -128,6 +130,7 @@ def test_every_controller_gain_is_a_node_parameter() -> None:
     assert {'reference.steering_mode', 'control_rate_hz'} <= declared
 
 
+@pytest.mark.ros
 def test_the_realistic_car_on_sensors_tracks_over_dds(ros) -> None:
     """
     The realistic car (servo, motors, load transfer), its controller on IMU and encoders.

@@ -19,6 +19,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
+pytestmark = pytest.mark.ros
+
 
 def torques(*vals: float) -> Float64MultiArray:
     return Float64MultiArray(data=[float(v) for v in vals])
@@ -59,14 +61,15 @@ def test_odometry_rate_left_turn_clamping_and_timeout(ros) -> None:
     tq = ros.publisher(Float64MultiArray, 'cmd/wheel_torques')
     ros.wait_for_subscribers(tq)
     ros.wait_for_subscribers(steer)
-    # rate: stamps 10 ms apart, about 100 messages per second of wall time
+    # wall-clock mode: wall stamps, always forward; the rate is printed, not asserted (a
+    # shared machine decides it; the sim-time spacing is exact, test_sim_time_lockstep_...)
     n0 = len(odom)
     ros.spin_for(2.0)
     window = odom[n0:]
     stamps = np.array([stamp_to_seconds(m.header.stamp) for _, m in window])
-    assert_rate = len(window) / (window[-1][0] - window[0][0])
-    assert 80.0 < assert_rate < 120.0, assert_rate
-    assert np.median(np.diff(stamps)) == pytest.approx(0.01, abs=1e-3)
+    assert len(window) > 10 and np.all(np.diff(stamps) > 0.0)
+    print(f'odometry at {len(window) / (window[-1][0] - window[0][0]):.1f} Hz of wall time '
+          f'(publish_rate_hz 100), stamp spacing median {1e3 * np.median(np.diff(stamps)):.2f} ms')
     assert odom[-1][1].header.frame_id == 'odom' and odom[-1][1].child_frame_id == 'base_link'
     # a left steer with drive torque yaws left; commands beyond limits are clamped
     steer.publish(Float64(data=1.0))               # limit 0.4 rad
@@ -233,16 +236,25 @@ def test_offline_simulate_and_the_node_are_one_car(tmp_path) -> None:
     node = np.array(run_lockstep(150, params))
     inputs = [{'t': round(k * 0.01, 6), 'steering': lockstep_inputs(k * 0.01)[0],
                'torques': lockstep_inputs(k * 0.01)[1]} for k in range(150)]
+    doc = {'duration': 1.49, 'output_rate': 100, 'inputs': inputs}
+    # in process, bit for bit: the kernels of the set-up, as the node loads them
+    from fourwd_sim.core.loop.scenario import parse_scenario, simulate
+    from fourwd_sim.core.model.vehicle import VX, VY, X, Y, YAW_RATE
+    from fourwd_sim.params.files import load_params
+
+    traj = simulate(load_params(params), parse_scenario(doc))
+    np.testing.assert_allclose(node[:, 0], traj.t, atol=1e-9)
+    np.testing.assert_array_equal(node[:, 1:], traj.x[:, [X, Y, VX, VY, YAW_RATE]])
+    # and the command, through its CSV (printed with 10 significant digits)
     scen = tmp_path / 's.json'
-    scen.write_text(json.dumps({'duration': 1.49, 'output_rate': 100, 'inputs': inputs}))
+    scen.write_text(json.dumps(doc))
     res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'simulate', '--params',
                           str(params), '--scenario', str(scen), '--out', str(tmp_path / 'o.csv')],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     off = np.loadtxt(tmp_path / 'o.csv', delimiter=',', skiprows=1)
     # columns t, x, y, ..., vx (11), vy (12), yaw_rate (6)
-    np.testing.assert_allclose(node[:, 0], off[:, 0], atol=1e-9)
-    np.testing.assert_allclose(node[:, 1:], off[:, [1, 2, 11, 12, 6]], rtol=1e-8, atol=1e-9)
+    np.testing.assert_allclose(node[:, 1:], off[:, [1, 2, 11, 12, 6]], rtol=1e-9, atol=1e-12)
     assert node[0, 3] == pytest.approx(0.5) and node[-1, 5] > 0.05   # from the file; turned
 
 
@@ -252,7 +264,9 @@ def test_sim_time_lockstep_is_deterministic() -> None:
     assert a == b                                   # bitwise the same states
     t = np.array([r[0] for r in a])
     assert t[0] == 0.0                              # the run is seen from its start
-    np.testing.assert_allclose(np.diff(t), 0.01, atol=1e-9)
+    # sim-time stamps are the steps' times, to the nanosecond: exactly 10 ms apart
+    ns = np.round(t * 1e9).astype(np.int64)
+    assert np.all(np.diff(ns) == 10_000_000), np.unique(np.diff(ns))
     assert a[-1][5] > 0.1                           # it did turn left
 
 

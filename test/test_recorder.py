@@ -84,6 +84,7 @@ def record(tmp_path, seconds: float, stop_signal: int, storage: str = 'mcap'):
         h.close()
 
 
+@pytest.mark.ros
 def test_no_message_lost_over_60_s_and_sigint_closes(tmp_path) -> None:
     bag, n, code = record(tmp_path, 60.0, signal.SIGINT)
     assert code == 0
@@ -94,6 +95,7 @@ def test_no_message_lost_over_60_s_and_sigint_closes(tmp_path) -> None:
         assert got == list(range(n)), f'{t}: {len(got)} of {n} recorded'
 
 
+@pytest.mark.ros
 def test_sigterm_closes_bag_cleanly_as_jazzy_writes_it(tmp_path) -> None:
     bag, n, code = record(tmp_path, 3.0, signal.SIGTERM)
     assert code == 0 and (bag / 'metadata.yaml').is_file()
@@ -113,6 +115,7 @@ def test_sigterm_closes_bag_cleanly_as_jazzy_writes_it(tmp_path) -> None:
                for t in meta['topics_with_message_count'])
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_sigkill_loses_at_most_a_flush_and_repair_makes_a_complete_bag(tmp_path,
                                                                        storage) -> None:
@@ -135,6 +138,7 @@ def test_sigkill_loses_at_most_a_flush_and_repair_makes_a_complete_bag(tmp_path,
         assert [_number(t, m) for _, m in data['/' + t]] == list(range(n)), t
 
 
+@pytest.mark.ros
 def test_sigkill_leaves_a_readable_bag_up_to_the_last_flush(tmp_path) -> None:
     bag, n, code = record(tmp_path, 3.0, signal.SIGKILL)
     assert code == -signal.SIGKILL
@@ -155,6 +159,7 @@ def test_bad_bag_paths_are_one_line_errors(tmp_path) -> None:
         read_bag(tmp_path / 'empty')
 
 
+@pytest.mark.ros
 def test_a_recorder_started_after_the_simulator_records_its_parameters(tmp_path) -> None:
     """model_parameters is latched: the bag knows its car, and identify/analyze use it."""
     from fourwd_sim.analysis.series import bag_params
@@ -180,6 +185,7 @@ def test_a_recorder_started_after_the_simulator_records_its_parameters(tmp_path)
     assert car == from_flat({'vehicle.mass': 4.25, 'tyre.surface': 'snow'})
 
 
+@pytest.mark.ros
 def test_the_recorder_reports_the_publishers_it_is_matched_with(tmp_path) -> None:
     """Its /diagnostics status counts matched publishers per topic, gained and lost."""
     from diagnostic_msgs.msg import DiagnosticStatus
@@ -217,6 +223,7 @@ def test_the_recorder_reports_the_publishers_it_is_matched_with(tmp_path) -> Non
     assert names == {'other: thing'}
 
 
+@pytest.mark.ros
 def test_identify_on_a_bag_recorded_over_dds(tmp_path) -> None:
     """Lockstep run driven through cmd/*, recorded, identified: the friction slope's truth."""
     import json

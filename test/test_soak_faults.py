@@ -9,7 +9,10 @@ from __future__ import annotations
 from pathlib import Path
 import sys
 
+import pytest
 from ros_harness import next_domain, require_loopback_namespace
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'benchmarks'))
 

@@ -1,9 +1,10 @@
-"""Reading bags: rosbags for complete bags, a scan for ones cut short by SIGKILL."""
+"""Reading bags: rosbags for complete bags, the ``mcap`` package for ones cut short."""
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-import struct
-from typing import Iterable
+from typing import BinaryIO, Iterable
+import warnings
 
 from .writer import TYPESTORE
 from ..errors import FourWDError
@@ -13,94 +14,84 @@ class BagError(FourWDError):
     """Not a bag, an empty bag, or a bag without the topics asked for."""
 
 
-def _u16(b: bytes, o: int) -> tuple[int, int]:
-    return struct.unpack_from('<H', b, o)[0], o + 2
+MCAP_MAGIC = b'\x89MCAP0\r\n'
 
 
-def _u32(b: bytes, o: int) -> tuple[int, int]:
-    return struct.unpack_from('<I', b, o)[0], o + 4
+class BagCutShortWarning(UserWarning):
+    """A bag file ends inside a record: what followed its last complete chunk is lost."""
 
 
-def _u64(b: bytes, o: int) -> tuple[int, int]:
-    return struct.unpack_from('<Q', b, o)[0], o + 8
+@dataclass(frozen=True)
+class McapScan:
+    """What an MCAP file holds, read front to back (also one whose writer was killed)."""
+
+    channels: dict[int, tuple[str, str]]          #: id -> (topic, message type)
+    messages: list[tuple[int, int, bytes]]        #: (channel id, log time ns, CDR data)
+    schemas: dict[int, tuple[str, str, str]]      #: id -> (name, encoding, text)
+    lost: str | None                              #: what was cut off; None: nothing
+    lost_bytes: int = 0                           #: bytes after the last complete record
 
 
-def _str(b: bytes, o: int) -> tuple[str, int]:
-    n, o = _u32(b, o)
-    return b[o:o + n].decode(), o + n
+class _Counting:
+    """A file that counts the bytes read from it (where the last complete record ended)."""
+
+    def __init__(self, f: BinaryIO) -> None:
+        self._f = f
+        self.count = 0
+
+    def read(self, n: int = -1) -> bytes:
+        data = self._f.read(n)
+        self.count += len(data)
+        return data
 
 
-def scan_mcap(path: Path) -> tuple[dict[int, tuple[str, str]], list[tuple[int, int, bytes]]]:
+def scan_mcap(path: Path) -> McapScan:
     """
-    Channels {id: (topic, msgtype)} and messages [(channel, log_time, data)].
+    Read every record of an MCAP file with the ``mcap`` package (lz4 and zstd chunks too).
 
-    Reads records from the start and stops at the first incomplete one, so a
-    file whose writer was killed yields everything up to its last flush.
-    Only uncompressed chunks are read (the recorder writes those).
+    Reads from the start and stops at the first record that is incomplete or damaged, so a
+    file whose writer was killed yields everything up to its last complete chunk;
+    :attr:`McapScan.lost` then says how many bytes after it were lost (None when the file
+    ends after a complete record, with or without its footer).
     """
-    channels, messages, _ = _scan(path)
-    return channels, messages
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    size = path.stat().st_size
+    channels: dict[int, tuple[str, str]] = {}
+    messages: list[tuple[int, int, bytes]] = []
+    schemas: dict[int, tuple[str, str, str]] = {}
+    lost = None
+    with path.open('rb') as f:
+        if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise BagError(f'{path}: not an MCAP file')
+        f.seek(0)
+        counting = _Counting(f)
+        # a length beyond the file is a record cut short, not a reason to allocate 4 GiB
+        reader = StreamReader(counting, validate_crcs=True, record_size_limit=size)
+        complete = 0
+        try:
+            for rec in reader.records:
+                complete = counting.count
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = (rec.name, rec.encoding, rec.data.decode())
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ('',))[0])
+                elif isinstance(rec, Message):
+                    messages.append((rec.channel_id, rec.log_time, bytes(rec.data)))
+        except Exception as exc:  # noqa: BLE001 - any damage ends the readable part
+            if size > complete:
+                lost = (f'{size - complete} bytes after the last complete record (offset '
+                        f'{complete}) are lost: {type(exc).__name__}')
+    # a writer stopped between records (SIGKILL after a flush) leaves no footer, loses nothing
+    return McapScan(channels, messages, schemas, lost, size - complete if lost else 0)
 
 
 def mcap_schemas(path: Path) -> dict[str, tuple[str, str]]:
     """{topic: (schema encoding, schema text)} of an MCAP file (what Foxglove decodes by)."""
-    channels, _, schemas = _scan(path)
-    by_name = {name: (encoding, text) for name, encoding, text in schemas.values()}
-    return {topic: by_name.get(msgtype, ('', '')) for topic, msgtype in channels.values()}
-
-
-def _scan(path: Path) -> tuple[dict[int, tuple[str, str]], list[tuple[int, int, bytes]],
-                               dict[int, tuple[str, str, str]]]:
-    data = path.read_bytes()
-    if not data.startswith(b'\x89MCAP0\r\n'):
-        raise BagError(f'{path}: not an MCAP file')
-    schemas: dict[int, str] = {}
-    full: dict[int, tuple[str, str, str]] = {}
-    channels: dict[int, tuple[str, str]] = {}
-    messages: list[tuple[int, int, bytes]] = []
-
-    def records(buf: bytes, start: int) -> Iterable[tuple[int, bytes]]:
-        o = start
-        while o + 9 <= len(buf):
-            op = buf[o]
-            (n,) = struct.unpack_from('<Q', buf, o + 1)
-            if o + 9 + n > len(buf):
-                return              # truncated record: the writer died here
-            yield op, buf[o + 9:o + 9 + n]
-            o += 9 + n
-
-    def handle(op: int, rec: bytes) -> None:
-        if op == 0x03:                                  # Schema
-            sid, o = _u16(rec, 0)
-            name, o = _str(rec, o)
-            schemas[sid] = name
-            encoding, o = _str(rec, o)
-            text, o = _str(rec, o)
-            full[sid] = (name, encoding, text)
-        elif op == 0x04:                                # Channel
-            cid, o = _u16(rec, 0)
-            sid, o = _u16(rec, o)
-            topic, o = _str(rec, o)
-            channels[cid] = (topic, schemas.get(sid, ''))
-        elif op == 0x05:                                # Message
-            cid, o = _u16(rec, 0)
-            _, o = _u32(rec, o)
-            log_time, o = _u64(rec, o)
-            _, o = _u64(rec, o)
-            messages.append((cid, log_time, rec[o:]))
-        elif op == 0x06:                                # Chunk
-            o = 8 + 8 + 8 + 4
-            compression, o = _str(rec, o)
-            size, o = _u64(rec, o)
-            if compression:
-                return
-            inner = rec[o:o + size]
-            for iop, irec in records(inner, 0):
-                handle(iop, irec)
-
-    for op, rec in records(data, 8):
-        handle(op, rec)
-    return channels, messages, full
+    scan = scan_mcap(path)
+    by_name = {name: (encoding, text) for name, encoding, text in scan.schemas.values()}
+    return {topic: by_name.get(msgtype, ('', '')) for topic, msgtype in scan.channels.values()}
 
 
 def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> dict[str, list]:
@@ -136,9 +127,11 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> dict[str,
         if not files:
             raise BagError(f'{path}: not a bag (no metadata.yaml and no .mcap file)')
         for f in files:
-            channels, messages = scan_mcap(f)
-            for cid, t, raw in messages:
-                topic, msgtype = channels.get(cid, ('', ''))
+            scan = scan_mcap(f)
+            if scan.lost:
+                warnings.warn(f'{f}: cut short, {scan.lost}', BagCutShortWarning, stacklevel=2)
+            for cid, t, raw in scan.messages:
+                topic, msgtype = scan.channels.get(cid, ('', ''))
                 if not msgtype or (wanted is not None and topic not in wanted):
                     continue
                 out.setdefault(topic, []).append((t, TYPESTORE.deserialize_cdr(raw, msgtype)))

@@ -9,11 +9,14 @@ from .reader import BagError, scan_mcap
 from .writer import BagWriter
 
 
-def _mcap_messages(files: list[Path]) -> Iterator[tuple[str, str, int, bytes]]:
+def _mcap_messages(files: list[Path],
+                   lost: list[str]) -> Iterator[tuple[str, str, int, bytes]]:
     for f in files:
-        channels, messages = scan_mcap(f)
-        for cid, t, raw in messages:
-            topic, msgtype = channels.get(cid, ('', ''))
+        scan = scan_mcap(f)
+        if scan.lost:
+            lost.append(f'{f.name}: {scan.lost}')
+        for cid, t, raw in scan.messages:
+            topic, msgtype = scan.channels.get(cid, ('', ''))
             if msgtype:
                 yield topic, msgtype, t, raw
 
@@ -28,12 +31,13 @@ def _sqlite_messages(files: list[Path]) -> Iterator[tuple[str, str, int, bytes]]
                 yield (*topics[tid], t, bytes(raw))
 
 
-def repair_bag(path: str | Path) -> tuple[Path, int]:
+def repair_bag(path: str | Path) -> tuple[Path, int, list[str]]:
     """
-    Rewrite a bag without ``metadata.yaml`` as a complete one; return (damaged copy, messages).
+    Rewrite a bag without ``metadata.yaml`` as a complete one.
 
-    The bag directory is moved to ``<dir>.damaged`` first and the complete bag
-    written in its place, so nothing is lost if the rewrite fails.
+    Return (damaged copy, messages kept, what each cut-short file lost). The bag
+    directory is moved to ``<dir>.damaged`` first and the complete bag written in its
+    place, so nothing is lost if the rewrite fails.
     """
     path = Path(path)
     if not path.is_dir():
@@ -47,7 +51,8 @@ def repair_bag(path: str | Path) -> tuple[Path, int]:
     if damaged.exists():
         raise BagError(f'{damaged}: exists already; move it away first')
     path.rename(damaged)
-    messages = (_mcap_messages(sorted(damaged.glob('*.mcap'))) if mcap
+    lost: list[str] = []
+    messages = (_mcap_messages(sorted(damaged.glob('*.mcap')), lost) if mcap
                 else _sqlite_messages(sorted(damaged.glob('*.db3'))))
     bag = BagWriter(path, 'mcap' if mcap else 'sqlite3')
     n = 0
@@ -58,4 +63,4 @@ def repair_bag(path: str | Path) -> tuple[Path, int]:
             n += 1
     finally:
         bag.close()
-    return damaged, n
+    return damaged, n, lost

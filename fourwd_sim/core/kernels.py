@@ -78,8 +78,9 @@ def main() -> int:
     try:
         path = build()
     except Exception as exc:  # noqa: BLE001 - no compiler, no pycc: simulate uses the JIT
+        reason = (str(exc).strip().splitlines() or [''])[0]    # pycc adds conda advice
         print(f'kernels: simulate kernel not compiled ahead of time ({type(exc).__name__}: '
-              f'{exc}); fourwd-sim simulate uses the JIT kernel', file=sys.stderr)
+              f'{reason}); fourwd-sim simulate uses the JIT kernel', file=sys.stderr)
         aot_dir().mkdir(parents=True, exist_ok=True)
         done.write_text(SOURCE_DIGEST + '\n')
         return 0

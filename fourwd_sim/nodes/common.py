@@ -322,6 +322,10 @@ def watched(publisher: Any) -> bool:
 EXECUTOR_ENV = 'FOURWD_SIM_EXECUTOR'
 
 
+#: Set to 1, no node process starts (the test suite's check of its ``ros`` marker).
+NODES_FORBIDDEN_ENV = 'FOURWD_NODES_FORBIDDEN'
+
+
 def make_executor(context: Any, kind: str | None = None) -> Any:
     """
     Return the executor a node spins in: :class:`~fourwd_sim.nodes.executor.FastExecutor`.
@@ -340,6 +344,11 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
               executor_kind: str | None = None) -> None:
     """Init rclpy, spin the node until Ctrl-C or shutdown, clean up (see make_executor)."""
     import gc
+
+    if os.environ.get(NODES_FORBIDDEN_ENV) == '1':
+        # the test suite sets it for tests not marked `ros`: `-m "not ros"` must start none
+        _die(f'{NODES_FORBIDDEN_ENV}=1: this process may not start a node (a test that '
+             'starts node processes is marked @pytest.mark.ros)')
 
     import rclpy
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException

@@ -19,17 +19,35 @@ a response, a task or the executor's guard; a coroutine callback) and, at least 
 this thread, as in rclpy's single-threaded executor; an exception raised by a callback
 propagates out of ``spin_once``; a shutdown raises ``ExternalShutdownException``.
 
+How it differs from rclpy's ``SingleThreadedExecutor``:
+
+* callback groups are not consulted on the fast path (every callback runs in this one
+  thread, one at a time, so a group could only forbid what cannot happen here);
+* waitables (QoS events) and what the fast wait set does not hold are serviced at the
+  sweeps, up to ``sweep_period_s`` (50 ms) late;
+* ``spin_once(None)`` returns within a sweep period even when nothing came;
+* ``spin_until_future_complete`` runs on rclpy's own path (it calls ``spin_once`` with
+  rclpy's timeouts, and the futures it waits on complete in rclpy's tasks).
+
 It reaches into rclpy where rclpy's own ``wait_for_message`` does (``_rclpy.WaitSet``,
-the entities' handles) and into the executor's guard conditions; ``test/test_executor.py``
-holds it to rclpy's behaviour, and ``FOURWD_SIM_EXECUTOR=rclpy`` runs every node in
-rclpy's executor instead.
+the entities' handles), into a subscription's ``_callback_type`` and into the executor's
+``_is_shutdown``, ``_context`` and guard conditions. Those are feature-detected at
+construction, and rclpy's version must be in :data:`RCLPY_TESTED` (the range
+``test/test_executor.py`` holds it to rclpy's behaviour on): otherwise the executor warns
+once and is rclpy's ``SingleThreadedExecutor`` unchanged. ``FOURWD_SIM_EXECUTOR=rclpy``
+runs every node in rclpy's executor anyway.
 """
 from __future__ import annotations
 
+import importlib.metadata
 from inspect import iscoroutinefunction
+from pathlib import Path
+import re
 import time
 from typing import Any, Callable
+import warnings
 
+import rclpy
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -38,6 +56,67 @@ from rclpy.timer import Timer
 
 #: at least this often rclpy's own spin handles what the fast path does not wait on
 SWEEP_PERIOD_S = 0.05
+#: rclpy versions the fast path is tested on: >= the first, < the second
+RCLPY_TESTED = ((7, 1), (7, 2))
+#: what the fast path reads of rclpy: (object, attribute) pairs, checked at construction
+_WAIT_SET_METHODS = ('add_subscription', 'add_timer', 'add_service', 'add_client',
+                     'add_guard_condition', 'clear_entities', 'wait', 'get_ready_entities',
+                     'destroy_when_not_in_use')
+_EXECUTOR_ATTRIBUTES = ('_is_shutdown', '_context', '_guard', '_sigint_gc')
+
+
+class FastPathWarning(RuntimeWarning):
+    """The fast path is off: this rclpy lacks what it reads, or is not a tested version."""
+
+
+def rclpy_version() -> str | None:
+    """
+    Return the installed rclpy's version, or None if it cannot be told.
+
+    rclpy has no ``__version__``: the distribution's metadata (the PyPI wheels), else the
+    ``package.xml`` of a ROS install (share/rclpy beside the prefix).
+    """
+    try:
+        return importlib.metadata.version('rclpy')
+    except importlib.metadata.PackageNotFoundError:
+        pass
+    here = Path(rclpy.__file__).resolve()
+    for parent in here.parents:
+        xml = parent / 'share' / 'rclpy' / 'package.xml'
+        if xml.is_file():
+            m = re.search(r'<version>\s*([^<\s]+)\s*</version>', xml.read_text())
+            return m.group(1) if m else None
+    return None
+
+
+def _version_tuple(version: str) -> tuple[int, ...]:
+    return tuple(int(x) for x in re.findall(r'\d+', version)[:3])
+
+
+def fast_path_unsupported(executor: Any = None) -> str | None:
+    """Return why the fast path cannot run on this rclpy, or None if it can."""
+    version = rclpy_version()
+    if version is None:
+        return 'the version of rclpy cannot be told'
+    lo, hi = RCLPY_TESTED
+    if not lo <= _version_tuple(version) < hi:
+        return (f'rclpy {version} is outside the tested range >={".".join(map(str, lo))},'
+                f'<{".".join(map(str, hi))}')
+    wait_set = getattr(_rclpy, 'WaitSet', None)
+    if wait_set is None:
+        return 'rclpy has no _rclpy.WaitSet'
+    missing = [f'WaitSet.{m}' for m in _WAIT_SET_METHODS if not hasattr(wait_set, m)]
+    callback_type = getattr(Subscription, 'CallbackType', None)
+    if callback_type is None or not hasattr(callback_type, 'MessageOnly'):
+        missing.append('Subscription.CallbackType.MessageOnly')
+    # set by the callback's setter: no instance to look at yet, so look at its code
+    setter = getattr(getattr(Subscription, 'callback', None), 'fset', None)
+    if setter is None or '_callback_type' not in setter.__code__.co_names:
+        missing.append('Subscription._callback_type')
+    if executor is not None:
+        missing += [f'SingleThreadedExecutor.{a}' for a in _EXECUTOR_ATTRIBUTES
+                    if not hasattr(executor, a)]
+    return f"rclpy lacks {', '.join(missing)}" if missing else None
 
 
 class FastExecutor(SingleThreadedExecutor):
@@ -45,6 +124,11 @@ class FastExecutor(SingleThreadedExecutor):
 
     def __init__(self, *, context: Any = None, sweep_period_s: float = SWEEP_PERIOD_S) -> None:
         super().__init__(context=context)
+        #: why the fast path is off (this is then rclpy's executor), or None
+        self.fallback_reason = fast_path_unsupported(self)
+        if self.fallback_reason is not None:
+            warnings.warn(f"FastExecutor: {self.fallback_reason}; running rclpy's "
+                          'SingleThreadedExecutor instead', FastPathWarning, stacklevel=2)
         self._sweep_period_s = sweep_period_s
         self._next_sweep = 0.0
         self._key: tuple = ()
@@ -88,6 +172,9 @@ class FastExecutor(SingleThreadedExecutor):
 
     def spin_once(self, timeout_sec: float | None = None) -> None:
         """Wait for work up to ``timeout_sec`` (None: forever) and do it."""
+        if self.fallback_reason is not None:
+            super().spin_once(timeout_sec=timeout_sec)
+            return
         if self._is_shutdown:
             return                      # rclpy's spin_once returns quietly then too
         if not self._context.ok():

@@ -96,3 +96,27 @@ def test_car_names_and_poses_are_checked() -> None:
     with pytest.raises(InputError, match='3 values .* 6 for 2 car'):
         poses_from_flat([0.0, 1.0], 2)
     assert poses_from_flat([], 3) == [(0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 2.0, 0.0)]
+
+
+def test_new_parameters_reach_the_kernels_as_if_the_car_had_them_from_the_start() -> None:
+    from dataclasses import replace
+
+    new = replace(CAR, tyre=replace(CAR.tyre, c1=0.6, c2=25.0, c3=0.1),
+                  vehicle=replace(CAR.vehicle, cog_height=0.05),
+                  steering_servo=replace(CAR.steering_servo, time_constant=0.05,
+                                         dead_time=0.03))
+    changed = SteppingSession(CAR, 1e-3, 2.0)
+    changed.set_params(new)
+    fresh = SteppingSession(new, 1e-3, 2.0)
+    for s in (changed, fresh):
+        s.set_steering(0, 0.2)
+        s.set_torques(0, [0.2] * 4, 0.0)
+        s.advance_to(0.02)
+        assert s.achieved_input(0)[0] == 0.0       # the new servo: still in its dead time
+        s.advance_to(0.5)
+    np.testing.assert_array_equal(changed.state(0), fresh.state(0))
+    old = SteppingSession(CAR, 1e-3, 2.0)
+    old.set_steering(0, 0.2)
+    old.set_torques(0, [0.2] * 4, 0.0)
+    old.advance_to(0.5)
+    assert not np.array_equal(old.state(0), fresh.state(0))   # and it is another car

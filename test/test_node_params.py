@@ -10,7 +10,6 @@ from pathlib import Path
 import subprocess
 import sys
 
-from fourwd_sim.core.model.kernel_layout import P_C1
 from fourwd_sim.params.files import load_params
 from fourwd_sim.params.flat_keys import from_flat, to_flat
 from fourwd_sim.params.groups import MODEL_SPECS
@@ -55,9 +54,7 @@ def _node(name: str, ctx):
 
 
 def _model(name: str, node):
-    return {'simulator': lambda: node._session.params,
-            'reference_model': lambda: node._gen.params,
-            'controller': lambda: node._law.params}[name]()
+    return node.applied['model']
 
 
 ALL_KEYS_FILE = """/**:
@@ -151,7 +148,7 @@ def test_an_unknown_key_is_warned_about_naming_the_closest(tmp_path, context, ca
 def test_run_time_changes_are_validated_then_applied(context) -> None:
     node = _node('simulator', context())
     try:
-        before = node._session.params
+        before = node.applied['model']
         for name, value, needle in (('vehicle.mass', -1.0, 'vehicle.mass'),
                                     ('vehicle.mass', 'heavy', 'vehicle.mass: must be a number'),
                                     ('tyre.surface', 'lava', "unknown value 'lava'"),
@@ -159,14 +156,14 @@ def test_run_time_changes_are_validated_then_applied(context) -> None:
                                     ('physics_rate_hz', 500, 'read-only')):
             res = node.set_parameters([Parameter(name, value=value)])[0]
             assert not res.successful and needle in res.reason, (name, res.reason)
-            assert node._session.params == before
+            assert node.applied['model'] == before
         res = node.set_parameters_atomically([Parameter('tyre.c1', value=0.6),
                                               Parameter('tyre.c2', value=25.0),
                                               Parameter('tyre.c3', value=0.1)])
         assert res.successful, res.reason
-        assert node._session.params.tyre.c1 == 0.6 and node._session.batch.p[0, P_C1] == 0.6
+        assert node.applied['model'].tyre.c1 == 0.6
         assert node.set_parameters([Parameter('command_timeout_s', value=2)])[0].successful
-        assert node._session.command_timeout_s == 2.0
+        assert node.applied['command_timeout_s'] == 2.0
     finally:
         node.destroy_node()
 
@@ -255,30 +252,16 @@ def test_stamps_round_to_the_nearest_nanosecond_and_carry_into_seconds() -> None
         assert abs(stamp_to_seconds(stamp(float(x))) - x) <= 1e-9 * max(1.0, x / 1e5) + 1e-9
 
 
-#: For every writable node setting: a new valid value and what shows it took effect.
-#: (Model keys are checked through the model each node holds.) A writable key
-#: missing here fails the test: "accepted but not applied" cannot come back.
+#: For every writable node setting: a new valid value, seen in the node's ``applied``
+#: (what it applies, read-only). Model keys are checked through ``applied['model']``. A
+#: writable key missing here fails the test: "accepted but not applied" cannot come back.
 APPLIED = {
-    'simulator': {
-        'command_timeout_s': (2.5, lambda n: n._session.command_timeout_s),
-        'initial_speed': (1.5, lambda n: n._session.initial_speed_m_s),
-        'real_time_factor': (2.0, lambda n: n._pacer.real_time_factor),
-        'end_time_s': (5.0, lambda n: n._params.values['end_time_s']),   # read per step
-        'initial_poses': ([1.0, 2.0, 0.5], lambda n: list(n._session.poses[0])),
-    },
-    'reference_model': {
-        'initial_speed': (1.5, lambda n: n._gen.initial_speed_m_s),
-        'max_acceleration': (5.0, lambda n: n._runner.max_accel_m_s2),
-        'driver_timeout_s': (1.5, lambda n: n._runner.timeout_s),
-        'driver_timeout_deceleration': (4.0, lambda n: n._runner.decel_m_s2),
-    },
-    'controller': {
-        'control_rate_hz': (50.0, lambda n: n._sched.rate.rate_hz),
-        'reference_timeout_s': (0.7, lambda n: n._sched.reference_timeout_s),
-    },
-    'recorder': {
-        'flush_period_s': (0.3, lambda n: n._flush_timer.timer_period_ns * 1e-9),
-    },
+    'simulator': {'command_timeout_s': 2.5, 'initial_speed': 1.5, 'real_time_factor': 2.0,
+                  'end_time_s': 5.0, 'initial_poses': [1.0, 2.0, 0.5]},
+    'reference_model': {'initial_speed': 1.5, 'max_acceleration': 5.0,
+                        'driver_timeout_s': 1.5, 'driver_timeout_deceleration': 4.0},
+    'controller': {'control_rate_hz': 50.0, 'reference_timeout_s': 0.7},
+    'recorder': {'flush_period_s': 0.3},
 }
 
 
@@ -294,14 +277,16 @@ def test_every_writable_parameter_takes_effect_at_once(context, name, tmp_path) 
         model_keys = {s.key for s in MODEL_SPECS} | {s.key for s in CONTROLLER_SPECS}
         writable = {s.key for s in NODE_SPECS[name] if not s.read_only} - model_keys
         assert writable == set(APPLIED[name]), 'each writable setting needs its check here'
-        for key, (value, seen) in APPLIED[name].items():
-            assert seen(node) != pytest.approx(value), key
+        for key, value in APPLIED[name].items():
+            assert node.applied[key] != pytest.approx(value), key
             res = node.set_parameters([Parameter(key, value=value)])[0]
             assert res.successful, (key, res.reason)
-            assert seen(node) == pytest.approx(value), key
+            assert node.applied[key] == pytest.approx(value), key
+        with pytest.raises(TypeError):
+            node.applied[key] = value                        # read-only
         if name == 'controller':
             res = node.set_parameters([Parameter('controller.speed_kp', value=7.5)])[0]
-            assert res.successful and node._law.config.speed_kp == 7.5
+            assert res.successful and node.applied['config'].speed_kp == 7.5
         if name != 'recorder':
             res = node.set_parameters([Parameter('vehicle.mass', value=4.25)])[0]
             assert res.successful and _model(name, node).vehicle.mass == 4.25
@@ -310,28 +295,22 @@ def test_every_writable_parameter_takes_effect_at_once(context, name, tmp_path) 
 
 
 def test_actuator_and_load_transfer_keys_are_validated_and_applied_at_run_time(context) -> None:
-    from fourwd_sim.core.solver.actuators import C_STEER_DELAY, C_STEER_T
-
+    # that a session's new parameters reach its kernels: test_core_stepping.py
     node = _node('simulator', context('-p', 'publish_clock:=true'))
     try:
-        s = node._session
         res = node.set_parameters([Parameter('actuators.steering.time_constant', value=-0.1)])[0]
         assert not res.successful and 'actuators.steering.time_constant' in res.reason
         res = node.set_parameters([Parameter('vehicle.cog_height', value=0.2)])[0]
         assert not res.successful and 'tip over' in res.reason
-        assert s.params.vehicle.cog_height == 0.0 and s.params.steering_servo.ideal
+        p = node.applied['model']
+        assert p.vehicle.cog_height == 0.0 and p.steering_servo.ideal
         res = node.set_parameters([Parameter('actuators.steering.time_constant', value=0.05),
                                    Parameter('actuators.steering.dead_time', value=0.03),
                                    Parameter('vehicle.cog_height', value=0.05)])
         assert all(r.successful for r in res), [r.reason for r in res]
-        assert s.params.steering_servo.time_constant == 0.05
-        assert s.actuators.settings[C_STEER_T] == 0.05
-        assert s.actuators.settings[C_STEER_DELAY] == 30          # 30 ms at 1 kHz
-        assert s.params.vehicle.cog_height == 0.05
-        # the car in the session is the new one: a step steer now lags
-        s.set_steering(0, 0.2)
-        s.advance_to(s.time_s + 0.02)
-        assert s.achieved_input(0)[0] == 0.0                      # still in the dead time
+        p = node.applied['model']
+        assert p.steering_servo.time_constant == 0.05 and p.steering_servo.dead_time == 0.03
+        assert p.vehicle.cog_height == 0.05
     finally:
         node.destroy_node()
 

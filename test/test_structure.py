@@ -18,7 +18,8 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 PKG = ROOT / 'fourwd_sim'
 #: The layers, bottom first: a module may import from its own layer and those below.
-LAYERS = ('fourwd_sim', 'fourwd_sim.errors', 'fourwd_sim.topics', 'fourwd_sim.params',
+LAYERS = ('fourwd_sim', 'fourwd_sim.errors', 'fourwd_sim.checks', 'fourwd_sim.topics',
+          'fourwd_sim.params',
           'fourwd_sim.core.model', 'fourwd_sim.core.solver', 'fourwd_sim.core.control',
           'fourwd_sim.core.loop', 'fourwd_sim.core.kernels', 'fourwd_sim.core')
 

@@ -111,11 +111,9 @@ class _CarLoop:
         config = config_from_values(values)
         if config != self.law.config:
             self.law.set_config(config)
-        r = self.runner
-        r.timeout_s = values['driver_timeout_s']
-        r.decel_m_s2 = values['driver_timeout_deceleration']
-        r.max_accel_m_s2 = values['max_acceleration']
-        self.sched.reference_timeout_s = values['reference_timeout_s']
+        self.runner.configure(values['driver_timeout_s'], values['driver_timeout_deceleration'],
+                              values['max_acceleration'])
+        self.sched.configure(values['control_rate_hz'], values['reference_timeout_s'])
 
     def publish_state(self, session: SteppingSession, t_msg: Any) -> Any:
         """Publish odom, joint_states, tyre_states; return the odom -> base_link transform."""

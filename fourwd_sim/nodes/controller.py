@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from types import MappingProxyType
+from typing import Any, Mapping
 
 from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
@@ -36,7 +37,7 @@ from .. import topics
 from ..core.control.observer import SideSlipObserver
 from ..core.control.tracking import TrackingController
 from ..core.loop.control_loop import ControlScheduler, Job
-from ..core.loop.timekeeping import arrival_time, RateCap
+from ..core.loop.timekeeping import arrival_time
 from ..core.model.vehicle import speed_and_side_slip
 from ..errors import InputError
 from ..messages import (imu_reading, joint_velocities, odometry_twist, stamp_to_seconds,
@@ -100,6 +101,14 @@ class ControllerNode(Node):
         model_from_values(values)
         config_from_values(values)
 
+    @property
+    def applied(self) -> Mapping[str, Any]:
+        """Return what the node applies now, by name (read-only); ``model``, ``config``."""
+        return MappingProxyType({
+            'model': self._law.params, 'config': self._law.config,
+            'control_rate_hz': self._sched.rate.rate_hz,
+            'reference_timeout_s': self._sched.reference_timeout_s})
+
     def _on_params(self, values: dict[str, Any]) -> None:
         params = model_from_values(values)
         if params != self._law.params:
@@ -109,10 +118,7 @@ class ControllerNode(Node):
         config = config_from_values(values)
         if config != self._law.config:
             self._law.set_config(config)
-        self._sched.reference_timeout_s = values['reference_timeout_s']
-        if values['control_rate_hz'] != self._sched.rate.rate_hz:
-            self._sched.rate = RateCap(values['control_rate_hz'])
-            self._sched.period_s = 1.0 / values['control_rate_hz']
+        self._sched.configure(values['control_rate_hz'], values['reference_timeout_s'])
 
     # -- inputs -------------------------------------------------------------
     def _now(self) -> float:

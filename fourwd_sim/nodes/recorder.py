@@ -18,6 +18,7 @@ from collections import deque
 from datetime import datetime
 import importlib
 import sys
+from types import MappingProxyType
 from typing import Any, Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -114,6 +115,11 @@ class RecorderNode(Node):
         self._steady = steady
         self._flush_timer = self.create_timer(v['flush_period_s'], self._bag.flush, clock=steady)
         self.get_logger().info(f'recording {n_topics} topics into {out}')
+
+    @property
+    def applied(self) -> Mapping[str, Any]:
+        """Return what the node applies now, by parameter name (read-only)."""
+        return MappingProxyType({'flush_period_s': self._flush_timer.timer_period_ns * 1e-9})
 
     def _on_params(self, values: dict[str, Any]) -> None:
         """Apply a new flush period at once (the other settings are read-only)."""

@@ -17,7 +17,8 @@ are :class:`~fourwd_sim.core.loop.reference_loop.ReferenceRunner`.
 from __future__ import annotations
 
 import math
-from typing import Any
+from types import MappingProxyType
+from typing import Any, Mapping
 
 from ackermann_msgs.msg import AckermannDriveStamped
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -93,13 +94,21 @@ class ReferenceModelNode(Node):
             self.create_timer(self._runner.period_s, self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
 
+    @property
+    def applied(self) -> Mapping[str, Any]:
+        """Return what the node applies now, by parameter name (read-only); ``model``: the car."""
+        r = self._runner
+        return MappingProxyType({
+            'model': self._gen.params, 'initial_speed': self._gen.initial_speed_m_s,
+            'max_acceleration': r.max_accel_m_s2, 'driver_timeout_s': r.timeout_s,
+            'driver_timeout_deceleration': r.decel_m_s2})
+
     def _on_params(self, values: dict[str, Any]) -> None:
         r = self._runner
         self._gen.set_params(model_from_values(values))
         self._gen.initial_speed_m_s = values['initial_speed']     # from the next reset on
-        r.timeout_s = values['driver_timeout_s']
-        r.decel_m_s2 = values['driver_timeout_deceleration']
-        r.max_accel_m_s2 = values['max_acceleration']
+        r.configure(values['driver_timeout_s'], values['driver_timeout_deceleration'],
+                    values['max_acceleration'])
 
     # -- demands ------------------------------------------------------------
     def _now(self) -> float:

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from types import MappingProxyType
+from typing import Any, Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped, TwistStamped
@@ -289,6 +290,17 @@ class SimulatorNode(Node):
             f"at {v['publish_rate_hz']} Hz, {mode}, surface {self._session.params.tyre.surface}")
 
     # -- parameters ---------------------------------------------------------
+    @property
+    def applied(self) -> Mapping[str, Any]:
+        """Return what the node applies now, by parameter name (read-only); ``model``: the car."""
+        s = self._session
+        return MappingProxyType({
+            'model': s.params, 'command_timeout_s': s.command_timeout_s,
+            'initial_speed': s.initial_speed_m_s,
+            'real_time_factor': self._pacer.real_time_factor,
+            'end_time_s': self._params.values['end_time_s'],
+            'initial_poses': [float(c) for pose in s.poses for c in pose]})
+
     @staticmethod
     def _validate(values: dict[str, Any]) -> None:
         model_from_values(values)

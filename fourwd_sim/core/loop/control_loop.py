@@ -33,6 +33,7 @@ import numpy as np
 
 from .reference_loop import STAMP_EPS_S
 from .timekeeping import RateCap
+from ...checks import positive
 
 #: Largest time step handed to the law (s): a gap longer than this (a
 #: stall, a reset) must not wind up the integrators.
@@ -64,6 +65,15 @@ class ControlScheduler:
         self.answered_until = -math.inf      # newest odometry stamp answered or skipped
         self.capped = 0                      # odometry skipped by the rate cap
         self.reset()
+
+    def configure(self, rate_hz: float, reference_timeout_s: float) -> None:
+        """Set the control rate (Hz) and the reference timeout (s), from the next state on."""
+        positive('control_rate_hz', rate_hz)
+        positive('reference_timeout_s', reference_timeout_s)
+        if rate_hz != self.rate.rate_hz:
+            self.rate = RateCap(rate_hz)
+            self.period_s = 1.0 / rate_hz
+        self.reference_timeout_s = float(reference_timeout_s)
 
     def reset(self) -> None:
         """Forget references and pending work (after a loop reset); stamps keep rising."""

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import math
 
 from ..control.reference import ReferenceGenerator
+from ...checks import positive
 from ...errors import InputError
 
 #: Stamps within this are the same instant (stamps are whole nanoseconds).
@@ -86,6 +87,19 @@ class ReferenceRunner:
         self._stamped_until = -math.inf       # newest stamp of the stamped source
         self._rebase = False
         self.target: Target | None = None     # a speed target in charge (cmd_vel, drive)
+
+    def configure(self, timeout_s: float, decel_m_s2: float, max_accel_m_s2: float) -> None:
+        """
+        Set the driver timeout (s), the braking after it (m/s^2) and the acceleration bound.
+
+        They apply from the next step on; the nodes call this with their parameters.
+        """
+        for name, value in (('driver_timeout_s', timeout_s),
+                            ('driver_timeout_deceleration', decel_m_s2),
+                            ('max_acceleration', max_accel_m_s2)):
+            positive(name, value)
+        self.timeout_s, self.decel_m_s2, self.max_accel_m_s2 = \
+            float(timeout_s), float(decel_m_s2), float(max_accel_m_s2)
 
     # -- demands ------------------------------------------------------------
     def demand(self, now: float, steering: float | None = None,

@@ -253,7 +253,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='fourwd-sim', description=__doc__.strip().splitlines()[0])
     sub = ap.add_subparsers(dest='command', required=True)
 
-    s = sub.add_parser('simulate', help='run a scenario offline and write a CSV trajectory')
+    s = sub.add_parser('simulate', help='run a scenario offline and write a CSV trajectory',
+                       description='Run a scenario offline and write a CSV trajectory. Each '
+                       "row of the scenario's inputs holds from its t; a field a row leaves "
+                       'out (steering, torques) holds its last value, 0 before the first '
+                       '(older versions set it to 0).')
     s.add_argument('--params', default=default, help='ROS 2 parameters file')
     s.add_argument('--scenario', required=True, help='scenario YAML or JSON')
     s.add_argument('--out', required=True, type=Path, help='output CSV')

@@ -321,3 +321,50 @@ def test_a_test_not_marked_ros_cannot_start_a_node_process() -> None:
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 2
     assert 'FOURWD_NODES_FORBIDDEN=1' in res.stderr and 'pytest.mark.ros' in res.stderr
+
+
+def test_closed_loop_refuses_the_driver_inputs_the_reference_model_refuses(context) -> None:
+    """A drive with steering 3.0 rad: refused by both, counted in their diagnostics."""
+    from ackermann_msgs.msg import AckermannDriveStamped
+    from diagnostic_msgs.msg import DiagnosticArray
+    from fourwd_sim.nodes.closed_loop import ClosedLoopNode
+    from fourwd_sim.nodes.reference_model import ReferenceModelNode
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import Float64
+
+    for cls in (ClosedLoopNode, ReferenceModelNode):
+        ctx = context()
+        node = cls(context=ctx)
+        probe = Node('probe', context=ctx)
+        diags: list = []
+        probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+        drive = probe.create_publisher(AckermannDriveStamped, 'drive', 10)
+        accel = probe.create_publisher(Float64, 'driver/acceleration', 10)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        ex.add_node(probe)
+
+        def rejected() -> dict[str, str]:
+            values = [{kv.key: kv.value for kv in s.values} for m in diags for s in m.status]
+            return values[-1] if values else {}
+        try:
+            for _ in range(500):
+                if drive.get_subscription_count() and accel.get_subscription_count():
+                    break
+                ex.spin_once(timeout_sec=0.01)
+            msg = AckermannDriveStamped()
+            msg.drive.speed, msg.drive.steering_angle = 1.0, 3.0
+            drive.publish(msg)
+            accel.publish(Float64(data=float('nan')))
+            for _ in range(1000):
+                if rejected().get('rejected_total') == '2':
+                    break
+                ex.spin_once(timeout_sec=0.01)
+            got = rejected()
+            assert got.get('rejected[drive]') == '1', (cls.__name__, got)
+            assert got.get('rejected[driver/acceleration]') == '1', (cls.__name__, got)
+        finally:
+            ex.shutdown()
+            probe.destroy_node()
+            node.destroy_node()

@@ -242,7 +242,8 @@ def test_offline_simulate_and_the_node_are_one_car(tmp_path) -> None:
     from fourwd_sim.core.model.vehicle import VX, VY, X, Y, YAW_RATE
     from fourwd_sim.params.files import load_params
 
-    traj = simulate(load_params(params), parse_scenario(doc))
+    # the file's initial_speed (0.5 m/s), as the command takes it
+    traj = simulate(load_params(params), parse_scenario(dict(doc, initial_speed=0.5)))
     np.testing.assert_allclose(node[:, 0], traj.t, atol=1e-9)
     np.testing.assert_array_equal(node[:, 1:], traj.x[:, [X, Y, VX, VY, YAW_RATE]])
     # and the command, through its CSV (printed with 10 significant digits)

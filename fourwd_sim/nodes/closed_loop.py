@@ -17,7 +17,6 @@ repeated runs give bit-identical output. ``real_time_factor`` paces it (1 = real
 """
 from __future__ import annotations
 
-import math
 import time
 from typing import Any
 
@@ -33,12 +32,13 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 from tf2_msgs.msg import TFMessage
 
 from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, model_from_values,
-                     spin_node, STATE_QOS, TF_QOS, ValidatedParameters, watched)
+                     RejectionLog, spin_node, STATE_QOS, TF_QOS, ValidatedParameters, watched)
 from .controller import config_from_values
 from .. import topics
 from ..core.control.reference import ReferenceGenerator
 from ..core.control.tracking import TrackingController
 from ..core.loop.control_loop import ControlScheduler
+from ..core.loop.driver_inputs import acceleration_problem, steering_problem, target_problem
 from ..core.loop.driver_script import load_driver_script
 from ..core.loop.reference_loop import ReferenceRunner
 from ..core.loop.stepping import check_car_names, poses_from_flat, SteppingSession
@@ -59,6 +59,7 @@ class _CarLoop:
     def __init__(self, node: 'ClosedLoopNode', index: int, car: str, v: dict[str, Any],
                  model: Any, scripted: bool) -> None:
         self.index = index
+        self._node = node
         name = lambda n: topics.car_name(car, n)  # noqa: E731
         self.runner = ReferenceRunner(ReferenceGenerator(model, v['initial_speed']),
                                       1.0 / v['publish_rate_hz'], v['driver_timeout_s'],
@@ -83,25 +84,44 @@ class _CarLoop:
             'steer': pub(Float64, name(topics.CMD_STEERING), COMMAND_QOS),
             'torques': pub(Float64MultiArray, name(topics.CMD_TORQUES), COMMAND_QOS),
         }
+        self._names = {k: name(k) for k in (topics.DRIVER_STEERING, topics.DRIVER_ACCELERATION,
+                                            topics.CMD_VEL, topics.DRIVE)}
         if not scripted:
             sub = node.create_subscription
-            sub(Float64, name(topics.DRIVER_STEERING),
-                lambda m: self._demand(node, steering=m.data), COMMAND_QOS)
-            sub(Float64, name(topics.DRIVER_ACCELERATION),
-                lambda m: self._demand(node, accel=m.data), COMMAND_QOS)
+            sub(Float64, name(topics.DRIVER_STEERING), self._on_steering, COMMAND_QOS)
+            sub(Float64, name(topics.DRIVER_ACCELERATION), self._on_accel, COMMAND_QOS)
             sub(TwistStamped if v['cmd_vel_stamped'] else Twist, name(topics.CMD_VEL),
-                lambda m: self._target(node, twist_target(m)), COMMAND_QOS)
-            sub(AckermannDriveStamped, name(topics.DRIVE),
-                lambda m: self._target(node, drive_target(m.drive)), COMMAND_QOS)
+                self._on_cmd_vel, COMMAND_QOS)
+            sub(AckermannDriveStamped, name(topics.DRIVE), self._on_drive, COMMAND_QOS)
 
-    def _demand(self, node: 'ClosedLoopNode', steering: float | None = None,
-                accel: float | None = None) -> None:
-        if all(x is None or math.isfinite(x) for x in (steering, accel)):
-            self.runner.demand(node.session.time_s, steering=steering, accel=accel)
+    # the reference model's checks (core.loop.driver_inputs), counted in diagnostics
+    def _refused(self, topic: str, problem: str | None) -> bool:
+        if problem:
+            self._node.rejections.reject(self._names[topic], problem)
+        return bool(problem)
 
-    def _target(self, node: 'ClosedLoopNode', target: Any) -> None:
-        if target is not None:
-            self.runner.demand_target(node.session.time_s, target)
+    def _on_steering(self, msg: Float64) -> None:
+        if not self._refused(topics.DRIVER_STEERING, steering_problem(msg.data)):
+            self.runner.demand(self._node.session.time_s, steering=msg.data)
+
+    def _on_accel(self, msg: Float64) -> None:
+        if not self._refused(topics.DRIVER_ACCELERATION, acceleration_problem(msg.data)):
+            self.runner.demand(self._node.session.time_s, accel=msg.data)
+
+    def _on_cmd_vel(self, msg: Any) -> None:
+        target = twist_target(msg)
+        t = msg.twist if hasattr(msg, 'twist') else msg
+        if not self._refused(topics.CMD_VEL, target_problem(
+                target, f'target ({t.linear.x!r} m/s, {t.angular.z!r} rad/s)')):
+            self.runner.demand_target(self._node.session.time_s, target)
+
+    def _on_drive(self, msg: AckermannDriveStamped) -> None:
+        d = msg.drive
+        target = drive_target(d)
+        if not self._refused(topics.DRIVE, target_problem(
+                target, f'drive (speed {d.speed!r} m/s, steering {d.steering_angle!r} rad, '
+                '...)', d.steering_angle)):
+            self.runner.demand_target(self._node.session.time_s, target)
 
     def set_params(self, model: Any, values: dict[str, Any]) -> None:
         """Apply changed parameters to this car's reference model and controller."""
@@ -185,6 +205,7 @@ class ClosedLoopNode(Node):
         self._k = 0
         self._done = False
         self._pace_start = (time.monotonic(), 0.0)
+        self.rejections = RejectionLog(self)
         self._cars = [_CarLoop(self, k, car, v, model, self._script is not None)
                       for k, car in enumerate(names)]
         pub = self.create_publisher
@@ -282,7 +303,10 @@ class ClosedLoopNode(Node):
             f'{failures} integrator steps did not converge' if failures else 'ok',
             {'sim_time_s': f'{s.time_s:.3f}',
              'real_time_factor_achieved': f'{s.time_s / wall:.3f}',
-             'newton_failures': str(failures)}, stamp(s.time_s)))
+             'newton_failures': str(failures),
+             'rejected_total': str(self.rejections.total),
+             **{f'rejected[{k}]': str(n) for k, n in self.rejections.counts.items()}},
+            stamp(s.time_s)))
 
 
 def main(args: list[str] | None = None) -> None:

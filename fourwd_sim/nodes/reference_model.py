@@ -33,9 +33,9 @@ from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, model_from_values,
                      spin_node, STATE_QOS, TopicWatch, ValidatedParameters)
 from .. import topics
 from ..core.control.reference import ReferenceGenerator
-from ..core.loop.driver_script import ABSURD_ACCELERATION_M_S2
+from ..core.loop.driver_inputs import (acceleration_problem, demand_problem, steering_problem,
+                                       target_problem)
 from ..core.loop.reference_loop import ReferenceRunner
-from ..core.model.commands import ABSURD_STEERING_RAD
 from ..errors import InputError
 from ..messages import (diagnostic_array, drive_target, fill_reference, stamp_to_seconds,
                         twist_target)
@@ -125,10 +125,10 @@ class ReferenceModelNode(Node):
 
     def _on_cmd_vel(self, msg: Any) -> None:
         target = twist_target(msg)
-        if target is None:
-            t = msg.twist if hasattr(msg, 'twist') else msg
-            self._rejections.reject(topics.CMD_VEL, f'target ({t.linear.x!r} m/s, '
-                                    f'{t.angular.z!r} rad/s) is not finite')
+        t = msg.twist if hasattr(msg, 'twist') else msg
+        problem = target_problem(target, f'target ({t.linear.x!r} m/s, {t.angular.z!r} rad/s)')
+        if problem:
+            self._rejections.reject(topics.CMD_VEL, problem)
             return
         self._in_charge(topics.CMD_VEL)
         self._runner.demand_target(self._now(), target)
@@ -137,27 +137,28 @@ class ReferenceModelNode(Node):
     def _on_drive(self, msg: AckermannDriveStamped) -> None:
         d = msg.drive
         target = drive_target(d)
-        if target is None or abs(d.steering_angle) > ABSURD_STEERING_RAD:
-            self._rejections.reject(topics.DRIVE, f'drive (speed {d.speed!r} m/s, steering '
-                                    f'{d.steering_angle!r} rad, ...) is not finite/sane')
+        problem = target_problem(target, f'drive (speed {d.speed!r} m/s, steering '
+                                 f'{d.steering_angle!r} rad, ...)', d.steering_angle)
+        if problem:
+            self._rejections.reject(topics.DRIVE, problem)
             return
         self._in_charge(topics.DRIVE)
         self._runner.demand_target(self._now(), target)
         self._advance()
 
     def _on_steering(self, msg: Float64) -> None:
-        if not (math.isfinite(msg.data) and abs(msg.data) <= ABSURD_STEERING_RAD):
-            self._rejections.reject(topics.DRIVER_STEERING, f'steering {msg.data!r} rad is '
-                                    'not a finite angle within +-pi/2')
+        problem = steering_problem(msg.data)
+        if problem:
+            self._rejections.reject(topics.DRIVER_STEERING, problem)
             return
         self._in_charge(DRIVER_TOPICS)
         self._runner.demand(self._now(), steering=msg.data)
         self._advance()
 
     def _on_accel(self, msg: Float64) -> None:
-        if not (math.isfinite(msg.data) and abs(msg.data) <= ABSURD_ACCELERATION_M_S2):
-            self._rejections.reject(topics.DRIVER_ACCELERATION, f'acceleration {msg.data!r} '
-                                    'm/s^2 is not finite/sane')
+        problem = acceleration_problem(msg.data)
+        if problem:
+            self._rejections.reject(topics.DRIVER_ACCELERATION, problem)
             return
         self._in_charge(DRIVER_TOPICS)
         self._runner.demand(self._now(), accel=msg.data)
@@ -165,10 +166,9 @@ class ReferenceModelNode(Node):
 
     def _on_input(self, msg: Vector3Stamped) -> None:
         s, a = msg.vector.x, msg.vector.y
-        if not (math.isfinite(s) and abs(s) <= ABSURD_STEERING_RAD and math.isfinite(a)
-                and abs(a) <= ABSURD_ACCELERATION_M_S2):
-            self._rejections.reject(topics.DRIVER_INPUT, f'demand ({s!r} rad, {a!r} m/s^2) is '
-                                    'not finite/sane')
+        problem = demand_problem(s, a)
+        if problem:
+            self._rejections.reject(topics.DRIVER_INPUT, problem)
             return
         self._in_charge(topics.DRIVER_INPUT)
         self._runner.demand_stamped(stamp_to_seconds(msg.header.stamp), s, a)
@@ -239,6 +239,7 @@ class ReferenceModelNode(Node):
         kv = {'v_r': f'{r.gen.state[0]:.3f}', 'steering_demand': f'{r.steering:.4f}',
               'acceleration_demand': f'{r.accel:.3f}',
               'rejected_total': str(self._rejections.total)}
+        kv.update({f'rejected[{k}]': str(n) for k, n in self._rejections.counts.items()})
         self._pub_diag.publish(diagnostic_array(
             topics.diagnostic_name(self.get_fully_qualified_name(), 'reference'), level,
             message, kv, self.get_clock().now().to_msg()))

@@ -9,7 +9,8 @@ File format (YAML with rcl's number rules, or JSON by extension)::
       - {t: 4.0, steering: 0.1}
 
 Each input holds from its ``t`` until the next one (zero-order hold); a
-missing field holds its previous value (0 before the first).
+missing field holds its previous value (0 before the first): the rule of every
+``inputs`` table (:mod:`.held_inputs`), scenarios too.
 """
 from __future__ import annotations
 
@@ -18,15 +19,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .scenario import finite_number
-from ..model.commands import ABSURD_STEERING_RAD
+from .driver_inputs import refuse_absurd_acceleration
+from .held_inputs import HeldField, parse_held_inputs
+from ..model.commands import refuse_absurd_steering
 from ...errors import InputError
 from ...params.rcl_yaml import load_document
 
 #: Largest driver script read, bytes.
 MAX_DRIVER_SCRIPT_BYTES = 16 * 1024 ** 2
-#: A demand beyond this is not an acceleration (the reference clamps to max_acceleration).
-ABSURD_ACCELERATION_M_S2 = 1.0e3
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,11 @@ class DriverScript:
         return self.steering[i], self.acceleration[i]
 
 
+#: A driver script's held fields: steering (rad) and acceleration (m/s^2).
+DRIVER_FIELDS = (HeldField('steering', check=refuse_absurd_steering),
+                 HeldField('acceleration', check=refuse_absurd_acceleration))
+
+
 def parse_driver_script(doc: Any, where: str = 'driver script') -> DriverScript:
     """Validate a driver script mapping (see the module docstring)."""
     if not isinstance(doc, dict) or set(doc) != {'inputs'}:
@@ -59,37 +64,9 @@ def parse_driver_script(doc: Any, where: str = 'driver script') -> DriverScript:
     if not isinstance(raw, list) or not raw:
         raise InputError(f'{where}.inputs: expected a non-empty list of '
                          '{t, steering, acceleration}')
-    times: list[float] = []
-    steering: list[float] = []
-    accel: list[float] = []
-    s_held = a_held = 0.0
-    for i, item in enumerate(raw):
-        w = f'{where}.inputs[{i}]'
-        if not isinstance(item, dict):
-            raise InputError(f'{w}: expected a mapping {{t, steering, acceleration}}')
-        extra = set(item) - {'t', 'steering', 'acceleration'}
-        if extra:
-            raise InputError(f'{w}: unknown key {sorted(extra)[0]!r} '
-                             '(known: t, steering, acceleration)')
-        if 't' not in item:
-            raise InputError(f'{w}.t: missing')
-        t = finite_number(f'{w}.t', item['t'])
-        if t < 0.0 or (times and t <= times[-1]) or t > 1e6:
-            raise InputError(f'{w}.t: times must be in [0, 1e6] s and strictly increasing, '
-                             f'got {t!r}')
-        if 'steering' in item:
-            s_held = finite_number(f'{w}.steering', item['steering'])
-            if abs(s_held) > ABSURD_STEERING_RAD:
-                raise InputError(f'{w}.steering: {s_held!r} rad is beyond +-pi/2')
-        if 'acceleration' in item:
-            a_held = finite_number(f'{w}.acceleration', item['acceleration'])
-            if abs(a_held) > ABSURD_ACCELERATION_M_S2:
-                raise InputError(f'{w}.acceleration: {a_held!r} m/s^2 is beyond '
-                                 f'+-{ABSURD_ACCELERATION_M_S2:g}')
-        times.append(t)
-        steering.append(s_held)
-        accel.append(a_held)
-    return DriverScript(tuple(times), tuple(steering), tuple(accel))
+    times, rows = parse_held_inputs(raw, f'{where}.inputs', DRIVER_FIELDS)
+    return DriverScript(tuple(float(t) for t in times), tuple(float(x) for x in rows[:, 0]),
+                        tuple(float(x) for x in rows[:, 1]))
 
 
 def load_driver_script(path: str | Path) -> DriverScript:

@@ -8,7 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from ..model.commands import clamp_inputs
+from .held_inputs import HeldField, parse_held_inputs
+from ..model.commands import clamp_inputs, refuse_absurd_steering, refuse_absurd_torque
 from ..model.kernel_layout import param_array
 from ..model.vehicle import (DIAG_NAMES, free_rolling_state, INPUT_NAMES, ND, NU, NX,
                              OMEGA_FL, speed_and_side_slip, STATE_NAMES, STEERING, VX, VY,
@@ -17,9 +18,16 @@ from ..solver import aot
 from ..solver.actuators import A_STEER, Actuators, is_ideal
 from ..solver.integrator import check_step, Workspace
 from ..solver.simulate_kernel import simulate_kernel
+from ...checks import finite
 from ...errors import InputError
 from ...params.model_params import ModelParams
 from ...params.rcl_yaml import load_document
+
+
+#: A scenario's held fields: steering (rad) and the four wheel torques (N m), refused
+#: where the simulator node refuses them (beyond the car's limits they are clamped).
+SCENARIO_FIELDS = (HeldField('steering', check=refuse_absurd_steering),
+                   HeldField('torques', 4, 'fl, fr, rl, rr', check=refuse_absurd_torque))
 
 
 @dataclass(frozen=True)
@@ -33,20 +41,6 @@ class Scenario:
     inputs: np.ndarray            # (len(times), NU): steering rad, torques N m
 
 
-def finite_number(where: str, value: Any) -> float:
-    """Return value as a finite float; :class:`InputError` naming ``where`` otherwise."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f'{where}: must be a finite number, got {value!r:.40}')
-    try:
-        x = float(value)
-    except OverflowError:   # an integer beyond float range
-        raise InputError(f'{where}: must be a finite number, got an integer of '
-                         f'{len(str(abs(value)))} digits') from None
-    if not math.isfinite(x):
-        raise InputError(f'{where}: must be a finite number, got {value!r}')
-    return x
-
-
 def parse_scenario(doc: Any, where: str = 'scenario') -> Scenario:
     """Validate a scenario mapping (from YAML or JSON)."""
     if not isinstance(doc, dict):
@@ -58,43 +52,19 @@ def parse_scenario(doc: Any, where: str = 'scenario') -> Scenario:
             raise InputError(f"{where}: unknown key {k!r} (known: {', '.join(sorted(known))})")
     v0 = doc.get('initial_speed')
     if v0 is not None:
-        v0 = finite_number(f'{where}.initial_speed', v0)
+        v0 = finite(f'{where}.initial_speed', v0)
         if abs(v0) > 50.0:
             raise InputError(f'{where}.initial_speed: |v| must be <= 50 m/s, got {v0!r}')
     if 'duration' not in doc:
         raise InputError(f'{where}.duration: missing')
-    duration = finite_number(f'{where}.duration', doc['duration'])
+    duration = finite(f'{where}.duration', doc['duration'])
     if not 0.0 < duration <= 3600.0:
         raise InputError(f'{where}.duration: must be in (0, 3600] s, got {duration!r}')
-    rate = finite_number(f'{where}.output_rate', doc.get('output_rate', 100.0))
+    rate = finite(f'{where}.output_rate', doc.get('output_rate', 100.0))
     if not 0.0 < rate <= 1000.0:
         raise InputError(f'{where}.output_rate: must be in (0, 1000] Hz, got {rate!r}')
-    raw = doc.get('inputs', [])
-    if not isinstance(raw, list):
-        raise InputError(f'{where}.inputs: expected a list of {{t, steering, torques}}')
-    times: list[float] = []
-    rows: list[list[float]] = []
-    for i, item in enumerate(raw):
-        w = f'{where}.inputs[{i}]'
-        if not isinstance(item, dict):
-            raise InputError(f'{w}: expected a mapping {{t, steering, torques}}')
-        extra = set(item) - {'t', 'steering', 'torques'}
-        if extra:
-            raise InputError(f'{w}: unknown key {sorted(extra)[0]!r}')
-        t = finite_number(f'{w}.t', item.get('t'))
-        if t < 0.0 or (times and t <= times[-1]):
-            raise InputError(f'{w}.t: times must be >= 0 and strictly increasing, got {t!r}')
-        steer = finite_number(f'{w}.steering', item.get('steering', 0.0))
-        if abs(steer) >= math.pi / 2:
-            raise InputError(f'{w}.steering: |steering| must be < pi/2 rad, got {steer!r}')
-        tq = item.get('torques', [0.0, 0.0, 0.0, 0.0])
-        if not isinstance(tq, list) or len(tq) != 4:
-            raise InputError(f'{w}.torques: expected 4 values [fl, fr, rl, rr], got {tq!r}')
-        tq = [finite_number(f'{w}.torques[{j}]', q) for j, q in enumerate(tq)]
-        times.append(t)
-        rows.append([steer] + tq)
-    return Scenario(v0, duration, rate, np.array(times, dtype=float),
-                    np.array(rows, dtype=float).reshape(-1, NU))
+    times, rows = parse_held_inputs(doc.get('inputs', []), f'{where}.inputs', SCENARIO_FIELDS)
+    return Scenario(v0, duration, rate, times, rows.reshape(-1, NU))
 
 
 #: Largest scenario file read, bytes (about 250 000 inputs; documented in the README).

@@ -21,6 +21,18 @@ ABSURD_TORQUE_NM = 1.0e3
 ABSURD_STEERING_RAD = math.pi / 2
 
 
+def refuse_absurd_steering(where: str, value: float) -> None:
+    """Raise InputError naming ``where`` for a finite angle beyond +-pi/2 rad."""
+    if abs(value) > ABSURD_STEERING_RAD:
+        raise InputError(f'{where}: {value!r} rad is beyond +-pi/2')
+
+
+def refuse_absurd_torque(where: str, value: float) -> None:
+    """Raise InputError naming ``where`` for a finite torque beyond +-ABSURD_TORQUE_NM."""
+    if abs(value) > ABSURD_TORQUE_NM:
+        raise InputError(f'{where}: {value!r} N m is absurd (beyond +-{ABSURD_TORQUE_NM:g})')
+
+
 def check_steering(value: float, max_steering_angle_rad: float) -> float:
     """Validate a steering angle and clamp it to +-max_steering_angle_rad."""
     if not math.isfinite(value):

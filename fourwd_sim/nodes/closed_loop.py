@@ -35,17 +35,13 @@ from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, model
                      RejectionLog, spin_node, STATE_QOS, TF_QOS, ValidatedParameters, watched)
 from .controller import config_from_values
 from .. import topics
-from ..core.control.reference import ReferenceGenerator
-from ..core.control.tracking import TrackingController
-from ..core.loop.control_loop import ControlScheduler
 from ..core.loop.driver_inputs import acceleration_problem, steering_problem, target_problem
 from ..core.loop.driver_script import load_driver_script
-from ..core.loop.reference_loop import ReferenceRunner
+from ..core.loop.figure1 import Figure1Loop, LoopCar
 from ..core.loop.stepping import check_car_names, poses_from_flat, SteppingSession
-from ..core.model.vehicle import OMEGA_FL, speed_and_side_slip, VX, VY, YAW_RATE
 from ..errors import FourWDError
-from ..messages import (CarStateMessages, diagnostic_array, drive_target, fill_reference,
-                        stamp, stamp_to_seconds, twist_target)
+from ..messages import (CarStateMessages, diagnostic_array, drive_target, fill_reference, stamp,
+                        twist_target)
 from ..params.flat_keys import parameters_yaml
 from ..params.node_settings import NODE_SPECS
 
@@ -61,12 +57,11 @@ class _CarLoop:
         self.index = index
         self._node = node
         name = lambda n: topics.car_name(car, n)  # noqa: E731
-        self.runner = ReferenceRunner(ReferenceGenerator(model, v['initial_speed']),
-                                      1.0 / v['publish_rate_hz'], v['driver_timeout_s'],
-                                      v['driver_timeout_deceleration'], v['max_acceleration'])
-        self.law = TrackingController(model, config_from_values(v))
-        self.sched = ControlScheduler(True, v['control_rate_hz'], v['reference_timeout_s'])
-        self.steering = 0.0
+        self.loop = LoopCar(model, config_from_values(v), index, v['initial_speed'],
+                            1.0 / v['publish_rate_hz'], v['driver_timeout_s'],
+                            v['driver_timeout_deceleration'], v['max_acceleration'],
+                            v['control_rate_hz'], v['reference_timeout_s'])
+        self.runner, self.law, self.sched = self.loop.runner, self.loop.law, self.loop.sched
         odom_frame, base_frame = v['odom_frame_id'], v['base_frame_id']
         self.state = CarStateMessages(name(odom_frame) if car else odom_frame,
                                       name(base_frame) if car else base_frame)
@@ -147,38 +142,18 @@ class _CarLoop:
         return m.tf
 
     def close_loop(self, session: SteppingSession, sample: Any, t_s: float, t_msg: Any) -> None:
-        """Publish the reference of t_s and answer the state at t_s, as the two nodes do."""
-        x = session.state(self.index)
+        """Publish the reference of t_s and the answer to the state at t_s (core.loop.figure1)."""
         if sample is not None:
-            r = self.ref
-            fill_reference(r, sample)
-            self.pub['ref'].publish(r)
-            # what the controller node gets from the message
-            v_r, beta_r = speed_and_side_slip(r.twist.linear.x, r.twist.linear.y)
-            self.sched.reference(sample.t, (v_r, beta_r, sample.r_r), t_s)
-        self.sched.wheels(t_s, [float(w) for w in x[OMEGA_FL:OMEGA_FL + 4]])
-        for job in self.sched.odometry(t_s, (float(x[VX]), float(x[VY]), float(x[YAW_RATE])),
-                                       t_s, True, t_msg):
-            self._answer(session, job)
-
-    def _answer(self, session: SteppingSession, job: Any) -> None:
-        if job.track:
-            vx, vy, r = job.state
-            out = self.law.update(job.ref, job.accel_ff, vx, vy, r, job.omega, job.dt)
-            steering, torques, err = out.steering_rad, out.torques_nm, out.error
-        else:
-            self.law.reset()
-            steering, torques, err = self.steering, [0.0] * 4, (0.0, 0.0, 0.0)
-        self.steering = float(steering)
-        self.torques.data = [float(q) for q in torques]
-        session.set_steering(self.index, self.steering)
-        session.set_torques(self.index, self.torques.data, session.time_s)
-        self.pub['steer'].publish(Float64(data=self.steering))
-        self.pub['torques'].publish(self.torques)
-        if watched(self.pub['err']):
-            self.err.header.stamp = job.ident
-            self.err.vector.x, self.err.vector.y, self.err.vector.z = (float(e) for e in err)
-            self.pub['err'].publish(self.err)
+            fill_reference(self.ref, sample)
+            self.pub['ref'].publish(self.ref)
+        for answer in self.loop.close(session, sample, t_s, ident=t_msg):
+            self.torques.data = list(answer.torques_nm)
+            self.pub['steer'].publish(Float64(data=answer.steering_rad))
+            self.pub['torques'].publish(self.torques)
+            if watched(self.pub['err']):
+                self.err.header.stamp = answer.ident
+                self.err.vector.x, self.err.vector.y, self.err.vector.z = answer.error
+                self.pub['err'].publish(self.err)
 
 
 class ClosedLoopNode(Node):
@@ -202,12 +177,13 @@ class ClosedLoopNode(Node):
             script_end = self._script.end_s + v['hold_s']
             end = min(end, script_end) if end > 0.0 else script_end
         self._end_s = end
-        self._k = 0
         self._done = False
         self._pace_start = (time.monotonic(), 0.0)
         self.rejections = RejectionLog(self)
         self._cars = [_CarLoop(self, k, car, v, model, self._script is not None)
                       for k, car in enumerate(names)]
+        self._loop = Figure1Loop(self.session, [c.loop for c in self._cars], self._period_s,
+                                 self._script)
         pub = self.create_publisher
         self._pub = {
             'clock': pub(ClockMsg, topics.CLOCK, CLOCK_QOS),
@@ -252,7 +228,7 @@ class ClosedLoopNode(Node):
     def _on_timer(self) -> None:
         if self._done:
             return
-        if self._k == 0 and self._cars[0].pub['odom'].get_subscription_count() < \
+        if self._loop.k == 0 and self._cars[0].pub['odom'].get_subscription_count() < \
                 self._params.values['wait_for_observers']:
             return                      # not everybody who wants the start is there yet
         rtf = self._params.values['real_time_factor']
@@ -260,22 +236,16 @@ class ClosedLoopNode(Node):
         while not self._done and time.monotonic() - start < SLICE_S:
             if rtf > 0.0:
                 w0, t0 = self._pace_start
-                if t0 + (time.monotonic() - w0) * rtf < self._k * self._period_s:
+                if t0 + (time.monotonic() - w0) * rtf < self._loop.t:
                     return              # ahead of the paced clock
             self._step()
 
     def _step(self) -> None:
         """Publish the states at t_k with their references and commands, then integrate."""
-        s = self.session
-        t = self._k * self._period_s
+        s, loop = self.session, self._loop
+        t = loop.t
+        t_s, samples = loop.references()
         t_msg = stamp(t)
-        t_s = stamp_to_seconds(t_msg)        # the stamp's time, as the separate nodes see it
-        samples = []
-        for car in self._cars:
-            if self._script is not None:
-                steering, accel = self._script.at(t_s)
-                car.runner.demand_stamped(t_s, steering, accel)
-            samples.append(car.runner.advance(t_s, self._script is not None))
         self._pub['clock'].publish(ClockMsg(clock=t_msg))
         transforms = [car.publish_state(s, t_msg) for car in self._cars]
         if self._pub['tf'] is not None and watched(self._pub['tf']):
@@ -290,8 +260,7 @@ class ClosedLoopNode(Node):
             if self._script is not None:
                 self.context.try_shutdown()     # a scripted run ends: exit code 0
             return
-        s.advance_to((self._k + 1) * self._period_s)
-        self._k += 1
+        loop.advance()
 
     def _publish_diagnostics(self) -> None:
         s = self.session

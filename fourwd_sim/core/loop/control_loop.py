@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -87,7 +87,7 @@ class ControlScheduler:
         self.rate.reset()
 
     # -- inputs -------------------------------------------------------------
-    def reference(self, stamp: float, ref: np.ndarray, now: float) -> None:
+    def reference(self, stamp: float, ref: Sequence[float] | np.ndarray, now: float) -> None:
         """Take a reference sample [v_r, beta_r, r_r] stamped ``stamp``, received at now."""
         if self._ref is not None and stamp <= self._ref[0] + STAMP_EPS_S:
             if stamp < self._ref[0] - STAMP_EPS_S:

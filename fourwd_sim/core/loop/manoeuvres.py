@@ -1,8 +1,8 @@
 """
-The report's Figure 1 loop on the core, without ROS.
+The acceptance manoeuvres on the report's Figure 1 loop, without ROS.
 
-Driver -> reference -> controller -> nonlinear car, with the ROS loop's
-one-period command delay.
+Driver -> reference -> controller -> nonlinear car, on :mod:`.figure1`: the loop the
+nodes run in lockstep, bit for bit.
 """
 from __future__ import annotations
 
@@ -12,14 +12,14 @@ from typing import Callable
 
 import numpy as np
 
+from .figure1 import ground_truth, LoopCar, stamp_seconds
 from .sensors import DelayLine, Encoders, Imu, noise_generator
 from .stepping import SteppingSession
 from ..control.observer import SideSlipObserver
-from ..control.reference import ReferenceGenerator
-from ..control.tracking import TrackingController
-from ..model.vehicle import (D_SLIP, diagnostics, free_rolling_state, NU, OMEGA_FL,
+from ..model.vehicle import (D_SLIP, diagnostics, free_rolling_state, OMEGA_FL,
                              speed_and_side_slip, STEERING, TAU_FL, VX, VY, X, Y, YAW_RATE)
 from ..solver.actuators import is_ideal
+from ...errors import InputError
 from ...params.controller_gains import ControllerConfig
 from ...params.model_params import ModelParams
 from ...params.sensor_settings import SensorSuite
@@ -66,80 +66,75 @@ class LoopResult:
 
 
 def run(params: ModelParams, man: Manoeuvre, mode: str = 'closed',
-        config: ControllerConfig | None = None, delay_periods: int = 1,
-        physics_dt_s: float = 1e-3, sensors: SensorSuite | None = None) -> LoopResult:
+        config: ControllerConfig | None = None, physics_dt_s: float = 1e-3,
+        sensors: SensorSuite | None = None) -> LoopResult:
     """
-    Simulate a manoeuvre in closed or open loop.
+    Simulate a manoeuvre in closed or open loop, on the loop the nodes run.
 
-    ``mode`` is 'closed' (the controller) or 'open' (driver steering passed
-    through, equal torques m a_x r / 4, as an uncontrolled car would get).
-    The car is a :class:`~fourwd_sim.core.loop.stepping.SteppingSession`: its actuators and load
-    transfer, if the parameters have them, act as in the simulator node. With
+    ``mode`` 'closed': the driver's inputs, stamped every control period, drive the
+    reference model, and the controller answers each state with the reference of the same
+    stamp and its dv_r/dt as feed-forward, the command acting from that stamp on
+    (:mod:`.figure1`: the three nodes in lockstep, bit for bit). ``mode`` 'open': no
+    reference model and no controller: the driver's steering goes straight to the car and
+    each wheel gets m a_x r / 4, as an uncontrolled car would, from the same stamp on.
+    The car is a :class:`~fourwd_sim.core.loop.stepping.SteppingSession` (its actuators and
+    load transfer, if the parameters have them, act as in the simulator node). With
     ``sensors`` the controller reads an IMU and encoders (sampled every control period,
     with their noise and dead time) through a :class:`SideSlipObserver`, not the state.
     """
+    if mode not in ('closed', 'open'):
+        raise InputError(f"mode: 'closed' or 'open', got {mode!r}")
     config = config or ControllerConfig()
     period = config.control_period_s
-    n_sub = int(round(period / physics_dt_s))
-    ctrl = TrackingController(params, config)
-    refgen = ReferenceGenerator(params, man.initial_speed)
-    plant_params = params
     car = SteppingSession(params, physics_dt_s, man.initial_speed, command_timeout_s=1e9)
+    loop = LoopCar(params, config, 0, man.initial_speed, period, math.inf, 2.0, 20.0,
+                   1.0 / period, 0.3)
     ideal = is_ideal(params)
-    feedback = _SensorFeedback(params, sensors, man.initial_speed) if sensors else None
+    sensed = _SensorFeedback(params, sensors, man.initial_speed, loop, period) if sensors \
+        else None
+    feedback = sensed.measure if sensed is not None else ground_truth
     n = int(math.floor(man.duration_s / period + 1e-9)) + 1
     out = {k: np.zeros(n) for k in ('t', 'v', 'beta', 'r', 'x', 'y', 'steer', 'pk')}
     ref = np.zeros((n, 3))
     tq = np.zeros((n, 4))
     slip = np.zeros((n, 4))
     seen = np.zeros((n, 3))
-    pending = [np.zeros(NU) for _ in range(delay_periods)]
     radius = 0.5 * (params.front_static_radius + params.rear_static_radius)
+    plant_params = params
     switched = False
-    applied = np.zeros(NU)
     for k in range(n):
-        t = k * period
+        t = stamp_seconds(k * period)      # the stamp's time, as the nodes see it
         if man.surface_switch and not switched and t >= man.surface_switch[0]:
             plant_params = replace(plant_params, tyre=surface(man.surface_switch[1]))
             car.set_params(plant_params)
             switched = True
         x = car.state(0)
         steer_d, acc_d = man.steering(t), man.accel(t)
-        r_state = refgen.step(period, steer_d, acc_d) if k else refgen.state.copy()
-        u = np.zeros(NU)
-        if mode == 'open':
-            u[STEERING] = min(max(steer_d, -params.vehicle.max_steering_angle),
-                              params.vehicle.max_steering_angle)
-            u[TAU_FL:TAU_FL + 4] = np.clip(params.vehicle.mass * acc_d * radius / 4.0,
-                                           -params.vehicle.max_wheel_torque,
-                                           params.vehicle.max_wheel_torque)
-        else:
-            if feedback is None:
-                vx, vy, r, omega = (float(x[VX]), float(x[VY]), float(x[YAW_RATE]),
-                                    x[OMEGA_FL:OMEGA_FL + 4])
-            else:
-                vx, vy, r, omega = feedback.measure(car, t, period, applied)
-            seen[k, :2] = speed_and_side_slip(vx, vy)
-            seen[k, 2] = r
-            cmd = ctrl.update(r_state, acc_d, vx, vy, r, omega)
-            u[STEERING] = cmd.steering_rad
-            u[TAU_FL:TAU_FL + 4] = cmd.torques_nm
+        loop.runner.demand_stamped(t, steer_d, acc_d)
+        sample = loop.reference(t, True)
+        assert sample is not None
         out['t'][k] = t
         out['v'][k], out['beta'][k] = speed_and_side_slip(x[VX], x[VY])
         out['r'][k], out['x'][k], out['y'][k] = x[YAW_RATE], x[X], x[Y]
-        if mode == 'open' or feedback is None:
-            seen[k] = out['v'][k], out['beta'][k], out['r'][k]
+        seen[k] = out['v'][k], out['beta'][k], out['r'][k]
+        if mode == 'open':
+            car.set_steering(0, min(max(steer_d, -params.vehicle.max_steering_angle),
+                                    params.vehicle.max_steering_angle))
+            car.set_torques(0, np.clip(params.vehicle.mass * acc_d * radius / 4.0,
+                                       -params.vehicle.max_wheel_torque,
+                                       params.vehicle.max_wheel_torque) * np.ones(4), t)
+        else:
+            loop.close(car, sample, t, feedback)
+            if sensed is not None:
+                seen[k] = sensed.seen
         out['pk'][k] = plant_params.tyre.peak_slip
-        ref[k] = r_state
-        pending.append(u)
-        applied = pending.pop(0) if delay_periods else u
-        out['steer'][k] = applied[STEERING]
-        tq[k] = applied[TAU_FL:TAU_FL + 4]
-        car.set_steering(0, float(applied[STEERING]))
-        car.set_torques(0, applied[TAU_FL:TAU_FL + 4], car.time_s)
-        acting = applied if ideal else car.achieved_input(0)
+        ref[k] = sample.v_r, sample.beta_r, sample.r_r
+        u = car.applied_input(0, car.time_s)
+        out['steer'][k] = u[STEERING]
+        tq[k] = u[TAU_FL:TAU_FL + 4]
+        acting = u if ideal else car.achieved_input(0)
         slip[k] = diagnostics(x, acting, plant_params)[:, D_SLIP]
-        car.advance_to(car.time_s + n_sub * physics_dt_s)
+        car.advance_to((k + 1) * period)
     return LoopResult(out['t'], out['v'], out['beta'], out['r'], out['x'], out['y'], ref,
                       out['steer'], tq, slip, out['pk'], seen)
 
@@ -147,31 +142,37 @@ def run(params: ModelParams, man: Manoeuvre, mode: str = 'closed',
 class _SensorFeedback:
     """The IMU, the encoders and the observer between the car and the controller."""
 
-    def __init__(self, params: ModelParams, sensors: SensorSuite, v0: float) -> None:
+    def __init__(self, params: ModelParams, sensors: SensorSuite, v0: float, loop: LoopCar,
+                 period_s: float) -> None:
         self.imu = Imu(sensors.imu, params.vehicle.gravity, noise_generator(sensors.seed, 0))
         self.encoders = Encoders(sensors.ticks_per_rev)
         self.imu_line = DelayLine(sensors.imu.dead_time_s)
         self.observer = SideSlipObserver(params, vx0_m_s=v0)
+        self.loop = loop
+        self.period_s = period_s
         self.gyro = 0.0
         self.acc = (0.0, 0.0)
         self.omega = free_rolling_state(params, v0)[OMEGA_FL:OMEGA_FL + 4]
+        self.seen = (0.0, 0.0, 0.0)     # v, beta, r of the last estimate
 
-    def measure(self, car: SteppingSession, t: float, period: float,
-                command: np.ndarray) -> tuple[float, float, float, np.ndarray]:
+    def measure(self, car: SteppingSession, index: int,
+                t: float) -> tuple[float, float, float, np.ndarray]:
         """
         Sample the sensors at t; return the estimate (vx, vy, r, wheel speeds).
 
-        ``command``: the steering and torques the controller sent last (what it knows).
+        The observer is fed the steering and torques the controller sent last (what it
+        knows).
         """
-        self.imu_line.push(t, self.imu.measure(t, car.state(0), car.derivative(0)))
+        self.imu_line.push(t, self.imu.measure(t, car.state(index), car.derivative(index)))
         for sample in self.imu_line.due(t):
             self.gyro = sample.angular_velocity[2]
             self.acc = sample.linear_acceleration[:2]
         if t > 0.0:
-            self.omega = np.array(self.encoders.measure(t, car.wheel_travel[0]).speeds)
+            self.omega = np.array(self.encoders.measure(t, car.wheel_travel[index]).speeds)
         else:
-            self.encoders.measure(t, car.wheel_travel[0])
-        vx, vy = self.observer.update(period if t > 0.0 else 0.0, self.gyro, self.acc[0],
-                                      self.acc[1], self.omega, float(command[STEERING]),
-                                      command[TAU_FL:TAU_FL + 4])
+            self.encoders.measure(t, car.wheel_travel[index])
+        vx, vy = self.observer.update(self.period_s if t > 0.0 else 0.0, self.gyro,
+                                      self.acc[0], self.acc[1], self.omega,
+                                      self.loop.steering, np.array(self.loop.torques))
+        self.seen = (*speed_and_side_slip(vx, vy), self.gyro)
         return vx, vy, self.gyro, self.omega

@@ -38,10 +38,10 @@ from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, MARKE
 from .. import topics
 from ..core.loop.health import ERROR, HealthMonitor, OK, WARN
 from ..core.loop.resets import PendingReset, PendingResets
-from ..core.loop.sensors import DeadReckoning, DelayLine, Encoders, every_nth, Imu, noise_generator
+from ..core.loop.sensors import CarSensors, Encoders, every_nth, Imu, noise_generator
 from ..core.loop.stepping import check_car_names, poses_from_flat, SteppingSession
 from ..core.loop.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Throttle, WALL
-from ..core.model.vehicle import D_FX, D_FY, D_FZ, STEERING, X, Y, YAW
+from ..core.model.vehicle import D_FX, D_FY, D_FZ, STEERING
 from ..description import IMU_LINK, tyre_force_geometry
 from ..errors import FourWDError, InputError
 from ..messages import (CarMarkers, CarStateMessages, diagnostic_array, fill_imu, set_yaw,
@@ -108,23 +108,22 @@ class CarPort:
         rate = v['publish_rate_hz']
         self.imu: Imu | None = None
         self.encoders: Encoders | None = None
+        imu_every = encoder_every = 1
         cfg = ImuConfig.from_values(v)
         if cfg is not None:
             self.imu = Imu(cfg, node.session_gravity, noise_generator(v['sensors.seed'],
                                                                       self.index))
-            self.imu_every = every_nth(cfg.rate_hz, rate, 'sensors.imu.rate_hz')
-            self.imu_delay = DelayLine(cfg.dead_time_s)
+            imu_every = every_nth(cfg.rate_hz, rate, 'sensors.imu.rate_hz')
             self.imu_msg = ImuMsg()
             self.imu_msg.header.frame_id = name(IMU_LINK) if self.car else IMU_LINK
             self.pub_imu = node.create_publisher(ImuMsg, name(topics.IMU), STATE_QOS)
         if v['sensors.encoder.rate_hz'] > 0.0:
             self.encoders = Encoders(v['sensors.encoder.ticks_per_rev'])
-            self.enc_every = every_nth(v['sensors.encoder.rate_hz'], rate,
-                                       'sensors.encoder.rate_hz')
+            encoder_every = every_nth(v['sensors.encoder.rate_hz'], rate,
+                                      'sensors.encoder.rate_hz')
             self.enc_msg = JointState(name=list(WHEEL_JOINTS))
             self.pub_enc = node.create_publisher(JointState, name(topics.WHEEL_ENCODERS),
                                                  STATE_QOS)
-        self.estimator: DeadReckoning | None = None
         if self.imu is not None and self.encoders is not None:
             self.est_msg = Odometry()
             self.est_msg.header.frame_id = name(topics.ESTIMATED_FRAME) if self.car else \
@@ -132,55 +131,36 @@ class CarPort:
             self.est_msg.child_frame_id = self.odom.child_frame_id
             self.pub_est = node.create_publisher(Odometry, name(topics.ODOM_ESTIMATED),
                                                  STATE_QOS)
-        self.gyro: float | None = None
-        self.samples = 0
+        p = model_from_values(v)
+        self.sensors = CarSensors(self.imu, imu_every, self.encoders, encoder_every,
+                                  0.5 * (p.front_static_radius + p.rear_static_radius))
 
     def publish_sensors(self, session: SteppingSession, t) -> None:
         """Sample and deliver this car's sensors at the published state stamped t."""
-        k = self.index
-        t_s = stamp_to_seconds(t)
-        n = self.samples
-        self.samples += 1
-        if self.imu is not None:
-            if n % self.imu_every == 0:
-                x = session.state(k)
-                # the stamp of the state it read, exactly (wall stamps do not survive floats)
-                self.imu_delay.push(t_s, (self.imu.measure(t_s, x, session.derivative(k)), t))
-            for sample, taken in self.imu_delay.due(t_s):
-                fill_imu(self.imu_msg, sample, self.imu.config)
-                self.imu_msg.header.stamp = taken
-                self.pub_imu.publish(self.imu_msg)
-                self.gyro = sample.angular_velocity[2]
-        if self.encoders is not None and n % self.enc_every == 0:
-            e = self.encoders.measure(t_s, session.wheel_travel[k])
+        # the stamp of the state each IMU sample read, exactly (wall stamps do not survive
+        # floats)
+        got = self.sensors.sample(session, self.index, stamp_to_seconds(t), t)
+        for sample, taken in got.imu:
+            fill_imu(self.imu_msg, sample, self.imu.config)
+            self.imu_msg.header.stamp = taken
+            self.pub_imu.publish(self.imu_msg)
+        if got.encoder is not None:
             self.enc_msg.header.stamp = t
-            self.enc_msg.position = list(e.angles)
-            self.enc_msg.velocity = list(e.speeds)
+            self.enc_msg.position = list(got.encoder.angles)
+            self.enc_msg.velocity = list(got.encoder.speeds)
             self.pub_enc.publish(self.enc_msg)
-            if self.imu is not None:
-                self._estimate(session, t, t_s, e.speeds)
-
-    def _estimate(self, session: SteppingSession, t, t_s: float, speeds: tuple) -> None:
-        """Dead reckoning on the measurements only (started at the car's pose)."""
-        p = session.params
-        if self.estimator is None:
-            x0 = session.state(self.index)
-            self.estimator = DeadReckoning(
-                0.5 * (p.front_static_radius + p.rear_static_radius),
-                (float(x0[X]), float(x0[Y]), float(x0[YAW])))
-        est = self.estimator
-        est.update(t_s, speeds, self.gyro)
-        m = self.est_msg
-        m.header.stamp = t
-        m.pose.pose.position.x, m.pose.pose.position.y = est.x, est.y
-        set_yaw(m.pose.pose.orientation, est.yaw)
-        m.twist.twist.linear.x = est.speed
-        m.twist.twist.angular.z = est.yaw_rate
-        self.pub_est.publish(m)
+        if got.estimate is not None:
+            est, m = got.estimate, self.est_msg
+            m.header.stamp = t
+            m.pose.pose.position.x, m.pose.pose.position.y = est.x, est.y
+            set_yaw(m.pose.pose.orientation, est.yaw)
+            m.twist.twist.linear.x = est.speed
+            m.twist.twist.angular.z = est.yaw_rate
+            self.pub_est.publish(m)
 
     def reset_sensors(self) -> None:
         """Forget the estimate (the car was reset or placed): it restarts at the new pose."""
-        self.estimator = None
+        self.sensors.reset_estimate()
 
     def _on_reference(self, msg: TwistStamped) -> None:
         self.reference_xy = (msg.twist.linear.x, msg.twist.linear.y)

@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 
 from .figure1 import ground_truth, LoopCar, stamp_seconds
-from .sensors import DelayLine, Encoders, Imu, noise_generator
+from .sensors import CarSensors, Encoders, Imu, noise_generator
 from .stepping import SteppingSession
 from ..control.observer import SideSlipObserver
 from ..model.vehicle import (D_SLIP, diagnostics, free_rolling_state, OMEGA_FL,
@@ -144,9 +144,11 @@ class _SensorFeedback:
 
     def __init__(self, params: ModelParams, sensors: SensorSuite, v0: float, loop: LoopCar,
                  period_s: float) -> None:
-        self.imu = Imu(sensors.imu, params.vehicle.gravity, noise_generator(sensors.seed, 0))
-        self.encoders = Encoders(sensors.ticks_per_rev)
-        self.imu_line = DelayLine(sensors.imu.dead_time_s)
+        # the simulator node's pipeline, sampled every period (its rates are the loop's)
+        self.sensors = CarSensors(
+            Imu(sensors.imu, params.vehicle.gravity, noise_generator(sensors.seed, 0)), 1,
+            Encoders(sensors.ticks_per_rev), 1,
+            0.5 * (params.front_static_radius + params.rear_static_radius))
         self.observer = SideSlipObserver(params, vx0_m_s=v0)
         self.loop = loop
         self.period_s = period_s
@@ -163,14 +165,12 @@ class _SensorFeedback:
         The observer is fed the steering and torques the controller sent last (what it
         knows).
         """
-        self.imu_line.push(t, self.imu.measure(t, car.state(index), car.derivative(index)))
-        for sample in self.imu_line.due(t):
+        got = self.sensors.sample(car, index, t)
+        for sample, _ in got.imu:
             self.gyro = sample.angular_velocity[2]
             self.acc = sample.linear_acceleration[:2]
-        if t > 0.0:
-            self.omega = np.array(self.encoders.measure(t, car.wheel_travel[index]).speeds)
-        else:
-            self.encoders.measure(t, car.wheel_travel[index])
+        if t > 0.0 and got.encoder is not None:
+            self.omega = np.array(got.encoder.speeds)
         vx, vy = self.observer.update(self.period_s if t > 0.0 else 0.0, self.gyro,
                                       self.acc[0], self.acc[1], self.omega,
                                       self.loop.steering, np.array(self.loop.torques))

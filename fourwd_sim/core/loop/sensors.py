@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from ..model.vehicle import VX, VY, YAW, YAW_RATE
+from ..model.vehicle import VX, VY, X, Y, YAW, YAW_RATE
 from ...errors import InputError
 from ...params.sensor_settings import ImuConfig
 
@@ -166,3 +166,64 @@ class DeadReckoning:
         self._t = t
         if yaw_rate is not None:
             self.yaw_rate = float(yaw_rate)
+
+
+@dataclass(frozen=True)
+class SensorReadings:
+    """What one car's sensors give at one published state."""
+
+    imu: list                             #: [(ImuSample, what it was taken with)] due now
+    encoder: EncoderSample | None         #: taken now (every n-th state), or None
+    estimate: DeadReckoning | None        #: updated with this encoder sample (IMU and encoders)
+
+
+class CarSensors:
+    """
+    One car's IMU and encoders, sampled at its published states: the one sensor pipeline.
+
+    The simulator node publishes what :meth:`sample` returns; the one-process loop
+    (:mod:`.manoeuvres`) feeds it to the controller's :class:`ObserverFeed`. The IMU
+    samples every ``imu_every``-th state and delivers each sample ``dead_time`` later;
+    the encoders every ``encoder_every``-th state; with both, dead reckoning follows each
+    encoder sample (started at the car's pose).
+    """
+
+    def __init__(self, imu: Imu | None, imu_every: int, encoders: Encoders | None,
+                 encoder_every: int, radius_m: float) -> None:
+        self.imu, self.imu_every = imu, imu_every
+        self.encoders, self.encoder_every = encoders, encoder_every
+        self.radius_m = radius_m
+        self._delay = DelayLine(imu.config.dead_time_s if imu is not None else 0.0)
+        self.estimator: DeadReckoning | None = None
+        self.gyro: float | None = None          #: the newest delivered yaw rate, rad/s
+        self.samples = 0
+
+    def reset_estimate(self) -> None:
+        """Forget the estimate (the car was reset or placed): it restarts at the new pose."""
+        self.estimator = None
+
+    def sample(self, session, car: int, t_s: float, taken: object = None) -> SensorReadings:
+        """Sample at the published state of car ``car`` at t_s (``taken``: its stamp)."""
+        n = self.samples
+        self.samples += 1
+        imu: list = []
+        if self.imu is not None:
+            if n % self.imu_every == 0:
+                x = session.state(car)
+                self._delay.push(t_s, (self.imu.measure(t_s, x, session.derivative(car)),
+                                       taken))
+            imu = self._delay.due(t_s)
+            if imu:
+                self.gyro = imu[-1][0].angular_velocity[2]
+        encoder = None
+        estimate = None
+        if self.encoders is not None and n % self.encoder_every == 0:
+            encoder = self.encoders.measure(t_s, session.wheel_travel[car])
+            if self.imu is not None:
+                if self.estimator is None:
+                    x0 = session.state(car)
+                    self.estimator = DeadReckoning(
+                        self.radius_m, (float(x0[X]), float(x0[Y]), float(x0[YAW])))
+                self.estimator.update(t_s, encoder.speeds, self.gyro)
+                estimate = self.estimator
+        return SensorReadings(imu, encoder, estimate)

@@ -35,3 +35,6 @@ def test_the_demo_gives_the_same_result_every_run_with_bag_and_report(tmp_path) 
     report = (tmp_path / 'a' / 'report' / 'report.md').read_text()
     assert 'duration 9.00 s, 901 odometry messages' in report
     assert all(c in (0, -2) for c in first['exit_codes'].values()), first['exit_codes']
+    # the driver's topics are one source: no switch to log (it logged 1793 lines here)
+    log = (tmp_path / 'a' / 'logs' / 'reference_model.log').read_text()
+    assert log.count('now following') <= 1, log.count('now following')

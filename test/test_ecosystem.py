@@ -350,8 +350,8 @@ def test_ackermann_drive_speed_steering_and_acceleration_limit(ros) -> None:
     # the newest valid source is in charge, and the switch is logged
     accel = ros.publisher(Float64, 'driver/acceleration')
     settle(ros, odom, lambda: accel.publish(Float64(data=-1.0)), 1.0)
-    assert ros.spin_until(lambda: "now following 'driver/steering + driver/acceleration' "
-                          "(was 'drive')" in ros.log('reference_model'), 10)
+    assert ros.spin_until(lambda: "now following 'driver/*' (was 'drive')"
+                          in ros.log('reference_model'), 10)
 
 
 @pytest.mark.ros

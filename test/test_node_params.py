@@ -368,3 +368,55 @@ def test_closed_loop_refuses_the_driver_inputs_the_reference_model_refuses(conte
             ex.shutdown()
             probe.destroy_node()
             node.destroy_node()
+
+
+@pytest.mark.parametrize('what, field', [('cmd_vel', 'speed'), ('cmd_vel', 'yaw rate'),
+                                         ('drive', 'speed')])
+def test_absurd_speed_and_yaw_rate_targets_are_refused_by_both_nodes(context, what,
+                                                                     field) -> None:
+    """cmd_vel linear.x = 1e300 or drive.speed = 1e9 took the 1:10 car to 82 m/s."""
+    from ackermann_msgs.msg import AckermannDriveStamped
+    from diagnostic_msgs.msg import DiagnosticArray
+    from fourwd_sim.nodes.closed_loop import ClosedLoopNode
+    from fourwd_sim.nodes.reference_model import ReferenceModelNode
+    from geometry_msgs.msg import TwistStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    for cls in (ClosedLoopNode, ReferenceModelNode):
+        ctx = context()
+        node = cls(context=ctx)
+        probe = Node('probe', context=ctx)
+        diags: list = []
+        probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+        if what == 'cmd_vel':
+            pub = probe.create_publisher(TwistStamped, 'cmd_vel', 10)
+            msg = TwistStamped()
+            msg.twist.linear.x, msg.twist.angular.z = ((1e300, 0.1) if field == 'speed'
+                                                       else (1.0, 1e4))
+        else:
+            pub = probe.create_publisher(AckermannDriveStamped, 'drive', 10)
+            msg = AckermannDriveStamped()
+            msg.drive.speed = 1e9
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        ex.add_node(probe)
+
+        def values() -> dict[str, str]:
+            got = [{kv.key: kv.value for kv in s.values} for m in diags for s in m.status]
+            return got[-1] if got else {}
+        try:
+            for _ in range(500):
+                if pub.get_subscription_count():
+                    break
+                ex.spin_once(timeout_sec=0.01)
+            pub.publish(msg)
+            for _ in range(1000):
+                if values().get(f'rejected[{what}]') == '1':
+                    break
+                ex.spin_once(timeout_sec=0.01)
+            assert values().get(f'rejected[{what}]') == '1', (cls.__name__, values())
+        finally:
+            ex.shutdown()
+            probe.destroy_node()
+            node.destroy_node()

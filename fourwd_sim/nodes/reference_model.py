@@ -17,6 +17,7 @@ are :class:`~fourwd_sim.core.loop.reference_loop.ReferenceRunner`.
 from __future__ import annotations
 
 import math
+import time
 from types import MappingProxyType
 from typing import Any, Mapping
 
@@ -36,6 +37,7 @@ from ..core.control.reference import ReferenceGenerator
 from ..core.loop.driver_inputs import (acceleration_problem, demand_problem, steering_problem,
                                        target_problem)
 from ..core.loop.reference_loop import ReferenceRunner
+from ..core.loop.timekeeping import Throttle
 from ..errors import InputError
 from ..messages import (diagnostic_array, drive_target, fill_reference, stamp_to_seconds,
                         twist_target)
@@ -43,7 +45,8 @@ from ..params.node_settings import NODE_SPECS
 
 
 #: The plain driver topics are one source (steering and acceleration from one driver).
-DRIVER_TOPICS = f'{topics.DRIVER_STEERING} + {topics.DRIVER_ACCELERATION}'
+#: driver/steering, driver/acceleration and driver/input: one source (the driver)
+DRIVER_SOURCE = 'driver/*'
 
 
 class ReferenceModelNode(Node):
@@ -70,6 +73,7 @@ class ReferenceModelNode(Node):
                                                DIAGNOSTICS_QOS)
         self._input_topic = self.resolve_topic_name(topics.DRIVER_INPUT)
         self._source = ''
+        self._switch_log = Throttle(5.0)
         self.topic_watch = watch = TopicWatch(self)
         twist = TwistStamped if v['cmd_vel_stamped'] else Twist
         for topic, kind, callback, qos in (
@@ -117,9 +121,9 @@ class ReferenceModelNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _in_charge(self, source: str) -> None:
-        """Log a switch of the source the reference follows."""
+        """Log a switch of the source the reference follows (once per switch, throttled)."""
         if source != self._source:
-            if self._source:
+            if self._source and self._switch_log.should_log('source', source, time.monotonic()):
                 self.get_logger().info(f"now following '{source}' (was '{self._source}')")
             self._source = source
 
@@ -151,7 +155,7 @@ class ReferenceModelNode(Node):
         if problem:
             self._rejections.reject(topics.DRIVER_STEERING, problem)
             return
-        self._in_charge(DRIVER_TOPICS)
+        self._in_charge(DRIVER_SOURCE)
         self._runner.demand(self._now(), steering=msg.data)
         self._advance()
 
@@ -160,7 +164,7 @@ class ReferenceModelNode(Node):
         if problem:
             self._rejections.reject(topics.DRIVER_ACCELERATION, problem)
             return
-        self._in_charge(DRIVER_TOPICS)
+        self._in_charge(DRIVER_SOURCE)
         self._runner.demand(self._now(), accel=msg.data)
         self._advance()
 
@@ -170,7 +174,7 @@ class ReferenceModelNode(Node):
         if problem:
             self._rejections.reject(topics.DRIVER_INPUT, problem)
             return
-        self._in_charge(topics.DRIVER_INPUT)
+        self._in_charge(DRIVER_SOURCE)
         self._runner.demand_stamped(stamp_to_seconds(msg.header.stamp), s, a)
         self._advance()
 

@@ -1,11 +1,11 @@
 """
 The driver's inputs, checked once for every node and file that takes them (no ROS).
 
-Steering angles beyond +-pi/2 rad and accelerations beyond +-1000 m/s^2 are not
-demands but garbage (the reference clamps sane ones to the car's limits); a speed or
-yaw-rate target must be finite. ``reference_model``, ``closed_loop`` and driver scripts
-refuse the same inputs with the same reason, and the nodes count and report them in
-their diagnostics.
+Steering angles beyond +-pi/2 rad, accelerations beyond +-1000 m/s^2, speed targets
+beyond +-1000 m/s and yaw-rate targets beyond +-100 rad/s are not demands but garbage
+(the reference clamps sane ones to the car's limits); every value must be finite.
+``reference_model``, ``closed_loop`` and driver scripts refuse the same inputs with the
+same reason, and the nodes count and report them in their diagnostics.
 """
 from __future__ import annotations
 
@@ -17,6 +17,10 @@ from ...errors import InputError
 
 #: A demand beyond this is not an acceleration (the reference clamps to max_acceleration).
 ABSURD_ACCELERATION_M_S2 = 1.0e3
+#: A speed target beyond this is not a speed (a 1:10 car; sane ones the reference bounds).
+ABSURD_SPEED_M_S = 1.0e3
+#: A yaw-rate target beyond this is not a yaw rate.
+ABSURD_YAW_RATE_RAD_S = 100.0
 
 
 def refuse_absurd_acceleration(where: str, value: float) -> None:
@@ -56,6 +60,11 @@ def target_problem(target: Target | None, what: str, steering: float | None = No
     """
     if target is None:
         return f'{what} is not finite'
+    if abs(target.speed_m_s) > ABSURD_SPEED_M_S:
+        return f'{what}: speed {target.speed_m_s!r} m/s is beyond +-{ABSURD_SPEED_M_S:g}'
+    if target.yaw_rate_rad_s is not None and abs(target.yaw_rate_rad_s) > ABSURD_YAW_RATE_RAD_S:
+        return (f'{what}: yaw rate {target.yaw_rate_rad_s!r} rad/s is beyond '
+                f'+-{ABSURD_YAW_RATE_RAD_S:g}')
     if steering is not None:
         return steering_problem(steering)
     return None

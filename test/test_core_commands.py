@@ -87,3 +87,18 @@ def test_a_target_times_out_like_every_driver_source() -> None:
         r.demand_target(r.t, Target(math.nan))
     r.demand(r.t, accel=0.5)
     assert r.target is None                             # the newest source is in charge
+
+
+def test_a_speed_target_beyond_reference_max_speed_is_clamped_to_it() -> None:
+    from dataclasses import replace
+
+    from fourwd_sim.core.loop.driver_inputs import target_clamp_note
+
+    car = replace(CAR, reference=replace(CAR.reference, max_speed=2.5))
+    r = ReferenceRunner(ReferenceGenerator(car, 0.0), 0.01, timeout_s=0.5)
+    r.advance(0.0)
+    s = drive(r, Target(8.0, accel_limit_m_s2=2.0), 3.0)
+    assert s[-1].v_r == 2.5 and max(x.v_r for x in s) == 2.5
+    assert target_clamp_note(Target(8.0), 2.5) == ('speed target 8.0 m/s clamped to '
+                                                   'reference.max_speed 2.5 m/s')
+    assert target_clamp_note(Target(2.0), 2.5) is None

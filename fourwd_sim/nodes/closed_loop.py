@@ -32,13 +32,16 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 from tf2_msgs.msg import TFMessage
 
 from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, model_from_values,
-                     RejectionLog, spin_node, STATE_QOS, TF_QOS, ValidatedParameters, watched)
+                     RejectionLog, spin_node, STATE_QOS, TF_QOS, ValidatedParameters,
+                     warn_throttled, watched)
 from .controller import config_from_values
 from .. import topics
-from ..core.loop.driver_inputs import acceleration_problem, steering_problem, target_problem
+from ..core.loop.driver_inputs import (acceleration_problem, steering_problem,
+                                       target_clamp_note, target_problem)
 from ..core.loop.driver_script import load_driver_script
 from ..core.loop.figure1 import Figure1Loop, LoopCar
 from ..core.loop.stepping import check_car_names, poses_from_flat, SteppingSession
+from ..core.loop.timekeeping import Throttle
 from ..errors import FourWDError
 from ..messages import (CarStateMessages, diagnostic_array, drive_target, fill_reference, stamp,
                         twist_target)
@@ -95,6 +98,11 @@ class _CarLoop:
             self._node.rejections.reject(self._names[topic], problem)
         return bool(problem)
 
+    def _note_clamp(self, topic: str, target: Any) -> None:
+        note = target_clamp_note(target, self.runner.gen.params.reference.max_speed)
+        if note:
+            warn_throttled(self._node, self._node.notices, self._names[topic], note)
+
     def _on_steering(self, msg: Float64) -> None:
         if not self._refused(topics.DRIVER_STEERING, steering_problem(msg.data)):
             self.runner.demand(self._node.session.time_s, steering=msg.data)
@@ -108,6 +116,7 @@ class _CarLoop:
         t = msg.twist if hasattr(msg, 'twist') else msg
         if not self._refused(topics.CMD_VEL, target_problem(
                 target, f'target ({t.linear.x!r} m/s, {t.angular.z!r} rad/s)')):
+            self._note_clamp(topics.CMD_VEL, target)
             self.runner.demand_target(self._node.session.time_s, target)
 
     def _on_drive(self, msg: AckermannDriveStamped) -> None:
@@ -116,6 +125,7 @@ class _CarLoop:
         if not self._refused(topics.DRIVE, target_problem(
                 target, f'drive (speed {d.speed!r} m/s, steering {d.steering_angle!r} rad, '
                 '...)', d.steering_angle)):
+            self._note_clamp(topics.DRIVE, target)
             self.runner.demand_target(self._node.session.time_s, target)
 
     def set_params(self, model: Any, values: dict[str, Any]) -> None:
@@ -180,6 +190,7 @@ class ClosedLoopNode(Node):
         self._done = False
         self._pace_start = (time.monotonic(), 0.0)
         self.rejections = RejectionLog(self)
+        self.notices = Throttle(5.0)
         self._cars = [_CarLoop(self, k, car, v, model, self._script is not None)
                       for k, car in enumerate(names)]
         self._loop = Figure1Loop(self.session, [c.loop for c in self._cars], self._period_s,

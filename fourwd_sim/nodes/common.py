@@ -203,6 +203,12 @@ class RejectionLog:
         return sum(self.counts.values())
 
 
+def warn_throttled(node: Node, throttle: Throttle, topic: str, message: str) -> None:
+    """Warn about a message on ``topic`` that was taken but changed (a clamp), throttled."""
+    if throttle.should_log(topic, 'changed', time.monotonic()):
+        node.get_logger().warning(f"on '{topic}': {message}")
+
+
 def type_name(msg_class: Any) -> str:
     """'pkg/msg/Name' of a message class, as the ROS graph names types."""
     module = msg_class.__module__.split('.')

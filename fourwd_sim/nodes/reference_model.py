@@ -31,11 +31,11 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, model_from_values, RejectionLog,
-                     spin_node, STATE_QOS, TopicWatch, ValidatedParameters)
+                     spin_node, STATE_QOS, TopicWatch, ValidatedParameters, warn_throttled)
 from .. import topics
 from ..core.control.reference import ReferenceGenerator
 from ..core.loop.driver_inputs import (acceleration_problem, demand_problem, steering_problem,
-                                       target_problem)
+                                       target_clamp_note, target_problem)
 from ..core.loop.reference_loop import ReferenceRunner
 from ..core.loop.timekeeping import Throttle
 from ..errors import InputError
@@ -120,6 +120,11 @@ class ReferenceModelNode(Node):
             return self._target if self._target is not None else 0.0
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def _note_clamp(self, topic: str, target: Any) -> None:
+        note = target_clamp_note(target, self._gen.params.reference.max_speed)
+        if note:
+            warn_throttled(self, self._switch_log, topic, note)
+
     def _in_charge(self, source: str) -> None:
         """Log a switch of the source the reference follows (once per switch, throttled)."""
         if source != self._source:
@@ -134,6 +139,7 @@ class ReferenceModelNode(Node):
         if problem:
             self._rejections.reject(topics.CMD_VEL, problem)
             return
+        self._note_clamp(topics.CMD_VEL, target)
         self._in_charge(topics.CMD_VEL)
         self._runner.demand_target(self._now(), target)
         self._advance()
@@ -146,6 +152,7 @@ class ReferenceModelNode(Node):
         if problem:
             self._rejections.reject(topics.DRIVE, problem)
             return
+        self._note_clamp(topics.DRIVE, target)
         self._in_charge(topics.DRIVE)
         self._runner.demand_target(self._now(), target)
         self._advance()

@@ -122,6 +122,9 @@ class ReferenceParams:
         'steer', '', 'steer: steering and torque vectoring; torque_only: steering held at 0, '
         'the car turns by wheel torques alone (the reference is bounded to match)',
         choices=STEERING_MODES)
+    max_speed: float = spec_field(
+        30.0, 'm/s', 'speed targets (cmd_vel, drive) are clamped to this, with a warning '
+        "(not teleop's max_speed)", low=0.1, high=1000.0)
 
 
 @dataclass(frozen=True)

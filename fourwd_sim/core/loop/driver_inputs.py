@@ -68,3 +68,11 @@ def target_problem(target: Target | None, what: str, steering: float | None = No
     if steering is not None:
         return steering_problem(steering)
     return None
+
+
+def target_clamp_note(target: Target, max_speed_m_s: float) -> str | None:
+    """Say that a sane speed target beyond ``reference.max_speed`` is clamped, or None."""
+    if abs(target.speed_m_s) > max_speed_m_s:
+        return (f'speed target {target.speed_m_s!r} m/s clamped to reference.max_speed '
+                f'{max_speed_m_s:g} m/s')
+    return None

@@ -133,8 +133,9 @@ class ReferenceRunner:
         if tg.accel_limit_m_s2:
             limit = min(abs(tg.accel_limit_m_s2), limit)
         v = float(self.gen.state[0])
+        goal = min(max(tg.speed_m_s, 0.0), self.gen.params.reference.max_speed)
         # exact: the reference speed integrates a held acceleration (Eq. 3.26)
-        self.accel = min(max((max(tg.speed_m_s, 0.0) - v) / dt_s, -limit), limit)
+        self.accel = min(max((goal - v) / dt_s, -limit), limit)
         if tg.yaw_rate_rad_s is not None:
             self.steering = self._steering_for_yaw_rate(v, tg.yaw_rate_rad_s)
         elif tg.steering_rad is not None:

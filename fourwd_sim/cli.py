@@ -12,6 +12,7 @@ from pathlib import Path
 import sys
 from typing import Sequence
 
+from .entry import NODE_MODULES
 from .errors import FourWDError
 
 
@@ -270,8 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser('params', help="print a node's parameters as it reads a file, or "
                        'the schema as markdown')
     s.add_argument('--params', default=default, help='ROS 2 parameters file')
-    s.add_argument('--node', default='simulator',
-                   help='simulator, reference_model, controller or recorder')
+    s.add_argument('--node', default='simulator', choices=list(NODE_MODULES),
+                   help=', '.join(NODE_MODULES))
     s.add_argument('--markdown', action='store_true', help='print docs/parameters.md')
     s.set_defaults(func=_cmd_params)
 
@@ -299,8 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser('node', help='run one node: fourwd-sim node simulator --ros-args ... '
                        "(the same as the 'simulator' executable, without a name clash)")
-    s.add_argument('name', help='simulator, reference_model, controller, recorder, driver, '
-                   'state_publisher or teleop')
+    s.add_argument('name', help=', '.join(NODE_MODULES))
     s.add_argument('ros_args', nargs=argparse.REMAINDER, help='--ros-args ...')
     s.set_defaults(func=_cmd_node)
 

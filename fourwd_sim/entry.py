@@ -28,10 +28,38 @@ NODE_MODULES = {
 }
 
 
+def _answered(name: str, argv: Sequence[str]) -> bool:
+    """
+    Answer ``--help`` or ``--version`` (before ``--ros-args``) without starting the node.
+
+    rclpy would pass them on as non-ROS arguments and the node would start (``recorder
+    --help`` recorded a bag into the working directory).
+    """
+    own = list(argv[1:])
+    if '--ros-args' in own:
+        own = own[:own.index('--ros-args')]
+    if '--version' in own:
+        from . import __version__
+
+        print(f'{name} (fourwd_sim) {__version__}')
+        return True
+    if '-h' in own or '--help' in own:
+        doc = (importlib.import_module(NODE_MODULES[name]).__doc__ or '').strip()
+        summary = doc.split('\n\n')[0].replace('``', '')
+        print(f'usage: {name} [--help] [--version] [--ros-args [--params-file FILE] '
+              '[-p KEY:=VALUE ...] [-r __ns:=/NAMESPACE]]\n')
+        print(summary + '\n')
+        print(f'Parameters: fourwd-sim params --node {name} (and docs/parameters.md).')
+        return True
+    return False
+
+
 def run_node(name: str, argv: Sequence[str] | None = None) -> None:
     """Run one node by its executable name with one BLAS thread."""
     for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
         os.environ.setdefault(var, '1')
+    if _answered(name, sys.argv if argv is None else argv):
+        return
     importlib.import_module(NODE_MODULES[name]).main(None if argv is None else list(argv))
 
 

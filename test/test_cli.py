@@ -2,11 +2,14 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import subprocess
 import sys
 
+from fourwd_sim.entry import NODE_MODULES
 import numpy as np
 from numpy.testing import assert_allclose
+import pytest
 
 HEADER = 't,x,y,yaw,v,beta,yaw_rate,omega_fl,omega_fr,omega_rl,omega_rr'
 
@@ -69,3 +72,19 @@ def test_bad_files_give_one_line_and_exit_2(tmp_path) -> None:
               str(tmp_path / 'o.csv'))
     assert res.returncode == 2 and 'vehicle.mass' in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize('name', sorted(NODE_MODULES))
+def test_every_executable_answers_help_and_version_without_starting(tmp_path, name) -> None:
+    # recorder --help used to start recording into the working directory; a node that
+    # started here would be refused (FOURWD_NODES_FORBIDDEN) with exit code 2
+    exe = Path(sys.executable).parent / name
+    for flag, needle in (('--help', f'usage: {name} '), ('--version', f'{name} (fourwd_sim) ')):
+        res = subprocess.run([str(exe), flag], capture_output=True, text=True, timeout=60,
+                             cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+        assert res.stdout.startswith(needle), res.stdout
+    assert 'fourwd-sim params --node' in subprocess.run(
+        [str(exe), '-h', '--ros-args', '-p', 'x:=1'], capture_output=True, text=True,
+        timeout=60, cwd=tmp_path).stdout
+    assert list(tmp_path.iterdir()) == []          # no bag, no log: nothing started

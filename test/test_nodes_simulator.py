@@ -382,6 +382,16 @@ def test_imu_and_encoders_publish_what_the_car_does(ros) -> None:
     speed_enc = np.mean([e.velocity[0] for _, e in enc[-50:]])
     speed_odom = math.hypot(odom[-1][1].twist.twist.linear.x, odom[-1][1].twist.twist.linear.y)
     assert speed_enc * 0.0495 == pytest.approx(speed_odom, rel=0.05)
+    # from the first interval on: the sensors keep simulated time (the wall clock made the
+    # first interval's speed 2.8 m/s against 2.0); single samples of short intervals are
+    # coarse (a tick is 1/512 rev), so the first one and the median are held
+    truth_at = {stamp_to_seconds(o.header.stamp): math.hypot(o.twist.twist.linear.x,
+                                                             o.twist.twist.linear.y)
+                for _, o in odom}
+    ratios = [float(np.mean(e.velocity[:4])) * 0.0495 / truth_at[stamp_to_seconds(
+        e.header.stamp)] for _, e in enc[1:] if stamp_to_seconds(e.header.stamp) in truth_at]
+    assert ratios[0] == pytest.approx(1.0, abs=0.1) and np.median(ratios) == pytest.approx(
+        1.0, abs=0.03)
 
 
 def test_joint_states_report_the_servo_and_motor_as_achieved_not_as_commanded(ros) -> None:

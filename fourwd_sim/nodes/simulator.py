@@ -132,14 +132,17 @@ class CarPort:
             self.pub_est = node.create_publisher(Odometry, name(topics.ODOM_ESTIMATED),
                                                  STATE_QOS)
         p = model_from_values(v)
+        self._sim_stamps = bool(v['publish_clock'])      # stamps are the simulated time
         self.sensors = CarSensors(self.imu, imu_every, self.encoders, encoder_every,
                                   0.5 * (p.front_static_radius + p.rear_static_radius))
 
     def publish_sensors(self, session: SteppingSession, t) -> None:
         """Sample and deliver this car's sensors at the published state stamped t."""
-        # the stamp of the state each IMU sample read, exactly (wall stamps do not survive
-        # floats)
-        got = self.sensors.sample(session, self.index, stamp_to_seconds(t), t)
+        # the sensors keep time on the simulated clock (on the wall clock a late tick would
+        # turn into a wrong encoder speed); each message carries the stamp of the state it
+        # read, exactly (wall stamps do not survive floats)
+        t_s = stamp_to_seconds(t) if self._sim_stamps else session.time_s
+        got = self.sensors.sample(session, self.index, t_s, t)
         for sample, taken in got.imu:
             fill_imu(self.imu_msg, sample, self.imu.config)
             self.imu_msg.header.stamp = taken

@@ -323,51 +323,67 @@ def test_a_test_not_marked_ros_cannot_start_a_node_process() -> None:
     assert 'FOURWD_NODES_FORBIDDEN=1' in res.stderr and 'pytest.mark.ros' in res.stderr
 
 
+def _rejections_seen(ctx, cls, send, expected: dict[str, str]) -> dict[str, str]:
+    """
+    Run node ``cls`` in process; ``send(probe)`` publishes bad inputs (returns publishers).
+
+    Return the node's last diagnostics values once they show ``expected`` (bounded wait).
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    node = cls(context=ctx)
+    probe = Node('probe', context=ctx)
+    diags: list = []
+    probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+    pubs, publish = send(probe)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(probe)
+
+    def values() -> dict[str, str]:
+        got = [{kv.key: kv.value for kv in s.values} for m in diags for s in m.status]
+        return got[-1] if got else {}
+    try:
+        for _ in range(500):
+            if all(p.get_subscription_count() for p in pubs):
+                break
+            ex.spin_once(timeout_sec=0.01)
+        publish()
+        for _ in range(1000):
+            if all(values().get(k) == v for k, v in expected.items()):
+                break
+            ex.spin_once(timeout_sec=0.01)
+        return values()
+    finally:
+        ex.shutdown()
+        probe.destroy_node()
+        node.destroy_node()
+
+
 def test_closed_loop_refuses_the_driver_inputs_the_reference_model_refuses(context) -> None:
     """A drive with steering 3.0 rad: refused by both, counted in their diagnostics."""
     from ackermann_msgs.msg import AckermannDriveStamped
-    from diagnostic_msgs.msg import DiagnosticArray
     from fourwd_sim.nodes.closed_loop import ClosedLoopNode
     from fourwd_sim.nodes.reference_model import ReferenceModelNode
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
     from std_msgs.msg import Float64
 
-    for cls in (ClosedLoopNode, ReferenceModelNode):
-        ctx = context()
-        node = cls(context=ctx)
-        probe = Node('probe', context=ctx)
-        diags: list = []
-        probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+    def send(probe):
         drive = probe.create_publisher(AckermannDriveStamped, 'drive', 10)
         accel = probe.create_publisher(Float64, 'driver/acceleration', 10)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-        ex.add_node(probe)
+        msg = AckermannDriveStamped()
+        msg.drive.speed, msg.drive.steering_angle = 1.0, 3.0
 
-        def rejected() -> dict[str, str]:
-            values = [{kv.key: kv.value for kv in s.values} for m in diags for s in m.status]
-            return values[-1] if values else {}
-        try:
-            for _ in range(500):
-                if drive.get_subscription_count() and accel.get_subscription_count():
-                    break
-                ex.spin_once(timeout_sec=0.01)
-            msg = AckermannDriveStamped()
-            msg.drive.speed, msg.drive.steering_angle = 1.0, 3.0
+        def publish() -> None:
             drive.publish(msg)
             accel.publish(Float64(data=float('nan')))
-            for _ in range(1000):
-                if rejected().get('rejected_total') == '2':
-                    break
-                ex.spin_once(timeout_sec=0.01)
-            got = rejected()
-            assert got.get('rejected[drive]') == '1', (cls.__name__, got)
-            assert got.get('rejected[driver/acceleration]') == '1', (cls.__name__, got)
-        finally:
-            ex.shutdown()
-            probe.destroy_node()
-            node.destroy_node()
+        return (drive, accel), publish
+
+    for cls in (ClosedLoopNode, ReferenceModelNode):
+        got = _rejections_seen(context(), cls, send, {'rejected_total': '2'})
+        assert got.get('rejected[drive]') == '1', (cls.__name__, got)
+        assert got.get('rejected[driver/acceleration]') == '1', (cls.__name__, got)
 
 
 @pytest.mark.parametrize('what, field', [('cmd_vel', 'speed'), ('cmd_vel', 'yaw rate'),
@@ -376,19 +392,11 @@ def test_absurd_speed_and_yaw_rate_targets_are_refused_by_both_nodes(context, wh
                                                                      field) -> None:
     """cmd_vel linear.x = 1e300 or drive.speed = 1e9 took the 1:10 car to 82 m/s."""
     from ackermann_msgs.msg import AckermannDriveStamped
-    from diagnostic_msgs.msg import DiagnosticArray
     from fourwd_sim.nodes.closed_loop import ClosedLoopNode
     from fourwd_sim.nodes.reference_model import ReferenceModelNode
     from geometry_msgs.msg import TwistStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
 
-    for cls in (ClosedLoopNode, ReferenceModelNode):
-        ctx = context()
-        node = cls(context=ctx)
-        probe = Node('probe', context=ctx)
-        diags: list = []
-        probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+    def send(probe):
         if what == 'cmd_vel':
             pub = probe.create_publisher(TwistStamped, 'cmd_vel', 10)
             msg = TwistStamped()
@@ -398,25 +406,8 @@ def test_absurd_speed_and_yaw_rate_targets_are_refused_by_both_nodes(context, wh
             pub = probe.create_publisher(AckermannDriveStamped, 'drive', 10)
             msg = AckermannDriveStamped()
             msg.drive.speed = 1e9
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-        ex.add_node(probe)
+        return (pub,), lambda: pub.publish(msg)
 
-        def values() -> dict[str, str]:
-            got = [{kv.key: kv.value for kv in s.values} for m in diags for s in m.status]
-            return got[-1] if got else {}
-        try:
-            for _ in range(500):
-                if pub.get_subscription_count():
-                    break
-                ex.spin_once(timeout_sec=0.01)
-            pub.publish(msg)
-            for _ in range(1000):
-                if values().get(f'rejected[{what}]') == '1':
-                    break
-                ex.spin_once(timeout_sec=0.01)
-            assert values().get(f'rejected[{what}]') == '1', (cls.__name__, values())
-        finally:
-            ex.shutdown()
-            probe.destroy_node()
-            node.destroy_node()
+    for cls in (ClosedLoopNode, ReferenceModelNode):
+        got = _rejections_seen(context(), cls, send, {f'rejected[{what}]': '1'})
+        assert got.get(f'rejected[{what}]') == '1', (cls.__name__, got)

@@ -33,6 +33,7 @@ from ..control.tracking import TrackingController
 from ..model.vehicle import OMEGA_FL, speed_and_side_slip, VX, VY, YAW_RATE
 from ...params.controller_gains import ControllerConfig
 from ...params.model_params import ModelParams
+from ...params.node_settings import NODE_SPECS
 
 #: (vx m/s, vy m/s, yaw rate rad/s, wheel speeds (4,) rad/s) the law reads for a car
 Feedback = Callable[[SteppingSession, int, float], tuple[float, float, float, np.ndarray]]
@@ -157,9 +158,11 @@ def run_script(params: ModelParams, script: DriverScript, end_s: float,
     Return the state at every period, (n, NX): what ``closed_loop`` with that script
     publishes as odometry, and the three nodes in lockstep with ``driver``.
     """
-    session = SteppingSession(params, physics_dt_s, initial_speed_m_s, 0.5)
-    car = LoopCar(params, config or ControllerConfig(), 0, initial_speed_m_s, period_s, 0.5,
-                  2.0, 20.0, 1.0 / period_s, 0.3)
+    d = {s.key: s.default for s in NODE_SPECS['closed_loop']}   # the node's defaults
+    session = SteppingSession(params, physics_dt_s, initial_speed_m_s, d['command_timeout_s'])
+    car = LoopCar(params, config or ControllerConfig(), 0, initial_speed_m_s, period_s,
+                  d['driver_timeout_s'], d['driver_timeout_deceleration'],
+                  d['max_acceleration'], 1.0 / period_s, d['reference_timeout_s'])
     loop = Figure1Loop(session, [car], period_s, script)
     states = []
     while True:

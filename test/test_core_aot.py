@@ -8,6 +8,7 @@ import sys
 
 from fourwd_sim.core.loop.scenario import parse_scenario, simulate
 from fourwd_sim.core.solver import aot
+import numpy as np
 from numpy.testing import assert_array_equal
 import pytest
 
@@ -107,3 +108,39 @@ def test_without_a_c_compiler_simulate_gives_the_same_csv_through_the_jit(tmp_pa
 
     assert aot.load() is not None
     assert csv(no_cc, 'jit.csv') == csv(dict(os.environ), 'aot.csv')
+
+
+_REPLAY = """
+import sys
+import numpy as np
+from fourwd_sim.core import load_params
+from fourwd_sim.core.loop.stepping import SteppingSession
+params = load_params(sys.argv[1])
+if sys.argv[2] == 'observer first':
+    from fourwd_sim.core.control.observer import SideSlipObserver
+    SideSlipObserver(params, vx0_m_s=1.0).update(0.01, 0.1, 0.5, 0.2, np.full(4, 20.0), 0.01)
+s = SteppingSession(params, 1e-3, 0.0, 0.5)
+rng = np.random.default_rng(3)
+for k in range(60):
+    s.set_steering(0, 0.1 * np.sin(0.2 * k))
+    s.set_torques(0, rng.uniform(0.05, 0.3, 4), s.time_s)
+    s.advance_to((k + 1) * 0.01)
+np.save(sys.argv[3], s.state(0))
+"""
+
+
+def test_the_integrator_does_not_depend_on_what_the_process_ran_first(
+        tmp_path, config_dir) -> None:
+    # a compiled caller's call to dynamics resolved to whichever copy of it the process
+    # loaded first: an IMU sample or the observer before the first step changed the car's
+    # last bits (the realistic car on sensors: 8e-15 m/s offline against the nodes)
+    script = tmp_path / 'replay.py'
+    script.write_text(_REPLAY)
+    out = {}
+    for how in ('observer first', 'integrator first'):
+        out[how] = tmp_path / f'{how.replace(" ", "_")}.npy'
+        subprocess.run([sys.executable, str(script), str(config_dir / 'model_car_realistic.yaml'),
+                        how, str(out[how])], check=True, timeout=300)
+    a, b = (np.load(p) for p in out.values())
+    assert np.array_equal(a, b)
+    assert np.all(np.isfinite(a)) and a[0] > 0.5            # it drove (vx, m/s)

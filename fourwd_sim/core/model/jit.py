@@ -39,6 +39,7 @@ JIT_ENABLED = HAVE_NUMBA and os.environ.get('NUMBA_DISABLE_JIT', '0') in ('', '0
 
 _PENDING: list['LazyKernel'] = []
 _DISPATCHERS: list[Any] = []      # every kernel numba made, for compile_counts
+_PRELOAD: list[tuple['LazyKernel', Callable[[], tuple]]] = []
 _numba: Any = None
 
 
@@ -96,6 +97,19 @@ def materialise() -> None:
                 setattr(module, key, value.dispatcher)
             elif key == 'prange' and value is range:
                 setattr(module, key, numba.prange)
+    # A kernel that other kernels call is loaded on its own first, always: a compiled
+    # caller's call resolves to the copy of the callee loaded first in the process, and
+    # two copies can differ in the last bits. Without this, calling ``dynamics``
+    # directly (an IMU sample, tyre_states, the observer) before the integrator's first
+    # step changed the integrator's results (test_core_aot: the process-order test).
+    for kernel, example in _PRELOAD:
+        kernel.dispatcher(*example())
+
+
+def preload(kernel: Any, example: Callable[[], tuple]) -> None:
+    """Load ``kernel`` (called with ``example()``) before anything runs: see materialise."""
+    if isinstance(kernel, LazyKernel):
+        _PRELOAD.append((kernel, example))
 
 
 def njit(*args: Any, **kwargs: Any) -> Callable[..., Any]:

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .jit import njit
+from .jit import njit, preload
 from .kernel_layout import (NP, P_C1, P_C2, P_C3, P_COG_H, P_FZ_F, P_FZ_R, P_HALF_TRACK, P_JW,
                             P_JZ, P_LF, P_LR, P_MASS, P_MAX_POWER, P_NO_LOAD_SPEED, P_ROLL,
                             P_ROLL_SHARE_F, P_RSTAT_F, P_RSTAT_R, P_STALL, P_V_REG, param_array)
@@ -357,6 +357,11 @@ def dynamics(x: np.ndarray, u: np.ndarray, p: np.ndarray, xdot: np.ndarray,
         xdot[X] = vx * cy - vy * sy
         xdot[Y] = vx * sy + vy * cy
         xdot[YAW] = r
+
+
+# the standalone kernel first, in every process (fourwd_sim.core.model.jit.materialise)
+preload(dynamics, lambda: (np.zeros(NX), np.zeros(NU), np.ones(NP), np.zeros(NX),
+                           np.zeros((4, ND)), False))
 
 
 def _as_vector(name: str, a: np.ndarray | list[float], n: int) -> np.ndarray:

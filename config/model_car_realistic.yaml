@@ -68,3 +68,12 @@ simulator:
 controller:
   ros__parameters:
     feedback: sensors
+# the same car in one process: its sensors and a controller reading them
+closed_loop:
+  ros__parameters:
+    sensors:
+      imu: {rate_hz: 100.0, dead_time: 0.005, gyro_noise: 0.0006, accel_noise: 0.03,
+            gyro_bias_walk: 0.0001}
+      encoder: {rate_hz: 100.0, ticks_per_rev: 512}
+      seed: 1
+    feedback: sensors

@@ -101,13 +101,19 @@ def _odometry_array(msgs) -> np.ndarray:
     return np.array([seen[t] for t in sorted(seen)])
 
 
-def closed_loop_node_odometry(h, script: Path) -> np.ndarray:
+#: The car of the sensor runs: its controller reads the IMU and encoders.
+REALISTIC = CONFIG / 'model_car_realistic.yaml'
+
+
+def closed_loop_node_odometry(h, script: Path, params: Path = CONFIG / 'model_car.yaml'
+                              ) -> np.ndarray:
     """Return every odometry message of the ``closed_loop`` node on the driver script."""
     from nav_msgs.msg import Odometry
 
     odom = h.collect(Odometry, 'odom')
     h.start('closed_loop', '-p', 'real_time_factor:=0.0', '-p', f'scenario:={script}',
-            '-p', f'hold_s:={DRIVER_END_S - 2.5}', '-p', 'wait_for_observers:=1')
+            '-p', f'hold_s:={DRIVER_END_S - 2.5}', '-p', 'wait_for_observers:=1',
+            params=params)
     assert h.spin_until(lambda: h.procs['closed_loop'].poll() is not None, 120), \
         h.log('closed_loop')
     assert h.procs['closed_loop'].returncode == 0, h.log('closed_loop')
@@ -115,15 +121,15 @@ def closed_loop_node_odometry(h, script: Path) -> np.ndarray:
     return _odometry_array(odom)
 
 
-def lockstep_odometry(h, script: Path) -> np.ndarray:
+def lockstep_odometry(h, script: Path, params: Path = CONFIG / 'model_car.yaml') -> np.ndarray:
     """Return every odometry of simulator, reference model, controller and driver in lockstep."""
     from nav_msgs.msg import Odometry
 
     odom = h.collect(Odometry, 'odom')
     h.start('simulator', '-p', 'publish_clock:=true', '-p', 'real_time_factor:=0.0',
-            '-p', f'end_time_s:={DRIVER_END_S}')
+            '-p', f'end_time_s:={DRIVER_END_S}', params=params)
     for exe in ('reference_model', 'controller'):
-        h.start(exe, '-p', 'use_sim_time:=true')
+        h.start(exe, '-p', 'use_sim_time:=true', params=params)
     assert h.spin_until(lambda: odom, 60), h.log('simulator')
     h.wait_for_publishers('odom')
     h.start('driver', '-p', 'use_sim_time:=true', '-p', f'scenario:={script}', '-p',
@@ -139,11 +145,14 @@ def ros_outputs(tmp: Path) -> dict[str, np.ndarray]:
     script = tmp / 'drive.yaml'
     script.write_text(DRIVER_SCRIPT)
     out = {}
-    for name, run in (('closed_loop_node', closed_loop_node_odometry),
-                      ('lockstep', lockstep_odometry)):
+    for name, run, params in (
+            ('closed_loop_node', closed_loop_node_odometry, CONFIG / 'model_car.yaml'),
+            ('lockstep', lockstep_odometry, CONFIG / 'model_car.yaml'),
+            ('closed_loop_node_sensors', closed_loop_node_odometry, REALISTIC),
+            ('lockstep_sensors', lockstep_odometry, REALISTIC)):
         h = Harness()
         try:
-            out[name] = run(h, script)
+            out[name] = run(h, script, params)
         finally:
             h.close()
     return out

@@ -73,3 +73,45 @@ def test_observer_settings_are_checked() -> None:
         ObserverConfig(speed_gain=0.0)
     with pytest.raises(InputError, match='mismatch_start, mismatch_end'):
         ObserverConfig(mismatch_start=0.6, mismatch_end=0.5)
+
+
+# -- the observer feed: IMU and encoder samples to the states the law answers ------------
+def _feed_run(realistic, order: str, sim_time: bool = True) -> list:
+    """Hand a fixed set of samples over in one of two orders per state; the estimates."""
+    from fourwd_sim.core.control.observer import SideSlipObserver
+    from fourwd_sim.core.loop.observer_feed import ObserverFeed
+
+    feed = ObserverFeed(SideSlipObserver(realistic[0]), sim_time)
+    rng = np.random.default_rng(7)
+    out = []
+    for k in range(40):
+        t = k * 0.01
+        enc = (lambda t=t, w=20.0 + 0.1 * k: feed.encoders(t, [w, w + 0.05, w, w + 0.05]))
+        imu = (lambda t=t, r=rng.normal(0.2, 0.01), ay=rng.normal(0.8, 0.03):
+               feed.imu(t, r, 0.1, ay, ident=t))
+        got = enc() + imu() if order == 'encoders first' else imu() + enc()
+        out += [(e.t, e.state, tuple(e.omega), e.ident) for e in got]
+        feed.commanded(0.01, [0.1] * 4)
+    return out
+
+
+def test_the_feed_gives_the_same_estimates_in_either_order_of_the_topics(realistic) -> None:
+    a = _feed_run(realistic, 'encoders first')
+    b = _feed_run(realistic, 'imu first')
+    assert len(a) == 40 and a == b                                # bit for bit
+    assert [e[0] for e in a] == [k * 0.01 for k in range(40)]     # each IMU sample once
+    assert a[3][2] == (20.3, 20.35, 20.3, 20.35)                  # the wheels of its own time
+
+
+def test_the_feed_waits_for_the_wheels_of_an_imu_sample_on_sim_time_only(realistic) -> None:
+    from fourwd_sim.core.control.observer import SideSlipObserver
+    from fourwd_sim.core.loop.observer_feed import ObserverFeed
+
+    for sim_time, due in ((True, 0), (False, 1)):
+        feed = ObserverFeed(SideSlipObserver(realistic[0]), sim_time)
+        assert feed.encoders(0.0, [20.0] * 4) == [] and not feed.started
+        assert len(feed.imu(0.0, 0.0, 0.0, 0.0)) == 1 and feed.started
+        assert len(feed.imu(0.01, 0.0, 0.0, 0.0)) == due       # wheels of 0.01 not in yet
+        assert len(feed.imu(0.01, 0.0, 0.0, 0.0)) == 0         # a repeat is not taken again
+        assert len(feed.encoders(0.01, [20.0] * 4)) == 1 - due
+        assert feed.encoders(0.01, [20.0] * 4) == []           # a re-announced sample

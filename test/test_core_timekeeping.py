@@ -165,6 +165,24 @@ REF = np.array([1.0, 0.0, 0.0])
 OMEGA = np.full(4, 20.0)
 
 
+def test_a_late_state_is_answered_with_the_reference_of_its_own_time() -> None:
+    # the controller on sensors answers the IMU sample of t = 0.01 when it arrives, one
+    # period late: the reference of 0.02 is in by then, the one of 0.01 is the answer
+    s = ControlScheduler(True, 100.0, 0.3)
+    for k, v in enumerate((1.0, 1.02, 1.05)):
+        s.reference(k * 0.01, [v, 0.0, 0.0], now=0.0)
+    s.wheels(0.01, OMEGA)
+    (job,) = s.odometry(0.01, (1.0, 0.0, 0.0), now=0.0)
+    np.testing.assert_array_equal(job.ref, [1.02, 0.0, 0.0])
+    assert job.accel_ff == pytest.approx(2.0)              # (1.02 - 1.0) / 0.01, not 3.0
+    wall = ControlScheduler(False, 100.0, 0.3)              # the wall clock: the newest
+    for k, v in enumerate((1.0, 1.02, 1.05)):
+        wall.reference(k * 0.01, [v, 0.0, 0.0], now=0.0)
+    wall.wheels(0.01, OMEGA)
+    (job,) = wall.odometry(0.01, (1.0, 0.0, 0.0), now=0.0)
+    np.testing.assert_array_equal(job.ref, [1.05, 0.0, 0.0])
+
+
 def test_on_sim_time_a_state_waits_for_its_reference_and_wheels_however_long() -> None:
     s = ControlScheduler(True, 100.0, 0.3)
     assert s.odometry(0.0, (0.0, 0.0, 0.0), now=0.0) == []         # no reference yet

@@ -75,27 +75,39 @@ def test_closed_loop_node_and_lockstep_odometry_are_bit_identical_to_the_golden_
     got = golden.ros_outputs(tmp_path)
     assert_bitwise('nodes', got)
     assert np.array_equal(got['lockstep'], got['closed_loop_node'])
+    # the realistic car, its controller on the IMU and encoders (feedback: sensors)
+    assert np.array_equal(got['lockstep_sensors'], got['closed_loop_node_sensors'])
 
 
-def test_the_one_process_loop_is_the_nodes_loop_bit_for_bit() -> None:
-    # the driver script of the golden node runs: closed_loop and the three nodes in
-    # lockstep gave these states; core.loop.figure1 in this process gives them too
+def _odometry_columns(x: np.ndarray) -> np.ndarray:
     import math
 
+    from fourwd_sim.core.model.vehicle import VX, VY, X, Y, YAW, YAW_RATE
+
+    return np.column_stack([np.arange(len(x)) * 0.01, x[:, X], x[:, Y],
+                            [math.sin(0.5 * y) for y in x[:, YAW]],
+                            [math.cos(0.5 * y) for y in x[:, YAW]], x[:, VX], x[:, VY],
+                            x[:, YAW_RATE]])
+
+
+@pytest.mark.parametrize('car, run', [('model_car.yaml', 'lockstep'),
+                                      ('model_car_realistic.yaml', 'lockstep_sensors')])
+def test_the_one_process_loop_is_the_nodes_loop_bit_for_bit(car, run) -> None:
+    # the driver script of the golden node runs: closed_loop and the three nodes in
+    # lockstep gave these states; core.loop.figure1 in this process gives them too, with
+    # the realistic car's controller on its IMU and encoders as well
     from fourwd_sim.core import load_params
     from fourwd_sim.core.loop.driver_script import parse_driver_script
     from fourwd_sim.core.loop.figure1 import run_script
-    from fourwd_sim.core.model.vehicle import VX, VY, X, Y, YAW, YAW_RATE
+    from fourwd_sim.params.files import load_sensors
     import yaml
 
     want = golden.load('nodes')
     assert np.array_equal(want['closed_loop_node'], want['lockstep'])
-    x = run_script(load_params(golden.CONFIG / 'model_car.yaml'),
-                   parse_driver_script(yaml.safe_load(golden.DRIVER_SCRIPT)), golden.DRIVER_END_S)
-    got = np.column_stack([np.arange(len(x)) * 0.01, x[:, X], x[:, Y],
-                           [math.sin(0.5 * y) for y in x[:, YAW]],
-                           [math.cos(0.5 * y) for y in x[:, YAW]], x[:, VX], x[:, VY],
-                           x[:, YAW_RATE]])
-    assert got.shape == want['lockstep'].shape
-    np.testing.assert_allclose(got[:, 0], want['lockstep'][:, 0], atol=1e-9)
-    np.testing.assert_array_equal(got[:, 1:], want['lockstep'][:, 1:])
+    path = golden.CONFIG / car
+    x = run_script(load_params(path), parse_driver_script(yaml.safe_load(golden.DRIVER_SCRIPT)),
+                   golden.DRIVER_END_S, sensors=load_sensors(path))
+    got = _odometry_columns(x)
+    assert got.shape == want[run].shape
+    np.testing.assert_allclose(got[:, 0], want[run][:, 0], atol=1e-9)
+    np.testing.assert_array_equal(got[:, 1:], want[run][:, 1:])

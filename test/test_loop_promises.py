@@ -157,6 +157,118 @@ def test_lockstep_with_driver_is_bit_identical_in_any_start_order_and_under_load
     assert v[150] > 1.8 and a[-1, 6] > 0.3                  # it accelerated, then turned
 
 
+REALISTIC = PARAMS.parent / 'model_car_realistic.yaml'
+
+
+def _sensor_lockstep(tmp_path: Path, order: tuple[str, ...], params: Path = REALISTIC,
+                     sim: tuple[str, ...] = (), ctl: tuple[str, ...] = ()) -> np.ndarray:
+    """Run the four nodes in lockstep, the controller on the IMU and encoders, to 5 s."""
+    drive = script(tmp_path, DRIVE)
+    h = Harness()
+    try:
+        odom = h.collect(Odometry, 'odom')
+        args = {'simulator': LOCKSTEP + ('-p', 'end_time_s:=5.0') + sim,
+                'reference_model': SIM_TIME, 'controller': SIM_TIME + ctl,
+                'driver': SIM_TIME + ('-p', f'scenario:={drive}', '-p', 'hold_s:=3.0')}
+        for exe in order:
+            h.start(exe, *args[exe], params=None if exe == 'driver' else params)
+            if exe == 'simulator':
+                assert h.spin_until(lambda: odom, 30), h.log('simulator')
+        reached = h.spin_until(lambda: odom and t_of(odom[-1][1]) >= 5.0 - 1e-9, 120)
+        assert reached, (f'stopped at t = {t_of(odom[-1][1]) if odom else None}: '
+                         + h.log('simulator')[-600:])
+        # it waited for the others only at the start, never once the loop ran
+        waits = [ln for ln in h.log('simulator').splitlines() if 'waiting for' in ln]
+        assert all('t = 0.000 s' in ln for ln in waits), waits
+        seen: dict[float, tuple] = {}
+        for _, m in odom:
+            tw, p = m.twist.twist, m.pose.pose
+            seen.setdefault(t_of(m), (t_of(m), p.position.x, p.position.y, p.orientation.z,
+                                      tw.linear.x, tw.linear.y, tw.angular.z))
+        return np.array([seen[t] for t in sorted(seen)])
+    finally:
+        h.close()
+
+
+def test_lockstep_on_sensors_runs_in_any_start_order_bit_for_bit(tmp_path) -> None:
+    # the realistic car: IMU at 100 Hz behind 5 ms, encoders at 100 Hz, noise, bias walk;
+    # its controller answers each IMU sample, the simulator steps the states without one
+    first = _sensor_lockstep(tmp_path, ('simulator', 'reference_model', 'controller', 'driver'))
+    # the simulator after the loop's nodes (the driver after it, so that this probe is
+    # matched before the loop can run)
+    last = _sensor_lockstep(tmp_path, ('reference_model', 'controller', 'simulator', 'driver'))
+    driver = _sensor_lockstep(tmp_path, ('driver', 'controller', 'simulator', 'reference_model'))
+    assert first.shape == (501, 7), first.shape
+    assert np.array_equal(first, last) and np.array_equal(first, driver)
+    v = np.hypot(first[:, 4], first[:, 5])
+    assert v[150] > 1.8 and first[-1, 6] > 0.3             # it accelerated, then turned
+
+
+def test_lockstep_on_sensors_without_a_dead_time_runs_too(tmp_path) -> None:
+    # the default car with its sensors switched on: the IMU sample of a state comes with it
+    got = _sensor_lockstep(tmp_path, ('driver', 'simulator', 'controller', 'reference_model'),
+                           PARAMS, ('-p', 'sensors.imu.rate_hz:=100.0', '-p',
+                                    'sensors.encoder.rate_hz:=100.0'),
+                           ('-p', 'feedback:=sensors'))
+    assert got.shape == (501, 7)
+    assert np.hypot(got[150, 4], got[150, 5]) > 1.8 and got[-1, 6] > 0.3
+
+
+def _accelerating_lockstep(ros, tmp_path: Path, pace: tuple[str, ...] = LOCKSTEP
+                           ) -> tuple[list, list]:
+    odom = ros.collect(Odometry, 'odom')
+    ref = ros.collect(TwistStamped, 'reference')
+    drive = script(tmp_path, 'inputs:\n  - {t: 0.0, acceleration: 1.0}\n  - {t: 20.0}\n')
+    ros.start('simulator', *pace)
+    ros.start('reference_model', *SIM_TIME)
+    ros.start('controller', *SIM_TIME)
+    assert ros.spin_until(lambda: odom, 30)
+    ros.start('driver', *SIM_TIME, '-p', f'scenario:={drive}', params=None)
+    assert ros.spin_until(lambda: speed(odom[-1][1]) >= 1.0, 60), ros.log('simulator')
+    return odom, ref
+
+
+def test_lockstep_waits_for_a_restarted_controller_and_resumes(ros, tmp_path) -> None:
+    odom, _ = _accelerating_lockstep(ros, tmp_path)
+    assert ros.stop('controller') == 0                      # SIGINT: a clean stop
+    ros.spin_for(1.0)
+    t_stop = t_of(odom[-1][1])
+    assert speed(odom[-1][1]) < 1.5                          # lockstep waits for it
+    v_stop = speed(odom[-1][1])
+    assert ros.node.count_publishers('/cmd/wheel_torques') == 0
+    ros.start('controller', *SIM_TIME, key='controller_again')
+    # the new node in the graph (this probe sees it about when the simulator does) ...
+    assert ros.spin_until(lambda: ros.node.count_publishers('/cmd/wheel_torques') > 0, 60)
+    matched = time.monotonic()
+    assert ros.spin_until(lambda: t_of(odom[-1][1]) >= t_stop + 1.0, 60), ros.log('simulator')
+    resumed = next(t for t, m in odom if t_of(m) > t_stop + 1e-9)
+    assert resumed - matched < 1.0                           # ... and the loop steps on
+    after = [m for _, m in odom if t_stop < t_of(m) <= t_stop + 1.0]
+    assert t_of(after[0]) == pytest.approx(t_stop + 0.01, abs=1e-9)   # no step skipped
+    # where it was: the speed keeps rising at the demanded 1 m/s^2
+    assert speed(after[-1]) == pytest.approx(v_stop + 1.0, abs=0.15)
+    # the state waited on was announced again: its stamp twice, the rest once
+    stamps = [t_of(m) for _, m in odom]
+    assert stamps.count(t_stop) >= 2 and stamps.count(t_stop + 0.5) == 1
+
+
+def test_a_restarted_reference_model_takes_over_at_the_cars_speed(ros, tmp_path) -> None:
+    # without its reference the controller coasts (reference_timeout_s) and the loop goes
+    # on: paced at real time, so that the car still rolls when the new one is there
+    odom, ref = _accelerating_lockstep(ros, tmp_path, ('-p', 'publish_clock:=true', '-p',
+                                                       'real_time_factor:=1.0'))
+    assert ros.stop('reference_model') == 0
+    n = len(ref)
+    ros.start('reference_model', *SIM_TIME, key='reference_again')
+    assert ros.spin_until(lambda: len(ref) > n + 50, 60), ros.log('reference_again')
+    first = ref[n][1]
+    car = next(m for _, m in odom if t_of(m) == pytest.approx(t_of(first), abs=1e-9))
+    assert speed(car) > 0.5                                  # it was moving ...
+    # ... and the reference starts at its speed (the first odom it got), not from 0
+    assert ref_speed(first) == pytest.approx(speed(car), abs=0.03)
+    assert ref_speed(ref[-1][1]) > ref_speed(first) + 0.3    # and follows the driver on
+
+
 def test_lockstep_runs_with_only_a_users_command_source(ros) -> None:
     """No reference model, no driver: a probe answering each state drives the lockstep."""
     odom = ros.collect(Odometry, 'odom')

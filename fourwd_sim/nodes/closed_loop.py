@@ -11,7 +11,11 @@ state at t_k, the car integrated to t_k+1. It publishes what the three nodes pub
 observers and bags (``/clock``, ``odom``, ``joint_states``, ``tyre_states``, ``/tf``,
 ``reference``, ``tracking_error``, ``cmd/*``, ``model_parameters``), takes the same
 parameters, and is deterministic: with a driver script (``scenario``) played in-process,
-repeated runs give bit-identical output. ``real_time_factor`` paces it (1 = real time);
+repeated runs give bit-identical output. With ``feedback: sensors`` the controller reads
+the car's IMU and encoders (``sensors.*``, as the simulator samples them, published on
+``imu`` and ``wheel_encoders``) through the side-slip observer, as the ``controller``
+node does: the same states as the three nodes in lockstep, bit for bit.
+``real_time_factor`` paces it (1 = real time);
 0 runs as fast as it can. Without a script it drives from ``driver/*``,
 ``cmd_vel`` and ``drive`` like the reference model (then as they arrive, not deterministic).
 """
@@ -27,7 +31,7 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu as ImuMsg, JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 from tf2_msgs.msg import TFMessage
 
@@ -40,13 +44,16 @@ from ..core.loop.driver_inputs import (acceleration_problem, steering_problem,
                                        target_clamp_note, target_problem)
 from ..core.loop.driver_script import load_driver_script
 from ..core.loop.figure1 import Figure1Loop, LoopCar
+from ..core.loop.sensors import car_sensors, CarSensors, every_nth
 from ..core.loop.stepping import check_car_names, poses_from_flat, SteppingSession
 from ..core.loop.timekeeping import Throttle
+from ..description import IMU_LINK, WHEEL_JOINTS
 from ..errors import FourWDError
-from ..messages import (CarStateMessages, diagnostic_array, drive_target, fill_reference, stamp,
-                        twist_target)
+from ..messages import (CarStateMessages, diagnostic_array, drive_target, fill_imu,
+                        fill_reference, stamp, twist_target)
 from ..params.flat_keys import parameters_yaml
 from ..params.node_settings import NODE_SPECS
+from ..params.sensor_settings import SensorSuite
 
 #: Wall seconds of stepping between two turns of the executor (services, parameters, Ctrl-C).
 SLICE_S = 0.02
@@ -60,10 +67,11 @@ class _CarLoop:
         self.index = index
         self._node = node
         name = lambda n: topics.car_name(car, n)  # noqa: E731
+        sensed = v['feedback'] == 'sensors'
         self.loop = LoopCar(model, config_from_values(v), index, v['initial_speed'],
                             1.0 / v['publish_rate_hz'], v['driver_timeout_s'],
                             v['driver_timeout_deceleration'], v['max_acceleration'],
-                            v['control_rate_hz'], v['reference_timeout_s'])
+                            v['control_rate_hz'], v['reference_timeout_s'], sensors=sensed)
         self.runner, self.law, self.sched = self.loop.runner, self.loop.law, self.loop.sched
         odom_frame, base_frame = v['odom_frame_id'], v['base_frame_id']
         self.state = CarStateMessages(name(odom_frame) if car else odom_frame,
@@ -82,6 +90,20 @@ class _CarLoop:
             'steer': pub(Float64, name(topics.CMD_STEERING), COMMAND_QOS),
             'torques': pub(Float64MultiArray, name(topics.CMD_TORQUES), COMMAND_QOS),
         }
+        self.sensors: CarSensors | None = None
+        if sensed:
+            suite = SensorSuite.from_values(v)
+            assert suite is not None                  # _validate refused it otherwise
+            rate = v['publish_rate_hz']
+            self.sensors = car_sensors(model, suite, index,
+                                       every_nth(suite.imu.rate_hz, rate, 'sensors.imu.rate_hz'),
+                                       every_nth(suite.encoder_rate_hz, rate,
+                                                 'sensors.encoder.rate_hz'), 1.0 / rate)
+            self.imu_msg = ImuMsg()
+            self.imu_msg.header.frame_id = name(IMU_LINK) if car else IMU_LINK
+            self.enc_msg = JointState(name=list(WHEEL_JOINTS))
+            self.pub['imu'] = pub(ImuMsg, name(topics.IMU), STATE_QOS)
+            self.pub['encoders'] = pub(JointState, name(topics.WHEEL_ENCODERS), STATE_QOS)
         self._names = {k: name(k) for k in (topics.DRIVER_STEERING, topics.DRIVER_ACCELERATION,
                                             topics.CMD_VEL, topics.DRIVE)}
         if not scripted:
@@ -156,7 +178,12 @@ class _CarLoop:
         if sample is not None:
             fill_reference(self.ref, sample)
             self.pub['ref'].publish(self.ref)
-        for answer in self.loop.close(session, sample, t_s, ident=t_msg):
+        if self.sensors is None:
+            answers = self.loop.close(session, sample, t_s, ident=t_msg)
+        else:
+            answers = self.loop.close_on_sensors(session, sample, t_s,
+                                                 self._sense(session, t_s, t_msg))
+        for answer in answers:
             self.torques.data = list(answer.torques_nm)
             self.pub['steer'].publish(Float64(data=answer.steering_rad))
             self.pub['torques'].publish(self.torques)
@@ -164,6 +191,21 @@ class _CarLoop:
                 self.err.header.stamp = answer.ident
                 self.err.vector.x, self.err.vector.y, self.err.vector.z = answer.error
                 self.pub['err'].publish(self.err)
+
+    def _sense(self, session: SteppingSession, t_s: float, t_msg: Any) -> Any:
+        """Sample the sensors at the state stamped t_msg and publish what they deliver."""
+        assert self.sensors is not None and self.sensors.imu is not None
+        got = self.sensors.sample(session, self.index, t_s, t_msg)
+        for sample, taken in got.imu:
+            fill_imu(self.imu_msg, sample, self.sensors.imu.config)
+            self.imu_msg.header.stamp = taken
+            self.pub['imu'].publish(self.imu_msg)
+        if got.encoder is not None:
+            self.enc_msg.header.stamp = t_msg
+            self.enc_msg.position = list(got.encoder.angles)
+            self.enc_msg.velocity = list(got.encoder.speeds)
+            self.pub['encoders'].publish(self.enc_msg)
+        return got
 
 
 class ClosedLoopNode(Node):
@@ -222,6 +264,9 @@ class ClosedLoopNode(Node):
             raise FourWDError(f"publish_rate_hz: {values['publish_rate_hz']} must divide "
                               f"physics_rate_hz {values['physics_rate_hz']}")
         check_car_names(values['cars'])
+        if values['feedback'] == 'sensors' and SensorSuite.from_values(values) is None:
+            raise FourWDError('feedback: sensors needs the IMU and the encoders: set '
+                              'sensors.imu.rate_hz and sensors.encoder.rate_hz (> 0)')
         poses_from_flat(values['initial_poses'], max(len(values['cars']), 1))
 
     def _on_params(self, values: dict[str, Any]) -> None:

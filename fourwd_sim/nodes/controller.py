@@ -37,6 +37,7 @@ from .. import topics
 from ..core.control.observer import SideSlipObserver
 from ..core.control.tracking import TrackingController
 from ..core.loop.control_loop import ControlScheduler, Job
+from ..core.loop.observer_feed import Estimate, ObserverFeed
 from ..core.loop.timekeeping import arrival_time
 from ..core.model.vehicle import speed_and_side_slip
 from ..errors import InputError
@@ -73,12 +74,9 @@ class ControllerNode(Node):
         # raw: the callbacks read the few fields they use from the bytes (messages.py)
         self.create_subscription(TwistStamped, topics.REFERENCE, self._on_reference, STATE_QOS,
                                  raw=True)
-        self._observer: SideSlipObserver | None = None
-        self._torques = np.zeros(4)         # the last command (the observer's model input)
+        self._feed: ObserverFeed | None = None
         if v['feedback'] == 'sensors':
-            self._observer = SideSlipObserver(self._law.params)
-            self._imu_t: float | None = None
-            self._encoder_speeds: np.ndarray | None = None
+            self._feed = ObserverFeed(SideSlipObserver(self._law.params), self._sim)
             self.create_subscription(Imu, topics.IMU, self._on_imu, STATE_QOS)
             self.create_subscription(JointState, topics.WHEEL_ENCODERS, self._on_encoders,
                                      STATE_QOS)
@@ -113,8 +111,8 @@ class ControllerNode(Node):
         params = model_from_values(values)
         if params != self._law.params:
             self._law.set_params(params)
-            if self._observer is not None:
-                self._observer.set_params(params)
+            if self._feed is not None:
+                self._feed.observer.set_params(params)
         config = config_from_values(values)
         if config != self._law.config:
             self._law.set_config(config)
@@ -161,35 +159,30 @@ class ControllerNode(Node):
         if not (len(msg.velocity) >= 4 and all(math.isfinite(w) for w in msg.velocity[:4])):
             self._rejections.reject(topics.WHEEL_ENCODERS, 'fewer than 4 finite wheel speeds')
             return
-        speeds = np.array(msg.velocity[:4], dtype=float)
-        if self._encoder_speeds is None and self._observer is not None:
-            self._observer.reset(self._observer.wheel_speed(speeds))   # start at their speed
-        self._encoder_speeds = speeds
-        t = stamp_to_seconds(msg.header.stamp)
-        self._sched.wheels(t, speeds)
-        if self._imu_t is None:
-            # the IMU's first sample is on its way (its dead time): answer with the safe
-            # command meanwhile, so that a lockstep simulator is not left waiting
-            self._answer(Job(t, False, (0.0, 0.0, 0.0), None, None, 0.0, 0.0,
-                             ident=msg.header.stamp))
-            return
-        self._run(self._sched.poll(self._now(), self._reference_present()))
+        assert self._feed is not None
+        if not self._sim and not self._feed.started:
+            # the IMU's first sample is on its way (its dead time): the safe command
+            # meanwhile. In lockstep the simulator does not wait on states without an IMU
+            # sample for a controller on sensors: each IMU sample is answered, nothing else
+            self._answer(Job(stamp_to_seconds(msg.header.stamp), False, (0.0, 0.0, 0.0), None,
+                             None, 0.0, 0.0, ident=msg.header.stamp))
+        self._estimates(self._feed.encoders(stamp_to_seconds(msg.header.stamp),
+                                            msg.velocity[:4]))
 
     def _on_imu(self, msg: Imu) -> None:
         reading = imu_reading(msg)
         if not all(math.isfinite(q) for q in reading):
             self._rejections.reject(topics.IMU, 'non-finite IMU reading')
             return
-        if self._encoder_speeds is None or self._observer is None:
-            return          # no wheel speed yet: nothing to estimate the speed from
-        t = stamp_to_seconds(msg.header.stamp)
-        dt = 0.0 if self._imu_t is None else min(max(t - self._imu_t, 0.0), 0.1)
-        self._imu_t = t
-        yaw_rate, a_x, a_y = reading
-        vx, vy = self._observer.update(dt, yaw_rate, a_x, a_y, self._encoder_speeds,
-                                       self._steering, self._torques)
-        self._run(self._sched.odometry(t, (vx, vy, yaw_rate), self._now(),
-                                       self._reference_present(), ident=msg.header.stamp))
+        assert self._feed is not None
+        self._estimates(self._feed.imu(stamp_to_seconds(msg.header.stamp), *reading,
+                                       ident=msg.header.stamp))
+
+    def _estimates(self, estimates: list[Estimate]) -> None:
+        for e in estimates:
+            self._sched.wheels(e.t, e.omega)
+            self._run(self._sched.odometry(e.t, e.state, self._now(),
+                                           self._reference_present(), e.ident, e.accel))
 
     def _poll(self) -> None:
         if self._sched.waiting:
@@ -204,7 +197,8 @@ class ControllerNode(Node):
         vx, vy, r = job.state
         if job.track:
             try:
-                out = self._law.update(job.ref, job.accel_ff, vx, vy, r, job.omega, job.dt)
+                out = self._law.update(job.ref, job.accel_ff, vx, vy, r, job.omega, job.dt,
+                                       job.accel)
             except InputError as exc:
                 self._rejections.reject(topics.ODOM, str(exc))
                 return
@@ -214,7 +208,8 @@ class ControllerNode(Node):
             self._law.reset()
             steer, torques, err = self._steering, np.zeros(4), np.zeros(3)
         self._steering = float(steer)
-        self._torques = np.asarray(torques, dtype=float)
+        if self._feed is not None:
+            self._feed.commanded(self._steering, torques)
         self._pub_steer.publish(Float64(data=self._steering))
         self._torque_msg.data = [float(q) for q in torques]
         self._pub_torque.publish(self._torque_msg)
@@ -227,11 +222,8 @@ class ControllerNode(Node):
         self._sched.reset()
         self._law.reset()
         self._steering = 0.0
-        self._torques = np.zeros(4)
-        if self._observer is not None:
-            self._observer.reset()
-            self._encoder_speeds = None
-            self._imu_t = None
+        if self._feed is not None:
+            self._feed.reset()
         response.success = True
         response.message = 'controller reset'
         return response

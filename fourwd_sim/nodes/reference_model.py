@@ -12,7 +12,10 @@ acceleration; jerk is ignored). The newest source is in charge. Publishes
 v_r sin(beta_r), angular.z = r_r) at ``publish_rate_hz`` of the node clock; on sim time
 at every ``/clock`` tick.
 Offers ``~/reset`` (std_srvs/Trigger). Time keeping and the driver timeout
-are :class:`~fourwd_sim.core.loop.reference_loop.ReferenceRunner`.
+are :class:`~fourwd_sim.core.loop.reference_loop.ReferenceRunner`. It starts from the
+speed of the first ``odom`` message it receives before its first step (a reference model
+restarted under a moving car takes over at the car's speed), else from
+``initial_speed``; ``odom`` is not read after that.
 """
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ from typing import Any, Mapping
 from ackermann_msgs.msg import AckermannDriveStamped
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist, TwistStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -36,11 +40,11 @@ from .. import topics
 from ..core.control.reference import ReferenceGenerator
 from ..core.loop.driver_inputs import (acceleration_problem, demand_problem, steering_problem,
                                        target_clamp_note, target_problem)
-from ..core.loop.reference_loop import ReferenceRunner
+from ..core.loop.reference_loop import ReferenceRunner, STAMP_EPS_S
 from ..core.loop.timekeeping import Throttle
 from ..errors import InputError
-from ..messages import (diagnostic_array, drive_target, fill_reference, stamp_to_seconds,
-                        twist_target)
+from ..messages import (diagnostic_array, drive_target, fill_reference, odometry_twist,
+                        stamp_to_seconds, twist_target)
 from ..params.node_settings import NODE_SPECS
 
 
@@ -87,6 +91,11 @@ class ReferenceModelNode(Node):
                                      event_callbacks=watch.events(topic))
         self.create_service(Trigger, topics.NODE_RESET, self._on_reset)
         self.create_service(Trigger, topics.NODE_RESET_AT_REST, self._on_reset_at_rest)
+        self._odom_speed: float | None = None      # the car's speed before the first step
+        self._odom_t = -math.inf                    # and its stamp
+        self._odom_topic = self.resolve_topic_name(topics.ODOM)
+        self._odom_wanted = True                    # until the first step
+        self.create_subscription(Odometry, topics.ODOM, self._on_odom, STATE_QOS, raw=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self._sim:
             # one step per /clock tick, from the tick itself (not from a timer
@@ -185,6 +194,14 @@ class ReferenceModelNode(Node):
         self._runner.demand_stamped(stamp_to_seconds(msg.header.stamp), s, a)
         self._advance()
 
+    def _on_odom(self, raw: bytes) -> None:
+        if not self._odom_wanted:
+            return                      # raw bytes, not read: almost free
+        t, vx, vy, _ = odometry_twist(raw)
+        if math.isfinite(vx) and math.isfinite(vy):
+            self._odom_speed, self._odom_t = math.hypot(vx, vy), stamp_to_seconds(t)
+            self._advance()
+
     # -- time ---------------------------------------------------------------
     def _on_clock(self, msg: ClockMsg) -> None:
         # a repeated tick (the loop re-announces its state) publishes again
@@ -199,6 +216,15 @@ class ReferenceModelNode(Node):
         if self._target is None:
             return
         r = self._runner
+        if r.t is None and self._odom_wanted and r.ready():
+            # the first step starts from the car's speed (a restart mid-run); on sim time
+            # from the car's state of that very tick, so the start is deterministic
+            if self._sim and self._odom_t < self._target - STAMP_EPS_S and \
+                    self.count_publishers(self._odom_topic) > 0:
+                return                  # its odom is on its way (this tick's)
+            if self._odom_speed is not None:
+                r.gen.reset(self._odom_speed)
+            self._odom_wanted = False
         before = r.t
         stamped = self._sim and self.count_publishers(self._input_topic) > 0
         try:

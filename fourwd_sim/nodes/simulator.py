@@ -69,6 +69,12 @@ class CarPort:
         #: (torques, steering) as the user names them, and resolved (graph queries)
         self.cmd_names = (name(topics.CMD_TORQUES), name(topics.CMD_STEERING))
         self.cmd_topics = tuple(node.resolve_topic_name(n) for n in self.cmd_names)
+        #: odom and imu resolved: who listens tells a controller on sensors (lockstep)
+        self.state_topics = (node.resolve_topic_name(name(topics.ODOM)),
+                             node.resolve_topic_name(name(topics.IMU)))
+        #: the sensor messages of the current state, to announce it again unchanged
+        self.sensor_msgs: list[tuple[Any, Any]] = []
+        self.delivered_imu = False      #: an IMU sample was delivered with the current state
         self.state = CarStateMessages(name(odom_frame) if car else odom_frame,
                                       name(base_frame) if car else base_frame)
         self.odom = self.state.odom
@@ -94,6 +100,10 @@ class CarPort:
         self._node = node
         self._reference_topic = name(topics.REFERENCE)
         self._sub_reference = None
+        self.reference_seen = False     #: its reference model published (lockstep, sensors)
+        if v['publish_clock'] and v['real_time_factor'] == 0.0 and self.imu is not None:
+            node.create_subscription(TwistStamped, self._reference_topic, self._seen_reference,
+                                     STATE_QOS, raw=True)
         if self.markers is not None:
             self.pub_markers = node.create_publisher(MarkerArray, name(topics.VISUALIZATION),
                                                      MARKER_QOS)
@@ -116,6 +126,7 @@ class CarPort:
             imu_every = every_nth(cfg.rate_hz, rate, 'sensors.imu.rate_hz')
             self.imu_msg = ImuMsg()
             self.imu_msg.header.frame_id = name(IMU_LINK) if self.car else IMU_LINK
+            self.imu_msgs = [self.imu_msg]
             self.pub_imu = node.create_publisher(ImuMsg, name(topics.IMU), STATE_QOS)
         if v['sensors.encoder.rate_hz'] > 0.0:
             self.encoders = Encoders(v['sensors.encoder.ticks_per_rev'])
@@ -134,7 +145,8 @@ class CarPort:
         p = model_from_values(v)
         self._sim_stamps = bool(v['publish_clock'])      # stamps are the simulated time
         self.sensors = CarSensors(self.imu, imu_every, self.encoders, encoder_every,
-                                  0.5 * (p.front_static_radius + p.rear_static_radius))
+                                  0.5 * (p.front_static_radius + p.rear_static_radius),
+                                  1.0 / rate)
 
     def publish_sensors(self, session: SteppingSession, t) -> None:
         """Sample and deliver this car's sensors at the published state stamped t."""
@@ -143,15 +155,20 @@ class CarPort:
         # read, exactly (wall stamps do not survive floats)
         t_s = stamp_to_seconds(t) if self._sim_stamps else session.time_s
         got = self.sensors.sample(session, self.index, t_s, t)
-        for sample, taken in got.imu:
-            fill_imu(self.imu_msg, sample, self.imu.config)
-            self.imu_msg.header.stamp = taken
-            self.pub_imu.publish(self.imu_msg)
+        out: list[tuple[Any, Any]] = []
+        for i, (sample, taken) in enumerate(got.imu):
+            if i == len(self.imu_msgs):         # kept: one message per sample due at once
+                self.imu_msgs.append(ImuMsg())
+                self.imu_msgs[i].header.frame_id = self.imu_msg.header.frame_id
+            m = self.imu_msgs[i]
+            fill_imu(m, sample, self.imu.config)
+            m.header.stamp = taken
+            out.append((self.pub_imu, m))
         if got.encoder is not None:
             self.enc_msg.header.stamp = t
             self.enc_msg.position = list(got.encoder.angles)
             self.enc_msg.velocity = list(got.encoder.speeds)
-            self.pub_enc.publish(self.enc_msg)
+            out.append((self.pub_enc, self.enc_msg))
         if got.estimate is not None:
             est, m = got.estimate, self.est_msg
             m.header.stamp = t
@@ -159,11 +176,35 @@ class CarPort:
             set_yaw(m.pose.pose.orientation, est.yaw)
             m.twist.twist.linear.x = est.speed
             m.twist.twist.angular.z = est.yaw_rate
-            self.pub_est.publish(m)
+            out.append((self.pub_est, m))
+        self.sensor_msgs = out
+        self.delivered_imu = bool(got.imu)
+        self.announce_sensors()
+
+    def announce_sensors(self) -> None:
+        """Publish the sensor messages of the current state (again: the same messages)."""
+        for pub, msg in self.sensor_msgs:
+            pub.publish(msg)
 
     def reset_sensors(self) -> None:
         """Forget the estimate (the car was reset or placed): it restarts at the new pose."""
         self.sensors.reset_estimate()
+
+    def on_sensors_only(self) -> bool:
+        """
+        Tell whether this car's torque command comes from nodes that read its IMU, not odom.
+
+        Such a source (``controller`` with ``feedback: sensors``) answers the states that
+        deliver an IMU sample; in lockstep the other states are not waited on.
+        """
+        node = self._node
+        who = lambda infos: {(i.node_namespace, i.node_name) for i in infos}  # noqa: E731
+        sources = who(node.get_publishers_info_by_topic(self.cmd_topics[0]))
+        odom, imu = (who(node.get_subscriptions_info_by_topic(t)) for t in self.state_topics)
+        return bool(sources) and sources <= imu and not sources & odom
+
+    def _seen_reference(self, raw: bytes) -> None:
+        self.reference_seen = True
 
     def _on_reference(self, msg: TwistStamped) -> None:
         self.reference_xy = (msg.twist.linear.x, msg.twist.linear.y)
@@ -237,7 +278,10 @@ class SimulatorNode(Node):
         self._warn = Throttle(5.0)
         self._health = HealthMonitor(time.monotonic())
         self._resets = PendingResets(LOOP_RESET_TIMEOUT_S)
-        self._announced = -1.0
+        self._announced = -1.0          # steady time of the last publish (or announcement)
+        self._stepped_at = -1.0         # and of the last new state
+        self._sensors_only = [False] * self._session.n_cars   # cars commanded from sensors
+        self._sources_checked = -1.0
         self._ended = False
         self._pub_clock = None
         if self._sim_mode:
@@ -380,6 +424,19 @@ class SimulatorNode(Node):
         self._session.advance_to(self._session.time_s + self._period_s)
         self._gate.stepped()
         self._publish()
+        self._excuse_sensor_states()
+
+    def _excuse_sensor_states(self) -> None:
+        """
+        Lockstep: a car commanded from its sensors owes no answer to a state without IMU.
+
+        Its controller answers each IMU sample; the states in between (the IMU's dead time
+        at the start, a slower IMU) step on with the held command once the car's reference
+        model has published (so that the loop does not start without it).
+        """
+        for k, port in enumerate(self._ports):
+            if self._sensors_only[k] and port.reference_seen and not port.delivered_imu:
+                self._gate.forgive(k)
 
     def _on_timer(self) -> None:
         now = time.monotonic()
@@ -401,13 +458,21 @@ class SimulatorNode(Node):
         """Wait in lockstep: a command source may have gone, late joiners need the state."""
         if self._resets or self._at_end():
             return
+        if any(p.imu is not None for p in self._ports) and now - self._stepped_at >= 0.1 and \
+                now - self._sources_checked >= ANNOUNCE_PERIOD_S:
+            # who commands which car from its sensors (a graph query: only while waiting)
+            self._sources_checked = now
+            self._sensors_only = [p.on_sensors_only() for p in self._ports]
+            self._excuse_sensor_states()
         tq, st = self._publisher_counts()
         if self._gate.ready(tq, st):
             self._step_one_period()     # the one that had not answered is gone
             return
-        if self._gate.steps == 0 and now - self._announced >= ANNOUNCE_PERIOD_S:
-            self._publish()             # not started: show the initial state again
-        if now - self._announced < 1.0:
+        if now - self._announced >= ANNOUNCE_PERIOD_S:
+            # show the state waited on again, unchanged: a node started late (or again)
+            # receives it and answers; the others know its stamp and ignore it
+            self._publish(again=True)
+        if now - self._stepped_at < 1.0:
             return                      # stepping normally
         waiting = self._gate.waiting_for(tq, st)
         if self._warn.should_log('lockstep', 'waiting', now):
@@ -416,7 +481,8 @@ class SimulatorNode(Node):
             self.get_logger().info(f'lockstep at t = {self._session.time_s:.3f} s: waiting '
                                    f'for {who}')
 
-    def _publish(self) -> None:
+    def _publish(self, again: bool = False) -> None:
+        """Publish the current state (``again``: the same messages, sensors not sampled)."""
         s = self._session
         if self._sim_mode:
             t = stamp(s.time_s)
@@ -426,7 +492,9 @@ class SimulatorNode(Node):
         tf: list | None = [] if self._pub_tf is not None and watched(self._pub_tf) else None
         for port in self._ports:
             port.publish(s, t, tf)
-            if port.imu is not None or port.encoders is not None:
+            if again:
+                port.announce_sensors()
+            elif port.imu is not None or port.encoders is not None:
                 port.publish_sensors(s, t)
         if tf:
             self._pub_tf.publish(TFMessage(transforms=tf))
@@ -436,6 +504,8 @@ class SimulatorNode(Node):
                 port.publish_markers(s, t)
         self._publishes += 1
         self._announced = time.monotonic()
+        if not again:
+            self._stepped_at = self._announced
 
     def _publish_map_odom(self, map_frame: str) -> None:
         """Publish a static identity map -> odom of every car, latched on /tf_static."""

@@ -157,9 +157,8 @@ TELEOP_SPECS = (
 
 #: Simulator settings that have no meaning in the one-process loop (one car, on sim time).
 _NOT_IN_CLOSED_LOOP = ('publish_clock', 'publish_map_odom_tf', 'map_frame_id',
-                       'publish_markers', 'markers_rate_hz', 'feedback')
-CLOSED_LOOP_SPECS = (tuple(s for s in SIMULATOR_SPECS if s.key not in _NOT_IN_CLOSED_LOOP
-                           and not s.key.startswith('sensors.'))
+                       'publish_markers', 'markers_rate_hz')
+CLOSED_LOOP_SPECS = (tuple(s for s in SIMULATOR_SPECS if s.key not in _NOT_IN_CLOSED_LOOP)
                      + REFERENCE_MODEL_SPECS + tuple(
                          s for s in CONTROLLER_NODE_SPECS if s.key not in _NOT_IN_CLOSED_LOOP)
                      + DRIVER_SPECS + (

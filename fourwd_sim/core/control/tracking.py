@@ -133,6 +133,7 @@ class TrackingController:
         self._prev_v: tuple[float, float] | None = None
         self._a_y: float | None = None
         self._over_rotation = 0.0
+        self._beta_r_prev: float | None = None
 
     # -- the law ------------------------------------------------------------
     def gain(self, speed: float) -> np.ndarray:
@@ -144,8 +145,16 @@ class TrackingController:
         return self.schedule.feed_forward(speed, beta_r, r_r)
 
     def update(self, ref: np.ndarray, accel_demand: float, vx: float, vy: float,
-               yaw_rate: float, omega: np.ndarray, dt: float | None = None) -> ControlOutput:
-        """One period: ref = [v_r, beta_r, r_r]; measured vx, vy, r and wheel speeds."""
+               yaw_rate: float, omega: np.ndarray, dt: float | None = None,
+               accel: tuple[float, float] | None = None) -> ControlOutput:
+        """
+        One period: ref = [v_r, beta_r, r_r]; measured vx, vy, r and wheel speeds.
+
+        ``accel``: the body acceleration (a_x, a_y), m/s^2, where an accelerometer measures
+        it (the car on sensors): the friction-deficit detector, the friction estimate and
+        the stabiliser's path read it. Without it they difference the velocities, which
+        an observer's estimate does not survive (its side slip lags at a reversal).
+        """
         c = self.config
         dt = c.control_period_s if dt is None else dt
         vals = (ref[0], ref[1], ref[2], accel_demand, vx, vy, yaw_rate, dt)
@@ -153,7 +162,7 @@ class TrackingController:
             raise InputError('controller inputs must be finite')
         v_r, beta_r, r_r = (float(x) for x in ref)
         v, beta = speed_and_side_slip(vx, vy)
-        a_meas = self._measured_acceleration(vx, vy, yaw_rate, dt)
+        a_meas = self._measured_acceleration(vx, vy, yaw_rate, dt, accel)
         # 1. speed loop, on the signed speed
         e_v = v_r - math.copysign(v, vx)
         force = self._speed_loop(v_r, accel_demand, e_v)
@@ -207,7 +216,14 @@ class TrackingController:
         c = self.config
         if self._a_y is None or v <= c.deficit_min_speed:
             return False
-        over = (yaw_rate - self._a_y / v) * math.copysign(1.0, yaw_rate)
+        sign = math.copysign(1.0, yaw_rate)
+        # r - a_y / v is -dbeta/dt: the car's, less what the reference itself does of it
+        # (a lane change's reversal: the reference over-rotates too, and the observer's
+        # beta lags there); never more than the car's own
+        beta_rate_r = 0.0 if self._beta_r_prev is None or dt <= 0.0 else \
+            (beta_r - self._beta_r_prev) / dt
+        self._beta_r_prev = beta_r
+        over = (yaw_rate - self._a_y / v) * sign - max(-beta_rate_r * sign, 0.0)
         self._over_rotation += min(dt / c.deficit_filter_s, 1.0) * (over - self._over_rotation)
         return (self._over_rotation > c.deficit_rate_ratio * abs(yaw_rate) + c.deficit_rate_offset
                 and abs(beta - beta_r) > c.deficit_side_slip)
@@ -317,9 +333,16 @@ class TrackingController:
                 self.lat_integral[0] += e_beta * dt
                 self.lat_integral[1] += e_r * dt
 
-    def _measured_acceleration(self, vx: float, vy: float, r: float, dt: float) -> float | None:
-        """Estimate |a| of the CoG from consecutive body velocities (None at first)."""
+    def _measured_acceleration(self, vx: float, vy: float, r: float, dt: float,
+                               accel: tuple[float, float] | None) -> float | None:
+        """Return |a| of the CoG: measured, or from consecutive velocities (None at first)."""
         prev, self._prev_v = self._prev_v, (vx, vy)
+        if accel is not None:
+            ax, ay = (float(a) for a in accel)
+            if not (math.isfinite(ax) and math.isfinite(ay)):
+                raise InputError(f'accel: must be finite, got {accel!r}')
+            self._a_y = ay
+            return math.hypot(ax, ay)
         if prev is None or dt <= 0.0:
             return None
         ax = (vx - prev[0]) / dt - r * vy

@@ -6,24 +6,47 @@ nodes run in lockstep, bit for bit.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 import math
 from typing import Callable
 
 import numpy as np
 
-from .figure1 import ground_truth, LoopCar, stamp_seconds
-from .sensors import CarSensors, Encoders, Imu, noise_generator
+from .figure1 import LoopCar, stamp_seconds
+from .sensors import car_sensors
 from .stepping import SteppingSession
-from ..control.observer import SideSlipObserver
-from ..model.vehicle import (D_SLIP, diagnostics, free_rolling_state, OMEGA_FL,
-                             speed_and_side_slip, STEERING, TAU_FL, VX, VY, X, Y, YAW_RATE)
+from ..model.vehicle import (D_SLIP, diagnostics, speed_and_side_slip, STEERING, TAU_FL, VX,
+                             VY, X, Y, YAW, YAW_RATE)
 from ..solver.actuators import is_ideal
 from ...errors import InputError
 from ...params.controller_gains import ControllerConfig
 from ...params.model_params import ModelParams
 from ...params.sensor_settings import SensorSuite
 from ...params.surfaces import surface
+
+
+def lane_change(params: ModelParams, fraction: float, speed_m_s: float = 4.0) -> Manoeuvre:
+    """
+    Return a sine-steer lane change at ``speed_m_s``, the driver's acceleration demand 0.
+
+    Steering A sin(2 pi (t - 0.5) / 1 s) for 0.5 <= t < 1.5 s, 0 until 2.1 s, then
+    -A sin(2 pi (t - 2.1) / 1 s) until 3.1 s, run to 4.5 s. A = f mu_peak g (L + K v^2) /
+    v^2 with K the reference's understeer gradient: the reference's steady a_y is
+    f mu_peak g (f = ``fraction`` of the road's grip). Not ISO 3888-2: one test of the
+    loop at the limit.
+    """
+    v = speed_m_s
+    amp = (fraction * params.tyre.peak_mu * params.vehicle.gravity
+           * (params.vehicle.wheelbase + params.reference.understeer_gradient * v * v) / (v * v))
+
+    def steering(t: float) -> float:
+        if 0.5 <= t < 1.5:
+            return amp * math.sin(2.0 * math.pi * (t - 0.5))
+        if 2.1 <= t < 3.1:
+            return -amp * math.sin(2.0 * math.pi * (t - 2.1))
+        return 0.0
+
+    return Manoeuvre(4.5, v, steering, constant_input(0.0))
 
 
 def step_input(t0_s: float, value: float) -> Callable[[float], float]:
@@ -63,6 +86,7 @@ class LoopResult:
     slip: np.ndarray         # (n, 4) resultant slip
     peak_slip: np.ndarray    # (n,) the road's peak slip at that time
     seen: np.ndarray         # (n, 3) v, beta, r as the controller saw them (sensors: estimated)
+    yaw: np.ndarray = field(default_factory=lambda: np.zeros(0))   # (n,) heading, rad
 
 
 def run(params: ModelParams, man: Manoeuvre, mode: str = 'closed',
@@ -80,7 +104,9 @@ def run(params: ModelParams, man: Manoeuvre, mode: str = 'closed',
     The car is a :class:`~fourwd_sim.core.loop.stepping.SteppingSession` (its actuators and
     load transfer, if the parameters have them, act as in the simulator node). With
     ``sensors`` the controller reads an IMU and encoders (sampled every control period,
-    with their noise and dead time) through a :class:`SideSlipObserver`, not the state.
+    with their noise and dead time) through the controller node's
+    :class:`~.observer_feed.ObserverFeed`, not the state: each IMU sample is answered
+    when it is delivered, as the ``controller`` node with ``feedback: sensors`` does.
     """
     if mode not in ('closed', 'open'):
         raise InputError(f"mode: 'closed' or 'open', got {mode!r}")
@@ -88,13 +114,12 @@ def run(params: ModelParams, man: Manoeuvre, mode: str = 'closed',
     period = config.control_period_s
     car = SteppingSession(params, physics_dt_s, man.initial_speed, command_timeout_s=1e9)
     loop = LoopCar(params, config, 0, man.initial_speed, period, math.inf, 2.0, 20.0,
-                   1.0 / period, 0.3)
+                   1.0 / period, 0.3, sensors=sensors is not None)
     ideal = is_ideal(params)
-    sensed = _SensorFeedback(params, sensors, man.initial_speed, loop, period) if sensors \
-        else None
-    feedback = sensed.measure if sensed is not None else ground_truth
+    # the simulator node's pipeline, sampled every period (its rates are the loop's)
+    sensed = car_sensors(params, sensors, 0, 1, 1, period) if sensors is not None else None
     n = int(math.floor(man.duration_s / period + 1e-9)) + 1
-    out = {k: np.zeros(n) for k in ('t', 'v', 'beta', 'r', 'x', 'y', 'steer', 'pk')}
+    out = {k: np.zeros(n) for k in ('t', 'v', 'beta', 'r', 'x', 'y', 'yaw', 'steer', 'pk')}
     ref = np.zeros((n, 3))
     tq = np.zeros((n, 4))
     slip = np.zeros((n, 4))
@@ -115,7 +140,7 @@ def run(params: ModelParams, man: Manoeuvre, mode: str = 'closed',
         assert sample is not None
         out['t'][k] = t
         out['v'][k], out['beta'][k] = speed_and_side_slip(x[VX], x[VY])
-        out['r'][k], out['x'][k], out['y'][k] = x[YAW_RATE], x[X], x[Y]
+        out['r'][k], out['x'][k], out['y'][k], out['yaw'][k] = x[YAW_RATE], x[X], x[Y], x[YAW]
         seen[k] = out['v'][k], out['beta'][k], out['r'][k]
         if mode == 'open':
             car.set_steering(0, min(max(steer_d, -params.vehicle.max_steering_angle),
@@ -123,10 +148,13 @@ def run(params: ModelParams, man: Manoeuvre, mode: str = 'closed',
             car.set_torques(0, np.clip(params.vehicle.mass * acc_d * radius / 4.0,
                                        -params.vehicle.max_wheel_torque,
                                        params.vehicle.max_wheel_torque) * np.ones(4), t)
+        elif sensed is None:
+            loop.close(car, sample, t)
         else:
-            loop.close(car, sample, t, feedback)
-            if sensed is not None:
-                seen[k] = sensed.seen
+            loop.close_on_sensors(car, sample, t, sensed.sample(car, 0, t))
+            if loop.estimates:
+                vx, vy, r = loop.estimates[-1].state
+                seen[k] = (*speed_and_side_slip(vx, vy), r)
         out['pk'][k] = plant_params.tyre.peak_slip
         ref[k] = sample.v_r, sample.beta_r, sample.r_r
         u = car.applied_input(0, car.time_s)
@@ -136,43 +164,4 @@ def run(params: ModelParams, man: Manoeuvre, mode: str = 'closed',
         slip[k] = diagnostics(x, acting, plant_params)[:, D_SLIP]
         car.advance_to((k + 1) * period)
     return LoopResult(out['t'], out['v'], out['beta'], out['r'], out['x'], out['y'], ref,
-                      out['steer'], tq, slip, out['pk'], seen)
-
-
-class _SensorFeedback:
-    """The IMU, the encoders and the observer between the car and the controller."""
-
-    def __init__(self, params: ModelParams, sensors: SensorSuite, v0: float, loop: LoopCar,
-                 period_s: float) -> None:
-        # the simulator node's pipeline, sampled every period (its rates are the loop's)
-        self.sensors = CarSensors(
-            Imu(sensors.imu, params.vehicle.gravity, noise_generator(sensors.seed, 0)), 1,
-            Encoders(sensors.ticks_per_rev), 1,
-            0.5 * (params.front_static_radius + params.rear_static_radius))
-        self.observer = SideSlipObserver(params, vx0_m_s=v0)
-        self.loop = loop
-        self.period_s = period_s
-        self.gyro = 0.0
-        self.acc = (0.0, 0.0)
-        self.omega = free_rolling_state(params, v0)[OMEGA_FL:OMEGA_FL + 4]
-        self.seen = (0.0, 0.0, 0.0)     # v, beta, r of the last estimate
-
-    def measure(self, car: SteppingSession, index: int,
-                t: float) -> tuple[float, float, float, np.ndarray]:
-        """
-        Sample the sensors at t; return the estimate (vx, vy, r, wheel speeds).
-
-        The observer is fed the steering and torques the controller sent last (what it
-        knows).
-        """
-        got = self.sensors.sample(car, index, t)
-        for sample, _ in got.imu:
-            self.gyro = sample.angular_velocity[2]
-            self.acc = sample.linear_acceleration[:2]
-        if t > 0.0 and got.encoder is not None:
-            self.omega = np.array(got.encoder.speeds)
-        vx, vy = self.observer.update(self.period_s if t > 0.0 else 0.0, self.gyro,
-                                      self.acc[0], self.acc[1], self.omega,
-                                      self.loop.steering, np.array(self.loop.torques))
-        self.seen = (*speed_and_side_slip(vx, vy), self.gyro)
-        return vx, vy, self.gyro, self.omega
+                      out['steer'], tq, slip, out['pk'], seen, out['yaw'])

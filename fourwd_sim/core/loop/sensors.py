@@ -17,9 +17,10 @@ import math
 
 import numpy as np
 
-from ..model.vehicle import VX, VY, X, Y, YAW, YAW_RATE
+from ..model.vehicle import OMEGA_FL, VX, VY, X, Y, YAW, YAW_RATE
 from ...errors import InputError
-from ...params.sensor_settings import ImuConfig
+from ...params.model_params import ModelParams
+from ...params.sensor_settings import ImuConfig, SensorSuite
 
 
 @dataclass(frozen=True)
@@ -85,6 +86,10 @@ class Encoders:
                              f'{ticks_per_rev!r}')
         self.rad_per_tick = 2.0 * math.pi / ticks_per_rev
         self._last: tuple[float, np.ndarray] | None = None
+
+    def prime(self, t: float, wheel_travel: np.ndarray) -> None:
+        """Count from wheel angles at t, before the first reading (its speed needs them)."""
+        self._last = (t, np.floor(np.asarray(wheel_travel, dtype=float) / self.rad_per_tick))
 
     def measure(self, t: float, wheel_travel: np.ndarray) -> EncoderSample:
         """Return the reading at t of the wheels' turned angles (rad, not wrapped)."""
@@ -182,17 +187,19 @@ class CarSensors:
     One car's IMU and encoders, sampled at its published states: the one sensor pipeline.
 
     The simulator node publishes what :meth:`sample` returns; the one-process loop
-    (:mod:`.manoeuvres`) feeds it to the controller's :class:`ObserverFeed`. The IMU
+    (:mod:`.manoeuvres`, ``closed_loop``) feeds it to the controller's
+    :class:`~.observer_feed.ObserverFeed`. The IMU
     samples every ``imu_every``-th state and delivers each sample ``dead_time`` later;
     the encoders every ``encoder_every``-th state; with both, dead reckoning follows each
     encoder sample (started at the car's pose).
     """
 
     def __init__(self, imu: Imu | None, imu_every: int, encoders: Encoders | None,
-                 encoder_every: int, radius_m: float) -> None:
+                 encoder_every: int, radius_m: float, period_s: float) -> None:
         self.imu, self.imu_every = imu, imu_every
         self.encoders, self.encoder_every = encoders, encoder_every
         self.radius_m = radius_m
+        self.period_s = period_s                #: between two published states, s
         self._delay = DelayLine(imu.config.dead_time_s if imu is not None else 0.0)
         self.estimator: DeadReckoning | None = None
         self.gyro: float | None = None          #: the newest delivered yaw rate, rad/s
@@ -218,7 +225,14 @@ class CarSensors:
         encoder = None
         estimate = None
         if self.encoders is not None and n % self.encoder_every == 0:
-            encoder = self.encoders.measure(t_s, session.wheel_travel[car])
+            travel = session.wheel_travel[car]
+            if n == 0:
+                # counting before the start, the car in its initial state: the first
+                # reading has a speed (a rolling car's encoders do not read 0)
+                dt = self.encoder_every * self.period_s
+                omega = session.state(car)[OMEGA_FL:OMEGA_FL + 4]
+                self.encoders.prime(t_s - dt, travel - omega * dt)
+            encoder = self.encoders.measure(t_s, travel)
             if self.imu is not None:
                 if self.estimator is None:
                     x0 = session.state(car)
@@ -227,3 +241,12 @@ class CarSensors:
                 self.estimator.update(t_s, encoder.speeds, self.gyro)
                 estimate = self.estimator
         return SensorReadings(imu, encoder, estimate)
+
+
+def car_sensors(params: ModelParams, suite: SensorSuite, car: int, imu_every: int,
+                encoder_every: int, period_s: float) -> CarSensors:
+    """Return car ``car``'s IMU and encoders of ``suite``, sampled every n-th state."""
+    return CarSensors(
+        Imu(suite.imu, params.vehicle.gravity, noise_generator(suite.seed, car)), imu_every,
+        Encoders(suite.ticks_per_rev), encoder_every,
+        0.5 * (params.front_static_radius + params.rear_static_radius), period_s)

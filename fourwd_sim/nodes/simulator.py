@@ -142,6 +142,9 @@ class CarPort:
             self.est_msg.child_frame_id = self.odom.child_frame_id
             self.pub_est = node.create_publisher(Odometry, name(topics.ODOM_ESTIMATED),
                                                  STATE_QOS)
+        self._sensor_pubs = [pub for pub in (getattr(self, 'pub_imu', None),
+                                             getattr(self, 'pub_enc', None)) if pub is not None]
+        self.sensors_heard = False      #: every subscriber had the current state's samples
         p = model_from_values(v)
         self._sim_stamps = bool(v['publish_clock'])      # stamps are the simulated time
         self.sensors = CarSensors(self.imu, imu_every, self.encoders, encoder_every,
@@ -185,6 +188,9 @@ class CarPort:
         """Publish the sensor messages of the current state (again: the same messages)."""
         for pub, msg in self.sensor_msgs:
             pub.publish(msg)
+        # who got them: a node in the graph but not matched yet missed them
+        self.sensors_heard = all(pub.get_subscription_count() >= self._node.count_subscribers(
+            pub.topic_name) for pub in self._sensor_pubs)
 
     def reset_sensors(self) -> None:
         """Forget the estimate (the car was reset or placed): it restarts at the new pose."""
@@ -432,10 +438,13 @@ class SimulatorNode(Node):
 
         Its controller answers each IMU sample; the states in between (the IMU's dead time
         at the start, a slower IMU) step on with the held command once the car's reference
-        model has published (so that the loop does not start without it).
+        model has published (so that the loop does not start without it) and every node in
+        the graph on its imu and wheel_encoders was matched when they went out (one that
+        missed them gets them when the state is announced again).
         """
         for k, port in enumerate(self._ports):
-            if self._sensors_only[k] and port.reference_seen and not port.delivered_imu:
+            if self._sensors_only[k] and port.reference_seen and not port.delivered_imu \
+                    and port.sensors_heard:
                 self._gate.forgive(k)
 
     def _on_timer(self) -> None:

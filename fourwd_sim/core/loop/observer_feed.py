@@ -100,15 +100,13 @@ class ObserverFeed:
 
     def _take(self) -> list[Estimate]:
         out: list[Estimate] = []
-        while self._imu:
+        while self._imu and self._encoders:
             t = self._imu[0][0]
             if self.sim_time and not (self._encoders
                                       and self._encoders[-1][0] >= t - STAMP_EPS_S):
                 break                        # the speeds of t may still be on their way
             _, r, a_x, a_y, ident = self._imu.popleft()
             omega = self._speeds_at(t)
-            if omega is None:
-                continue                     # taken before any wheel speed: nothing to use
             dt = 0.0 if self._taken_t is None else min(max(t - self._taken_t, 0.0),
                                                        MAX_OBSERVER_DT_S)
             self._taken_t = t
@@ -117,8 +115,10 @@ class ObserverFeed:
             out.append(Estimate(t, (vx, vy, r), omega, ident, (a_x, a_y)))
         return out
 
-    def _speeds_at(self, t: float) -> np.ndarray | None:
+    def _speeds_at(self, t: float) -> np.ndarray:
         for stamp, omega in reversed(self._encoders):
             if stamp <= t + STAMP_EPS_S:
                 return omega
-        return None
+        # taken before the first encoder sample this node received (it joined late): the
+        # nearest one, so that the sample is answered (a lockstep simulator waits for it)
+        return self._encoders[0][1]

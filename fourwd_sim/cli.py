@@ -13,7 +13,7 @@ import sys
 from typing import Sequence
 
 from .entry import NODE_MODULES
-from .errors import FourWDError
+from .errors import FourWDError, InputError
 
 
 class SimulationFailed(Exception):
@@ -54,6 +54,12 @@ def _cmd_linear_steady_state(args: argparse.Namespace) -> int:
     from .core.control.reference import LinearModel
 
     params = load_params(args.params)
+    top = params.reference.max_speed
+    if not (math.isfinite(args.speed) and 0.0 < args.speed <= top):
+        raise InputError(f'--speed: {args.speed!r} m/s is outside (0, {top:g}] '
+                         '(reference.max_speed of the parameters file)')
+    if not math.isfinite(args.steering_deg):
+        raise InputError(f'--steering-deg: must be finite, got {args.steering_deg!r}')
     ss = LinearModel.from_params(params).steady_state(args.speed, math.radians(args.steering_deg))
     out = {'beta_deg': math.degrees(ss.beta_rad), 'yaw_rate': ss.yaw_rate_rad_s,
            'alpha_front_deg': math.degrees(ss.alpha_front_rad),

@@ -41,6 +41,54 @@ def test_simulate_yaml_and_json(tmp_path) -> None:
     assert_allclose(outs[0], outs[1])
 
 
+#: The columns "the car's state, honestly" appended, in this order (pinned).
+APPENDED = ('steering_cmd,tau_cmd_fl,tau_cmd_fr,tau_cmd_rl,tau_cmd_rr,'
+            'lifted_fl,lifted_fr,lifted_rl,lifted_rr')
+
+
+def test_the_csv_has_what_the_car_gets_and_the_commands_after_it(tmp_path, config_dir) -> None:
+    # the realistic car at 11 m/s asks 0.6 N m its motors cannot give there, with a tall
+    # CoG in a hard left turn: tau_* is the delivered torque, the command comes at the end
+    import yaml
+
+    params = yaml.safe_load((config_dir / 'model_car_realistic.yaml').read_text())
+    params['/**']['ros__parameters']['vehicle'].update(
+        cog_height=0.06, roll_stiffness_front_share=0.9)
+    params['/**']['ros__parameters']['tyre'] = {'c1': 1.9, 'c2': 23.99, 'c3': 0.52}   # grippy
+    (tmp_path / 'tall.yaml').write_text(yaml.safe_dump(params))
+    sc = {'initial_speed': 11.0, 'duration': 1.0,
+          'inputs': [{'t': 0.0, 'steering': 0.0, 'torques': [0.6] * 4},
+                     {'t': 0.2, 'steering': 0.35}]}
+    (tmp_path / 's.yaml').write_text(yaml.safe_dump(sc))
+    res = cli('simulate', '--params', str(tmp_path / 'tall.yaml'), '--scenario',
+              str(tmp_path / 's.yaml'), '--out', str(tmp_path / 'o.csv'))
+    assert res.returncode == 0, res.stderr
+    head = (tmp_path / 'o.csv').read_text().splitlines()[0]
+    assert head.endswith(',' + APPENDED)
+    cols = head.split(',')
+    a = np.loadtxt(tmp_path / 'o.csv', delimiter=',', skiprows=1)
+    col = {n: a[:, i] for i, n in enumerate(cols)}
+    assert np.all(col['tau_cmd_fl'][1:] == 0.6)
+    assert np.all(col['tau_fl'][5:] < 0.3)                      # the envelope at 11 m/s
+    assert np.all(col['steering_cmd'][col['t'] >= 0.2] == 0.35)
+    late = col['t'] > 0.25                                      # the servo still turning
+    assert np.all(np.abs(col['steering'] - col['steering_cmd'])[col['t'] < 0.25] > 1e-3)
+    assert np.any(col['lifted_fl'][late] == 1.0)                # the inner front wheel
+    assert set(np.unique(np.column_stack([col[f'lifted_{w}'] for w in
+                                          ('fl', 'fr', 'rl', 'rr')]))) <= {0.0, 1.0}
+    assert np.all(col['lifted_fr'] == 0.0)
+    lifted = col['lifted_fl'] == 1.0
+    assert np.all(col['fz_fl'][lifted] == 0.0)
+
+
+def test_linear_steady_state_bounds_the_speed(config_dir) -> None:
+    for speed in ('1e308', '0', '-1', 'nan', '31'):
+        res = cli('linear-steady-state', '--speed', speed, '--steering-deg', '5')
+        assert res.returncode == 2, (speed, res.stdout)
+        assert res.stderr.count('\n') == 1 and '--speed' in res.stderr, res.stderr
+    assert cli('linear-steady-state', '--speed', '30', '--steering-deg', '5').returncode == 0
+
+
 def test_linear_steady_state_json(config_dir) -> None:
     res = cli('linear-steady-state', '--params', str(config_dir / 'seed_tables.yaml'),
               '--speed', '10', '--steering-deg', '10', '--json')

@@ -86,8 +86,12 @@ def test_motor_envelope_points() -> None:
     assert_allclose(motor_limit(1.0, 20.0, stall, w0, pmax), 0.6 * 0.9)
     assert_allclose(motor_limit(1.0, 100.0, stall, w0, pmax), 0.2)          # power bound
     assert_allclose(motor_limit(-1.0, 100.0, stall, w0, pmax), -0.2)        # braking too
-    assert_allclose(motor_limit(1.0, -180.0, stall, w0, pmax), 0.6 * 0.1)   # reverse
+    assert_allclose(motor_limit(-1.0, -180.0, stall, w0, pmax), -0.6 * 0.1)  # reverse
     assert motor_limit(1.0, 250.0, stall, w0, pmax) == 0.0                  # past no-load
+    # braking regenerates: the back-EMF line does not cut it, the stall and power limits do
+    assert_allclose(motor_limit(1.0, -180.0, stall, w0, pmax), pmax / 180.0)
+    assert_allclose(motor_limit(-1.0, 250.0, stall, w0, pmax), -pmax / 250.0)
+    assert motor_limit(-1.0, 20.0, stall, w0, pmax) == -stall
     assert motor_limit(0.1, 100.0, stall, w0, pmax) == 0.1                  # inside
     assert motor_limit(5.0, 1e3, math.inf, math.inf, math.inf) == 5.0       # ideal
 
@@ -172,3 +176,25 @@ def test_actuator_keys_are_validated_and_round_trip(car) -> None:
     p = from_flat({**to_flat(car), 'actuators.motor.time_constant': 0.02})
     assert not is_ideal(p) and to_flat(p)['actuators.motor.time_constant'] == 0.02
     assert from_flat(to_flat(p)) == p
+
+
+@pytest.mark.parametrize('v0', [10.0, 13.0])
+def test_the_realistic_car_brakes_above_its_no_load_speed_at_its_power_limit(config_dir,
+                                                                             v0) -> None:
+    # 250 rad/s no-load speed at r = 0.05 m is 12.5 m/s: a back-EMF line for braking left
+    # the car at 13 m/s without brakes and braked it at 2.9 m/s^2 from 10 m/s
+    from fourwd_sim.core.loop.scenario import parse_scenario, simulate
+    from fourwd_sim.core.model.vehicle import VX
+    from fourwd_sim.params.files import load_params
+
+    p = load_params(config_dir / 'model_car_realistic.yaml')
+    scenario = parse_scenario({'duration': 0.5, 'initial_speed': v0,
+                               'inputs': [{'t': 0.0, 'steering': 0.0, 'torques': [-0.6] * 4}]})
+    tr = simulate(p, scenario)
+    m = (tr.t >= 0.1) & (tr.t <= 0.4)           # after the current loop's lag
+    decel = -np.polyfit(tr.t[m], tr.x[m, VX], 1)[0]
+    # four motors at 30 W each, less the wheels' own share, plus rolling resistance
+    v = float(np.mean(tr.x[m, VX]))
+    power_bound = 4 * p.motor.max_power / (p.vehicle.mass * v) + \
+        p.vehicle.rolling_resistance * p.vehicle.gravity
+    assert 0.9 * power_bound < decel <= power_bound, (decel, power_bound)

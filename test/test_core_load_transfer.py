@@ -118,3 +118,24 @@ def test_zero_height_keeps_the_static_loads_bit_for_bit(car, rng) -> None:
     assert np.array_equal(f(0.0, x, u, p), f(0.0, x, u, car))
     d = diagnostics(x, u, p)
     assert_allclose(d[:, D_FZ], [p.front_wheel_load] * 2 + [p.rear_wheel_load] * 2, rtol=0)
+
+
+def test_the_roll_moment_of_a_lifted_axle_goes_to_the_other_one(car) -> None:
+    # 90 % of the roll stiffness at the front: its inner wheel lifts first; what the front
+    # cannot carry then moves to the rear (before: lost, the transfer fell short of m a_y h/T)
+    from fourwd_sim.core.model.kernel_layout import param_array
+    from fourwd_sim.core.model.vehicle import _loads_at, param_tuple
+
+    p = lifted(car, share=0.9)
+    pt = param_tuple(param_array(p))
+    m, g, track = p.vehicle.mass, p.vehicle.gravity, p.vehicle.track_width
+    seen_lift = False
+    for ay in np.linspace(0.0, 16.0, 33):
+        fl, fr, rl, rr = _loads_at(0.0, float(ay), pt)[:4]
+        seen_lift |= fl == 0.0
+        assert min(fl, fr, rl, rr) >= 0.0
+        assert_allclose(fl + fr + rl + rr, m * g, rtol=1e-12)
+        if rl > 0.0:           # the rear inner wheel still down: the whole moment carried
+            assert_allclose(0.5 * (fr + rr - fl - rl), m * ay * H / track, rtol=1e-12,
+                            atol=1e-12)
+    assert seen_lift

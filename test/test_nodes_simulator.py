@@ -5,7 +5,7 @@ import math
 from pathlib import Path
 import signal
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from fourwd_sim.messages import stamp_to_seconds
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -423,3 +423,33 @@ def test_joint_states_report_the_servo_and_motor_as_achieved_not_as_commanded(ro
     effort = np.array([m.effort[0] for _, m in joints[n0:]])
     assert np.any((effort > 0.02) & (effort < 0.18))
     assert ros.spin_until(lambda: joints[-1][1].effort[0] == pytest.approx(0.2, rel=1e-3), 5.0)
+
+
+def test_a_wheel_off_the_ground_is_warned_in_diagnostics_and_the_log(ros, tmp_path,
+                                                                     config_dir) -> None:
+    # a tall car on a grippy tyre with most of its roll stiffness at the front, hard left:
+    # the inner front wheel lifts (its load clamped at 0) and that is never silent
+    import yaml
+
+    params = yaml.safe_load((config_dir / 'model_car_realistic.yaml').read_text())
+    shared = params['/**']['ros__parameters']
+    shared['vehicle'].update(cog_height=0.06, roll_stiffness_front_share=0.9)
+    shared['tyre'] = {'c1': 1.9, 'c2': 23.99, 'c3': 0.52}
+    (tmp_path / 'tall.yaml').write_text(yaml.safe_dump(params))
+    diag = ros.collect(DiagnosticArray, 'diagnostics')
+    odom = ros.collect(Odometry, 'odom')
+    ros.start('simulator', '-p', 'initial_speed:=6.0', '-p', 'command_timeout_s:=30.0',
+              params=tmp_path / 'tall.yaml')
+    started(ros, odom)
+    steer = ros.publisher(Float64, 'cmd/steering')
+    tq = ros.publisher(Float64MultiArray, 'cmd/wheel_torques')
+    ros.wait_for_subscribers(steer)
+    ros.wait_for_subscribers(tq)
+    tq.publish(torques(0.3, 0.3, 0.3, 0.3))
+    steer.publish(Float64(data=0.35))
+
+    def lifted() -> bool:
+        return any(s.level == DiagnosticStatus.WARN and 'off the ground' in s.message
+                   and 'FL' in s.message for _, m in diag for s in m.status)
+    assert ros.spin_until(lifted, 20), [m.status[0].message for _, m in diag]
+    assert ros.spin_until(lambda: 'FL off the ground' in ros.log('simulator'), 5)

@@ -41,7 +41,7 @@ from ..core.loop.resets import PendingReset, PendingResets
 from ..core.loop.sensors import CarSensors, Encoders, every_nth, Imu, noise_generator
 from ..core.loop.stepping import check_car_names, poses_from_flat, SteppingSession
 from ..core.loop.timekeeping import LOCKSTEP, LockstepGate, PACED, Pacer, Throttle, WALL
-from ..core.model.vehicle import D_FX, D_FY, D_FZ, STEERING
+from ..core.model.vehicle import D_FX, D_FY, D_FZ, STEERING, WHEEL_NAMES
 from ..description import IMU_LINK, tyre_force_geometry
 from ..errors import FourWDError, InputError
 from ..messages import (CarMarkers, CarStateMessages, diagnostic_array, fill_imu, set_yaw,
@@ -75,6 +75,7 @@ class CarPort:
         #: the sensor messages of the current state, to announce it again unchanged
         self.sensor_msgs: list[tuple[Any, Any]] = []
         self.delivered_imu = False      #: an IMU sample was delivered with the current state
+        self.lifted: set[str] = set()   #: wheels off the ground since the last diagnostics
         self.state = CarStateMessages(name(odom_frame) if car else odom_frame,
                                       name(base_frame) if car else base_frame)
         self.odom = self.state.odom
@@ -501,6 +502,8 @@ class SimulatorNode(Node):
         tf: list | None = [] if self._pub_tf is not None and watched(self._pub_tf) else None
         for port in self._ports:
             port.publish(s, t, tf)
+            if not again:
+                self._note_lift_off(port)
             if again:
                 port.announce_sensors()
             elif port.imu is not None or port.encoders is not None:
@@ -515,6 +518,17 @@ class SimulatorNode(Node):
         self._announced = time.monotonic()
         if not again:
             self._stepped_at = self._announced
+
+    def _note_lift_off(self, port: CarPort) -> None:
+        """Remember (and say, throttled) which wheels of a car are off the ground now."""
+        up = [w.upper() for w, off in zip(WHEEL_NAMES, self._session.lifted(port.index)) if off]
+        if up:
+            who = f"{port.car + ' ' if port.car else ''}"
+            if not port.lifted and self._warn.should_log('lift-off', port.car, time.monotonic()):
+                self.get_logger().warning(
+                    f"{who}{', '.join(up)} off the ground at t = {self._session.time_s:.3f} s "
+                    '(load transfer: the loads are clamped at 0; no pitch or roll over)')
+            port.lifted.update(f'{who}{w}' for w in up)
 
     def _publish_map_odom(self, map_frame: str) -> None:
         """Publish a static identity map -> odom of every car, latched on /tf_static."""
@@ -601,7 +615,10 @@ class SimulatorNode(Node):
         h = self._health.report(
             time.monotonic(), s.time_s, s.steps, s.failures,
             [p.car or 'car' for p in self._ports if s.timed_out(p.index, s.time_s)],
-            s.params.tyre.surface, self._rejections.total, counters)
+            s.params.tyre.surface, self._rejections.total, counters,
+            sorted(w for p in self._ports for w in p.lifted))
+        for p in self._ports:
+            p.lifted.clear()
         if h.log_error:
             self.get_logger().error(h.log_error)
         self._pub_diag.publish(diagnostic_array(

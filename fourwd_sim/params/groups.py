@@ -157,16 +157,18 @@ class MotorParams:
     """
     The four hub motors (the same each), torques at the wheel; defaults: ideal.
 
-    The available torque, driving or braking, is min(stall (1 - |omega| / no_load_speed),
-    max_power / |omega|) (back-EMF and the power limit); the command reaches it after a dead
+    The available drive torque is min(stall (1 - |omega| / no_load_speed), max_power /
+    |omega|) (back-EMF and the power limit); braking (against the rotation, regenerating) is
+    limited by min(stall, max_power / |omega|) alone. The command reaches it after a dead
     time and a first-order lag (the current loop).
     """
 
     stall_torque: float = spec_field(math.inf, 'N m', 'torque at standstill (at the wheel; '
                                      '.inf: no limit)', low=0.0, high=20.0, low_open=True,
                                      allow_inf=True)
-    no_load_speed: float = spec_field(math.inf, 'rad/s', 'wheel speed where the available '
-                                      'torque reaches 0 (.inf: no back-EMF)', low=0.0,
+    no_load_speed: float = spec_field(math.inf, 'rad/s', 'wheel speed where the drive '
+                                      'torque reaches 0 (.inf: no back-EMF); braking is '
+                                      'not cut off by it', low=0.0,
                                       high=1e4, low_open=True, allow_inf=True)
     max_power: float = spec_field(math.inf, 'W', 'mechanical power limit per motor '
                                   '(.inf: none)', low=0.0, high=1e4, low_open=True,

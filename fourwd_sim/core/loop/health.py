@@ -36,12 +36,13 @@ class HealthMonitor:
 
     def report(self, now_s: float, sim_time_s: float, steps: int, failures: int,
                timed_out: list[str], surface: str, rejected_total: int,
-               counters: dict[str, int]) -> Health:
+               counters: dict[str, int], lifted: list[str] | None = None) -> Health:
         """
         Report at wall time ``now_s`` (monotonic, s) and sim time ``sim_time_s`` (s).
 
         ``timed_out`` names the cars on zero torque; ``counters`` (received and rejected
-        messages per topic) follow the totals in the values.
+        messages per topic) follow the totals in the values; ``lifted`` names the wheels
+        that were off the ground since the last report (e.g. ``car1 FL``).
         """
         w0, t0 = self._window
         if now_s > w0:
@@ -57,11 +58,13 @@ class HealthMonitor:
                 self._failures_reported = failures
         elif timed_out:
             level, message = WARN, f"command timeout, zero torque: {', '.join(timed_out)}"
+        elif lifted:
+            level, message = WARN, f"wheel(s) off the ground: {', '.join(lifted)}"
         else:
             level, message = OK, 'ok'
         values = {'sim_time_s': f'{sim_time_s:.3f}', 'steps': str(steps),
                   'real_time_factor_achieved': f'{self.achieved_real_time_factor:.3f}',
                   'newton_failures': str(failures), 'rejected_total': str(rejected_total),
-                  'surface': surface}
+                  'surface': surface, 'lifted': ' '.join(lifted or []) or 'none'}
         values.update({k: str(n) for k, n in counters.items()})
         return Health(level, message, values, log_error)

@@ -11,9 +11,9 @@ import numpy as np
 from .held_inputs import HeldField, parse_held_inputs
 from ..model.commands import clamp_inputs, refuse_absurd_steering, refuse_absurd_torque
 from ..model.kernel_layout import param_array
-from ..model.vehicle import (DIAG_NAMES, free_rolling_state, INPUT_NAMES, ND, NU, NX,
-                             OMEGA_FL, speed_and_side_slip, STATE_NAMES, STEERING, VX, VY,
-                             WHEEL_NAMES, X, Y, YAW, YAW_RATE)
+from ..model.vehicle import (D_FZ, DIAG_NAMES, free_rolling_state, INPUT_NAMES, motor_limit,
+                             ND, NU, NX, OMEGA_FL, speed_and_side_slip, STATE_NAMES, STEERING,
+                             TAU_FL, VX, VY, WHEEL_NAMES, X, Y, YAW, YAW_RATE)
 from ..solver import aot
 from ..solver.actuators import A_STEER, Actuators, is_ideal
 from ..solver.integrator import check_step, Workspace
@@ -83,9 +83,11 @@ class Trajectory:
 
     t: np.ndarray        # (n,) s
     x: np.ndarray        # (n, NX) states
-    u: np.ndarray        # (n, NU) inputs held at each sample
+    u: np.ndarray        # (n, NU) the input the car sees: after the servo and motor lag
     diag: np.ndarray     # (n, 4, ND) per-wheel diagnostics
     stats: np.ndarray    # integrator counters
+    u_cmd: np.ndarray    # (n, NU) the command held at each sample (clamped to the car)
+    params: ModelParams  # the car (its motor envelope gives the delivered torques)
 
 
 def simulate(params: ModelParams, scenario: Scenario, dt_s: float = 1e-3,
@@ -123,26 +125,54 @@ def simulate(params: ModelParams, scenario: Scenario, dt_s: float = 1e-3,
            work.stats, np.zeros(NU), np.empty(NX), actuators.settings, actuators.act[0],
            actuators.buf[0], ua, actuated)
     t = np.arange(n_out) * steps_per_out * h
-    return Trajectory(t, out_x, out_u, out_d, work.stats.copy())
+    # the command in force at each sample: the newest change at or before its step
+    held = np.searchsorted(change_steps, np.arange(n_out) * steps_per_out, side='right') - 1
+    commands = np.asarray(clamp_inputs(scenario.inputs, params.vehicle), dtype=np.float64)
+    u_cmd = np.zeros((n_out, NU))
+    if len(commands):                       # no inputs: nothing commanded, all 0
+        u_cmd = np.where(held[:, None] >= 0, commands[np.maximum(held, 0)], 0.0)
+    return Trajectory(t, out_x, out_u, out_d, work.stats.copy(), u_cmd, params)
 
 
 #: Columns of the CSV of ``fourwd-sim simulate``: names from the state, input and
-#: diagnostics layouts of :mod:`fourwd_sim.core.model.vehicle`.
+#: diagnostics layouts of :mod:`fourwd_sim.core.model.vehicle`. ``steering`` and
+#: ``tau_*`` are what the car gets (the servo's angle, the torques the motors deliver
+#: within their envelope, as joint_states reports them); the commands follow at the end,
+#: then which wheels are off the ground (0/1). New columns are appended, never inserted.
 CSV_HEADER = ','.join(('t', 'x', 'y', 'yaw', 'v', 'beta', 'yaw_rate')
                       + STATE_NAMES[OMEGA_FL:OMEGA_FL + 4] + ('vx', 'vy') + INPUT_NAMES
-                      + tuple(f'{q}_{w}' for q in DIAG_NAMES for w in WHEEL_NAMES))
+                      + tuple(f'{q}_{w}' for q in DIAG_NAMES for w in WHEEL_NAMES)
+                      + tuple(f'{n}_cmd' if n == 'steering' else n.replace('tau_', 'tau_cmd_')
+                              for n in INPUT_NAMES)
+                      + tuple(f'lifted_{w}' for w in WHEEL_NAMES))
+
+#: The motor envelope without numba (``simulate`` never imports it).
+_motor_limit = np.vectorize(getattr(motor_limit, 'py_func', motor_limit), otypes=[float])
+
+
+def delivered_torques(tr: Trajectory) -> np.ndarray:
+    """Return the wheel torques the motors deliver at each sample, (n, 4), N m."""
+    tau = tr.u[:, TAU_FL:TAU_FL + 4]
+    m = tr.params.motor
+    if m.stall_torque == math.inf and m.max_power == math.inf:
+        return tau
+    return _motor_limit(tau, tr.x[:, OMEGA_FL:OMEGA_FL + 4], m.stall_torque, m.no_load_speed,
+                        m.max_power)
 
 
 def trajectory_table(tr: Trajectory) -> np.ndarray:
     """Columns of :data:`CSV_HEADER`."""
     x = tr.x
     v, beta = speed_and_side_slip(x[:, VX], x[:, VY])
+    tau = delivered_torques(tr)
     cols = [tr.t, x[:, X], x[:, Y], x[:, YAW], v, beta, x[:, YAW_RATE],
             *(x[:, OMEGA_FL + i] for i in range(4)), x[:, VX], x[:, VY],
-            *(tr.u[:, j] for j in range(NU))]
+            tr.u[:, STEERING], *(tau[:, i] for i in range(4))]
     for q in range(ND):
         for w in range(4):
             cols.append(tr.diag[:, w, q])
+    cols += [tr.u_cmd[:, j] for j in range(NU)]
+    cols += [(tr.diag[:, w, D_FZ] <= 0.0).astype(float) for w in range(4)]
     return np.column_stack(cols)
 
 

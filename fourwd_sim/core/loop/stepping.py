@@ -15,8 +15,8 @@ from typing import Sequence
 import numpy as np
 
 from ..model.commands import check_steering, check_torques
-from ..model.vehicle import (dynamics, free_rolling_state, motor_limit, ND, NU, NX, OMEGA_FL,
-                             STEERING, TAU_FL, X, Y, YAW)
+from ..model.vehicle import (D_FZ, dynamics, free_rolling_state, motor_limit, ND, NU, NX,
+                             OMEGA_FL, STEERING, TAU_FL, X, Y, YAW)
 from ..solver.actuators import A_STEER, A_STEER_RATE, Actuators, is_ideal, run_actuated
 from ..solver.integrator import BatchIntegrator, S_FAILURES
 from ...errors import InputError
@@ -300,6 +300,13 @@ class SteppingSession:
         """dx/dt (NX) of a car at its current state and applied input (an IMU reads it)."""
         self.tyre_diagnostics(car)      # the same kernel call fills the derivative
         return self._xdot
+
+    def lifted(self, car: int = 0) -> tuple[bool, ...]:
+        """Tell which wheels (FL, FR, RL, RR) of a car carry no load now (off the ground)."""
+        if self.params.vehicle.cog_height <= 0.0:
+            return (False,) * 4             # static loads: every wheel on the ground
+        fz = self.tyre_diagnostics(car)[:, D_FZ]
+        return tuple(bool(f <= 0.0) for f in fz)
 
     def tyre_diagnostics(self, car: int = 0) -> np.ndarray:
         """(4, ND) slip, slip angle, mu, Fx, Fy, Fz per wheel of a car at its current state."""

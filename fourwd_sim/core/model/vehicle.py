@@ -131,14 +131,17 @@ def motor_limit(tau: float, omega: float, stall: float, no_load_speed: float,
     """
     Clip a wheel torque (N m) to the hub motor's envelope at wheel speed omega (rad/s).
 
-    Driving or braking, |tau| <= min(stall (1 - |omega| / no_load_speed), max_power / |omega|):
-    the back-EMF line and the power limit (``inf``: no limit; the report's ideal motor).
+    Driving (the torque along the rotation, or at standstill): |tau| <= min(stall (1 -
+    |omega| / no_load_speed), max_power / |omega|), the back-EMF line and the power limit.
+    Braking (against the rotation) regenerates: |tau| <= min(stall, max_power / |omega|);
+    the back-EMF helps the current there instead of opposing it, so a motor brakes above
+    its no-load speed too (docs/deviations.md). ``inf``: no limit (the report's motor).
     """
     if stall == math.inf and max_power == math.inf:
         return tau
     w = abs(omega)
     lim = stall
-    if lim < math.inf and no_load_speed < math.inf:
+    if lim < math.inf and no_load_speed < math.inf and tau * omega >= 0.0:
         lim = stall * max(0.0, 1.0 - w / no_load_speed)
     if max_power < math.inf and lim * w > max_power:
         lim = max_power / w
@@ -169,20 +172,37 @@ def _wheel_loads(i: int, vx: float, vy: float, r: float, cd: float, sd: float, o
 
 
 @njit(inline='always')
-def _axle(total: float, dtotal: float, shift: float, dshift: float) -> tuple:
+def _axle(total: float, dtotal: float, shift: float, dshift_x: float,
+          dshift_y: float) -> tuple:
     """
     Split an axle load (N) into (left, right) by a lateral shift, with derivatives.
 
-    ``dtotal`` = d total / d a_x; ``dshift`` = d shift / d a_y. Returns (left, right,
-    dleft/da_x, dleft/da_y, dright/da_x, dright/da_y). A shift beyond half the axle load
-    lifts the inner wheel (load 0), the outer one carries the axle.
+    ``dtotal`` = d total / d a_x; ``dshift_x``, ``dshift_y`` = d shift / d a_x, d a_y.
+    Returns (left, right, dleft/da_x, dleft/da_y, dright/da_x, dright/da_y). A shift beyond
+    half the axle load lifts the inner wheel (load 0), the outer one carries the axle.
     """
     half = 0.5 * total
     if shift > half:
         return 0.0, total, 0.0, 0.0, dtotal, 0.0
     if shift < -half:
         return total, 0.0, dtotal, 0.0, 0.0, 0.0
-    return (half - shift, half + shift, 0.5 * dtotal, -dshift, 0.5 * dtotal, dshift)
+    return (half - shift, half + shift, 0.5 * dtotal - dshift_x, -dshift_y,
+            0.5 * dtotal + dshift_x, dshift_y)
+
+
+@njit(inline='always')
+def _excess(shift: float, dshift_y: float, total: float, dtotal: float) -> tuple:
+    """
+    Return the part of an axle's lateral shift its lifted inner wheel cannot carry.
+
+    (excess N, d excess / d a_x, d excess / d a_y): 0 while both wheels are on the ground.
+    """
+    half = 0.5 * total
+    if shift > half:
+        return shift - half, -0.5 * dtotal, dshift_y
+    if shift < -half:
+        return shift + half, 0.5 * dtotal, dshift_y
+    return 0.0, 0.0, 0.0
 
 
 @njit(inline='always')
@@ -208,9 +228,15 @@ def _loads_at(ax: float, ay: float, p: tuple) -> tuple:
     share = p[P_ROLL_SHARE_F]
     lat = m * ay * h / track
     dlat = m * h / track
-    fl, fr, dfl_x, dfl_y, dfr_x, dfr_y = _axle(front, dfront, share * lat, share * dlat)
-    rl, rr, drl_x, drl_y, drr_x, drr_y = _axle(weight - front, -dfront, (1.0 - share) * lat,
-                                               (1.0 - share) * dlat)
+    # an axle whose inner wheel lifted carries no more roll moment: the rest of it goes to
+    # the other axle (the body is one rigid roll), until that one lifts too
+    sf, sr = share * lat, (1.0 - share) * lat
+    ef, efx, efy = _excess(sf, share * dlat, front, dfront)
+    er, erx, ery = _excess(sr, (1.0 - share) * dlat, weight - front, -dfront)
+    fl, fr, dfl_x, dfl_y, dfr_x, dfr_y = _axle(front, dfront, sf + er, erx,
+                                               share * dlat + ery)
+    rl, rr, drl_x, drl_y, drr_x, drr_y = _axle(weight - front, -dfront, sr + ef, efx,
+                                               (1.0 - share) * dlat + efy)
     return (fl, fr, rl, rr, dfl_x, dfr_x, drl_x, drr_x, dfl_y, dfr_y, drl_y, drr_y)
 
 

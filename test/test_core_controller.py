@@ -187,3 +187,34 @@ def test_the_torques_lead_lagging_motors_and_leave_ideal_ones_alone(car) -> None
     ideal = metric_acceleration(car, 'closed')['result']
     same = metric_acceleration(car, 'closed', ControllerConfig(motor_lead=0.0))['result']
     assert np.array_equal(ideal.torques, same.torques)
+
+
+def test_a_car_crawling_round_a_corner_behind_its_reference_is_not_sliding(car) -> None:
+    """
+    Starting up, v_r runs ahead: beta_r is a fast car's, the slow car's is kinematic.
+
+    At 0.6 m/s and 0.6 rad/s the gripping car's beta is ~9 deg, beyond max_side_slip and
+    far from beta_r at 2 m/s: that is no slide. It drives on (it used to coast there
+    with drive withheld while the speed integral wound up: 24 % overshoot once it went).
+    """
+    law = TrackingController(car)
+    v, r = 0.6, 0.6
+    beta = math.atan(car.vehicle.cog_to_rear_axle * r / v)          # kinematic
+    assert math.degrees(beta) > 5.0
+    assert law.gripping_side_slip(v, r) == pytest.approx(beta, rel=0.1)
+    omega = np.full(4, v / car.front_static_radius)
+    for _ in range(50):
+        law.update(np.array([2.0, math.radians(2.0), 0.6]), 0.0, v * math.cos(beta),
+                   v * math.sin(beta), r, omega, 0.01)
+        assert not law.stabilising
+
+
+def test_the_speed_integral_does_not_wind_up_while_drive_is_withheld(car) -> None:
+    law = TrackingController(car)
+    omega = np.full(4, 3.0 / car.front_static_radius)
+    # sliding at 3 m/s: beta 12 deg against a reference of 1 deg, the stabiliser takes over
+    for _ in range(100):
+        law.update(np.array([4.0, math.radians(1.0), 0.3]), 0.0, 3.0 * math.cos(0.21),
+                   3.0 * math.sin(0.21), 0.3, omega, 0.01)
+    assert law.stabilising
+    assert law.speed_integral == 0.0

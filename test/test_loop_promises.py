@@ -269,6 +269,33 @@ def test_a_restarted_reference_model_takes_over_at_the_cars_speed(ros, tmp_path)
     assert ref_speed(ref[-1][1]) > ref_speed(first) + 0.3    # and follows the driver on
 
 
+def test_a_start_from_standstill_overshoots_little_whatever_ran_before(ros) -> None:
+    # on the wall clock, cmd_vel 2 m/s + 0.6 rad/s, silence (the driver timeout brakes to
+    # rest), the same again: the stabiliser took the crawl round the corner (kinematic
+    # beta ~10 deg at 0.6 m/s) for a slide and withheld drive while the speed integral
+    # wound up: 21-24 % overshoot in 2 of 3 such starts
+    odom = ros.collect(Odometry, 'odom')
+    for exe in ('simulator', 'reference_model', 'controller'):
+        ros.start(exe)
+    pub = ros.publisher(TwistStamped, 'cmd_vel')
+    ros.wait_for_subscribers(pub)
+    assert ros.spin_until(lambda: odom, 30)
+    peaks = []
+    for _ in range(3):
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 4.0:
+            m = TwistStamped()
+            m.header.stamp = ros.node.get_clock().now().to_msg()
+            m.twist.linear.x, m.twist.angular.z = 2.0, 0.6
+            pub.publish(m)
+            ros.spin_for(0.05)
+        peaks.append(max(speed(m) for t, m in odom if t >= t0))
+        assert ros.spin_until(lambda: speed(odom[-1][1]) < 1e-3, 10)     # braked to rest
+        ros.spin_for(0.5)
+    assert all(p < 2.0 * 1.05 for p in peaks), peaks
+    assert all(p > 1.9 for p in peaks), peaks                           # it got there
+
+
 def test_lockstep_runs_with_only_a_users_command_source(ros) -> None:
     """No reference model, no driver: a probe answering each state drives the lockstep."""
     odom = ros.collect(Odometry, 'odom')

@@ -168,7 +168,7 @@ class TrackingController:
         force = self._speed_loop(v_r, accel_demand, e_v)
         # 2. stabiliser mode and the friction the road shows
         deficit = self._friction_deficit(v, beta, beta_r, yaw_rate, dt)
-        stabilising = self._stabiliser_mode(v, beta, beta_r, deficit)
+        stabilising = self._stabiliser_mode(v, beta, beta_r, deficit, yaw_rate)
         self._estimate_friction(stabilising or deficit
                                 or bool(np.any(self.allocator.slip_over_peak)), a_meas, dt)
         beta_r, r_r = self._cap_yaw_rate(v, beta_r, r_r)
@@ -177,8 +177,10 @@ class TrackingController:
         lat_scale = min(max((v - self.LATERAL_BLEND_START) / (self.MIN_LATERAL_SPEED
                                                               - self.LATERAL_BLEND_START),
                             0.0), 1.0)
+        withheld = False
         if stabilising:
             delta_cmd, m_z = self._stabiliser(v, beta, yaw_rate)
+            withheld = v_r >= v and force > 0.0
             force = min(force, 0.0) if v_r >= v else force   # no drive while sliding
         else:
             delta_cmd, m_z = self._tracking_law(v, beta_r, r_r, e_beta, e_r, lat_scale)
@@ -186,7 +188,8 @@ class TrackingController:
         delta_cmd, steer_sat = self._limit_steering(delta_cmd, v, beta, yaw_rate, dt)
         alloc = self.allocator.allocate(force, m_z, v, yaw_rate, vx, vy, omega, delta_cmd, dt)
         self._integrate(e_v, force, e_beta, e_r, lat_scale, stabilising,
-                        steer_sat or alloc.moment_saturated, alloc.force_saturated, dt)
+                        steer_sat or alloc.moment_saturated,
+                        alloc.force_saturated or withheld, dt)
         # 7. the actuators' lag: commands ahead of what the wheels should have
         return ControlOutput(self.leads.servo(delta_cmd, dt),
                              self.leads.motors(alloc.torques_nm, dt),
@@ -228,7 +231,22 @@ class TrackingController:
         return (self._over_rotation > c.deficit_rate_ratio * abs(yaw_rate) + c.deficit_rate_offset
                 and abs(beta - beta_r) > c.deficit_side_slip)
 
-    def _stabiliser_mode(self, v: float, beta: float, beta_r: float, deficit: bool) -> bool:
+    def gripping_side_slip(self, v: float, yaw_rate: float) -> float:
+        """
+        Return the side slip (rad) of the car gripping on a steady circle at v and yaw_rate.
+
+        The rear axle carries m a_y l_f / L at slip angle -beta + r l_r / v (linear tyres,
+        the plant's C_r): beta = r l_r / v - m v r l_f / (C_r L). At low speed the kinematic
+        l_r r / v, which is large: a car that crawls round a tight corner is not sliding.
+        """
+        q = self.plant
+        lf, lr = q.cog_to_front_axle, q.cog_to_rear_axle
+        v = max(v, self.MIN_LATERAL_SPEED)
+        return yaw_rate * (lr / v - q.mass * v * lf / (q.rear_axle_cornering_stiffness
+                                                       * (lf + lr)))
+
+    def _stabiliser_mode(self, v: float, beta: float, beta_r: float, deficit: bool,
+                         yaw_rate: float) -> bool:
         """
         Enter or leave the stabiliser; return whether it is on.
 
@@ -241,8 +259,11 @@ class TrackingController:
         lateral_ok = v > self.MIN_LATERAL_SPEED
         early = deficit and self.steering_mode != 'torque_only'
         e_beta_abs = abs(beta - beta_r)
-        if lateral_ok and ((abs(beta) > c.max_side_slip and e_beta_abs > c.deficit_side_slip)
-                           or early):
+        # off its reference, and off what a gripping car has at its own speed and yaw rate
+        # (starting up, the reference runs ahead: its beta_r is that of a faster car)
+        sliding = e_beta_abs > c.deficit_side_slip and abs(
+            beta - self.gripping_side_slip(v, yaw_rate)) > c.deficit_side_slip
+        if lateral_ok and ((abs(beta) > c.max_side_slip and sliding) or early):
             if not self.stabilising:
                 self.lat_integral[:] = 0.0
             self.stabilising = True

@@ -95,3 +95,94 @@ def test_the_lane_change_through_the_nodes_on_sensors(realistic, config_dir, tmp
     # ... which ends where the car on the truth does
     assert abs(math.degrees(yaw_of(last.pose.pose.orientation) - truth[-1, YAW])) < 2.0
     assert abs(last.pose.pose.position.y - truth[-1, Y]) < 0.3
+
+
+def _unknown_road(params, sensors, road: str, end_s: float = 8.0):
+    """cmd_vel 2 m/s + 0.6 rad/s; at 3 s the car's road becomes ``road``, nobody is told."""
+    from fourwd_sim.core.loop.figure1 import Figure1Loop, LoopCar
+    from fourwd_sim.core.loop.reference_loop import Target
+    from fourwd_sim.core.loop.sensors import car_sensors
+    from fourwd_sim.core.loop.stepping import SteppingSession
+    from fourwd_sim.core.model.vehicle import speed_and_side_slip, VX, VY, YAW_RATE
+
+    session = SteppingSession(params, 1e-3, 0.0, 0.5)
+    car = LoopCar(params, ControllerConfig(), 0, 0.0, 0.01, 0.5, 2.0, 20.0, 100.0, 0.3,
+                  sensors=sensors is not None)
+    pipeline = None if sensors is None else car_sensors(params, sensors, 0, 1, 1, 0.01)
+    loop = Figure1Loop(session, [car], 0.01)
+    r, beta = [], []
+    for k in range(int(round(end_s / 0.01))):
+        t = loop.t
+        if k == 300:
+            session.set_params(replace(params, tyre=surface(road)))
+        car.runner.demand_target(t, Target(2.0, yaw_rate_rad_s=0.6))
+        sample = car.reference(t, False)
+        if pipeline is None:
+            car.close(session, sample, t)
+        else:
+            car.close_on_sensors(session, sample, t, pipeline.sample(session, 0, t, t))
+        x = session.state(0)
+        r.append(x[YAW_RATE])
+        beta.append(speed_and_side_slip(x[VX], x[VY])[1])
+        loop.advance()
+    return np.array(r), np.array(beta)
+
+
+@pytest.mark.parametrize('road', ['wet_asphalt', 'snow', 'ice'])
+def test_a_road_the_controller_does_not_know_gives_no_oscillation(realistic, road) -> None:
+    # on ice the turn asked (1.2 m/s^2) is impossible (about 0.49 there): the yaw rate swung
+    # between -0.19 and 0.59 rad/s for as long as watched, the friction estimate cycling
+    # into the limit and out; now it holds what the road gives
+    params, sensors = realistic
+    limit = ControllerConfig().max_side_slip
+    for feed in (None, sensors):
+        r, beta = _unknown_road(params, feed, road)
+        settled = r[500:]                                   # from 2 s after the switch
+        swing = max(np.ptp(settled[i:i + 100]) for i in range(len(settled) - 100))
+        assert swing < 0.05, (road, feed is not None, swing)
+        assert np.max(np.abs(beta[300:])) < limit, (road, feed is not None)
+        assert 0.1 < r[-1] < 0.65                           # it still turns
+
+
+@pytest.mark.ros
+def test_ice_under_the_simulator_alone_over_dds(config_dir) -> None:
+    """The README's run-time surface change, on the simulator only, the car on sensors."""
+    import time
+
+    from geometry_msgs.msg import TwistStamped
+    from nav_msgs.msg import Odometry
+    from ros_harness import Harness
+
+    h = Harness()
+    try:
+        odom = h.collect(Odometry, 'odom')
+        path = config_dir / 'model_car_realistic.yaml'
+        for exe in ('simulator', 'reference_model', 'controller'):
+            h.start(exe, params=path)
+        pub = h.publisher(TwistStamped, 'cmd_vel')
+        h.wait_for_subscribers(pub)
+        assert h.spin_until(lambda: odom, 30)
+
+        def drive(seconds: float) -> None:
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < seconds:
+                m = TwistStamped()
+                m.header.stamp = h.node.get_clock().now().to_msg()
+                m.twist.linear.x, m.twist.angular.z = 2.0, 0.6
+                pub.publish(m)
+                h.spin_for(0.05)
+        drive(3.0)
+        assert [r.successful for r in h.set_params('simulator', **{'tyre.surface': 'ice'})] \
+            == [True]
+        switched = time.monotonic()
+        drive(5.0)
+    finally:
+        h.close()
+    late = [(t, m.twist.twist.angular.z, math.atan2(m.twist.twist.linear.y,
+                                                    m.twist.twist.linear.x))
+            for t, m in odom if t > switched + 2.0]
+    t = np.array([q[0] for q in late])
+    r = np.array([q[1] for q in late])
+    swing = max(np.ptp(r[(t >= a) & (t < a + 1.0)]) for a in t[t < t[-1] - 1.0])
+    assert swing < 0.05, swing
+    assert max(abs(q[2]) for q in late) < ControllerConfig().max_side_slip

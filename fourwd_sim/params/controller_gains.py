@@ -46,6 +46,10 @@ class ControllerConfig:
         8.0, '1/s', 'yaw-rate decay asked while stabilising', low=1e-3, high=1e3)
     friction_recovery: float = spec_field(
         0.3, '1/s', 'how fast the friction estimate relaxes upward', low=1e-3, high=1e3)
+    friction_probe: float = spec_field(
+        0.1, '1/s', 'while the estimate holds the yaw-rate target below what is asked, it '
+        'rises only at this fraction of itself per second (probing a road that may have '
+        'improved; friction_recovery would cycle into the limit)', low=0.0, high=1e3)
     slip_margin: float = spec_field(
         0.8, '1', 'traction control and front slip angle: allowed fraction of the peak slip',
         low=0.05, high=1.0)

@@ -66,6 +66,8 @@ class TrackingController:
     """The control law; ``update`` is called once per control period."""
 
     MIN_LATERAL_SPEED = MIN_LATERAL_SPEED   # m/s: below it, feed-forward only (1/v model)
+    #: The friction estimate probes upward while the car delivers this much of what it allows.
+    PROBE_DELIVERED = 0.95
     LATERAL_BLEND_START = 0.2  # m/s: the lateral feedback fades in from here to MIN_LATERAL_SPEED
 
     def __init__(self, params: ModelParams, config: ControllerConfig | None = None) -> None:
@@ -134,6 +136,7 @@ class TrackingController:
         self._a_y: float | None = None
         self._over_rotation = 0.0
         self._beta_r_prev: float | None = None
+        self._held = False
 
     # -- the law ------------------------------------------------------------
     def gain(self, speed: float) -> np.ndarray:
@@ -169,9 +172,13 @@ class TrackingController:
         # 2. stabiliser mode and the friction the road shows
         deficit = self._friction_deficit(v, beta, beta_r, yaw_rate, dt)
         stabilising = self._stabiliser_mode(v, beta, beta_r, deficit, yaw_rate)
-        self._estimate_friction(stabilising or deficit
-                                or bool(np.any(self.allocator.slip_over_peak)), a_meas, dt)
+        # what the road gave counts while sliding, above deficit_min_speed: below it slip
+        # says little (the regularised tyre law, encoder ticks) and the car asks little
+        sliding = stabilising or deficit or bool(np.any(self.allocator.slip_over_peak))
+        self._estimate_friction(sliding and v > self.config.deficit_min_speed, a_meas, dt)
+        asked = r_r
         beta_r, r_r = self._cap_yaw_rate(v, beta_r, r_r)
+        self._held = abs(r_r) < abs(asked)      # the friction estimate holds the target
         # 3. lateral law: LQR with feed-forward, or the stabiliser
         e_beta, e_r = beta - beta_r, yaw_rate - r_r
         lat_scale = min(max((v - self.LATERAL_BLEND_START) / (self.MIN_LATERAL_SPEED
@@ -282,6 +289,14 @@ class TrackingController:
             self.mu_estimate = min(self.mu_estimate,
                                    max(a_meas / self.params.vehicle.gravity,
                                        c.min_friction_estimate * mu_peak))
+        elif self._held:
+            # asked more than the estimate allows: probe upward slowly (a road that
+            # improved), and only while the car delivers what the estimate lets it have
+            # (else the road gives no more; an estimate above it would cycle into the limit)
+            given = c.yaw_rate_friction_margin * self.mu_estimate * self.params.vehicle.gravity
+            if a_meas is not None and a_meas >= self.PROBE_DELIVERED * given:
+                self.mu_estimate = min(self.mu_estimate * (1.0 + c.friction_probe * dt),
+                                       mu_peak)
         else:
             self.mu_estimate = min(self.mu_estimate + c.friction_recovery * dt, mu_peak)
 

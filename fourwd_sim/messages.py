@@ -208,10 +208,10 @@ def imu_reading(msg) -> tuple[float, float, float]:
             float(msg.linear_acceleration.y))
 
 
-def fill_joint_state(msg, x: np.ndarray, wheel_angle: np.ndarray, torques: np.ndarray,
+def fill_joint_state(msg, x: np.ndarray, wheel_travel: np.ndarray, torques: np.ndarray,
                      steering: float, steering_rate: float = 0.0) -> None:
-    """Wheel joints (angle, speed, achieved torque) then the steering joint (achieved)."""
-    msg.position = [float(a) for a in wheel_angle] + [float(steering)]
+    """Wheel joints (angle accumulated, not wrapped; speed; delivered torque), then steering."""
+    msg.position = [float(a) for a in wheel_travel] + [float(steering)]
     msg.velocity = [float(w) for w in x[OMEGA_FL:OMEGA_FL + 4]] + [float(steering_rate)]
     msg.effort = [float(t) for t in torques] + [0.0]
 
@@ -222,6 +222,11 @@ def tyre_layout_dims() -> list[MultiArrayDimension]:
     return [MultiArrayDimension(label=f"{n0}:{','.join(l0)}", size=len(l0),
                                 stride=len(l0) * len(l1)),
             MultiArrayDimension(label=f"{n1}:{','.join(l1)}", size=len(l1), stride=len(l1))]
+
+
+#: Variance on the diagonal of the ground-truth odometry's covariances (m^2, rad^2,
+#: (m/s)^2, (rad/s)^2): small, not zero.
+GROUND_TRUTH_VARIANCE = 1e-9
 
 
 class CarStateMessages:
@@ -236,6 +241,11 @@ class CarStateMessages:
     def __init__(self, odom_frame: str, base_frame: str) -> None:
         self.odom = Odometry()
         self.odom.header.frame_id, self.odom.child_frame_id = odom_frame, base_frame
+        # ground truth: exact up to the integrator, but never a zero covariance (a filter
+        # that fuses odom inverts it)
+        diagonal = [GROUND_TRUTH_VARIANCE if i % 7 == 0 else 0.0 for i in range(36)]
+        self.odom.pose.covariance = diagonal
+        self.odom.twist.covariance = diagonal
         self.tf = TransformStamped()
         self.tf.header.frame_id, self.tf.child_frame_id = odom_frame, base_frame
         self.joints = JointState(name=list(JOINT_STATE_NAMES))
@@ -248,7 +258,7 @@ class CarStateMessages:
         self.odom.header.stamp = self.tf.header.stamp = self.joints.header.stamp = t
         fill_odometry(self.odom, x)
         fill_transform(self.tf, x)
-        fill_joint_state(self.joints, x, session.wheel_angle[car], session.achieved_torques(car),
+        fill_joint_state(self.joints, x, session.wheel_travel[car], session.achieved_torques(car),
                          float(session.achieved_input(car)[STEERING]),
                          session.achieved_steering_rate(car))
         if tyres:

@@ -49,3 +49,26 @@ def test_tyre_force_arrows_turn_with_the_front_wheels() -> None:
     np.testing.assert_allclose(d[2, :2], [1.0, 0.0])
     r = np.hypot(circles[1, :, 0] - arrows[1, 0, 0], circles[1, :, 1] - arrows[1, 0, 1])
     np.testing.assert_allclose(r, 10.0)
+
+
+def test_the_urdf_has_the_models_inertias_and_mass() -> None:
+    import xml.etree.ElementTree as ET
+
+    from fourwd_sim.description import urdf
+    from fourwd_sim.params.files import default_params
+
+    v = default_params().vehicle
+    root = ET.fromstring(urdf(v))
+    inertials = {link.get('name'): link.find('inertial') for link in root.iter('link')
+                 if link.find('inertial') is not None}
+    body = inertials['base_link'].find('inertia')
+    assert float(body.get('izz')) == pytest.approx(v.yaw_inertia)        # J_z, not 3 x J_z
+    assert float(body.get('ixx')) < float(body.get('iyy')) < 2 * v.yaw_inertia   # a box
+    wheels = [k for k in inertials if k.startswith('wheel_')]
+    assert len(wheels) == 4
+    for k in wheels:
+        i = inertials[k].find('inertia')
+        assert float(i.get('iyy')) == pytest.approx(v.wheel_inertia)      # the spin axis
+        assert float(i.get('ixx')) == float(i.get('izz')) < v.wheel_inertia
+    total = sum(float(el.find('mass').get('value')) for el in inertials.values())
+    assert total == pytest.approx(v.mass, rel=1e-9)

@@ -488,3 +488,39 @@ def test_bad_values_that_keep_changing_warn_once_per_period(ros) -> None:
     warnings = [ln for ln in ros.log('simulator').splitlines() if 'rejected message' in ln]
     assert k > 200 and 2 <= len(warnings) <= 4, warnings
     assert 'like it not logged' in warnings[-1]
+
+
+def test_on_the_wall_clock_the_driver_waits_for_the_cars_loop_not_a_recorder(
+        ros, tmp_path) -> None:
+    # a recorder (here this probe) listening on driver/input used to start the script:
+    # the car then missed its start (0.195 m/s reached instead of 3.0)
+    inputs = ros.collect(Vector3Stamped, 'driver/input')
+    drive = script(tmp_path, 'inputs:\n  - {t: 0.0, acceleration: 1.0}\n'
+                             '  - {t: 0.5, acceleration: 2.0}\n')
+    ros.start('driver', '-p', f'scenario:={drive}', '-p', 'hold_s:=5.0', params=None)
+    ros.wait_for_publishers('driver/input')
+    ros.spin_for(1.0)
+    assert inputs == []                                   # a listener, not the car's loop
+    ros.start('reference_model')
+    assert ros.spin_until(lambda: inputs, 30), ros.log('driver')
+    t0 = t_of(inputs[0][1])
+    assert inputs[0][1].vector.y == 1.0                   # the script from its start
+    assert ros.spin_until(lambda: [m for _, m in inputs if t_of(m) >= t0 + 0.6], 10)
+
+
+def test_sim_time_without_a_clock_is_said_once_and_in_diagnostics(ros) -> None:
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    diag = ros.collect(DiagnosticArray, 'diagnostics')
+    ros.start('reference_model', *SIM_TIME)
+    ros.start('controller', *SIM_TIME)
+
+    def warned() -> bool:
+        return any(s.level == DiagnosticStatus.WARN and 'use_sim_time' in s.message
+                   for _, m in diag for s in m.status)
+    assert ros.spin_until(warned, 20), [s.message for _, m in diag for s in m.status]
+    for node in ('reference_model', 'controller'):
+        assert ros.spin_until(lambda: 'no /clock arrived' in ros.log(node), 10), ros.log(node)
+    ros.spin_for(1.5)
+    assert all(ros.log(n).count('no /clock arrived') == 1
+               for n in ('reference_model', 'controller'))

@@ -107,3 +107,12 @@ def test_each_raw_reader_is_at_least_twice_as_fast_as_rclpys(monkeypatch) -> Non
         assert slow / fast >= bench_messages.KEEP_RATIO, name
     for name, (raw, _, fast, slow) in bench_messages.samples().items():
         assert fast(raw) == slow(raw), name
+
+
+def test_ground_truth_odometry_has_a_small_diagonal_covariance() -> None:
+    from fourwd_sim.messages import CarStateMessages, GROUND_TRUTH_VARIANCE
+
+    odom = CarStateMessages('odom', 'base_link').odom
+    for cov in (np.array(odom.pose.covariance), np.array(odom.twist.covariance)):
+        np.testing.assert_array_equal(np.diag(cov.reshape(6, 6)), GROUND_TRUTH_VARIANCE)
+        assert np.count_nonzero(cov) == 6                # diagonal only, never all zeros

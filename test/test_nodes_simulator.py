@@ -369,6 +369,9 @@ def test_imu_and_encoders_publish_what_the_car_does(ros) -> None:
     for _, e in enc[-10:]:
         np.testing.assert_allclose(np.mod(np.array(e.position) / tick + 1e-9, 1.0), 0.0,
                                    atol=1e-6)
+    # wheel angles accumulate in both (continuous joints): [-pi, pi] in joint_states and
+    # [0, 2 pi) in the encoders used to disagree by whole turns
+    assert max(abs(p) for _, e in enc for p in e.position) > 4 * math.pi
     # dead reckoning on the measurements: odom/estimated in its own frame, no TF
     est = ros.collect(Odometry, 'odom/estimated')
     assert ros.spin_until(lambda: len(est) > 20, 20)
@@ -453,3 +456,20 @@ def test_a_wheel_off_the_ground_is_warned_in_diagnostics_and_the_log(ros, tmp_pa
                    and 'FL' in s.message for _, m in diag for s in m.status)
     assert ros.spin_until(lifted, 20), [m.status[0].message for _, m in diag]
     assert ros.spin_until(lambda: 'FL off the ground' in ros.log('simulator'), 5)
+
+
+def test_wheel_angles_accumulate_alike_in_joint_states_and_the_encoders(ros) -> None:
+    enc = ros.collect(JointState, 'wheel_encoders')
+    joints = ros.collect(JointState, 'joint_states')
+    ros.start('simulator', '-p', 'initial_speed:=3.0', '-p', 'sensors.encoder.rate_hz:=100.0',
+              '-p', 'sensors.encoder.ticks_per_rev:=512', '-p', 'sensors.imu.rate_hz:=100.0')
+    # 3 m/s over r = 0.05 m: a turn every ~0.1 s; wait for 4 turns
+    assert ros.spin_until(lambda: enc and enc[-1][1].position[0] > 8 * math.pi, 30)
+    by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): m for _, m in joints}
+    pairs = [(by_stamp[k], e) for _, e in enc if e.position[0] > 4 * math.pi
+             and (k := (e.header.stamp.sec, e.header.stamp.nanosec)) in by_stamp]
+    assert pairs
+    tick = 2 * math.pi / 512
+    for j, e in pairs:
+        np.testing.assert_allclose(j.position[:4], e.position, atol=tick + 1e-9)
+        assert min(j.position[:4]) > 4 * math.pi                # not wrapped to [-pi, pi]

@@ -313,3 +313,10 @@ def test_the_realistic_file_turns_every_effect_on_for_every_node() -> None:
     assert node_setting(read_params_file(path, 'controller'), 'feedback', 'controller') \
         == 'sensors'
     assert load_sensors(ROOT / 'config' / 'model_car.yaml') is None
+
+
+def test_integer_ranges_print_as_integers() -> None:
+    text = (ROOT / 'docs' / 'parameters.md').read_text()
+    key = '| `sensors.encoder.ticks_per_rev`'
+    row = next(ln for ln in text.splitlines() if ln.startswith(key))
+    assert '[1, 1048576]' in row and 'e+' not in row

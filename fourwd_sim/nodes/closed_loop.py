@@ -40,8 +40,8 @@ from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, model
                      warn_throttled, watched)
 from .controller import config_from_values
 from .. import topics
-from ..core.loop.driver_inputs import (acceleration_problem, steering_problem,
-                                       target_clamp_note, target_problem)
+from ..core.loop.driver_inputs import (acceleration_problem, demand_problem,
+                                       steering_problem, target_clamp_note, target_problem)
 from ..core.loop.driver_script import load_driver_script
 from ..core.loop.figure1 import Figure1Loop, LoopCar
 from ..core.loop.sensors import car_sensors, CarSensors, every_nth
@@ -105,11 +105,14 @@ class _CarLoop:
             self.pub['imu'] = pub(ImuMsg, name(topics.IMU), STATE_QOS)
             self.pub['encoders'] = pub(JointState, name(topics.WHEEL_ENCODERS), STATE_QOS)
         self._names = {k: name(k) for k in (topics.DRIVER_STEERING, topics.DRIVER_ACCELERATION,
-                                            topics.CMD_VEL, topics.DRIVE)}
+                                            topics.DRIVER_INPUT, topics.CMD_VEL, topics.DRIVE)}
         if not scripted:
             sub = node.create_subscription
             sub(Float64, name(topics.DRIVER_STEERING), self._on_steering, COMMAND_QOS)
             sub(Float64, name(topics.DRIVER_ACCELERATION), self._on_accel, COMMAND_QOS)
+            # the driver executable's demands (their stamps are another clock's: held as
+            # they arrive); a driver on the wall clock starts when this is matched
+            sub(Vector3Stamped, name(topics.DRIVER_INPUT), self._on_input, STATE_QOS)
             sub(TwistStamped if v['cmd_vel_stamped'] else Twist, name(topics.CMD_VEL),
                 self._on_cmd_vel, COMMAND_QOS)
             sub(AckermannDriveStamped, name(topics.DRIVE), self._on_drive, COMMAND_QOS)
@@ -128,6 +131,11 @@ class _CarLoop:
     def _on_steering(self, msg: Float64) -> None:
         if not self._refused(topics.DRIVER_STEERING, steering_problem(msg.data)):
             self.runner.demand(self._node.session.time_s, steering=msg.data)
+
+    def _on_input(self, msg: Vector3Stamped) -> None:
+        s, a = msg.vector.x, msg.vector.y
+        if not self._refused(topics.DRIVER_INPUT, demand_problem(s, a)):
+            self.runner.demand(self._node.session.time_s, steering=s, accel=a)
 
     def _on_accel(self, msg: Float64) -> None:
         if not self._refused(topics.DRIVER_ACCELERATION, acceleration_problem(msg.data)):

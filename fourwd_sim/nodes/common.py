@@ -9,6 +9,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -346,6 +347,40 @@ def make_executor(context: Any, kind: str | None = None) -> Any:
     return FastExecutor(context=context)
 
 
+#: Steady seconds a node on sim time waits for its first /clock before it says so.
+CLOCK_WAIT_S = 5.0
+
+
+class ClockWatch:
+    """
+    A node with ``use_sim_time: true`` and no ``/clock`` does nothing: say so, once.
+
+    After :data:`CLOCK_WAIT_S` on the steady clock without a tick it logs one warning
+    naming ``use_sim_time``; :attr:`missing` tells the node's diagnostics (WARN).
+    """
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        self.missing = False
+        self._start = time.monotonic()
+        self._timer = None
+        if node.get_parameter('use_sim_time').value:
+            self._timer = node.create_timer(0.5, self._check,
+                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _check(self) -> None:
+        if self.node.get_clock().now().nanoseconds > 0:
+            self.missing = False
+            self.node.destroy_timer(self._timer)
+            return
+        if not self.missing and time.monotonic() - self._start >= CLOCK_WAIT_S:
+            self.missing = True
+            self.node.get_logger().warning(
+                f'use_sim_time is true but no /clock arrived in {CLOCK_WAIT_S:g} s: nothing '
+                'happens until one does (start the simulator with publish_clock:=true, or '
+                'run this node with use_sim_time:=false)')
+
+
 def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
               executor_kind: str | None = None) -> None:
     """Init rclpy, spin the node until Ctrl-C or shutdown, clean up (see make_executor)."""
@@ -370,6 +405,8 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
     node = executor = None
     try:
         node = node_factory()
+        if not hasattr(node, 'clock_watch'):
+            node.clock_watch = ClockWatch(node)     # type: ignore[attr-defined]
         # Everything allocated so far (modules, the node, numba kernels) lives
         # for the whole run: keep it out of the collector, so that periodic
         # collections stay short and do not show up as gaps in the 100 Hz output.

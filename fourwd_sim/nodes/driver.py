@@ -6,7 +6,9 @@
 ``driver/input`` (geometry_msgs/Vector3Stamped: x steering rad, y
 acceleration m/s^2, stamp = the time it holds from). On sim time it
 publishes at every ``/clock`` tick (script time 0 = the first tick it sees),
-on wall time at ``publish_rate_hz`` once a reference model listens. It exits
+on wall time at ``publish_rate_hz`` once a ``reference_model`` or ``closed_loop`` node
+of its namespace is matched on ``driver/input`` (a recorder or any other listener does
+not start it: the car would miss the start of the script). It exits
 0 at the last input's time plus ``hold_s``, 2 with one line on a bad file.
 """
 from __future__ import annotations
@@ -26,6 +28,10 @@ from ..messages import stamp_to_seconds
 from ..params.node_settings import NODE_SPECS
 
 
+#: The nodes whose listening starts the script on the wall clock (they drive the car).
+LOOP_NODES = ('reference_model', 'closed_loop')
+
+
 class DriverNode(Node):
     """Publishes the script's held demands at each step of the node clock."""
 
@@ -43,6 +49,7 @@ class DriverNode(Node):
         self._pub_accel = self.create_publisher(Float64, topics.DRIVER_ACCELERATION, COMMAND_QOS)
         self._pub_input = self.create_publisher(Vector3Stamped, topics.DRIVER_INPUT, STATE_QOS)
         self._msg = Vector3Stamped()
+        self._input_topic = self.resolve_topic_name(topics.DRIVER_INPUT)
         if self.get_parameter('use_sim_time').value:
             self.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, CLOCK_QOS)
         else:
@@ -53,10 +60,17 @@ class DriverNode(Node):
     def _on_clock(self, msg: ClockMsg) -> None:
         self._play(stamp_to_seconds(msg.clock), msg.clock)
 
+    def _loop_listens(self) -> bool:
+        """Tell whether the car's reference model (or closed_loop) is matched on our input."""
+        infos = self.get_subscriptions_info_by_topic(self._input_topic)
+        ns = self.get_namespace()
+        loop = any(i.node_name in LOOP_NODES and i.node_namespace == ns for i in infos)
+        # every listener the graph shows is matched: the one of the loop too
+        return loop and self._pub_input.get_subscription_count() >= len(infos)
+
     def _on_timer(self) -> None:
-        if self._t0 is None and (self._pub_input.get_subscription_count() == 0
-                                 and self._pub_accel.get_subscription_count() == 0):
-            return   # nobody listens yet: the script starts when somebody does
+        if self._t0 is None and not self._loop_listens():
+            return   # the car's loop does not listen yet: the script starts when it does
         now = self.get_clock().now()
         self._play(now.nanoseconds * 1e-9, now.to_msg())
 

@@ -266,7 +266,10 @@ class ReferenceModelNode(Node):
     def _publish_diagnostics(self) -> None:
         r = self._runner
         t = r.t if r.t is not None else self._now()
-        if not math.isfinite(r.accel_time):
+        watch = getattr(self, 'clock_watch', None)
+        if watch is not None and watch.missing:
+            level, message = DiagnosticStatus.WARN, 'use_sim_time: no /clock yet'
+        elif not math.isfinite(r.accel_time):
             level, message = DiagnosticStatus.WARN, 'no driver demand yet'
         elif r.stale(t):
             level = DiagnosticStatus.WARN

@@ -87,14 +87,18 @@ class Spec:
             raise ParameterError(f'{self.key}: must be <= {self.high:g}, got {value!r}')
         return value
 
+    def _number(self, value: float) -> str:
+        # an integer parameter's bounds as integers: 1048576, not 1.04858e+06
+        return str(int(value)) if self.kind == INTEGER else f'{value:g}'
+
     def range_text(self) -> str:
         """Return the valid values as text, e.g. ``(0, 50]`` or ``steer | torque_only``."""
         if self.choices:
             return ' | '.join(self.choices)
         if self.low is None and self.high is None:
             return ''
-        lo = '-inf' if self.low is None else f'{self.low:g}'
-        hi = 'inf' if self.high is None else f'{self.high:g}'
+        lo = '-inf' if self.low is None else self._number(self.low)
+        hi = 'inf' if self.high is None else self._number(self.high)
         text = f"{'(' if self.low_open else '['}{lo}, {hi}]"
         return text + ' or .inf' if self.allow_inf else text
 

@@ -70,7 +70,7 @@ class Imu:
 
 @dataclass(frozen=True)
 class EncoderSample:
-    """Quantised wheel angles (rad, [FL, FR, RL, RR]) and speeds from ticks (rad/s) at t."""
+    """Quantised wheel angles (rad, accumulated, [FL, FR, RL, RR]) and speeds (rad/s) at t."""
 
     t: float
     angles: tuple[float, ...]
@@ -99,7 +99,7 @@ class Encoders:
         else:
             speeds = np.zeros(4)
         self._last = (t, ticks)
-        angles = np.mod(ticks * self.rad_per_tick, 2.0 * math.pi)
+        angles = ticks * self.rad_per_tick          # accumulated, as joint_states' angles
         return EncoderSample(t, tuple(float(a) for a in angles),
                              tuple(float(s) for s in speeds))
 

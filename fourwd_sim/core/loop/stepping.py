@@ -91,8 +91,8 @@ class SteppingSession:
                                      dt_s, parallel=False)
         self.dt_s = self.batch.dt_s
         self.steps = 0
-        self.wheel_angle = np.zeros((n, 4))
-        #: wheel angle not wrapped (rad, since start or reset): what an encoder counts
+        #: wheel angles (rad since the start, not wrapped: continuous joints), what
+        #: joint_states reports and an encoder counts; a reset does not move the wheels
         self.wheel_travel = np.zeros((n, 4))
         self.steering = np.zeros(n)
         self.torques = np.zeros((n, 4))
@@ -160,8 +160,6 @@ class SteppingSession:
         """
         for k in range(self.n_cars) if car is None else (self._car(car),):
             self.batch.set_state(k, self.initial_state(k, pose, speed_m_s))
-            self.wheel_angle[k] = 0.0
-            self.wheel_travel[k] = 0.0
             self.steering[k] = 0.0
             self.torques[k] = 0.0
             self.last_torque_time[k] = -math.inf
@@ -276,8 +274,6 @@ class SteppingSession:
             # wheel angle by the trapezoid rule over the chunk (outputs only)
             turned = 0.5 * (omega0 + omega1) * chunk * self.dt_s
             self.wheel_travel += turned
-            self.wheel_angle[:] = np.mod(self.wheel_angle + turned + math.pi,
-                                         2 * math.pi) - math.pi
         for k in range(self.n_cars):
             self.applied_input(k, self.time_s)   # what the outputs report from now on
             if self._ideal:

@@ -411,3 +411,40 @@ def test_absurd_speed_and_yaw_rate_targets_are_refused_by_both_nodes(context, wh
     for cls in (ClosedLoopNode, ReferenceModelNode):
         got = _rejections_seen(context(), cls, send, {f'rejected[{what}]': '1'})
         assert got.get(f'rejected[{what}]') == '1', (cls.__name__, got)
+
+
+def test_a_shadowed_command_line_value_is_found_with_the_value_in_force(config_dir) -> None:
+    from fourwd_sim.params.ros_args import shadowed
+
+    realistic = str(config_dir / 'model_car_realistic.yaml')
+    got = shadowed(['controller', '--ros-args', '--params-file', realistic, '-p',
+                    'feedback:=ground_truth', '-p', 'control_rate_hz:=50.0'], 'controller')
+    assert [(s.key, s.given, s.in_force, s.section) for s in got] == [
+        ('feedback', 'ground_truth', 'sensors', 'controller')]   # /** keys are not shadowing
+    got = shadowed(['simulator', '--ros-args', '-p', 'sensors.imu.rate_hz:=50.0',
+                    '--params-file', realistic], 'simulator', '/car1')
+    assert [(s.key, s.given, s.in_force) for s in got] == [('sensors.imu.rate_hz', 50.0, 100.0)]
+    # the same value, or no file, or a key only in /**: nothing to say
+    assert shadowed(['simulator', '--ros-args', '--params-file', realistic, '-p',
+                     'sensors.imu.rate_hz:=100.0'], 'simulator') == []
+    assert shadowed(['simulator', '--ros-args', '-p', 'initial_speed:=2.0'], 'simulator') == []
+    assert shadowed(['simulator', '--ros-args', '--params-file', realistic, '-p',
+                     'vehicle.mass:=4.0'], 'simulator') == []
+
+
+@pytest.mark.ros
+def test_each_node_says_when_its_file_section_beats_a_command_line_value(config_dir) -> None:
+    from ros_harness import Harness
+
+    h = Harness()
+    try:
+        realistic = config_dir / 'model_car_realistic.yaml'
+        h.start('controller', '-p', 'feedback:=ground_truth', params=realistic)
+        h.start('simulator', '-p', 'sensors.imu.rate_hz:=50.0', params=realistic)
+        for node, key, in_force in (('controller', 'feedback', "'sensors'"),
+                                    ('simulator', 'sensors.imu.rate_hz', '100.0')):
+            assert h.spin_until(lambda: f'-p {key}:=' in h.log(node), 30), h.log(node)
+            line = next(ln for ln in h.log(node).splitlines() if f'-p {key}:=' in ln)
+            assert f'in force: {in_force}' in line and f"'{node}' section" in line, line
+    finally:
+        h.close()

@@ -19,6 +19,7 @@ from ..errors import FourWDError, ParameterError
 from ..params.flat_keys import from_flat, MODEL_PREFIXES
 from ..params.model_params import ModelParams
 from ..params.node_settings import is_known_key, unknown_key_message
+from ..params.ros_args import shadowed
 from ..params.schema import by_key, DOUBLE, DOUBLE_ARRAY, INTEGER, Spec
 
 #: State outputs (odom, joint_states, tyre states, reference): reliable, so
@@ -77,6 +78,10 @@ def model_from_values(values: dict[str, Any]) -> ModelParams:
     return from_flat({k: v for k, v in values.items() if k.startswith(MODEL_PREFIXES)})
 
 
+#: The process's command line, for the checks of what it asked (set by spin_node).
+COMMAND_LINE: list[str] = []
+
+
 class ValidatedParameters:
     """
     Declares a node's parameters from the schema; validates, then applies, every change.
@@ -114,6 +119,13 @@ class ValidatedParameters:
         for key in getattr(node, '_parameter_overrides', {}):
             if not is_known_key(key):
                 node.get_logger().warning(unknown_key_message(key))
+        for sh in shadowed(COMMAND_LINE, node.get_name(), node.get_namespace()):
+            if sh.key in self.values and self.values[sh.key] != sh.given:
+                node.get_logger().warning(
+                    f"-p {sh.key}:={sh.given!r} has no effect: the '{sh.section}' section of "
+                    f"{sh.path} sets {sh.key} and a node's own section beats -p (rcl); in "
+                    f'force: {self.values[sh.key]!r}. To override it, give a second '
+                    f'--params-file after it with that section and key')
 
     def _candidate(self, params: Sequence[Parameter]) -> dict[str, Any]:
         candidate = dict(self.values)
@@ -396,6 +408,7 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import uninstall_signal_handlers
 
+    COMMAND_LINE[:] = list(sys.argv if args is None else args)
     try:
         rclpy.init(args=args)
     except Exception as exc:  # noqa: BLE001 - rcl's argument/params-file errors (RCLError)

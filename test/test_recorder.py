@@ -133,6 +133,10 @@ def test_sigkill_loses_at_most_a_flush_and_repair_makes_a_complete_bag(tmp_path,
     with Reader(bag) as r:          # rosbags (and ros2 bag) open it now
         # everything up to the last 0.2 s flush (+1 s idle before the kill): all of it
         assert r.message_count == 6 * n, (r.message_count, 6 * n)
+        # the QoS the publishers offered survive (they were written as []: a latched
+        # /tf_static or robot_description then replays volatile)
+        offered = {c.topic: c.ext.offered_qos_profiles for c in r.connections}
+    assert offered and all(offered.values()), offered
     data = read_bag(bag)
     for t in TOPICS:
         assert [_number(t, m) for _, m in data['/' + t]] == list(range(n)), t

@@ -1,7 +1,7 @@
 """Reading bags: rosbags for complete bags, the ``mcap`` package for ones cut short."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO, Iterable
 import warnings
@@ -30,6 +30,8 @@ class McapScan:
     schemas: dict[int, tuple[str, str, str]]      #: id -> (name, encoding, text)
     lost: str | None                              #: what was cut off; None: nothing
     lost_bytes: int = 0                           #: bytes after the last complete record
+    #: id -> the channel's offered QoS as rosbag2 stores it (YAML text; '' if none)
+    channel_qos: dict[int, str] = field(default_factory=dict)
 
 
 class _Counting:
@@ -61,6 +63,7 @@ def scan_mcap(path: Path) -> McapScan:
     channels: dict[int, tuple[str, str]] = {}
     messages: list[tuple[int, int, bytes]] = []
     schemas: dict[int, tuple[str, str, str]] = {}
+    qos: dict[int, str] = {}
     lost = None
     with path.open('rb') as f:
         if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
@@ -77,6 +80,7 @@ def scan_mcap(path: Path) -> McapScan:
                     schemas[rec.id] = (rec.name, rec.encoding, rec.data.decode())
                 elif isinstance(rec, Channel):
                     channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ('',))[0])
+                    qos[rec.id] = rec.metadata.get('offered_qos_profiles', '')
                 elif isinstance(rec, Message):
                     messages.append((rec.channel_id, rec.log_time, bytes(rec.data)))
         except Exception as exc:  # noqa: BLE001 - any damage ends the readable part
@@ -84,7 +88,7 @@ def scan_mcap(path: Path) -> McapScan:
                 lost = (f'{size - complete} bytes after the last complete record (offset '
                         f'{complete}) are lost: {type(exc).__name__}')
     # a writer stopped between records (SIGKILL after a flush) leaves no footer, loses nothing
-    return McapScan(channels, messages, schemas, lost, size - complete if lost else 0)
+    return McapScan(channels, messages, schemas, lost, size - complete if lost else 0, qos)
 
 
 def mcap_schemas(path: Path) -> dict[str, tuple[str, str]]:

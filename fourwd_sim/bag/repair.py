@@ -9,23 +9,52 @@ from .reader import BagError, scan_mcap
 from .writer import BagWriter
 
 
-def _mcap_messages(files: list[Path],
-                   lost: list[str]) -> Iterator[tuple[str, str, int, bytes]]:
+def offered_qos(text: str) -> list:
+    """
+    Return rosbag2's ``offered_qos_profiles`` text as rosbags ``Qos`` profiles ([]: none).
+
+    rosbags parses it (``rosbags.rosbag2.metadata.parse_qos``, inside the range setup.py
+    pins); if that is missing or refuses the text, [] (the profiles are then lost: said
+    by the caller).
+    """
+    if not text:
+        return []
+    try:
+        from rosbags.rosbag2.metadata import parse_qos
+    except ImportError:             # moved in another rosbags: the fence's fallback
+        return []
+    try:
+        return list(parse_qos(text))
+    except Exception:   # noqa: BLE001 - a damaged record: no profiles rather than no bag
+        return []
+
+
+def _mcap_messages(files: list[Path], lost: list[str],
+                   qos: dict[str, list]) -> Iterator[tuple[str, str, int, bytes]]:
     for f in files:
         scan = scan_mcap(f)
         if scan.lost:
             lost.append(f'{f.name}: {scan.lost}')
+        for cid, (topic, _) in scan.channels.items():
+            if topic not in qos or not qos[topic]:
+                qos[topic] = offered_qos(scan.channel_qos.get(cid, ''))
         for cid, t, raw in scan.messages:
             topic, msgtype = scan.channels.get(cid, ('', ''))
             if msgtype:
                 yield topic, msgtype, t, raw
 
 
-def _sqlite_messages(files: list[Path]) -> Iterator[tuple[str, str, int, bytes]]:
+def _sqlite_messages(files: list[Path],
+                     qos: dict[str, list]) -> Iterator[tuple[str, str, int, bytes]]:
     for f in files:
         with sqlite3.connect(f'file:{f}?mode=ro', uri=True) as db:
-            topics = {i: (name, kind) for i, name, kind in
-                      db.execute('SELECT id, name, type FROM topics')}
+            columns = {row[1] for row in db.execute('PRAGMA table_info(topics)')}
+            offered = 'offered_qos_profiles' if 'offered_qos_profiles' in columns else "''"
+            topics = {}
+            for i, name, kind, text in db.execute(
+                    f'SELECT id, name, type, {offered} FROM topics'):
+                topics[i] = (name, kind)
+                qos[name] = qos.get(name) or offered_qos(text or '')
             for tid, t, raw in db.execute(
                     'SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp'):
                 yield (*topics[tid], t, bytes(raw))
@@ -52,13 +81,15 @@ def repair_bag(path: str | Path) -> tuple[Path, int, list[str]]:
         raise BagError(f'{damaged}: exists already; move it away first')
     path.rename(damaged)
     lost: list[str] = []
-    messages = (_mcap_messages(sorted(damaged.glob('*.mcap')), lost) if mcap
-                else _sqlite_messages(sorted(damaged.glob('*.db3'))))
+    qos: dict[str, list] = {}       # topic -> the QoS its publishers offered (the MCAP's)
+    messages = (_mcap_messages(sorted(damaged.glob('*.mcap')), lost, qos) if mcap
+                else _sqlite_messages(sorted(damaged.glob('*.db3')), qos))
     bag = BagWriter(path, 'mcap' if mcap else 'sqlite3')
     n = 0
     try:
         for topic, msgtype, t, raw in sorted(messages, key=lambda m: m[2]):
-            bag.add_topic(topic, msgtype)
+            # kept: a latched /tf_static or robot_description replays latched again
+            bag.add_topic(topic, msgtype, qos.get(topic, []))
             bag.write(topic, t, raw)
             n += 1
     finally:

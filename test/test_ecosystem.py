@@ -324,12 +324,37 @@ def test_cmd_vel_reaches_the_commanded_speed_and_yaw_rate(ros) -> None:
 
 @pytest.mark.ros
 def test_unstamped_twist_when_asked_for(ros) -> None:
-    odom, _ = start_loop(ros, '-p', 'cmd_vel_stamped:=false')
+    odom, _ = start_loop(ros, '-p', 'cmd_vel_type:=plain')
     pub = ros.publisher(Twist, 'cmd_vel')
     cmd = Twist()
     cmd.linear.x = 1.5
     settle(ros, odom, lambda: pub.publish(cmd), 3.0, steady_at(1.5, 0.01))
     assert speed(odom[-1][1]) == pytest.approx(1.5, rel=0.02)
+
+
+@pytest.mark.ros
+def test_cmd_vel_takes_the_type_of_its_first_publisher(ros) -> None:
+    # Jazzy's teleop_twist_keyboard publishes a plain Twist unless stamped:=true: by
+    # default (cmd_vel_type auto) it drives the car, and the other type is warned about
+    odom, _ = start_loop(ros)
+    pub = ros.publisher(Twist, 'cmd_vel')
+    cmd = Twist()
+    cmd.linear.x = 1.5
+    settle(ros, odom, lambda: pub.publish(cmd), 3.0, steady_at(1.5, 0.01))
+    assert speed(odom[-1][1]) == pytest.approx(1.5, rel=0.02)
+    log = ros.log('reference_model')
+    assert 'cmd_vel_type auto' in log and 'geometry_msgs/msg/Twist' in log, log
+    assert 'its messages are ignored' not in log       # no warning about the one it took
+
+
+@pytest.mark.ros
+def test_the_deprecated_cmd_vel_stamped_still_works_and_says_so(ros) -> None:
+    odom, _ = start_loop(ros, '-p', 'cmd_vel_stamped:=false')
+    pub = ros.publisher(Twist, 'cmd_vel')
+    cmd = Twist()
+    cmd.linear.x = 1.0
+    settle(ros, odom, lambda: pub.publish(cmd), 3.0, steady_at(1.0, 0.01))
+    assert 'cmd_vel_stamped is deprecated' in ros.log('reference_model')
 
 
 @pytest.mark.ros

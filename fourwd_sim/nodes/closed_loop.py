@@ -26,7 +26,7 @@ from typing import Any
 
 from ackermann_msgs.msg import AckermannDriveStamped
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import Twist, TwistStamped, Vector3Stamped
+from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -35,9 +35,9 @@ from sensor_msgs.msg import Imu as ImuMsg, JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 from tf2_msgs.msg import TFMessage
 
-from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, model_from_values,
-                     RejectionLog, spin_node, STATE_QOS, TF_QOS, ValidatedParameters,
-                     warn_throttled, watched)
+from .common import (CLOCK_QOS, cmd_vel_mode, CmdVelSubscriber, COMMAND_QOS, DIAGNOSTICS_QOS,
+                     LATCHED_QOS, model_from_values, RejectionLog, spin_node, STATE_QOS,
+                     TF_QOS, ValidatedParameters, warn_throttled, watched)
 from .controller import config_from_values
 from .. import topics
 from ..core.loop.driver_inputs import (acceleration_problem, demand_problem,
@@ -113,8 +113,8 @@ class _CarLoop:
             # the driver executable's demands (their stamps are another clock's: held as
             # they arrive); a driver on the wall clock starts when this is matched
             sub(Vector3Stamped, name(topics.DRIVER_INPUT), self._on_input, STATE_QOS)
-            sub(TwistStamped if v['cmd_vel_stamped'] else Twist, name(topics.CMD_VEL),
-                self._on_cmd_vel, COMMAND_QOS)
+            self.cmd_vel = CmdVelSubscriber(node, name(topics.CMD_VEL), self._on_cmd_vel,
+                                            COMMAND_QOS, cmd_vel_mode(node, v), None)
             sub(AckermannDriveStamped, name(topics.DRIVE), self._on_drive, COMMAND_QOS)
 
     # the reference model's checks (core.loop.driver_inputs), counted in diagnostics

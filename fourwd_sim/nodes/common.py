@@ -291,6 +291,77 @@ class TopicWatch:
                     f'{expected}: its messages are ignored')
 
 
+CMD_VEL_TYPES = {'stamped': 'geometry_msgs/msg/TwistStamped', 'plain': 'geometry_msgs/msg/Twist'}
+
+
+def cmd_vel_mode(node: Node, values: dict[str, Any]) -> str:
+    """Return ``cmd_vel_type`` (auto, stamped, plain); the deprecated alias if given."""
+    mode = values['cmd_vel_type']
+    if 'cmd_vel_stamped' in getattr(node, '_parameter_overrides', {}):
+        node.get_logger().warning('cmd_vel_stamped is deprecated: use cmd_vel_type '
+                                  '(stamped | plain | auto)')
+        if mode == 'auto':
+            mode = 'stamped' if values['cmd_vel_stamped'] else 'plain'
+    return mode
+
+
+class CmdVelSubscriber:
+    """
+    The ``cmd_vel`` subscription of a node, as TwistStamped, Twist, or the type first seen.
+
+    ``auto``: subscribed as TwistStamped (the Jazzy convention) until the first publisher
+    appears in the graph (looked at on the steady clock); a plain Twist one makes it
+    resubscribe as Twist. From then on the node's :class:`TopicWatch` warns about
+    publishers of the other type.
+    """
+
+    def __init__(self, node: Node, topic: str, callback: Callable[[Any], None], qos: Any,
+                 mode: str, watch: 'TopicWatch | None') -> None:
+        self._node, self._topic, self._callback, self._qos = node, topic, callback, qos
+        self._watch = watch
+        self.mode = mode
+        self._timer = None
+        self._sub = None
+        if mode == 'auto':
+            self._resolved = node.resolve_topic_name(topic)
+            self._subscribe('stamped', watched=False)
+            self._timer = node.create_timer(0.2, self._look,
+                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+        else:
+            self._subscribe(mode)
+
+    def _subscribe(self, mode: str, watched: bool = True) -> None:
+        from geometry_msgs.msg import Twist, TwistStamped
+
+        kind = TwistStamped if mode == 'stamped' else Twist
+        if self._sub is not None:
+            self._node.destroy_subscription(self._sub)
+        if self._watch is not None and watched:
+            self._watch.expect(self._topic, kind)
+        events = self._watch.events(self._topic) if self._watch is not None else None
+        self._sub = self._node.create_subscription(kind, self._topic, self._callback,
+                                                   self._qos, event_callbacks=events)
+        self.mode = mode
+
+    def _look(self) -> None:
+        try:
+            infos = self._node.get_publishers_info_by_topic(self._resolved)
+        except Exception:  # noqa: BLE001 - the context is going down
+            return
+        for info in infos:
+            for mode, name in CMD_VEL_TYPES.items():
+                if info.topic_type == name:
+                    self._node.destroy_timer(self._timer)
+                    self._node.get_logger().info(
+                        f"cmd_vel_type auto: '{self._resolved}' as {name} (the type of "
+                        f"'{info.node_name}')")
+                    if mode != 'stamped':
+                        self._subscribe(mode)           # Twist: subscribe again as that
+                    elif self._watch is not None:
+                        self._watch.expect(self._topic, self._sub.msg_type)
+                    return
+
+
 def _die(message: str) -> None:
     """One line on stderr and exit code 2 (bad parameters file, value or setting)."""
     import rclpy

@@ -26,7 +26,7 @@ from typing import Any, Mapping
 
 from ackermann_msgs.msg import AckermannDriveStamped
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import Twist, TwistStamped, Vector3Stamped
+from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -34,8 +34,9 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, model_from_values, RejectionLog,
-                     spin_node, STATE_QOS, TopicWatch, ValidatedParameters, warn_throttled)
+from .common import (CLOCK_QOS, cmd_vel_mode, CmdVelSubscriber, COMMAND_QOS, DIAGNOSTICS_QOS,
+                     model_from_values, RejectionLog, spin_node, STATE_QOS, TopicWatch,
+                     ValidatedParameters, warn_throttled)
 from .. import topics
 from ..core.control.reference import ReferenceGenerator
 from ..core.loop.driver_inputs import (acceleration_problem, demand_problem, steering_problem,
@@ -79,12 +80,12 @@ class ReferenceModelNode(Node):
         self._source = ''
         self._switch_log = Throttle(5.0)
         self.topic_watch = watch = TopicWatch(self)
-        twist = TwistStamped if v['cmd_vel_stamped'] else Twist
+        self._cmd_vel = CmdVelSubscriber(self, topics.CMD_VEL, self._on_cmd_vel, COMMAND_QOS,
+                                         cmd_vel_mode(self, v), watch)
         for topic, kind, callback, qos in (
                 (topics.DRIVER_STEERING, Float64, self._on_steering, COMMAND_QOS),
                 (topics.DRIVER_ACCELERATION, Float64, self._on_accel, COMMAND_QOS),
                 (topics.DRIVER_INPUT, Vector3Stamped, self._on_input, STATE_QOS),
-                (topics.CMD_VEL, twist, self._on_cmd_vel, COMMAND_QOS),
                 (topics.DRIVE, AckermannDriveStamped, self._on_drive, COMMAND_QOS)):
             watch.expect(topic, kind)
             self.create_subscription(kind, topic, callback, qos,

@@ -96,9 +96,14 @@ REFERENCE_MODEL_SPECS = (
          high=3600.0),
     Spec('driver_timeout_deceleration', DOUBLE, 2.0, 'm/s^2',
          'deceleration of the reference after the driver timeout', low=0.1, high=100.0),
+    Spec('cmd_vel_type', STRING, 'auto', '',
+         'type of cmd_vel: stamped (geometry_msgs/TwistStamped, Jazzy ros2_control and Nav2), '
+         'plain (geometry_msgs/Twist, teleop_twist_keyboard without stamped:=true), auto '
+         '(the type of the first publisher seen; a publisher of the other type is warned '
+         'about)', choices=('auto', 'stamped', 'plain'), read_only=True),
     Spec('cmd_vel_stamped', BOOL, True, '',
-         'cmd_vel is geometry_msgs/TwistStamped (Jazzy ros2_control and Nav2); false: '
-         'geometry_msgs/Twist', read_only=True),
+         'deprecated alias of cmd_vel_type (true: stamped, false: plain), used only when '
+         'given and cmd_vel_type is auto', read_only=True),
 )
 
 #: Valid values of the controller's ``feedback``.

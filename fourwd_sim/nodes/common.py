@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import sys
 import time
 from typing import Any, Callable, Iterable, Sequence
@@ -464,6 +465,28 @@ class ClockWatch:
                 'run this node with use_sim_time:=false)')
 
 
+#: Set once SIGINT or SIGTERM arrived (see _note_stop_signals).
+STOP_ASKED = False
+
+
+def _note_stop_signals() -> None:
+    """
+    Remember a SIGINT/SIGTERM before rclpy's handlers chain to Python's.
+
+    A KeyboardInterrupt raised while pybind11 converts a message (``take_message``) comes
+    out as a RuntimeError ("Unable to convert call argument") with the context still up:
+    without this the node took its own Ctrl-C for a crash and exited 1 (1 in ~30 stops of
+    the restart tests).
+    """
+    def stop(signum: int, frame: Any) -> None:
+        global STOP_ASKED
+        STOP_ASKED = True
+        raise KeyboardInterrupt
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, stop)
+
+
 def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
               executor_kind: str | None = None) -> None:
     """Init rclpy, spin the node until Ctrl-C or shutdown, clean up (see make_executor)."""
@@ -480,6 +503,7 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
     from rclpy.signals import uninstall_signal_handlers
 
     COMMAND_LINE[:] = list(sys.argv if args is None else args)
+    _note_stop_signals()
     try:
         rclpy.init(args=args)
     except Exception as exc:  # noqa: BLE001 - rcl's argument/params-file errors (RCLError)
@@ -509,7 +533,7 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
         # SIGINT/SIGTERM shut the context down while a callback was using it
         # (e.g. a graph query): that is the shutdown asked for, not a crash.
         # With the context still up, it is a real error and propagates.
-        if node is None or node.context.ok():
+        if node is None or (node.context.ok() and not STOP_ASKED):
             raise
     finally:
         # rclpy's signal thread triggers the executors' SIGINT guard conditions from a

@@ -358,6 +358,34 @@ def test_two_cars_on_one_clock_and_an_undriven_car_stays_at_rest(ros, tmp_path) 
     assert (c2.pose.pose.position.x, c2.pose.pose.position.y) == (0.0, 1.0)
 
 
+def test_an_uncommanded_car_with_its_loop_holds_the_others_unless_told(ros, tmp_path) -> None:
+    # cars [car1, car2], reference model and controller under both, a driver only for car1:
+    # by default (wait_for_driver) car2's loop waits for its driver and the simulator says
+    # so, naming car2; with wait_for_driver:=false car2 brakes to rest and both cars run
+    drive = script(tmp_path, 'inputs:\n  - {t: 0.0, acceleration: 1.0}\n')
+    o1 = ros.collect(Odometry, 'car1/odom')
+    o2 = ros.collect(Odometry, 'car2/odom')
+    ros.start('simulator', *LOCKSTEP, '-p', 'cars:=[car1, car2]')
+    for car in ('car1', 'car2'):
+        ns = ('-r', f'__ns:=/{car}')
+        ros.start('reference_model', *SIM_TIME, *ns, key=f'ref_{car}')
+        ros.start('controller', *SIM_TIME, *ns, key=f'ctrl_{car}')
+    assert ros.spin_until(lambda: o1 and o2, 30)
+    ros.start('driver', *SIM_TIME, '-r', '__ns:=/car1', '-p', f'scenario:={drive}', '-p',
+              'hold_s:=30.0', params=None)
+    assert ros.spin_until(lambda: 'waiting for /car2/cmd/wheel_torques' in ros.log('simulator'),
+                          20), ros.log('simulator')
+    assert 'wait_for_driver' in ros.log('simulator')
+    assert t_of(o1[-1][1]) == 0.0                             # held at the start
+    ros.stop('ref_car2')
+    ros.start('reference_model', *SIM_TIME, '-r', '__ns:=/car2', '-p',
+              'wait_for_driver:=false', key='ref_car2_free')
+    assert ros.spin_until(lambda: t_of(o1[-1][1]) >= 2.0, 60), ros.log('simulator')
+    assert speed(o1[-1][1]) > 1.0                             # car1 drives
+    assert ros.spin_until(lambda: t_of(o2[-1][1]) >= 2.0, 30)
+    assert speed(o2[-1][1]) < 1e-3                            # car2 stays at rest
+
+
 def test_a_second_clock_and_sim_time_without_a_clock_are_refused(ros) -> None:
     pub = ros.publisher(Clock, '/clock')
     assert pub is not None

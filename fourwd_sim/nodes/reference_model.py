@@ -66,7 +66,7 @@ class ReferenceModelNode(Node):
         self._runner = ReferenceRunner(
             ReferenceGenerator(model_from_values(v), v['initial_speed']),
             1.0 / v['publish_rate_hz'], v['driver_timeout_s'], v['driver_timeout_deceleration'],
-            v['max_acceleration'], wait_for_first_demand=self._sim)
+            v['max_acceleration'], wait_for_first_demand=self._sim and v['wait_for_driver'])
         self._gen = self._runner.gen
         self._rejections = RejectionLog(self)
         self._target = None                  # newest node-clock time to advance to (s)

@@ -488,8 +488,13 @@ class SimulatorNode(Node):
         if self._warn.should_log('lockstep', 'waiting', now):
             who = (', '.join(self._ports[k].cmd_topics[0] for k in waiting) if waiting
                    else f'a publisher on {self._ports[0].cmd_topics[0]}')
+            hint = ''
+            if waiting and self._gate.steps == 0:
+                # the usual reason at the start: a reference model waits for its driver
+                hint = (' (its controller waits for its reference; a reference model waits '
+                        'for its driver unless wait_for_driver:=false)')
             self.get_logger().info(f'lockstep at t = {self._session.time_s:.3f} s: waiting '
-                                   f'for {who}')
+                                   f'for {who}{hint}')
 
     def _publish(self, again: bool = False) -> None:
         """Publish the current state (``again``: the same messages, sensors not sampled)."""

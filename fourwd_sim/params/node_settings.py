@@ -96,6 +96,11 @@ REFERENCE_MODEL_SPECS = (
          high=3600.0),
     Spec('driver_timeout_deceleration', DOUBLE, 2.0, 'm/s^2',
          'deceleration of the reference after the driver timeout', low=0.1, high=100.0),
+    Spec('wait_for_driver', BOOL, True, '',
+         'on sim time: publish nothing before the first driver demand (a lockstep loop then '
+         'starts with its driver, in any start order); false: step from the first tick '
+         'under the driver timeout, so a car nobody drives brakes to rest and never holds '
+         'the other cars of a lockstep simulator', read_only=True),
     Spec('cmd_vel_type', STRING, 'auto', '',
          'type of cmd_vel: stamped (geometry_msgs/TwistStamped, Jazzy ros2_control and Nav2), '
          'plain (geometry_msgs/Twist, teleop_twist_keyboard without stamped:=true), auto '
@@ -162,9 +167,10 @@ TELEOP_SPECS = (
 
 #: Simulator settings that have no meaning in the one-process loop (one car, on sim time).
 _NOT_IN_CLOSED_LOOP = ('publish_clock', 'publish_map_odom_tf', 'map_frame_id',
-                       'publish_markers', 'markers_rate_hz')
+                       'publish_markers', 'markers_rate_hz', 'wait_for_driver')
 CLOSED_LOOP_SPECS = (tuple(s for s in SIMULATOR_SPECS if s.key not in _NOT_IN_CLOSED_LOOP)
-                     + REFERENCE_MODEL_SPECS + tuple(
+                     + tuple(s for s in REFERENCE_MODEL_SPECS if s.key not in _NOT_IN_CLOSED_LOOP)
+                     + tuple(
                          s for s in CONTROLLER_NODE_SPECS if s.key not in _NOT_IN_CLOSED_LOOP)
                      + DRIVER_SPECS + (
     Spec('wait_for_observers', INTEGER, 0, '', 'start the loop once this many subscriptions '

@@ -11,9 +11,11 @@ from typing import Any, Callable, Iterable, Sequence
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
 
 from ..core.loop.timekeeping import clock_conflict, Throttle
 from ..errors import FourWDError, ParameterError
@@ -32,6 +34,15 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
+#: The driver's stamped input: as STATE_QOS, with a 1 s AUTOMATIC liveliness lease, so
+#: that a killed driver is known gone within a second (not the 20 s DDS lease) and a
+#: lockstep reference model steps on under its driver timeout.
+DRIVER_LEASE_S = 1.0
+DRIVER_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                              reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE,
+                              liveliness=LivelinessPolicy.AUTOMATIC,
+                              liveliness_lease_duration=Duration(seconds=DRIVER_LEASE_S))
 #: /clock as rclpy's time source subscribes to it (best effort is compatible).
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE)

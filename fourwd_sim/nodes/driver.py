@@ -20,7 +20,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
 
-from .common import CLOCK_QOS, COMMAND_QOS, spin_node, STATE_QOS, ValidatedParameters
+from .common import CLOCK_QOS, COMMAND_QOS, DRIVER_INPUT_QOS, spin_node, ValidatedParameters
 from .. import topics
 from ..core.loop.driver_script import load_driver_script
 from ..errors import FourWDError
@@ -47,7 +47,8 @@ class DriverNode(Node):
         self._t0: float | None = None
         self._pub_steer = self.create_publisher(Float64, topics.DRIVER_STEERING, COMMAND_QOS)
         self._pub_accel = self.create_publisher(Float64, topics.DRIVER_ACCELERATION, COMMAND_QOS)
-        self._pub_input = self.create_publisher(Vector3Stamped, topics.DRIVER_INPUT, STATE_QOS)
+        self._pub_input = self.create_publisher(Vector3Stamped, topics.DRIVER_INPUT,
+                                                DRIVER_INPUT_QOS)
         self._msg = Vector3Stamped()
         self._input_topic = self.resolve_topic_name(topics.DRIVER_INPUT)
         if self.get_parameter('use_sim_time').value:

@@ -35,8 +35,8 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from .common import (CLOCK_QOS, cmd_vel_mode, CmdVelSubscriber, COMMAND_QOS, DIAGNOSTICS_QOS,
-                     model_from_values, RejectionLog, spin_node, STATE_QOS, TopicWatch,
-                     ValidatedParameters, warn_throttled)
+                     DRIVER_INPUT_QOS, DRIVER_LEASE_S, model_from_values, RejectionLog,
+                     spin_node, STATE_QOS, TopicWatch, ValidatedParameters, warn_throttled)
 from .. import topics
 from ..core.control.reference import ReferenceGenerator
 from ..core.loop.driver_inputs import (acceleration_problem, demand_problem, steering_problem,
@@ -77,6 +77,7 @@ class ReferenceModelNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                DIAGNOSTICS_QOS)
         self._input_topic = self.resolve_topic_name(topics.DRIVER_INPUT)
+        self._drivers_alive: int | None = None     # None: no liveliness news yet
         self._source = ''
         self._switch_log = Throttle(5.0)
         self.topic_watch = watch = TopicWatch(self)
@@ -85,11 +86,13 @@ class ReferenceModelNode(Node):
         for topic, kind, callback, qos in (
                 (topics.DRIVER_STEERING, Float64, self._on_steering, COMMAND_QOS),
                 (topics.DRIVER_ACCELERATION, Float64, self._on_accel, COMMAND_QOS),
-                (topics.DRIVER_INPUT, Vector3Stamped, self._on_input, STATE_QOS),
+                (topics.DRIVER_INPUT, Vector3Stamped, self._on_input, DRIVER_INPUT_QOS),
                 (topics.DRIVE, AckermannDriveStamped, self._on_drive, COMMAND_QOS)):
             watch.expect(topic, kind)
-            self.create_subscription(kind, topic, callback, qos,
-                                     event_callbacks=watch.events(topic))
+            events = watch.events(topic)
+            if topic == topics.DRIVER_INPUT:
+                events.liveliness = self._on_driver_liveliness
+            self.create_subscription(kind, topic, callback, qos, event_callbacks=events)
         self.create_service(Trigger, topics.NODE_RESET, self._on_reset)
         self.create_service(Trigger, topics.NODE_RESET_AT_REST, self._on_reset_at_rest)
         self._odom_speed: float | None = None      # the car's speed before the first step
@@ -195,6 +198,15 @@ class ReferenceModelNode(Node):
         self._runner.demand_stamped(stamp_to_seconds(msg.header.stamp), s, a)
         self._advance()
 
+    def _on_driver_liveliness(self, event: Any) -> None:
+        alive = int(event.alive_count)
+        if alive == 0 and self._drivers_alive:
+            self.get_logger().warning(
+                f'the driver on {self._input_topic} is gone (its {DRIVER_LEASE_S:g} s '
+                'liveliness lease ran out): stepping on under the driver timeout')
+        self._drivers_alive = alive
+        self._advance()
+
     def _on_odom(self, raw: bytes) -> None:
         if not self._odom_wanted:
             return                      # raw bytes, not read: almost free
@@ -227,7 +239,11 @@ class ReferenceModelNode(Node):
                 r.gen.reset(self._odom_speed)
             self._odom_wanted = False
         before = r.t
-        stamped = self._sim and self.count_publishers(self._input_topic) > 0
+        # a stamped source holds each step until its demand is in; a driver whose lease
+        # ran out (killed) is gone though the graph still lists it (the one wall-clock
+        # decision of lockstep: the reference then steps on under the driver timeout)
+        stamped = self._sim and self.count_publishers(self._input_topic) > 0 and \
+            self._drivers_alive != 0
         try:
             sample = r.advance(self._target, stamped)
         except InputError as exc:   # cannot happen with validated inputs; never crash

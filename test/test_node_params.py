@@ -152,7 +152,7 @@ def test_run_time_changes_are_validated_then_applied(context) -> None:
         for name, value, needle in (('vehicle.mass', -1.0, 'vehicle.mass'),
                                     ('vehicle.mass', 'heavy', 'vehicle.mass: must be a number'),
                                     ('tyre.surface', 'lava', "unknown value 'lava'"),
-                                    ('tyre.c1', 1.0, 'tyre.c2: missing'),
+                                    ('tyre.c1', 0.001, 'initial slope'),   # c2, c3: dry's
                                     ('physics_rate_hz', 500, 'read-only')):
             res = node.set_parameters([Parameter(name, value=value)])[0]
             assert not res.successful and needle in res.reason, (name, res.reason)
@@ -446,5 +446,46 @@ def test_each_node_says_when_its_file_section_beats_a_command_line_value(config_
             assert h.spin_until(lambda: f'-p {key}:=' in h.log(node), 30), h.log(node)
             line = next(ln for ln in h.log(node).splitlines() if f'-p {key}:=' in ln)
             assert f'in force: {in_force}' in line and f"'{node}' section" in line, line
+    finally:
+        h.close()
+
+
+@pytest.mark.ros
+def test_the_tyre_keys_at_run_time_go_both_ways_and_unknown_keys_are_named() -> None:
+    # tyre.c1/c2/c3 could only be set together (ros2 param set sets one at a time), and
+    # afterwards tyre.surface reported success and was ignored; an unknown key was refused
+    # with 'undeclared parameter(s): []'
+    import yaml
+    from ros_harness import Harness
+    from rcl_interfaces.srv import GetParameters
+    from std_msgs.msg import String
+
+    def tyre(msg) -> dict:
+        flat = yaml.safe_load(msg.data)
+        return {k: v for k, v in flat.items() if k.startswith('tyre.')}
+
+    h = Harness()
+    try:
+        cars = h.collect(String, 'model_parameters')
+        h.start('simulator')
+        assert h.spin_until(lambda: cars, 30)
+        assert [r.successful for r in h.set_params('simulator', **{'tyre.c1': 1.5})] == [True]
+        assert h.spin_until(lambda: tyre(cars[-1][1]) == {
+            'tyre.c1': 1.5, 'tyre.c2': 23.99, 'tyre.c3': 0.52}, 10), tyre(cars[-1][1])
+        assert [r.successful for r in h.set_params('simulator', **{'tyre.surface': 'ice'})] \
+            == [True]
+        assert h.spin_until(lambda: tyre(cars[-1][1]) == {'tyre.surface': 'ice'}, 10)
+        # and the ROS parameters say the same: the curve is unset again
+        client = h.node.create_client(GetParameters, 'simulator/get_parameters')
+        assert h.spin_until(client.service_is_ready, 10)
+
+        def got():
+            future = client.call_async(GetParameters.Request(names=['tyre.c1', 'tyre.surface']))
+            assert h.spin_until(future.done, 10)
+            return future.result().values
+        assert h.spin_until(lambda: got()[0].type == 0, 5)      # PARAMETER_NOT_SET
+        assert got()[1].string_value == 'ice'
+        (bad,) = h.set_params('simulator', **{'vehicle.mas': 3.0})
+        assert not bad.successful and 'vehicle.mass' in bad.reason, bad.reason
     finally:
         h.close()

@@ -220,7 +220,7 @@ class ClosedLoopNode(Node):
     """Every car's whole loop, one period per step; observers see the three nodes' topics."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('closed_loop', **kwargs)
+        super().__init__('closed_loop', **{'allow_undeclared_parameters': True, **kwargs})
         self._params = ValidatedParameters(self, NODE_SPECS['closed_loop'], self._validate,
                                            self._on_params)
         v = self._params.values

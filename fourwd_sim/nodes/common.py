@@ -19,7 +19,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSPro
 
 from ..core.loop.timekeeping import clock_conflict, Throttle
 from ..errors import FourWDError, ParameterError
-from ..params.flat_keys import from_flat, MODEL_PREFIXES
+from ..params.flat_keys import from_flat, MODEL_PREFIXES, TYRE_CURVE_KEYS, tyre_rule
 from ..params.model_params import ModelParams
 from ..params.node_settings import is_known_key, unknown_key_message
 from ..params.ros_args import shadowed
@@ -90,6 +90,9 @@ def model_from_values(values: dict[str, Any]) -> ModelParams:
     return from_flat({k: v for k, v in values.items() if k.startswith(MODEL_PREFIXES)})
 
 
+#: Parameters rclpy declares itself on every node.
+ROS_OWN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+
 #: The process's command line, for the checks of what it asked (set by spin_node).
 COMMAND_LINE: list[str] = []
 
@@ -144,15 +147,21 @@ class ValidatedParameters:
         for p in params:
             spec = self._specs.get(p.name)
             if spec is None:
+                if self._ready and p.name not in ROS_OWN_PARAMETERS and \
+                        not p.name.startswith('qos_overrides.'):
+                    raise ParameterError(unknown_key_message(p.name) if not is_known_key(
+                        p.name) else f'{p.name}: not a parameter of this node')
                 continue  # e.g. use_sim_time: not ours
-            if p.value is None and self._ready:
+            if p.value is None and self._ready and p.name not in TYRE_CURVE_KEYS:
                 raise ParameterError(f'{p.name}: cannot be unset at run time')
             value = p.value
             if value is None and isinstance(spec.default, (list, tuple)):
                 value = list(spec.default)   # an empty list declared unset
-            candidate[p.name] = spec.check(value)
+            candidate[p.name] = value if value is None else spec.check(value)
         for key, spec in self._specs.items():
             candidate.setdefault(key, spec.default)
+        if self._ready and TYRE_CURVE_KEYS[0] in self._specs:
+            candidate = tyre_rule(candidate, (p.name for p in params))
         return candidate
 
     def _on_set(self, params: Sequence[Parameter]) -> SetParametersResult:
@@ -170,6 +179,23 @@ class ValidatedParameters:
         self.values = candidate
         if changed and self._ready and self._on_change is not None:
             self._on_change(candidate)
+        if self._ready:
+            self._follow_up(candidate)
+
+    def _follow_up(self, values: dict[str, Any]) -> None:
+        """Show the keys a rule changed (the tyre curve) as ROS parameters too, next turn."""
+        node = self._node
+        stale = [k for k in TYRE_CURVE_KEYS if k in self._specs
+                 and node.get_parameter(k).value != values[k]]
+        if not stale:
+            return
+        update = [Parameter(k, Parameter.Type.NOT_SET) if values[k] is None else
+                  Parameter(k, value=values[k]) for k in stale]
+
+        def once() -> None:
+            node.destroy_timer(timer)
+            node.set_parameters_atomically(update)
+        timer = node.create_timer(0.0, once, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 def _ros_default(spec: Spec) -> Any:

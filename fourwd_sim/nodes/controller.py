@@ -57,7 +57,7 @@ class ControllerNode(Node):
     """Thin shell: messages to arrays, one law update per scheduled job, arrays to messages."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('controller', **kwargs)
+        super().__init__('controller', **{'allow_undeclared_parameters': True, **kwargs})
         self._params = ValidatedParameters(self, NODE_SPECS['controller'], self._validate,
                                            self._on_params)
         v = self._params.values

@@ -36,7 +36,7 @@ class DriverNode(Node):
     """Publishes the script's held demands at each step of the node clock."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('driver', **kwargs)
+        super().__init__('driver', **{'allow_undeclared_parameters': True, **kwargs})
         self._params = ValidatedParameters(self, NODE_SPECS['driver'], lambda values: None)
         v = self._params.values
         if not v['scenario']:

@@ -91,7 +91,7 @@ class RecorderNode(Node):
     """Raw subscriptions straight into a bag; topics appearing later are picked up."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('recorder', **kwargs)
+        super().__init__('recorder', **{'allow_undeclared_parameters': True, **kwargs})
         self._params = ValidatedParameters(self, NODE_SPECS['recorder'], lambda values: None,
                                            self._on_params)
         v = self._params.values

@@ -58,7 +58,7 @@ class ReferenceModelNode(Node):
     """Integrates the chapter 3 model from the driver's demands."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('reference_model', **kwargs)
+        super().__init__('reference_model', **{'allow_undeclared_parameters': True, **kwargs})
         self._params = ValidatedParameters(self, NODE_SPECS['reference_model'],
                                            lambda v: model_from_values(v), self._on_params)
         v = self._params.values

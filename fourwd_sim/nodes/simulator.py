@@ -262,7 +262,7 @@ class SimulatorNode(Node):
     """Thin shell: messages in, one core call per tick, messages out."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('simulator', **kwargs)
+        super().__init__('simulator', **{'allow_undeclared_parameters': True, **kwargs})
         self._params = ValidatedParameters(self, NODE_SPECS['simulator'], self._validate,
                                            self._on_params)
         v = self._params.values

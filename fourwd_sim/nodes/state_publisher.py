@@ -39,7 +39,7 @@ class StatePublisherNode(Node):
     """joint_states in, /tf out; the description and fixed joints latched."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('state_publisher', **kwargs)
+        super().__init__('state_publisher', **{'allow_undeclared_parameters': True, **kwargs})
         self._params = ValidatedParameters(self, NODE_SPECS['state_publisher'], self._validate)
         v = self._params.values
         self._prefix = v['frame_prefix']

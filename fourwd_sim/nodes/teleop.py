@@ -29,7 +29,7 @@ class TeleopNode(Node):
     """Reads keys without blocking the executor; publishes the command at a fixed rate."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('teleop', **kwargs)
+        super().__init__('teleop', **{'allow_undeclared_parameters': True, **kwargs})
         self._params = ValidatedParameters(self, NODE_SPECS['teleop'], lambda v: None,
                                            self._on_params)
         if not os.isatty(sys.stdin.fileno()):

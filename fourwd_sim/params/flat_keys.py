@@ -97,3 +97,34 @@ def params_from_yaml(text: str, where: str = 'parameters') -> ModelParams:
     if not isinstance(flat, dict):
         raise ParameterError(f'{where}: expected key: value lines')
     return from_flat(flat)
+
+
+#: The custom tyre curve's keys: all three, or none (the surface's curve).
+TYRE_CURVE_KEYS = ('tyre.c1', 'tyre.c2', 'tyre.c3')
+
+
+def tyre_rule(values: dict[str, Any], changed: Iterable[str]) -> dict[str, Any]:
+    """
+    Apply the run-time rule of the tyre keys to ``values`` after ``changed`` were set.
+
+    Setting ``tyre.surface`` (and none of c1, c2, c3) clears a custom curve: the surface is
+    in force. Setting some of c1, c2, c3 without a custom curve in force takes the others
+    from the current surface (``ros2 param set`` sets one at a time). Unsetting one of them
+    unsets all three (back to the surface). Returns the new values (a copy).
+    """
+    out = dict(values)
+    changed = set(changed)
+    curve = changed & set(TYRE_CURVE_KEYS)
+    if 'tyre.surface' in changed and not curve:
+        for k in TYRE_CURVE_KEYS:
+            out[k] = None
+    elif curve:
+        if any(out.get(k) is None for k in curve):
+            for k in TYRE_CURVE_KEYS:
+                out[k] = None
+        elif any(out.get(k) is None for k in TYRE_CURVE_KEYS):
+            base = surface(out.get('tyre.surface', _MODEL['tyre.surface'].default))
+            for k in TYRE_CURVE_KEYS:
+                if out.get(k) is None:
+                    out[k] = getattr(base, k.partition('.')[2])
+    return out

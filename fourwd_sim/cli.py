@@ -99,6 +99,12 @@ def _cmd_up(args: argparse.Namespace) -> int:
               Path(args.record) if args.record else None, run_for_s=args.run_for)
 
 
+def _cmd_set_param(args: argparse.Namespace) -> int:
+    from .set_param import set_param
+
+    return set_param(args.key, args.value, args.namespace, args.timeout)
+
+
 def _cmd_node(args: argparse.Namespace) -> int:
     from .bringup import node_main
 
@@ -293,6 +299,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--params', default=default, help='ROS 2 parameters file')
     s.add_argument('--prefix', default='', help="link name prefix, e.g. 'car1/'")
     s.set_defaults(func=_cmd_urdf)
+
+    s = sub.add_parser('set-param', help='set a parameter on every node of a car that '
+                       'declares it (simulator, reference_model, controller, ...) and print '
+                       'each answer')
+    s.add_argument('key', help='e.g. tyre.surface')
+    s.add_argument('value', help='typed as rcl types -p values: 1 integer, 1.0 double, text')
+    s.add_argument('--namespace', default='', help='the car: ROS namespace, e.g. car1')
+    s.add_argument('--timeout', type=float, default=5.0, help='s to wait for the nodes')
+    s.set_defaults(func=_cmd_set_param)
 
     s = sub.add_parser('up', help='start simulator, reference model, controller and state '
                        'publisher (what launch/sim.launch.py starts) and wait until connected')

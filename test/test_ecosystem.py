@@ -681,3 +681,35 @@ def test_fourwd_sim_up_says_which_node_failed(ros, tmp_path) -> None:
     missing = subprocess.run([str(BIN / 'fourwd-sim'), 'up', '--params', str(tmp_path / 'no')],
                              env=ros.env, capture_output=True, text=True, timeout=60)
     assert missing.returncode == 2 and 'no such parameters file' in missing.stderr
+
+
+@pytest.mark.ros
+def test_set_param_sets_a_key_on_every_node_of_the_car_that_declares_it(ros) -> None:
+    # ros2 param set /simulator tyre.surface ice changed the simulator alone: the reference
+    # model and the controller went on with dry asphalt
+    import subprocess
+
+    from std_msgs.msg import String
+
+    from fourwd_sim.nodes.common import LATCHED_QOS
+
+    for exe in ('simulator', 'reference_model', 'controller'):
+        ros.start(exe, '-r', '__ns:=/car1')
+    cars = ros.collect(String, '/car1/model_parameters', LATCHED_QOS)
+    assert ros.spin_until(lambda: cars, 30)
+    res = subprocess.run([str(BIN / 'fourwd-sim'), 'set-param', '--namespace', 'car1',
+                          'tyre.surface', 'ice'], env=ros.env, capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 0, res.stdout + res.stderr
+    lines = res.stdout.splitlines()
+    assert sorted(lines) == [f"/car1/{n}: tyre.surface = 'ice'"
+                             for n in ('controller', 'reference_model', 'simulator')], lines
+    assert ros.spin_until(lambda: 'surface: ice' in cars[-1][1].data, 10)
+    bad = subprocess.run([str(BIN / 'fourwd-sim'), 'set-param', '--namespace', 'car1',
+                          'vehicle.mass', '-3.0'], env=ros.env, capture_output=True, text=True,
+                         timeout=60)
+    assert bad.returncode == 1 and bad.stdout.count('refused') == 3, bad.stdout
+    none = subprocess.run([str(BIN / 'fourwd-sim'), 'set-param', '--namespace', 'car2',
+                           '--timeout', '1', 'tyre.surface', 'ice'], env=ros.env,
+                          capture_output=True, text=True, timeout=60)
+    assert none.returncode == 2 and none.stderr.count('\n') == 1, none.stderr

@@ -81,9 +81,14 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
     """Start the stack, wait until it is connected, run until Ctrl-C; returns an exit code."""
     from .processes import NodeProcess, Probe
 
+    from .params.files import check_params_file
+
     ns = check_namespace(namespace)
     if not params_file.is_file():
         raise FourWDError(f'{params_file}: no such parameters file')
+    # as the CLI checks it, before anything starts: a typo is one line and exit 2, not a
+    # node that runs on defaults with its warning in a log file
+    check_params_file(params_file, [n.executable for n in stack(use_sim_time, record)])
     if record is not None and record.exists():
         raise FourWDError(f'{record}: exists already; a bag is never overwritten')
     log_dir = log_dir or Path(os.environ.get('TMPDIR', '/tmp')) / f'fourwd_up_{os.getpid()}'
@@ -92,6 +97,12 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
     nodes = stack(use_sim_time, record)
     procs = [NodeProcess(n.executable, n.ros_args(params_file, ns),
                          log_dir / f'{n.executable}.log') for n in nodes]
+    tails = [LogTail(p.name, p.log_path) for p in procs]
+
+    def say() -> None:
+        for tail in tails:
+            for line in tail.news():
+                print(line, file=sys.stderr, flush=True)
     probe = Probe(domain, 'fourwd_up')
     stop = {'now': False}
 
@@ -145,18 +156,22 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
                        else f'not connected after {start_timeout_s:g} s: {waiting_for()}')
                 print(f'fourwd-sim up: error: {why}; logs in {log_dir}', file=sys.stderr)
                 return 1
+            say()
             probe.spin_for(0.05)
+        say()
         print(f"fourwd-sim up: {', '.join(p.name for p in procs)} connected in "
               f'{time.monotonic() - started:.1f} s (namespace {ns or "/"}, '
               f"{'sim' if use_sim_time else 'wall'} time); logs in {log_dir}; Ctrl-C stops",
               flush=True)
         end = None if run_for_s is None else time.monotonic() + run_for_s
         while not stop['now'] and (end is None or time.monotonic() < end):
+            say()
             if any(not p.alive() for p in procs):
                 print(f'fourwd-sim up: error: {_exited(procs)}; logs in {log_dir}',
                       file=sys.stderr)
                 return 1
             probe.spin_for(0.1)
+        say()
         return 0
     finally:
         for p in reversed(procs):
@@ -164,6 +179,30 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
         probe.close()
         for s, handler in old.items():
             signal.signal(s, handler)
+
+
+class LogTail:
+    """The warnings and errors a node wrote to its log since the last look (for the terminal)."""
+
+    MARKS = ('[WARN]', '[ERROR]', '[FATAL]', 'error:', 'Traceback')
+
+    def __init__(self, name: str, path: Path) -> None:
+        self.name, self.path = name, path
+        self._offset = 0
+        self._partial = ''
+
+    def news(self) -> list[str]:
+        """Return the new warning and error lines, each prefixed with the node's name."""
+        try:
+            with self.path.open('r', errors='replace') as f:
+                f.seek(self._offset)
+                text = f.read()
+                self._offset = f.tell()
+        except OSError:
+            return []
+        lines = (self._partial + text).split('\n')
+        self._partial = lines.pop()            # an unfinished last line waits
+        return [f'{self.name}: {ln}' for ln in lines if any(m in ln for m in self.MARKS)]
 
 
 def unmatched(recording: Mapping[str, int], publishers: Callable[[str], int]) -> list[str]:

@@ -136,3 +136,14 @@ def test_every_executable_answers_help_and_version_without_starting(tmp_path, na
         [str(exe), '-h', '--ros-args', '-p', 'x:=1'], capture_output=True, text=True,
         timeout=60, cwd=tmp_path).stdout
     assert list(tmp_path.iterdir()) == []          # no bag, no log: nothing started
+
+
+def test_up_checks_the_file_before_it_starts_anything(tmp_path) -> None:
+    # a typo used to leave a node on defaults, "connected", its warning only in a log file
+    bad = tmp_path / 'typo.yaml'
+    bad.write_text('/**:\n  ros__parameters:\n    vehicle:\n      mas: 4.0\n')
+    res = cli('up', '--params', str(bad))
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert res.stderr.count('\n') == 1 and 'vehicle.mas' in res.stderr, res.stderr
+    assert 'vehicle.mass' in res.stderr                  # the closest known key
+    assert 'connected' not in res.stdout

@@ -673,11 +673,18 @@ def test_fourwd_sim_up_says_which_node_failed(ros, tmp_path) -> None:
     bad.write_text('/**:\n  ros__parameters:\n    vehicle:\n      mass: -2.0\n')
     res = subprocess.run([str(BIN / 'fourwd-sim'), 'up', '--params', str(bad)], env=ros.env,
                          capture_output=True, text=True, timeout=180)
+    # a bad value is the file's fault: found before anything starts, as the CLI finds it
+    assert res.returncode == 2 and res.stderr.count('\n') == 1, res.stdout + res.stderr
+    assert 'vehicle.mass' in res.stderr and '-2.0' in res.stderr, res.stderr
+    # one a node alone refuses (the rates must divide): the bring-up ends, naming it
+    odd = tmp_path / 'odd.yaml'
+    odd.write_text('simulator:\n  ros__parameters:\n    publish_rate_hz: 300\n')
+    res = subprocess.run([str(BIN / 'fourwd-sim'), 'up', '--params', str(odd)], env=ros.env,
+                         capture_output=True, text=True, timeout=180)
     assert res.returncode == 1, res.stdout + res.stderr
     lines = [ln for ln in res.stderr.splitlines() if ln.startswith('fourwd-sim up: error:')]
-    # every node reads the car: they all refuse it, and the line says why
     assert len(lines) == 1 and 'simulator' in lines[0] and 'exited' in lines[0], res.stderr
-    assert 'vehicle.mass' in lines[0] and '-2.0' in lines[0], lines[0]
+    assert 'publish_rate_hz' in lines[0], lines[0]
     missing = subprocess.run([str(BIN / 'fourwd-sim'), 'up', '--params', str(tmp_path / 'no')],
                              env=ros.env, capture_output=True, text=True, timeout=60)
     assert missing.returncode == 2 and 'no such parameters file' in missing.stderr
@@ -713,3 +720,19 @@ def test_set_param_sets_a_key_on_every_node_of_the_car_that_declares_it(ros) -> 
                            '--timeout', '1', 'tyre.surface', 'ice'], env=ros.env,
                           capture_output=True, text=True, timeout=60)
     assert none.returncode == 2 and none.stderr.count('\n') == 1, none.stderr
+
+
+@pytest.mark.ros
+def test_fourwd_sim_up_prints_the_nodes_warnings(ros, tmp_path) -> None:
+    import subprocess
+
+    params = tmp_path / 'deprecated.yaml'
+    params.write_text((PARAMS.read_text() + '\nreference_model:\n  ros__parameters:\n'
+                       '    cmd_vel_stamped: false\n'))
+    res = subprocess.run([str(BIN / 'fourwd-sim'), 'up', '--params', str(params),
+                          '--run-for', '1.0'], env=ros.env, capture_output=True, text=True,
+                         timeout=180)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert 'connected' in res.stdout
+    warned = [ln for ln in res.stderr.splitlines() if ln.startswith('reference_model: ')]
+    assert any('cmd_vel_stamped is deprecated' in ln for ln in warned), res.stderr

@@ -10,7 +10,7 @@ fourwd_sim node knows is an error naming the closest known key.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping, TYPE_CHECKING
+from typing import Any, Mapping, Sequence, TYPE_CHECKING
 
 from .flat_keys import from_flat
 from .model_params import ModelParams
@@ -70,6 +70,21 @@ def read_params_file(path: str | Path, node_name: str = 'simulator') -> dict[str
     except ParameterError as exc:
         raise ParameterError(f'{path}: {exc}') from None
     return flat
+
+
+def check_params_file(path: str | Path, node_names: Sequence[str]) -> None:
+    """
+    Check a parameters file for every node that will read it, as ``--params-file`` gives it.
+
+    An unknown key or a bad value raises :class:`ParameterError` naming the file and key;
+    a node with no section of its own and no ``/**`` is skipped (it reads nothing there).
+    """
+    doc = load_yaml(Path(path), 'parameters file', MAX_PARAMS_FILE_BYTES, ParameterError)
+    if not isinstance(doc, dict):
+        raise ParameterError(f'{path}: expected a mapping of node sections with ros__parameters')
+    for name in node_names:
+        if any(sec in doc for sec in _sections(name)):
+            read_params_file(path, name)
 
 
 def load_params(path: str | Path, node_name: str = 'simulator') -> ModelParams:

@@ -281,14 +281,17 @@ class TopicWatch:
 
         self._node = node
         self._expected: dict[str, str] = {}      # resolved topic -> type name
+        self._also: dict[str, set[str]] = {}      # resolved topic -> types not warned about
         self._reported: set[tuple[str, str, str]] = set()
         self.warnings = 0
         node.create_timer(TOPIC_WATCH_PERIOD_S, self.check,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def expect(self, topic: str, msg_class: Any) -> None:
-        """Watch a topic the node subscribes with ``msg_class``."""
-        self._expected[self._node.resolve_topic_name(topic)] = type_name(msg_class)
+    def expect(self, topic: str, msg_class: Any, also: Iterable[str] = ()) -> None:
+        """Watch a topic the node subscribes with ``msg_class`` (``also``: types it may take)."""
+        resolved = self._node.resolve_topic_name(topic)
+        self._expected[resolved] = type_name(msg_class)
+        self._also[resolved] = set(also)
 
     def events(self, topic: str) -> Any:
         """Return subscription event callbacks that report incompatible QoS on ``topic``."""
@@ -316,7 +319,7 @@ class TopicWatch:
             except Exception:  # noqa: BLE001 - the context is going down
                 return
             for info in infos:
-                if info.topic_type == expected:
+                if info.topic_type == expected or info.topic_type in self._also.get(topic, ()):
                     continue
                 who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
                 key = (topic, info.topic_type, who)
@@ -374,8 +377,10 @@ class CmdVelSubscriber:
         kind = TwistStamped if mode == 'stamped' else Twist
         if self._sub is not None:
             self._node.destroy_subscription(self._sub)
-        if self._watch is not None and watched:
-            self._watch.expect(self._topic, kind)
+        if self._watch is not None:
+            # auto, undecided: a plain Twist publisher is not wrong (it will be taken)
+            self._watch.expect(self._topic, kind,
+                               () if watched else (CMD_VEL_TYPES['plain'],))
         events = self._watch.events(self._topic) if self._watch is not None else None
         self._sub = self._node.create_subscription(kind, self._topic, self._callback,
                                                    self._qos, event_callbacks=events)

@@ -67,7 +67,9 @@ class TrackingController:
 
     MIN_LATERAL_SPEED = MIN_LATERAL_SPEED   # m/s: below it, feed-forward only (1/v model)
     #: The friction estimate probes upward while the car delivers this much of what it allows.
-    PROBE_DELIVERED = 0.95
+    PROBE_DELIVERED = 0.99
+    #: Low-pass (s) of the measured |a| the probe compares: sensor noise must not push it.
+    PROBE_FILTER_S = 0.3
     LATERAL_BLEND_START = 0.2  # m/s: the lateral feedback fades in from here to MIN_LATERAL_SPEED
 
     def __init__(self, params: ModelParams, config: ControllerConfig | None = None) -> None:
@@ -137,6 +139,7 @@ class TrackingController:
         self._over_rotation = 0.0
         self._beta_r_prev: float | None = None
         self._held = False
+        self._a_probe: float | None = None     # |a| low-passed for the friction probe, m/s^2
 
     # -- the law ------------------------------------------------------------
     def gain(self, speed: float) -> np.ndarray:
@@ -285,6 +288,10 @@ class TrackingController:
         """While sliding, what the road gave is what it has; afterwards relax back up."""
         c = self.config
         mu_peak = self.params.tyre.peak_mu
+        if a_meas is not None:
+            if self._a_probe is None:
+                self._a_probe = a_meas
+            self._a_probe += min(dt / self.PROBE_FILTER_S, 1.0) * (a_meas - self._a_probe)
         if sliding and a_meas is not None:
             self.mu_estimate = min(self.mu_estimate,
                                    max(a_meas / self.params.vehicle.gravity,
@@ -294,7 +301,7 @@ class TrackingController:
             # improved), and only while the car delivers what the estimate lets it have
             # (else the road gives no more; an estimate above it would cycle into the limit)
             given = c.yaw_rate_friction_margin * self.mu_estimate * self.params.vehicle.gravity
-            if a_meas is not None and a_meas >= self.PROBE_DELIVERED * given:
+            if self._a_probe is not None and self._a_probe >= self.PROBE_DELIVERED * given:
                 self.mu_estimate = min(self.mu_estimate * (1.0 + c.friction_probe * dt),
                                        mu_peak)
         else:

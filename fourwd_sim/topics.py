@@ -7,6 +7,8 @@ so the recorder, the bag reader and the analysis use the same table.
 """
 from __future__ import annotations
 
+from .errors import InputError
+
 # simulator outputs
 ODOM = 'odom'
 JOINT_STATES = 'joint_states'
@@ -36,8 +38,8 @@ CMD_TORQUES = 'cmd/wheel_torques'
 # driver demands the reference model takes
 DRIVER_STEERING = 'driver/steering'
 DRIVER_ACCELERATION = 'driver/acceleration'
-#: Standard commands the reference model takes: geometry_msgs/TwistStamped (or Twist with
-#: cmd_vel_stamped false) and ackermann_msgs/AckermannDriveStamped.
+#: Standard commands the reference model takes: geometry_msgs/TwistStamped (or Twist,
+#: cmd_vel_type) and ackermann_msgs/AckermannDriveStamped.
 CMD_VEL = 'cmd_vel'
 DRIVE = 'drive'
 #: Stamped demands of the ``driver`` executable: header.stamp = the time the
@@ -110,3 +112,15 @@ def diagnostic_name(node_fqn: str, task: str) -> str:
     two cars share ``/diagnostics`` and must not be taken for one another.
     """
     return f"{node_fqn.lstrip('/')}: {task}"
+
+
+def check_frame_prefix(prefix: str) -> None:
+    """Refuse a frame prefix that does not end with '/' (empty: the namespace's)."""
+    if prefix and not prefix.endswith('/'):
+        raise InputError(f'frame_prefix: {prefix!r} must end with "/" (e.g. car1/)')
+
+
+def default_frame_prefix(namespace: str) -> str:
+    """Return the frame prefix of a car in ``namespace``: 'car1/' in /car1, '' at the root."""
+    ns = namespace.strip('/')
+    return f'{ns}/' if ns else ''

@@ -24,6 +24,7 @@ PACKAGE = 'fourwd_sim'
 
 def _nodes(context, *args, **kwargs):
     from fourwd_sim.bringup import check_namespace, stack
+    from fourwd_sim.topics import default_frame_prefix
     from fourwd_sim.params.files import load_params
     from fourwd_sim.description import urdf
 
@@ -41,14 +42,19 @@ def _nodes(context, *args, **kwargs):
                 package='robot_state_publisher', executable='robot_state_publisher',
                 namespace=namespace, output='screen',
                 parameters=[{'robot_description': urdf(load_params(params_file).vehicle),
+                             'frame_prefix': default_frame_prefix(namespace),
                              'use_sim_time': sim_time}]))
             continue
         actions.append(Node(
             package=PACKAGE, executable=node.executable, namespace=namespace, output='screen',
             parameters=[params_file, dict(node.parameters)]))
     if rviz:
+        # in the car's namespace, so that its displays' relative topics are the car's;
+        # its fixed frame is the car's odom (the simulator prefixes its frames there)
         actions.append(Node(package='rviz2', executable='rviz2', output='screen',
-                            arguments=['-d', os.path.join(share, 'rviz', 'fourwd_sim.rviz')],
+                            namespace=namespace,
+                            arguments=['-d', os.path.join(share, 'rviz', 'fourwd_sim.rviz'),
+                                       '--fixed-frame', default_frame_prefix(namespace) + 'odom'],
                             parameters=[{'use_sim_time': sim_time}]))
     return actions
 

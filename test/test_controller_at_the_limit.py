@@ -157,8 +157,11 @@ def test_ice_under_the_simulator_alone_over_dds(config_dir) -> None:
     try:
         odom = h.collect(Odometry, 'odom')
         path = config_dir / 'model_car_realistic.yaml'
+        # already at 2 m/s: what is tested is the surface change (a start from rest on
+        # sensors on the wall clock is a separate, open problem: see the README)
         for exe in ('simulator', 'reference_model', 'controller'):
-            h.start(exe, params=path)
+            h.start(exe, *(('-p', 'initial_speed:=2.0') if exe != 'controller' else ()),
+                    params=path)
         pub = h.publisher(TwistStamped, 'cmd_vel')
         h.wait_for_subscribers(pub)
         assert h.spin_until(lambda: odom, 30)

@@ -517,6 +517,17 @@ def test_launch_file_names_only_what_is_installed() -> None:
             'rviz_default_plugins/Odometry', 'rviz_default_plugins/MarkerArray'} <= classes
     for name in ('robot_state_publisher', 'rviz2', 'launch_ros'):
         assert name in (ROOT / 'package.xml').read_text()
+    # namespace:=car1: RViz runs in it (its relative topics are the car's) on the car's
+    # odom; robot_state_publisher prefixes the URDF's links as the simulator its frames
+    nodes = [n for n in ast.walk(tree) if isinstance(n, ast.Call)
+             and getattr(n.func, 'id', '') == 'Node']
+    rviz_node = next(n for n in nodes if any(
+        k.arg == 'executable' and getattr(k.value, 'value', '') == 'rviz2' for k in n.keywords))
+    assert any(k.arg == 'namespace' for k in rviz_node.keywords)
+    assert "'--fixed-frame', default_frame_prefix(namespace) + 'odom'" in text
+    assert "'frame_prefix': default_frame_prefix(namespace)" in text
+    relative = [d['Topic']['Value'] for d in vm['Displays'] if isinstance(d.get('Topic'), dict)]
+    assert relative and not any(t.startswith('/') for t in relative), relative
 
 
 def test_up_waits_until_the_recorder_is_matched_with_every_publisher_seen() -> None:
@@ -736,3 +747,38 @@ def test_fourwd_sim_up_prints_the_nodes_warnings(ros, tmp_path) -> None:
     assert 'connected' in res.stdout
     warned = [ln for ln in res.stderr.splitlines() if ln.startswith('reference_model: ')]
     assert any('cmd_vel_stamped is deprecated' in ln for ln in warned), res.stderr
+
+
+@pytest.mark.ros
+def test_two_namespaced_cars_share_no_frame_but_map(ros) -> None:
+    # base_link jumped between two cars of `fourwd-sim up --namespace car1` / `car2`: both
+    # published odom -> base_link unprefixed into the one TF tree
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from tf2_msgs.msg import TFMessage
+
+    latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)   # every publisher's
+    tf = ros.collect(TFMessage, '/tf')
+    static = ros.collect(TFMessage, '/tf_static', latched)
+    for car in ('car1', 'car2'):
+        ns = ('-r', f'__ns:=/{car}')
+        ros.start('simulator', *ns, '-p', 'publish_map_odom_tf:=true', key=f'sim_{car}')
+        ros.start('state_publisher', *ns, key=f'state_{car}')
+
+    def frames() -> dict[str, set[str]]:
+        out: dict[str, set[str]] = {}
+        for _, m in tf + static:
+            for t in m.transforms:
+                for f in (t.header.frame_id, t.child_frame_id):
+                    out.setdefault(f.split('/')[0] if '/' in f else '', set()).add(f)
+        return out
+    want = {'car1/odom', 'car1/base_link', 'car1/wheel_fl_link', 'car1/imu_link'}
+    assert ros.spin_until(lambda: want <= frames().get('car1', set()) and
+                          {'car2/odom', 'car2/base_link'} <= frames().get('car2', set())
+                          and 'map' in frames().get('', set()), 30), frames()
+    assert frames().get('', set()) == {'map'}                  # the only shared frame
+
+    def parents() -> set:
+        return {(t.header.frame_id, t.child_frame_id) for _, m in static for t in m.transforms}
+    assert ros.spin_until(lambda: {('map', 'car1/odom'), ('map', 'car2/odom')} <= parents(),
+                          10), parents()

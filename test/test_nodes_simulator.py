@@ -122,7 +122,7 @@ def test_bad_input_is_rejected_and_nothing_breaks(ros) -> None:
     log = ros.log('simulator')
     assert "rejected message on 'cmd/wheel_torques'" in log
     assert "rejected message on 'cmd/steering'" in log
-    assert 'expected 4 wheel torques' in log and 'not finite' in log
+    assert 'expected 4 values [FL, FR, RL, RR]' in log and 'must be a finite number' in log
 
 
 def test_parameters_validated_surface_switch_and_reset(ros) -> None:

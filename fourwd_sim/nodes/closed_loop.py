@@ -74,8 +74,9 @@ class _CarLoop:
                             v['control_rate_hz'], v['reference_timeout_s'], sensors=sensed)
         self.runner, self.law, self.sched = self.loop.runner, self.loop.law, self.loop.sched
         odom_frame, base_frame = v['odom_frame_id'], v['base_frame_id']
-        self.state = CarStateMessages(name(odom_frame) if car else odom_frame,
-                                      name(base_frame) if car else base_frame)
+        prefix = (v['frame_prefix'] or topics.default_frame_prefix(node.get_namespace())) + (
+            f'{car}/' if car else '')
+        self.state = CarStateMessages(prefix + odom_frame, prefix + base_frame)
         self.ref = TwistStamped()
         self.ref.header.frame_id = self.state.odom.child_frame_id
         self.err = Vector3Stamped()
@@ -100,7 +101,7 @@ class _CarLoop:
                                        every_nth(suite.encoder_rate_hz, rate,
                                                  'sensors.encoder.rate_hz'), 1.0 / rate)
             self.imu_msg = ImuMsg()
-            self.imu_msg.header.frame_id = name(IMU_LINK) if car else IMU_LINK
+            self.imu_msg.header.frame_id = prefix + IMU_LINK
             self.enc_msg = JointState(name=list(WHEEL_JOINTS))
             self.pub['imu'] = pub(ImuMsg, name(topics.IMU), STATE_QOS)
             self.pub['encoders'] = pub(JointState, name(topics.WHEEL_ENCODERS), STATE_QOS)
@@ -272,6 +273,7 @@ class ClosedLoopNode(Node):
             raise FourWDError(f"publish_rate_hz: {values['publish_rate_hz']} must divide "
                               f"physics_rate_hz {values['physics_rate_hz']}")
         check_car_names(values['cars'])
+        topics.check_frame_prefix(values['frame_prefix'])
         if values['feedback'] == 'sensors' and SensorSuite.from_values(values) is None:
             raise FourWDError('feedback: sensors needs the IMU and the encoders: set '
                               'sensors.imu.rate_hz and sensors.encoder.rate_hz (> 0)')

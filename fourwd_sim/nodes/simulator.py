@@ -65,6 +65,9 @@ class CarPort:
         self.index = index
         self.car = car
         name = lambda n: topics.car_name(car, n)  # noqa: E731
+        # every frame of this car: the namespace's prefix, then the car's name (cars)
+        prefix = node.frame_prefix + (f'{car}/' if car else '')
+        frame = lambda f: prefix + f  # noqa: E731
         odom_frame, base_frame = v['odom_frame_id'], v['base_frame_id']
         #: (torques, steering) as the user names them, and resolved (graph queries)
         self.cmd_names = (name(topics.CMD_TORQUES), name(topics.CMD_STEERING))
@@ -76,13 +79,12 @@ class CarPort:
         self.sensor_msgs: list[tuple[Any, Any]] = []
         self.delivered_imu = False      #: an IMU sample was delivered with the current state
         self.lifted: set[str] = set()   #: wheels off the ground since the last diagnostics
-        self.state = CarStateMessages(name(odom_frame) if car else odom_frame,
-                                      name(base_frame) if car else base_frame)
+        self.state = CarStateMessages(frame(odom_frame), frame(base_frame))
         self.odom = self.state.odom
         self.markers = (CarMarkers(self.odom.child_frame_id, self.odom.header.frame_id)
                         if v['publish_markers'] else None)
         self.reference_xy: tuple[float, float] | None = None
-        self._sensor_setup(node, name, v)
+        self._sensor_setup(node, name, frame, v)
         self.pub_odom = node.create_publisher(Odometry, name(topics.ODOM), STATE_QOS)
         self.pub_joints = node.create_publisher(JointState, name(topics.JOINT_STATES), STATE_QOS)
         self.pub_tyres = node.create_publisher(Float64MultiArray, name(topics.TYRE_STATES),
@@ -114,7 +116,8 @@ class CarPort:
                                    for s in topics.LOOP_RESET_AT_REST_SERVICES]
         self.received = {topics.CMD_STEERING: 0, topics.CMD_TORQUES: 0}
 
-    def _sensor_setup(self, node: 'SimulatorNode', name: Any, v: dict[str, Any]) -> None:
+    def _sensor_setup(self, node: 'SimulatorNode', name: Any, frame: Any,
+                      v: dict[str, Any]) -> None:
         """Set up the IMU and encoders of this car, when configured (off by default)."""
         rate = v['publish_rate_hz']
         self.imu: Imu | None = None
@@ -126,7 +129,7 @@ class CarPort:
                                                                       self.index))
             imu_every = every_nth(cfg.rate_hz, rate, 'sensors.imu.rate_hz')
             self.imu_msg = ImuMsg()
-            self.imu_msg.header.frame_id = name(IMU_LINK) if self.car else IMU_LINK
+            self.imu_msg.header.frame_id = frame(IMU_LINK)
             self.imu_msgs = [self.imu_msg]
             self.pub_imu = node.create_publisher(ImuMsg, name(topics.IMU), STATE_QOS)
         if v['sensors.encoder.rate_hz'] > 0.0:
@@ -138,8 +141,7 @@ class CarPort:
                                                  STATE_QOS)
         if self.imu is not None and self.encoders is not None:
             self.est_msg = Odometry()
-            self.est_msg.header.frame_id = name(topics.ESTIMATED_FRAME) if self.car else \
-                topics.ESTIMATED_FRAME
+            self.est_msg.header.frame_id = frame(topics.ESTIMATED_FRAME)
             self.est_msg.child_frame_id = self.odom.child_frame_id
             self.pub_est = node.create_publisher(Odometry, name(topics.ODOM_ESTIMATED),
                                                  STATE_QOS)
@@ -297,6 +299,8 @@ class SimulatorNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                DIAGNOSTICS_QOS)
         self.topic_watch = TopicWatch(self)
+        self.frame_prefix = v['frame_prefix'] or topics.default_frame_prefix(
+            self.get_namespace())
         self._ports = [CarPort(self, k, car, v) for k, car in enumerate(cars or [''])]
         self._pub_tf = (self.create_publisher(TFMessage, topics.TF, TF_QOS)
                         if v['publish_tf'] else None)
@@ -338,6 +342,7 @@ class SimulatorNode(Node):
     @staticmethod
     def _validate(values: dict[str, Any]) -> None:
         model_from_values(values)
+        topics.check_frame_prefix(values['frame_prefix'])
         ratio = values['physics_rate_hz'] / values['publish_rate_hz']
         if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
             raise FourWDError(

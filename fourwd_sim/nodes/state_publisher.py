@@ -42,7 +42,7 @@ class StatePublisherNode(Node):
         super().__init__('state_publisher', **{'allow_undeclared_parameters': True, **kwargs})
         self._params = ValidatedParameters(self, NODE_SPECS['state_publisher'], self._validate)
         v = self._params.values
-        self._prefix = v['frame_prefix']
+        self._prefix = v['frame_prefix'] or topics.default_frame_prefix(self.get_namespace())
         text = v['robot_description'] or urdf(model_from_values(v).vehicle)
         self._joints = parse_joints(text)
         self._moving = [j for j in self._joints if j.moving]

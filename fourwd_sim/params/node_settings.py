@@ -25,6 +25,14 @@ INITIAL_SPEED = Spec('initial_speed', DOUBLE, 0.0, 'm/s',
                      'reference_model: v_r; fourwd-sim simulate unless the scenario gives one)',
                      low=0.0, high=30.0)
 
+#: One key in the simulator, closed_loop and the state publisher: the same prefix.
+FRAME_PREFIX = Spec(
+    'frame_prefix', STRING, '', '', "prefix of every frame the node publishes (e.g. 'car1/': "
+    "car1/odom, car1/base_link, car1/imu_link, the URDF links), as robot_state_publisher's "
+    "frame_prefix; empty: the node's namespace and '/' (nothing at the root), so that two "
+    "namespaced cars share no frame but map; with cars each car's name follows it",
+    read_only=True)
+
 SIMULATOR_SPECS = (
     Spec('physics_rate_hz', INTEGER, 1000, 'Hz', 'fixed integration rate', low=10, high=20000,
          read_only=True),
@@ -65,6 +73,7 @@ SIMULATOR_SPECS = (
          'and friction circles, velocity and reference velocity, path trail', read_only=True),
     Spec('markers_rate_hz', DOUBLE, 20.0, 'Hz', 'rate of the visualization markers',
          low=1.0, high=20.0, read_only=True),
+    FRAME_PREFIX,
     Spec('sensors.imu.rate_hz', DOUBLE, 0.0, 'Hz', 'IMU (imu, sensor_msgs/Imu, REP 145) '
          'sampling rate, a divisor of publish_rate_hz; 0 = no IMU', low=0.0, high=1000.0,
          read_only=True),
@@ -149,8 +158,7 @@ DRIVER_SPECS = (
 STATE_PUBLISHER_SPECS = (
     Spec('robot_description', STRING, '', '', 'the URDF to publish; empty: the car generated '
          'from the model parameters (fourwd-sim urdf)', read_only=True),
-    Spec('frame_prefix', STRING, '', '', "prefix of every frame (e.g. 'car1/'), as "
-         "robot_state_publisher's frame_prefix", read_only=True),
+    FRAME_PREFIX,
 )
 
 TELEOP_SPECS = (

@@ -12,6 +12,7 @@ from typing import Sequence
 import numpy as np
 
 from .vehicle import STEERING, TAU_FL
+from ...checks import finite, vector
 from ...errors import InputError
 from ...params.groups import VehicleParams
 
@@ -33,25 +34,21 @@ def refuse_absurd_torque(where: str, value: float) -> None:
         raise InputError(f'{where}: {value!r} N m is absurd (beyond +-{ABSURD_TORQUE_NM:g})')
 
 
-def check_steering(value: float, max_steering_angle_rad: float) -> float:
-    """Validate a steering angle and clamp it to +-max_steering_angle_rad."""
-    if not math.isfinite(value):
-        raise InputError(f'steering is not finite ({value!r})')
-    if abs(value) > ABSURD_STEERING_RAD:
-        raise InputError(f'steering {value:.6g} rad is beyond +-pi/2')
-    return min(max(value, -max_steering_angle_rad), max_steering_angle_rad)
+def check_steering(value: float, max_steering_angle_rad: float,
+                   where: str = 'steering') -> float:
+    """Validate a steering angle (rad) and clamp it to +-max_steering_angle_rad."""
+    x = finite(where, value)
+    refuse_absurd_steering(where, x)
+    return min(max(x, -max_steering_angle_rad), max_steering_angle_rad)
 
 
-def check_torques(values: Sequence[float] | np.ndarray, max_wheel_torque_nm: float) -> np.ndarray:
-    """Validate [FL, FR, RL, RR] torques and clamp each to +-max_wheel_torque_nm."""
-    arr = np.asarray(values, dtype=np.float64)
-    if arr.shape != (4,):
-        raise InputError(f'expected 4 wheel torques [FL, FR, RL, RR], got {arr.size}')
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f'wheel torques not finite ({arr.tolist()})')
-    if np.any(np.abs(arr) > ABSURD_TORQUE_NM):
-        raise InputError(f'wheel torque {float(np.max(np.abs(arr))):.6g} N m is absurd '
-                         f'(> {ABSURD_TORQUE_NM:g})')
+def check_torques(values: Sequence[float] | np.ndarray, max_wheel_torque_nm: float,
+                  where: str = 'wheel torques') -> np.ndarray:
+    """Validate [FL, FR, RL, RR] torques (N m) and clamp each to +-max_wheel_torque_nm."""
+    listed = values.tolist() if isinstance(values, np.ndarray) else values
+    arr = np.array(vector(where, listed, 4, 'FL, FR, RL, RR'), dtype=np.float64)
+    for j, q in enumerate(arr):
+        refuse_absurd_torque(f'{where}[{j}]', float(q))
     return np.clip(arr, -max_wheel_torque_nm, max_wheel_torque_nm)
 
 

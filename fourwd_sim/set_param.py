@@ -17,7 +17,7 @@ from .params.rcl_yaml import parse_yaml
 
 
 #: Seconds without a new node in the graph after which discovery is taken as complete.
-GRAPH_SETTLE_S = 1.0
+GRAPH_SETTLE_S = 2.5
 
 
 def typed(text: str) -> Any:
@@ -54,11 +54,15 @@ def set_param(key: str, text: str, namespace: str = '', timeout_s: float = 5.0,
     try:
         node = probe.node
 
+        # every node that could declare the key: its parameter service, found by DDS
+        # discovery (seconds apart in a fresh process): wait until one is there, then
+        # until none came for GRAPH_SETTLE_S (a node that comes later is not set)
+        clients = {name: node.create_client(SetParameters,
+                                            f"{ns.rstrip('/')}/{name}/set_parameters")
+                   for name in names}
+
         def running() -> list[str]:
-            return sorted(n for n, n_ns in node.get_node_names_and_namespaces()
-                          if n in names and n_ns == ns)
-        # the graph fills in as discovery runs: wait until it has not grown for a second
-        # (all of them, or the timeout: a node that comes later is not set)
+            return sorted(n for n, c in clients.items() if c.service_is_ready())
         seen: list[str] = []
         probe.spin_until(lambda: bool(running()), timeout_s)
         while len(seen) < len(names):
@@ -73,27 +77,19 @@ def set_param(key: str, text: str, namespace: str = '', timeout_s: float = 5.0,
         code = 0
         for name in seen:
             path = f"{ns.rstrip('/')}/{name}"
-            client = node.create_client(SetParameters, f'{path}/set_parameters')
-            try:
-                if not probe.spin_until(client.service_is_ready, timeout_s):
-                    print(f'{path}: no answer (its parameter service is not there)', file=out)
-                    code = 1
-                    continue
-                req = SetParameters.Request(
-                    parameters=[Parameter(key, value=value).to_parameter_msg()])
-                future = client.call_async(req)
-                if not probe.spin_until(future.done, timeout_s):
-                    print(f'{path}: no answer within {timeout_s:g} s', file=out)
-                    code = 1
-                    continue
-                (result,) = future.result().results
-                if result.successful:
-                    print(f'{path}: {key} = {value!r}', file=out)
-                else:
-                    print(f'{path}: refused: {result.reason}', file=out)
-                    code = 1
-            finally:
-                node.destroy_client(client)
+            req = SetParameters.Request(
+                parameters=[Parameter(key, value=value).to_parameter_msg()])
+            future = clients[name].call_async(req)
+            if not probe.spin_until(future.done, timeout_s):
+                print(f'{path}: no answer within {timeout_s:g} s', file=out)
+                code = 1
+                continue
+            (result,) = future.result().results
+            if result.successful:
+                print(f'{path}: {key} = {value!r}', file=out)
+            else:
+                print(f'{path}: refused: {result.reason}', file=out)
+                code = 1
         return code
     finally:
         probe.close()

@@ -715,6 +715,10 @@ def test_set_param_sets_a_key_on_every_node_of_the_car_that_declares_it(ros) -> 
         ros.start(exe, '-r', '__ns:=/car1')
     cars = ros.collect(String, '/car1/model_parameters', LATCHED_QOS)
     assert ros.spin_until(lambda: cars, 30)
+    # the three are up (a node that starts later than set-param looks is not set)
+    up = lambda: {n for n, ns in ros.node.get_node_names_and_namespaces()  # noqa: E731
+                  if ns == '/car1'}
+    assert ros.spin_until(lambda: {'simulator', 'reference_model', 'controller'} <= up(), 60)
     res = subprocess.run([str(BIN / 'fourwd-sim'), 'set-param', '--namespace', 'car1',
                           'tyre.surface', 'ice'], env=ros.env, capture_output=True, text=True,
                          timeout=60)

@@ -9,6 +9,7 @@ VALUE typed as rcl types ``-p`` values, and prints each node's answer. No ros2cl
 from __future__ import annotations
 
 import os
+import time
 from typing import Any
 
 from .errors import InputError
@@ -55,20 +56,21 @@ def set_param(key: str, text: str, namespace: str = '', timeout_s: float = 5.0,
         node = probe.node
 
         # every node that could declare the key: its parameter service, found by DDS
-        # discovery (seconds apart in a fresh process): wait until one is there, then
-        # until none came for GRAPH_SETTLE_S (a node that comes later is not set)
+        # discovery (seconds apart in a fresh process, more on a busy machine): wait for
+        # all of them or timeout_s, at least GRAPH_SETTLE_S after the first one came
         clients = {name: node.create_client(SetParameters,
                                             f"{ns.rstrip('/')}/{name}/set_parameters")
                    for name in names}
 
         def running() -> list[str]:
             return sorted(n for n, c in clients.items() if c.service_is_ready())
-        seen: list[str] = []
-        probe.spin_until(lambda: bool(running()), timeout_s)
-        while len(seen) < len(names):
-            seen = running()
-            if not probe.spin_until(lambda: running() != seen, GRAPH_SETTLE_S):
-                break
+        start = time.monotonic()
+        probe.spin_until(lambda: len(running()) == len(names), timeout_s)
+        if running():
+            # one node can be slow to be found: the others never stop a late one
+            settle = GRAPH_SETTLE_S - (time.monotonic() - start)
+            probe.spin_until(lambda: len(running()) == len(names), max(settle, 0.0))
+        seen = running()
         if not seen:
             which = ', '.join(names)
             print(f'fourwd-sim set-param: error: no node declaring {key} runs in namespace '

@@ -108,6 +108,21 @@ def time_pure(seconds: float = 1.0) -> float:
     return seconds / float(out)
 
 
+def time_torque_only_map(params) -> tuple[float, float]:
+    """Seconds to compute one car's torque-only map, and to read it from the cache."""
+    from fourwd_sim.core.control.torque_only import compute_torque_only_map, torque_only_map
+
+    compute_torque_only_map(params)                 # warm: the solver's first call
+    t0 = time.perf_counter()
+    compute_torque_only_map(params)
+    t_compute = time.perf_counter() - t0
+    torque_only_map(params)                         # stored
+    torque_only_map.cache_clear()
+    t0 = time.perf_counter()
+    torque_only_map(params)
+    return t_compute, time.perf_counter() - t0
+
+
 def main() -> None:
     params = default_params()
     doc = scenario_doc()
@@ -136,6 +151,7 @@ def main() -> None:
         t_lsoda20 = min(t_lsoda20, t)
     vsps = time_batch(params)
     rtf_pure = time_pure()
+    t_map, t_map_read = time_torque_only_map(params)
     print(f'scenario: {DURATION:.0f} s of driving, {len(sc.times)} input changes, 1 ms steps')
     print(f'fourwd-sim simulate (whole command):  {t_cli:7.3f} s  -> '
           f'{DURATION / t_cli:7.1f}x real time')
@@ -157,6 +173,8 @@ def main() -> None:
           f'{t_lsoda20 / t_cli20[".yaml"]:.1f}x (YAML)')
     print(f'batch integrator (2000 cars):         {vsps:10.3e} vehicle-steps/s')
     print(f'pure-Python path (NUMBA_DISABLE_JIT): {rtf_pure:7.2f}x real time')
+    print(f'torque-only map, one car and surface: {t_map:7.3f} s to compute, '
+          f'{1e3 * t_map_read:.2f} ms from the cache')
 
 
 if __name__ == '__main__':

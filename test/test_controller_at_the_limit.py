@@ -11,7 +11,7 @@ from dataclasses import replace
 import math
 
 from fourwd_sim.analysis.acceptance import metric_surface_jump
-from fourwd_sim.core.loop.manoeuvres import lane_change, run
+from fourwd_sim.core.loop.manoeuvres import constant_input, lane_change, Manoeuvre, run, step_input
 from fourwd_sim.params.controller_gains import ControllerConfig
 from fourwd_sim.params.files import load_params, load_sensors
 from fourwd_sim.params.surfaces import surface
@@ -189,3 +189,44 @@ def test_ice_under_the_simulator_alone_over_dds(config_dir) -> None:
     swing = max(np.ptp(r[(t >= a) & (t < a + 1.0)]) for a in t[t < t[-1] - 1.0])
     assert swing < 0.05, swing
     assert max(abs(q[2]) for q in late) < ControllerConfig().max_side_slip
+
+
+@pytest.mark.parametrize('road', ['dry_asphalt', 'wet_asphalt'])
+def test_torque_only_cornering_reaches_most_of_what_limits_says_the_car_can(realistic,
+                                                                            road) -> None:
+    # the reference was capped at 0.7 of a linear estimate: 0.356 rad/s at 3 m/s on dry
+    # where limits' max_torque_only_yaw_rate is 0.876; a linear feed-forward then drove
+    # the car past the fold, and a braking wheel's slip read the road as ice
+    from fourwd_sim.analysis.limits import compute_limits
+
+    params, _ = realistic
+    p = replace(params, tyre=surface(road),
+                reference=replace(params.reference, steering_mode='torque_only'))
+    speeds = np.array([2.0, 3.0, 5.0])
+    lim = compute_limits(p, p.reference.max_side_slip, speeds, show_progress=False)
+    for v, r_max in zip(speeds, lim.max_torque_only_yaw_rate):
+        res = run(p, Manoeuvre(8.0, float(v), step_input(0.5, 0.4), constant_input(0.0)))
+        tail = res.t >= 6.0
+        r, r_r = res.yaw_rate[tail], res.ref[tail, 2]
+        assert np.mean(r_r) >= 0.8 * r_max, (road, v, np.mean(r_r), r_max)
+        np.testing.assert_allclose(r, r_r, rtol=0.01, err_msg=f'{road} at {v} m/s')
+        assert np.ptp(r) < 0.01                                   # steady, not cycling
+        assert np.max(np.abs(res.steering)) == 0.0
+        assert np.max(np.abs(res.beta)) < p.reference.max_side_slip
+        assert res.v[-1] == pytest.approx(v, rel=0.02)
+
+
+@pytest.mark.ros
+def test_a_torque_only_reference_publishes_as_soon_as_a_steering_one(ros) -> None:
+    """The nonlinear limit costs the node no start-up time (stored by the set-up)."""
+    from geometry_msgs.msg import TwistStamped
+
+    ref = ros.collect(TwistStamped, 'steer/reference')
+    tv = ros.collect(TwistStamped, 'tv/reference')
+    ros.start('reference_model', '-r', '__ns:=/steer', key='steer')
+    ros.start('reference_model', '-r', '__ns:=/tv', '-p', 'reference.steering_mode:=torque_only',
+              key='tv')
+    assert ros.spin_until(lambda: ref and tv, 60), ros.log('tv')
+    gap = tv[0][0] - ref[0][0]
+    print(f'torque-only reference first published {gap:+.3f} s after the steering one')
+    assert gap < 1.0

@@ -156,7 +156,7 @@ def test_the_dry_limit_is_far_below_the_second_branch_the_grid_reported(limits) 
 
 
 def test_torque_only_yaw_rate_limit_matches_the_reference(car) -> None:
-    from fourwd_sim.analysis.limits import branch_limit, SteadySolver, torque_resolution
+    from fourwd_sim.core.solver.steady import branch_limit, SteadySolver, torque_resolution
 
     p = car.with_surface('snow')
     lim = compute_limits(p, B, np.array([3.0]), show_progress=False)

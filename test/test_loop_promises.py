@@ -301,18 +301,24 @@ def test_a_killed_driver_is_gone_within_its_lease_and_the_reference_brakes(ros,
     # SIGKILL leaves the driver in the graph until the DDS lease (20 s) runs out: lockstep
     # waited that long for its next demand; its 1 s liveliness lease now says it is gone
     odom, ref = _accelerating_lockstep(ros, tmp_path)
+    # the stamp before the kill: the log line below reaches its file late, by when the
+    # loop may have braked to rest already
+    t_last = t_of(odom[-1][1])
     ros.procs['driver'].send_signal(signal.SIGKILL)
     killed = time.monotonic()
     assert ros.spin_until(lambda: 'the driver on /driver/input is gone' in
                           ros.log('reference_model'), 15), ros.log('reference_model')
-    t_last = t_of(odom[-1][1])
-    assert ros.spin_until(lambda: t_of(odom[-1][1]) >= t_last + 2.0, 30)
+    # both topics past the window: on a loaded machine the probe takes one topic's
+    # queue ahead of the other's
+    assert ros.spin_until(lambda: t_of(odom[-1][1]) >= t_last + 2.0 and
+                          t_of(ref[-1][1]) >= t_last + 1.0, 30), (
+        t_last, t_of(odom[-1][1]), t_of(ref[-1][1]), ros.log('reference_model'))
     assert time.monotonic() - killed < 10.0          # the lease, not the 20 s DDS lease
     v = [(t_of(m), ref_speed(m)) for _, m in ref if t_of(m) > t_last]
     peak = max(v, key=lambda q: q[1])
     after = [q for q in v if peak[0] + 0.2 <= q[0] <= peak[0] + 0.5]
     slope = np.polyfit([q[0] for q in after], [q[1] for q in after], 1)[0]
-    assert slope == pytest.approx(-2.0, rel=0.05)     # the driver timeout's braking
+    assert slope == pytest.approx(-2.0, rel=0.05), (t_last, v[::10])   # the timeout's braking
 
 
 def test_lockstep_runs_with_only_a_users_command_source(ros) -> None:

@@ -50,11 +50,35 @@ def warm_jit_cache() -> None:
              use_aot=False)
 
 
+def warm_torque_only_maps() -> int:
+    """
+    Store the torque-only maps of the shipped cars on every surface; return how many.
+
+    A millisecond each when stored: a node in torque-only mode on them starts without
+    computing one.
+    """
+    from .. import config_path
+    from ..params.files import load_params
+    from ..params.surfaces import SURFACES
+    from .control.torque_only import torque_only_map
+
+    n = 0
+    for name in ('model_car.yaml', 'model_car_realistic.yaml'):
+        p = load_params(config_path(name))
+        for road in SURFACES:
+            torque_only_map(p.with_surface(road))
+            n += 1
+    return n
+
+
 def main() -> int:
     """Build the ahead-of-time module and warm numba's cache (set-up; once per sources)."""
     if not JIT_ENABLED:
         print('kernels: numba off (NUMBA_DISABLE_JIT or not installed): nothing to compile')
         return 0
+    t0 = time.monotonic()
+    n_maps = warm_torque_only_maps()
+    print(f'kernels: {n_maps} torque-only maps ready in {time.monotonic() - t0:.1f} s')
     done = aot_dir() / 'set-up-done'
     if done.is_file():
         print(f'kernels: 0 compiled, up to date for kernel sources {SOURCE_DIGEST} '

@@ -122,6 +122,10 @@ class ReferenceParams:
         'steer', '', 'steer: steering and torque vectoring; torque_only: steering held at 0, '
         'the car turns by wheel torques alone (the reference is bounded to match)',
         choices=STEERING_MODES)
+    torque_only_margin: float = spec_field(
+        0.85, '1', 'with steering_mode torque_only: fraction of the nonlinear steady '
+        'torque-only yaw-rate limit (limits: max_torque_only_yaw_rate) the reference may ask',
+        low=0.05, high=1.0)
     max_speed: float = spec_field(
         30.0, 'm/s', 'speed targets (cmd_vel, drive) are clamped to this, with a warning '
         "(not teleop's max_speed)", low=0.1, high=1000.0)

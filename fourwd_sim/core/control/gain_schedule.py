@@ -105,14 +105,22 @@ class GainSchedule:
         w = (v - SPEEDS[i]) / (SPEEDS[i + 1] - SPEEDS[i])
         return (1 - w) * self.gains[i] + w * self.gains[i + 1]
 
+    def torque_only_steady(self, speed_m_s: float, r_r: float) -> tuple[float, float]:
+        """
+        [beta (rad), M_z (N m)] of the plant turning at r_r with delta = 0.
+
+        One lateral input: the yaw moment sets r, and beta settles where the plant puts it.
+        """
+        a, b = self.lateral(max(speed_m_s, MIN_LATERAL_SPEED))
+        mat = np.column_stack([a[:, 0], b[:, 1]])
+        beta, m_z = np.linalg.solve(mat, -a[:, 1] * r_r)
+        return float(beta), float(m_z)
+
     def feed_forward(self, speed_m_s: float, beta_r: float, r_r: float) -> tuple[float, float]:
         """[delta (rad), M_z (N m)] that make (beta_r, r_r) an equilibrium of the plant."""
         a, b = self.lateral(max(speed_m_s, MIN_LATERAL_SPEED))
         x = np.array([beta_r, r_r])
         if self.torque_only:
-            # delta = 0: beta settles where the plant puts it; solve for (beta, M)
-            mat = np.column_stack([a[:, 0], b[:, 1]])
-            _, m_z = np.linalg.solve(mat, -a[:, 1] * r_r)
-            return 0.0, float(m_z)
+            return 0.0, self.torque_only_steady(speed_m_s, r_r)[1]
         delta, m_z = np.linalg.solve(b, -a @ x)
         return float(delta), float(m_z)

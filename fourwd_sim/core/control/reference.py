@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from .torque_only import torque_only_map
 from ...errors import InputError
 from ...params.model_params import ModelParams
 
@@ -163,34 +164,6 @@ def with_understeer(lin: LinearModel, understeer_gradient: float) -> LinearModel
     return replace(lin, front_axle_cornering_stiffness=cf)
 
 
-def torque_vectoring_yaw_rate_limit(params: ModelParams, speed_m_s: float,
-                                    margin: float = 0.7) -> float:
-    """
-    Largest steady |r| (rad/s) that wheel-torque differences alone can hold, delta = 0.
-
-    On the plant's linear model, steady cornering with delta = 0 needs a yaw
-    moment M = g(v) r. Torque vectoring gives at most M_max = (l_w / 2) sum_i
-    F_i with each wheel's F_i limited by its torque limit and by the friction
-    its lateral force leaves (friction circle, a_y = v r). ``margin`` keeps
-    the reference inside that.
-    """
-    v = max(speed_m_s, MIN_SPEED_M_S)
-    a, b = LinearModel.of_plant(params).lateral_matrices(v)
-    jz = params.vehicle.yaw_inertia
-    mat = np.column_stack([a[:, 0], [0.0, 1.0 / jz]])
-    g = abs(float(np.linalg.solve(mat, -a[:, 1])[1]))     # M per unit r
-    fz = np.array(params.wheel_loads)
-    radius = np.array(params.static_radii)
-    mu, grav = params.tyre.peak_mu, params.vehicle.gravity
-    r = 0.0
-    for _ in range(30):   # fixed point: the lateral force uses friction too
-        f_max = np.minimum(params.vehicle.max_wheel_torque / radius,
-                           mu * fz * longitudinal_share_left(v * r / (mu * grav)))
-        m_max = params.vehicle.half_track * float(np.sum(f_max))
-        r = 0.5 * r + 0.5 * (m_max / g)
-    return margin * r
-
-
 def zoh_2x2(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """
     Return the exact zero-order-hold discretisation of x' = A x + b u (A 2x2) over dt_s.
@@ -265,6 +238,10 @@ class ReferenceGenerator:
                                   * params.vehicle.gravity)
         self.max_side_slip = params.reference.max_side_slip
         self.torque_only = params.reference.steering_mode == 'torque_only'
+        # the nonlinear car's own limit, not a linear estimate: 0.7 of that held the
+        # reference to 40 % of what the car can do (0.356 against 0.876 rad/s, 3 m/s dry)
+        self._torque_only_map = torque_only_map(params) if self.torque_only else None
+        self.torque_only_margin = params.reference.torque_only_margin
 
     def steady(self, speed_m_s: float, steering_rad: float) -> tuple[float, float]:
         """Return the bounded steady state (beta_r, r_r) at a speed and steering."""
@@ -276,8 +253,8 @@ class ReferenceGenerator:
 
     def _bound(self, v: float, beta: float, r: float) -> tuple[float, float]:
         r_max = self.max_lateral_accel / max(v, 1e-3)
-        if self.torque_only:
-            r_max = min(r_max, torque_vectoring_yaw_rate_limit(self.params, v))
+        if self._torque_only_map is not None:
+            r_max = min(r_max, self.torque_only_margin * self._torque_only_map.limit(v))
         if abs(r) > r_max:
             # keep (beta, r) a steady pair of the linear model: at a given
             # speed beta_ss is proportional to r_ss, so scale both

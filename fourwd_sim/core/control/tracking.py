@@ -47,6 +47,7 @@ from .allocation import TractionAllocator
 from .gain_schedule import GainSchedule, MIN_LATERAL_SPEED
 from .leads import ActuatorLeads
 from .reference import LinearModel
+from .torque_only import torque_only_map
 from ..model.vehicle import speed_and_side_slip
 from ...errors import InputError
 from ...params.controller_gains import ControllerConfig
@@ -108,6 +109,8 @@ class TrackingController:
         self.rolling_force = v.rolling_resistance * v.mass * v.gravity
         self.allocator.set_params(params)
         self.leads.params = params
+        self._torque_only_map = torque_only_map(params) \
+            if params.reference.steering_mode == 'torque_only' else None
         self._schedule()
         if mode_changed:
             self.reset()     # the lateral integrators differ between the modes
@@ -140,6 +143,7 @@ class TrackingController:
         self._beta_r_prev: float | None = None
         self._held = False
         self._a_probe: float | None = None     # |a| low-passed for the friction probe, m/s^2
+        self._torques = np.zeros(4)            # the last period's torques, N m
 
     # -- the law ------------------------------------------------------------
     def gain(self, speed: float) -> np.ndarray:
@@ -168,6 +172,11 @@ class TrackingController:
             raise InputError('controller inputs must be finite')
         v_r, beta_r, r_r = (float(x) for x in ref)
         v, beta = speed_and_side_slip(vx, vy)
+        if self.steering_mode == 'torque_only':
+            # one lateral input, one target: beta is where the plant puts it at r_r, not the
+            # steered reference's (tracking that too held the car to a quarter of its yaw
+            # rate at 2 m/s, and the deficit detector read the difference as a slide)
+            beta_r = self.schedule.torque_only_steady(v, r_r)[0]
         a_meas = self._measured_acceleration(vx, vy, yaw_rate, dt, accel)
         # 1. speed loop, on the signed speed
         e_v = v_r - math.copysign(v, vx)
@@ -177,8 +186,16 @@ class TrackingController:
         stabilising = self._stabiliser_mode(v, beta, beta_r, deficit, yaw_rate)
         # what the road gave counts while sliding, above deficit_min_speed: below it slip
         # says little (the regularised tyre law, encoder ticks) and the car asks little
-        sliding = stabilising or deficit or bool(np.any(self.allocator.slip_over_peak))
-        self._estimate_friction(sliding and v > self.config.deficit_min_speed, a_meas, dt)
+        wheel_only = not (stabilising or deficit) and bool(np.any(self.allocator.slip_over_peak))
+        a_used = a_meas
+        if wheel_only and a_meas is not None:
+            # a wheel past its peak carried its share of the friction, and torque vectoring
+            # asks it of the tyres without accelerating the body: |a| alone read a dry road
+            # as ice (0.03) when a yaw moment's braking wheel slipped
+            a_used = max(a_meas, math.hypot(self._tyre_force() / self.params.vehicle.mass,
+                                            self._a_y or 0.0))
+        self._estimate_friction((stabilising or deficit or wheel_only)
+                                and v > self.config.deficit_min_speed, a_meas, a_used, dt)
         asked = r_r
         beta_r, r_r = self._cap_yaw_rate(v, beta_r, r_r)
         self._held = abs(r_r) < abs(asked)      # the friction estimate holds the target
@@ -197,6 +214,7 @@ class TrackingController:
         # 4. steering limits, 5. allocation with traction control, 6. anti-windup
         delta_cmd, steer_sat = self._limit_steering(delta_cmd, v, beta, yaw_rate, dt)
         alloc = self.allocator.allocate(force, m_z, v, yaw_rate, vx, vy, omega, delta_cmd, dt)
+        self._torques[:] = alloc.torques_nm
         self._integrate(e_v, force, e_beta, e_r, lat_scale, stabilising,
                         steer_sat or alloc.moment_saturated,
                         alloc.force_saturated or withheld, dt)
@@ -284,17 +302,27 @@ class TrackingController:
             self.lat_integral[:] = 0.0
         return self.stabilising
 
-    def _estimate_friction(self, sliding: bool, a_meas: float | None, dt: float) -> None:
-        """While sliding, what the road gave is what it has; afterwards relax back up."""
+    def _tyre_force(self) -> float:
+        """Return sum |F| (N) the last period's torques asked of the tyres, longitudinally."""
+        radius = self.allocator.radius
+        return sum(abs(float(self._torques[k])) / float(radius[k]) for k in range(4))
+
+    def _estimate_friction(self, sliding: bool, a_meas: float | None, a_used: float | None,
+                           dt: float) -> None:
+        """
+        While sliding, what the road gave is what it has; afterwards relax back up.
+
+        ``a_meas`` is the body's |a| (m/s^2), ``a_used`` what the tyres carried (>= it).
+        """
         c = self.config
         mu_peak = self.params.tyre.peak_mu
         if a_meas is not None:
             if self._a_probe is None:
                 self._a_probe = a_meas
             self._a_probe += min(dt / self.PROBE_FILTER_S, 1.0) * (a_meas - self._a_probe)
-        if sliding and a_meas is not None:
+        if sliding and a_used is not None:
             self.mu_estimate = min(self.mu_estimate,
-                                   max(a_meas / self.params.vehicle.gravity,
+                                   max(a_used / self.params.vehicle.gravity,
                                        c.min_friction_estimate * mu_peak))
         elif self._held:
             # asked more than the estimate allows: probe upward slowly (a road that
@@ -333,11 +361,13 @@ class TrackingController:
     def _tracking_law(self, v: float, beta_r: float, r_r: float, e_beta: float, e_r: float,
                       lat_scale: float) -> tuple[float, float]:
         """Steady-state feed-forward plus the speed-scheduled LQR on the errors."""
-        delta_ff, m_ff = self.feed_forward(v, beta_r, r_r)
         k = self.gain(v)
         if self.steering_mode == 'torque_only':
+            m_ff = self._torque_only_map.moment(v, r_r) if self._torque_only_map is not None \
+                else self.schedule.torque_only_steady(v, r_r)[1]
             z = np.array([e_beta, e_r, self.lat_integral[0]])
             return 0.0, m_ff + lat_scale * float(-(k @ z)[0])
+        delta_ff, m_ff = self.feed_forward(v, beta_r, r_r)
         z = np.array([e_beta, e_r, self.lat_integral[0], self.lat_integral[1]])
         u_fb = -(k @ z)
         return delta_ff + lat_scale * float(u_fb[0]), m_ff + lat_scale * float(u_fb[1])

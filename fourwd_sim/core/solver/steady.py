@@ -1,0 +1,211 @@
+"""
+Steady cornering of the nonlinear model at held speed: root finding and continuation.
+
+What `fourwd-sim limits` reports and what the reference model's torque-only bound
+uses: one solver, so that the bound and the column are the same number.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from ..model.kernel_layout import param_array
+from ..model.vehicle import (dynamics, free_rolling_state, ND, NX, NX_DYN, OMEGA_FL, STEERING,
+                             TAU_FL, VX, VY, YAW_RATE)
+from ...params.model_params import ModelParams
+
+#: Left/right sign of each wheel (FL, FR, RL, RR) for a torque difference: right
+#: wheels get +diff, left wheels -diff, so a positive difference turns left.
+SIDE = np.array([-1.0, 1.0, -1.0, 1.0])
+#: Where a branch ends (CSV column ``limited_by``).
+FOLD, UNSTABLE, SIDE_SLIP, COMMAND_LIMIT, TORQUE_LIMIT = (
+    'fold', 'unstable', 'side_slip', 'steering_limit', 'torque_limit')
+#: Scaled residual below which a state counts as steady (N, N m).
+RESIDUAL_TOL = 1e-7
+#: Largest real part of an eigenvalue of a stable state (1/s): a margin for round-off.
+STABLE_EIG = -1e-6
+
+
+@dataclass(frozen=True)
+class SteadyState:
+    """A steady state at held speed, and whether it is admissible."""
+
+    z: np.ndarray          # [beta, r, omega x 4, tau0]
+    stable: bool
+    max_eig: float         # 1/s, largest real part (lateral and wheel modes)
+    torques: np.ndarray    # N m per wheel
+
+    @property
+    def beta(self) -> float:
+        return float(self.z[0])
+
+    @property
+    def yaw_rate(self) -> float:
+        return float(self.z[1])
+
+
+class SteadySolver:
+    """
+    Steady cornering at held speed V: root finding on the model itself.
+
+    Unknowns z = [beta, r, omega_FL..RR, tau0]; the wheels get tau0 + SIDE *
+    diff. Equations: the seven force-state derivatives vanish (residuals
+    scaled to forces and torques). Stability: eigenvalues of the Jacobian of
+    (vy, r, omega) at fixed vx and inputs.
+    """
+
+    def __init__(self, params: ModelParams, speed_m_s: float) -> None:
+        self.params = params
+        self.p = param_array(params)
+        self.v = float(speed_m_s)
+        veh = params.vehicle
+        self.scale = np.array([veh.mass, veh.mass, veh.yaw_inertia] + [veh.wheel_inertia] * 4)
+        self.tau_max = veh.max_wheel_torque
+        self._x = np.zeros(NX)
+        self._u = np.zeros(5)
+        self._xd = np.zeros(NX)
+        self._diag = np.zeros((4, ND))
+
+    def initial(self) -> np.ndarray:
+        """Straight driving: free rolling, the torque that holds the speed."""
+        x = free_rolling_state(self.params, self.v)
+        veh = self.params.vehicle
+        tau0 = veh.rolling_resistance * veh.mass * veh.gravity * self.params.front_static_radius
+        return np.concatenate([[0.0, 0.0], x[OMEGA_FL:OMEGA_FL + 4], [tau0 / 4.0]])
+
+    def _set(self, z: np.ndarray, delta: float, diff: float) -> None:
+        self._x[VX] = self.v * math.cos(z[0])
+        self._x[VY] = self.v * math.sin(z[0])
+        self._x[YAW_RATE] = z[1]
+        self._x[OMEGA_FL:OMEGA_FL + 4] = z[2:6]
+        self._u[STEERING] = delta
+        self._u[TAU_FL:TAU_FL + 4] = z[6] + SIDE * diff
+
+    def residual(self, z: np.ndarray, delta: float, diff: float) -> np.ndarray:
+        """Scaled derivatives of the force states (zero at a steady state)."""
+        self._set(z, delta, diff)
+        dynamics(self._x, self._u, self.p, self._xd, self._diag, False)
+        return self._xd[:NX_DYN] * self.scale
+
+    def jacobian(self, z: np.ndarray, delta: float, diff: float) -> np.ndarray:
+        """
+        Return the residual's Jacobian by central differences.
+
+        The steps have absolute floors: MINPACK's relative steps vanish for a
+        side slip of 1e-25 rad and stall the solver.
+        """
+        jac = np.zeros((NX_DYN, z.size))
+        for j in range(z.size):
+            h = 1e-7 * max(1.0, abs(z[j]))
+            zp, zm = z.copy(), z.copy()
+            zp[j] += h
+            zm[j] -= h
+            jac[:, j] = (self.residual(zp, delta, diff) - self.residual(zm, delta, diff)) / (2 * h)
+        return jac
+
+    def max_eig(self, z: np.ndarray, delta: float, diff: float) -> float:
+        """Largest real part of the lateral and wheel modes at held speed, 1/s."""
+        self._set(z, delta, diff)
+        x0 = self._x.copy()
+        idx = [VY, YAW_RATE, OMEGA_FL, OMEGA_FL + 1, OMEGA_FL + 2, OMEGA_FL + 3]
+        jac = np.zeros((6, 6))
+        for j, k in enumerate(idx):
+            h = 1e-6 * max(1.0, abs(x0[k]))
+            cols = []
+            for sgn in (1.0, -1.0):
+                x = x0.copy()
+                x[k] += sgn * h
+                dynamics(x, self._u, self.p, self._xd, self._diag, False)
+                cols.append(self._xd[idx].copy())
+            jac[:, j] = (cols[0] - cols[1]) / (2 * h)
+        return float(np.max(np.linalg.eigvals(jac).real))
+
+    def solve(self, delta: float, diff: float, guess: np.ndarray) -> SteadyState | None:
+        """Return the steady state nearest the guess, or None when none converges."""
+        from scipy.optimize import root
+
+        sol = root(self.residual, np.array(guess, dtype=float), args=(delta, diff),
+                   method='hybr', jac=self.jacobian, options={'xtol': 1e-12, 'maxfev': 200})
+        z = sol.x
+        if not np.all(np.isfinite(z)) or np.max(np.abs(self.residual(z, delta, diff))) \
+                > RESIDUAL_TOL:
+            return None
+        if abs(z[0]) >= math.pi / 2 or np.any(z[2:6] < 0.0):
+            return None     # not driving forwards: not a cornering state
+        eig = self.max_eig(z, delta, diff)
+        return SteadyState(z, eig < STABLE_EIG, eig, z[6] + SIDE * diff)
+
+
+def steering_resolution(value: float) -> float:
+    """Steering resolution (rad): 0.5 % or 0.001 rad, whichever is larger."""
+    return max(0.005 * abs(value), 0.001)
+
+
+def torque_resolution(value: float) -> float:
+    """Torque-difference resolution (N m): 0.1 % or 1e-5 N m."""
+    return max(0.001 * abs(value), 1e-5)
+
+
+def branch_limit(solver: SteadySolver, vary: str, upper: float, max_side_slip: float,
+                 tol=steering_resolution) -> tuple[float, SteadyState | None, float, str, list]:
+    """
+    Follow the main branch from 0 in ``vary`` ('delta' or 'diff') up to ``upper``.
+
+    Returns (last admissible value, its state, first inadmissible value (NaN:
+    none), why it is not admissible, every admissible (value, state) on the way).
+    """
+    def at(q: float, guess: np.ndarray) -> SteadyState | None:
+        return solver.solve(q, 0.0, guess) if vary == 'delta' else solver.solve(0.0, q, guess)
+
+    def why_not(st: SteadyState | None) -> str | None:
+        if st is None:
+            return FOLD
+        if not st.stable:
+            return UNSTABLE
+        if abs(st.beta) > max_side_slip:
+            return SIDE_SLIP
+        if math.isfinite(solver.tau_max) and np.max(np.abs(st.torques)) > solver.tau_max:
+            return TORQUE_LIMIT
+        return None
+
+    good_q, good = 0.0, at(0.0, solver.initial())
+    if good is None or why_not(good) is not None:
+        return math.nan, good, 0.0, why_not(good) or FOLD, []
+    path = [(0.0, good)]
+    prev_q: float | None = None
+    prev: SteadyState | None = None
+    h = min(0.002, upper / 20)
+    bad_q, reason = math.nan, COMMAND_LIMIT if vary == 'delta' else TORQUE_LIMIT
+
+    def predict(q: float) -> np.ndarray:
+        assert good is not None
+        if prev is None or prev_q is None:
+            return good.z
+        return good.z + (good.z - prev.z) * (q - good_q) / (good_q - prev_q)
+
+    def continuous(st: SteadyState, guess: np.ndarray, q: float) -> bool:
+        # the corrector stays near the predictor: no jump to another branch
+        step = abs(q - good_q)
+        return (abs(st.beta - guess[0]) <= 0.02 + 2.0 * step
+                and abs(st.yaw_rate - guess[1]) <= 0.1 + 10.0 * step)
+
+    while good_q < upper:
+        q = min(good_q + h, upper)
+        guess = predict(q)
+        st = at(q, guess)
+        w = why_not(st)
+        if st is not None and w is None and not continuous(st, guess, q):
+            w = FOLD
+        if st is not None and w is None:
+            prev_q, prev, good_q, good = good_q, good, q, st
+            path.append((q, st))
+            h = min(2.0 * h, 0.02)
+            continue
+        if h > tol(good_q):
+            h *= 0.5          # refine: bisection toward where it ends
+            continue
+        bad_q, reason = q, w or FOLD
+        break
+    return good_q, good, bad_q, reason, path

@@ -83,7 +83,8 @@ def limits_outputs() -> dict[str, np.ndarray]:
         out[surface] = np.column_stack([
             lim.speed, lim.max_steering, lim.max_lateral_accel, lim.beta_at_max,
             lim.max_longitudinal_accel, lim.max_torque_only_yaw_rate, lim.departure_steering,
-            lim.max_longitudinal_accel_split, lim.best_front_torque, lim.best_rear_torque])
+            lim.max_longitudinal_accel_split, lim.best_front_torque, lim.best_rear_torque,
+            lim.lateral_accel_at_max_steering, lim.max_steering_uncertain])
         out[surface + '_limited_by'] = np.array(
             [f'{a}|{b}' for a, b in zip(lim.steering_limited_by, lim.torque_only_limited_by)])
     return out

@@ -137,8 +137,15 @@ def test_the_steering_limit_is_where_the_main_branch_ends(car, limits, surface, 
     y = ref.newton(below(d_star), d_star)
     assert y is not None
     beta = math.atan2(y[0], ref.state(y)[VX])
-    np.testing.assert_allclose([lim.beta_at_max[i], lim.max_lateral_accel[i]],
-                               [beta, speed * y[1]], rtol=1e-5, atol=1e-7)
+    if lim.steering_limited_by[i] == 'fold':
+        # at a fold the state is ill-conditioned in the steering (dr/ddelta is unbounded):
+        # limits follows the branch in r to the fold, past where steps in delta stop
+        assert lim.lateral_accel_at_max_steering[i] >= speed * y[1] - 1e-6
+        np.testing.assert_allclose(lim.lateral_accel_at_max_steering[i], speed * y[1],
+                                   rtol=0.02)
+    else:
+        np.testing.assert_allclose([lim.beta_at_max[i], lim.lateral_accel_at_max_steering[i]],
+                                   [beta, speed * y[1]], rtol=1e-5, atol=1e-7)
     # and the angle where it departs is not (spin-out, instability or the bound)
     dep = lim.departure_steering[i]
     if np.isfinite(dep):
@@ -174,25 +181,125 @@ def test_torque_only_yaw_rate_limit_matches_the_reference(car) -> None:
     assert lim.max_torque_only_yaw_rate[0] >= r_ref - 1e-9 and r_ref > 0.05
 
 
-def test_the_longitudinal_limit_is_the_best_torque_not_a_grid_point(car) -> None:
-    """Snow, 0.5 m/s: a brute-force scan of 400 torques of the same measure."""
-    from fourwd_sim.analysis.limits import LONG_WINDOW
+def _slope_at(p, v_start: float, taus: np.ndarray, speed: float, after_s: float = 0.3):
+    """dv/dt where runs with equal torques from v_start pass ``speed`` after ``after_s``."""
     from fourwd_sim.core.solver.integrator import BatchIntegrator
 
+    b = BatchIntegrator(p, np.stack([free_rolling_state(p, v_start)] * taus.size))
+    b.u[:, 1:] = taus[:, None]
+    v = []
+    for _ in range(2000):
+        v.append(np.hypot(b.x[:, VX], b.x[:, VY]))
+        b.advance(1)
+    v = np.array(v).T                                   # (n, 2000), 1 ms apart
+    t = np.arange(v.shape[1]) * 1e-3
+    out = np.full(taus.size, -np.inf)
+    for i in range(taus.size):
+        k = np.nonzero((v[i] >= speed) & (t >= after_s))[0]
+        if k.size and v[i, int(after_s * 1000)] < speed:
+            k = int(k[0])
+            out[i] = np.polyfit(t[k - 50:k + 51], v[i, k - 50:k + 51], 1)[0]
+    return out
+
+
+def test_the_longitudinal_limit_is_the_best_torque_not_a_grid_point(car) -> None:
+    """Snow, 5 m/s: a brute-force scan of 400 torques, dv/dt as the car passes 5 m/s."""
     p = car.with_surface('snow')
     equal, split, tf, tr = longitudinal_limits(p, np.array([0.5, 5.0]))
-    taus = np.linspace(0.0, p.vehicle.max_wheel_torque, 400)
-    b = BatchIntegrator(p, np.stack([free_rolling_state(p, 0.5)] * taus.size))
-    b.u[:, 1:] = taus[:, None]
-    b.advance(int(LONG_WINDOW[0] * 1000))
-    v0 = np.hypot(b.x[:, VX], b.x[:, VY])
-    b.advance(int((LONG_WINDOW[1] - LONG_WINDOW[0]) * 1000))
-    brute = np.max((np.hypot(b.x[:, VX], b.x[:, VY]) - v0) / (LONG_WINDOW[1] - LONG_WINDOW[0]))
-    assert equal[0] >= brute - 1e-3 * abs(brute)
+    brute = np.max(_slope_at(p, 4.0, np.linspace(0.0, p.vehicle.max_wheel_torque, 400), 5.0))
+    assert equal[1] >= brute - 2e-3 * abs(brute)
     assert np.all(split >= equal - 1e-9)                            # a split can only help
     mu_g = p.tyre.peak_mu * p.vehicle.gravity
     assert np.all(split <= 1.01 * mu_g) and np.all(split >= 0.9 * mu_g)
     assert np.all((tf > 0) & (tr > 0))
+
+
+def test_the_longitudinal_limit_is_measured_at_the_rows_speed(config_dir) -> None:
+    # a mean over 0.3-0.6 s from the row's speed was the motor-limited car's value some
+    # 2.7 m/s faster: 5.49 m/s^2 "at 3 m/s" where it has 9.0
+    from fourwd_sim.params.files import load_params
+
+    p = load_params(config_dir / 'model_car_realistic.yaml')
+    equal, _, _, _ = longitudinal_limits(p, np.array([3.0, 5.5]))
+    taus = np.array([p.vehicle.max_wheel_torque])
+    for i, (v, start) in enumerate(((3.0, 0.0), (5.5, 3.0))):
+        truth = _slope_at(p, start, taus, v, after_s=0.15)[0]
+        assert equal[i] == pytest.approx(truth, rel=0.01), (v, equal[i], truth)
+    assert equal[0] > 8.0
+
+
+def test_max_lateral_accel_is_the_largest_on_the_branch(config_dir) -> None:
+    """The realistic car ploughs: a_y at the largest steering is not its largest."""
+    from fourwd_sim.params.files import load_params
+
+    p = load_params(config_dir / 'model_car_realistic.yaml')
+    lim = compute_limits(p, B, np.array([5.5]), show_progress=False)
+    ref = Reference(p, 5.5)
+    _, path, _ = ref.march('delta', p.vehicle.max_steering_angle, 0.005)
+    ay_ref = max(5.5 * y[1] for _, y in path)
+    # to the branch's resolution: the largest of its states, not of a curve through them
+    assert lim.max_lateral_accel[0] == pytest.approx(ay_ref, rel=0.005)
+    assert lim.lateral_accel_at_max_steering[0] < 0.95 * lim.max_lateral_accel[0]
+    assert lim.max_steering_uncertain[0] == 0
+
+
+def _fold_by_yaw_rate(ref: Reference, vary: str, y: np.ndarray, q: float, dr: float):
+    """Past the input's fold in small yaw-rate steps (the input an unknown): last stable."""
+    def g(w, r):   # w = [vy, q, omega x 4, tau0]
+        yy = np.concatenate([[w[0], r], w[2:]])
+        d, t = (w[1], 0.0) if vary == 'delta' else (0.0, w[1])
+        return ref.g(yy, d, t)
+
+    w, r = np.concatenate([[y[0], q], y[2:]]), y[1]
+    while True:
+        r_new, w_new = r + dr, w.copy()
+        for _ in range(40):
+            res = g(w_new, r_new)
+            if np.max(np.abs(res)) < 1e-9:
+                break
+            jac = np.empty((7, 7))
+            for j in range(7):
+                e = np.zeros(7)
+                e[j] = 1e-7 * (1.0 + abs(w_new[j]))
+                jac[:, j] = (g(w_new + e, r_new) - res) / e[j]
+            w_new = w_new - np.linalg.solve(jac, res)
+        yy = np.concatenate([[w_new[0], r_new], w_new[2:]])
+        d, t = (w_new[1], 0.0) if vary == 'delta' else (0.0, w_new[1])
+        if not ref.admissible(yy, d, t):
+            return r
+        w, r = w_new, r_new
+
+
+@pytest.mark.parametrize('surface, speed, vary', [('dry_asphalt', 8.0, 'delta'),
+                                                  ('ice', 8.0, 'delta'),
+                                                  ('dry_asphalt', 3.0, 'diff')])
+def test_values_at_a_fold_are_resolved_to_half_a_percent(car, surface, speed, vary) -> None:
+    # the input's own resolution left them low: a_y 0.4-1.9 % on dry, 20 % on ice at
+    # 8 m/s (0.388 against 0.48), the torque-only yaw rate 0.4-2.8 %
+    p = car.with_surface(surface)
+    lim = compute_limits(p, B, np.array([speed]), show_progress=False)
+    ref = Reference(p, speed)
+    upper = p.vehicle.max_steering_angle if vary == 'delta' else p.vehicle.max_wheel_torque
+    step = 0.0005 if vary == 'delta' else 0.002
+    q, path, _ = ref.march(vary, upper, step)
+    r_fold = _fold_by_yaw_rate(ref, vary, path[-1][1], q, 1e-4 * abs(path[-1][1][1]))
+    got = lim.max_lateral_accel[0] / speed if vary == 'delta' else \
+        lim.max_torque_only_yaw_rate[0]
+    assert got == pytest.approx(r_fold, rel=0.005), (got, r_fold)
+
+
+def test_a_plateau_of_lateral_acceleration_marks_the_steering_uncertain(car) -> None:
+    """Ice with the CoG rearwards: a_y = mu g over a range of steering, the end unsure."""
+    from dataclasses import replace
+
+    p = replace(car, vehicle=replace(car.vehicle, cog_to_front_axle=0.19,
+                                     cog_to_rear_axle=0.14)).with_surface('ice')
+    lim = compute_limits(p, B, np.array([3.0, 8.0]), show_progress=False)
+    np.testing.assert_array_equal(lim.max_steering_uncertain, [1, 1])
+    mu_g = p.tyre.peak_mu * p.vehicle.gravity
+    np.testing.assert_allclose(lim.max_lateral_accel, mu_g, rtol=0.005)
+    dry = compute_limits(car, B, np.array([3.0, 8.0]), show_progress=False)
+    np.testing.assert_array_equal(dry.max_steering_uncertain, [0, 0])
 
 
 def test_limits_cli(tmp_path) -> None:
@@ -202,10 +309,17 @@ def test_limits_cli(tmp_path) -> None:
     assert res.returncode == 0, res.stderr
     lines = (tmp_path / 'limits_ice.csv').read_text().splitlines()
     header = lines[0].split(',')
-    assert header[:6] == ['speed', 'max_steering_rad', 'max_lateral_accel', 'beta_at_max_deg',
-                          'max_longitudinal_accel', 'max_torque_only_yaw_rate']
+    assert header == ['speed', 'max_steering_rad', 'max_lateral_accel', 'beta_at_max_deg',
+                      'max_longitudinal_accel', 'max_torque_only_yaw_rate',
+                      'departure_steering_rad', 'steering_limited_by',
+                      'max_longitudinal_accel_split', 'best_front_torque', 'best_rear_torque',
+                      'torque_only_limited_by', 'lateral_accel_at_max_steering',
+                      'max_steering_uncertain']
     rows = [dict(zip(header, ln.split(','))) for ln in lines[1:]]
     assert len(rows) == 3 and all(r['steering_limited_by'] for r in rows)
+    assert all(r['max_steering_uncertain'] in ('0', '1') for r in rows)
+    assert all(float(r['max_lateral_accel']) >= float(r['lateral_accel_at_max_steering'])
+               for r in rows)
     assert all(math.isfinite(float(r['max_steering_rad'])) for r in rows)
     assert (tmp_path / 'limits_ice.png').stat().st_size > 5000
     assert '100%' in res.stderr

@@ -137,6 +137,51 @@ class SteadySolver:
         eig = self.max_eig(z, delta, diff)
         return SteadyState(z, eig < STABLE_EIG, eig, z[6] + SIDE * diff)
 
+    def solve_at_yaw_rate(self, yaw_rate: float, vary: str, guess: np.ndarray,
+                          q_guess: float) -> tuple[float, SteadyState] | None:
+        """
+        Return (input, state) of the steady state at a given yaw rate (rad/s), or None.
+
+        The input ``vary`` ('delta', rad, or 'diff', N m) is the unknown instead of r: at a
+        fold of the input r is the well-conditioned parameter (the input has its maximum
+        there, r rises on through it), so the fold's yaw rate is found to any resolution.
+        """
+        from scipy.optimize import root
+
+        def unpack(y: np.ndarray) -> tuple[np.ndarray, float, float]:
+            z = np.concatenate(([y[0], yaw_rate], y[1:6]))
+            return (z, y[6], 0.0) if vary == 'delta' else (z, 0.0, y[6])
+
+        def res(y: np.ndarray) -> np.ndarray:
+            return self.residual(*unpack(y))
+
+        def jac(y: np.ndarray) -> np.ndarray:
+            out = np.zeros((NX_DYN, y.size))
+            for j in range(y.size):
+                h = 1e-7 * max(1.0, abs(y[j]))
+                yp, ym = y.copy(), y.copy()
+                yp[j] += h
+                ym[j] -= h
+                out[:, j] = (res(yp) - res(ym)) / (2 * h)
+            return out
+
+        y0 = np.concatenate(([guess[0]], guess[2:7], [q_guess]))
+        sol = root(res, y0, method='hybr', jac=jac, options={'xtol': 1e-12, 'maxfev': 200})
+        y = sol.x
+        if not np.all(np.isfinite(y)) or np.max(np.abs(res(y))) > RESIDUAL_TOL:
+            return None
+        z, delta, diff = unpack(y)
+        if abs(z[0]) >= math.pi / 2 or np.any(z[2:6] < 0.0):
+            return None
+        eig = self.max_eig(z, delta, diff)
+        return float(y[6]), SteadyState(z, eig < STABLE_EIG, eig, z[6] + SIDE * diff)
+
+
+#: Resolution of a fold's yaw rate, relative: the values reported there (a_y = v r, the
+#: torque-only r) within 0.5 % (before, the input's own resolution left them 0.4-2.8 %
+#: low, 20 % on ice at 8 m/s).
+FOLD_RESOLUTION = 0.001
+
 
 def steering_resolution(value: float) -> float:
     """Steering resolution (rad): 0.5 % or 0.001 rad, whichever is larger."""
@@ -208,4 +253,48 @@ def branch_limit(solver: SteadySolver, vary: str, upper: float, max_side_slip: f
             continue
         bad_q, reason = q, w or FOLD
         break
+    if reason == FOLD:
+        good_q, good = _past_the_input_fold(solver, vary, upper, max_side_slip, path)
     return good_q, good, bad_q, reason, path
+
+
+def _past_the_input_fold(solver: SteadySolver, vary: str, upper: float, max_side_slip: float,
+                         path: list) -> tuple[float, SteadyState]:
+    """
+    Follow the branch on in the yaw rate from its last state up to where it ends.
+
+    Near a fold of the input the yaw rate rises steeply, so the input's resolution leaves
+    the last state's r short of the fold's. Stepping r (the input now an unknown) to the
+    fold resolves it to :data:`FOLD_RESOLUTION`; every admissible state on the way joins
+    ``path``. Returns the largest admissible input and its state.
+    """
+    q0, st0 = path[-1]
+    r0 = st0.yaw_rate
+    if abs(r0) < 1e-9:
+        return q0, st0
+    sign = math.copysign(1.0, r0)
+    step = 0.01 * abs(r0)
+    best_q, best = q0, st0
+    prev: tuple[float, SteadyState] | None = path[-2] if len(path) > 1 else None
+    q, st = q0, st0
+    while step > FOLD_RESOLUTION * abs(r0) / 2:
+        r = st.yaw_rate + sign * step
+        guess, q_guess = st.z, q
+        if prev is not None and prev[1].yaw_rate != st.yaw_rate:
+            w = (r - st.yaw_rate) / (st.yaw_rate - prev[1].yaw_rate)
+            guess, q_guess = st.z + w * (st.z - prev[1].z), q + w * (q - prev[0])
+        found = solver.solve_at_yaw_rate(r, vary, guess, q_guess)
+        ok = found is not None and found[1].stable and abs(found[1].beta) <= max_side_slip \
+            and 0.0 <= found[0] * sign <= upper and not (
+                math.isfinite(solver.tau_max)
+                and np.max(np.abs(found[1].torques)) > solver.tau_max) \
+            and abs(found[1].beta - st.beta) <= 0.02
+        if not ok:
+            step *= 0.5
+            continue
+        assert found is not None
+        prev, (q, st) = (q, st), found
+        path.append((q, st))
+        if abs(q) > abs(best_q):
+            best_q, best = q, st
+    return best_q, best

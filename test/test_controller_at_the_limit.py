@@ -230,3 +230,21 @@ def test_a_torque_only_reference_publishes_as_soon_as_a_steering_one(ros) -> Non
     gap = tv[0][0] - ref[0][0]
     print(f'torque-only reference first published {gap:+.3f} s after the steering one')
     assert gap < 1.0
+
+
+@pytest.mark.parametrize('fraction', [0.6, 0.8])
+def test_side_slip_and_yaw_rate_are_tracked_better_than_with_no_controller(config_dir,
+                                                                           fraction) -> None:
+    # at 0.8 of the grip beta was tracked worse than open loop (0.58 against 0.38 deg
+    # RMS): the linear reference asked a side slip the car cannot have there and the
+    # linear feed-forward answered the lane change late and short
+    p = load_params(config_dir / 'model_car.yaml')
+    man = lane_change(p, fraction)
+    rms = {}
+    for mode in ('open', 'closed'):
+        res = run(p, man, mode)
+        rms[mode] = (np.sqrt(np.mean((res.beta - res.ref[:, 1]) ** 2)),
+                     np.sqrt(np.mean((res.yaw_rate - res.ref[:, 2]) ** 2)))
+    assert rms['closed'][0] <= 0.5 * rms['open'][0], rms
+    assert rms['closed'][1] <= 0.5 * rms['open'][1], rms
+    assert math.degrees(np.max(np.abs(res.ref[:, 1]))) > 1.5        # a real lane change

@@ -9,15 +9,32 @@ moment alone, on r.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .reference import LinearModel
 from ...params.controller_gains import ControllerConfig
+from ...params.surfaces import TyreParams
 
 #: Speeds of the gain grid, m/s.
 SPEEDS = np.concatenate([np.linspace(0.5, 5.0, 19), np.linspace(5.5, 25.0, 40)])
 #: Below this speed (m/s) the 1/v model is evaluated at this speed.
 MIN_LATERAL_SPEED = 0.5
+
+
+def secant_ratio(tyre: TyreParams, slip_angle_rad: float) -> float:
+    """
+    Return F_y / (C alpha) of the tyre law at a free-rolling slip angle (1 at 0).
+
+    The resultant slip of a free-rolling wheel is sin(alpha) (Eq. 2.21); beyond the
+    friction peak the ratio is held at the peak's (more angle gives no more force there,
+    and a smaller ratio would only ask for more of it).
+    """
+    s = min(abs(math.sin(slip_angle_rad)), tyre.peak_slip)
+    if s < 1e-6:
+        return 1.0
+    return tyre.mu(s) / (tyre.initial_slope * s)
 
 
 def _discretise(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -116,11 +133,47 @@ class GainSchedule:
         beta, m_z = np.linalg.solve(mat, -a[:, 1] * r_r)
         return float(beta), float(m_z)
 
-    def feed_forward(self, speed_m_s: float, beta_r: float, r_r: float) -> tuple[float, float]:
-        """[delta (rad), M_z (N m)] that make (beta_r, r_r) an equilibrium of the plant."""
-        a, b = self.lateral(max(speed_m_s, MIN_LATERAL_SPEED))
-        x = np.array([beta_r, r_r])
+    def feed_forward(self, speed_m_s: float, beta_r: float, r_r: float,
+                     rates: tuple[float, float] = (0.0, 0.0),
+                     tyre: TyreParams | None = None) -> tuple[float, float]:
+        """
+        [delta (rad), M_z (N m)] that give the plant (beta_r, r_r) and their ``rates``.
+
+        ``rates`` (d beta_r/dt, rad/s; d r_r/dt, rad/s^2): the reference's own motion, so
+        that a transient is not answered late (B u = x_r' - A x_r). With ``tyre`` each
+        axle's cornering stiffness is its secant on that tyre law at the slip angle the
+        state asks of it (:func:`secant_ratio`): towards the limit the linear model's
+        axles give more force per slip angle than the tyres do, and a feed-forward on it
+        fell short exactly where a lane change needs it (at 0.8 of the grip the side slip
+        was tracked worse than with no controller, ``test_controller_at_the_limit``).
+        """
         if self.torque_only:
             return 0.0, self.torque_only_steady(speed_m_s, r_r)[1]
-        delta, m_z = np.linalg.solve(b, -a @ x)
+        assert self.plant is not None
+        v = max(speed_m_s, MIN_LATERAL_SPEED)
+        q = self.plant
+        lf, lr = q.cog_to_front_axle, q.cog_to_rear_axle
+        x = np.array([beta_r, r_r])
+        xd = np.array(rates)
+        s_r = 1.0 if tyre is None else secant_ratio(tyre, lr * r_r / v - beta_r)
+        s_f = 1.0
+        delta = m_z = 0.0
+        for _ in range(1 if tyre is None else 3):   # the front's angle needs delta
+            a, b = self._lateral_scaled(v, s_f, s_r)
+            delta, m_z = np.linalg.solve(b, xd - a @ x)
+            if tyre is not None:
+                s_f = secant_ratio(tyre, delta - beta_r - lf * r_r / v)
         return float(delta), float(m_z)
+
+    def _lateral_scaled(self, v: float, s_f: float, s_r: float) -> tuple[np.ndarray, np.ndarray]:
+        """Return A, B (delta, M_z) of the plant with its axle stiffnesses scaled by s_f, s_r."""
+        assert self.plant is not None
+        q = self.plant
+        m, jz = q.mass, self.yaw_inertia
+        lf, lr = q.cog_to_front_axle, q.cog_to_rear_axle
+        cf = q.front_axle_cornering_stiffness * s_f
+        cr = q.rear_axle_cornering_stiffness * s_r
+        a = np.array([[-(cf + cr) / (m * v), -1.0 + (cr * lr - cf * lf) / (m * v * v)],
+                      [(cr * lr - cf * lf) / jz, -(cr * lr * lr + cf * lf * lf) / (jz * v)]])
+        b = np.array([[cf / (m * v), 0.0], [cf * lf / jz, 1.0 / jz]])
+        return a, b

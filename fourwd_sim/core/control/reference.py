@@ -242,6 +242,7 @@ class ReferenceGenerator:
         # reference to 40 % of what the car can do (0.356 against 0.876 rad/s, 3 m/s dry)
         self._torque_only_map = torque_only_map(params) if self.torque_only else None
         self.torque_only_margin = params.reference.torque_only_margin
+        self._rear_axle_load = 2.0 * params.rear_wheel_load      # N
 
     def steady(self, speed_m_s: float, steering_rad: float) -> tuple[float, float]:
         """Return the bounded steady state (beta_r, r_r) at a speed and steering."""
@@ -287,4 +288,41 @@ class ReferenceGenerator:
             xb = phi @ self.state[1:] + gamma * steering_rad
             beta, r = self._bound(v1, float(xb[0]), float(xb[1]))
         self.state[:] = (v1, beta, r)
-        return self.state.copy()
+        return self.output()
+
+    def output(self) -> np.ndarray:
+        """
+        Return the published x_r = [v_r, beta_r, r_r]: the state, beta_r as the car has it.
+
+        Deviation: Eq. 3.27-3.28 give the rear axle its linear stiffness C_r at any
+        lateral acceleration, so towards the limit beta_r is a side slip the car cannot
+        have (at 0.8 of the grip, with the rear axle's force on the Burckhardt curve, the
+        front would need more than its own peak). beta_r is shifted by the difference
+        between the rear slip angle the rear axle's steady force m a_y l_f / L (a_y =
+        v_r r_r) needs on the tyre law and on its linear part 2 c Fz_r: none in the
+        linear range, the chapter 3 model there; the state itself stays the linear one.
+        """
+        v, beta, r = (float(q) for q in self.state)
+        return np.array([v, beta - self._rear_nonlinearity(v, r), r])
+
+    def _rear_nonlinearity(self, v: float, r: float) -> float:
+        """Rear slip angle (rad) on the tyre law less its linear one, for steady a_y = v r."""
+        if v < self.MIN_DYNAMIC_SPEED_M_S or r == 0.0:
+            return 0.0
+        m, lf, lr = self.model.mass, self.model.cog_to_front_axle, self.model.cog_to_rear_axle
+        force = m * v * abs(r) * lf / (lf + lr)
+        fz = self._rear_axle_load
+        tyre = self.params.tyre
+        mu = min(force / fz, tyre.peak_mu * (1.0 - 1e-9))
+        # the slip of that friction on the rising side of the curve (bisection: mu(s)
+        # increases on [0, peak_slip]); sin(alpha) = s for a free-rolling wheel
+        lo, hi = 0.0, tyre.peak_slip
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            if tyre.mu(mid) < mu:
+                lo = mid
+            else:
+                hi = mid
+        alpha = math.asin(0.5 * (lo + hi))
+        linear = force / (tyre.initial_slope * fz)   # the same tyre's linear law: 0 there
+        return math.copysign(alpha - linear, r)

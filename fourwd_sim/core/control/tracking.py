@@ -71,6 +71,10 @@ class TrackingController:
     PROBE_DELIVERED = 0.99
     #: Low-pass (s) of the measured |a| the probe compares: sensor noise must not push it.
     PROBE_FILTER_S = 0.3
+    #: Low-pass (s) of the reference's rates fed forward: a bounded reference (the friction
+    #: bound clamps r_r) moves in corners a period long, and a raw difference swung the
+    #: steering command from +0.3 to -0.4 rad on snow.
+    RATE_FILTER_S = 0.03
     LATERAL_BLEND_START = 0.2  # m/s: the lateral feedback fades in from here to MIN_LATERAL_SPEED
 
     def __init__(self, params: ModelParams, config: ControllerConfig | None = None) -> None:
@@ -141,6 +145,8 @@ class TrackingController:
         self._a_y: float | None = None
         self._over_rotation = 0.0
         self._beta_r_prev: float | None = None
+        self._ref_prev: tuple[float, float] | None = None   # (beta_r, r_r) of the last law
+        self._rates = (0.0, 0.0)          # their low-passed rates, rad/s and rad/s^2
         self._held = False
         self._a_probe: float | None = None     # |a| low-passed for the friction probe, m/s^2
         self._torques = np.zeros(4)            # the last period's torques, N m
@@ -199,6 +205,15 @@ class TrackingController:
         asked = r_r
         beta_r, r_r = self._cap_yaw_rate(v, beta_r, r_r)
         self._held = abs(r_r) < abs(asked)      # the friction estimate holds the target
+        # the target's own motion, for the feed-forward (every period: also while the
+        # stabiliser has the car, so that its first period back has no stale rate)
+        prev, self._ref_prev = self._ref_prev, (beta_r, r_r)
+        if prev is not None and dt > 0.0:
+            w = min(dt / self.RATE_FILTER_S, 1.0)
+            b_dot, r_dot = self._rates
+            self._rates = (b_dot + w * ((beta_r - prev[0]) / dt - b_dot),
+                           r_dot + w * ((r_r - prev[1]) / dt - r_dot))
+        rates = self._rates
         # 3. lateral law: LQR with feed-forward, or the stabiliser
         e_beta, e_r = beta - beta_r, yaw_rate - r_r
         lat_scale = min(max((v - self.LATERAL_BLEND_START) / (self.MIN_LATERAL_SPEED
@@ -210,7 +225,7 @@ class TrackingController:
             withheld = v_r >= v and force > 0.0
             force = min(force, 0.0) if v_r >= v else force   # no drive while sliding
         else:
-            delta_cmd, m_z = self._tracking_law(v, beta_r, r_r, e_beta, e_r, lat_scale)
+            delta_cmd, m_z = self._tracking_law(v, beta_r, r_r, e_beta, e_r, lat_scale, rates)
         # 4. steering limits, 5. allocation with traction control, 6. anti-windup
         delta_cmd, steer_sat = self._limit_steering(delta_cmd, v, beta, yaw_rate, dt)
         alloc = self.allocator.allocate(force, m_z, v, yaw_rate, vx, vy, omega, delta_cmd, dt)
@@ -359,15 +374,15 @@ class TrackingController:
         return delta_cmd, m_z
 
     def _tracking_law(self, v: float, beta_r: float, r_r: float, e_beta: float, e_r: float,
-                      lat_scale: float) -> tuple[float, float]:
-        """Steady-state feed-forward plus the speed-scheduled LQR on the errors."""
+                      lat_scale: float, rates: tuple[float, float]) -> tuple[float, float]:
+        """Feed-forward (the reference's state and ``rates``) plus the LQR on the errors."""
         k = self.gain(v)
         if self.steering_mode == 'torque_only':
             m_ff = self._torque_only_map.moment(v, r_r) if self._torque_only_map is not None \
                 else self.schedule.torque_only_steady(v, r_r)[1]
             z = np.array([e_beta, e_r, self.lat_integral[0]])
             return 0.0, m_ff + lat_scale * float(-(k @ z)[0])
-        delta_ff, m_ff = self.feed_forward(v, beta_r, r_r)
+        delta_ff, m_ff = self.schedule.feed_forward(v, beta_r, r_r, rates, self.params.tyre)
         z = np.array([e_beta, e_r, self.lat_integral[0], self.lat_integral[1]])
         u_fb = -(k @ z)
         return delta_ff + lat_scale * float(u_fb[0]), m_ff + lat_scale * float(u_fb[1])

@@ -230,5 +230,5 @@ class ReferenceRunner:
 
     def _sample(self) -> ReferenceSample:
         assert self.t is not None
-        v, beta, r = (float(q) for q in self.gen.state)
+        v, beta, r = (float(q) for q in self.gen.output())
         return ReferenceSample(self.t, v, beta, r)

@@ -218,3 +218,18 @@ def test_the_speed_integral_does_not_wind_up_while_drive_is_withheld(car) -> Non
                    3.0 * math.sin(0.21), 0.3, omega, 0.01)
     assert law.stabilising
     assert law.speed_integral == 0.0
+
+
+def test_a_car_behind_its_reference_steers_for_the_path_not_the_yaw_rate(car) -> None:
+    # cmd_vel takes the reference to 2 m/s in 0.2 s: a car still at rest asked r_r = 0.6
+    # steered 0.31 rad for it (a 0.8 m radius where the reference's path has 3.3 m), and
+    # the wall-clock loop that held that command spun the car
+    law = TrackingController(car)
+    v_r, r_r = 2.0, 0.6
+    ref = np.array([v_r, ReferenceGenerator(car).steady(v_r, 0.08)[0], r_r])
+    for v in (0.05, 0.3, 1.0):
+        law.reset()
+        for _ in range(20):                       # past the steering rate limit
+            out = law.update(ref, 0.0, v, 0.0, 0.0, np.full(4, v / car.static_radii[0]), 0.01)
+        kinematic = car.vehicle.wheelbase * r_r / v_r            # L kappa of the path
+        assert abs(out.steering_rad) <= 1.5 * kinematic, (v, out.steering_rad, kinematic)

@@ -202,6 +202,11 @@ class TrackingController:
                                             self._a_y or 0.0))
         self._estimate_friction((stabilising or deficit or wheel_only)
                                 and v > self.config.deficit_min_speed, a_meas, a_used, dt)
+        if 0.0 <= v < v_r:
+            # a car behind its reference speed follows the reference's path (r_r / v_r),
+            # not its yaw rate: a motor-limited car started from rest by cmd_vel (v_r at
+            # 2 m/s in 0.1 s) turned at 1.4 rad/s where 0.6 was asked, then slid
+            beta_r, r_r = beta_r * v / v_r, r_r * v / v_r
         asked = r_r
         beta_r, r_r = self._cap_yaw_rate(v, beta_r, r_r)
         self._held = abs(r_r) < abs(asked)      # the friction estimate holds the target

@@ -29,7 +29,7 @@ $(STAMP): setup.py setup.cfg requirements-ros.txt requirements-test.txt tools/bu
 	@if [ -z "$$ROS_DISTRO" ]; then $(PY) -m pip install -r requirements-ros.txt && \
 	  $(PY) tools/build_interfaces.py; fi
 	$(PY) -m pip install -r requirements-test.txt
-	$(PY) -m pip install -e '.[test]'
+	$(PY) -m pip install -e '.[test,study]'
 	touch $(STAMP)
 
 # Compile the kernels once per version of the core sources (about 20 s): ahead of time for

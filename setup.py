@@ -26,7 +26,9 @@ setup(
     # package reaches into numba's cache/pycc and rosbags' storage (test_bag_files.py)
     install_requires=['numpy>=1.24', 'scipy>=1.10', 'PyYAML>=6', 'numba>=0.58,<0.69',
                       'matplotlib>=3.6', 'rosbags>=0.10,<0.12', 'mcap>=1.2,<1.7'],
-    extras_require={'test': ['pytest>=7', 'mypy>=1.5', 'flake8>=6']},
+    # study: fourwd-sim study (parameter studies on Dask, Sobol indices, Parquet results)
+    extras_require={'test': ['pytest>=7', 'mypy>=1.5', 'flake8>=6'],
+                    'study': ['dask[distributed]>=2024.1', 'SALib>=1.4', 'pyarrow>=14']},
     zip_safe=True,
     maintainer='fourwd_sim developers',
     maintainer_email='fourwd-sim@example.com',

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 from pathlib import Path
 import sys
 from typing import Sequence
@@ -178,6 +179,35 @@ def _cmd_limits(args: argparse.Namespace) -> int:
     for f in run_limits(params, args.out, surfaces, args.max_side_slip_deg, args.max_speed,
                         args.speeds):
         print(f)
+    return 0
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    from .analysis.study.engine import have_engine
+
+    if not have_engine():
+        print("fourwd-sim: error: study needs the study extra: pip install -e '.[study]' "
+              '(dask[distributed], SALib, pyarrow)', file=sys.stderr)
+        return 2
+    import json
+
+    from .analysis.study.engine import assemble, prepare, run_tasks
+    from .analysis.study.plots import write_report
+    from .analysis.study.sensitivity import sobol_indices
+    from .analysis.study.spec import load_study, StudyError
+
+    if args.workers is not None and args.workers < 1:
+        raise StudyError(f'--workers: must be >= 1, got {args.workers}')
+    study = load_study(args.spec)
+    todo = prepare(study, args.out, args.force)
+    run_tasks(study, args.out, todo, args.workers or os.cpu_count() or 1, args.scheduler)
+    table = assemble(study, args.out)
+    indices = None
+    if study.sobol is not None:
+        indices = sobol_indices(study, table)
+        (args.out / 'sensitivity.json').write_text(json.dumps(indices, indent=2) + '\n')
+    print(write_report(study, table, indices, args.out))
+    print(args.out / 'results.parquet')
     return 0
 
 
@@ -360,6 +390,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--speeds', type=int, default=12, help='number of speeds (default 12)')
     s.add_argument('--out', type=Path, required=True)
     s.set_defaults(func=_cmd_limits)
+    s = sub.add_parser('study', help='parameter study on Dask: limits over varied parameters, '
+                       'Sobol indices (needs the study extra)')
+    s.add_argument('spec', type=Path, help='SPEC.yaml (see the README)')
+    s.add_argument('--out', type=Path, required=True)
+    s.add_argument('--workers', type=int, help='local worker processes (default: the cores)')
+    s.add_argument('--scheduler', help='tcp://HOST:PORT of a running dask scheduler')
+    s.add_argument('--force', action='store_true', help='start over in a DIR of another spec')
+    s.set_defaults(func=_cmd_study)
     r = bag_sub.add_parser('info', help='what `ros2 bag info` prints: duration, counts, types, '
                            'QoS')
     r.add_argument('bag', type=Path, help='bag directory')

@@ -326,3 +326,18 @@ def test_limits_cli(tmp_path) -> None:
     bad = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'limits', '--surface', 'lava',
                           '--out', str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and 'unknown surface' in bad.stderr
+
+
+def test_limits_of_a_custom_tyre_is_that_tyre_only(tmp_path, config_dir) -> None:
+    # it computed the seven Table 2 surfaces, ignoring the file's own curve
+    text = (config_dir / 'model_car.yaml').read_text()
+    assert 'surface: dry_asphalt' in text
+    car = tmp_path / 'car.yaml'
+    car.write_text(text.replace('surface: dry_asphalt', 'c1: 1.0\n      c2: 20.0\n'
+                                '      c3: 0.4', 1))
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'limits', '--params', str(car),
+                          '--speeds', '2', '--max-speed', '3', '--out', str(tmp_path / 'o')],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert sorted(p.name for p in (tmp_path / 'o').iterdir()) == ['limits_custom.csv',
+                                                                 'limits_custom.png']

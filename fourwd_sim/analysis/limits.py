@@ -265,6 +265,30 @@ def on_a_plateau(path: list, speed: float, q_end: float) -> bool:
     return len(ay) >= 2 and max(ay) - min(ay) <= PLATEAU * abs(max(ay))
 
 
+#: The CSV's columns, in order (new ones are appended: scripts read them by position too).
+LIMITS_COLUMNS = ('speed', 'max_steering_rad', 'max_lateral_accel', 'beta_at_max_deg',
+                  'max_longitudinal_accel', 'max_torque_only_yaw_rate', 'departure_steering_rad',
+                  'steering_limited_by', 'max_longitudinal_accel_split', 'best_front_torque',
+                  'best_rear_torque', 'torque_only_limited_by', 'lateral_accel_at_max_steering',
+                  'max_steering_uncertain')
+
+
+def limits_rows(lim: Limits) -> list[dict]:
+    """Return one row per speed, keyed by :data:`LIMITS_COLUMNS` (text, int or float)."""
+    rows = []
+    for i in range(lim.speed.size):
+        values = [float(lim.speed[i]), float(lim.max_steering[i]),
+                  float(lim.max_lateral_accel[i]), math.degrees(lim.beta_at_max[i]),
+                  float(lim.max_longitudinal_accel[i]), float(lim.max_torque_only_yaw_rate[i]),
+                  float(lim.departure_steering[i]), lim.steering_limited_by[i],
+                  float(lim.max_longitudinal_accel_split[i]), float(lim.best_front_torque[i]),
+                  float(lim.best_rear_torque[i]), lim.torque_only_limited_by[i],
+                  float(lim.lateral_accel_at_max_steering[i]),
+                  int(lim.max_steering_uncertain[i])]
+        rows.append(dict(zip(LIMITS_COLUMNS, values)))
+    return rows
+
+
 def write_limits(lim: Limits, out: Path) -> tuple[Path, Path]:
     """CSV and PNG of one surface's limits."""
     import matplotlib
@@ -272,23 +296,11 @@ def write_limits(lim: Limits, out: Path) -> tuple[Path, Path]:
     import matplotlib.pyplot as plt
 
     csv = out / f'limits_{lim.surface}.csv'
-    header = ('speed,max_steering_rad,max_lateral_accel,beta_at_max_deg,'
-              'max_longitudinal_accel,max_torque_only_yaw_rate,departure_steering_rad,'
-              'steering_limited_by,max_longitudinal_accel_split,best_front_torque,'
-              'best_rear_torque,torque_only_limited_by,lateral_accel_at_max_steering,'
-              'max_steering_uncertain')
     with open(csv, 'w') as fh:
-        fh.write(header + '\n')
-        for i in range(lim.speed.size):
-            row = [lim.speed[i], lim.max_steering[i], lim.max_lateral_accel[i],
-                   math.degrees(lim.beta_at_max[i]), lim.max_longitudinal_accel[i],
-                   lim.max_torque_only_yaw_rate[i], lim.departure_steering[i],
-                   lim.steering_limited_by[i], lim.max_longitudinal_accel_split[i],
-                   lim.best_front_torque[i], lim.best_rear_torque[i],
-                   lim.torque_only_limited_by[i], lim.lateral_accel_at_max_steering[i],
-                   int(lim.max_steering_uncertain[i])]
+        fh.write(','.join(LIMITS_COLUMNS) + '\n')
+        for row in limits_rows(lim):
             fh.write(','.join(x if isinstance(x, str) else str(x) if isinstance(x, int)
-                              else f'{x:.6g}' for x in row) + '\n')
+                              else f'{x:.6g}' for x in row.values()) + '\n')
     fig, ax = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
     ax[0, 0].plot(lim.speed, np.degrees(lim.max_steering), 'o-')
     unsure = lim.max_steering_uncertain > 0
@@ -329,6 +341,10 @@ def run_limits(params: ModelParams, out: Path, surfaces: list[str] | None,
     out.mkdir(parents=True, exist_ok=True)
     files = []
     speeds = np.linspace(0.5, max_speed, n_speeds)
+    if surfaces is None and params.tyre.surface == 'custom':
+        # the file's own tyre curve (tyre.c1..c3): that car, not the seven Table 2 roads
+        lim = compute_limits(params, math.radians(max_side_slip_deg), speeds)
+        return list(write_limits(lim, out))
     for name in surfaces or list(SURFACES):
         lim = compute_limits(params.with_surface(name), math.radians(max_side_slip_deg), speeds)
         files.extend(write_limits(lim, out))

@@ -1,0 +1,181 @@
+"""
+Run a study on a ``dask.distributed`` cluster, streaming each task's rows to the output.
+
+Without a scheduler address: a :class:`distributed.LocalCluster` of worker processes on
+127.0.0.1, one thread each and ``NUMBA_NUM_THREADS=1`` (no oversubscription). The tasks are
+the spec's (:data:`.spec.CARS_PER_TASK` cars each), whatever the number of workers; each
+finished task is written to ``DIR/parts/`` at once (whole or not at all), so a run killed
+and started again runs only the tasks without a part, and the assembled results equal an
+uninterrupted run's.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+import shutil
+import sys
+import time
+from typing import Any, TextIO
+
+from .spec import Study, StudyError
+
+#: How long (s) a worker outlives its scheduler or nanny before it exits.
+WORKER_DEATH_TIMEOUT_S = 10.0
+TEXT_COLUMNS = ('surface', 'steering_limited_by', 'torque_only_limited_by')
+
+
+def have_engine() -> bool:
+    """Tell whether the study extra (dask.distributed, SALib, pyarrow) is installed."""
+    import importlib.util
+
+    return all(importlib.util.find_spec(m) is not None
+               for m in ('distributed', 'SALib', 'pyarrow'))
+
+
+class Progress:
+    """Cars done, rate and time left: a bar on a terminal, one line per 10 % in a log."""
+
+    def __init__(self, total: int, done: int, stream: TextIO = sys.stderr) -> None:
+        self.total, self.done, self.stream = total, done, stream
+        self.t0, self.start_done = time.monotonic(), done
+        self._tty = hasattr(stream, 'isatty') and stream.isatty()
+        self._decile = (10 * done) // max(total, 1)
+        self.show(force=True)
+
+    def step(self, n: int) -> None:
+        self.done += n
+        self.show()
+
+    def show(self, force: bool = False) -> None:
+        elapsed = time.monotonic() - self.t0
+        rate = (self.done - self.start_done) / elapsed if elapsed > 0 else 0.0
+        left = (self.total - self.done) / rate if rate > 0 else math.inf
+        pct = 100 * self.done // max(self.total, 1)
+        text = (f'study: {self.done}/{self.total} cars ({pct}%), {rate:.2f} cars/s, '
+                + (f'{left:.0f} s left' if math.isfinite(left) else 'time left unknown'))
+        decile = (10 * self.done) // max(self.total, 1)
+        if self._tty:
+            bar = '#' * (30 * self.done // max(self.total, 1))
+            end = '\n' if self.done >= self.total else ''
+            self.stream.write(f'\r[{bar:30s}] {text}{end}')
+            self.stream.flush()
+        elif force or decile > self._decile or self.done >= self.total:
+            self._decile = decile
+            self.stream.write(text + '\n')
+            self.stream.flush()
+
+
+def _table(rows: list[dict], study: Study):
+    import pyarrow as pa
+
+    names = list(rows[0]) if rows else ['car', *study.keys, 'speed', 'surface']
+    cols = {}
+    for name in names:
+        vals = [r.get(name) for r in rows]
+        if name == 'car' or name == 'max_steering_uncertain':
+            cols[name] = pa.array(vals, pa.int64())
+        elif name in TEXT_COLUMNS:
+            cols[name] = pa.array(vals, pa.string())
+        else:
+            cols[name] = pa.array([None if v is None or (isinstance(v, float) and math.isnan(v))
+                                   else float(v) for v in vals], pa.float64())
+    return pa.table(cols)
+
+
+def _write_atomic(path: Path, write) -> None:
+    tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def _part(out: Path, task: int) -> Path:
+    return out / 'parts' / f'task-{task:06d}.parquet'
+
+
+def prepare(study: Study, out: Path, force: bool) -> list[int]:
+    """Claim the directory for this spec; return the tasks still to run."""
+    out.mkdir(parents=True, exist_ok=True)
+    stamp = out / 'study.json'
+    mine = {'spec': str(study.path), 'digest': study.digest, 'cars': study.n_cars,
+            'tasks': study.n_tasks}
+    if stamp.is_file():
+        try:
+            theirs = json.loads(stamp.read_text())
+        except ValueError:
+            theirs = {}
+        if theirs.get('digest') != study.digest:
+            if not force:
+                raise StudyError(f'{out}: holds the results of another spec '
+                                 f"({theirs.get('spec', '?')}); use --force to start over")
+            shutil.rmtree(out / 'parts', ignore_errors=True)
+    (out / 'parts').mkdir(exist_ok=True)
+    _write_atomic(stamp, lambda p: p.write_text(json.dumps(mine, indent=2) + '\n'))
+    return [t for t in range(study.n_tasks) if not _part(out, t).is_file()]
+
+
+def _client(workers: int, scheduler: str | None):
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler, timeout=30), None
+    os.environ['NUMBA_NUM_THREADS'] = '1'        # inherited by the worker processes
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           host='127.0.0.1', dashboard_address=None,
+                           death_timeout=WORKER_DEATH_TIMEOUT_S, silence_logs=40)
+    return Client(cluster), cluster
+
+
+def run_tasks(study: Study, out: Path, todo: list[int], workers: int,
+              scheduler: str | None, stream: TextIO = sys.stderr, client: Any = None) -> None:
+    """
+    Run the given tasks on the cluster; write each task's part as it finishes.
+
+    ``client``: a connected :class:`distributed.Client` to use (and leave open), else one
+    of ``workers`` local processes or of the ``scheduler`` address is made and closed.
+    """
+    import pyarrow.parquet as pq
+    from distributed import as_completed
+
+    from .measures import run_task
+
+    cars = {t: len(study.task_cars(t)) for t in range(study.n_tasks)}
+    progress = Progress(study.n_cars, study.n_cars - sum(cars[t] for t in todo), stream)
+    if not todo:
+        return
+    given = client is not None
+    cluster = None
+    if not given:
+        client, cluster = _client(workers, scheduler)
+    try:
+        shared = client.scatter(study, broadcast=True)
+        futures = {client.submit(run_task, shared, t, key=f'fourwd-study-{study.digest}-{t}',
+                                 retries=3): t for t in todo}
+        for fut in as_completed(futures):
+            t = futures[fut]
+            table = _table(fut.result(), study)
+            _write_atomic(_part(out, t), lambda p: pq.write_table(table, p))
+            progress.step(cars[t])
+    finally:
+        if not given:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def assemble(study: Study, out: Path) -> Any:
+    """Join the parts, sorted by car, surface, speed: results.parquet and results.csv."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    tables = [pq.read_table(_part(out, t)) for t in range(study.n_tasks)]
+    table = pa.concat_tables(tables)
+    order = sorted(range(table.num_rows), key=lambda i: (
+        table['car'][i].as_py(), study.surfaces.index(table['surface'][i].as_py()),
+        table['speed'][i].as_py()))
+    table = table.take(pa.array(order, pa.int64()))
+    _write_atomic(out / 'results.parquet', lambda p: pq.write_table(table, p))
+    _write_atomic(out / 'results.csv', lambda p: pacsv.write_csv(table, p))
+    return table

@@ -237,3 +237,36 @@ measures: [test-ishigami]
     assert table.num_rows == 1024 * (3 + 2)                  # N (D + 2), second order off
     assert (tmp_path / 'out' / 'report.md').read_text().count('sobol_') >= 1
     assert not math.isnan(np.mean(table['test-ishigami.y'].to_pylist()))
+
+
+def _cpu_s(pid: int) -> float:
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def test_a_worker_killed_mid_task_is_retried_with_the_same_result(tmp_path) -> None:
+    text = GRID.replace('steps: 2', 'steps: 4')
+    text = text.replace('speeds: [0.5, 2.25, 4.0]', 'speeds: [3.0]')
+    path = spec(tmp_path, text)
+    whole = study_cli(str(path), '--out', str(tmp_path / 'whole'), '--workers', '2')
+    assert whole.returncode == 0, whole.stderr
+    out = tmp_path / 'hit'
+    job = subprocess.Popen([str(BIN / 'fourwd-sim'), 'study', str(path), '--out', str(out),
+                            '--workers', '2'], stdout=subprocess.DEVNULL,
+                           stderr=subprocess.PIPE, text=True)
+    victim = None
+    deadline = time.monotonic() + 120
+    while victim is None and time.monotonic() < deadline and job.poll() is None:
+        busy = [p for p in _children(job.pid) if _cpu_s(p) > 1.5]   # a worker computing
+        victim = busy[0] if busy else None
+        time.sleep(0.05)
+    assert victim is not None, 'no worker got busy'
+    assert not list((out / 'parts').glob('task-*.parquet'))     # mid-task: nothing written
+    os.kill(victim, signal.SIGKILL)
+    _, err = job.communicate(timeout=300)
+    assert job.returncode == 0, err
+    assert (out / 'results.parquet').read_bytes() == \
+        (tmp_path / 'whole' / 'results.parquet').read_bytes()

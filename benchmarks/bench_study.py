@@ -75,8 +75,8 @@ def main() -> None:
           + ', '.join(f'{r:.2f}' for r in rates[2]) + ')')
     print(f'speed-up 2/1: {statistics.mean(ratios):.2f}x (spread {min(ratios):.2f}-'
           f'{max(ratios):.2f}; >= 1.5 expected on 2 cores)')
-    print('cost with cars, 1 worker: ' + ', '.join(f'{n} cars {t:.1f} s ({t / n:.2f} s/car)'
-                                                  for n, t in growth.items()))
+    cost = ', '.join(f'{n} cars {t:.1f} s ({t / n:.2f} s/car)' for n, t in growth.items())
+    print(f'cost with cars, 1 worker: {cost}')
     cars, cond = 100_000, 6
     hours = cars * cond / (r1 * 64) / 3600
     print(f'a 10^5-car Sobol study x {cond} conditions on 64 cores at {r1:.2f} per core: '

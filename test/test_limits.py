@@ -339,5 +339,5 @@ def test_limits_of_a_custom_tyre_is_that_tyre_only(tmp_path, config_dir) -> None
                           '--speeds', '2', '--max-speed', '3', '--out', str(tmp_path / 'o')],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
-    assert sorted(p.name for p in (tmp_path / 'o').iterdir()) == ['limits_custom.csv',
-                                                                 'limits_custom.png']
+    written = sorted(p.name for p in (tmp_path / 'o').iterdir())
+    assert written == ['limits_custom.csv', 'limits_custom.png']

@@ -18,6 +18,7 @@ import shutil
 import sys
 import time
 from typing import Any, TextIO
+import uuid
 
 from .spec import Study, StudyError
 
@@ -149,9 +150,13 @@ def run_tasks(study: Study, out: Path, todo: list[int], workers: int,
     if not given:
         client, cluster = _client(workers, scheduler)
     try:
-        shared = client.scatter(study, broadcast=True)
-        futures = {client.submit(run_task, shared, t, key=f'fourwd-study-{study.digest}-{t}',
-                                 retries=3): t for t in todo}
+        # keys of this run only: a client shared between runs (a benchmark) must not hand
+        # one run the other's futures
+        run = uuid.uuid4().hex[:8]
+        shared = client.scatter(study, broadcast=True, hash=False)
+        futures = {client.submit(run_task, shared, t,
+                                 key=f'fourwd-study-{study.digest}-{run}-{t}', retries=3): t
+                   for t in todo}
         for fut in as_completed(futures):
             t = futures[fut]
             table = _table(fut.result(), study)

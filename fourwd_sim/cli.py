@@ -182,6 +182,26 @@ def _cmd_limits(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_maneuver(args: argparse.Namespace) -> int:
+    from .analysis.maneuver import ManeuverError, run_maneuver
+    from .params.files import load_params
+
+    if args.surface:
+        from .params.surfaces import surface
+
+        surface(args.surface)   # validates the name
+    if args.find_max_speed and args.name != 'double-lane-change':
+        raise ManeuverError('--find-max-speed: for double-lane-change only')
+    if args.max_side_slip_deg is not None and args.name != 'slowly-increasing-steer':
+        raise ManeuverError('--max-side-slip-deg: for slowly-increasing-steer only')
+    run = run_maneuver(load_params(args.params), args.name, args.out, args.speed,
+                       args.amplitude, args.amplitude_factor, args.loop, args.surface,
+                       not args.no_scaling, args.ros)
+    print(args.out / 'metrics.json')
+    del run
+    return 0
+
+
 def _cmd_study(args: argparse.Namespace) -> int:
     from .analysis.study.engine import have_engine
 
@@ -390,6 +410,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--speeds', type=int, default=12, help='number of speeds (default 12)')
     s.add_argument('--out', type=Path, required=True)
     s.set_defaults(func=_cmd_limits)
+    s = sub.add_parser('maneuver', help='a standard procedure (ISO 7401 step steer, ...): '
+                       'trajectory.csv, metrics.json, report.md')
+    s.add_argument('name', help='slowly-increasing-steer | step-steer | swept-sine | '
+                   'sine-with-dwell | double-lane-change (this version: step-steer)')
+    s.add_argument('--out', type=Path, required=True)
+    s.add_argument('--params', default=default)
+    s.add_argument('--speed', type=float, help='m/s (default: 80 km/h, scaled)')
+    s.add_argument('--amplitude', type=float, help='steering, rad')
+    s.add_argument('--amplitude-factor', type=float, help="times the procedure's amplitude")
+    s.add_argument('--loop', choices=('open', 'closed'), default='open')
+    s.add_argument('--surface', help="a Table 2 surface (default: the file's)")
+    s.add_argument('--max-side-slip-deg', type=float,
+                   help='slowly-increasing-steer: stop at this |beta| (default 5)')
+    s.add_argument('--no-scaling', action='store_true',
+                   help="the standards' full-size numbers, unscaled")
+    s.add_argument('--find-max-speed', action='store_true')
+    s.add_argument('--ros', action='store_true', help='through the nodes (with --loop closed)')
+    s.set_defaults(func=_cmd_maneuver)
     s = sub.add_parser('study', help='parameter study on Dask: limits over varied parameters, '
                        'Sobol indices (needs the study extra)')
     s.add_argument('spec', type=Path, help='SPEC.yaml (see the README)')

@@ -270,3 +270,30 @@ def test_a_worker_killed_mid_task_is_retried_with_the_same_result(tmp_path) -> N
     assert job.returncode == 0, err
     assert (out / 'results.parquet').read_bytes() == \
         (tmp_path / 'whole' / 'results.parquet').read_bytes()
+
+
+def test_a_maneuver_measure_is_the_maneuvers_own_values(tmp_path) -> None:
+    from fourwd_sim.analysis.maneuver import Scale, step_steer
+    from fourwd_sim.analysis.study.spec import build_car
+
+    path = spec(tmp_path, f"""params: {CONFIG / 'model_car.yaml'}
+vary:
+  vehicle.yaw_inertia: {{from: 0.02, to: 0.06, steps: 2}}
+surfaces: [dry_asphalt]
+speeds: [4.0]
+measures: [step-steer, limits]
+""")
+    res = study_cli(str(path), '--out', str(tmp_path / 'out'), '--workers', '2')
+    assert res.returncode == 0, res.stderr
+    table = pq.read_table(tmp_path / 'out' / 'results.parquet').to_pydict()
+    study = load_study(path)
+    for i in range(2):
+        car = build_car(study.base, study.keys, study.values[i], 'dry_asphalt')
+        own = step_steer(car, 4.0, Scale.of(car)).metrics
+        assert table['step-steer.yaw_rate_overshoot'][i] == own['yaw_rate_overshoot']
+        assert table['step-steer.yaw_rate_steady_gain_1_s'][i] == \
+            own['yaw_rate_steady_gain_1_s']
+    # J_z moves the transient, not the steady gain
+    assert table['step-steer.yaw_rate_peak_response_time_s'][1] > \
+        table['step-steer.yaw_rate_peak_response_time_s'][0]
+    assert 'max_lateral_accel' in table

@@ -1,0 +1,97 @@
+"""
+``fourwd-sim maneuver``: ISO 7401's step steer against an independent integration.
+
+The reference here: scipy's Radau on the public model contract ``f(t, x, u, params)``
+with the trajectory's own commands (the ideal car: what is commanded is what it gets),
+and the step-steer values computed by this file's own code from that solution.
+"""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+from fourwd_sim.analysis.maneuver import FULL_SIZE_WHEELBASE_M, run_maneuver
+from fourwd_sim.core.model.vehicle import f, free_rolling_state, YAW_RATE
+from fourwd_sim.core.solver.steady import SteadySolver
+import numpy as np
+import pytest
+
+
+def _own_values(t, steer, r, t_steady):
+    d_ss, r_ss = np.mean(steer[t >= t_steady]), np.mean(r[t >= t_steady])
+    t50 = t[np.argmax(np.abs(steer) >= 0.5 * abs(d_ss))]
+    t90 = t[np.argmax((t >= t50) & (np.abs(r) >= 0.9 * abs(r_ss)))]
+    k = np.argmax(np.abs(r) * (t >= t50))
+    return r_ss / d_ss, t90 - t50, t[k] - t50, abs(r[k]) / abs(r_ss) - 1
+
+
+def test_step_steer_matches_an_independent_integration(car, tmp_path) -> None:
+    from scipy.integrate import solve_ivp
+
+    run = run_maneuver(car, 'step-steer', tmp_path)
+    cols = run.header.split(',')
+    t = run.table[:, 0]
+    u_cmd = run.table[:, [cols.index(n) for n in ('steering_cmd', 'tau_cmd_fl', 'tau_cmd_fr',
+                                                  'tau_cmd_rl', 'tau_cmd_rr')]]
+    v = run.metrics['speed_m_s']
+
+    def u_at(time: float) -> np.ndarray:
+        # the command in force: the newest at or before the step that starts at `time`
+        k = min(int(math.floor(time * 1000.0 + 1e-9)), len(t) - 1)
+        return u_cmd[k]
+
+    sol = solve_ivp(lambda time, x: f(time, x, u_at(time), car), (0.0, t[-1]),
+                    free_rolling_state(car, v), method='Radau', t_eval=t, rtol=1e-8,
+                    atol=1e-10, max_step=1e-3)
+    assert sol.success
+    t_steady = t[-1] - run.metrics['scale']['time']
+    gain, t_resp, t_peak, overshoot = _own_values(t, u_cmd[:, 0], sol.y[YAW_RATE], t_steady)
+    m = run.metrics
+    assert m['yaw_rate_steady_gain_1_s'] == pytest.approx(gain, rel=2e-3)
+    assert m['yaw_rate_response_time_s'] == pytest.approx(t_resp, abs=2e-3)
+    assert m['yaw_rate_peak_response_time_s'] == pytest.approx(t_peak, abs=0.01)
+    assert m['yaw_rate_overshoot'] == pytest.approx(overshoot, abs=2e-3)
+    # the step aims at a steady 4 m/s^2 (ISO 7401), at 80 km/h scaled by Froude
+    assert m['steady_lateral_acceleration_m_s2'] == pytest.approx(4.0, rel=0.03)
+    lam = car.vehicle.wheelbase / FULL_SIZE_WHEELBASE_M
+    assert m['speed_m_s'] == pytest.approx(80 / 3.6 * math.sqrt(lam))
+    assert m['scale'] == {'length': lam, 'time': math.sqrt(lam), 'speed': math.sqrt(lam)}
+    assert len(t) == int(round(t[-1] * 1000)) + 1 and cols[-2:] == ['ax', 'ay']   # 1 ms
+    # a_y as the IMU measures it: at steady state v r
+    ay = run.table[:, cols.index('ay')]
+    np.testing.assert_allclose(ay[-1], run.table[-1, cols.index('v')] * sol.y[YAW_RATE][-1],
+                               rtol=1e-2)
+    assert np.all(u_cmd[:, 1:] == u_cmd[0, 1:])      # torques held at the pre-steer value
+    assert (tmp_path / 'report.md').is_file() and (tmp_path / 'step_steer.png').is_file()
+    assert json.loads((tmp_path / 'metrics.json').read_text())['maneuver'] == 'step-steer'
+
+
+def test_the_steady_gain_is_the_steady_state_solvers(car, tmp_path) -> None:
+    """The steady yaw-rate gain against the steady state at the run's final speed."""
+    run = run_maneuver(car, 'step-steer', tmp_path)
+    cols = run.header.split(',')
+    v_end = float(run.table[-1, cols.index('v')])
+    delta = run.metrics['steering_amplitude_rad']
+    st = SteadySolver(car, v_end).solve(delta, 0.0, SteadySolver(car, v_end).initial())
+    assert st is not None
+    gain = st.yaw_rate / delta
+    assert run.metrics['yaw_rate_steady_gain_1_s'] == pytest.approx(gain, rel=5e-3)
+
+
+@pytest.mark.parametrize('args, words', [
+    (['swept-sine'], 'not in this version yet'),
+    (['handbrake-turn'], 'unknown maneuver'),
+    (['step-steer', '--amplitude', '0.1', '--amplitude-factor', '2'], 'give one of them'),
+    (['step-steer', '--speed', '40'], 'outside'),
+    (['step-steer', '--amplitude', '1.0'], 'max_steering_angle'),
+    (['step-steer', '--loop', 'closed'], 'not in this version yet'),
+    (['step-steer', '--ros'], 'needs --loop closed'),
+    (['step-steer', '--find-max-speed'], 'double-lane-change only'),
+])
+def test_refused_options_name_themselves(tmp_path, args, words) -> None:
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'maneuver', *args, '--out',
+                          str(tmp_path / 'o')], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and words in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1

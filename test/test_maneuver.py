@@ -95,3 +95,53 @@ def test_refused_options_name_themselves(tmp_path, args, words) -> None:
                           str(tmp_path / 'o')], capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and words in res.stderr, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_the_understeer_gradient_is_that_of_the_steady_states(car, tmp_path,
+                                                             monkeypatch) -> None:
+    """ISO 4138's K from the slow ramp against steady states solved by root finding."""
+    from scipy.optimize import brentq
+
+    run = run_maneuver(car, 'slowly-increasing-steer', tmp_path)
+    m = run.metrics
+    v = m['speed_m_s']
+    solver = SteadySolver(car, v)
+    guess = [solver.initial()]
+
+    def steady(delta: float):
+        st = solver.solve(delta, 0.0, guess[0])
+        assert st is not None
+        guess[0] = st.z
+        return st
+
+    lw = car.vehicle.wheelbase
+    # steady states at a_y = 0.5 ... 3 m/s^2: the steering for each by root finding
+    ay_pts, excess = [], []
+    for ay in np.linspace(0.5, 3.0, 6):
+        d = brentq(lambda q: v * steady(q).yaw_rate - ay, 1e-4, 0.02, xtol=1e-12)
+        r = steady(d).yaw_rate
+        ay_pts.append(v * r)
+        excess.append(d - lw * r / v)
+    k_ss = np.polyfit(ay_pts, excess, 1)[0]
+    # the standard's ramp is not infinitely slow: r lags the steering, and K reads a little
+    # high (6e-5 rad per m/s^2 here); at a quarter of the rate a quarter of that
+    bias = m['understeer_gradient_rad_s2_per_m'] - k_ss
+    assert 0.0 < bias < 1e-4
+    import fourwd_sim.analysis.maneuver as maneuver
+
+    monkeypatch.setattr(maneuver, 'RAMP_RATE_RAD_S', maneuver.RAMP_RATE_RAD_S / 4)
+    slower = run_maneuver(car, 'slowly-increasing-steer', tmp_path / 'slow').metrics
+    slow_bias = slower['understeer_gradient_rad_s2_per_m'] - k_ss
+    assert slow_bias == pytest.approx(bias / 4, rel=0.2)
+    assert abs(k_ss) < 1e-4                 # the report's car: neutral in its linear range
+    assert m['characteristic_speed_m_s'] is None and m['critical_speed_m_s'] is None
+    # and it understeers towards the limit (the front saturates first)
+    along = m['understeer_gradient_at_lateral_acceleration_rad_s2_per_m']
+    assert along[-1] > 10 * abs(along[0])
+    assert m['max_lateral_acceleration_m_s2'] == pytest.approx(
+        car.tyre.peak_mu * car.vehicle.gravity, rel=0.05)
+    # at 0.3 g the same lag: the ramp is ahead of the steady angle by rate x lag
+    d03 = brentq(lambda q: v * steady(q).yaw_rate - 0.3 * 9.81, 1e-4, 0.02, xtol=1e-12)
+    ahead = m['steering_at_0_3_g_rad'] - d03
+    assert 0.0 < ahead < 0.1 * d03
+    assert slower['steering_at_0_3_g_rad'] - d03 == pytest.approx(ahead / 4, rel=0.2)

@@ -28,7 +28,7 @@ from ..params.model_params import ModelParams
 FULL_SIZE_WHEELBASE_M = 2.7
 NAMES = ('slowly-increasing-steer', 'step-steer', 'swept-sine', 'sine-with-dwell',
          'double-lane-change')
-BUILT = ('step-steer',)
+BUILT = ('slowly-increasing-steer', 'step-steer')
 FULL_SIZE_SPEED_M_S = 80.0 / 3.6
 #: ISO 7401 step: the steady lateral acceleration aimed at (full size and model alike:
 #: accelerations do not scale), and the steering's rise time at full size.
@@ -45,6 +45,20 @@ STEP_KEYS = ('yaw_rate_steady_gain_1_s', 'yaw_rate_response_time_s',
              'yaw_rate_peak_response_time_s', 'yaw_rate_overshoot',
              'lateral_acceleration_response_time_s', 'steady_yaw_rate_rad_s',
              'steady_lateral_acceleration_m_s2', 'steering_amplitude_rad')
+
+
+#: The scalar values of the slowly increasing steer (the arrays are left out of a study).
+RAMP_KEYS = ('understeer_gradient_rad_s2_per_m', 'side_slip_gradient_rad_s2_per_m',
+             'characteristic_speed_m_s', 'critical_speed_m_s', 'max_lateral_acceleration_m_s2',
+             'steering_at_0_3_g_rad')
+
+
+def procedure(params: ModelParams, name: str, speed: float, max_side_slip_rad: float) -> Run:
+    """Run a built procedure at a speed with its default options (what a study runs)."""
+    scale = Scale.of(params)
+    if name == 'slowly-increasing-steer':
+        return slowly_increasing_steer(params, speed, scale, max_side_slip_rad)
+    return step_steer(params, speed, scale)
 
 
 class ManeuverError(FourWDError):
@@ -187,6 +201,128 @@ def step_steer(params: ModelParams, speed: float, scale: Scale,
     return Run('step-steer', full, CSV_HEADER + ',ax,ay', metrics)
 
 
+#: ISO 4138 / FMVSS 126 characterisation: 13.5 deg/s at the handwheel over a steering ratio
+#: of 16, at the road wheels, full size (divided by the time scale at model scale).
+RAMP_RATE_RAD_S = math.radians(13.5 / 16.0)
+#: The fit ranges: K over a_y in [0.5, 3] m/s^2; steering at 0.3 g from 0.1-0.375 g.
+K_FIT_M_S2 = (0.5, 3.0)
+G_FIT = (0.1, 0.375)
+#: The speed controller (per-wheel torque per m/s of speed error, N m s/m, per kg).
+SPEED_GAIN = 0.5
+#: Bins of a_y (m/s^2) for the understeer gradient along the ramp.
+K_BIN_M_S2 = 0.5
+
+
+def _fit_slope(x: np.ndarray, y: np.ndarray, lo: float, hi: float) -> float | None:
+    sel = (x >= lo) & (x <= hi)
+    if np.count_nonzero(sel) < 3 or np.ptp(x[sel]) < 0.5 * (hi - lo):
+        return None
+    return float(np.polyfit(x[sel], y[sel], 1)[0])
+
+
+def _speed_held(params: ModelParams, speed: float, steering, duration: float,
+                stop) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Drive at a held speed (a P controller on equal torques) with steering(t).
+
+    Up to ``duration`` (s); stop(x, xdot) ends the run. Returns t, x, achieved u,
+    commanded u, xdot, one row per 1 ms step.
+    """
+    from ..core.loop.stepping import SteppingSession
+
+    veh = params.vehicle
+    dt = 1e-3
+    session = SteppingSession(params, dt, speed, 10.0)
+    tau0 = veh.rolling_resistance * veh.mass * veh.gravity * params.front_static_radius / 4
+    gain = SPEED_GAIN * veh.mass * params.front_static_radius
+    cap = veh.max_wheel_torque if math.isfinite(veh.max_wheel_torque) else 1.0
+    rows_t, rows_x, rows_u, rows_c, rows_d = [], [], [], [], []
+    n = int(round(duration / dt))
+    for k in range(n + 1):
+        t = k * dt
+        x = session.state(0)
+        v = math.hypot(x[VX], x[VY])
+        tau = min(max(tau0 + gain * (speed - v), -cap), cap)
+        delta = steering(t)
+        session.set_steering(0, delta)
+        session.set_torques(0, [tau] * 4, session.time_s)
+        xd = session.derivative(0).copy()
+        rows_t.append(t)
+        rows_x.append(x.copy())
+        rows_u.append(session.achieved_input(0).copy())
+        rows_c.append(np.array([session.steering[0], *session.torques[0]]))
+        rows_d.append(xd)
+        if stop(x, xd) or k == n:
+            break
+        session.advance_to(t + dt)
+    return (np.array(rows_t), np.array(rows_x), np.array(rows_u), np.array(rows_c),
+            np.array(rows_d))
+
+
+def slowly_increasing_steer(params: ModelParams, speed: float, scale: Scale,
+                            max_side_slip_rad: float) -> Run:
+    """
+    ISO 4138 constant speed (FMVSS 126's characterisation): steering ramped slowly.
+
+    At the road-wheel rate :data:`RAMP_RATE_RAD_S` over the time scale, speed held, until
+    |beta| passes the bound, a_y falls from its maximum by 5 % (the limit passed), or the
+    steering limit.
+    """
+    from ..core.loop.scenario import Trajectory
+    from ..core.model.vehicle import speed_and_side_slip
+
+    veh = params.vehicle
+    rate = RAMP_RATE_RAD_S / scale.time
+    d_max = veh.max_steering_angle if math.isfinite(veh.max_steering_angle) else 0.6
+    best = [0.0]
+
+    def stop(x: np.ndarray, xd: np.ndarray) -> bool:
+        _, beta = speed_and_side_slip(x[VX], x[VY])
+        ay = xd[VY] + x[YAW_RATE] * x[VX]
+        best[0] = max(best[0], ay)
+        return abs(beta) > max_side_slip_rad or ay < 0.95 * best[0] - 0.05
+
+    t, x, u, c, xd = _speed_held(params, speed, lambda tt: min(rate * tt, d_max),
+                                 d_max / rate + 0.5, stop)
+    from ..core.model.vehicle import diagnostics
+
+    diag = np.array([diagnostics(xi, ui, params) for xi, ui in zip(x, u)])
+    tr = Trajectory(t, x, u, diag, np.zeros(1), c, params)
+    table = trajectory_table(tr)
+    ax = xd[:, VX] - x[:, YAW_RATE] * x[:, VY]
+    ay = xd[:, VY] + x[:, YAW_RATE] * x[:, VX]
+    v, beta = speed_and_side_slip(x[:, VX], x[:, VY])
+    delta = u[:, 0]
+    lw = veh.wheelbase
+    ackermann = lw * x[:, YAW_RATE] / np.maximum(v, 1e-6)          # L / R
+    k = _fit_slope(ay, delta - ackermann, *K_FIT_M_S2)
+    g = veh.gravity
+    sel = (ay >= G_FIT[0] * g) & (ay <= G_FIT[1] * g)
+    steer_03g = None
+    if np.count_nonzero(sel) >= 3:
+        a1, a0 = np.polyfit(ay[sel], delta[sel], 1)
+        steer_03g = float(a1 * 0.3 * g + a0)
+    edges = np.arange(K_BIN_M_S2, float(np.max(ay)) + 1e-9, K_BIN_M_S2)
+    along_a, along_k = [], []
+    for lo, hi in zip(edges, edges[1:]):
+        kk = _fit_slope(ay, delta - ackermann, lo - 0.5 * K_BIN_M_S2, hi + 0.5 * K_BIN_M_S2)
+        if kk is not None:
+            along_a.append(0.5 * (lo + hi))
+            along_k.append(kk)
+    metrics = {
+        'understeer_gradient_rad_s2_per_m': k,
+        'side_slip_gradient_rad_s2_per_m': _fit_slope(ay, beta, *K_FIT_M_S2),
+        'characteristic_speed_m_s': math.sqrt(lw / k) if k is not None and k > 1e-4 else None,
+        'critical_speed_m_s': math.sqrt(-lw / k) if k is not None and k < -1e-4 else None,
+        'max_lateral_acceleration_m_s2': float(np.max(ay)),
+        'steering_at_0_3_g_rad': steer_03g,
+        'lateral_acceleration_m_s2': along_a,
+        'understeer_gradient_at_lateral_acceleration_rad_s2_per_m': along_k,
+    }
+    return Run('slowly-increasing-steer', np.column_stack([table, ax, ay]),
+               CSV_HEADER + ',ax,ay', metrics)
+
+
 def check_options(params: ModelParams, name: str, speed: float | None, loop: str,
                   ros: bool, amplitude: float | None, factor: float | None,
                   scale: Scale) -> float:
@@ -212,13 +348,17 @@ def check_options(params: ModelParams, name: str, speed: float | None, loop: str
 def run_maneuver(params: ModelParams, name: str, out: Path, speed: float | None = None,
                  amplitude: float | None = None, factor: float | None = None,
                  loop: str = 'open', surface: str | None = None, scaled: bool = True,
-                 ros: bool = False) -> Run:
+                 ros: bool = False, max_side_slip_deg: float | None = None) -> Run:
     """Run one procedure; write trajectory.csv, metrics.json and report.md into ``out``."""
     if surface is not None:
         params = params.with_surface(surface)
     scale = Scale.of(params, scaled)
     v = check_options(params, name, speed, loop, ros, amplitude, factor, scale)
-    run = step_steer(params, v, scale, amplitude, factor)
+    if name == 'slowly-increasing-steer':
+        run = slowly_increasing_steer(params, v, scale, math.radians(
+            5.0 if max_side_slip_deg is None else max_side_slip_deg))
+    else:
+        run = step_steer(params, v, scale, amplitude, factor)
     out.mkdir(parents=True, exist_ok=True)
     np.savetxt(out / 'trajectory.csv', run.table, delimiter=',', header=run.header,
                comments='', fmt='%.10g')
@@ -226,7 +366,10 @@ def run_maneuver(params: ModelParams, name: str, out: Path, speed: float | None 
                'scale': {'length': scale.length, 'time': scale.time, 'speed': scale.speed},
                **run.metrics}
     (out / 'metrics.json').write_text(json.dumps(metrics, indent=2) + '\n')
-    _report(run, metrics, out)
+    if name == 'step-steer':
+        _report(run, metrics, out)
+    else:
+        _report_ramp(run, metrics, out)
     return replace(run, metrics=metrics)
 
 
@@ -268,4 +411,39 @@ def _report(run: Run, metrics: dict, out: Path) -> None:
              '![inputs and responses](step_steer.png)\n', '| value | |', '|---|---|']
     lines += [f'| {k} | {v:.6g} |' if isinstance(v, float) else f'| {k} | {v} |'
               for k, v in metrics.items() if k != 'scale']
+    (out / 'report.md').write_text('\n'.join(lines) + '\n')
+
+
+def _report_ramp(run: Run, metrics: dict, out: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    cols = run.header.split(',')
+    ay = run.table[:, cols.index('ay')]
+    fig, axs = plt.subplots(1, 3, figsize=(12, 3.6))
+    axs[0].plot(ay, run.table[:, cols.index('steering')])
+    axs[0].set_xlabel('a_y (m/s^2)')
+    axs[0].set_ylabel('steering (rad)')
+    if metrics['steering_at_0_3_g_rad'] is not None:
+        axs[0].plot([0.3 * 9.81], [metrics['steering_at_0_3_g_rad']], 'ro', label='0.3 g')
+        axs[0].legend()
+    axs[1].plot(ay, np.degrees(run.table[:, cols.index('beta')]))
+    axs[1].set_xlabel('a_y (m/s^2)')
+    axs[1].set_ylabel('beta (deg)')
+    axs[2].plot(metrics['lateral_acceleration_m_s2'],
+                metrics['understeer_gradient_at_lateral_acceleration_rad_s2_per_m'], 'o-')
+    axs[2].set_xlabel('a_y (m/s^2)')
+    axs[2].set_ylabel('K (rad per m/s^2)')
+    for a in axs:
+        a.grid(True)
+    fig.suptitle(f"{run.name}: {metrics['speed_m_s']:.3g} m/s")
+    fig.tight_layout()
+    fig.savefig(out / 'slowly_increasing_steer.png', dpi=80)
+    plt.close(fig)
+    lines = [f"# {run.name} (ISO 4138, constant speed), {metrics['speed_m_s']:.3g} m/s\n",
+             '![steering, side slip and K over a_y](slowly_increasing_steer.png)\n',
+             '| value | |', '|---|---|']
+    lines += [f'| {k} | {v:.6g} |' if isinstance(v, float) else f'| {k} | {v} |'
+              for k, v in metrics.items() if not isinstance(v, (list, dict))]
     (out / 'report.md').write_text('\n'.join(lines) + '\n')

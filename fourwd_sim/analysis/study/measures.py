@@ -11,8 +11,10 @@ import numpy as np
 
 from .spec import Study
 from ..limits import compute_limits, LIMITS_COLUMNS, limits_rows
-from ..maneuver import ManeuverError, Scale, STEP_KEYS, step_steer
+from ..maneuver import ManeuverError, procedure, RAMP_KEYS, STEP_KEYS
 
+#: The maneuvers a study runs, and the scalar keys each gives (its columns, prefixed).
+MANEUVER_KEYS = {'step-steer': STEP_KEYS, 'slowly-increasing-steer': RAMP_KEYS}
 #: The Ishigami function's constants (a = 7, b = 0.1: the usual ones).
 ISHIGAMI_A, ISHIGAMI_B = 7.0, 0.1
 
@@ -47,15 +49,16 @@ def run_task(study: Study, task: int) -> list[dict]:
                 lim = compute_limits(study.car(car, surface), slip, speeds, show_progress=False)
                 for out, row in zip(per_speed, limits_rows(lim)):
                     out.update({k: row[k] for k in LIMITS_COLUMNS if k != 'speed'})
-            if 'step-steer' in study.measures:
+            for name, keys in MANEUVER_KEYS.items():
+                if name not in study.measures:
+                    continue
                 params = study.car(car, surface)
-                scale = Scale.of(params)
                 for v, out in zip(speeds, per_speed):
                     try:
-                        values = step_steer(params, float(v), scale).metrics
+                        values = procedure(params, name, float(v), slip).metrics
                     except ManeuverError:        # a condition it refuses: null there
                         values = {}
-                    out.update({f'step-steer.{k}': values.get(k) for k in STEP_KEYS})
+                    out.update({f'{name}.{k}': values.get(k) for k in keys})
             if 'test-ishigami' in study.measures:
                 x = [-math.pi + 2 * math.pi * (float(v) - lo) / (hi - lo)
                      for v, (lo, hi) in zip(study.values[car][:3], study.ranges[:3])]

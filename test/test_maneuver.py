@@ -98,7 +98,7 @@ def test_refused_options_name_themselves(tmp_path, args, words) -> None:
 
 
 def test_the_understeer_gradient_is_that_of_the_steady_states(car, tmp_path,
-                                                             monkeypatch) -> None:
+                                                              monkeypatch) -> None:
     """ISO 4138's K from the slow ramp against steady states solved by root finding."""
     from scipy.optimize import brentq
 

@@ -82,6 +82,7 @@ def test_the_steady_gain_is_the_steady_state_solvers(car, tmp_path) -> None:
 
 @pytest.mark.parametrize('args, words', [
     (['swept-sine'], 'not in this version yet'),
+    (['double-lane-change'], 'not in this version yet'),
     (['handbrake-turn'], 'unknown maneuver'),
     (['step-steer', '--amplitude', '0.1', '--amplitude-factor', '2'], 'give one of them'),
     (['step-steer', '--speed', '40'], 'outside'),
@@ -145,3 +146,47 @@ def test_the_understeer_gradient_is_that_of_the_steady_states(car, tmp_path,
     ahead = m['steering_at_0_3_g_rad'] - d03
     assert 0.0 < ahead < 0.1 * d03
     assert slower['steering_at_0_3_g_rad'] - d03 == pytest.approx(ahead / 4, rel=0.2)
+
+
+def _swd_own(tmp_path, scale_t):
+    d = np.genfromtxt(tmp_path / 'trajectory.csv', delimiter=',', names=True)
+    t, steer, r = d['t'], d['steering_cmd'], d['yaw_rate']
+    nz = np.nonzero(steer != 0.0)[0]
+    t_bos, t_cos = t[nz[0]] - 1e-3, t[nz[-1]] + 1e-3
+    flip = nz[np.nonzero(np.sign(steer[nz]) != np.sign(steer[nz[0]]))[0][0]]
+    s = -np.sign(steer[nz[0]]) * r
+    k = next(j for j in range(flip + 1, len(t) - 1) if s[j] >= s[j - 1] and s[j] > s[j + 1]
+             and s[j] > 0)
+    ratios = [np.interp(t_cos + q * scale_t, t, r) / r[k] for q in (1.0, 1.75)]
+    t_d = t_bos + 1.07 * scale_t
+    return ratios, abs(np.interp(t_d, t, d['y']) - d['y'][0]), r[k]
+
+
+def test_sine_with_dwell_values_recomputed_from_the_trajectory(car, tmp_path) -> None:
+    ramp = run_maneuver(car, 'slowly-increasing-steer', tmp_path / 'ramp').metrics
+    out = {}
+    for factor in (3.0, 6.5):
+        m = run_maneuver(car, 'sine-with-dwell', tmp_path / str(factor),
+                         factor=factor).metrics
+        assert m['steering_amplitude_rad'] == pytest.approx(
+            factor * ramp['steering_at_0_3_g_rad'], rel=1e-12)
+        ratios, disp, peak = _swd_own(tmp_path / str(factor), m['scale']['time'])
+        assert m['first_yaw_rate_peak_rad_s'] == pytest.approx(peak, rel=1e-9)   # CSV digits
+        np.testing.assert_allclose([m['yaw_rate_ratio_at_1_00_s'],
+                                    m['yaw_rate_ratio_at_1_75_s']], ratios, atol=5e-3)
+        # the beginning of steer is known to the sample (1 ms) from the CSV: at up to
+        # 3 m/s of lateral speed, 3 mm
+        assert m['lateral_displacement_m'] == pytest.approx(disp, abs=5e-3)
+        out[factor] = m
+    # 3 x the 0.3 g steering: moved over enough and stable; 6.5 x (FMVSS): this car,
+    # coasting and unaided, spins (the yaw rate a second after the steer exceeds its peak)
+    assert out[3.0]['passed'] and abs(out[3.0]['yaw_rate_ratio_at_1_00_s']) < 0.35
+    assert not out[6.5]['passed'] and out[6.5]['yaw_rate_ratio_at_1_00_s'] > 1.0
+    assert out[6.5]['lateral_displacement_m'] >= out[6.5]['lateral_displacement_required_m']
+
+
+def test_sine_with_dwell_refuses_a_road_without_0_3_g(car, tmp_path) -> None:
+    from fourwd_sim.analysis.maneuver import ManeuverError
+
+    with pytest.raises(ManeuverError, match='cannot give the 0.3 g'):
+        run_maneuver(car, 'sine-with-dwell', tmp_path, surface='ice')

@@ -28,7 +28,7 @@ from ..params.model_params import ModelParams
 FULL_SIZE_WHEELBASE_M = 2.7
 NAMES = ('slowly-increasing-steer', 'step-steer', 'swept-sine', 'sine-with-dwell',
          'double-lane-change')
-BUILT = ('slowly-increasing-steer', 'step-steer')
+BUILT = ('slowly-increasing-steer', 'step-steer', 'sine-with-dwell')
 FULL_SIZE_SPEED_M_S = 80.0 / 3.6
 #: ISO 7401 step: the steady lateral acceleration aimed at (full size and model alike:
 #: accelerations do not scale), and the steering's rise time at full size.
@@ -53,11 +53,18 @@ RAMP_KEYS = ('understeer_gradient_rad_s2_per_m', 'side_slip_gradient_rad_s2_per_
              'steering_at_0_3_g_rad')
 
 
+#: The scalar values of the sine with dwell.
+SWD_KEYS = ('yaw_rate_ratio_at_1_00_s', 'yaw_rate_ratio_at_1_75_s', 'first_yaw_rate_peak_rad_s',
+            'lateral_displacement_m', 'passed', 'steering_amplitude_rad')
+
+
 def procedure(params: ModelParams, name: str, speed: float, max_side_slip_rad: float) -> Run:
     """Run a built procedure at a speed with its default options (what a study runs)."""
     scale = Scale.of(params)
     if name == 'slowly-increasing-steer':
         return slowly_increasing_steer(params, speed, scale, max_side_slip_rad)
+    if name == 'sine-with-dwell':
+        return sine_with_dwell(params, speed, scale)
     return step_steer(params, speed, scale)
 
 
@@ -280,7 +287,10 @@ def slowly_increasing_steer(params: ModelParams, speed: float, scale: Scale,
         _, beta = speed_and_side_slip(x[VX], x[VY])
         ay = xd[VY] + x[YAW_RATE] * x[VX]
         best[0] = max(best[0], ay)
-        return abs(beta) > max_side_slip_rad or ay < 0.95 * best[0] - 0.05
+        # the a_y drop counts near the limit only: a servo's bias or lag moves a_y a
+        # little at the start (the realistic car's 0.003 rad)
+        near_limit = best[0] > 0.5 * params.tyre.peak_mu * veh.gravity
+        return abs(beta) > max_side_slip_rad or (near_limit and ay < 0.95 * best[0] - 0.05)
 
     t, x, u, c, xd = _speed_held(params, speed, lambda tt: min(rate * tt, d_max),
                                  d_max / rate + 0.5, stop)
@@ -323,6 +333,133 @@ def slowly_increasing_steer(params: ModelParams, speed: float, scale: Scale,
                CSV_HEADER + ',ax,ay', metrics)
 
 
+#: FMVSS 126 / UN R140 sine with dwell, full size: 0.7 Hz, a 0.5 s dwell at the 3/4 period,
+#: 6.5 times the 0.3 g steering, 1.07 s and 1.83 m for the displacement, the two ratios.
+SWD_FREQ_HZ, SWD_DWELL_S, SWD_FACTOR = 0.7, 0.5, 6.5
+SWD_DISPLACEMENT_AT_S, SWD_DISPLACEMENT_M = 1.07, 1.83
+SWD_RATIO_TIMES_S = (1.00, 1.75)
+SWD_RATIO_LIMITS = (0.35, 0.20)
+SWD_AFTER_S = 2.5
+SWD_BEFORE_S = 1.0
+
+
+def sine_with_dwell_steering(amplitude: float, freq_hz: float, dwell_s: float):
+    """Return steering(t) from the beginning of steer (t = 0) and the completion time (s)."""
+    quarter = 0.25 / freq_hz
+    end = 1.0 / freq_hz + dwell_s
+
+    def steering(t: float) -> float:
+        if t <= 0.0:
+            return 0.0
+        if t < 3 * quarter:
+            return amplitude * math.sin(2 * math.pi * freq_hz * t)
+        if t < 3 * quarter + dwell_s:
+            return -amplitude
+        if t < end:
+            return amplitude * math.sin(2 * math.pi * freq_hz * (t - dwell_s))
+        return 0.0
+
+    return steering, end
+
+
+def sine_with_dwell(params: ModelParams, speed: float, scale: Scale,
+                    factor: float | None = None, amplitude: float | None = None) -> Run:
+    """
+    FMVSS 126 sine with dwell, open loop: zero drive torque from the beginning of steer.
+
+    One run at ``factor`` (6.5) times the steering at 0.3 g at the same speed (the slowly
+    increasing steer's, as the standard takes it); the amplitude series is out of scope.
+    """
+    from ..core.loop.scenario import Trajectory
+    from ..core.model.vehicle import diagnostics, X, Y, YAW
+
+    veh = params.vehicle
+    if params.tyre.peak_mu * veh.gravity < 0.3 * veh.gravity:
+        raise ManeuverError(f'sine-with-dwell: {params.tyre.surface} cannot give the 0.3 g '
+                            f'the amplitude is defined at (mu_peak {params.tyre.peak_mu:.3g})')
+    if amplitude is None:
+        ramp = slowly_increasing_steer(params, speed, scale, math.radians(5.0))
+        d03 = ramp.metrics['steering_at_0_3_g_rad']
+        if d03 is None:
+            raise ManeuverError('sine-with-dwell: no steering at 0.3 g found at '
+                                f'{speed:g} m/s')
+        amplitude = (SWD_FACTOR if factor is None else factor) * d03
+    if math.isfinite(veh.max_steering_angle) and abs(amplitude) > veh.max_steering_angle:
+        raise ManeuverError(f'--amplitude: {amplitude:g} rad is beyond '
+                            f'vehicle.max_steering_angle ({veh.max_steering_angle:g})')
+    freq = SWD_FREQ_HZ / scale.time
+    steer, end = sine_with_dwell_steering(amplitude, freq, SWD_DWELL_S * scale.time)
+    t_bos = SWD_BEFORE_S * scale.time                             # straight before the steer
+    duration = t_bos + end + SWD_AFTER_S * scale.time
+    from ..core.loop.stepping import SteppingSession
+
+    dt = 1e-3
+    session = SteppingSession(params, dt, speed, 10.0)
+    tau0 = veh.rolling_resistance * veh.mass * veh.gravity * params.front_static_radius / 4
+    rows_t, rows_x, rows_u, rows_c, rows_d = [], [], [], [], []
+    for k in range(int(round(duration / dt)) + 1):
+        t = k * dt
+        session.set_steering(0, steer(t - t_bos))
+        session.set_torques(0, [tau0 if t < t_bos else 0.0] * 4, session.time_s)
+        rows_t.append(t)
+        rows_x.append(session.state(0).copy())
+        rows_u.append(session.achieved_input(0).copy())
+        rows_c.append(np.array([session.steering[0], *session.torques[0]]))
+        rows_d.append(session.derivative(0).copy())
+        session.advance_to(t + dt)
+    t, x, u, c, xd = (np.array(a) for a in (rows_t, rows_x, rows_u, rows_c, rows_d))
+    diag = np.array([diagnostics(xi, ui, params) for xi, ui in zip(x, u)])
+    table = trajectory_table(Trajectory(t, x, u, diag, np.zeros(1), c, params))
+    ax = xd[:, VX] - x[:, YAW_RATE] * x[:, VY]
+    ay = xd[:, VY] + x[:, YAW_RATE] * x[:, VX]
+    metrics = swd_metrics(t, c[:, 0], x[:, YAW_RATE], x[:, X], x[:, Y], x[0, YAW], t_bos,
+                          t_bos + end, scale)
+    metrics['steering_amplitude_rad'] = amplitude
+    metrics['amplitude_series'] = 'one run (the FMVSS amplitude series is out of scope)'
+    return Run('sine-with-dwell', np.column_stack([table, ax, ay]), CSV_HEADER + ',ax,ay',
+               metrics)
+
+
+def swd_metrics(t: np.ndarray, steering: np.ndarray, r: np.ndarray, x: np.ndarray,
+                y: np.ndarray, yaw0: float, t_bos: float, t_cos: float, scale: Scale) -> dict:
+    """
+    FMVSS 126 values of one run: yaw-rate ratios, lateral displacement, pass/fail.
+
+    The ratios: yaw rate at 1.00 and 1.75 s (full size, scaled) after the completion of
+    steer over the first yaw-rate peak after the steering changes sign (its first peak).
+    The displacement: of the CoG, across the initial heading, 1.07 s (scaled) after the
+    beginning of steer.
+    """
+    # the steering's first change of sign after the beginning of steer
+    moving = np.nonzero((t > t_bos) & (np.abs(steering) > 0.0))[0]
+    sign0 = np.sign(steering[moving[0]])
+    flip = moving[np.nonzero(np.sign(steering[moving]) == -sign0)[0][0]]
+    # the first extremum of r (in the sense the steering has taken) after that
+    after = np.arange(flip, len(t))
+    seg = -sign0 * r[after]
+    peak_k = after[int(np.argmax(seg))] if seg.size else flip
+    for j in range(1, len(seg) - 1):
+        if seg[j] >= seg[j - 1] and seg[j] > seg[j + 1] and seg[j] > 0.0:
+            peak_k = after[j]
+            break
+    peak = r[peak_k]
+
+    def at(time: float) -> float:
+        return float(np.interp(time, t, r))
+
+    ratios = [at(t_cos + s * scale.time) / peak for s in SWD_RATIO_TIMES_S]
+    t_disp = t_bos + SWD_DISPLACEMENT_AT_S * scale.time
+    dx, dy = np.interp(t_disp, t, x) - x[0], np.interp(t_disp, t, y) - y[0]
+    lateral = float(-math.sin(yaw0) * dx + math.cos(yaw0) * dy)
+    needed = SWD_DISPLACEMENT_M * scale.length
+    return {'yaw_rate_ratio_at_1_00_s': ratios[0], 'yaw_rate_ratio_at_1_75_s': ratios[1],
+            'first_yaw_rate_peak_rad_s': float(peak),
+            'lateral_displacement_m': abs(lateral),
+            'lateral_displacement_required_m': needed,
+            'passed': bool(ratios[0] <= SWD_RATIO_LIMITS[0] and ratios[1] <= SWD_RATIO_LIMITS[1]
+                           and abs(lateral) >= needed)}
+
+
 def check_options(params: ModelParams, name: str, speed: float | None, loop: str,
                   ros: bool, amplitude: float | None, factor: float | None,
                   scale: Scale) -> float:
@@ -357,6 +494,8 @@ def run_maneuver(params: ModelParams, name: str, out: Path, speed: float | None 
     if name == 'slowly-increasing-steer':
         run = slowly_increasing_steer(params, v, scale, math.radians(
             5.0 if max_side_slip_deg is None else max_side_slip_deg))
+    elif name == 'sine-with-dwell':
+        run = sine_with_dwell(params, v, scale, factor, amplitude)
     else:
         run = step_steer(params, v, scale, amplitude, factor)
     out.mkdir(parents=True, exist_ok=True)
@@ -368,6 +507,8 @@ def run_maneuver(params: ModelParams, name: str, out: Path, speed: float | None 
     (out / 'metrics.json').write_text(json.dumps(metrics, indent=2) + '\n')
     if name == 'step-steer':
         _report(run, metrics, out)
+    elif name == 'sine-with-dwell':
+        _report_swd(run, metrics, out)
     else:
         _report_ramp(run, metrics, out)
     return replace(run, metrics=metrics)
@@ -443,6 +584,40 @@ def _report_ramp(run: Run, metrics: dict, out: Path) -> None:
     plt.close(fig)
     lines = [f"# {run.name} (ISO 4138, constant speed), {metrics['speed_m_s']:.3g} m/s\n",
              '![steering, side slip and K over a_y](slowly_increasing_steer.png)\n',
+             '| value | |', '|---|---|']
+    lines += [f'| {k} | {v:.6g} |' if isinstance(v, float) else f'| {k} | {v} |'
+              for k, v in metrics.items() if not isinstance(v, (list, dict))]
+    (out / 'report.md').write_text('\n'.join(lines) + '\n')
+
+
+def _report_swd(run: Run, metrics: dict, out: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    cols = run.header.split(',')
+    t = run.table[:, 0]
+    fig, axs = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
+    axs[0].plot(t, run.table[:, cols.index('steering_cmd')])
+    axs[0].set_ylabel('steering (rad)')
+    r = run.table[:, cols.index('yaw_rate')]
+    axs[1].plot(t, r)
+    axs[1].axhline(metrics['first_yaw_rate_peak_rad_s'], color='r', lw=0.8, ls=':',
+                   label='first peak')
+    axs[1].legend(fontsize=8)
+    axs[1].set_ylabel('yaw rate (rad/s)')
+    axs[2].plot(t, run.table[:, cols.index('y')])
+    axs[2].set_ylabel('y (m)')
+    axs[2].set_xlabel('t (s)')
+    for a in axs:
+        a.grid(True)
+    verdict = 'passed' if metrics['passed'] else 'failed'
+    fig.suptitle(f"sine with dwell, {metrics['speed_m_s']:.3g} m/s: {verdict}")
+    fig.tight_layout()
+    fig.savefig(out / 'sine_with_dwell.png', dpi=80)
+    plt.close(fig)
+    lines = [f"# sine with dwell (FMVSS 126), {metrics['speed_m_s']:.3g} m/s: {verdict}\n",
+             '![steering, yaw rate, lateral position](sine_with_dwell.png)\n',
              '| value | |', '|---|---|']
     lines += [f'| {k} | {v:.6g} |' if isinstance(v, float) else f'| {k} | {v} |'
               for k, v in metrics.items() if not isinstance(v, (list, dict))]

@@ -41,7 +41,7 @@ def sobol_indices(study: Study, table: Any, stream: TextIO = sys.stderr) -> dict
             result: dict[str, dict] = {}
             for m in measures:
                 y = [data[m][i] for i in rows]
-                if m == 'max_steering_uncertain' or any(isinstance(v, str) for v in y):
+                if m == 'max_steering_uncertain' or any(isinstance(v, (str, bool)) for v in y):
                     skipped[m] = 'text or a flag'
                     continue
                 if any(v is None or (isinstance(v, float) and math.isnan(v)) for v in y):

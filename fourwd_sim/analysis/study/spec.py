@@ -34,13 +34,14 @@ LOAD_SHARE = 'front_axle_load_share'
 #: Measures, by name: ``limits`` is every column of ``fourwd-sim limits``; the test-only
 #: ``test-ishigami`` (the Ishigami function of the first three varied keys, each mapped
 #: from its range to [-pi, pi]) has known Sobol indices.
-MEASURES = ('limits', 'step-steer', 'slowly-increasing-steer', 'test-ishigami')
+MEASURES = ('limits', 'step-steer', 'slowly-increasing-steer', 'sine-with-dwell',
+            'test-ishigami')
 #: The standard procedures of ``fourwd-sim maneuver`` that it does not have yet.
-MANEUVERS = ('swept-sine', 'sine-with-dwell', 'double-lane-change')
+MANEUVERS = ('swept-sine', 'double-lane-change')
 #: Cars per task, by the costliest measure (limits: about 2 s per car and surface); the
 #: partition is fixed by the spec, never by the number of workers.
 CARS_PER_TASK = {'limits': 2, 'step-steer': 4, 'slowly-increasing-steer': 4,
-                 'test-ishigami': 512}
+                 'sine-with-dwell': 2, 'test-ishigami': 512}
 _MODEL = by_key(MODEL_SPECS)
 
 
@@ -246,8 +247,8 @@ def load_study(path: Path) -> Study:
             raise _fail(f'measures: {m!r} is a maneuver of `fourwd-sim maneuver`, which this '
                         'version does not have yet')
         if m not in MEASURES:
-            raise _fail(f'measures: unknown measure {m!r}; known: limits, step-steer, '
-                        'slowly-increasing-steer')
+            raise _fail(f'measures: unknown measure {m!r}; known: '
+                        + ', '.join(x for x in MEASURES if not x.startswith('test-')))
     if 'test-ishigami' in measures and len(keys) < 3:
         raise _fail('measures: test-ishigami needs three varied keys')
     slip = _number('max_side_slip_deg', doc.get('max_side_slip_deg', 5.0))

@@ -81,7 +81,6 @@ def test_the_steady_gain_is_the_steady_state_solvers(car, tmp_path) -> None:
 
 
 @pytest.mark.parametrize('args, words', [
-    (['swept-sine'], 'not in this version yet'),
     (['double-lane-change'], 'not in this version yet'),
     (['handbrake-turn'], 'unknown maneuver'),
     (['step-steer', '--amplitude', '0.1', '--amplitude-factor', '2'], 'give one of them'),
@@ -190,3 +189,29 @@ def test_sine_with_dwell_refuses_a_road_without_0_3_g(car, tmp_path) -> None:
 
     with pytest.raises(ManeuverError, match='cannot give the 0.3 g'):
         run_maneuver(car, 'sine-with-dwell', tmp_path, surface='ice')
+
+
+def test_swept_sine_low_frequency_gain_is_the_steady_and_the_analytic_one(
+        car, tmp_path) -> None:
+    from fourwd_sim.core.control.reference import LinearModel
+
+    m = run_maneuver(car, 'swept-sine', tmp_path).metrics
+    v = m['speed_m_s']
+    f_hz = np.array(m['frequency_hz'])
+    assert len(f_hz) >= 8 and f_hz[0] < 1.0                      # coherent points, scaled
+    delta = m['steering_amplitude_rad']
+    st = SteadySolver(car, v).solve(delta, 0.0, SteadySolver(car, v).initial())
+    steady_gain = st.yaw_rate / delta
+    assert m['yaw_rate_gain_1_s'][0] == pytest.approx(steady_gain, rel=0.05)
+    # the chapter 3 model's transfer function, written out here: r/delta at s = j w
+    a, b = LinearModel.of_plant(car).lateral_matrices(v)
+    for k in (0, 1):
+        s_ = 2j * np.pi * f_hz[k]
+        h = np.linalg.solve(s_ * np.eye(2) - a, b[:, 0])[1]
+        assert m['linear_model_yaw_rate_gain_1_s'][k] == pytest.approx(abs(h), rel=1e-9)
+        assert m['yaw_rate_gain_1_s'][k] == pytest.approx(abs(h), rel=0.05)
+        assert m['yaw_rate_phase_deg'][k] == pytest.approx(np.degrees(np.angle(h)), abs=3.0)
+    # the gain falls with frequency and the phase lags
+    assert m['yaw_rate_gain_1_s'][-1] < m['yaw_rate_gain_1_s'][0]
+    assert m['yaw_rate_phase_deg'][-1] < m['yaw_rate_phase_deg'][0]
+    assert (tmp_path / 'swept_sine_bode.png').is_file()

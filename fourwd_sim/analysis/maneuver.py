@@ -28,7 +28,7 @@ from ..params.model_params import ModelParams
 FULL_SIZE_WHEELBASE_M = 2.7
 NAMES = ('slowly-increasing-steer', 'step-steer', 'swept-sine', 'sine-with-dwell',
          'double-lane-change')
-BUILT = ('slowly-increasing-steer', 'step-steer', 'sine-with-dwell')
+BUILT = ('slowly-increasing-steer', 'step-steer', 'swept-sine', 'sine-with-dwell')
 FULL_SIZE_SPEED_M_S = 80.0 / 3.6
 #: ISO 7401 step: the steady lateral acceleration aimed at (full size and model alike:
 #: accelerations do not scale), and the steering's rise time at full size.
@@ -53,6 +53,8 @@ RAMP_KEYS = ('understeer_gradient_rad_s2_per_m', 'side_slip_gradient_rad_s2_per_
              'steering_at_0_3_g_rad')
 
 
+#: The scalar values of the swept sine (its frequency response is arrays).
+SWEEP_KEYS = ('yaw_rate_bandwidth_hz', 'steering_amplitude_rad')
 #: The scalar values of the sine with dwell.
 SWD_KEYS = ('yaw_rate_ratio_at_1_00_s', 'yaw_rate_ratio_at_1_75_s', 'first_yaw_rate_peak_rad_s',
             'lateral_displacement_m', 'passed', 'steering_amplitude_rad')
@@ -65,6 +67,8 @@ def procedure(params: ModelParams, name: str, speed: float, max_side_slip_rad: f
         return slowly_increasing_steer(params, speed, scale, max_side_slip_rad)
     if name == 'sine-with-dwell':
         return sine_with_dwell(params, speed, scale)
+    if name == 'swept-sine':
+        return swept_sine(params, speed, scale)
     return step_steer(params, speed, scale)
 
 
@@ -460,6 +464,100 @@ def swd_metrics(t: np.ndarray, steering: np.ndarray, r: np.ndarray, x: np.ndarra
                            and abs(lateral) >= needed)}
 
 
+#: ISO 7401 swept sine, full size: 0.2-2 Hz over 30 s, the amplitude of a steady 4 m/s^2
+#: (taken at the steady state: 0.2 Hz is near it); H1 points with coherence >= 0.9.
+SWEEP_HZ, SWEEP_S, SWEEP_COHERENCE = (0.2, 2.0), 30.0, 0.9
+SWEEP_BEFORE_S = 1.0
+
+
+def linear_frequency_response(params: ModelParams, speed: float,
+                              freq_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return r/delta (1/s) and a_y/delta (m/s^2 per rad) of the chapter 3 model, complex.
+
+    The plant's axle stiffnesses C = 2 c F_z (Eq. 3.27-3.31) at the speed:
+    x' = A x + b delta, x = [beta, r]; a_y = v (beta' + r).
+    """
+    from ..core.control.reference import LinearModel
+
+    a, b = LinearModel.of_plant(params).lateral_matrices(speed)
+    bd = b[:, 0]
+    r_tf, ay_tf = [], []
+    for f_hz in freq_hz:
+        s_ = 2j * math.pi * f_hz
+        x = np.linalg.solve(s_ * np.eye(2) - a, bd)
+        r_tf.append(x[1])
+        ay_tf.append(speed * (s_ * x[0] + x[1]))
+    return np.array(r_tf), np.array(ay_tf)
+
+
+def swept_sine(params: ModelParams, speed: float, scale: Scale,
+               amplitude: float | None = None, factor: float | None = None) -> Run:
+    """ISO 7401 swept sine, open loop: torques held at their pre-steer value."""
+    from scipy.signal import coherence, csd, welch
+
+    veh = params.vehicle
+    ay_target = min(STEP_AY_M_S2, 0.5 * params.tyre.peak_mu * veh.gravity)
+    delta = amplitude if amplitude is not None else steady_steering_for(params, speed,
+                                                                        ay_target)
+    if factor is not None:
+        delta *= factor
+    if math.isfinite(veh.max_steering_angle) and abs(delta) > veh.max_steering_angle:
+        raise ManeuverError(f'--amplitude: {delta:g} rad is beyond vehicle.max_steering_angle '
+                            f'({veh.max_steering_angle:g})')
+    f0, f1 = (f / scale.time for f in SWEEP_HZ)
+    length = SWEEP_S * scale.time
+    t0 = SWEEP_BEFORE_S * scale.time
+    k_rate = (f1 - f0) / length
+
+    def steer(t: float) -> float:
+        tau = t - t0
+        if tau <= 0.0 or tau >= length:
+            return 0.0
+        return delta * math.sin(2 * math.pi * (f0 * tau + 0.5 * k_rate * tau * tau))
+
+    tau0 = veh.rolling_resistance * veh.mass * veh.gravity * params.front_static_radius / 4
+    inputs = [{'t': 0.0, 'steering': 0.0, 'torques': [tau0] * 4}]
+    n = int(round((t0 + length) / 1e-3))
+    for k in range(int(round(t0 / 1e-3)) + 1, n + 1):
+        inputs.append({'t': round(k * 1e-3, 9), 'steering': steer(k * 1e-3)})
+    sc = parse_scenario({'initial_speed': speed, 'duration': t0 + length + 0.5,
+                         'output_rate': 1000.0, 'inputs': inputs}, 'swept-sine')
+    tr = simulate(params, sc)
+    table = trajectory_table(tr)
+    ax, ay = body_accelerations(tr.x, tr.u, params)
+    cols = CSV_HEADER.split(',')
+    t = table[:, 0]
+    sel = (t > t0) & (t < t0 + length)
+    d_in = table[sel, cols.index('steering')]
+    r_out = table[sel, cols.index('yaw_rate')]
+    ay_out = ay[sel]
+    fs, nper = 1000.0, int(round(4.0 * 1000.0 / f0))      # 4 periods of the lowest frequency
+    nper = min(nper, int(np.count_nonzero(sel)) // 4)
+    freq, pxx = welch(d_in, fs, nperseg=nper)
+    _, pxr = csd(d_in, r_out, fs, nperseg=nper)
+    _, pxa = csd(d_in, ay_out, fs, nperseg=nper)
+    _, coh = coherence(d_in, r_out, fs, nperseg=nper)
+    keep = (freq >= f0) & (freq <= f1) & (coh >= SWEEP_COHERENCE)
+    h_r, h_a = pxr[keep] / pxx[keep], pxa[keep] / pxx[keep]     # H1
+    f_k = freq[keep]
+    lin_r, lin_a = linear_frequency_response(params, speed, f_k)
+    gain = np.abs(h_r)
+    bandwidth = None
+    if gain.size:
+        below = np.nonzero(gain < gain[0] / math.sqrt(2.0))[0]
+        bandwidth = float(f_k[below[0]]) if below.size else None
+    metrics = {'frequency_hz': f_k.tolist(), 'yaw_rate_gain_1_s': gain.tolist(),
+               'yaw_rate_phase_deg': np.degrees(np.angle(h_r)).tolist(),
+               'lateral_acceleration_gain_m_s2_per_rad': np.abs(h_a).tolist(),
+               'linear_model_yaw_rate_gain_1_s': np.abs(lin_r).tolist(),
+               'linear_model_yaw_rate_phase_deg': np.degrees(np.angle(lin_r)).tolist(),
+               'linear_model_lateral_acceleration_gain_m_s2_per_rad': np.abs(lin_a).tolist(),
+               'yaw_rate_bandwidth_hz': bandwidth, 'steering_amplitude_rad': delta}
+    return Run('swept-sine', np.column_stack([table, ax, ay]), CSV_HEADER + ',ax,ay',
+               metrics)
+
+
 def check_options(params: ModelParams, name: str, speed: float | None, loop: str,
                   ros: bool, amplitude: float | None, factor: float | None,
                   scale: Scale) -> float:
@@ -496,6 +594,8 @@ def run_maneuver(params: ModelParams, name: str, out: Path, speed: float | None 
             5.0 if max_side_slip_deg is None else max_side_slip_deg))
     elif name == 'sine-with-dwell':
         run = sine_with_dwell(params, v, scale, factor, amplitude)
+    elif name == 'swept-sine':
+        run = swept_sine(params, v, scale, amplitude, factor)
     else:
         run = step_steer(params, v, scale, amplitude, factor)
     out.mkdir(parents=True, exist_ok=True)
@@ -509,6 +609,8 @@ def run_maneuver(params: ModelParams, name: str, out: Path, speed: float | None 
         _report(run, metrics, out)
     elif name == 'sine-with-dwell':
         _report_swd(run, metrics, out)
+    elif name == 'swept-sine':
+        _report_bode(run, metrics, out)
     else:
         _report_ramp(run, metrics, out)
     return replace(run, metrics=metrics)
@@ -621,4 +723,38 @@ def _report_swd(run: Run, metrics: dict, out: Path) -> None:
              '| value | |', '|---|---|']
     lines += [f'| {k} | {v:.6g} |' if isinstance(v, float) else f'| {k} | {v} |'
               for k, v in metrics.items() if not isinstance(v, (list, dict))]
+    (out / 'report.md').write_text('\n'.join(lines) + '\n')
+
+
+def _report_bode(run: Run, metrics: dict, out: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    f_hz = metrics['frequency_hz']
+    fig, axs = plt.subplots(3, 1, sharex=True, figsize=(7, 8))
+    axs[0].loglog(f_hz, metrics['yaw_rate_gain_1_s'], 'o', ms=3, label='car (H1)')
+    axs[0].loglog(f_hz, metrics['linear_model_yaw_rate_gain_1_s'], '-', label='chapter 3')
+    axs[0].set_ylabel('|r / delta| (1/s)')
+    axs[0].legend()
+    axs[1].semilogx(f_hz, metrics['yaw_rate_phase_deg'], 'o', ms=3)
+    axs[1].semilogx(f_hz, metrics['linear_model_yaw_rate_phase_deg'], '-')
+    axs[1].set_ylabel('phase (deg)')
+    axs[2].loglog(f_hz, metrics['lateral_acceleration_gain_m_s2_per_rad'], 'o', ms=3)
+    axs[2].loglog(f_hz, metrics['linear_model_lateral_acceleration_gain_m_s2_per_rad'], '-')
+    axs[2].set_ylabel('|a_y / delta| (m/s^2/rad)')
+    axs[2].set_xlabel('frequency (Hz, model scale)')
+    if metrics['yaw_rate_bandwidth_hz'] is not None:
+        for a in axs:
+            a.axvline(metrics['yaw_rate_bandwidth_hz'], color='grey', lw=0.8, ls=':')
+    for a in axs:
+        a.grid(True, which='both')
+    fig.suptitle(f"swept sine, {metrics['speed_m_s']:.3g} m/s")
+    fig.tight_layout()
+    fig.savefig(out / 'swept_sine_bode.png', dpi=80)
+    plt.close(fig)
+    lines = [f"# swept sine (ISO 7401), open loop, {metrics['speed_m_s']:.3g} m/s\n",
+             '![Bode plot: the car against the chapter 3 model](swept_sine_bode.png)\n',
+             f"yaw-rate bandwidth (-3 dB): {metrics['yaw_rate_bandwidth_hz']} Hz; "
+             f'{len(f_hz)} points with coherence >= {SWEEP_COHERENCE}.\n']
     (out / 'report.md').write_text('\n'.join(lines) + '\n')

@@ -196,7 +196,8 @@ def _cmd_maneuver(args: argparse.Namespace) -> int:
         raise ManeuverError('--max-side-slip-deg: for slowly-increasing-steer only')
     run = run_maneuver(load_params(args.params), args.name, args.out, args.speed,
                        args.amplitude, args.amplitude_factor, args.loop, args.surface,
-                       not args.no_scaling, args.ros, args.max_side_slip_deg)
+                       not args.no_scaling, args.ros, args.max_side_slip_deg,
+                       args.find_max_speed)
     print(args.out / 'metrics.json')
     del run
     return 0

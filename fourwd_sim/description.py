@@ -36,7 +36,9 @@ IMU_JOINT = 'imu_joint'
 #: The order of ``joint_states``: the four wheels, then the steering.
 JOINT_STATE_NAMES = WHEEL_JOINTS + (STEERING_JOINT,)
 
-_WHEEL_WIDTH_M = 0.04     # drawing only: the model has no tyre width
+#: The tyre width, m (the URDF draws it; the model has none): the car's width is the
+#: track width plus it (ISO 3888-2 lanes are sized from that width).
+WHEEL_WIDTH_M = 0.04
 _BODY_HEIGHT_M = 0.06     # drawing only
 
 
@@ -62,11 +64,11 @@ def urdf(vehicle: VehicleParams, prefix: str = '', name: str = 'fourwd_car') -> 
     if not m_body > 0.0:
         raise InputError(f'vehicle.wheel_inertia: {jw!r} kg m^2 makes wheels of '
                          f'{m_wheel:.3g} kg each, more than the car ({vehicle.mass!r} kg)')
-    box = (L + 2 * r0, vehicle.track_width - _WHEEL_WIDTH_M, _BODY_HEIGHT_M)
+    box = (L + 2 * r0, vehicle.track_width - WHEEL_WIDTH_M, _BODY_HEIGHT_M)
     ixx = m_body * (box[1] ** 2 + box[2] ** 2) / 12.0
     iyy = m_body * (box[0] ** 2 + box[2] ** 2) / 12.0
     izz = vehicle.yaw_inertia
-    i_wheel = m_wheel * (3.0 * r0 * r0 + _WHEEL_WIDTH_M ** 2) / 12.0   # about a diameter
+    i_wheel = m_wheel * (3.0 * r0 * r0 + WHEEL_WIDTH_M ** 2) / 12.0   # about a diameter
     body_size = _xyz(box)
     lines = [
         '<?xml version="1.0"?>',
@@ -97,7 +99,7 @@ def urdf(vehicle: VehicleParams, prefix: str = '', name: str = 'fourwd_car') -> 
     wheel_visual = [
         '    <visual>',
         f'      <origin xyz="0 0 0" rpy="{math.pi / 2:.9g} 0 0"/>',
-        f'      <geometry><cylinder radius="{r0:.9g}" length="{_WHEEL_WIDTH_M:.9g}"/></geometry>',
+        f'      <geometry><cylinder radius="{r0:.9g}" length="{WHEEL_WIDTH_M:.9g}"/></geometry>',
         '      <material name="tyre"/>',
         '    </visual>',
         '    <inertial>',

@@ -81,7 +81,6 @@ def test_the_steady_gain_is_the_steady_state_solvers(car, tmp_path) -> None:
 
 
 @pytest.mark.parametrize('args, words', [
-    (['double-lane-change'], 'not in this version yet'),
     (['handbrake-turn'], 'unknown maneuver'),
     (['step-steer', '--amplitude', '0.1', '--amplitude-factor', '2'], 'give one of them'),
     (['step-steer', '--speed', '40'], 'outside'),
@@ -215,3 +214,26 @@ def test_swept_sine_low_frequency_gain_is_the_steady_and_the_analytic_one(
     assert m['yaw_rate_gain_1_s'][-1] < m['yaw_rate_gain_1_s'][0]
     assert m['yaw_rate_phase_deg'][-1] < m['yaw_rate_phase_deg'][0]
     assert (tmp_path / 'swept_sine_bode.png').is_file()
+
+
+def test_a_double_lane_change_passes_on_dry_and_fails_on_ice(car, tmp_path) -> None:
+    dry = run_maneuver(car, 'double-lane-change', tmp_path / 'dry', speed=2.0).metrics
+    ice = run_maneuver(car, 'double-lane-change', tmp_path / 'ice', speed=2.0,
+                       surface='ice').metrics
+    assert dry['passed'] and not ice['passed']
+    # the failure is the car's: on ice it slides (the driver stays on its line on dry)
+    assert ice['max_lateral_deviation_m'] > 3 * dry['max_lateral_deviation_m']
+    assert (tmp_path / 'dry' / 'double_lane_change.png').is_file()
+
+
+def test_the_highest_passing_speed_is_found_and_fails_by_saturation(car, tmp_path) -> None:
+    from fourwd_sim.analysis.maneuver import double_lane_change_run, Scale
+
+    m = run_maneuver(car, 'double-lane-change', tmp_path, speed=2.0,
+                     find_max_speed=True).metrics
+    v_max = m['max_passed_speed_m_s']
+    assert 3.0 < v_max < car.reference.max_speed
+    scale = Scale.of(car)
+    assert double_lane_change_run(car, v_max, scale)['metrics']['passed']
+    above = double_lane_change_run(car, v_max + 1.0, scale)['metrics']
+    assert not above['passed']

@@ -5,9 +5,8 @@ Dynamic similarity (Froude): lambda = L / 2.7 m (the car's wheelbase over a full
 one); lengths scale by lambda, times and speeds by sqrt(lambda), accelerations by 1.
 Every full-size number of a standard is scaled unless ``--no-scaling``.
 
-This version has ISO 7401's step steer, open loop, offline. The other procedures
-(``slowly-increasing-steer``, ``swept-sine``, ``sine-with-dwell``,
-``double-lane-change``), ``--loop closed`` and ``--ros`` are refused naming what is missing.
+This version has the five procedures open loop, offline; ``--loop closed`` and ``--ros``
+are refused naming what is missing.
 """
 from __future__ import annotations
 
@@ -28,7 +27,7 @@ from ..params.model_params import ModelParams
 FULL_SIZE_WHEELBASE_M = 2.7
 NAMES = ('slowly-increasing-steer', 'step-steer', 'swept-sine', 'sine-with-dwell',
          'double-lane-change')
-BUILT = ('slowly-increasing-steer', 'step-steer', 'swept-sine', 'sine-with-dwell')
+BUILT = NAMES
 FULL_SIZE_SPEED_M_S = 80.0 / 3.6
 #: ISO 7401 step: the steady lateral acceleration aimed at (full size and model alike:
 #: accelerations do not scale), and the steering's rise time at full size.
@@ -55,6 +54,8 @@ RAMP_KEYS = ('understeer_gradient_rad_s2_per_m', 'side_slip_gradient_rad_s2_per_
 
 #: The scalar values of the swept sine (its frequency response is arrays).
 SWEEP_KEYS = ('yaw_rate_bandwidth_hz', 'steering_amplitude_rad')
+#: The scalar values of the double lane change.
+DLC_KEYS = ('passed', 'max_lateral_deviation_m', 'peak_yaw_rate_1_s', 'peak_side_slip_deg')
 #: The scalar values of the sine with dwell.
 SWD_KEYS = ('yaw_rate_ratio_at_1_00_s', 'yaw_rate_ratio_at_1_75_s', 'first_yaw_rate_peak_rad_s',
             'lateral_displacement_m', 'passed', 'steering_amplitude_rad')
@@ -69,6 +70,8 @@ def procedure(params: ModelParams, name: str, speed: float, max_side_slip_rad: f
         return sine_with_dwell(params, speed, scale)
     if name == 'swept-sine':
         return swept_sine(params, speed, scale)
+    if name == 'double-lane-change':
+        return double_lane_change(params, speed, scale)
     return step_steer(params, speed, scale)
 
 
@@ -558,6 +561,161 @@ def swept_sine(params: ModelParams, speed: float, scale: Scale,
                metrics)
 
 
+#: ISO 3888-2, full size (m): section lengths (lane 1, transition, lane 3, transition,
+#: lane 5) and the absolute constants of the lane widths and the offset.
+DLC_SECTIONS_M = (12.0, 13.5, 11.0, 12.5, 12.0)
+DLC_OFFSET_M = 1.0
+#: The driver model: pure pursuit of the lanes' centre line, looking ahead
+#: max(DLC_PREVIEW_S v, DLC_PREVIEW_MIN_M lambda) along it.
+DLC_PREVIEW_S, DLC_PREVIEW_MIN_M = 0.15, 1.5
+DLC_RUN_IN_M = 10.0                  # full size, straight before the course
+DLC_SPEED_STEP_M_S = 0.05
+
+
+@dataclass(frozen=True)
+class Course:
+    """The ISO 3888-2 lanes at model scale: x from the course entry, lane edges in y (m)."""
+
+    starts: tuple[float, ...]          # x of each section's start, and the end
+    lanes: tuple[tuple[float, float], ...]   # (y_right, y_left) of sections 1, 3, 5
+
+    @classmethod
+    def of(cls, params: ModelParams, scale: Scale) -> 'Course':
+        """Return the course for the car's own width W (unscaled; the rest scaled)."""
+        from ..description import WHEEL_WIDTH_M
+
+        w = params.vehicle.track_width + WHEEL_WIDTH_M
+        c = scale.length
+        w1 = 1.1 * w + 0.25 * c
+        w3 = w + 1.0 * c
+        w5 = max(1.3 * w + 0.25 * c, 3.0 * c)
+        lane1 = (-w1 / 2, w1 / 2)
+        lane3 = (w1 / 2 + DLC_OFFSET_M * c, w1 / 2 + DLC_OFFSET_M * c + w3)
+        lane5 = (-w1 / 2, -w1 / 2 + w5)
+        starts = np.concatenate([[0.0], np.cumsum(DLC_SECTIONS_M) * c])
+        return cls(tuple(float(x) for x in starts), (lane1, lane3, lane5))
+
+    def centre(self, x: float) -> float:
+        """Return the centre line's y at x: lane centres, cosine blends in the transitions."""
+        ys = [0.5 * (a + b) for a, b in self.lanes]
+        s = self.starts
+        if x <= s[1]:
+            return ys[0]
+        if x < s[2]:
+            w = (x - s[1]) / (s[2] - s[1])
+            return ys[0] + (ys[1] - ys[0]) * 0.5 * (1 - math.cos(math.pi * w))
+        if x <= s[3]:
+            return ys[1]
+        if x < s[4]:
+            w = (x - s[3]) / (s[4] - s[3])
+            return ys[1] + (ys[2] - ys[1]) * 0.5 * (1 - math.cos(math.pi * w))
+        return ys[2]
+
+    def lane_at(self, x: float) -> tuple[float, float] | None:
+        """Return the lane edges (y_right, y_left) where x is in a lane, else None."""
+        s = self.starts
+        for k, (lo, hi) in zip((0, 2, 4), ((s[0], s[1]), (s[2], s[3]), (s[4], s[5]))):
+            if lo <= x <= hi:
+                return self.lanes[k // 2]
+        return None
+
+
+def _footprint(params: ModelParams, x: float, y: float, yaw: float) -> np.ndarray:
+    """Return the car's corners (wheels included), (4, 2) in the world, from its CoG pose."""
+    from ..description import WHEEL_WIDTH_M
+
+    veh = params.vehicle
+    r = params.front_static_radius
+    front, rear = veh.cog_to_front_axle + r, -(veh.cog_to_rear_axle + r)
+    half = 0.5 * (veh.track_width + WHEEL_WIDTH_M)
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    pts = [(front, half), (front, -half), (rear, half), (rear, -half)]
+    return np.array([(x + c * px - s_ * py, y + s_ * px + c * py) for px, py in pts])
+
+
+def double_lane_change_run(params: ModelParams, speed: float, scale: Scale) -> dict:
+    """
+    One ISO 3888-2 run at an entry speed: the driver model steers, no drive torque.
+
+    Returns the metrics and the rows (t, state, achieved and commanded input, xdot).
+    """
+    from ..core.loop.stepping import SteppingSession
+    from ..core.model.vehicle import speed_and_side_slip, X, Y, YAW
+
+    veh = params.vehicle
+    course = Course.of(params, scale)
+    run_in = DLC_RUN_IN_M * scale.length
+    dt = 1e-3
+    session = SteppingSession(params, dt, speed, 10.0)
+    tau0 = veh.rolling_resistance * veh.mass * veh.gravity * params.front_static_radius / 4
+    d_max = veh.max_steering_angle if math.isfinite(veh.max_steering_angle) else 0.6
+    end_x = course.starts[-1]
+    rows: dict[str, list] = {k: [] for k in ('t', 'x', 'u', 'c', 'xd')}
+    passed, worst, peak_r, peak_beta = True, 0.0, 0.0, 0.0
+    k = 0
+    while True:
+        t = k * dt
+        st = session.state(0)
+        cx0 = st[X] - run_in                        # along the course, from its entry
+        if cx0 >= end_x or t > 10.0 * (end_x + run_in) / max(speed, 0.1):
+            break
+        v = math.hypot(st[VX], st[VY])
+        look = max(DLC_PREVIEW_S * v, DLC_PREVIEW_MIN_M * scale.length)
+        # pure pursuit: the point `look` ahead on the centre line, in the car's frame
+        dx, dy = look, course.centre(cx0 + look) - st[Y]
+        alpha = math.atan2(dy, dx) - st[YAW]
+        delta = math.atan2(2.0 * veh.wheelbase * math.sin(alpha), math.hypot(dx, dy))
+        session.set_steering(0, min(max(delta, -d_max), d_max))
+        session.set_torques(0, [tau0 if cx0 < 0.0 else 0.0] * 4, session.time_s)
+        rows['t'].append(t)
+        rows['x'].append(st.copy())
+        rows['u'].append(session.achieved_input(0).copy())
+        rows['c'].append(np.array([session.steering[0], *session.torques[0]]))
+        rows['xd'].append(session.derivative(0).copy())
+        if cx0 >= 0.0:
+            worst = max(worst, abs(st[Y] - course.centre(cx0)))
+            peak_r = max(peak_r, abs(st[YAW_RATE]))
+            peak_beta = max(peak_beta, abs(speed_and_side_slip(st[VX], st[VY])[1]))
+            corners = _footprint(params, cx0, st[Y], st[YAW])
+            for cx, cy in corners:
+                lane = course.lane_at(cx)
+                if lane is not None and not lane[0] <= cy <= lane[1]:
+                    passed = False
+        session.advance_to(t + dt)
+        k += 1
+    metrics = {'passed': passed, 'max_lateral_deviation_m': worst,
+               'peak_yaw_rate_1_s': peak_r, 'peak_side_slip_deg': math.degrees(peak_beta)}
+    return {'metrics': metrics, 'rows': rows, 'course': course}
+
+
+def double_lane_change(params: ModelParams, speed: float, scale: Scale,
+                       find_max_speed: bool = False) -> Run:
+    """ISO 3888-2 with the driver model; ``find_max_speed`` bisects the highest passing speed."""
+    from ..core.loop.scenario import Trajectory
+    from ..core.model.vehicle import diagnostics
+
+    out = double_lane_change_run(params, speed, scale)
+    metrics = dict(out['metrics'])
+    if find_max_speed:
+        lo, hi = 0.0, params.reference.max_speed
+        probe = speed
+        while hi - lo > DLC_SPEED_STEP_M_S:
+            ok = double_lane_change_run(params, probe, scale)['metrics']['passed']
+            lo, hi = (probe, hi) if ok else (lo, probe)
+            probe = 0.5 * (lo + hi)
+        metrics['max_passed_speed_m_s'] = lo if lo > 0.0 else None
+    rows = out['rows']
+    t, x, u, c, xd = (np.array(rows[k]) for k in ('t', 'x', 'u', 'c', 'xd'))
+    diag = np.array([diagnostics(xi, ui, params) for xi, ui in zip(x, u)])
+    table = trajectory_table(Trajectory(t, x, u, diag, np.zeros(1), c, params))
+    ax = xd[:, VX] - x[:, YAW_RATE] * x[:, VY]
+    ay = xd[:, VY] + x[:, YAW_RATE] * x[:, VX]
+    metrics['driver_model'] = ("pure pursuit of the lanes' centre line, preview "
+                               f'max({DLC_PREVIEW_S:g} s x v, {DLC_PREVIEW_MIN_M:g} m scaled)')
+    return Run('double-lane-change', np.column_stack([table, ax, ay]), CSV_HEADER + ',ax,ay',
+               metrics)
+
+
 def check_options(params: ModelParams, name: str, speed: float | None, loop: str,
                   ros: bool, amplitude: float | None, factor: float | None,
                   scale: Scale) -> float:
@@ -583,7 +741,8 @@ def check_options(params: ModelParams, name: str, speed: float | None, loop: str
 def run_maneuver(params: ModelParams, name: str, out: Path, speed: float | None = None,
                  amplitude: float | None = None, factor: float | None = None,
                  loop: str = 'open', surface: str | None = None, scaled: bool = True,
-                 ros: bool = False, max_side_slip_deg: float | None = None) -> Run:
+                 ros: bool = False, max_side_slip_deg: float | None = None,
+                 find_max_speed: bool = False) -> Run:
     """Run one procedure; write trajectory.csv, metrics.json and report.md into ``out``."""
     if surface is not None:
         params = params.with_surface(surface)
@@ -596,6 +755,8 @@ def run_maneuver(params: ModelParams, name: str, out: Path, speed: float | None 
         run = sine_with_dwell(params, v, scale, factor, amplitude)
     elif name == 'swept-sine':
         run = swept_sine(params, v, scale, amplitude, factor)
+    elif name == 'double-lane-change':
+        run = double_lane_change(params, v, scale, find_max_speed)
     else:
         run = step_steer(params, v, scale, amplitude, factor)
     out.mkdir(parents=True, exist_ok=True)
@@ -611,6 +772,8 @@ def run_maneuver(params: ModelParams, name: str, out: Path, speed: float | None 
         _report_swd(run, metrics, out)
     elif name == 'swept-sine':
         _report_bode(run, metrics, out)
+    elif name == 'double-lane-change':
+        _report_dlc(run, metrics, out, Course.of(params, scale), DLC_RUN_IN_M * scale.length)
     else:
         _report_ramp(run, metrics, out)
     return replace(run, metrics=metrics)
@@ -757,4 +920,36 @@ def _report_bode(run: Run, metrics: dict, out: Path) -> None:
              '![Bode plot: the car against the chapter 3 model](swept_sine_bode.png)\n',
              f"yaw-rate bandwidth (-3 dB): {metrics['yaw_rate_bandwidth_hz']} Hz; "
              f'{len(f_hz)} points with coherence >= {SWEEP_COHERENCE}.\n']
+    (out / 'report.md').write_text('\n'.join(lines) + '\n')
+
+
+def _report_dlc(run: Run, metrics: dict, out: Path, course: Course, run_in: float) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    cols = run.header.split(',')
+    x = run.table[:, cols.index('x')] - run_in
+    y = run.table[:, cols.index('y')]
+    fig, ax = plt.subplots(figsize=(10, 3.5))
+    s_ = course.starts
+    for (lo, hi), (a, b) in zip(course.lanes, ((s_[0], s_[1]), (s_[2], s_[3]), (s_[4], s_[5]))):
+        ax.plot([a, b], [lo, lo], 'k-')
+        ax.plot([a, b], [hi, hi], 'k-')
+    ax.plot(x, y, 'b-', label='CoG')
+    xs = np.linspace(0.0, s_[-1], 300)
+    ax.plot(xs, [course.centre(q) for q in xs], 'g:', label='centre line (driver)')
+    ax.set_aspect('equal')
+    ax.set_xlabel('x along the course (m)')
+    ax.set_ylabel('y (m)')
+    ax.legend(fontsize=8)
+    verdict = 'passed' if metrics['passed'] else 'failed'
+    ax.set_title(f"ISO 3888-2 at {metrics['speed_m_s']:.3g} m/s: {verdict}")
+    fig.tight_layout()
+    fig.savefig(out / 'double_lane_change.png', dpi=80)
+    plt.close(fig)
+    lines = [f"# double lane change (ISO 3888-2), {metrics['speed_m_s']:.3g} m/s: {verdict}\n",
+             '![the course and the path](double_lane_change.png)\n', '| value | |', '|---|---|']
+    lines += [f'| {k} | {v:.6g} |' if isinstance(v, float) else f'| {k} | {v} |'
+              for k, v in metrics.items() if not isinstance(v, (list, dict))]
     (out / 'report.md').write_text('\n'.join(lines) + '\n')

@@ -79,7 +79,7 @@ def _table(rows: list[dict], study: Study):
             cols[name] = pa.array(vals, pa.int64())
         elif name in TEXT_COLUMNS:
             cols[name] = pa.array(vals, pa.string())
-        elif name.endswith('.passed'):
+        elif name.endswith('.passed'):   # a procedure's verdict
             cols[name] = pa.array(vals, pa.bool_())
         else:
             cols[name] = pa.array([None if v is None or (isinstance(v, float) and math.isnan(v))

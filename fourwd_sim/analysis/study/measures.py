@@ -11,12 +11,13 @@ import numpy as np
 
 from .spec import Study
 from ..limits import compute_limits, LIMITS_COLUMNS, limits_rows
-from ..maneuver import (ManeuverError, procedure, RAMP_KEYS, STEP_KEYS, SWD_KEYS,
-                        SWEEP_KEYS)
+from ..maneuver import (DLC_KEYS, ManeuverError, procedure, RAMP_KEYS, STEP_KEYS,
+                        SWD_KEYS, SWEEP_KEYS)
 
 #: The maneuvers a study runs, and the scalar keys each gives (its columns, prefixed).
 MANEUVER_KEYS = {'step-steer': STEP_KEYS, 'slowly-increasing-steer': RAMP_KEYS,
-                 'sine-with-dwell': SWD_KEYS, 'swept-sine': SWEEP_KEYS}
+                 'sine-with-dwell': SWD_KEYS, 'swept-sine': SWEEP_KEYS,
+                 'double-lane-change': DLC_KEYS}
 #: The Ishigami function's constants (a = 7, b = 0.1: the usual ones).
 ISHIGAMI_A, ISHIGAMI_B = 7.0, 0.1
 

@@ -35,13 +35,14 @@ LOAD_SHARE = 'front_axle_load_share'
 #: ``test-ishigami`` (the Ishigami function of the first three varied keys, each mapped
 #: from its range to [-pi, pi]) has known Sobol indices.
 MEASURES = ('limits', 'step-steer', 'slowly-increasing-steer', 'sine-with-dwell',
-            'swept-sine', 'test-ishigami')
+            'swept-sine', 'double-lane-change', 'test-ishigami')
 #: The standard procedures of ``fourwd-sim maneuver`` that it does not have yet.
-MANEUVERS = ('double-lane-change',)
+MANEUVERS: tuple[str, ...] = ()
 #: Cars per task, by the costliest measure (limits: about 2 s per car and surface); the
 #: partition is fixed by the spec, never by the number of workers.
 CARS_PER_TASK = {'limits': 2, 'step-steer': 4, 'slowly-increasing-steer': 4,
-                 'sine-with-dwell': 2, 'swept-sine': 2, 'test-ishigami': 512}
+                 'sine-with-dwell': 2, 'swept-sine': 2, 'double-lane-change': 4,
+                 'test-ishigami': 512}
 _MODEL = by_key(MODEL_SPECS)
 
 

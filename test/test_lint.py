@@ -19,10 +19,14 @@ def test_flake8_plugins_of_a_jazzy_install_are_present(plugin) -> None:
 
 
 def test_ament_flake8() -> None:
-    from ament_flake8.main import main_with_errors
-
-    rc, errors = main_with_errors(argv=PATHS)
-    assert rc == 0, f'{len(errors)} flake8 errors:\n' + '\n'.join(errors[:30])
+    # in a process of its own: flake8 forks a pool of workers, and a fork of this test
+    # process (numba, DDS and pyarrow threads by now) segfaulted in the child
+    code = ('import sys\nfrom ament_flake8.main import main_with_errors\n'
+            'rc, errors = main_with_errors(argv=sys.argv[1:])\n'
+            "print('\\n'.join(errors[:30]))\nsys.exit(rc)")
+    res = subprocess.run([sys.executable, '-c', code, *PATHS], capture_output=True,
+                         text=True, cwd=ROOT, timeout=600)
+    assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
 
 
 def test_ament_pep257() -> None:

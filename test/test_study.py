@@ -20,10 +20,21 @@ from fourwd_sim.analysis.study.spec import load_study, StudyError
 import numpy as np
 import pytest
 
-pq = pytest.importorskip('pyarrow.parquet')
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
 CONFIG = ROOT / 'config'
+
+
+def read_results(path: Path) -> dict:
+    """
+    Read a results.parquet into columns.
+
+    pyarrow is imported here, not at collection: a process that forks later (flake8's pool
+    in test_lint) must not carry its threads.
+    """
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path).to_pydict()
 
 
 def spec(tmp_path: Path, text: str, name: str = 'spec.yaml') -> Path:
@@ -102,7 +113,7 @@ def test_a_grid_equals_limits_row_for_row(tmp_path) -> None:
     header = lines[0].split(',')
     res = study_cli(str(spec(tmp_path, GRID)), '--out', str(tmp_path / 'out'), '--workers', '2')
     assert res.returncode == 0, res.stderr
-    table = pq.read_table(tmp_path / 'out' / 'results.parquet').to_pydict()
+    table = read_results(tmp_path / 'out' / 'results.parquet')
     rows = [i for i in range(len(table['car'])) if table['car'][i] == 0]
     assert [table['speed'][i] for i in rows] == [0.5, 2.25, 4.0]
     for line, i in zip(lines[1:], rows):
@@ -233,10 +244,10 @@ measures: [test-ishigami]
         assert abs(g['S1'] - s1) <= max(g['S1_ci95'], 0.02), (key, g, s1)
         assert abs(g['ST'] - st) <= max(g['ST_ci95'], 0.02), (key, g, st)
         assert 0.0 < g['S1_ci95'] < 0.1
-    table = pq.read_table(tmp_path / 'out' / 'results.parquet')
-    assert table.num_rows == 1024 * (3 + 2)                  # N (D + 2), second order off
+    table = read_results(tmp_path / 'out' / 'results.parquet')
+    assert len(table['car']) == 1024 * (3 + 2)               # N (D + 2), second order off
     assert (tmp_path / 'out' / 'report.md').read_text().count('sobol_') >= 1
-    assert not math.isnan(np.mean(table['test-ishigami.y'].to_pylist()))
+    assert not math.isnan(np.mean(table['test-ishigami.y']))
 
 
 def _cpu_s(pid: int) -> float:
@@ -285,7 +296,7 @@ measures: [step-steer, limits]
 """)
     res = study_cli(str(path), '--out', str(tmp_path / 'out'), '--workers', '2')
     assert res.returncode == 0, res.stderr
-    table = pq.read_table(tmp_path / 'out' / 'results.parquet').to_pydict()
+    table = read_results(tmp_path / 'out' / 'results.parquet')
     study = load_study(path)
     for i in range(2):
         car = build_car(study.base, study.keys, study.values[i], 'dry_asphalt')

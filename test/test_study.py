@@ -100,6 +100,7 @@ measures: [limits]
         load_study(path)
 
 
+@pytest.mark.slow
 def test_a_grid_equals_limits_row_for_row(tmp_path) -> None:
     car = tmp_path / 'car.yaml'
     base = (CONFIG / 'model_car.yaml').read_text()
@@ -130,6 +131,7 @@ def test_a_grid_equals_limits_row_for_row(tmp_path) -> None:
     assert any(p.name.startswith('lines_') for p in (tmp_path / 'out').iterdir())
 
 
+@pytest.mark.slow
 def test_one_and_two_workers_give_the_same_bytes(tmp_path) -> None:
     path = spec(tmp_path, GRID.replace('speeds: [0.5, 2.25, 4.0]', 'speeds: [3.0]'))
     out = {}
@@ -149,6 +151,7 @@ def _dask(*args: str, **kw) -> subprocess.Popen:
                             stderr=subprocess.DEVNULL, start_new_session=True, **kw)
 
 
+@pytest.mark.slow
 def test_an_external_scheduler_gives_the_same_results(tmp_path) -> None:
     path = spec(tmp_path, GRID.replace('speeds: [0.5, 2.25, 4.0]', 'speeds: [3.0]'))
     local = study_cli(str(path), '--out', str(tmp_path / 'local'), '--workers', '1')
@@ -190,6 +193,7 @@ def _children(pid: int) -> set[int]:
     return out
 
 
+@pytest.mark.slow
 def test_killed_and_started_again_it_finishes_as_if_never_killed(tmp_path) -> None:
     text = GRID.replace('steps: 2', 'steps: 6')
     text = text.replace('speeds: [0.5, 2.25, 4.0]', 'speeds: [3.0]')
@@ -224,6 +228,7 @@ def test_killed_and_started_again_it_finishes_as_if_never_killed(tmp_path) -> No
         (tmp_path / 'whole' / 'results.parquet').read_bytes()
 
 
+@pytest.mark.slow
 def test_sobol_indices_of_the_ishigami_function_are_the_analytic_ones(tmp_path) -> None:
     path = spec(tmp_path, f"""params: {CONFIG / 'model_car.yaml'}
 vary:
@@ -258,6 +263,7 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_task_is_retried_with_the_same_result(tmp_path) -> None:
     text = GRID.replace('steps: 2', 'steps: 4')
     text = text.replace('speeds: [0.5, 2.25, 4.0]', 'speeds: [3.0]')
@@ -283,6 +289,7 @@ def test_a_worker_killed_mid_task_is_retried_with_the_same_result(tmp_path) -> N
         (tmp_path / 'whole' / 'results.parquet').read_bytes()
 
 
+@pytest.mark.slow
 def test_a_maneuver_measure_is_the_maneuvers_own_values(tmp_path) -> None:
     from fourwd_sim.analysis.maneuver import Scale, step_steer
     from fourwd_sim.analysis.study.spec import build_car

@@ -85,8 +85,9 @@ def test_the_steady_gain_is_the_steady_state_solvers(car, tmp_path) -> None:
     (['step-steer', '--amplitude', '0.1', '--amplitude-factor', '2'], 'give one of them'),
     (['step-steer', '--speed', '40'], 'outside'),
     (['step-steer', '--amplitude', '1.0'], 'max_steering_angle'),
-    (['step-steer', '--loop', 'closed'], 'not in this version yet'),
+    (['swept-sine', '--loop', 'closed'], 'not in this version yet'),
     (['step-steer', '--ros'], 'needs --loop closed'),
+    (['step-steer', '--ros', '--loop', 'closed'], '--ros: not in this version yet'),
     (['step-steer', '--find-max-speed'], 'double-lane-change only'),
 ])
 def test_refused_options_name_themselves(tmp_path, args, words) -> None:
@@ -237,3 +238,29 @@ def test_the_highest_passing_speed_is_found_and_fails_by_saturation(car, tmp_pat
     assert double_lane_change_run(car, v_max, scale)['metrics']['passed']
     above = double_lane_change_run(car, v_max + 1.0, scale)['metrics']
     assert not above['passed']
+
+
+def test_closed_loop_step_steer_follows_the_reference(car, tmp_path) -> None:
+    """The driver's step through the reference model and controller (report Figure 1)."""
+    from fourwd_sim.core.control.reference import ReferenceGenerator
+
+    run = run_maneuver(car, 'step-steer', tmp_path, loop='closed')
+    cols = run.header.split(',')
+    assert cols[-3:] == ['v_r', 'beta_r', 'r_r'] and run.metrics['loop'] == 'closed'
+    t = run.table[:, 0]
+    assert np.all(np.diff(t) == pytest.approx(1e-3))           # every physics step
+    tail = t >= t[-1] - run.metrics['scale']['time']
+    r, r_r = run.table[tail, cols.index('yaw_rate')], run.table[tail, cols.index('r_r')]
+    np.testing.assert_allclose(r, r_r, rtol=0.01)
+    delta = run.metrics['steering_amplitude_rad']
+    v_end = float(np.mean(run.table[tail, cols.index('v_r')]))
+    _, r_ss = ReferenceGenerator(car).steady(v_end, delta)
+    assert run.metrics['yaw_rate_steady_gain_1_s'] == pytest.approx(r_ss / delta, rel=0.01)
+
+
+def test_closed_loop_sine_with_dwell_passes_where_the_open_car_spins(car, tmp_path) -> None:
+    open_ = run_maneuver(car, 'sine-with-dwell', tmp_path / 'open').metrics
+    closed = run_maneuver(car, 'sine-with-dwell', tmp_path / 'closed', loop='closed').metrics
+    assert not open_['passed'] and open_['yaw_rate_ratio_at_1_00_s'] > 1.0
+    assert closed['passed'] and abs(closed['yaw_rate_ratio_at_1_00_s']) < 0.35
+    assert closed['steering_amplitude_rad'] == open_['steering_amplitude_rad']

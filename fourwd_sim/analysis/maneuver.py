@@ -5,8 +5,9 @@ Dynamic similarity (Froude): lambda = L / 2.7 m (the car's wheelbase over a full
 one); lengths scale by lambda, times and speeds by sqrt(lambda), accelerations by 1.
 Every full-size number of a standard is scaled unless ``--no-scaling``.
 
-This version has the five procedures open loop, offline; ``--loop closed`` and ``--ros``
-are refused naming what is missing.
+This version has the five procedures open loop, offline, and ``--loop closed`` (the
+driver's inputs through the reference model and the controller, the nodes' Figure 1 loop)
+for ``step-steer`` and ``sine-with-dwell``; the rest and ``--ros`` are refused by name.
 """
 from __future__ import annotations
 
@@ -716,6 +717,141 @@ def double_lane_change(params: ModelParams, speed: float, scale: Scale,
                metrics)
 
 
+class _Driver:
+    """The procedure's driver for the Figure 1 loop: steering(t), a speed controller before."""
+
+    def __init__(self, steering, session, speed: float, hold_until_s: float) -> None:
+        self.steering, self.session = steering, session
+        self.speed, self.hold_until_s = speed, hold_until_s
+
+    def at(self, t: float) -> tuple[float, float]:
+        """Return (steering demand, rad; acceleration demand, m/s^2) at t."""
+        x = self.session.state(0)
+        accel = 0.0
+        if t < self.hold_until_s:            # the speed held, then no demand from here on
+            accel = DRIVER_SPEED_GAIN * (self.speed - math.hypot(x[VX], x[VY]))
+        return self.steering(t), accel
+
+
+#: The closed-loop procedures' speed controller before the steer (1/s on the speed error).
+DRIVER_SPEED_GAIN = 2.0
+
+
+def closed_loop_run(params: ModelParams, speed: float, steering, duration: float,
+                    hold_until_s: float) -> tuple[np.ndarray, ...]:
+    """
+    Drive the Figure 1 loop (reference model, controller, car; the nodes' defaults).
+
+    steering(t) and the speed controller (until ``hold_until_s``) are the driver's inputs
+    of the reference model; the controller decides the wheels. Sampled at every 1 ms
+    physics step: t, state, achieved input, command, xdot, the reference (v_r, beta_r,
+    r_r) in force, and the driver's steering demand.
+    """
+    from ..core.loop.figure1 import Figure1Loop, LoopCar
+    from ..core.loop.stepping import SteppingSession
+    from ..params.controller_gains import ControllerConfig
+    from ..params.node_settings import NODE_SPECS
+
+    d = {sp.key: sp.default for sp in NODE_SPECS['closed_loop']}
+    period = 0.01
+    session = SteppingSession(params, 1e-3, speed, d['command_timeout_s'])
+    car = LoopCar(params, ControllerConfig(), 0, speed, period, d['driver_timeout_s'],
+                  d['driver_timeout_deceleration'], d['max_acceleration'], 1.0 / period,
+                  d['reference_timeout_s'])
+    driver = _Driver(steering, session, speed, hold_until_s)
+    loop = Figure1Loop(session, [car], period, driver)
+    rows: dict[str, list] = {k: [] for k in ('t', 'x', 'u', 'c', 'xd', 'ref', 'demand')}
+    ref = (speed, 0.0, 0.0)
+    while loop.t < duration - 1e-9:
+        t_k, (sample,) = loop.references()
+        if sample is not None:
+            ref = (sample.v_r, sample.beta_r, sample.r_r)
+        car.close(session, sample, t_k)
+        demand = steering(t_k)
+        for j in range(int(round(period / 1e-3))):
+            rows['t'].append(session.time_s)
+            rows['x'].append(session.state(0).copy())
+            rows['u'].append(session.achieved_input(0).copy())
+            rows['c'].append(np.array([session.steering[0], *session.torques[0]]))
+            rows['xd'].append(session.derivative(0).copy())
+            rows['ref'].append(ref)
+            rows['demand'].append(demand)
+            session.advance_to(session.time_s + 1e-3)
+        loop.advance()
+    return tuple(np.array(rows[k]) for k in ('t', 'x', 'u', 'c', 'xd', 'ref', 'demand'))
+
+
+def _closed_table(params: ModelParams, rows: tuple) -> tuple[np.ndarray, np.ndarray,
+                                                             np.ndarray]:
+    from ..core.loop.scenario import Trajectory
+    from ..core.model.vehicle import diagnostics
+
+    t, x, u, c, xd, ref, _ = rows
+    diag = np.array([diagnostics(xi, ui, params) for xi, ui in zip(x, u)])
+    table = trajectory_table(Trajectory(t, x, u, diag, np.zeros(1), c, params))
+    ax = xd[:, VX] - x[:, YAW_RATE] * x[:, VY]
+    ay = xd[:, VY] + x[:, YAW_RATE] * x[:, VX]
+    return np.column_stack([table, ax, ay, ref]), ax, ay
+
+
+CLOSED_HEADER = CSV_HEADER + ',ax,ay,v_r,beta_r,r_r'
+
+
+def step_steer_closed(params: ModelParams, speed: float, scale: Scale,
+                      amplitude: float | None = None, factor: float | None = None) -> Run:
+    """ISO 7401 step through the reference model and controller: the driver's steering."""
+    veh = params.vehicle
+    ay_target = min(STEP_AY_M_S2, 0.5 * params.tyre.peak_mu * veh.gravity)
+    delta = amplitude if amplitude is not None else steady_steering_for(params, speed,
+                                                                        ay_target)
+    if factor is not None:
+        delta *= factor
+    t0, rise = STEP_START_S * scale.time, STEP_RISE_S * scale.time
+    duration = t0 + STEP_AFTER_S * scale.time
+
+    def steering(t: float) -> float:
+        return 0.0 if t <= t0 else delta * min((t - t0) / rise, 1.0)
+
+    rows = closed_loop_run(params, speed, steering, duration, t0)
+    table, _, ay = _closed_table(params, rows)
+    metrics = step_metrics(rows[0], rows[6], rows[1][:, YAW_RATE], ay,
+                           duration - STEADY_S * scale.time)
+    return Run('step-steer', table, CLOSED_HEADER, metrics)
+
+
+def sine_with_dwell_closed(params: ModelParams, speed: float, scale: Scale,
+                           factor: float | None = None,
+                           amplitude: float | None = None) -> Run:
+    """FMVSS 126 through the reference model and controller (the ESC's test)."""
+    from ..core.model.vehicle import X, Y, YAW
+
+    if params.tyre.peak_mu < 0.3:
+        raise ManeuverError(f'sine-with-dwell: {params.tyre.surface} cannot give the 0.3 g '
+                            f'the amplitude is defined at (mu_peak {params.tyre.peak_mu:.3g})')
+    if amplitude is None:
+        ramp = slowly_increasing_steer(params, speed, scale, math.radians(5.0))
+        d03 = ramp.metrics['steering_at_0_3_g_rad']
+        if d03 is None:
+            raise ManeuverError(f'sine-with-dwell: no steering at 0.3 g at {speed:g} m/s')
+        amplitude = (SWD_FACTOR if factor is None else factor) * d03
+    steer, end = sine_with_dwell_steering(amplitude, SWD_FREQ_HZ / scale.time,
+                                          SWD_DWELL_S * scale.time)
+    t_bos = SWD_BEFORE_S * scale.time
+    duration = t_bos + end + SWD_AFTER_S * scale.time
+    rows = closed_loop_run(params, speed, lambda t: steer(t - t_bos), duration, t_bos)
+    table, _, _ = _closed_table(params, rows)
+    t, x = rows[0], rows[1]
+    metrics = swd_metrics(t, rows[6], x[:, YAW_RATE], x[:, X], x[:, Y], x[0, YAW], t_bos,
+                          t_bos + end, scale)
+    metrics['steering_amplitude_rad'] = amplitude
+    metrics['amplitude_series'] = 'one run (the FMVSS amplitude series is out of scope)'
+    return Run('sine-with-dwell', table, CLOSED_HEADER, metrics)
+
+
+#: The procedures with ``--loop closed`` in this version.
+CLOSED_BUILT = ('step-steer', 'sine-with-dwell')
+
+
 def check_options(params: ModelParams, name: str, speed: float | None, loop: str,
                   ros: bool, amplitude: float | None, factor: float | None,
                   scale: Scale) -> float:
@@ -728,9 +864,11 @@ def check_options(params: ModelParams, name: str, speed: float | None, loop: str
         raise ManeuverError('--amplitude and --amplitude-factor: give one of them')
     if ros and loop == 'open':
         raise ManeuverError('--ros runs the loop through the nodes: it needs --loop closed')
-    if loop != 'open' or ros:
-        raise ManeuverError('--loop closed and --ros: not in this version yet (open loop, '
-                            'offline only)')
+    if ros:
+        raise ManeuverError('--ros: not in this version yet (offline only)')
+    if loop == 'closed' and name not in CLOSED_BUILT:
+        raise ManeuverError(f'--loop closed: not in this version yet for {name} (it has: '
+                            f"{', '.join(CLOSED_BUILT)})")
     v = FULL_SIZE_SPEED_M_S * scale.speed if speed is None else speed
     if not (math.isfinite(v) and 0.0 < v <= params.reference.max_speed):
         raise ManeuverError(f'--speed: {v:g} m/s is outside (0, reference.max_speed = '
@@ -752,13 +890,15 @@ def run_maneuver(params: ModelParams, name: str, out: Path, speed: float | None 
         run = slowly_increasing_steer(params, v, scale, math.radians(
             5.0 if max_side_slip_deg is None else max_side_slip_deg))
     elif name == 'sine-with-dwell':
-        run = sine_with_dwell(params, v, scale, factor, amplitude)
+        run = (sine_with_dwell_closed if loop == 'closed' else sine_with_dwell)(
+            params, v, scale, factor, amplitude)
     elif name == 'swept-sine':
         run = swept_sine(params, v, scale, amplitude, factor)
     elif name == 'double-lane-change':
         run = double_lane_change(params, v, scale, find_max_speed)
     else:
-        run = step_steer(params, v, scale, amplitude, factor)
+        run = (step_steer_closed if loop == 'closed' else step_steer)(
+            params, v, scale, amplitude, factor)
     out.mkdir(parents=True, exist_ok=True)
     np.savetxt(out / 'trajectory.csv', run.table, delimiter=',', header=run.header,
                comments='', fmt='%.10g')

@@ -85,7 +85,6 @@ def test_the_steady_gain_is_the_steady_state_solvers(car, tmp_path) -> None:
     (['step-steer', '--amplitude', '0.1', '--amplitude-factor', '2'], 'give one of them'),
     (['step-steer', '--speed', '40'], 'outside'),
     (['step-steer', '--amplitude', '1.0'], 'max_steering_angle'),
-    (['swept-sine', '--loop', 'closed'], 'not in this version yet'),
     (['step-steer', '--ros'], 'needs --loop closed'),
     (['step-steer', '--ros', '--loop', 'closed'], '--ros: not in this version yet'),
     (['step-steer', '--find-max-speed'], 'double-lane-change only'),
@@ -264,3 +263,21 @@ def test_closed_loop_sine_with_dwell_passes_where_the_open_car_spins(car, tmp_pa
     assert not open_['passed'] and open_['yaw_rate_ratio_at_1_00_s'] > 1.0
     assert closed['passed'] and abs(closed['yaw_rate_ratio_at_1_00_s']) < 0.35
     assert closed['steering_amplitude_rad'] == open_['steering_amplitude_rad']
+
+
+def test_closed_loop_handling_is_the_references(car, tmp_path) -> None:
+    """Through the controller the car has the reference's understeer and its grip bound."""
+    from fourwd_sim.core.control.reference import ReferenceGenerator
+
+    ramp = run_maneuver(car, 'slowly-increasing-steer', tmp_path / 'ramp', loop='closed')
+    k = car.reference.understeer_gradient
+    assert ramp.metrics['understeer_gradient_rad_s2_per_m'] == pytest.approx(k, rel=0.05)
+    bound = car.reference.friction_margin * car.tyre.peak_mu * car.vehicle.gravity
+    assert ramp.metrics['max_lateral_acceleration_m_s2'] == pytest.approx(bound, rel=0.02)
+    sweep = run_maneuver(car, 'swept-sine', tmp_path / 'sweep', loop='closed').metrics
+    delta = sweep['steering_amplitude_rad']
+    _, r_ss = ReferenceGenerator(car).steady(sweep['speed_m_s'], delta)
+    assert sweep['yaw_rate_gain_1_s'][0] == pytest.approx(r_ss / delta, rel=0.05)
+    dlc = run_maneuver(car, 'double-lane-change', tmp_path / 'dlc', speed=2.0,
+                       loop='closed').metrics
+    assert dlc['passed'] and dlc['loop'] == 'closed'

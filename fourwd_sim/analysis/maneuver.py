@@ -5,9 +5,9 @@ Dynamic similarity (Froude): lambda = L / 2.7 m (the car's wheelbase over a full
 one); lengths scale by lambda, times and speeds by sqrt(lambda), accelerations by 1.
 Every full-size number of a standard is scaled unless ``--no-scaling``.
 
-This version has the five procedures open loop, offline, and ``--loop closed`` (the
-driver's inputs through the reference model and the controller, the nodes' Figure 1 loop)
-for ``step-steer`` and ``sine-with-dwell``; the rest and ``--ros`` are refused by name.
+This version has the five procedures offline, open loop and ``--loop closed`` (the
+driver's inputs through the reference model and the controller, the nodes' Figure 1
+loop); ``--ros`` is refused by name.
 """
 from __future__ import annotations
 
@@ -275,16 +275,17 @@ def _speed_held(params: ModelParams, speed: float, steering, duration: float,
 
 
 def slowly_increasing_steer(params: ModelParams, speed: float, scale: Scale,
-                            max_side_slip_rad: float) -> Run:
+                            max_side_slip_rad: float, loop: str = 'open') -> Run:
     """
     ISO 4138 constant speed (FMVSS 126's characterisation): steering ramped slowly.
 
     At the road-wheel rate :data:`RAMP_RATE_RAD_S` over the time scale, speed held, until
     |beta| passes the bound, a_y falls from its maximum by 5 % (the limit passed), or the
-    steering limit.
+    steering limit. ``loop`` 'closed': the ramp is the driver's steering demand and the
+    speed controller its acceleration demand, through the reference model and controller.
     """
     from ..core.loop.scenario import Trajectory
-    from ..core.model.vehicle import speed_and_side_slip
+    from ..core.model.vehicle import diagnostics, speed_and_side_slip
 
     veh = params.vehicle
     rate = RAMP_RATE_RAD_S / scale.time
@@ -300,17 +301,34 @@ def slowly_increasing_steer(params: ModelParams, speed: float, scale: Scale,
         near_limit = best[0] > 0.5 * params.tyre.peak_mu * veh.gravity
         return abs(beta) > max_side_slip_rad or (near_limit and ay < 0.95 * best[0] - 0.05)
 
-    t, x, u, c, xd = _speed_held(params, speed, lambda tt: min(rate * tt, d_max),
-                                 d_max / rate + 0.5, stop)
-    from ..core.model.vehicle import diagnostics
+    duration = d_max / rate + 0.5
+    if loop == 'closed':
+        rows = closed_loop_run(params, speed, lambda tt: min(rate * tt, d_max), duration,
+                               math.inf, stop)
+        table, ax, ay = _closed_table(params, rows)
+        t, x, delta = rows[0], rows[1], rows[6]
+        header = CLOSED_HEADER
+    else:
+        t, x, u, c, xd = _speed_held(params, speed, lambda tt: min(rate * tt, d_max),
+                                     duration, stop)
+        diag = np.array([diagnostics(xi, ui, params) for xi, ui in zip(x, u)])
+        table = trajectory_table(Trajectory(t, x, u, diag, np.zeros(1), c, params))
+        ax = xd[:, VX] - x[:, YAW_RATE] * x[:, VY]
+        ay = xd[:, VY] + x[:, YAW_RATE] * x[:, VX]
+        table = np.column_stack([table, ax, ay])
+        delta = u[:, 0]
+        header = CSV_HEADER + ',ax,ay'
+    return Run('slowly-increasing-steer', table, header,
+               _ramp_metrics(params, x, ay, delta))
 
-    diag = np.array([diagnostics(xi, ui, params) for xi, ui in zip(x, u)])
-    tr = Trajectory(t, x, u, diag, np.zeros(1), c, params)
-    table = trajectory_table(tr)
-    ax = xd[:, VX] - x[:, YAW_RATE] * x[:, VY]
-    ay = xd[:, VY] + x[:, YAW_RATE] * x[:, VX]
+
+def _ramp_metrics(params: ModelParams, x: np.ndarray, ay: np.ndarray,
+                  delta: np.ndarray) -> dict:
+    """ISO 4138 values from the states, a_y and the steering (the driver's, closed loop)."""
+    from ..core.model.vehicle import speed_and_side_slip
+
+    veh = params.vehicle
     v, beta = speed_and_side_slip(x[:, VX], x[:, VY])
-    delta = u[:, 0]
     lw = veh.wheelbase
     ackermann = lw * x[:, YAW_RATE] / np.maximum(v, 1e-6)          # L / R
     k = _fit_slope(ay, delta - ackermann, *K_FIT_M_S2)
@@ -327,7 +345,7 @@ def slowly_increasing_steer(params: ModelParams, speed: float, scale: Scale,
         if kk is not None:
             along_a.append(0.5 * (lo + hi))
             along_k.append(kk)
-    metrics = {
+    return {
         'understeer_gradient_rad_s2_per_m': k,
         'side_slip_gradient_rad_s2_per_m': _fit_slope(ay, beta, *K_FIT_M_S2),
         'characteristic_speed_m_s': math.sqrt(lw / k) if k is not None and k > 1e-4 else None,
@@ -337,8 +355,6 @@ def slowly_increasing_steer(params: ModelParams, speed: float, scale: Scale,
         'lateral_acceleration_m_s2': along_a,
         'understeer_gradient_at_lateral_acceleration_rad_s2_per_m': along_k,
     }
-    return Run('slowly-increasing-steer', np.column_stack([table, ax, ay]),
-               CSV_HEADER + ',ax,ay', metrics)
 
 
 #: FMVSS 126 / UN R140 sine with dwell, full size: 0.7 Hz, a 0.5 s dwell at the 3/4 period,
@@ -496,8 +512,15 @@ def linear_frequency_response(params: ModelParams, speed: float,
 
 
 def swept_sine(params: ModelParams, speed: float, scale: Scale,
-               amplitude: float | None = None, factor: float | None = None) -> Run:
-    """ISO 7401 swept sine, open loop: torques held at their pre-steer value."""
+               amplitude: float | None = None, factor: float | None = None,
+               loop: str = 'open') -> Run:
+    """
+    ISO 7401 swept sine, open loop: torques held at their pre-steer value.
+
+    ``loop`` 'closed': the sweep is the driver's steering demand (the speed controller
+    before it), through the reference model and controller; the response is the car's to
+    the driver's demand.
+    """
     from scipy.signal import coherence, csd, welch
 
     veh = params.vehicle
@@ -520,21 +543,30 @@ def swept_sine(params: ModelParams, speed: float, scale: Scale,
             return 0.0
         return delta * math.sin(2 * math.pi * (f0 * tau + 0.5 * k_rate * tau * tau))
 
-    tau0 = veh.rolling_resistance * veh.mass * veh.gravity * params.front_static_radius / 4
-    inputs = [{'t': 0.0, 'steering': 0.0, 'torques': [tau0] * 4}]
-    n = int(round((t0 + length) / 1e-3))
-    for k in range(int(round(t0 / 1e-3)) + 1, n + 1):
-        inputs.append({'t': round(k * 1e-3, 9), 'steering': steer(k * 1e-3)})
-    sc = parse_scenario({'initial_speed': speed, 'duration': t0 + length + 0.5,
-                         'output_rate': 1000.0, 'inputs': inputs}, 'swept-sine')
-    tr = simulate(params, sc)
-    table = trajectory_table(tr)
-    ax, ay = body_accelerations(tr.x, tr.u, params)
-    cols = CSV_HEADER.split(',')
-    t = table[:, 0]
+    if loop == 'closed':
+        rows = closed_loop_run(params, speed, steer, t0 + length + 0.5, t0)
+        table, ax, ay = _closed_table(params, rows)
+        header = CLOSED_HEADER
+        t, steer_in, r_all = rows[0], rows[6], rows[1][:, YAW_RATE]
+    else:
+        tau0 = veh.rolling_resistance * veh.mass * veh.gravity * params.front_static_radius / 4
+        inputs = [{'t': 0.0, 'steering': 0.0, 'torques': [tau0] * 4}]
+        n = int(round((t0 + length) / 1e-3))
+        for k in range(int(round(t0 / 1e-3)) + 1, n + 1):
+            inputs.append({'t': round(k * 1e-3, 9), 'steering': steer(k * 1e-3)})
+        sc = parse_scenario({'initial_speed': speed, 'duration': t0 + length + 0.5,
+                             'output_rate': 1000.0, 'inputs': inputs}, 'swept-sine')
+        tr = simulate(params, sc)
+        table = trajectory_table(tr)
+        ax, ay = body_accelerations(tr.x, tr.u, params)
+        cols = CSV_HEADER.split(',')
+        t = table[:, 0]
+        steer_in, r_all = table[:, cols.index('steering')], table[:, cols.index('yaw_rate')]
+        table = np.column_stack([table, ax, ay])
+        header = CSV_HEADER + ',ax,ay'
     sel = (t > t0) & (t < t0 + length)
-    d_in = table[sel, cols.index('steering')]
-    r_out = table[sel, cols.index('yaw_rate')]
+    d_in = steer_in[sel]
+    r_out = r_all[sel]
     ay_out = ay[sel]
     fs, nper = 1000.0, int(round(4.0 * 1000.0 / f0))      # 4 periods of the lowest frequency
     nper = min(nper, int(np.count_nonzero(sel)) // 4)
@@ -558,8 +590,7 @@ def swept_sine(params: ModelParams, speed: float, scale: Scale,
                'linear_model_yaw_rate_phase_deg': np.degrees(np.angle(lin_r)).tolist(),
                'linear_model_lateral_acceleration_gain_m_s2_per_rad': np.abs(lin_a).tolist(),
                'yaw_rate_bandwidth_hz': bandwidth, 'steering_amplitude_rad': delta}
-    return Run('swept-sine', np.column_stack([table, ax, ay]), CSV_HEADER + ',ax,ay',
-               metrics)
+    return Run('swept-sine', table, header, metrics)
 
 
 #: ISO 3888-2, full size (m): section lengths (lane 1, transition, lane 3, transition,
@@ -634,85 +665,124 @@ def _footprint(params: ModelParams, x: float, y: float, yaw: float) -> np.ndarra
     return np.array([(x + c * px - s_ * py, y + s_ * px + c * py) for px, py in pts])
 
 
-def double_lane_change_run(params: ModelParams, speed: float, scale: Scale) -> dict:
+def _pursuit(params: ModelParams, course: Course, run_in: float, scale: Scale):
+    """Return the driver model's steering(x) (rad): pure pursuit of the centre line."""
+    from ..core.model.vehicle import X, Y, YAW
+
+    veh = params.vehicle
+    d_max = veh.max_steering_angle if math.isfinite(veh.max_steering_angle) else 0.6
+
+    def steering(st: np.ndarray) -> float:
+        cx0 = st[X] - run_in
+        v = math.hypot(st[VX], st[VY])
+        look = max(DLC_PREVIEW_S * v, DLC_PREVIEW_MIN_M * scale.length)
+        # the point `look` ahead on the centre line, in the car's frame
+        dx, dy = look, course.centre(cx0 + look) - st[Y]
+        alpha = math.atan2(dy, dx) - st[YAW]
+        delta = math.atan2(2.0 * veh.wheelbase * math.sin(alpha), math.hypot(dx, dy))
+        return min(max(delta, -d_max), d_max)
+
+    return steering
+
+
+def _dlc_verdict(params: ModelParams, course: Course, run_in: float,
+                 x: np.ndarray) -> dict:
+    """Pass/fail and the peaks of a run's states (n, NX) over the course."""
+    from ..core.model.vehicle import speed_and_side_slip, X, Y, YAW
+
+    passed, worst, peak_r, peak_beta = True, 0.0, 0.0, 0.0
+    for st in x:
+        cx0 = st[X] - run_in
+        if cx0 < 0.0:
+            continue
+        worst = max(worst, abs(st[Y] - course.centre(cx0)))
+        peak_r = max(peak_r, abs(st[YAW_RATE]))
+        peak_beta = max(peak_beta, abs(speed_and_side_slip(st[VX], st[VY])[1]))
+        for cx, cy in _footprint(params, cx0, st[Y], st[YAW]):
+            lane = course.lane_at(cx)
+            if lane is not None and not lane[0] <= cy <= lane[1]:
+                passed = False
+    return {'passed': passed, 'max_lateral_deviation_m': worst,
+            'peak_yaw_rate_1_s': peak_r, 'peak_side_slip_deg': math.degrees(peak_beta)}
+
+
+def double_lane_change_run(params: ModelParams, speed: float, scale: Scale,
+                           loop: str = 'open') -> dict:
     """
     One ISO 3888-2 run at an entry speed: the driver model steers, no drive torque.
 
-    Returns the metrics and the rows (t, state, achieved and commanded input, xdot).
+    ``loop`` 'closed': the driver model's steering is the demand of the reference model
+    and controller (the speed controller until the entry). Returns the metrics and rows.
     """
     from ..core.loop.stepping import SteppingSession
-    from ..core.model.vehicle import speed_and_side_slip, X, Y, YAW
+    from ..core.model.vehicle import X
 
     veh = params.vehicle
     course = Course.of(params, scale)
     run_in = DLC_RUN_IN_M * scale.length
+    end_x = course.starts[-1]
+    driver = _pursuit(params, course, run_in, scale)
+    limit_s = 10.0 * (end_x + run_in) / max(speed, 0.1)
+    if loop == 'closed':
+        rows_t = closed_loop_run(params, speed, lambda t, x: driver(x), limit_s,
+                                 run_in / max(speed, 0.1),
+                                 lambda x, xd: x[X] - run_in >= end_x)
+        rows = dict(zip(('t', 'x', 'u', 'c', 'xd', 'ref', 'demand'), rows_t))
+        return {'metrics': _dlc_verdict(params, course, run_in, rows['x']), 'rows': rows,
+                'course': course}
     dt = 1e-3
     session = SteppingSession(params, dt, speed, 10.0)
     tau0 = veh.rolling_resistance * veh.mass * veh.gravity * params.front_static_radius / 4
-    d_max = veh.max_steering_angle if math.isfinite(veh.max_steering_angle) else 0.6
-    end_x = course.starts[-1]
-    rows: dict[str, list] = {k: [] for k in ('t', 'x', 'u', 'c', 'xd')}
-    passed, worst, peak_r, peak_beta = True, 0.0, 0.0, 0.0
+    lists: dict[str, list] = {k: [] for k in ('t', 'x', 'u', 'c', 'xd')}
     k = 0
     while True:
         t = k * dt
         st = session.state(0)
         cx0 = st[X] - run_in                        # along the course, from its entry
-        if cx0 >= end_x or t > 10.0 * (end_x + run_in) / max(speed, 0.1):
+        if cx0 >= end_x or t > limit_s:
             break
-        v = math.hypot(st[VX], st[VY])
-        look = max(DLC_PREVIEW_S * v, DLC_PREVIEW_MIN_M * scale.length)
-        # pure pursuit: the point `look` ahead on the centre line, in the car's frame
-        dx, dy = look, course.centre(cx0 + look) - st[Y]
-        alpha = math.atan2(dy, dx) - st[YAW]
-        delta = math.atan2(2.0 * veh.wheelbase * math.sin(alpha), math.hypot(dx, dy))
-        session.set_steering(0, min(max(delta, -d_max), d_max))
+        session.set_steering(0, driver(st))
         session.set_torques(0, [tau0 if cx0 < 0.0 else 0.0] * 4, session.time_s)
-        rows['t'].append(t)
-        rows['x'].append(st.copy())
-        rows['u'].append(session.achieved_input(0).copy())
-        rows['c'].append(np.array([session.steering[0], *session.torques[0]]))
-        rows['xd'].append(session.derivative(0).copy())
-        if cx0 >= 0.0:
-            worst = max(worst, abs(st[Y] - course.centre(cx0)))
-            peak_r = max(peak_r, abs(st[YAW_RATE]))
-            peak_beta = max(peak_beta, abs(speed_and_side_slip(st[VX], st[VY])[1]))
-            corners = _footprint(params, cx0, st[Y], st[YAW])
-            for cx, cy in corners:
-                lane = course.lane_at(cx)
-                if lane is not None and not lane[0] <= cy <= lane[1]:
-                    passed = False
+        lists['t'].append(t)
+        lists['x'].append(st.copy())
+        lists['u'].append(session.achieved_input(0).copy())
+        lists['c'].append(np.array([session.steering[0], *session.torques[0]]))
+        lists['xd'].append(session.derivative(0).copy())
         session.advance_to(t + dt)
         k += 1
-    metrics = {'passed': passed, 'max_lateral_deviation_m': worst,
-               'peak_yaw_rate_1_s': peak_r, 'peak_side_slip_deg': math.degrees(peak_beta)}
-    return {'metrics': metrics, 'rows': rows, 'course': course}
+    rows = {key: np.array(v) for key, v in lists.items()}
+    return {'metrics': _dlc_verdict(params, course, run_in, rows['x']), 'rows': rows,
+            'course': course}
 
 
 def double_lane_change(params: ModelParams, speed: float, scale: Scale,
-                       find_max_speed: bool = False) -> Run:
+                       find_max_speed: bool = False, loop: str = 'open') -> Run:
     """ISO 3888-2 with the driver model; ``find_max_speed`` bisects the highest passing speed."""
-    from ..core.loop.scenario import Trajectory
-    from ..core.model.vehicle import diagnostics
-
-    out = double_lane_change_run(params, speed, scale)
+    out = double_lane_change_run(params, speed, scale, loop)
     metrics = dict(out['metrics'])
     if find_max_speed:
         lo, hi = 0.0, params.reference.max_speed
         probe = speed
         while hi - lo > DLC_SPEED_STEP_M_S:
-            ok = double_lane_change_run(params, probe, scale)['metrics']['passed']
+            ok = double_lane_change_run(params, probe, scale, loop)['metrics']['passed']
             lo, hi = (probe, hi) if ok else (lo, probe)
             probe = 0.5 * (lo + hi)
         metrics['max_passed_speed_m_s'] = lo if lo > 0.0 else None
     rows = out['rows']
-    t, x, u, c, xd = (np.array(rows[k]) for k in ('t', 'x', 'u', 'c', 'xd'))
+    metrics['driver_model'] = ("pure pursuit of the lanes' centre line, preview "
+                               f'max({DLC_PREVIEW_S:g} s x v, {DLC_PREVIEW_MIN_M:g} m scaled)')
+    if loop == 'closed':
+        table, _, _ = _closed_table(params, tuple(rows[k] for k in (
+            't', 'x', 'u', 'c', 'xd', 'ref', 'demand')))
+        return Run('double-lane-change', table, CLOSED_HEADER, metrics)
+    from ..core.loop.scenario import Trajectory
+    from ..core.model.vehicle import diagnostics
+
+    t, x, u, c, xd = (rows[k] for k in ('t', 'x', 'u', 'c', 'xd'))
     diag = np.array([diagnostics(xi, ui, params) for xi, ui in zip(x, u)])
     table = trajectory_table(Trajectory(t, x, u, diag, np.zeros(1), c, params))
     ax = xd[:, VX] - x[:, YAW_RATE] * x[:, VY]
     ay = xd[:, VY] + x[:, YAW_RATE] * x[:, VX]
-    metrics['driver_model'] = ("pure pursuit of the lanes' centre line, preview "
-                               f'max({DLC_PREVIEW_S:g} s x v, {DLC_PREVIEW_MIN_M:g} m scaled)')
     return Run('double-lane-change', np.column_stack([table, ax, ay]), CSV_HEADER + ',ax,ay',
                metrics)
 
@@ -723,6 +793,7 @@ class _Driver:
     def __init__(self, steering, session, speed: float, hold_until_s: float) -> None:
         self.steering, self.session = steering, session
         self.speed, self.hold_until_s = speed, hold_until_s
+        self.demand = 0.0
 
     def at(self, t: float) -> tuple[float, float]:
         """Return (steering demand, rad; acceleration demand, m/s^2) at t."""
@@ -730,7 +801,8 @@ class _Driver:
         accel = 0.0
         if t < self.hold_until_s:            # the speed held, then no demand from here on
             accel = DRIVER_SPEED_GAIN * (self.speed - math.hypot(x[VX], x[VY]))
-        return self.steering(t), accel
+        self.demand = self.steering(t, x)
+        return self.demand, accel
 
 
 #: The closed-loop procedures' speed controller before the steer (1/s on the speed error).
@@ -738,15 +810,21 @@ DRIVER_SPEED_GAIN = 2.0
 
 
 def closed_loop_run(params: ModelParams, speed: float, steering, duration: float,
-                    hold_until_s: float) -> tuple[np.ndarray, ...]:
+                    hold_until_s: float, stop=None) -> tuple[np.ndarray, ...]:
     """
     Drive the Figure 1 loop (reference model, controller, car; the nodes' defaults).
 
-    steering(t) and the speed controller (until ``hold_until_s``) are the driver's inputs
-    of the reference model; the controller decides the wheels. Sampled at every 1 ms
+    steering(t) (or steering(t, state) for a driver that looks) and the speed controller
+    (until ``hold_until_s``) are the driver's inputs of the reference model; the
+    controller decides the wheels; stop(x, xdot) ends the run early. Sampled at every 1 ms
     physics step: t, state, achieved input, command, xdot, the reference (v_r, beta_r,
     r_r) in force, and the driver's steering demand.
     """
+    import inspect
+
+    if len(inspect.signature(steering).parameters) == 1:
+        timed = steering
+        steering = lambda t, x: timed(t)  # noqa: E731 - the time-only drivers
     from ..core.loop.figure1 import Figure1Loop, LoopCar
     from ..core.loop.stepping import SteppingSession
     from ..params.controller_gains import ControllerConfig
@@ -762,13 +840,17 @@ def closed_loop_run(params: ModelParams, speed: float, steering, duration: float
     loop = Figure1Loop(session, [car], period, driver)
     rows: dict[str, list] = {k: [] for k in ('t', 'x', 'u', 'c', 'xd', 'ref', 'demand')}
     ref = (speed, 0.0, 0.0)
-    while loop.t < duration - 1e-9:
+    done = False
+    while loop.t < duration - 1e-9 and not done:
         t_k, (sample,) = loop.references()
         if sample is not None:
             ref = (sample.v_r, sample.beta_r, sample.r_r)
         car.close(session, sample, t_k)
-        demand = steering(t_k)
+        demand = driver.demand
         for j in range(int(round(period / 1e-3))):
+            if stop is not None and stop(session.state(0), session.derivative(0)):
+                done = True
+                break
             rows['t'].append(session.time_s)
             rows['x'].append(session.state(0).copy())
             rows['u'].append(session.achieved_input(0).copy())
@@ -849,7 +931,7 @@ def sine_with_dwell_closed(params: ModelParams, speed: float, scale: Scale,
 
 
 #: The procedures with ``--loop closed`` in this version.
-CLOSED_BUILT = ('step-steer', 'sine-with-dwell')
+CLOSED_BUILT = NAMES
 
 
 def check_options(params: ModelParams, name: str, speed: float | None, loop: str,
@@ -888,14 +970,14 @@ def run_maneuver(params: ModelParams, name: str, out: Path, speed: float | None 
     v = check_options(params, name, speed, loop, ros, amplitude, factor, scale)
     if name == 'slowly-increasing-steer':
         run = slowly_increasing_steer(params, v, scale, math.radians(
-            5.0 if max_side_slip_deg is None else max_side_slip_deg))
+            5.0 if max_side_slip_deg is None else max_side_slip_deg), loop)
     elif name == 'sine-with-dwell':
         run = (sine_with_dwell_closed if loop == 'closed' else sine_with_dwell)(
             params, v, scale, factor, amplitude)
     elif name == 'swept-sine':
-        run = swept_sine(params, v, scale, amplitude, factor)
+        run = swept_sine(params, v, scale, amplitude, factor, loop)
     elif name == 'double-lane-change':
-        run = double_lane_change(params, v, scale, find_max_speed)
+        run = double_lane_change(params, v, scale, find_max_speed, loop)
     else:
         run = (step_steer_closed if loop == 'closed' else step_steer)(
             params, v, scale, amplitude, factor)

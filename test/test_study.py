@@ -315,3 +315,14 @@ measures: [step-steer, limits]
     assert table['step-steer.yaw_rate_peak_response_time_s'][1] > \
         table['step-steer.yaw_rate_peak_response_time_s'][0]
     assert 'max_lateral_accel' in table
+
+
+def test_without_the_study_extra_it_says_how_to_install_it(tmp_path) -> None:
+    # an interpreter where distributed cannot be imported (as without the extra)
+    code = ('import sys\nsys.modules["distributed"] = None\n'
+            'from fourwd_sim.cli import main\nsys.exit(main(sys.argv[1:]))')
+    res = subprocess.run([sys.executable, '-c', code, 'study', str(spec(tmp_path, GRID)),
+                          '--out', str(tmp_path / 'out')], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 2
+    assert "pip install -e '.[study]'" in res.stderr and not (tmp_path / 'out').exists()

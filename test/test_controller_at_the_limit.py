@@ -157,8 +157,8 @@ def test_ice_under_the_simulator_alone_over_dds(config_dir) -> None:
     try:
         odom = h.collect(Odometry, 'odom')
         path = config_dir / 'model_car_realistic.yaml'
-        # already at 2 m/s: what is tested is the surface change (a start from rest on
-        # sensors on the wall clock is a separate, open problem: see the README)
+        # already at 2 m/s: what is tested is the surface change (the start from rest on
+        # sensors on the wall clock: test_a_start_from_rest_on_sensors_on_the_wall_clock)
         for exe in ('simulator', 'reference_model', 'controller'):
             h.start(exe, *(('-p', 'initial_speed:=2.0') if exe != 'controller' else ()),
                     params=path)
@@ -248,3 +248,52 @@ def test_side_slip_and_yaw_rate_are_tracked_better_than_with_no_controller(confi
     assert rms['closed'][0] <= 0.5 * rms['open'][0], rms
     assert rms['closed'][1] <= 0.5 * rms['open'][1], rms
     assert math.degrees(np.max(np.abs(res.ref[:, 1]))) > 1.5        # a real lane change
+
+
+@pytest.mark.ros
+def test_a_start_from_rest_on_sensors_on_the_wall_clock(config_dir) -> None:
+    """cmd_vel from rest, realistic car on its IMU and encoders, wall clock: it drives."""
+    import time
+
+    from geometry_msgs.msg import TwistStamped
+    from nav_msgs.msg import Odometry
+    from ros_harness import Harness
+
+    # the controller loaded the observer's model kernel at its first sample fast enough
+    # to use it: 0.4 s without an answer while the simulator held a full-throttle command
+    # (the car reached 2.6-3.8 m/s and spun)
+    h = Harness()
+    try:
+        odom = h.collect(Odometry, 'odom')
+        path = config_dir / 'model_car_realistic.yaml'
+        for exe in ('simulator', 'reference_model', 'controller'):
+            h.start(exe, params=path)
+        pub = h.publisher(TwistStamped, 'cmd_vel')
+        h.wait_for_subscribers(pub)
+        assert h.spin_until(lambda: odom, 30)
+        assert 'imu and wheel_encoders' in h.log('controller')          # on sensors
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 3.0:
+            m = TwistStamped()
+            m.header.stamp = h.node.get_clock().now().to_msg()
+            m.twist.linear.x, m.twist.angular.z = 2.0, 0.6
+            pub.publish(m)
+            h.spin_for(0.02)
+        moving = [o for _, o in odom if math.hypot(o.twist.twist.linear.x,
+                                                   o.twist.twist.linear.y) > 0.05]
+        assert moving, 'the car never moved'
+        t_start = moving[0].header.stamp.sec + moving[0].header.stamp.nanosec * 1e-9
+
+        def t_of(o):
+            return o.header.stamp.sec + o.header.stamp.nanosec * 1e-9 - t_start
+
+        speeds = [math.hypot(o.twist.twist.linear.x, o.twist.twist.linear.y) for o in moving]
+        assert max(speeds) < 2.0 * 1.1, max(speeds)                  # no runaway
+        late = [o for o in moving if 1.5 <= t_of(o) <= 2.5]
+        assert late, 'less than 2.5 s of driving seen'
+        r = np.array([o.twist.twist.angular.z for o in late])
+        v = np.array([math.hypot(o.twist.twist.linear.x, o.twist.twist.linear.y) for o in late])
+        np.testing.assert_allclose(v, 2.0, rtol=0.05)
+        np.testing.assert_allclose(r, 0.6, rtol=0.1)                 # turning, not spinning
+    finally:
+        h.close()

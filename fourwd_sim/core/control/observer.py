@@ -57,6 +57,10 @@ class SideSlipObserver:
         self.config = config or ObserverConfig()
         self.set_params(params)
         self.reset(vx0_m_s)
+        # the model kernel loaded now, not at the first sample fast enough to use it: there
+        # numba's import and cache load stopped the controller node 0.4 s on the wall clock
+        # while the simulator held its last, full-throttle command (the car spun)
+        self._model_ay(0.0)
 
     def set_params(self, params: ModelParams) -> None:
         """Take the car (its model predicts the lateral acceleration)."""

@@ -183,18 +183,50 @@ def step_metrics(t: np.ndarray, steering: np.ndarray, r: np.ndarray, ay: np.ndar
             'steering_amplitude_rad': d_ss}
 
 
-def step_steer(params: ModelParams, speed: float, scale: Scale,
-               amplitude: float | None = None, factor: float | None = None) -> Run:
-    """ISO 7401 step steer, open loop: torques held at their pre-steer (speed-holding) value."""
+def _step_amplitude(params: ModelParams, speed: float, amplitude: float | None,
+                    factor: float | None) -> float:
+    """
+    Return the step's (and the sweep's) steering amplitude, rad.
+
+    ``amplitude``, else the steady angle for a_y = min(4, 0.5 mu_peak g); times ``factor``;
+    refused beyond the steering limit.
+    """
     veh = params.vehicle
     ay_target = min(STEP_AY_M_S2, 0.5 * params.tyre.peak_mu * veh.gravity)
     delta = amplitude if amplitude is not None else steady_steering_for(params, speed,
                                                                         ay_target)
     if factor is not None:
         delta *= factor
-    if math.isfinite(veh.max_steering_angle) and abs(delta) > veh.max_steering_angle:
+    _check_amplitude(params, delta)
+    return delta
+
+
+def _check_amplitude(params: ModelParams, delta: float) -> None:
+    limit = params.vehicle.max_steering_angle
+    if math.isfinite(limit) and abs(delta) > limit:
         raise ManeuverError(f'--amplitude: {delta:g} rad is beyond vehicle.max_steering_angle '
-                            f'({veh.max_steering_angle:g})')
+                            f'({limit:g})')
+
+
+def _trajectory_with_accel(params: ModelParams, t: np.ndarray, x: np.ndarray, u: np.ndarray,
+                           c: np.ndarray, xd: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                                   np.ndarray]:
+    """Return the CSV table of recorded rows with ax, ay appended, and ax, ay (m/s^2)."""
+    from ..core.loop.scenario import Trajectory
+    from ..core.model.vehicle import diagnostics
+
+    diag = np.array([diagnostics(xi, ui, params) for xi, ui in zip(x, u)])
+    table = trajectory_table(Trajectory(t, x, u, diag, np.zeros(1), c, params))
+    ax = xd[:, VX] - x[:, YAW_RATE] * x[:, VY]
+    ay = xd[:, VY] + x[:, YAW_RATE] * x[:, VX]
+    return np.column_stack([table, ax, ay]), ax, ay
+
+
+def step_steer(params: ModelParams, speed: float, scale: Scale,
+               amplitude: float | None = None, factor: float | None = None) -> Run:
+    """ISO 7401 step steer, open loop: torques held at their pre-steer (speed-holding) value."""
+    veh = params.vehicle
+    delta = _step_amplitude(params, speed, amplitude, factor)
     t0, rise = STEP_START_S * scale.time, STEP_RISE_S * scale.time
     duration = t0 + STEP_AFTER_S * scale.time
     tau0 = veh.rolling_resistance * veh.mass * veh.gravity * params.front_static_radius / 4
@@ -284,8 +316,7 @@ def slowly_increasing_steer(params: ModelParams, speed: float, scale: Scale,
     steering limit. ``loop`` 'closed': the ramp is the driver's steering demand and the
     speed controller its acceleration demand, through the reference model and controller.
     """
-    from ..core.loop.scenario import Trajectory
-    from ..core.model.vehicle import diagnostics, speed_and_side_slip
+    from ..core.model.vehicle import speed_and_side_slip
 
     veh = params.vehicle
     rate = RAMP_RATE_RAD_S / scale.time
@@ -311,11 +342,7 @@ def slowly_increasing_steer(params: ModelParams, speed: float, scale: Scale,
     else:
         t, x, u, c, xd = _speed_held(params, speed, lambda tt: min(rate * tt, d_max),
                                      duration, stop)
-        diag = np.array([diagnostics(xi, ui, params) for xi, ui in zip(x, u)])
-        table = trajectory_table(Trajectory(t, x, u, diag, np.zeros(1), c, params))
-        ax = xd[:, VX] - x[:, YAW_RATE] * x[:, VY]
-        ay = xd[:, VY] + x[:, YAW_RATE] * x[:, VX]
-        table = np.column_stack([table, ax, ay])
+        table, ax, ay = _trajectory_with_accel(params, t, x, u, c, xd)
         delta = u[:, 0]
         header = CSV_HEADER + ',ax,ay'
     return Run('slowly-increasing-steer', table, header,
@@ -386,19 +413,15 @@ def sine_with_dwell_steering(amplitude: float, freq_hz: float, dwell_s: float):
     return steering, end
 
 
-def sine_with_dwell(params: ModelParams, speed: float, scale: Scale,
-                    factor: float | None = None, amplitude: float | None = None) -> Run:
+def _swd_amplitude(params: ModelParams, speed: float, scale: Scale, factor: float | None,
+                   amplitude: float | None) -> float:
     """
-    FMVSS 126 sine with dwell, open loop: zero drive torque from the beginning of steer.
+    Return the sine with dwell's amplitude, rad.
 
-    One run at ``factor`` (6.5) times the steering at 0.3 g at the same speed (the slowly
-    increasing steer's, as the standard takes it); the amplitude series is out of scope.
+    ``amplitude``, else ``factor`` (6.5) times the open slowly increasing steer's 0.3 g
+    steering at the speed; refused beyond the steering limit.
     """
-    from ..core.loop.scenario import Trajectory
-    from ..core.model.vehicle import diagnostics, X, Y, YAW
-
-    veh = params.vehicle
-    if params.tyre.peak_mu * veh.gravity < 0.3 * veh.gravity:
+    if params.tyre.peak_mu < 0.3:
         raise ManeuverError(f'sine-with-dwell: {params.tyre.surface} cannot give the 0.3 g '
                             f'the amplitude is defined at (mu_peak {params.tyre.peak_mu:.3g})')
     if amplitude is None:
@@ -408,9 +431,22 @@ def sine_with_dwell(params: ModelParams, speed: float, scale: Scale,
             raise ManeuverError('sine-with-dwell: no steering at 0.3 g found at '
                                 f'{speed:g} m/s')
         amplitude = (SWD_FACTOR if factor is None else factor) * d03
-    if math.isfinite(veh.max_steering_angle) and abs(amplitude) > veh.max_steering_angle:
-        raise ManeuverError(f'--amplitude: {amplitude:g} rad is beyond '
-                            f'vehicle.max_steering_angle ({veh.max_steering_angle:g})')
+    _check_amplitude(params, amplitude)
+    return amplitude
+
+
+def sine_with_dwell(params: ModelParams, speed: float, scale: Scale,
+                    factor: float | None = None, amplitude: float | None = None) -> Run:
+    """
+    FMVSS 126 sine with dwell, open loop: zero drive torque from the beginning of steer.
+
+    One run at ``factor`` (6.5) times the steering at 0.3 g at the same speed (the slowly
+    increasing steer's, as the standard takes it); the amplitude series is out of scope.
+    """
+    from ..core.model.vehicle import X, Y, YAW
+
+    veh = params.vehicle
+    amplitude = _swd_amplitude(params, speed, scale, factor, amplitude)
     freq = SWD_FREQ_HZ / scale.time
     steer, end = sine_with_dwell_steering(amplitude, freq, SWD_DWELL_S * scale.time)
     t_bos = SWD_BEFORE_S * scale.time                             # straight before the steer
@@ -432,16 +468,12 @@ def sine_with_dwell(params: ModelParams, speed: float, scale: Scale,
         rows_d.append(session.derivative(0).copy())
         session.advance_to(t + dt)
     t, x, u, c, xd = (np.array(a) for a in (rows_t, rows_x, rows_u, rows_c, rows_d))
-    diag = np.array([diagnostics(xi, ui, params) for xi, ui in zip(x, u)])
-    table = trajectory_table(Trajectory(t, x, u, diag, np.zeros(1), c, params))
-    ax = xd[:, VX] - x[:, YAW_RATE] * x[:, VY]
-    ay = xd[:, VY] + x[:, YAW_RATE] * x[:, VX]
+    table, _, _ = _trajectory_with_accel(params, t, x, u, c, xd)
     metrics = swd_metrics(t, c[:, 0], x[:, YAW_RATE], x[:, X], x[:, Y], x[0, YAW], t_bos,
                           t_bos + end, scale)
     metrics['steering_amplitude_rad'] = amplitude
     metrics['amplitude_series'] = 'one run (the FMVSS amplitude series is out of scope)'
-    return Run('sine-with-dwell', np.column_stack([table, ax, ay]), CSV_HEADER + ',ax,ay',
-               metrics)
+    return Run('sine-with-dwell', table, CSV_HEADER + ',ax,ay', metrics)
 
 
 def swd_metrics(t: np.ndarray, steering: np.ndarray, r: np.ndarray, x: np.ndarray,
@@ -524,14 +556,7 @@ def swept_sine(params: ModelParams, speed: float, scale: Scale,
     from scipy.signal import coherence, csd, welch
 
     veh = params.vehicle
-    ay_target = min(STEP_AY_M_S2, 0.5 * params.tyre.peak_mu * veh.gravity)
-    delta = amplitude if amplitude is not None else steady_steering_for(params, speed,
-                                                                        ay_target)
-    if factor is not None:
-        delta *= factor
-    if math.isfinite(veh.max_steering_angle) and abs(delta) > veh.max_steering_angle:
-        raise ManeuverError(f'--amplitude: {delta:g} rad is beyond vehicle.max_steering_angle '
-                            f'({veh.max_steering_angle:g})')
+    delta = _step_amplitude(params, speed, amplitude, factor)
     f0, f1 = (f / scale.time for f in SWEEP_HZ)
     length = SWEEP_S * scale.time
     t0 = SWEEP_BEFORE_S * scale.time
@@ -775,16 +800,9 @@ def double_lane_change(params: ModelParams, speed: float, scale: Scale,
         table, _, _ = _closed_table(params, tuple(rows[k] for k in (
             't', 'x', 'u', 'c', 'xd', 'ref', 'demand')))
         return Run('double-lane-change', table, CLOSED_HEADER, metrics)
-    from ..core.loop.scenario import Trajectory
-    from ..core.model.vehicle import diagnostics
-
-    t, x, u, c, xd = (rows[k] for k in ('t', 'x', 'u', 'c', 'xd'))
-    diag = np.array([diagnostics(xi, ui, params) for xi, ui in zip(x, u)])
-    table = trajectory_table(Trajectory(t, x, u, diag, np.zeros(1), c, params))
-    ax = xd[:, VX] - x[:, YAW_RATE] * x[:, VY]
-    ay = xd[:, VY] + x[:, YAW_RATE] * x[:, VX]
-    return Run('double-lane-change', np.column_stack([table, ax, ay]), CSV_HEADER + ',ax,ay',
-               metrics)
+    recorded = (rows[k] for k in ('t', 'x', 'u', 'c', 'xd'))
+    table, _, _ = _trajectory_with_accel(params, *recorded)
+    return Run('double-lane-change', table, CSV_HEADER + ',ax,ay', metrics)
 
 
 class _Driver:
@@ -865,15 +883,9 @@ def closed_loop_run(params: ModelParams, speed: float, steering, duration: float
 
 def _closed_table(params: ModelParams, rows: tuple) -> tuple[np.ndarray, np.ndarray,
                                                              np.ndarray]:
-    from ..core.loop.scenario import Trajectory
-    from ..core.model.vehicle import diagnostics
-
     t, x, u, c, xd, ref, _ = rows
-    diag = np.array([diagnostics(xi, ui, params) for xi, ui in zip(x, u)])
-    table = trajectory_table(Trajectory(t, x, u, diag, np.zeros(1), c, params))
-    ax = xd[:, VX] - x[:, YAW_RATE] * x[:, VY]
-    ay = xd[:, VY] + x[:, YAW_RATE] * x[:, VX]
-    return np.column_stack([table, ax, ay, ref]), ax, ay
+    table, ax, ay = _trajectory_with_accel(params, t, x, u, c, xd)
+    return np.column_stack([table, ref]), ax, ay
 
 
 CLOSED_HEADER = CSV_HEADER + ',ax,ay,v_r,beta_r,r_r'
@@ -882,12 +894,7 @@ CLOSED_HEADER = CSV_HEADER + ',ax,ay,v_r,beta_r,r_r'
 def step_steer_closed(params: ModelParams, speed: float, scale: Scale,
                       amplitude: float | None = None, factor: float | None = None) -> Run:
     """ISO 7401 step through the reference model and controller: the driver's steering."""
-    veh = params.vehicle
-    ay_target = min(STEP_AY_M_S2, 0.5 * params.tyre.peak_mu * veh.gravity)
-    delta = amplitude if amplitude is not None else steady_steering_for(params, speed,
-                                                                        ay_target)
-    if factor is not None:
-        delta *= factor
+    delta = _step_amplitude(params, speed, amplitude, factor)
     t0, rise = STEP_START_S * scale.time, STEP_RISE_S * scale.time
     duration = t0 + STEP_AFTER_S * scale.time
 
@@ -907,15 +914,7 @@ def sine_with_dwell_closed(params: ModelParams, speed: float, scale: Scale,
     """FMVSS 126 through the reference model and controller (the ESC's test)."""
     from ..core.model.vehicle import X, Y, YAW
 
-    if params.tyre.peak_mu < 0.3:
-        raise ManeuverError(f'sine-with-dwell: {params.tyre.surface} cannot give the 0.3 g '
-                            f'the amplitude is defined at (mu_peak {params.tyre.peak_mu:.3g})')
-    if amplitude is None:
-        ramp = slowly_increasing_steer(params, speed, scale, math.radians(5.0))
-        d03 = ramp.metrics['steering_at_0_3_g_rad']
-        if d03 is None:
-            raise ManeuverError(f'sine-with-dwell: no steering at 0.3 g at {speed:g} m/s')
-        amplitude = (SWD_FACTOR if factor is None else factor) * d03
+    amplitude = _swd_amplitude(params, speed, scale, factor, amplitude)
     steer, end = sine_with_dwell_steering(amplitude, SWD_FREQ_HZ / scale.time,
                                           SWD_DWELL_S * scale.time)
     t_bos = SWD_BEFORE_S * scale.time
@@ -1001,6 +1000,21 @@ def run_maneuver(params: ModelParams, name: str, out: Path, speed: float | None 
     return replace(run, metrics=metrics)
 
 
+def _write_report(fig, out: Path, png: str, heading: str, alt: str, metrics: dict,
+                  extra: tuple[str, ...] = ()) -> None:
+    """Save the figure as ``png`` and write report.md: heading, the plot, the scalar values."""
+    import matplotlib.pyplot as plt
+
+    fig.savefig(out / png, dpi=80)
+    plt.close(fig)
+    lines = [heading, f'![{alt}]({png})\n', *extra]
+    if not extra:
+        lines += ['| value | |', '|---|---|']
+        lines += [f'| {k} | {v:.6g} |' if isinstance(v, float) else f'| {k} | {v} |'
+                  for k, v in metrics.items() if not isinstance(v, (list, dict))]
+    (out / 'report.md').write_text('\n'.join(lines) + '\n')
+
+
 def _report(run: Run, metrics: dict, out: Path) -> None:
     import matplotlib
     matplotlib.use('Agg')
@@ -1033,13 +1047,9 @@ def _report(run: Run, metrics: dict, out: Path) -> None:
         a.grid(True)
     fig.suptitle(f"{run.name}: {metrics['speed_m_s']:.3g} m/s")
     fig.tight_layout()
-    fig.savefig(out / 'step_steer.png', dpi=80)
-    plt.close(fig)
-    lines = [f"# {run.name} (ISO 7401), open loop, {metrics['speed_m_s']:.3g} m/s\n",
-             '![inputs and responses](step_steer.png)\n', '| value | |', '|---|---|']
-    lines += [f'| {k} | {v:.6g} |' if isinstance(v, float) else f'| {k} | {v} |'
-              for k, v in metrics.items() if k != 'scale']
-    (out / 'report.md').write_text('\n'.join(lines) + '\n')
+    _write_report(fig, out, 'step_steer.png',
+                  f"# {run.name} (ISO 7401), open loop, {metrics['speed_m_s']:.3g} m/s\n",
+                  'inputs and responses', metrics)
 
 
 def _report_ramp(run: Run, metrics: dict, out: Path) -> None:
@@ -1067,14 +1077,9 @@ def _report_ramp(run: Run, metrics: dict, out: Path) -> None:
         a.grid(True)
     fig.suptitle(f"{run.name}: {metrics['speed_m_s']:.3g} m/s")
     fig.tight_layout()
-    fig.savefig(out / 'slowly_increasing_steer.png', dpi=80)
-    plt.close(fig)
-    lines = [f"# {run.name} (ISO 4138, constant speed), {metrics['speed_m_s']:.3g} m/s\n",
-             '![steering, side slip and K over a_y](slowly_increasing_steer.png)\n',
-             '| value | |', '|---|---|']
-    lines += [f'| {k} | {v:.6g} |' if isinstance(v, float) else f'| {k} | {v} |'
-              for k, v in metrics.items() if not isinstance(v, (list, dict))]
-    (out / 'report.md').write_text('\n'.join(lines) + '\n')
+    _write_report(fig, out, 'slowly_increasing_steer.png',
+                  f"# {run.name} (ISO 4138, constant speed), {metrics['speed_m_s']:.3g} m/s\n",
+                  'steering, side slip and K over a_y', metrics)
 
 
 def _report_swd(run: Run, metrics: dict, out: Path) -> None:
@@ -1101,14 +1106,9 @@ def _report_swd(run: Run, metrics: dict, out: Path) -> None:
     verdict = 'passed' if metrics['passed'] else 'failed'
     fig.suptitle(f"sine with dwell, {metrics['speed_m_s']:.3g} m/s: {verdict}")
     fig.tight_layout()
-    fig.savefig(out / 'sine_with_dwell.png', dpi=80)
-    plt.close(fig)
-    lines = [f"# sine with dwell (FMVSS 126), {metrics['speed_m_s']:.3g} m/s: {verdict}\n",
-             '![steering, yaw rate, lateral position](sine_with_dwell.png)\n',
-             '| value | |', '|---|---|']
-    lines += [f'| {k} | {v:.6g} |' if isinstance(v, float) else f'| {k} | {v} |'
-              for k, v in metrics.items() if not isinstance(v, (list, dict))]
-    (out / 'report.md').write_text('\n'.join(lines) + '\n')
+    _write_report(fig, out, 'sine_with_dwell.png',
+                  f"# sine with dwell (FMVSS 126), {metrics['speed_m_s']:.3g} m/s: {verdict}\n",
+                  'steering, yaw rate, lateral position', metrics)
 
 
 def _report_bode(run: Run, metrics: dict, out: Path) -> None:
@@ -1136,13 +1136,11 @@ def _report_bode(run: Run, metrics: dict, out: Path) -> None:
         a.grid(True, which='both')
     fig.suptitle(f"swept sine, {metrics['speed_m_s']:.3g} m/s")
     fig.tight_layout()
-    fig.savefig(out / 'swept_sine_bode.png', dpi=80)
-    plt.close(fig)
-    lines = [f"# swept sine (ISO 7401), open loop, {metrics['speed_m_s']:.3g} m/s\n",
-             '![Bode plot: the car against the chapter 3 model](swept_sine_bode.png)\n',
-             f"yaw-rate bandwidth (-3 dB): {metrics['yaw_rate_bandwidth_hz']} Hz; "
-             f'{len(f_hz)} points with coherence >= {SWEEP_COHERENCE}.\n']
-    (out / 'report.md').write_text('\n'.join(lines) + '\n')
+    _write_report(fig, out, 'swept_sine_bode.png',
+                  f"# swept sine (ISO 7401), open loop, {metrics['speed_m_s']:.3g} m/s\n",
+                  'Bode plot: the car against the chapter 3 model', metrics,
+                  (f"yaw-rate bandwidth (-3 dB): {metrics['yaw_rate_bandwidth_hz']} Hz; "
+                   f'{len(f_hz)} points with coherence >= {SWEEP_COHERENCE}.\n',))
 
 
 def _report_dlc(run: Run, metrics: dict, out: Path, course: Course, run_in: float) -> None:
@@ -1168,10 +1166,6 @@ def _report_dlc(run: Run, metrics: dict, out: Path, course: Course, run_in: floa
     verdict = 'passed' if metrics['passed'] else 'failed'
     ax.set_title(f"ISO 3888-2 at {metrics['speed_m_s']:.3g} m/s: {verdict}")
     fig.tight_layout()
-    fig.savefig(out / 'double_lane_change.png', dpi=80)
-    plt.close(fig)
-    lines = [f"# double lane change (ISO 3888-2), {metrics['speed_m_s']:.3g} m/s: {verdict}\n",
-             '![the course and the path](double_lane_change.png)\n', '| value | |', '|---|---|']
-    lines += [f'| {k} | {v:.6g} |' if isinstance(v, float) else f'| {k} | {v} |'
-              for k, v in metrics.items() if not isinstance(v, (list, dict))]
-    (out / 'report.md').write_text('\n'.join(lines) + '\n')
+    _write_report(fig, out, 'double_lane_change.png',
+                  f"# double lane change (ISO 3888-2), {metrics['speed_m_s']:.3g} m/s: "
+                  f'{verdict}\n', 'the course and the path', metrics)

@@ -28,6 +28,23 @@ RESIDUAL_TOL = 1e-7
 STABLE_EIG = -1e-6
 
 
+def central_jacobian(fun, y: np.ndarray) -> np.ndarray:
+    """
+    Return d fun / d y (NX_DYN x y.size) by central differences.
+
+    The steps have absolute floors: MINPACK's relative steps vanish for a side slip of
+    1e-25 rad and stall the solver.
+    """
+    out = np.zeros((NX_DYN, y.size))
+    for j in range(y.size):
+        h = 1e-7 * max(1.0, abs(y[j]))
+        yp, ym = y.copy(), y.copy()
+        yp[j] += h
+        ym[j] -= h
+        out[:, j] = (fun(yp) - fun(ym)) / (2 * h)
+    return out
+
+
 @dataclass(frozen=True)
 class SteadyState:
     """A steady state at held speed, and whether it is admissible."""
@@ -90,20 +107,8 @@ class SteadySolver:
         return self._xd[:NX_DYN] * self.scale
 
     def jacobian(self, z: np.ndarray, delta: float, diff: float) -> np.ndarray:
-        """
-        Return the residual's Jacobian by central differences.
-
-        The steps have absolute floors: MINPACK's relative steps vanish for a
-        side slip of 1e-25 rad and stall the solver.
-        """
-        jac = np.zeros((NX_DYN, z.size))
-        for j in range(z.size):
-            h = 1e-7 * max(1.0, abs(z[j]))
-            zp, zm = z.copy(), z.copy()
-            zp[j] += h
-            zm[j] -= h
-            jac[:, j] = (self.residual(zp, delta, diff) - self.residual(zm, delta, diff)) / (2 * h)
-        return jac
+        """Return the residual's Jacobian (:func:`central_jacobian`)."""
+        return central_jacobian(lambda q: self.residual(q, delta, diff), z)
 
     def max_eig(self, z: np.ndarray, delta: float, diff: float) -> float:
         """Largest real part of the lateral and wheel modes at held speed, 1/s."""
@@ -155,18 +160,9 @@ class SteadySolver:
         def res(y: np.ndarray) -> np.ndarray:
             return self.residual(*unpack(y))
 
-        def jac(y: np.ndarray) -> np.ndarray:
-            out = np.zeros((NX_DYN, y.size))
-            for j in range(y.size):
-                h = 1e-7 * max(1.0, abs(y[j]))
-                yp, ym = y.copy(), y.copy()
-                yp[j] += h
-                ym[j] -= h
-                out[:, j] = (res(yp) - res(ym)) / (2 * h)
-            return out
-
         y0 = np.concatenate(([guess[0]], guess[2:7], [q_guess]))
-        sol = root(res, y0, method='hybr', jac=jac, options={'xtol': 1e-12, 'maxfev': 200})
+        sol = root(res, y0, method='hybr', jac=lambda y: central_jacobian(res, y),
+                   options={'xtol': 1e-12, 'maxfev': 200})
         y = sol.x
         if not np.all(np.isfinite(y)) or np.max(np.abs(res(y))) > RESIDUAL_TOL:
             return None

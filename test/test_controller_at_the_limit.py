@@ -271,18 +271,27 @@ def test_a_start_from_rest_on_sensors_on_the_wall_clock(config_dir) -> None:
         pub = h.publisher(TwistStamped, 'cmd_vel')
         h.wait_for_subscribers(pub)
         assert h.spin_until(lambda: odom, 30)
-        assert 'imu and wheel_encoders' in h.log('controller')          # on sensors
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 3.0:
+        # on sensors (its start-up line can come after the simulator's first odom)
+        assert h.spin_until(lambda: 'imu and wheel_encoders' in h.log('controller'), 30)
+
+        def moving() -> list:
+            return [o for _, o in odom if math.hypot(o.twist.twist.linear.x,
+                                                     o.twist.twist.linear.y) > 0.05]
+
+        def stamp(o) -> float:
+            return o.header.stamp.sec + o.header.stamp.nanosec * 1e-9
+
+        t0 = time.monotonic()      # cmd_vel until 2.6 s of driving are seen (bounded)
+        while time.monotonic() - t0 < 30.0 and not (
+                moving() and stamp(odom[-1][1]) - stamp(moving()[0]) > 2.6):
             m = TwistStamped()
             m.header.stamp = h.node.get_clock().now().to_msg()
             m.twist.linear.x, m.twist.angular.z = 2.0, 0.6
             pub.publish(m)
             h.spin_for(0.02)
-        moving = [o for _, o in odom if math.hypot(o.twist.twist.linear.x,
-                                                   o.twist.twist.linear.y) > 0.05]
+        moving = moving()
         assert moving, 'the car never moved'
-        t_start = moving[0].header.stamp.sec + moving[0].header.stamp.nanosec * 1e-9
+        t_start = stamp(moving[0])
 
         def t_of(o):
             return o.header.stamp.sec + o.header.stamp.nanosec * 1e-9 - t_start

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fourwd_sim.core.control.reference import ReferenceGenerator
 from fourwd_sim.core.loop.control_loop import ControlScheduler
-from fourwd_sim.core.loop.reference_loop import ReferenceRunner
+from fourwd_sim.core.loop.reference_loop import ReferenceRunner, Target
 from fourwd_sim.core.loop.timekeeping import (arrival_time, LOCKSTEP, LockstepGate, PACED, Pacer,
                                               RateCap, Throttle)
 from fourwd_sim.errors import InputError
@@ -145,6 +145,32 @@ def test_stamped_demands_wait_for_their_input_and_apply_from_their_stamp() -> No
     r.reset()
     s = r.advance(0.03, stamped_source=True)
     assert (s.t, s.v_r) == (0.03, 0.0)                             # restarts at the new stamp
+
+
+def test_a_waiting_reference_starts_on_a_speed_demand_not_on_steering_alone() -> None:
+    # a restarted reference_model whose driver/steering matched before driver/acceleration
+    # started on steering alone and braked under the timeout: 1.26 m/s instead of 4 m/s
+    r = _runner(wait_for_first_demand=True)
+    r.demand(0.0, steering=0.05)
+    assert not r.ready() and r.advance(0.0) is None
+    r.demand(0.0, accel=1.0)
+    assert r.advance(0.0).v_r == 0.0 and r.advance(0.5).v_r == pytest.approx(0.5)
+    target = _runner(wait_for_first_demand=True)
+    target.demand_target(0.0, Target(2.0))                         # cmd_vel: a speed
+    assert target.ready()
+
+
+def test_with_a_stamped_source_the_first_step_waits_for_its_first_input() -> None:
+    r = _runner(wait_for_first_demand=True)
+    r.demand(0.0, steering=0.0, accel=0.0)                          # the plain half came first
+    assert r.ready() and not r.can_start(stamped_source=True)
+    assert r.advance(1.0, stamped_source=True) is None
+    r.demand_stamped(1.0, 0.0, 1.0)
+    assert r.advance(1.0, stamped_source=True).v_r == 0.0
+    assert r.advance(1.5, stamped_source=True).t == pytest.approx(1.01)   # 1.01's is not in
+    for k in range(1, 51):
+        r.demand_stamped(1.0 + k * 0.01, 0.0, 1.0)
+    assert r.advance(1.5, stamped_source=True).v_r == pytest.approx(0.5)
 
 
 def test_stamped_and_plain_sources_give_the_same_reference() -> None:

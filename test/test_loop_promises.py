@@ -230,19 +230,23 @@ def _accelerating_lockstep(ros, tmp_path: Path, pace: tuple[str, ...] = LOCKSTEP
 
 def test_lockstep_waits_for_a_restarted_controller_and_resumes(ros, tmp_path) -> None:
     odom, _ = _accelerating_lockstep(ros, tmp_path)
+    torques = ros.collect(Float64MultiArray, 'cmd/wheel_torques')
+    assert ros.spin_until(lambda: len(torques) > 20, 30)
+    step_s = float(np.median(np.diff([t for t, _ in odom[-50:]])))   # wall time per step
     assert ros.stop('controller') == 0                      # SIGINT: a clean stop
     ros.spin_for(1.0)
     t_stop = t_of(odom[-1][1])
     assert speed(odom[-1][1]) < 1.5                          # lockstep waits for it
     v_stop = speed(odom[-1][1])
     assert ros.node.count_publishers('/cmd/wheel_torques') == 0
+    restarted = time.monotonic()
     ros.start('controller', *SIM_TIME, key='controller_again')
-    # the new node in the graph (this probe sees it about when the simulator does) ...
-    assert ros.spin_until(lambda: ros.node.count_publishers('/cmd/wheel_torques') > 0, 60)
-    matched = time.monotonic()
     assert ros.spin_until(lambda: t_of(odom[-1][1]) >= t_stop + 1.0, 60), ros.log('simulator')
+    # the new controller's first command ends the wait (no timer, no poll): the loop steps
+    # on within a few of its own steps (a ratio: a loaded machine slows both)
+    answered = next(t for t, _ in torques if t > restarted)
     resumed = next(t for t, m in odom if t_of(m) > t_stop + 1e-9)
-    assert resumed - matched < 1.0                           # ... and the loop steps on
+    assert resumed - answered < 50 * step_s, (resumed - answered, step_s)
     after = [m for _, m in odom if t_stop < t_of(m) <= t_stop + 1.0]
     assert t_of(after[0]) == pytest.approx(t_stop + 0.01, abs=1e-9)   # no step skipped
     # where it was: the speed keeps rising at the demanded 1 m/s^2
@@ -258,12 +262,17 @@ def test_a_restarted_reference_model_takes_over_at_the_cars_speed(ros, tmp_path)
     odom, ref = _accelerating_lockstep(ros, tmp_path, ('-p', 'publish_clock:=true', '-p',
                                                        'real_time_factor:=1.0'))
     assert ros.stop('reference_model') == 0
-    n = len(ref)
+    assert ros.spin_until(lambda: ros.node.count_publishers('/reference') == 0, 30)
+    t_restart = t_of(odom[-1][1])
     ros.start('reference_model', *SIM_TIME, key='reference_again')
-    assert ros.spin_until(lambda: len(ref) > n + 50, 60), ros.log('reference_again')
-    first = ref[n][1]
+
+    def new() -> list:    # what the old node sent as it stopped can arrive after this
+        return [m for _, m in ref if t_of(m) > t_restart + 1e-9]
+    assert ros.spin_until(lambda: len(new()) > 50, 60), ros.log('reference_again')
+    first = new()[0]
     car = next(m for _, m in odom if t_of(m) == pytest.approx(t_of(first), abs=1e-9))
-    assert speed(car) > 0.5                                  # it was moving ...
+    # it was moving (coasting from 1 m/s at about 0.14 m/s^2 while the node starts) ...
+    assert speed(car) > 0.2
     # ... and the reference starts at its speed (the first odom it got), not from 0
     assert ref_speed(first) == pytest.approx(speed(car), abs=0.03)
     assert ref_speed(ref[-1][1]) > ref_speed(first) + 0.3    # and follows the driver on

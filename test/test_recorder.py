@@ -7,7 +7,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from fourwd_sim.bag.reader import read_bag
 from fourwd_sim.bringup import unmatched
-from fourwd_sim.nodes.recorder import topic_status
+from fourwd_sim.nodes.recorder import topic_status, watch_status
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 import pytest
@@ -175,12 +175,16 @@ def test_a_recorder_started_after_the_simulator_records_its_parameters(tmp_path)
         h.start('simulator', '-p', 'vehicle.mass:=4.25', '-p', 'tyre.surface:=snow')
         assert h.spin_until(lambda: len(odom) > 50, 30)      # running well before the recorder
         bag = tmp_path / 'bag'
+        status = watch_status(h.node, '/recorder')
         h.start('recorder', '-p', f'output:={bag}', '-p', 'flush_period_s:=0.2')
 
-        def recorded() -> int:   # bytes flushed so far (a loaded machine starts it late)
-            return sum(f.stat().st_size for f in bag.glob('*.mcap')) if bag.is_dir() else 0
+        def recorded(topic: str) -> int:     # messages, by the recorder's own status
+            return status.get(topic, (0, 0))[1]
 
-        assert h.spin_until(lambda: recorded() > 20000, 60), h.log('recorder')
+        # each topic is matched on its own: on a loaded machine odom can fill 20 kB of the
+        # bag before the latched message is delivered, so wait for it by name
+        assert h.spin_until(lambda: recorded('/model_parameters') >= 1 and
+                            recorded('/odom') > 50, 60), h.log('recorder')
         assert h.stop('recorder', signal.SIGINT) == 0
     finally:
         h.close()

@@ -229,7 +229,12 @@ class ReferenceModelNode(Node):
         if self._target is None:
             return
         r = self._runner
-        if r.t is None and self._odom_wanted and r.ready():
+        # a stamped source holds each step until its demand is in; a driver whose lease
+        # ran out (killed) is gone though the graph still lists it (the one wall-clock
+        # decision of lockstep: the reference then steps on under the driver timeout)
+        stamped = self._sim and self.count_publishers(self._input_topic) > 0 and \
+            self._drivers_alive != 0
+        if r.t is None and self._odom_wanted and r.can_start(stamped):
             # the first step starts from the car's speed (a restart mid-run); on sim time
             # from the car's state of that very tick, so the start is deterministic
             if self._sim and self._odom_t < self._target - STAMP_EPS_S and \
@@ -239,11 +244,6 @@ class ReferenceModelNode(Node):
                 r.gen.reset(self._odom_speed)
             self._odom_wanted = False
         before = r.t
-        # a stamped source holds each step until its demand is in; a driver whose lease
-        # ran out (killed) is gone though the graph still lists it (the one wall-clock
-        # decision of lockstep: the reference then steps on under the driver timeout)
-        stamped = self._sim and self.count_publishers(self._input_topic) > 0 and \
-            self._drivers_alive != 0
         try:
             sample = r.advance(self._target, stamped)
         except InputError as exc:   # cannot happen with validated inputs; never crash

@@ -14,8 +14,11 @@ clock gives it, with the driver's demands held in between:
 * on sim time with a stamped source present, the interval [t0, t1] is
   integrated only once that source's input for t0 is in (no wall-clock wait
   decides what the reference does): the loop is deterministic;
-* on sim time nothing is published before the first demand, so the loop
-  cannot start before its driver is there.
+* on sim time nothing is published before the first demand that says how
+  fast to go (an acceleration, a speed target or a stamped input; a steering
+  demand alone does not start it), and with a stamped source connected not
+  before that source's first input: the loop cannot start before its driver
+  is there, nor on the half of its inputs whose subscription matched first.
 """
 from __future__ import annotations
 
@@ -188,8 +191,15 @@ class ReferenceRunner:
         self._rebase = True
 
     def ready(self) -> bool:
-        """Tell whether anything can be published yet."""
-        return not (self.wait_for_first_demand and self.demands == 0)
+        """Tell whether anything can be published yet (see the module docstring)."""
+        # a steering demand alone would start the reference braking under the timeout: a
+        # restarted node whose driver/steering matched before driver/acceleration did so
+        speed_demanded = self.accel_time > -math.inf or self._stamped_until > -math.inf
+        return not self.wait_for_first_demand or speed_demanded
+
+    def can_start(self, stamped_source: bool = False) -> bool:
+        """Tell whether the first sample can be taken (with a stamped source: its input is in)."""
+        return self.ready() and not (stamped_source and self._stamped_until == -math.inf)
 
     def advance(self, target: float, stamped_source: bool = False) -> ReferenceSample | None:
         """
@@ -200,7 +210,7 @@ class ReferenceRunner:
         call. A target not after the current state re-publishes it (the loop
         re-announces its state while it waits).
         """
-        if not self.ready():
+        if not self.ready() or (self.t is None and not self.can_start(stamped_source)):
             return None
         if self.t is None or self._rebase or target < self.t - STAMP_EPS_S:
             # the first sample, a reset or a clock that went back: start here

@@ -166,6 +166,22 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from .analysis.validate import load_topic_map, print_summary, topic_map, validate
+
+    args.data = args.bag
+    params, source = _params_for(args)
+    sources = load_topic_map(args.topics) if args.topics is not None else topic_map()
+    log = lambda line: print(line, file=sys.stderr)  # noqa: E731
+    log(f'validate: the car of {source}')
+    doc = validate(args.bag, params, args.out, sources, args.namespace, args.window, log=log)
+    print_summary(doc)
+    if args.json is not None:
+        args.json.write_text((args.out / 'validation.json').read_text())
+    print(args.out / 'report.md')
+    return 0
+
+
 def _cmd_limits(args: argparse.Namespace) -> int:
     from .params.files import load_params
     from .params.surfaces import surface
@@ -402,6 +418,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--report-tables', action='store_true',
                    help="fit the report's Tables 3-5 (stiffnesses and lever arms)")
     s.set_defaults(func=_cmd_identify)
+
+    s = sub.add_parser('validate', help="replay a bag's commands through the model and "
+                       'compare with its measurements: validation.json, report.md')
+    s.add_argument('bag', type=Path, help='rosbag2 directory (or its .mcap file)')
+    s.add_argument('--out', type=Path, required=True, help='output directory')
+    s.add_argument('--params', default=None,
+                   help="the car's parameters file (default: the bag's recorded parameters, "
+                        'else config/model_car.yaml)')
+    s.set_defaults(default_params=default)
+    s.add_argument('--namespace', help="the car's namespace in the bag, e.g. /realcar "
+                   '(default: the one car the bag holds)')
+    s.add_argument('--topics', type=Path, help='MAP.yaml: other topics and types for the '
+                   'inputs and measurements (see docs/validation.md)')
+    s.add_argument('--window', type=float, default=2.0,
+                   help='s: x, y and yaw are re-anchored to the measured pose this often '
+                        '(default 2)')
+    s.add_argument('--json', type=Path, help='also write a copy of DIR/validation.json here')
+    s.set_defaults(func=_cmd_validate)
 
     s = sub.add_parser('limits', help='cornering limits per surface (batch nonlinear model)')
     s.add_argument('--params', default=default)

@@ -98,6 +98,22 @@ def mcap_schemas(path: Path) -> dict[str, tuple[str, str]]:
     return {topic: by_name.get(msgtype, ('', '')) for topic, msgtype in scan.channels.values()}
 
 
+def deserialize(raw: bytes, msgtype: str):
+    """
+    Deserialize one CDR message; tolerate the 4 bytes of padding rclpy and Fast DDS add.
+
+    A message that ends in an empty sequence (a JointState without efforts, as
+    ``wheel_encoders``) is serialized 4 bytes longer than its content; rosbags (0.11)
+    refuses the size. Only whole padding is dropped: any other mismatch still raises.
+    """
+    try:
+        return TYPESTORE.deserialize_cdr(raw, msgtype)
+    except Exception as exc:  # noqa: BLE001 - rosbags' SerdeError has no stable import
+        if 'size mismatch' not in str(exc) or len(raw) < 8:
+            raise
+        return TYPESTORE.deserialize_cdr(raw[:-4], msgtype)
+
+
 def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> dict[str, list]:
     """
     {topic: [(receive time ns, message), ...]} in time order.
@@ -121,7 +137,7 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> dict[str,
                 conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
                 for conn, t, raw in reader.messages(connections=conns):
                     out.setdefault(conn.topic, []).append(
-                        (t, TYPESTORE.deserialize_cdr(raw, conn.msgtype)))
+                        (t, deserialize(raw, conn.msgtype)))
         except BagError:
             raise
         except Exception as exc:  # noqa: BLE001 - any reader failure: one line
@@ -138,7 +154,7 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> dict[str,
                 topic, msgtype = scan.channels.get(cid, ('', ''))
                 if not msgtype or (wanted is not None and topic not in wanted):
                     continue
-                out.setdefault(topic, []).append((t, TYPESTORE.deserialize_cdr(raw, msgtype)))
+                out.setdefault(topic, []).append((t, deserialize(raw, msgtype)))
         for v in out.values():
             v.sort(key=lambda item: item[0])
     if not out:

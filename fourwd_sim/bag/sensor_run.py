@@ -1,0 +1,154 @@
+"""
+Write a run of the model as a real car's recording: commands and sensors, no ground truth.
+
+What a bag from the car holds: the commands it was given (``cmd/steering``,
+``cmd/wheel_torques``, no header, at their log time), its IMU and wheel
+encoders (through the simulator's one sensor pipeline,
+:class:`~fourwd_sim.core.loop.sensors.CarSensors`), the measured steering
+angle (``joint_states``) and, optionally, ``odom`` as from motion capture.
+``fourwd-sim validate`` and ``identify`` are tested on such bags, whose true
+parameters are known.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .writer import BagWriter
+from .. import topics
+from ..core.loop.sensors import car_sensors, every_nth
+from ..core.loop.stepping import SteppingSession
+from ..core.model.vehicle import STEERING
+from ..params.model_params import ModelParams
+from ..params.sensor_settings import SensorSuite
+
+#: command(t s, state (NX,)) -> (steering rad, [FL, FR, RL, RR] torques N m)
+Command = Callable[[float, np.ndarray], tuple[float, np.ndarray]]
+
+
+@dataclass(frozen=True)
+class Recorded:
+    """What the bag holds: topic names (relative, under ``namespace``) and the clock."""
+
+    namespace: str = ''
+    odom: bool = True
+    #: the car's clock at t = 0 (a real car's wall clock: about 1.7e9 s), s
+    epoch_s: float = 0.0
+    #: log time minus stamp (transport and recorder latency), s
+    log_latency_s: float = 0.0
+    publish_rate_hz: float = 100.0
+
+
+def write_sensor_bag(params: ModelParams, suite: SensorSuite, command: Command,
+                     duration_s: float, path: str | Path, rec: Recorded = Recorded(),
+                     initial_speed_m_s: float = 0.0, command_timeout_s: float = 0.5
+                     ) -> Path:
+    """Run the model on ``command`` at the publish rate and write what the car would log."""
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Imu, JointState
+    from std_msgs.msg import Float64, Float64MultiArray
+
+    from ..description import JOINT_STATE_NAMES, WHEEL_JOINTS
+    from ..messages import fill_imu, fill_joint_state, fill_odometry
+
+    period = 1.0 / rec.publish_rate_hz
+    session = SteppingSession(params, 1e-3, initial_speed_m_s, command_timeout_s)
+    sensors = car_sensors(params, suite, 0,
+                          every_nth(suite.imu.rate_hz, rec.publish_rate_hz, 'imu rate'),
+                          every_nth(suite.encoder_rate_hz, rec.publish_rate_hz, 'encoder rate'),
+                          period)
+    ns = rec.namespace.rstrip('/')
+    name = {t: f'{ns}/{t}' for t in (topics.CMD_STEERING, topics.CMD_TORQUES, topics.IMU,
+                                     topics.WHEEL_ENCODERS, topics.JOINT_STATES, topics.ODOM)}
+    bag = BagWriter(path)
+    for t, n in name.items():
+        if t != topics.ODOM or rec.odom:
+            bag.add_topic(n, topics.TOPIC_TYPES[t])
+    imu_msg, enc = Imu(), JointState(name=list(WHEEL_JOINTS))
+    imu_msg.header.frame_id = 'imu_link'
+    js = JointState(name=list(JOINT_STATE_NAMES))
+    odom = Odometry()
+    odom.header.frame_id, odom.child_frame_id = topics.ODOM_FRAME, topics.BASE_FRAME
+
+    from builtin_interfaces.msg import Time
+
+    epoch_ns = int(round(rec.epoch_s * 1e9))     # whole ns: 1.7e9 s in a double is 0.2 us
+
+    def ns_of(t: float) -> int:
+        return epoch_ns + int(round(t * 1e9))
+
+    def log(t: float) -> int:
+        return ns_of(t + rec.log_latency_s)
+
+    def stamp(t: float) -> Time:
+        sec, nsec = divmod(ns_of(t), 1_000_000_000)
+        return Time(sec=sec, nanosec=nsec)
+
+    n_steps = int(round(duration_s / period))
+    for k in range(n_steps + 1):
+        t = k * period
+        got = sensors.sample(session, 0, t)
+        for sample, _ in got.imu:
+            imu_msg.header.stamp = stamp(sample.t)
+            fill_imu(imu_msg, sample, suite.imu)
+            bag.write(name[topics.IMU], log(t), serialize_message(imu_msg))
+        if got.encoder is not None:
+            enc.header.stamp = stamp(t)
+            enc.position = list(got.encoder.angles)
+            enc.velocity = list(got.encoder.speeds)
+            bag.write(name[topics.WHEEL_ENCODERS], log(t), serialize_message(enc))
+        x = session.state(0)
+        js.header.stamp = stamp(t)
+        fill_joint_state(js, x, session.wheel_travel[0], session.achieved_torques(0),
+                         float(session.achieved_input(0)[STEERING]))
+        bag.write(name[topics.JOINT_STATES], log(t), serialize_message(js))
+        if rec.odom:
+            odom.header.stamp = stamp(t)
+            fill_odometry(odom, x)
+            bag.write(name[topics.ODOM], log(t), serialize_message(odom))
+        if k == n_steps:
+            break
+        steering, torques = command(t, x)
+        session.set_steering(0, steering)
+        applied = session.set_torques(0, torques, t)
+        bag.write(name[topics.CMD_STEERING], log(t), serialize_message(Float64(data=steering)))
+        bag.write(name[topics.CMD_TORQUES], log(t),
+                  serialize_message(Float64MultiArray(data=[float(v) for v in applied])))
+        session.advance_to(t + period)
+    bag.close()
+    return Path(path)
+
+
+def excitation(params: ModelParams, speed_m_s: float = 2.0, steering_rad: float = 0.1,
+               gain: float = 0.05) -> Command:
+    """
+    Return a driver for identification and validation: a P law on speed, steering steps, sines.
+
+    0-2 s accelerate to ``speed_m_s``; then steps of +-``steering_rad`` (2 s each), a 1 Hz
+    sine and a coast (zero torque) at the end. Torque = gain (v_target - v_x) per wheel
+    within the car's bound.
+    """
+    import math
+
+    limit = params.vehicle.max_wheel_torque
+
+    def command(t: float, x: np.ndarray) -> tuple[float, np.ndarray]:
+        if t < 2.0:
+            steer = 0.0
+        elif t < 4.0:
+            steer = steering_rad
+        elif t < 6.0:
+            steer = -steering_rad
+        elif t < 9.0:
+            steer = steering_rad * math.sin(2.0 * math.pi * (t - 6.0))
+        else:
+            steer = 0.0
+        if t >= 10.0:
+            return steer, np.zeros(4)       # coasting
+        tau = min(max(gain * (speed_m_s - float(x[0])) * 4.0, -limit), limit)
+        return steer, np.full(4, tau)
+    return command

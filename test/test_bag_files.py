@@ -123,3 +123,29 @@ def test_the_rosbags_storage_internals_the_writer_uses_are_there(tmp_path, stora
     finally:
         bag.close()
     assert [m.data for _, m in read_bag(tmp_path / 'bag')[TOPIC]] == [1.0]
+
+
+def test_a_joint_state_without_efforts_as_rclpy_serializes_it_is_read(tmp_path) -> None:
+    # wheel_encoders: positions and velocities, no efforts; rclpy's CDR is 4 bytes longer
+    # than its content and rosbags refused the size ("CDR message size mismatch")
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    msg = JointState(name=['a', 'b', 'c', 'd'], position=[1.0] * 4, velocity=[2.5] * 4)
+    raw = serialize_message(msg)
+    with pytest.raises(Exception, match='size mismatch'):
+        TYPESTORE.deserialize_cdr(raw, 'sensor_msgs/msg/JointState')   # the fence's cause
+    bag = BagWriter(tmp_path / 'enc')
+    bag.add_topic('/wheel_encoders', 'sensor_msgs/msg/JointState')
+    bag.write('/wheel_encoders', 1, raw)
+    bag.close()
+    (_, got), = read_bag(tmp_path / 'enc')['/wheel_encoders']
+    assert list(got.velocity) == [2.5] * 4 and list(got.effort) == []
+    bad = bytearray(raw)
+    bad[-8:-4] = b'\x09\x00\x00\x00'                   # 9 efforts: more than there are
+    bag = BagWriter(tmp_path / 'bad')
+    bag.add_topic('/wheel_encoders', 'sensor_msgs/msg/JointState')
+    bag.write('/wheel_encoders', 1, bytes(bad))
+    bag.close()
+    with pytest.raises(Exception):
+        read_bag(tmp_path / 'bad')                     # other mismatches still refused

@@ -131,8 +131,45 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 JSON_NAMES = {'tyre_initial_slope': 'friction_slope'}
 
 
+def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, str]]:
+    """Run the steady-state fits (a bag with odom, or a CSV) and, on a bag, the plant's."""
+    from .analysis.identify import identify_series
+    from .analysis.series import BagError
+
+    notes: dict[str, str] = {}
+    est: dict = {}
+    steady_error = None
+    try:
+        est = identify_series(_load_run(args.data), params, fit_arms=args.lever_arms,
+                              notes=notes)
+    except (BagError, FourWDError) as exc:
+        steady_error = exc
+    if args.data.suffix.lower() != '.csv':
+        from .analysis.identify_plant import identify_plant
+        from .analysis.validate import (load_topic_map, read_recording, topic_map,
+                                        ValidationError)
+
+        sources = load_topic_map(args.topics) if args.topics is not None else topic_map()
+        try:
+            rec = read_recording(args.data, sources, args.namespace)
+        except ValidationError as exc:
+            if steady_error is not None:
+                raise steady_error from None
+            notes['actuators.steering'] = f'no plant fit: {exc}'
+        else:
+            plant, reasons = identify_plant(rec, params)
+            est.update(plant)
+            notes.update(reasons)
+    if steady_error is not None:
+        if not est:
+            raise steady_error
+        for key in ('front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness'):
+            notes[key] = str(steady_error).split(': ', 1)[-1]
+    return est, notes
+
+
 def _cmd_identify(args: argparse.Namespace) -> int:
-    from .analysis.identify import fit_cornering, identify_series, write_params
+    from .analysis.identify import fit_cornering, write_params
 
     params, source = _params_for(args)
     notes: dict[str, str] = {}
@@ -144,8 +181,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     elif args.data is None:
         raise FourWDError('identify: give a bag or CSV, or --report-tables')
     else:
-        est = identify_series(_load_run(args.data), params, fit_arms=args.lever_arms,
-                              notes=notes)
+        est, notes = _identify_data(args, params)
     v = params.vehicle
     # what the fit takes as known: a wrong file gives wrong stiffnesses (say so)
     print(f'assumed ({source}): mass {v.mass:g} kg, l_f {v.cog_to_front_axle:g} m, '
@@ -417,6 +453,9 @@ def build_parser() -> argparse.ArgumentParser:
                    '{name: {value, ci95}} in SI units')
     s.add_argument('--report-tables', action='store_true',
                    help="fit the report's Tables 3-5 (stiffnesses and lever arms)")
+    s.add_argument('--namespace', help="the car's namespace in the bag (as validate)")
+    s.add_argument('--topics', type=Path, help='MAP.yaml: other topics and types (as '
+                   'validate)')
     s.set_defaults(func=_cmd_identify)
 
     s = sub.add_parser('validate', help="replay a bag's commands through the model and "

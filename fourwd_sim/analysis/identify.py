@@ -292,6 +292,8 @@ def write_params(est: dict[str, Estimate], params: ModelParams, path: Path) -> N
             flat[f'vehicle.{k}'] = float(e.value)
         elif k.endswith('cornering_stiffness'):
             flat[f'reference.{k}'] = float(e.value)
+        elif k in flat:                 # a parameter by its name (the plant's fits)
+            flat[k] = float(e.value)
     v = params.vehicle
     lf, lr = flat['vehicle.cog_to_front_axle'], flat['vehicle.cog_to_rear_axle']
     if (lf, lr) != (v.cog_to_front_axle, v.cog_to_rear_axle):

@@ -59,6 +59,8 @@ OUTPUT_STEP_S = 0.005
 AT_REST = 0.01
 #: Windows shaded in the report: the ones where the model departs most.
 WORST_WINDOWS = 3
+#: A command within this of a physics step's start acts from that step, s.
+STAMP_TOLERANCE_S = 1e-6
 #: Offsets (stamp - log time) spread less than this are one constant offset, s.
 CONSTANT_OFFSET_SPREAD_S = 0.05
 
@@ -421,7 +423,9 @@ def replay(params: ModelParams, rec: Recording, t0: float, t1: float, window_s: 
             te, kind, value = events[e]
             e += 1
             if te > t0:
-                session.advance_to(te - t0)
+                # a command a nanosecond before a step's start acts from that step (as
+                # one a nanosecond after does): stamps are whole ns, steps are not
+                session.advance_to(te - t0 + STAMP_TOLERANCE_S)
             try:
                 if kind == 0:
                     session.set_steering(0, value)

@@ -48,6 +48,8 @@ def warm_jit_cache() -> None:
         s.achieved_torques(0)
     simulate(p, parse_scenario({'duration': 0.05, 'inputs': [{'t': 0.0, 'steering': 0.1}]}),
              use_aot=False)
+    from .solver.actuators import actuator_settings, servo_response
+    servo_response(np.zeros(3), actuator_settings(actuated, 1e-3), 1e-3, 0.0, np.zeros(4))
 
 
 def warm_torque_only_maps() -> int:

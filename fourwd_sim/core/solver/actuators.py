@@ -170,3 +170,32 @@ class Actuators:
         if n != self.buf.shape[1]:
             self.buf = np.zeros((self.buf.shape[0], n, NU))
             self.act[:, A_HEAD] = 0.0
+
+
+@njit
+def servo_response(steer_cmd: np.ndarray, c: np.ndarray, h: float, start_angle: float,
+                   out: np.ndarray) -> None:
+    """
+    Run the steering servo alone on a command sampled per physics step (the same kernel).
+
+    ``steer_cmd`` (n,) rad, the command held over each step of ``h`` s; ``out`` (n + 1,)
+    rad receives the angle at the start and at each step's end. Before the first step the
+    command ``steer_cmd[0]`` has held long enough to fill the dead time and the servo
+    stands at ``start_angle`` (the play around it). Identification fits ``c`` by this.
+    """
+    n_buf = int(c[C_STEER_DELAY]) + 1
+    buf = np.zeros((n_buf, NU))
+    for k in range(n_buf):
+        buf[k, STEERING] = steer_cmd[0]
+    act = np.zeros(NA)
+    act[A_STEER] = start_angle
+    act[A_PLAY] = start_angle - c[C_STEER_BIAS]
+    cmd = np.zeros(NU)
+    u = np.zeros(NU)
+    cc = c.copy()
+    cc[C_TAU_DELAY] = 0.0
+    out[0] = start_angle
+    for k in range(steer_cmd.shape[0]):
+        cmd[STEERING] = steer_cmd[k]
+        actuate(cmd, cc, act, buf, h, u)
+        out[k + 1] = u[STEERING]

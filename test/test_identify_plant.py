@@ -1,0 +1,128 @@
+"""``identify`` on a car's commands and sensors: the steering servo and rolling resistance."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+import subprocess
+import sys
+
+from fourwd_sim.analysis.identify_plant import fit_rolling_resistance, fit_servo
+from fourwd_sim.analysis.validate import read_recording, topic_map
+from fourwd_sim.bag.reader import read_bag
+from fourwd_sim.bag.sensor_run import excitation, Recorded, write_sensor_bag
+from fourwd_sim.bag.writer import BagWriter, TYPESTORE
+from fourwd_sim.params.files import load_params
+from fourwd_sim.params.flat_keys import from_flat, to_flat
+from fourwd_sim.params.sensor_settings import ImuConfig, SensorSuite
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+#: the hidden car: the realistic one with another servo and rolling resistance
+TRUTH = {'actuators.steering.dead_time': 0.033, 'actuators.steering.time_constant': 0.05,
+         'actuators.steering.rate_limit': 2.2, 'actuators.steering.bias': -0.003,
+         'actuators.steering.dead_band': 0.0025, 'vehicle.rolling_resistance': 0.025}
+SUITE = SensorSuite(ImuConfig(100.0, 0.005, 0.0006, 0.03, 0.0001), 512, 100.0, 4)
+
+
+def _truth():
+    flat = to_flat(load_params(ROOT / 'config' / 'model_car_realistic.yaml'))
+    flat.update(TRUTH)
+    return from_flat(flat)
+
+
+def _with_steering_noise(src: Path, dst: Path, sigma: float) -> Path:
+    """Copy a bag, the measured angle with white noise (a servo's potentiometer)."""
+    rng = np.random.default_rng(11)
+    data = read_bag(src)
+    bag = BagWriter(dst)
+    for topic, msgs in data.items():
+        bag.add_topic(topic, msgs[0][1].__msgtype__)
+    for topic, msgs in data.items():
+        for t, m in msgs:
+            if topic.endswith('joint_states'):
+                m.position = m.position.copy()
+                m.position[4] += sigma * rng.normal()
+            bag.write(topic, t, bytes(TYPESTORE.serialize_cdr(m, m.__msgtype__)))
+    bag.close()
+    return dst
+
+
+@pytest.fixture(scope='module')
+def runs(tmp_path_factory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp('plant')
+    p = _truth()
+    clean = write_sensor_bag(p, SUITE, excitation(p, 2.0, 0.12), 12.0, d / 'clean',
+                             Recorded('/car', True, 1.7e9, 0.003))
+    gentle = write_sensor_bag(p, SUITE, excitation(p, 2.0, 0.03), 12.0, d / 'gentle',
+                              Recorded('/car', False))
+    return {'clean': clean, 'noisy': _with_steering_noise(clean, d / 'noisy', 3e-4),
+            'gentle': gentle}
+
+
+def test_the_servo_of_a_noise_free_run_is_recovered_exactly(runs) -> None:
+    fit = fit_servo(read_recording(runs['clean'], topic_map()), _assumed())
+    assert not fit.reasons
+    for name, e in fit.estimates.items():
+        assert e.value == pytest.approx(TRUTH[name], abs=1e-6), name
+    assert fit.rms_rad < 1e-9
+
+
+def test_the_servo_of_a_noisy_run_has_intervals_that_cover_the_truth(runs) -> None:
+    fit = fit_servo(read_recording(runs['noisy'], topic_map()), _assumed())
+    assert not fit.reasons
+    for name, e in fit.estimates.items():
+        assert abs(e.value - TRUTH[name]) <= e.ci95, (name, e)
+        assert e.ci95 < 0.1 * abs(TRUTH[name]), (name, e)              # and they say a lot
+    assert fit.rms_rad == pytest.approx(3e-4, rel=0.1)                 # the noise, no more
+
+
+def test_a_rate_limit_never_reached_is_a_reason_not_a_number(runs) -> None:
+    fit = fit_servo(read_recording(runs['gentle'], topic_map()), _assumed())
+    assert 'actuators.steering.rate_limit' not in fit.estimates
+    assert 'never reached its rate limit' in fit.reasons['actuators.steering.rate_limit']
+    e = fit.estimates['actuators.steering.time_constant']
+    assert abs(e.value - TRUTH['actuators.steering.time_constant']) <= e.ci95
+
+
+def test_rolling_resistance_from_coasting_with_odom_and_on_sensors_only(runs) -> None:
+    for run in ('clean', 'gentle'):        # gentle: no odom, the encoders' speed
+        est, why = fit_rolling_resistance(read_recording(runs[run], topic_map()), _assumed())
+        assert est is not None, why
+        assert abs(est.value - TRUTH['vehicle.rolling_resistance']) <= est.ci95, (run, est)
+        assert est.ci95 < 0.1 * TRUTH['vehicle.rolling_resistance']
+
+
+def _assumed():
+    """Return what the user assumes: the realistic file (another servo, another f_r)."""
+    return load_params(ROOT / 'config' / 'model_car_realistic.yaml')
+
+
+def test_identify_writes_a_car_that_validate_takes_and_that_fits_better(runs,
+                                                                        tmp_path) -> None:
+    assumed = ROOT / 'config' / 'model_car_realistic.yaml'
+    out, js = tmp_path / 'car.yaml', tmp_path / 'car.json'
+    r = _cli('identify', str(runs['gentle']), '--params', str(assumed), '--out', str(out),
+             '--json', str(js))
+    assert r.returncode == 0, r.stderr
+    assert 'front_axle_cornering_stiffness not identified: ' in r.stderr   # no odom: said
+    assert 'actuators.motor.time_constant not identified' in r.stderr
+    doc = json.loads(js.read_text())
+    assert {'actuators.steering.dead_time', 'vehicle.rolling_resistance'} <= set(doc)
+    assert all(set(v) == {'value', 'ci95'} for v in doc.values())
+    car = load_params(out)
+    assert car.steering_servo.dead_time == pytest.approx(0.033, abs=5e-4)
+    fits = {}
+    for name, params in (('before', assumed), ('after', out)):
+        r = _cli('validate', str(runs['gentle']), '--out', str(tmp_path / name), '--params',
+                 str(params))
+        assert r.returncode == 0, r.stderr
+        fits[name] = json.loads((tmp_path / name / 'validation.json').read_text())['signals']
+    assert fits['after']['steering']['fit_percent'] > 99.0 > fits['before']['steering'][
+        'fit_percent']
+    assert fits['after']['yaw_rate']['rms'] < 0.5 * fits['before']['yaw_rate']['rms']
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', *args], capture_output=True,
+                          text=True, timeout=300)

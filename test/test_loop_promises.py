@@ -223,6 +223,9 @@ def _accelerating_lockstep(ros, tmp_path: Path, pace: tuple[str, ...] = LOCKSTEP
     ros.start('reference_model', *SIM_TIME)
     ros.start('controller', *SIM_TIME)
     assert ros.spin_until(lambda: odom, 30)
+    # the probe's reference subscription is matched before the run starts (under load
+    # it can match well after odom's, and the test reads both)
+    ros.wait_for_publishers('odom', 'reference')
     ros.start('driver', *SIM_TIME, '-p', f'scenario:={drive}', params=None)
     assert ros.spin_until(lambda: speed(odom[-1][1]) >= 1.0, 60), ros.log('simulator')
     return odom, ref
@@ -319,9 +322,9 @@ def test_a_killed_driver_is_gone_within_its_lease_and_the_reference_brakes(ros,
                           ros.log('reference_model'), 15), ros.log('reference_model')
     # both topics past the window: on a loaded machine the probe takes one topic's
     # queue ahead of the other's
-    assert ros.spin_until(lambda: t_of(odom[-1][1]) >= t_last + 2.0 and
+    assert ros.spin_until(lambda: t_of(odom[-1][1]) >= t_last + 2.0 and bool(ref) and
                           t_of(ref[-1][1]) >= t_last + 1.0, 30), (
-        t_last, t_of(odom[-1][1]), t_of(ref[-1][1]), ros.log('reference_model'))
+        t_last, t_of(odom[-1][1]), t_of(ref[-1][1]) if ref else None, ros.log('reference_model'))
     assert time.monotonic() - killed < 10.0          # the lease, not the 20 s DDS lease
     v = [(t_of(m), ref_speed(m)) for _, m in ref if t_of(m) > t_last]
     peak = max(v, key=lambda q: q[1])

@@ -92,7 +92,16 @@ def test_sim_time_loop_meets_step_steer_metric_within_twice_tolerance(ros) -> No
         accel.publish(Float64(data=0.0))
         steer.publish(Float64(data=0.1 if now() >= t_step else 0.0))
 
-    assert ros.spin_until(lambda: now() > t_step + 3.0, 120, every=feed)
+    def turning() -> float | None:      # the stamp the reference took the step at
+        on = next((m for _, m in ref if m.twist.angular.z > 1e-3), None)
+        return None if on is None else stamp_to_seconds(on.header.stamp)
+
+    # lockstep does not wait for the probe's plain topics: a starved probe's step comes
+    # late (on a loaded machine after the 3 s of sim time this waited for): measured from
+    # when the reference took it
+    assert ros.spin_until(lambda: turning() is not None and now() > turning() + 3.0, 120,
+                          every=feed)
+    t_step = turning()
     refs = {stamp_to_seconds(m.header.stamp): m.twist for _, m in ref}
     rows = []
     for _, m in odom:

@@ -38,3 +38,16 @@ def test_the_demo_gives_the_same_result_every_run_with_bag_and_report(tmp_path) 
     # the driver's topics are one source: no switch to log (it logged 1793 lines here)
     log = (tmp_path / 'a' / 'logs' / 'reference_model.log').read_text()
     assert log.count('now following') <= 1, log.count('now following')
+    # the recorder's bag replays through the model it was recorded with: log times on sim
+    # time are a period or more late and out of order, so the commands are placed by the
+    # states they answer (a median offset put 264 of 901 steering commands on one stamp:
+    # steering fit 95.4 %)
+    from fourwd_sim.analysis.validate import validate
+    from fourwd_sim.analysis.series import bag_params
+
+    doc = validate(tmp_path / 'a' / 'bag', bag_params(tmp_path / 'a' / 'bag'),
+                   tmp_path / 'validation', log=lambda line: None)
+    assert {'v_x', 'yaw_rate', 'steering', 'x'} <= set(doc['signals'])
+    for name, v in doc['signals'].items():
+        if v['fit_percent'] is not None:
+            assert v['fit_percent'] >= 99.0, (name, v)

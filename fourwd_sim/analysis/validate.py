@@ -36,7 +36,7 @@ import warnings
 import numpy as np
 
 from .. import topics
-from ..bag.reader import BagCutShortWarning, BagError, read_bag
+from ..bag.reader import BagCutShortWarning, BagError, read_bag_sequence
 from ..description import STEERING_JOINT, WHEEL_JOINTS
 from ..errors import FourWDError, InputError
 from ..params.model_params import ModelParams
@@ -250,7 +250,9 @@ def read_recording(bag: str | Path, sources: dict[str, Source], namespace: str |
     notes: list[str] = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always', BagCutShortWarning)
-        data = read_bag(bag)
+        data: dict[str, list] = {}
+        for i, (topic, log_ns, m) in enumerate(read_bag_sequence(bag)):
+            data.setdefault(topic, []).append((log_ns, m, i))
         names = list(data)
         if namespace is None:
             namespace = _find_namespace(names, sources)
@@ -268,12 +270,12 @@ def read_recording(bag: str | Path, sources: dict[str, Source], namespace: str |
     for w in caught:
         if issubclass(w.category, BagCutShortWarning):
             notes.append(f'the bag was cut short: {w.message}')
-    raw: dict[str, list[tuple[int, int | None, list[float]]]] = {}
+    raw: dict[str, list[tuple[int, int | None, list[float], int]]] = {}
     for key, topic in present.items():
         src = sources[key]
         rows = []
         bad = 0
-        for log_ns, m in data.get(topic, []):
+        for log_ns, m, order in data.get(topic, []):
             kind = getattr(m, '__msgtype__', src.msgtype)
             if kind != src.msgtype:
                 raise ValidationError(f'{bag}: {topic} is {kind}, not {src.msgtype} '
@@ -286,7 +288,7 @@ def read_recording(bag: str | Path, sources: dict[str, Source], namespace: str |
             if values is None or not all(math.isfinite(v) for v in values):
                 bad += 1
                 continue
-            rows.append((log_ns, _stamp_ns(m), values))
+            rows.append((log_ns, _stamp_ns(m), values, order))
         if bad:
             notes.append(f'{topic}: {bad} message(s) without usable values skipped')
         if rows:
@@ -297,13 +299,15 @@ def read_recording(bag: str | Path, sources: dict[str, Source], namespace: str |
     offset = _log_to_stamp(raw, notes)
     times: dict[str, np.ndarray] = {}
     for key, rows in raw.items():
-        times[key] = np.array([s if s is not None and s > 0 else offset(lg)
-                               for lg, s, _ in rows], dtype=np.int64)
+        times[key] = np.array([s if s is not None and s > 0 else offset(lg, i)
+                               for lg, s, _, i in rows], dtype=np.int64)
+        if hasattr(offset, 'state_stamps') and all(s is None for _, s, _, _ in rows):
+            times[key] = _one_per_state(times[key], offset.state_stamps)
     origin = min(int(t.min()) for t in times.values())
     series = {}
     for key, rows in raw.items():
         t = (times[key] - origin) * 1e-9
-        y = np.array([v for _, _, v in rows], dtype=float)
+        y = np.array([v for _, _, v, _ in rows], dtype=float)
         order = np.argsort(t, kind='stable')
         t, y = t[order], y[order]
         keep = np.append(t[1:] > t[:-1], True)          # a repeated stamp: the last one
@@ -318,23 +322,57 @@ def _listing(names: list[str]) -> str:
 
 
 def _log_to_stamp(raw: dict, notes: list[str]):
-    """Return the map log time -> stamp time (ns) for messages without a header."""
-    pairs = [(lg, s) for rows in raw.values() for lg, s, _ in rows if s is not None and s > 0]
+    """
+    Return the map (log time ns, place in the bag) -> stamp ns for messages without a header.
+
+    One offset (the median of stamp - log time) where the stamped topics keep one, to
+    within :data:`CONSTANT_OFFSET_SPREAD_S` and a quarter of their sample period (a real
+    car on its wall clock). Otherwise (a recorder on sim time logs with the newest /clock
+    it has, a period or more late, and a command and the state it answers can share a log
+    time): the stamp of the newest state the bag holds before the message, as the
+    simulator applies a command answering state t from t on.
+    """
+    pairs = [(lg, s, i) for rows in raw.values() for lg, s, _, i in rows
+             if s is not None and s > 0]
     if not pairs:
         notes.append('no stamped topic: commands and measurements on the log time')
-        return lambda lg: lg
+        return lambda lg, i: lg
     arr = np.array(pairs, dtype=np.int64)
     off = arr[:, 1] - arr[:, 0]
     lo, hi = np.percentile(off, [5, 95])
-    if (hi - lo) * 1e-9 <= CONSTANT_OFFSET_SPREAD_S:
+    stamps = np.unique(arr[:, 1])
+    period = float(np.median(np.diff(stamps))) * 1e-9 if stamps.size > 1 else math.inf
+    if (hi - lo) * 1e-9 <= min(CONSTANT_OFFSET_SPREAD_S, 0.25 * period):
         med = int(np.median(off))
-        return lambda lg: lg + med
-    # not one offset (sim time faster or slower than the log's clock): through the log
-    # times of the stamped messages, each the newest stamp logged by then
-    arr = arr[np.argsort(arr[:, 0], kind='stable')]
-    stamps = np.maximum.accumulate(arr[:, 1])
-    notes.append('stamps drift against the log time: commands placed by the stamped topics')
-    return lambda lg: int(np.interp(lg, arr[:, 0], stamps))
+        return lambda lg, i: lg + med
+    arr = arr[np.argsort(arr[:, 2], kind='stable')]
+    newest = np.maximum.accumulate(arr[:, 1])
+    notes.append('log times do not follow the stamps (a recording on sim time): each '
+                 'command placed at the newest state before it in the bag')
+
+    def place(lg: int, i: int) -> int:
+        k = int(np.searchsorted(arr[:, 2], i)) - 1
+        return int(newest[max(k, 0)])
+    place.state_stamps = stamps     # type: ignore[attr-defined]
+    return place
+
+
+def _one_per_state(t: np.ndarray, stamps: np.ndarray) -> np.ndarray:
+    """
+    Move a command placed at the same state as its predecessor to the next state.
+
+    The recorder takes its subscriptions in its executor's order, not in arrival order:
+    the answer to state t can come before state t in the bag, and would be placed at
+    t - dt with the answer to t - dt. Each state is answered once, in order (sim time).
+    """
+    out = t.copy()
+    for k in range(1, out.size):
+        # relative to the placement, never to the moved one: the answers to a state the
+        # loop re-announced at its start stay at that state, not a run of later ones
+        if t[k] == t[k - 1]:
+            j = int(np.searchsorted(stamps, t[k], side='right'))
+            out[k] = stamps[j] if j < stamps.size else t[k]
+    return out
 
 
 # -- replay ------------------------------------------------------------------------------

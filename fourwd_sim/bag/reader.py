@@ -114,12 +114,13 @@ def deserialize(raw: bytes, msgtype: str):
         return TYPESTORE.deserialize_cdr(raw[:-4], msgtype)
 
 
-def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> dict[str, list]:
+def read_bag_sequence(path: str | Path, topics: Iterable[str] | None = None) -> list[tuple]:
     """
-    {topic: [(receive time ns, message), ...]} in time order.
+    Every message as (topic, receive time ns, message), in the order the bag holds them.
 
-    Messages are rosbags objects with the ROS field names. Raises
-    :class:`BagError` (one line) for anything that is not a readable bag.
+    Time order, and messages logged at the same time in the order they were written (the
+    order the recorder received them: on sim time a command and the state it answers can
+    share a receive time). Raises :class:`BagError` (one line) as :func:`read_bag`.
     """
     path = Path(path)
     wanted = set(topics) if topics is not None else None
@@ -129,15 +130,14 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> dict[str,
         path = path.parent
     if not path.is_dir():
         raise BagError(f'{path}: not a bag directory')
-    out: dict[str, list] = {}
+    out: list[tuple] = []
     if (path / 'metadata.yaml').is_file():
         from rosbags.rosbag2 import Reader
         try:
             with Reader(path) as reader:
                 conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
                 for conn, t, raw in reader.messages(connections=conns):
-                    out.setdefault(conn.topic, []).append(
-                        (t, deserialize(raw, conn.msgtype)))
+                    out.append((conn.topic, t, deserialize(raw, conn.msgtype)))
         except BagError:
             raise
         except Exception as exc:  # noqa: BLE001 - any reader failure: one line
@@ -149,14 +149,26 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> dict[str,
         for f in files:
             scan = scan_mcap(f)
             if scan.lost:
-                warnings.warn(f'{f}: cut short, {scan.lost}', BagCutShortWarning, stacklevel=2)
+                warnings.warn(f'{f}: cut short, {scan.lost}', BagCutShortWarning, stacklevel=3)
             for cid, t, raw in scan.messages:
                 topic, msgtype = scan.channels.get(cid, ('', ''))
                 if not msgtype or (wanted is not None and topic not in wanted):
                     continue
-                out.setdefault(topic, []).append((t, deserialize(raw, msgtype)))
-        for v in out.values():
-            v.sort(key=lambda item: item[0])
+                out.append((topic, t, deserialize(raw, msgtype)))
+        out.sort(key=lambda item: item[1])        # stable: ties as written
     if not out:
         raise BagError(f'{path}: bag is empty' + (f' (no {sorted(wanted)})' if wanted else ''))
+    return out
+
+
+def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> dict[str, list]:
+    """
+    {topic: [(receive time ns, message), ...]} in time order.
+
+    Messages are rosbags objects with the ROS field names. Raises
+    :class:`BagError` (one line) for anything that is not a readable bag.
+    """
+    out: dict[str, list] = {}
+    for topic, t, msg in read_bag_sequence(path, topics):
+        out.setdefault(topic, []).append((t, msg))
     return out

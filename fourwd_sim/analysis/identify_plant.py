@@ -144,7 +144,10 @@ def fit_servo(rec: Recording, params: ModelParams) -> ServoFit:
     s2 = max(rss[best] / ym.size * ym.size / dof, 1e-30)
     bound = rss[best] * (1.0 + 3.84 / dof) + 1e-24
     near = [d for d, v in rss.items() if v <= bound]
-    dead_ci = max(0.5, 0.5 * (max(near) - min(near))) * h
+    # and no better than the commands' times are known (a sim-time bag: to a state
+    # period either way; the demo's ideal servo fitted 4-9 ms on it)
+    timing = rec.command_time_resolution_s
+    dead_ci = max(0.5 * h, 0.5 * (max(near) - min(near)) * h, timing)
     est = {names[0]: Estimate(best * h, dead_ci)}
     reasons: dict[str, str] = {}
     jac = r.jac
@@ -155,7 +158,9 @@ def fit_servo(rec: Recording, params: ModelParams) -> ServoFit:
     half = 1.96 * np.sqrt(np.clip(np.diag(cov), 0.0, None))
     half = np.maximum(half, 1e-9 + 1e-6 * np.abs(r.x))     # round-off of a noise-free fit
     tau, bias, band, inv_rate = r.x
-    est[names[1]] = Estimate(float(tau), float(half[0]))
+    # fitted on 1 ms steps against commands placed to a step: a lag below half a step is
+    # not resolved (the demo's ideal servo fitted 0.2 ms +- 1e-9 without this floor)
+    est[names[1]] = Estimate(float(tau), float(max(half[0], 0.5 * h, timing)))
     est[names[3]] = Estimate(float(bias), float(half[1]))
     # the limit is identified where the servo without it would have moved faster
     free = np.array([tau, bias, band, 0.0])

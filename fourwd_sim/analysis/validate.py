@@ -242,6 +242,9 @@ class Recording:
     series: dict[str, Series]
     origin_ns: int
     notes: list[str] = field(default_factory=list)
+    #: how well the commands' times are known, s: the spread of the log-to-stamp offset,
+    #: or a state period where commands are placed by the states they answer
+    command_time_resolution_s: float = 0.0
 
 
 def read_recording(bag: str | Path, sources: dict[str, Source], namespace: str | None = None
@@ -314,7 +317,7 @@ def read_recording(bag: str | Path, sources: dict[str, Source], namespace: str |
         if not keep.all():
             notes.append(f'{present[key]}: {int((~keep).sum())} repeated stamp(s) dropped')
         series[key] = Series(t[keep], y[keep], present[key])
-    return Recording(series, origin, notes)
+    return Recording(series, origin, notes, float(getattr(offset, 'resolution_s', 0.0)))
 
 
 def _listing(names: list[str]) -> str:
@@ -325,12 +328,13 @@ def _log_to_stamp(raw: dict, notes: list[str]):
     """
     Return the map (log time ns, place in the bag) -> stamp ns for messages without a header.
 
-    One offset (the median of stamp - log time) where the stamped topics keep one, to
-    within :data:`CONSTANT_OFFSET_SPREAD_S` and a quarter of their sample period (a real
-    car on its wall clock). Otherwise (a recorder on sim time logs with the newest /clock
-    it has, a period or more late, and a command and the state it answers can share a log
-    time): the stamp of the newest state the bag holds before the message, as the
-    simulator applies a command answering state t from t on.
+    One offset where each stamped topic keeps one, to within
+    :data:`CONSTANT_OFFSET_SPREAD_S` and a quarter of the sample period (a real car on its
+    wall clock): the median of stamp - log time of the least delayed topic. Otherwise (a
+    recorder on sim time logs with the newest /clock it has, a period or more late, and a
+    command and the state it answers can share a log time): the stamp of the newest state
+    the bag holds before the message, as the simulator applies a command answering state t
+    from t on.
     """
     pairs = [(lg, s, i) for rows in raw.values() for lg, s, _, i in rows
              if s is not None and s > 0]
@@ -338,13 +342,25 @@ def _log_to_stamp(raw: dict, notes: list[str]):
         notes.append('no stamped topic: commands and measurements on the log time')
         return lambda lg, i: lg
     arr = np.array(pairs, dtype=np.int64)
-    off = arr[:, 1] - arr[:, 0]
-    lo, hi = np.percentile(off, [5, 95])
     stamps = np.unique(arr[:, 1])
     period = float(np.median(np.diff(stamps))) * 1e-9 if stamps.size > 1 else math.inf
-    if (hi - lo) * 1e-9 <= min(CONSTANT_OFFSET_SPREAD_S, 0.25 * period):
-        med = int(np.median(off))
-        return lambda lg, i: lg + med
+    # per topic: a sensor's stamp is when it sampled (an IMU's dead time before its log),
+    # so each topic keeps its own offset; the commands take the least delayed one's
+    spread, offsets = 0.0, []
+    for rows in raw.values():
+        off = np.array([s - lg for lg, s, _, _ in rows if s is not None and s > 0],
+                       dtype=np.int64)
+        if off.size:
+            lo, hi = np.percentile(off, [5, 95])
+            spread = max(spread, float(hi - lo) * 1e-9)
+            offsets.append(int(np.median(off)))
+    if spread <= min(CONSTANT_OFFSET_SPREAD_S, 0.25 * period):
+        med = max(offsets)
+
+        def shifted(lg: int, i: int) -> int:
+            return lg + med
+        shifted.resolution_s = spread     # type: ignore[attr-defined]
+        return shifted
     arr = arr[np.argsort(arr[:, 2], kind='stable')]
     newest = np.maximum.accumulate(arr[:, 1])
     notes.append('log times do not follow the stamps (a recording on sim time): each '
@@ -354,6 +370,7 @@ def _log_to_stamp(raw: dict, notes: list[str]):
         k = int(np.searchsorted(arr[:, 2], i)) - 1
         return int(newest[max(k, 0)])
     place.state_stamps = stamps     # type: ignore[attr-defined]
+    place.resolution_s = period     # type: ignore[attr-defined]
     return place
 
 

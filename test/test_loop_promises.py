@@ -255,8 +255,9 @@ def test_lockstep_waits_for_a_restarted_controller_and_resumes(ros, tmp_path) ->
     # where it was: the speed keeps rising at the demanded 1 m/s^2
     assert speed(after[-1]) == pytest.approx(v_stop + 1.0, abs=0.15)
     # the state waited on was announced again: its stamp twice, the rest once
-    stamps = [t_of(m) for _, m in odom]
-    assert stamps.count(t_stop) >= 2 and stamps.count(t_stop + 0.5) == 1
+    # (to the ns: 1.22 + 0.5 is not the double a stamp of 1.72 s gives)
+    stamps = [round(t_of(m), 9) for _, m in odom]
+    assert stamps.count(round(t_stop, 9)) >= 2 and stamps.count(round(t_stop + 0.5, 9)) == 1
 
 
 def test_a_restarted_reference_model_takes_over_at_the_cars_speed(ros, tmp_path) -> None:

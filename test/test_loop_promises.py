@@ -232,9 +232,8 @@ def _accelerating_lockstep(ros, tmp_path: Path, pace: tuple[str, ...] = LOCKSTEP
 
 
 def test_lockstep_waits_for_a_restarted_controller_and_resumes(ros, tmp_path) -> None:
-    odom, _ = _accelerating_lockstep(ros, tmp_path)
     torques = ros.collect(Float64MultiArray, 'cmd/wheel_torques')
-    assert ros.spin_until(lambda: len(torques) > 20, 30)
+    odom, _ = _accelerating_lockstep(ros, tmp_path)     # stopped at once at 1 m/s: no wait
     step_s = float(np.median(np.diff([t for t, _ in odom[-50:]])))   # wall time per step
     assert ros.stop('controller') == 0                      # SIGINT: a clean stop
     ros.spin_for(1.0)
@@ -247,6 +246,9 @@ def test_lockstep_waits_for_a_restarted_controller_and_resumes(ros, tmp_path) ->
     assert ros.spin_until(lambda: t_of(odom[-1][1]) >= t_stop + 1.0, 60), ros.log('simulator')
     # the new controller's first command ends the wait (no timer, no poll): the loop steps
     # on within a few of its own steps (a ratio: a loaded machine slows both)
+    # (this probe can be matched with the new publisher after the simulator is: then its
+    # first command here is late, never early)
+    assert ros.spin_until(lambda: any(t > restarted for t, _ in torques), 30)
     answered = next(t for t, _ in torques if t > restarted)
     resumed = next(t for t, m in odom if t_of(m) > t_stop + 1e-9)
     assert resumed - answered < 50 * step_s, (resumed - answered, step_s)

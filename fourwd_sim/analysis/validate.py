@@ -35,6 +35,7 @@ import warnings
 
 import numpy as np
 
+from .series import _stamp_ns
 from .. import topics
 from ..bag.reader import BagCutShortWarning, BagError, read_bag_sequence
 from ..description import STEERING_JOINT, WHEEL_JOINTS
@@ -186,13 +187,6 @@ class Series:
     source: str
 
 
-def _stamp_ns(m) -> int | None:
-    h = getattr(m, 'header', None)
-    if h is None:
-        return None
-    return int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
-
-
 def _field(m, dotted: str) -> float:
     for part in dotted.split('.'):
         m = getattr(m, part)
@@ -291,7 +285,7 @@ def read_recording(bag: str | Path, sources: dict[str, Source], namespace: str |
             if values is None or not all(math.isfinite(v) for v in values):
                 bad += 1
                 continue
-            rows.append((log_ns, _stamp_ns(m), values, order))
+            rows.append((log_ns, _stamp_ns(m) if hasattr(m, 'header') else None, values, order))
         if bad:
             notes.append(f'{topic}: {bad} message(s) without usable values skipped')
         if rows:

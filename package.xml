@@ -7,6 +7,9 @@
   <maintainer email="fourwd-sim@example.com">fourwd_sim developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- executables (setup.py console_scripts): simulator, reference_model, controller,
+       closed_loop, driver, path_driver (the standard procedures' driver through the
+       nodes), recorder, state_publisher, teleop, and the fourwd-sim CLI -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>

@@ -43,6 +43,7 @@ setup(
             'controller = fourwd_sim.entry:controller',
             'recorder = fourwd_sim.entry:recorder',
             'driver = fourwd_sim.entry:driver',
+            'path_driver = fourwd_sim.entry:path_driver',
             'state_publisher = fourwd_sim.entry:state_publisher',
             'teleop = fourwd_sim.entry:teleop',
             'closed_loop = fourwd_sim.entry:closed_loop',

@@ -120,8 +120,14 @@ def _cmd_bag_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
+    from .analysis.maneuver_bag import analyze_maneuver_bag, holds_maneuver
     from .analysis.report import write_report
 
+    if holds_maneuver(args.bag):
+        # a procedure's run through the nodes: its values, as fourwd-sim maneuver --ros
+        analyze_maneuver_bag(args.bag, args.out)
+        print(args.out / 'metrics.json')
+        return 0
     path = write_report(args.bag, args.out)
     print(path)
     return 0
@@ -246,12 +252,24 @@ def _cmd_maneuver(args: argparse.Namespace) -> int:
         raise ManeuverError('--find-max-speed: for double-lane-change only')
     if args.max_side_slip_deg is not None and args.name != 'slowly-increasing-steer':
         raise ManeuverError('--max-side-slip-deg: for slowly-increasing-steer only')
-    run = run_maneuver(load_params(args.params), args.name, args.out, args.speed,
-                       args.amplitude, args.amplitude_factor, args.loop, args.surface,
-                       not args.no_scaling, args.ros, args.max_side_slip_deg,
-                       args.find_max_speed)
+    options = (load_params(args.params), args.name, args.speed, args.amplitude,
+               args.amplitude_factor, args.loop, args.surface, not args.no_scaling, args.ros,
+               args.max_side_slip_deg, args.find_max_speed)
+    if args.ros:
+        from .analysis.maneuver import maneuver_plan
+        from .maneuver_ros import run as run_ros
+
+        params, plan = maneuver_plan(*options)
+        named = {k: getattr(args, k) for k in ('params', 'speed', 'amplitude',
+                                               'amplitude_factor', 'surface', 'no_scaling',
+                                               'max_side_slip_deg')}
+        run_ros(params, plan, args.out, {k: (str(v) if isinstance(v, Path) else v)
+                                         for k, v in named.items()},
+                progress=lambda line: print(line, file=sys.stderr))
+    else:
+        p, name, *rest = options
+        run_maneuver(p, name, args.out, *rest)
     print(args.out / 'metrics.json')
-    del run
     return 0
 
 
@@ -333,7 +351,7 @@ def parameters_markdown() -> str:
              '| --- | --- | --- | --- | --- | --- | --- |']
     short = {'simulator': 'sim', 'reference_model': 'ref', 'controller': 'ctrl',
              'recorder': 'rec', 'driver': 'drv', 'state_publisher': 'state',
-             'teleop': 'teleop', 'closed_loop': 'loop'}
+             'teleop': 'teleop', 'closed_loop': 'loop', 'path_driver': 'path'}
     for key, s in ALL_SPECS.items():
         nodes = ', '.join(short[n] for n, specs in NODE_SPECS.items() if s in specs)
         default = 'unset' if s.default is None else f'`{s.default!r}`'
@@ -428,7 +446,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('ros_args', nargs=argparse.REMAINDER, help='--ros-args ...')
     s.set_defaults(func=_cmd_node)
 
-    s = sub.add_parser('analyze', help='plots and report.md from a bag')
+    s = sub.add_parser('analyze', help='plots and report.md from a bag (a maneuver --ros '
+                       "bag: the procedure's metrics.json)")
     s.add_argument('bag', type=Path, help='rosbag2 directory (or its .mcap file)')
     s.add_argument('--out', type=Path, required=True, help='output directory')
     s.set_defaults(func=_cmd_analyze)
@@ -500,7 +519,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--no-scaling', action='store_true',
                    help="the standards' full-size numbers, unscaled")
     s.add_argument('--find-max-speed', action='store_true')
-    s.add_argument('--ros', action='store_true', help='through the nodes (with --loop closed)')
+    s.add_argument('--ros', action='store_true',
+                   help='through the nodes in lockstep (with --loop closed): a bag in '
+                   'DIR/bag, the values from it')
     s.set_defaults(func=_cmd_maneuver)
     s = sub.add_parser('study', help='parameter study on Dask: limits over varied parameters, '
                        'Sobol indices (needs the study extra)')

@@ -22,6 +22,7 @@ NODE_MODULES = {
     'controller': 'fourwd_sim.nodes.controller',
     'recorder': 'fourwd_sim.nodes.recorder',
     'driver': 'fourwd_sim.nodes.driver',
+    'path_driver': 'fourwd_sim.nodes.path_driver',
     'state_publisher': 'fourwd_sim.nodes.state_publisher',
     'teleop': 'fourwd_sim.nodes.teleop',
     'closed_loop': 'fourwd_sim.nodes.closed_loop',
@@ -69,6 +70,7 @@ reference_model = partial(run_node, 'reference_model')
 controller = partial(run_node, 'controller')
 recorder = partial(run_node, 'recorder')
 driver = partial(run_node, 'driver')
+path_driver = partial(run_node, 'path_driver')
 state_publisher = partial(run_node, 'state_publisher')
 teleop = partial(run_node, 'teleop')
 closed_loop = partial(run_node, 'closed_loop')

@@ -14,6 +14,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
+from .core.loop.procedure_driver import quaternion_yaw, yaw_quaternion
 from .core.loop.reference_loop import Target
 from .core.model.vehicle import (DIAG_NAMES, OMEGA_FL, STEERING, VX, VY, WHEEL_NAMES, X, Y, YAW,
                                  YAW_RATE)
@@ -121,14 +122,12 @@ def _deserialize(raw: bytes, kind: type):
 
 def set_yaw(q, yaw_rad: float) -> None:
     """Set a quaternion message to a rotation by ``yaw_rad`` about z (x and y untouched)."""
-    half = 0.5 * yaw_rad
-    q.z = math.sin(half)
-    q.w = math.cos(half)
+    q.z, q.w = yaw_quaternion(yaw_rad)
 
 
 def yaw_of(q) -> float:
     """Return the yaw (rad, about z) of a quaternion message (ZYX Euler angles)."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    return quaternion_yaw(q.x, q.y, q.z, q.w)
 
 
 def diagnostic_array(name: str, level: bytes, message: str, values: dict[str, str],

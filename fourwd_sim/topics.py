@@ -51,6 +51,9 @@ TRACKING_ERROR = 'tracking_error'
 #: The simulator's resolved model parameters (std_msgs/String, YAML of the flat
 #: keys, transient local: a recorder started later still gets them).
 MODEL_PARAMETERS = 'model_parameters'
+#: The procedure ``path_driver`` drives (std_msgs/String, JSON of ``fourwd-sim maneuver``'s
+#: options and plan, transient local): ``fourwd-sim analyze`` takes a maneuver bag by it.
+MANEUVER = 'maneuver'
 
 #: The simulator's reset of one car (std_srvs/Trigger).
 RESET = 'reset'
@@ -81,6 +84,7 @@ TOPIC_TYPES = {
     DRIVER_ACCELERATION: 'std_msgs/msg/Float64',
     DRIVER_INPUT: 'geometry_msgs/msg/Vector3Stamped',
     MODEL_PARAMETERS: 'std_msgs/msg/String',
+    MANEUVER: 'std_msgs/msg/String',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     CLOCK: 'rosgraph_msgs/msg/Clock',
     CMD_VEL: 'geometry_msgs/msg/TwistStamped',
@@ -96,7 +100,7 @@ TOPIC_TYPES = {
 
 
 #: Topics published transient local (latched): recorded with that durability.
-LATCHED_TOPICS = frozenset((MODEL_PARAMETERS, TF_STATIC, ROBOT_DESCRIPTION))
+LATCHED_TOPICS = frozenset((MODEL_PARAMETERS, MANEUVER, TF_STATIC, ROBOT_DESCRIPTION))
 
 
 def car_name(car: str, name: str) -> str:

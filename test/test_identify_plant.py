@@ -6,11 +6,10 @@ from pathlib import Path
 import subprocess
 import sys
 
+from bag_tools import rewrite_bag
 from fourwd_sim.analysis.identify_plant import fit_rolling_resistance, fit_servo
 from fourwd_sim.analysis.validate import read_recording, topic_map
-from fourwd_sim.bag.reader import read_bag
 from fourwd_sim.bag.sensor_run import excitation, Recorded, write_sensor_bag
-from fourwd_sim.bag.writer import BagWriter, TYPESTORE
 from fourwd_sim.params.files import load_params
 from fourwd_sim.params.flat_keys import from_flat, to_flat
 from fourwd_sim.params.sensor_settings import ImuConfig, SensorSuite
@@ -34,18 +33,14 @@ def _truth():
 def _with_steering_noise(src: Path, dst: Path, sigma: float) -> Path:
     """Copy a bag, the measured angle with white noise (a servo's potentiometer)."""
     rng = np.random.default_rng(11)
-    data = read_bag(src)
-    bag = BagWriter(dst)
-    for topic, msgs in data.items():
-        bag.add_topic(topic, msgs[0][1].__msgtype__)
-    for topic, msgs in data.items():
-        for t, m in msgs:
-            if topic.endswith('joint_states'):
-                m.position = m.position.copy()
-                m.position[4] += sigma * rng.normal()
-            bag.write(topic, t, bytes(TYPESTORE.serialize_cdr(m, m.__msgtype__)))
-    bag.close()
-    return dst
+
+    def noisy(topic: str, t: int, m):
+        if topic.endswith('joint_states'):
+            m.position = m.position.copy()
+            m.position[4] += sigma * rng.normal()
+        return m, m.__msgtype__
+
+    return rewrite_bag(src, dst, convert=noisy)
 
 
 @pytest.fixture(scope='module')

@@ -86,7 +86,8 @@ def test_the_steady_gain_is_the_steady_state_solvers(car, tmp_path) -> None:
     (['step-steer', '--speed', '40'], 'outside'),
     (['step-steer', '--amplitude', '1.0'], 'max_steering_angle'),
     (['step-steer', '--ros'], 'needs --loop closed'),
-    (['step-steer', '--ros', '--loop', 'closed'], '--ros: not in this version yet'),
+    (['double-lane-change', '--ros', '--loop', 'closed', '--find-max-speed'],
+     '--find-max-speed bisects offline'),
     (['step-steer', '--find-max-speed'], 'double-lane-change only'),
 ])
 def test_refused_options_name_themselves(tmp_path, args, words) -> None:

@@ -12,10 +12,10 @@ from pathlib import Path
 import subprocess
 import sys
 
+from bag_tools import rewrite_bag
 from fourwd_sim.analysis.validate import SIGNAL_UNITS, validate
-from fourwd_sim.bag.reader import read_bag
 from fourwd_sim.bag.sensor_run import excitation, Recorded, write_sensor_bag
-from fourwd_sim.bag.writer import BagWriter, TYPESTORE
+from fourwd_sim.bag.writer import TYPESTORE
 from fourwd_sim.params.files import default_params, load_params
 from fourwd_sim.params.sensor_settings import ImuConfig, SensorSuite
 import numpy as np
@@ -109,29 +109,7 @@ def _heavier():
 # -- what other tools log ------------------------------------------------------------------
 def _rewrite(src: Path, dst: Path, names: dict[str, str], convert=None, order=None) -> Path:
     """Copy a bag, renaming topics, converting messages, writing in another order."""
-    data = read_bag(src)
-    rows = []
-    types = {}
-    for topic, msgs in data.items():
-        new = names.get(topic, topic)
-        if new is None:
-            continue
-        for t, m in msgs:
-            out = convert(topic, t, m) if convert else (m, m.__msgtype__)
-            if out is None:
-                continue
-            msg, kind = out
-            types[new] = kind
-            rows.append((t, new, TYPESTORE.serialize_cdr(msg, kind)))
-    if order is not None:
-        rows = order(rows)
-    bag = BagWriter(dst)
-    for topic, kind in types.items():
-        bag.add_topic(topic, kind)
-    for t, topic, raw in rows:
-        bag.write(topic, t, bytes(raw))
-    bag.close()
-    return dst
+    return rewrite_bag(src, dst, names, convert, order)
 
 
 def _ackermann_and_joint_efforts(topic: str, t: int, m):

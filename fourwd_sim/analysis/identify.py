@@ -10,13 +10,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from ..errors import FourWDError
-from ..params.flat_keys import to_flat
+from ..params.flat_keys import ros_params_yaml, to_flat
 from ..params.model_params import ModelParams
 
 Z95 = 1.959963984540054
@@ -280,8 +279,6 @@ def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.
 
 def write_params(est: dict[str, Estimate], params: ModelParams, path: Path) -> None:
     """Write a complete parameters file: the car with the estimates (CIs as comments)."""
-    import yaml
-
     flat = to_flat(params)
     lines = ['# identified by fourwd-sim identify (95 % confidence half-widths):']
     for k, e in est.items():
@@ -302,10 +299,5 @@ def write_params(est: dict[str, Estimate], params: ModelParams, path: Path) -> N
             v.cog_to_front_axle * v.cog_to_rear_axle)
         lines.append('# vehicle.yaw_inertia scaled with l_f l_r (not identifiable from '
                      'steady states)')
-    ros: dict[str, dict[str, Any]] = {}
-    for key, value in flat.items():
-        group, _, name = key.partition('.')
-        ros.setdefault(group, {})[name] = value
-    body = yaml.safe_dump({'/**': {'ros__parameters': ros}}, sort_keys=False)
-    text = '\n'.join(lines) + '\n' + body
+    text = '\n'.join(lines) + '\n' + ros_params_yaml(flat)
     path.write_text(text)

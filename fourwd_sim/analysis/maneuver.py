@@ -5,9 +5,10 @@ Dynamic similarity (Froude): lambda = L / 2.7 m (the car's wheelbase over a full
 one); lengths scale by lambda, times and speeds by sqrt(lambda), accelerations by 1.
 Every full-size number of a standard is scaled unless ``--no-scaling``.
 
-This version has the five procedures offline, open loop and ``--loop closed`` (the
-driver's inputs through the reference model and the controller, the nodes' Figure 1
-loop); ``--ros`` is refused by name.
+The five procedures run open loop and ``--loop closed`` (the driver's inputs through the
+reference model and the controller, the nodes' Figure 1 loop), offline here; with
+``--ros`` :mod:`fourwd_sim.maneuver_ros` runs them through the nodes and
+:func:`analyze_bag` takes the values from the bag.
 """
 from __future__ import annotations
 
@@ -18,6 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.loop.procedure_driver import (Course, DLC_PREVIEW_MIN_M, DLC_PREVIEW_S, DriverSpec,
+                                          odom_view, OdomView, ProcedureDriver,
+                                          sine_with_dwell_steering)
 from ..core.loop.scenario import CSV_HEADER, parse_scenario, simulate, trajectory_table
 from ..core.model.vehicle import f as model_f, VX, VY, YAW_RATE
 from ..core.solver.steady import branch_limit, SteadySolver
@@ -306,21 +310,15 @@ def _speed_held(params: ModelParams, speed: float, steering, duration: float,
             np.array(rows_d))
 
 
-def slowly_increasing_steer(params: ModelParams, speed: float, scale: Scale,
-                            max_side_slip_rad: float, loop: str = 'open') -> Run:
+def ramp_stop(params: ModelParams, max_side_slip_rad: float):
     """
-    ISO 4138 constant speed (FMVSS 126's characterisation): steering ramped slowly.
+    Return the slowly increasing steer's end: stop(x, xdot) for each 1 ms state.
 
-    At the road-wheel rate :data:`RAMP_RATE_RAD_S` over the time scale, speed held, until
-    |beta| passes the bound, a_y falls from its maximum by 5 % (the limit passed), or the
-    steering limit. ``loop`` 'closed': the ramp is the driver's steering demand and the
-    speed controller its acceleration demand, through the reference model and controller.
+    |beta| past the bound, or a_y fallen from its maximum by 5 % (the limit passed).
     """
     from ..core.model.vehicle import speed_and_side_slip
 
     veh = params.vehicle
-    rate = RAMP_RATE_RAD_S / scale.time
-    d_max = veh.max_steering_angle if math.isfinite(veh.max_steering_angle) else 0.6
     best = [0.0]
 
     def stop(x: np.ndarray, xd: np.ndarray) -> bool:
@@ -332,21 +330,38 @@ def slowly_increasing_steer(params: ModelParams, speed: float, scale: Scale,
         near_limit = best[0] > 0.5 * params.tyre.peak_mu * veh.gravity
         return abs(beta) > max_side_slip_rad or (near_limit and ay < 0.95 * best[0] - 0.05)
 
-    duration = d_max / rate + 0.5
+    return stop
+
+
+def slowly_increasing_steer(params: ModelParams, speed: float, scale: Scale,
+                            max_side_slip_rad: float, loop: str = 'open') -> Run:
+    """
+    ISO 4138 constant speed (FMVSS 126's characterisation): steering ramped slowly.
+
+    At the road-wheel rate :data:`RAMP_RATE_RAD_S` over the time scale, speed held, until
+    |beta| passes the bound, a_y falls from its maximum by 5 % (the limit passed), or the
+    steering limit. ``loop`` 'closed': the ramp is the driver's steering demand and the
+    speed controller its acceleration demand, through the reference model and controller.
+    """
     if loop == 'closed':
-        rows = closed_loop_run(params, speed, lambda tt: min(rate * tt, d_max), duration,
-                               math.inf, stop)
-        table, ax, ay = _closed_table(params, rows)
-        t, x, delta = rows[0], rows[1], rows[6]
-        header = CLOSED_HEADER
-    else:
-        t, x, u, c, xd = _speed_held(params, speed, lambda tt: min(rate * tt, d_max),
-                                     duration, stop)
-        table, ax, ay = _trajectory_with_accel(params, t, x, u, c, xd)
-        delta = u[:, 0]
-        header = CSV_HEADER + ',ax,ay'
-    return Run('slowly-increasing-steer', table, header,
-               _ramp_metrics(params, x, ay, delta))
+        return run_closed(params, closed_plan(params, 'slowly-increasing-steer', speed, scale,
+                                              max_side_slip_rad=max_side_slip_rad))
+    veh = params.vehicle
+    rate = RAMP_RATE_RAD_S / scale.time
+    d_max = _steering_limit(params)
+    duration = d_max / rate + 0.5
+    t, x, u, c, xd = _speed_held(params, speed, lambda tt: min(rate * tt, d_max),
+                                 duration, ramp_stop(params, max_side_slip_rad))
+    table, ax, ay = _trajectory_with_accel(params, t, x, u, c, xd)
+    del veh, ax
+    return Run('slowly-increasing-steer', table, CSV_HEADER + ',ax,ay',
+               _ramp_metrics(params, x, ay, u[:, 0]))
+
+
+def _steering_limit(params: ModelParams) -> float:
+    """Return the steering limit (rad); 0.6 where the car has none."""
+    d_max = params.vehicle.max_steering_angle
+    return d_max if math.isfinite(d_max) else 0.6
 
 
 def _ramp_metrics(params: ModelParams, x: np.ndarray, ay: np.ndarray,
@@ -392,25 +407,6 @@ SWD_RATIO_TIMES_S = (1.00, 1.75)
 SWD_RATIO_LIMITS = (0.35, 0.20)
 SWD_AFTER_S = 2.5
 SWD_BEFORE_S = 1.0
-
-
-def sine_with_dwell_steering(amplitude: float, freq_hz: float, dwell_s: float):
-    """Return steering(t) from the beginning of steer (t = 0) and the completion time (s)."""
-    quarter = 0.25 / freq_hz
-    end = 1.0 / freq_hz + dwell_s
-
-    def steering(t: float) -> float:
-        if t <= 0.0:
-            return 0.0
-        if t < 3 * quarter:
-            return amplitude * math.sin(2 * math.pi * freq_hz * t)
-        if t < 3 * quarter + dwell_s:
-            return -amplitude
-        if t < end:
-            return amplitude * math.sin(2 * math.pi * freq_hz * (t - dwell_s))
-        return 0.0
-
-    return steering, end
 
 
 def _swd_amplitude(params: ModelParams, speed: float, scale: Scale, factor: float | None,
@@ -553,45 +549,41 @@ def swept_sine(params: ModelParams, speed: float, scale: Scale,
     before it), through the reference model and controller; the response is the car's to
     the driver's demand.
     """
+    if loop == 'closed':
+        return run_closed(params, closed_plan(params, 'swept-sine', speed, scale, amplitude,
+                                              factor))
+    veh = params.vehicle
+    spec = closed_plan(params, 'swept-sine', speed, scale, amplitude, factor).spec
+    steer = ProcedureDriver(spec).steering
+    t0, length = spec.start_s, spec.length_s
+    tau0 = veh.rolling_resistance * veh.mass * veh.gravity * params.front_static_radius / 4
+    inputs = [{'t': 0.0, 'steering': 0.0, 'torques': [tau0] * 4}]
+    n = int(round((t0 + length) / 1e-3))
+    for k in range(int(round(t0 / 1e-3)) + 1, n + 1):
+        inputs.append({'t': round(k * 1e-3, 9),
+                       'steering': steer(OdomView(k * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))})
+    sc = parse_scenario({'initial_speed': speed, 'duration': t0 + length + 0.5,
+                         'output_rate': 1000.0, 'inputs': inputs}, 'swept-sine')
+    tr = simulate(params, sc)
+    table = trajectory_table(tr)
+    ax, ay = body_accelerations(tr.x, tr.u, params)
+    cols = CSV_HEADER.split(',')
+    t = table[:, 0]
+    steer_in, r_all = table[:, cols.index('steering')], table[:, cols.index('yaw_rate')]
+    table = np.column_stack([table, ax, ay])
+    return Run('swept-sine', table, CSV_HEADER + ',ax,ay',
+               sweep_metrics(params, spec, t, steer_in, r_all, ay))
+
+
+def sweep_metrics(params: ModelParams, spec: DriverSpec, t: np.ndarray, steering: np.ndarray,
+                  r: np.ndarray, ay: np.ndarray) -> dict:
+    """ISO 7401 frequency response (H1, coherent points) of a sweep's steering, r and a_y."""
     from scipy.signal import coherence, csd, welch
 
-    veh = params.vehicle
-    delta = _step_amplitude(params, speed, amplitude, factor)
-    f0, f1 = (f / scale.time for f in SWEEP_HZ)
-    length = SWEEP_S * scale.time
-    t0 = SWEEP_BEFORE_S * scale.time
-    k_rate = (f1 - f0) / length
-
-    def steer(t: float) -> float:
-        tau = t - t0
-        if tau <= 0.0 or tau >= length:
-            return 0.0
-        return delta * math.sin(2 * math.pi * (f0 * tau + 0.5 * k_rate * tau * tau))
-
-    if loop == 'closed':
-        rows = closed_loop_run(params, speed, steer, t0 + length + 0.5, t0)
-        table, ax, ay = _closed_table(params, rows)
-        header = CLOSED_HEADER
-        t, steer_in, r_all = rows[0], rows[6], rows[1][:, YAW_RATE]
-    else:
-        tau0 = veh.rolling_resistance * veh.mass * veh.gravity * params.front_static_radius / 4
-        inputs = [{'t': 0.0, 'steering': 0.0, 'torques': [tau0] * 4}]
-        n = int(round((t0 + length) / 1e-3))
-        for k in range(int(round(t0 / 1e-3)) + 1, n + 1):
-            inputs.append({'t': round(k * 1e-3, 9), 'steering': steer(k * 1e-3)})
-        sc = parse_scenario({'initial_speed': speed, 'duration': t0 + length + 0.5,
-                             'output_rate': 1000.0, 'inputs': inputs}, 'swept-sine')
-        tr = simulate(params, sc)
-        table = trajectory_table(tr)
-        ax, ay = body_accelerations(tr.x, tr.u, params)
-        cols = CSV_HEADER.split(',')
-        t = table[:, 0]
-        steer_in, r_all = table[:, cols.index('steering')], table[:, cols.index('yaw_rate')]
-        table = np.column_stack([table, ax, ay])
-        header = CSV_HEADER + ',ax,ay'
+    f0, f1, t0, length = spec.f0_hz, spec.f1_hz, spec.start_s, spec.length_s
     sel = (t > t0) & (t < t0 + length)
-    d_in = steer_in[sel]
-    r_out = r_all[sel]
+    d_in = steering[sel]
+    r_out = r[sel]
     ay_out = ay[sel]
     fs, nper = 1000.0, int(round(4.0 * 1000.0 / f0))      # 4 periods of the lowest frequency
     nper = min(nper, int(np.count_nonzero(sel)) // 4)
@@ -602,79 +594,31 @@ def swept_sine(params: ModelParams, speed: float, scale: Scale,
     keep = (freq >= f0) & (freq <= f1) & (coh >= SWEEP_COHERENCE)
     h_r, h_a = pxr[keep] / pxx[keep], pxa[keep] / pxx[keep]     # H1
     f_k = freq[keep]
-    lin_r, lin_a = linear_frequency_response(params, speed, f_k)
+    lin_r, lin_a = linear_frequency_response(params, spec.speed_m_s, f_k)
     gain = np.abs(h_r)
     bandwidth = None
     if gain.size:
         below = np.nonzero(gain < gain[0] / math.sqrt(2.0))[0]
         bandwidth = float(f_k[below[0]]) if below.size else None
-    metrics = {'frequency_hz': f_k.tolist(), 'yaw_rate_gain_1_s': gain.tolist(),
-               'yaw_rate_phase_deg': np.degrees(np.angle(h_r)).tolist(),
-               'lateral_acceleration_gain_m_s2_per_rad': np.abs(h_a).tolist(),
-               'linear_model_yaw_rate_gain_1_s': np.abs(lin_r).tolist(),
-               'linear_model_yaw_rate_phase_deg': np.degrees(np.angle(lin_r)).tolist(),
-               'linear_model_lateral_acceleration_gain_m_s2_per_rad': np.abs(lin_a).tolist(),
-               'yaw_rate_bandwidth_hz': bandwidth, 'steering_amplitude_rad': delta}
-    return Run('swept-sine', table, header, metrics)
+    return {'frequency_hz': f_k.tolist(), 'yaw_rate_gain_1_s': gain.tolist(),
+            'yaw_rate_phase_deg': np.degrees(np.angle(h_r)).tolist(),
+            'lateral_acceleration_gain_m_s2_per_rad': np.abs(h_a).tolist(),
+            'linear_model_yaw_rate_gain_1_s': np.abs(lin_r).tolist(),
+            'linear_model_yaw_rate_phase_deg': np.degrees(np.angle(lin_r)).tolist(),
+            'linear_model_lateral_acceleration_gain_m_s2_per_rad': np.abs(lin_a).tolist(),
+            'yaw_rate_bandwidth_hz': bandwidth, 'steering_amplitude_rad': spec.amplitude_rad}
 
 
-#: ISO 3888-2, full size (m): section lengths (lane 1, transition, lane 3, transition,
-#: lane 5) and the absolute constants of the lane widths and the offset.
-DLC_SECTIONS_M = (12.0, 13.5, 11.0, 12.5, 12.0)
-DLC_OFFSET_M = 1.0
-#: The driver model: pure pursuit of the lanes' centre line, looking ahead
-#: max(DLC_PREVIEW_S v, DLC_PREVIEW_MIN_M lambda) along it.
-DLC_PREVIEW_S, DLC_PREVIEW_MIN_M = 0.15, 1.5
-DLC_RUN_IN_M = 10.0                  # full size, straight before the course
+#: ISO 3888-2, full size (m): the straight before the course; the bisection's step.
+DLC_RUN_IN_M = 10.0
 DLC_SPEED_STEP_M_S = 0.05
 
 
-@dataclass(frozen=True)
-class Course:
-    """The ISO 3888-2 lanes at model scale: x from the course entry, lane edges in y (m)."""
+def course_of(params: ModelParams, scale: Scale) -> Course:
+    """Return the ISO 3888-2 course for the car's own width W (track plus tyre, unscaled)."""
+    from ..description import WHEEL_WIDTH_M
 
-    starts: tuple[float, ...]          # x of each section's start, and the end
-    lanes: tuple[tuple[float, float], ...]   # (y_right, y_left) of sections 1, 3, 5
-
-    @classmethod
-    def of(cls, params: ModelParams, scale: Scale) -> 'Course':
-        """Return the course for the car's own width W (unscaled; the rest scaled)."""
-        from ..description import WHEEL_WIDTH_M
-
-        w = params.vehicle.track_width + WHEEL_WIDTH_M
-        c = scale.length
-        w1 = 1.1 * w + 0.25 * c
-        w3 = w + 1.0 * c
-        w5 = max(1.3 * w + 0.25 * c, 3.0 * c)
-        lane1 = (-w1 / 2, w1 / 2)
-        lane3 = (w1 / 2 + DLC_OFFSET_M * c, w1 / 2 + DLC_OFFSET_M * c + w3)
-        lane5 = (-w1 / 2, -w1 / 2 + w5)
-        starts = np.concatenate([[0.0], np.cumsum(DLC_SECTIONS_M) * c])
-        return cls(tuple(float(x) for x in starts), (lane1, lane3, lane5))
-
-    def centre(self, x: float) -> float:
-        """Return the centre line's y at x: lane centres, cosine blends in the transitions."""
-        ys = [0.5 * (a + b) for a, b in self.lanes]
-        s = self.starts
-        if x <= s[1]:
-            return ys[0]
-        if x < s[2]:
-            w = (x - s[1]) / (s[2] - s[1])
-            return ys[0] + (ys[1] - ys[0]) * 0.5 * (1 - math.cos(math.pi * w))
-        if x <= s[3]:
-            return ys[1]
-        if x < s[4]:
-            w = (x - s[3]) / (s[4] - s[3])
-            return ys[1] + (ys[2] - ys[1]) * 0.5 * (1 - math.cos(math.pi * w))
-        return ys[2]
-
-    def lane_at(self, x: float) -> tuple[float, float] | None:
-        """Return the lane edges (y_right, y_left) where x is in a lane, else None."""
-        s = self.starts
-        for k, (lo, hi) in zip((0, 2, 4), ((s[0], s[1]), (s[2], s[3]), (s[4], s[5]))):
-            if lo <= x <= hi:
-                return self.lanes[k // 2]
-        return None
+    return Course.of(params.vehicle.track_width + WHEEL_WIDTH_M, scale.length)
 
 
 def _footprint(params: ModelParams, x: float, y: float, yaw: float) -> np.ndarray:
@@ -688,26 +632,6 @@ def _footprint(params: ModelParams, x: float, y: float, yaw: float) -> np.ndarra
     c, s_ = math.cos(yaw), math.sin(yaw)
     pts = [(front, half), (front, -half), (rear, half), (rear, -half)]
     return np.array([(x + c * px - s_ * py, y + s_ * px + c * py) for px, py in pts])
-
-
-def _pursuit(params: ModelParams, course: Course, run_in: float, scale: Scale):
-    """Return the driver model's steering(x) (rad): pure pursuit of the centre line."""
-    from ..core.model.vehicle import X, Y, YAW
-
-    veh = params.vehicle
-    d_max = veh.max_steering_angle if math.isfinite(veh.max_steering_angle) else 0.6
-
-    def steering(st: np.ndarray) -> float:
-        cx0 = st[X] - run_in
-        v = math.hypot(st[VX], st[VY])
-        look = max(DLC_PREVIEW_S * v, DLC_PREVIEW_MIN_M * scale.length)
-        # the point `look` ahead on the centre line, in the car's frame
-        dx, dy = look, course.centre(cx0 + look) - st[Y]
-        alpha = math.atan2(dy, dx) - st[YAW]
-        delta = math.atan2(2.0 * veh.wheelbase * math.sin(alpha), math.hypot(dx, dy))
-        return min(max(delta, -d_max), d_max)
-
-    return steering
 
 
 def _dlc_verdict(params: ModelParams, course: Course, run_in: float,
@@ -742,19 +666,15 @@ def double_lane_change_run(params: ModelParams, speed: float, scale: Scale,
     from ..core.loop.stepping import SteppingSession
     from ..core.model.vehicle import X
 
-    veh = params.vehicle
-    course = Course.of(params, scale)
-    run_in = DLC_RUN_IN_M * scale.length
-    end_x = course.starts[-1]
-    driver = _pursuit(params, course, run_in, scale)
-    limit_s = 10.0 * (end_x + run_in) / max(speed, 0.1)
+    plan = closed_plan(params, 'double-lane-change', speed, scale)
     if loop == 'closed':
-        rows_t = closed_loop_run(params, speed, lambda t, x: driver(x), limit_s,
-                                 run_in / max(speed, 0.1),
-                                 lambda x, xd: x[X] - run_in >= end_x)
-        rows = dict(zip(('t', 'x', 'u', 'c', 'xd', 'ref', 'demand'), rows_t))
-        return {'metrics': _dlc_verdict(params, course, run_in, rows['x']), 'rows': rows,
-                'course': course}
+        rows = closed_loop_run(params, plan)
+        return {'metrics': closed_metrics(params, plan, rows), 'rows': rows, 'plan': plan}
+    veh = params.vehicle
+    spec = plan.spec
+    driver = ProcedureDriver(spec)
+    assert driver.course is not None
+    end_x = driver.course.starts[-1]
     dt = 1e-3
     session = SteppingSession(params, dt, speed, 10.0)
     tau0 = veh.rolling_resistance * veh.mass * veh.gravity * params.front_static_radius / 4
@@ -763,10 +683,10 @@ def double_lane_change_run(params: ModelParams, speed: float, scale: Scale,
     while True:
         t = k * dt
         st = session.state(0)
-        cx0 = st[X] - run_in                        # along the course, from its entry
-        if cx0 >= end_x or t > limit_s:
+        cx0 = st[X] - spec.run_in_m                 # along the course, from its entry
+        if cx0 >= end_x or t > plan.duration_s:
             break
-        session.set_steering(0, driver(st))
+        session.set_steering(0, driver.steering(odom_view(t, st)))
         session.set_torques(0, [tau0 if cx0 < 0.0 else 0.0] * 4, session.time_s)
         lists['t'].append(t)
         lists['x'].append(st.copy())
@@ -776,8 +696,16 @@ def double_lane_change_run(params: ModelParams, speed: float, scale: Scale,
         session.advance_to(t + dt)
         k += 1
     rows = {key: np.array(v) for key, v in lists.items()}
-    return {'metrics': _dlc_verdict(params, course, run_in, rows['x']), 'rows': rows,
-            'course': course}
+    return {'metrics': _dlc_metrics(params, plan, rows['x']), 'rows': rows, 'plan': plan}
+
+
+def _dlc_metrics(params: ModelParams, plan: 'ClosedPlan', x: np.ndarray) -> dict:
+    """Return the lane change's verdict and peaks, and say which driver model steered."""
+    spec = plan.spec
+    metrics = _dlc_verdict(params, Course.of(spec.width_m, spec.scale_length), spec.run_in_m, x)
+    metrics['driver_model'] = ("pure pursuit of the lanes' centre line, preview "
+                               f'max({DLC_PREVIEW_S:g} s x v, {DLC_PREVIEW_MIN_M:g} m scaled)')
+    return metrics
 
 
 def double_lane_change(params: ModelParams, speed: float, scale: Scale,
@@ -786,89 +714,146 @@ def double_lane_change(params: ModelParams, speed: float, scale: Scale,
     out = double_lane_change_run(params, speed, scale, loop)
     metrics = dict(out['metrics'])
     if find_max_speed:
-        lo, hi = 0.0, params.reference.max_speed
-        probe = speed
-        while hi - lo > DLC_SPEED_STEP_M_S:
-            ok = double_lane_change_run(params, probe, scale, loop)['metrics']['passed']
-            lo, hi = (probe, hi) if ok else (lo, probe)
-            probe = 0.5 * (lo + hi)
-        metrics['max_passed_speed_m_s'] = lo if lo > 0.0 else None
+        metrics['max_passed_speed_m_s'] = max_passed_speed(params, speed, scale, loop)
     rows = out['rows']
-    metrics['driver_model'] = ("pure pursuit of the lanes' centre line, preview "
-                               f'max({DLC_PREVIEW_S:g} s x v, {DLC_PREVIEW_MIN_M:g} m scaled)')
     if loop == 'closed':
-        table, _, _ = _closed_table(params, tuple(rows[k] for k in (
-            't', 'x', 'u', 'c', 'xd', 'ref', 'demand')))
+        table, _, _ = _closed_table(params, rows)
         return Run('double-lane-change', table, CLOSED_HEADER, metrics)
     recorded = (rows[k] for k in ('t', 'x', 'u', 'c', 'xd'))
     table, _, _ = _trajectory_with_accel(params, *recorded)
     return Run('double-lane-change', table, CSV_HEADER + ',ax,ay', metrics)
 
 
-class _Driver:
-    """The procedure's driver for the Figure 1 loop: steering(t), a speed controller before."""
-
-    def __init__(self, steering, session, speed: float, hold_until_s: float) -> None:
-        self.steering, self.session = steering, session
-        self.speed, self.hold_until_s = speed, hold_until_s
-        self.demand = 0.0
-
-    def at(self, t: float) -> tuple[float, float]:
-        """Return (steering demand, rad; acceleration demand, m/s^2) at t."""
-        x = self.session.state(0)
-        accel = 0.0
-        if t < self.hold_until_s:            # the speed held, then no demand from here on
-            accel = DRIVER_SPEED_GAIN * (self.speed - math.hypot(x[VX], x[VY]))
-        self.demand = self.steering(t, x)
-        return self.demand, accel
+def max_passed_speed(params: ModelParams, speed: float, scale: Scale,
+                     loop: str = 'open') -> float | None:
+    """Bisect the highest passing entry speed (m/s, to 0.05 m/s) from ``speed`` on."""
+    lo, hi = 0.0, params.reference.max_speed
+    probe = speed
+    while hi - lo > DLC_SPEED_STEP_M_S:
+        ok = double_lane_change_run(params, probe, scale, loop)['metrics']['passed']
+        lo, hi = (probe, hi) if ok else (lo, probe)
+        probe = 0.5 * (lo + hi)
+    return lo if lo > 0.0 else None
 
 
-#: The closed-loop procedures' speed controller before the steer (1/s on the speed error).
-DRIVER_SPEED_GAIN = 2.0
+# -- the Figure 1 loop: the procedures through the reference model and the controller ---
+
+#: The loop's period (the nodes' default rate, 100 Hz) and the physics step, s.
+LOOP_PERIOD_S, PHYSICS_DT_S = 0.01, 1e-3
+#: Recorded at every physics step: time, state, achieved input, command, xdot, the
+#: reference in force (as the controller reads it) and the driver's steering demand.
+ROW_KEYS = ('t', 'x', 'u', 'c', 'xd', 'ref', 'demand')
 
 
-def closed_loop_run(params: ModelParams, speed: float, steering, duration: float,
-                    hold_until_s: float, stop=None) -> tuple[np.ndarray, ...]:
-    """
-    Drive the Figure 1 loop (reference model, controller, car; the nodes' defaults).
+@dataclass(frozen=True)
+class ClosedPlan:
+    """A procedure through the Figure 1 loop: its driver, length (s), scale and end rule."""
 
-    steering(t) (or steering(t, state) for a driver that looks) and the speed controller
-    (until ``hold_until_s``) are the driver's inputs of the reference model; the
-    controller decides the wheels; stop(x, xdot) ends the run early. Sampled at every 1 ms
-    physics step: t, state, achieved input, command, xdot, the reference (v_r, beta_r,
-    r_r) in force, and the driver's steering demand.
-    """
-    import inspect
+    spec: DriverSpec
+    duration_s: float
+    scale: Scale
+    max_side_slip_rad: float = math.radians(5.0)
 
-    if len(inspect.signature(steering).parameters) == 1:
-        timed = steering
-        steering = lambda t, x: timed(t)  # noqa: E731 - the time-only drivers
-    from ..core.loop.figure1 import Figure1Loop, LoopCar
-    from ..core.loop.stepping import SteppingSession
-    from ..params.controller_gains import ControllerConfig
+    @property
+    def name(self) -> str:
+        """Return the procedure's name."""
+        return self.spec.maneuver
+
+    def stop(self, params: ModelParams):
+        """Return the run's end rule, a predicate of (x, xdot); None: it runs its duration."""
+        from ..core.model.vehicle import X
+
+        if self.name == 'slowly-increasing-steer':
+            return ramp_stop(params, self.max_side_slip_rad)
+        if self.name == 'double-lane-change':
+            end_x = Course.of(self.spec.width_m, self.spec.scale_length).starts[-1]
+            run_in = self.spec.run_in_m
+            return lambda x, xd: x[X] - run_in >= end_x
+        return None
+
+    def to_dict(self) -> dict:
+        """Return the plan as JSON-ready data (what the ``maneuver`` topic carries)."""
+        return {'driver': self.spec.to_dict(), 'duration_s': self.duration_s,
+                'scale': {'length': self.scale.length, 'time': self.scale.time,
+                          'speed': self.scale.speed},
+                'max_side_slip_rad': self.max_side_slip_rad}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> 'ClosedPlan':
+        """Return the plan of :meth:`to_dict`'s data; :class:`ManeuverError` naming a bad key."""
+        try:
+            sc = d['scale']
+            return cls(DriverSpec.from_dict(d['driver']), float(d['duration_s']),
+                       Scale(float(sc['length']), float(sc['time']), float(sc['speed'])),
+                       float(d['max_side_slip_rad']))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ManeuverError(f'maneuver: not a procedure plan ({type(exc).__name__}: '
+                                f'{exc})') from None
+
+
+def closed_plan(params: ModelParams, name: str, speed: float, scale: Scale,
+                amplitude: float | None = None, factor: float | None = None,
+                max_side_slip_rad: float = math.radians(5.0)) -> ClosedPlan:
+    """Return the procedure's driver, resolved to numbers, and how long it runs."""
+    veh = params.vehicle
+    d_max = _steering_limit(params)
+    if name == 'step-steer':
+        t0 = STEP_START_S * scale.time
+        spec = DriverSpec(name, speed, t0, start_s=t0,
+                          amplitude_rad=_step_amplitude(params, speed, amplitude, factor),
+                          rise_s=STEP_RISE_S * scale.time)
+        duration = t0 + STEP_AFTER_S * scale.time
+    elif name == 'slowly-increasing-steer':
+        rate = RAMP_RATE_RAD_S / scale.time
+        spec = DriverSpec(name, speed, math.inf, rate_rad_s=rate, max_steering_rad=d_max)
+        duration = d_max / rate + 0.5
+    elif name == 'swept-sine':
+        t0, length = SWEEP_BEFORE_S * scale.time, SWEEP_S * scale.time
+        f0, f1 = (f / scale.time for f in SWEEP_HZ)
+        spec = DriverSpec(name, speed, t0, start_s=t0,
+                          amplitude_rad=_step_amplitude(params, speed, amplitude, factor),
+                          f0_hz=f0, f1_hz=f1, length_s=length)
+        duration = t0 + length + 0.5
+    elif name == 'sine-with-dwell':
+        t_bos = SWD_BEFORE_S * scale.time
+        freq, dwell = SWD_FREQ_HZ / scale.time, SWD_DWELL_S * scale.time
+        spec = DriverSpec(name, speed, t_bos, start_s=t_bos,
+                          amplitude_rad=_swd_amplitude(params, speed, scale, factor, amplitude),
+                          freq_hz=freq, dwell_s=dwell)
+        duration = t_bos + 1.0 / freq + dwell + SWD_AFTER_S * scale.time
+    elif name == 'double-lane-change':
+        from ..description import WHEEL_WIDTH_M
+
+        run_in = DLC_RUN_IN_M * scale.length
+        spec = DriverSpec(name, speed, run_in / max(speed, 0.1),
+                          width_m=veh.track_width + WHEEL_WIDTH_M, scale_length=scale.length,
+                          run_in_m=run_in, max_steering_rad=d_max, wheelbase_m=veh.wheelbase)
+        end_x = Course.of(spec.width_m, scale.length).starts[-1]
+        duration = 10.0 * (end_x + run_in) / max(speed, 0.1)
+    else:
+        raise ManeuverError(f"unknown maneuver {name!r}; known: {', '.join(NAMES)}")
+    return ClosedPlan(spec, duration, scale, max_side_slip_rad)
+
+
+def loop_settings() -> dict:
+    """Return the node settings the loop runs with: ``closed_loop``'s defaults (the nodes')."""
     from ..params.node_settings import NODE_SPECS
 
-    d = {sp.key: sp.default for sp in NODE_SPECS['closed_loop']}
-    period = 0.01
-    session = SteppingSession(params, 1e-3, speed, d['command_timeout_s'])
-    car = LoopCar(params, ControllerConfig(), 0, speed, period, d['driver_timeout_s'],
-                  d['driver_timeout_deceleration'], d['max_acceleration'], 1.0 / period,
-                  d['reference_timeout_s'])
-    driver = _Driver(steering, session, speed, hold_until_s)
-    loop = Figure1Loop(session, [car], period, driver)
-    rows: dict[str, list] = {k: [] for k in ('t', 'x', 'u', 'c', 'xd', 'ref', 'demand')}
-    ref = (speed, 0.0, 0.0)
-    done = False
-    while loop.t < duration - 1e-9 and not done:
-        t_k, (sample,) = loop.references()
-        if sample is not None:
-            ref = (sample.v_r, sample.beta_r, sample.r_r)
-        car.close(session, sample, t_k)
-        demand = driver.demand
-        for j in range(int(round(period / 1e-3))):
+    return {sp.key: sp.default for sp in NODE_SPECS['closed_loop']}
+
+
+class _Rows:
+    """The 1 ms rows of a closed-loop run (:data:`ROW_KEYS`)."""
+
+    def __init__(self) -> None:
+        self.lists: dict[str, list] = {k: [] for k in ROW_KEYS}
+
+    def period(self, session, ref: tuple, demand: float, stop) -> bool:
+        """Record and integrate one period's physics steps; True when ``stop`` ends the run."""
+        for _ in range(int(round(LOOP_PERIOD_S / PHYSICS_DT_S))):
             if stop is not None and stop(session.state(0), session.derivative(0)):
-                done = True
-                break
+                return True
+            rows = self.lists
             rows['t'].append(session.time_s)
             rows['x'].append(session.state(0).copy())
             rows['u'].append(session.achieved_input(0).copy())
@@ -876,57 +861,138 @@ def closed_loop_run(params: ModelParams, speed: float, steering, duration: float
             rows['xd'].append(session.derivative(0).copy())
             rows['ref'].append(ref)
             rows['demand'].append(demand)
-            session.advance_to(session.time_s + 1e-3)
+            session.advance_to(session.time_s + PHYSICS_DT_S)
+        return False
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.array(v) for k, v in self.lists.items()}
+
+
+class _LoopDriver:
+    """The plan's driver as the loop's script: it answers the session's state at t."""
+
+    def __init__(self, spec: DriverSpec, session) -> None:
+        self.driver, self.session = ProcedureDriver(spec), session
+        self.demand = 0.0
+
+    def at(self, t: float) -> tuple[float, float]:
+        steering, accel = self.driver.at(odom_view(t, self.session.state(0)))
+        self.demand = steering
+        return steering, accel
+
+
+def closed_loop_run(params: ModelParams, plan: ClosedPlan) -> dict[str, np.ndarray]:
+    """
+    Drive the Figure 1 loop (reference model, controller, car; the nodes' defaults).
+
+    The plan's driver answers each state at the loop's period with the reference model's
+    inputs; the controller decides the wheels; the plan's end rule may end the run early.
+    The rows (:data:`ROW_KEYS`) at every 1 ms physics step.
+    """
+    from ..core.loop.figure1 import as_transmitted, Figure1Loop, LoopCar
+    from ..core.loop.stepping import SteppingSession
+    from ..params.controller_gains import ControllerConfig
+
+    d = loop_settings()
+    speed = plan.spec.speed_m_s
+    session = SteppingSession(params, PHYSICS_DT_S, speed, d['command_timeout_s'])
+    car = LoopCar(params, ControllerConfig(), 0, speed, LOOP_PERIOD_S, d['driver_timeout_s'],
+                  d['driver_timeout_deceleration'], d['max_acceleration'],
+                  1.0 / LOOP_PERIOD_S, d['reference_timeout_s'])
+    driver = _LoopDriver(plan.spec, session)
+    loop = Figure1Loop(session, [car], LOOP_PERIOD_S, driver)
+    rows, stop = _Rows(), plan.stop(params)
+    ref = (speed, 0.0, 0.0)
+    while loop.t < plan.duration_s - 1e-9:
+        t_k, (sample,) = loop.references()
+        if sample is not None:
+            ref = as_transmitted(sample)
+        car.close(session, sample, t_k)
+        if rows.period(session, ref, driver.demand, stop):
+            break
         loop.advance()
-    return tuple(np.array(rows[k]) for k in ('t', 'x', 'u', 'c', 'xd', 'ref', 'demand'))
+    return rows.arrays()
 
 
-def _closed_table(params: ModelParams, rows: tuple) -> tuple[np.ndarray, np.ndarray,
-                                                             np.ndarray]:
-    t, x, u, c, xd, ref, _ = rows
-    table, ax, ay = _trajectory_with_accel(params, t, x, u, c, xd)
-    return np.column_stack([table, ref]), ax, ay
+@dataclass(frozen=True)
+class Answer:
+    """What one period of a recorded run held: the command and what the loop read."""
+
+    t_s: float
+    steering_rad: float
+    torques_nm: tuple[float, float, float, float]
+    ref: tuple[float, float, float]       #: v_r, beta_r, r_r as the controller read them
+    demand_rad: float                      #: the driver's steering demand
+
+
+def replay_closed(params: ModelParams, plan: ClosedPlan,
+                  answers: list[Answer]) -> tuple[dict[str, np.ndarray], np.ndarray, bool]:
+    """
+    Integrate a recorded closed-loop run again from its commands, at every physics step.
+
+    The car starts as the loop's did; each period's command acts from its state's time,
+    as the lockstep simulator applies it. Returns the rows (:data:`ROW_KEYS`), the state
+    at each answered time (n, NX), for checking against the recording, and whether the
+    plan's end rule ended the run (else the plan's duration or the answers did).
+    """
+    from ..core.loop.stepping import SteppingSession
+
+    d = loop_settings()
+    session = SteppingSession(params, PHYSICS_DT_S, plan.spec.speed_m_s, d['command_timeout_s'])
+    rows, stop = _Rows(), plan.stop(params)
+    at_answers = []
+    for a in answers:
+        if a.t_s >= plan.duration_s - 1e-9:
+            break
+        at_answers.append(session.state(0).copy())
+        session.set_steering(0, a.steering_rad)
+        session.set_torques(0, list(a.torques_nm), session.time_s)
+        if rows.period(session, a.ref, a.demand_rad, stop):
+            return rows.arrays(), np.array(at_answers), True
+    return rows.arrays(), np.array(at_answers), False
+
+
+def closed_metrics(params: ModelParams, plan: ClosedPlan, rows: dict[str, np.ndarray]) -> dict:
+    """Return the procedure's values from a closed-loop run's rows (offline or replayed)."""
+    from ..core.model.vehicle import X, Y, YAW
+
+    t, x, xd, demand = rows['t'], rows['x'], rows['xd'], rows['demand']
+    spec, scale = plan.spec, plan.scale
+    ay = xd[:, VY] + x[:, YAW_RATE] * x[:, VX]
+    r = x[:, YAW_RATE]
+    if plan.name == 'step-steer':
+        return step_metrics(t, demand, r, ay, plan.duration_s - STEADY_S * scale.time)
+    if plan.name == 'slowly-increasing-steer':
+        return _ramp_metrics(params, x, ay, demand)
+    if plan.name == 'swept-sine':
+        return sweep_metrics(params, spec, t, demand, r, ay)
+    if plan.name == 'sine-with-dwell':
+        end = 1.0 / spec.freq_hz + spec.dwell_s
+        metrics = swd_metrics(t, demand, r, x[:, X], x[:, Y], x[0, YAW], spec.start_s,
+                              spec.start_s + end, scale)
+        metrics['steering_amplitude_rad'] = spec.amplitude_rad
+        metrics['amplitude_series'] = 'one run (the FMVSS amplitude series is out of scope)'
+        return metrics
+    return _dlc_metrics(params, plan, x)
+
+
+def _closed_table(params: ModelParams, rows: dict[str, np.ndarray]) -> tuple[
+        np.ndarray, np.ndarray, np.ndarray]:
+    table, ax, ay = _trajectory_with_accel(params, *(rows[k] for k in ('t', 'x', 'u', 'c',
+                                                                       'xd')))
+    return np.column_stack([table, rows['ref']]), ax, ay
 
 
 CLOSED_HEADER = CSV_HEADER + ',ax,ay,v_r,beta_r,r_r'
 
 
-def step_steer_closed(params: ModelParams, speed: float, scale: Scale,
-                      amplitude: float | None = None, factor: float | None = None) -> Run:
-    """ISO 7401 step through the reference model and controller: the driver's steering."""
-    delta = _step_amplitude(params, speed, amplitude, factor)
-    t0, rise = STEP_START_S * scale.time, STEP_RISE_S * scale.time
-    duration = t0 + STEP_AFTER_S * scale.time
-
-    def steering(t: float) -> float:
-        return 0.0 if t <= t0 else delta * min((t - t0) / rise, 1.0)
-
-    rows = closed_loop_run(params, speed, steering, duration, t0)
-    table, _, ay = _closed_table(params, rows)
-    metrics = step_metrics(rows[0], rows[6], rows[1][:, YAW_RATE], ay,
-                           duration - STEADY_S * scale.time)
-    return Run('step-steer', table, CLOSED_HEADER, metrics)
-
-
-def sine_with_dwell_closed(params: ModelParams, speed: float, scale: Scale,
-                           factor: float | None = None,
-                           amplitude: float | None = None) -> Run:
-    """FMVSS 126 through the reference model and controller (the ESC's test)."""
-    from ..core.model.vehicle import X, Y, YAW
-
-    amplitude = _swd_amplitude(params, speed, scale, factor, amplitude)
-    steer, end = sine_with_dwell_steering(amplitude, SWD_FREQ_HZ / scale.time,
-                                          SWD_DWELL_S * scale.time)
-    t_bos = SWD_BEFORE_S * scale.time
-    duration = t_bos + end + SWD_AFTER_S * scale.time
-    rows = closed_loop_run(params, speed, lambda t: steer(t - t_bos), duration, t_bos)
+def run_closed(params: ModelParams, plan: ClosedPlan,
+               rows: dict[str, np.ndarray] | None = None) -> Run:
+    """Run the procedure through the Figure 1 loop (``rows``: those of a replayed run)."""
+    if rows is None:
+        rows = closed_loop_run(params, plan)
     table, _, _ = _closed_table(params, rows)
-    t, x = rows[0], rows[1]
-    metrics = swd_metrics(t, rows[6], x[:, YAW_RATE], x[:, X], x[:, Y], x[0, YAW], t_bos,
-                          t_bos + end, scale)
-    metrics['steering_amplitude_rad'] = amplitude
-    metrics['amplitude_series'] = 'one run (the FMVSS amplitude series is out of scope)'
-    return Run('sine-with-dwell', table, CLOSED_HEADER, metrics)
+    return Run(plan.name, table, CLOSED_HEADER, closed_metrics(params, plan, rows))
 
 
 #: The procedures with ``--loop closed`` in this version.
@@ -945,8 +1011,6 @@ def check_options(params: ModelParams, name: str, speed: float | None, loop: str
         raise ManeuverError('--amplitude and --amplitude-factor: give one of them')
     if ros and loop == 'open':
         raise ManeuverError('--ros runs the loop through the nodes: it needs --loop closed')
-    if ros:
-        raise ManeuverError('--ros: not in this version yet (offline only)')
     if loop == 'closed' and name not in CLOSED_BUILT:
         raise ManeuverError(f'--loop closed: not in this version yet for {name} (it has: '
                             f"{', '.join(CLOSED_BUILT)})")
@@ -962,28 +1026,66 @@ def run_maneuver(params: ModelParams, name: str, out: Path, speed: float | None 
                  loop: str = 'open', surface: str | None = None, scaled: bool = True,
                  ros: bool = False, max_side_slip_deg: float | None = None,
                  find_max_speed: bool = False) -> Run:
-    """Run one procedure; write trajectory.csv, metrics.json and report.md into ``out``."""
+    """
+    Run one procedure offline; write trajectory.csv, metrics.json and report.md into ``out``.
+
+    ``ros`` only checks the options: :func:`fourwd_sim.maneuver_ros.run` runs the nodes.
+    """
+    params, plan = maneuver_plan(params, name, speed, amplitude, factor, loop, surface,
+                                 scaled, ros, max_side_slip_deg, find_max_speed)
+    if ros:
+        raise ManeuverError('--ros: the nodes run from fourwd_sim.maneuver_ros (fourwd-sim '
+                            'maneuver --ros)')
+    scale, v = plan.scale, plan.spec.speed_m_s
+    if loop == 'closed':
+        run = run_closed(params, plan)
+        if find_max_speed:
+            run.metrics['max_passed_speed_m_s'] = max_passed_speed(params, v, scale, loop)
+    elif name == 'slowly-increasing-steer':
+        run = slowly_increasing_steer(params, v, scale, plan.max_side_slip_rad)
+    elif name == 'sine-with-dwell':
+        run = sine_with_dwell(params, v, scale, factor, amplitude)
+    elif name == 'swept-sine':
+        run = swept_sine(params, v, scale, amplitude, factor)
+    elif name == 'double-lane-change':
+        run = double_lane_change(params, v, scale, find_max_speed)
+    else:
+        run = step_steer(params, v, scale, amplitude, factor)
+    return write_run(out, run, params, plan, loop)
+
+
+def maneuver_plan(params: ModelParams, name: str, speed: float | None = None,
+                  amplitude: float | None = None, factor: float | None = None,
+                  loop: str = 'open', surface: str | None = None, scaled: bool = True,
+                  ros: bool = False, max_side_slip_deg: float | None = None,
+                  find_max_speed: bool = False) -> tuple[ModelParams, ClosedPlan]:
+    """
+    Check a procedure's options; return the car (on ``surface``) and the procedure's plan.
+
+    The plan (:class:`ClosedPlan`) drives ``--loop closed``; open loop takes its speed,
+    scale and side-slip bound. :class:`ManeuverError` names a refused option.
+    """
     if surface is not None:
         params = params.with_surface(surface)
     scale = Scale.of(params, scaled)
     v = check_options(params, name, speed, loop, ros, amplitude, factor, scale)
-    if name == 'slowly-increasing-steer':
-        run = slowly_increasing_steer(params, v, scale, math.radians(
-            5.0 if max_side_slip_deg is None else max_side_slip_deg), loop)
-    elif name == 'sine-with-dwell':
-        run = (sine_with_dwell_closed if loop == 'closed' else sine_with_dwell)(
-            params, v, scale, factor, amplitude)
-    elif name == 'swept-sine':
-        run = swept_sine(params, v, scale, amplitude, factor, loop)
-    elif name == 'double-lane-change':
-        run = double_lane_change(params, v, scale, find_max_speed, loop)
-    else:
-        run = (step_steer_closed if loop == 'closed' else step_steer)(
-            params, v, scale, amplitude, factor)
+    if ros and find_max_speed:
+        raise ManeuverError('--find-max-speed bisects offline: run it without --ros')
+    slip = math.radians(5.0 if max_side_slip_deg is None else max_side_slip_deg)
+    if loop == 'closed':
+        return params, closed_plan(params, name, v, scale, amplitude, factor, slip)
+    # open loop drives itself: the plan carries the speed, scale and bound only
+    return params, ClosedPlan(DriverSpec(name, v, 0.0, width_m=1.0, wheelbase_m=1.0), 0.0,
+                              scale, slip)
+
+
+def write_run(out: Path, run: Run, params: ModelParams, plan: ClosedPlan, loop: str) -> Run:
+    """Write trajectory.csv, metrics.json and report.md of a run into ``out``."""
+    name, scale = run.name, plan.scale
     out.mkdir(parents=True, exist_ok=True)
     np.savetxt(out / 'trajectory.csv', run.table, delimiter=',', header=run.header,
                comments='', fmt='%.10g')
-    metrics = {'maneuver': name, 'speed_m_s': v, 'loop': loop,
+    metrics = {'maneuver': name, 'speed_m_s': plan.spec.speed_m_s, 'loop': loop,
                'scale': {'length': scale.length, 'time': scale.time, 'speed': scale.speed},
                **run.metrics}
     (out / 'metrics.json').write_text(json.dumps(metrics, indent=2) + '\n')
@@ -994,7 +1096,7 @@ def run_maneuver(params: ModelParams, name: str, out: Path, speed: float | None 
     elif name == 'swept-sine':
         _report_bode(run, metrics, out)
     elif name == 'double-lane-change':
-        _report_dlc(run, metrics, out, Course.of(params, scale), DLC_RUN_IN_M * scale.length)
+        _report_dlc(run, metrics, out, course_of(params, scale), DLC_RUN_IN_M * scale.length)
     else:
         _report_ramp(run, metrics, out)
     return replace(run, metrics=metrics)

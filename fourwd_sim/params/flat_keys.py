@@ -86,6 +86,17 @@ def parameters_yaml(params: ModelParams) -> str:
     return yaml.safe_dump(to_flat(params), sort_keys=False)
 
 
+def ros_params_yaml(flat: Mapping[str, Any]) -> str:
+    """Return flat keys as a parameters file every node takes (``/**: ros__parameters``)."""
+    import yaml
+
+    ros: dict[str, dict[str, Any]] = {}
+    for key, value in flat.items():
+        group, _, name = key.partition('.')
+        ros.setdefault(group, {})[name] = value
+    return yaml.safe_dump({'/**': {'ros__parameters': ros}}, sort_keys=False)
+
+
 def params_from_yaml(text: str, where: str = 'parameters') -> ModelParams:
     """Return the car of :func:`parameters_yaml` text (validated like every file)."""
     import yaml

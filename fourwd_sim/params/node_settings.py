@@ -155,6 +155,15 @@ DRIVER_SPECS = (
     PUBLISH_RATE,
 )
 
+PATH_DRIVER_SPECS = (
+    Spec('maneuver', STRING, '', '', 'the procedure to drive: the JSON file fourwd-sim '
+         'maneuver --ros writes (its options and plan)', read_only=True),
+    Spec('wait_for_listeners', INTEGER, 0, '', 'answer no state before this many '
+         'subscriptions are matched on driver/input (the reference model, a recorder, a '
+         'test): the graph can show a listener late, and it would miss the start',
+         low=0, high=100, read_only=True),
+)
+
 STATE_PUBLISHER_SPECS = (
     Spec('robot_description', STRING, '', '', 'the URDF to publish; empty: the car generated '
          'from the model parameters (fourwd-sim urdf)', read_only=True),
@@ -192,6 +201,7 @@ NODE_SPECS: dict[str, tuple[Spec, ...]] = {
     'controller': MODEL_SPECS + CONTROLLER_NODE_SPECS,
     'recorder': RECORDER_SPECS,
     'driver': DRIVER_SPECS,
+    'path_driver': PATH_DRIVER_SPECS,
     'state_publisher': MODEL_SPECS + STATE_PUBLISHER_SPECS,
     'teleop': TELEOP_SPECS,
     'closed_loop': MODEL_SPECS + tuple(by_key(CLOSED_LOOP_SPECS).values()),

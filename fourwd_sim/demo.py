@@ -5,9 +5,11 @@ The main job: the closed loop in lockstep, a scripted drive, a bag and a report.
 (sim time, lockstep), reference_model, controller and recorder with
 ``config/model_car.yaml``; once every node is up and connected it starts the
 ``driver`` with a straight acceleration to 3 m/s and then a 0.1 rad step
-steer, and writes the bag, the analysis report and a summary under DIR. In
-lockstep the run is the same, bit for bit, on the first run on a fresh
-machine and on the tenth. Run it inside ``tools/loopback-only``.
+steer (``--drive FILE``: another driver script, e.g.
+``config/identification_drive.yaml``, to its last input plus 1 s), and writes
+the bag, the analysis report and a summary under DIR. In lockstep the run is
+the same, bit for bit, on the first run on a fresh machine and on the tenth.
+Run it inside ``tools/loopback-only``.
 """
 from __future__ import annotations
 
@@ -22,11 +24,14 @@ import time
 import numpy as np
 
 from . import config_path, topics
+from .errors import FourWDError
 from .processes import NodeProcess
 
 #: (t s, steering rad, acceleration m/s^2) held from t on: to 3 m/s, cruise, step steer.
 MANOEUVRE = ((0.0, 0.0, 1.5), (2.0, 0.0, 0.0), (4.0, 0.1, 0.0))
 DURATION_S = 9.0
+#: A driver script given with --drive runs to its last input plus this (s).
+DRIVE_HOLD_S = 1.0
 #: Bounded waits (wall seconds): nodes up and connected, the drive itself.
 START_TIMEOUT_S = 60.0
 RUN_TIMEOUT_S = 120.0
@@ -42,16 +47,16 @@ def _stamp(m) -> float:
     return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
 
 
-def _once(msgs: list) -> list:
+def _once(msgs: list, duration_s: float) -> list:
     """Messages in stamp order, each stamp once (lockstep re-announces t = 0 until it starts)."""
     seen: dict[float, object] = {}
     for m in msgs:
         seen.setdefault(_stamp(m), m)
-    return [seen[t] for t in sorted(seen) if t <= DURATION_S + 1e-9]
+    return [seen[t] for t in sorted(seen) if t <= duration_s + 1e-9]
 
 
-def run(out: Path, params: Path, record: bool = True) -> dict:
-    """Run the demo; returns the summary (also written to out/summary.json)."""
+def run(out: Path, params: Path, record: bool = True, drive: Path | None = None) -> dict:
+    """Run the demo (or the ``drive`` script); returns the summary (also out/summary.json)."""
     import rclpy
     from geometry_msgs.msg import TwistStamped, Vector3Stamped
     from nav_msgs.msg import Odometry
@@ -61,7 +66,15 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
     logs = out / 'logs'
     logs.mkdir(exist_ok=True)
     script = out / 'drive.yaml'
-    script.write_text(driver_script())
+    if drive is None:
+        script.write_text(driver_script())
+        duration, hold = DURATION_S, DURATION_S - MANOEUVRE[-1][0]
+    else:
+        from .core.loop.driver_script import load_driver_script
+
+        end = load_driver_script(drive).end_s        # refuses a bad file in one line
+        script.write_text(Path(drive).read_text())
+        duration, hold = end + DRIVE_HOLD_S, DRIVE_HOLD_S
     env = dict(os.environ)
     env.setdefault('ROS_DOMAIN_ID', '42')
     os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
@@ -69,7 +82,7 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
     sim_time = ['-p', 'use_sim_time:=true']
     procs = [NodeProcess('simulator', ros_args + ['-p', 'publish_clock:=true', '-p',
                                                   'real_time_factor:=0.0', '-p',
-                                                  f'end_time_s:={DURATION_S}'],
+                                                  f'end_time_s:={duration}'],
                          logs / 'simulator.log', env)]
     procs += [NodeProcess(n, ros_args + sim_time, logs / f'{n}.log', env)
               for n in ('reference_model', 'controller')]
@@ -122,14 +135,14 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
             # nodes came up may have reached us only)
             before = {topics.ODOM: len(odom), topics.TRACKING_ERROR: len(err)}
         procs.append(NodeProcess('driver', sim_time + ['-p', f'scenario:={script}', '-p',
-                                                       f'hold_s:={DURATION_S - MANOEUVRE[-1][0]}'],
+                                                       f'hold_s:={hold}'],
                                  logs / 'driver.log', env))
         driver = procs[-1]
         wait(lambda: not driver.alive(), RUN_TIMEOUT_S, 'the drive did not finish')
         if driver.proc.returncode != 0:
             raise RuntimeError(f'driver exited with {driver.proc.returncode}; see {logs}')
-        wait(lambda: odom and _stamp(odom[-1]) >= DURATION_S - 1e-9 and err
-             and _stamp(err[-1]) >= DURATION_S - 1e-9, 30.0, 'the loop did not reach the end')
+        wait(lambda: odom and _stamp(odom[-1]) >= duration - 1e-9 and err
+             and _stamp(err[-1]) >= duration - 1e-9, 30.0, 'the loop did not reach the end')
         if record:
             # the recorder has what we received since it was matched (it reports once a
             # second)
@@ -141,13 +154,13 @@ def run(out: Path, params: Path, record: bool = True) -> dict:
         node.destroy_node()
         rclpy.try_shutdown()
         codes = {p.name: p.stop() for p in procs}
-    o, e = _once(odom), _once(err)
+    o, e = _once(odom, duration), _once(err, duration)
     e = np.array([(m.vector.x, m.vector.y, m.vector.z) for m in e])
     v = np.array([math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y) for m in o])
     r = np.array([m.twist.twist.angular.z for m in o])
     xy = np.array([(m.pose.pose.position.x, m.pose.pose.position.y) for m in o])
     summary = {
-        'duration_s': DURATION_S,
+        'duration_s': duration,
         'odometry_messages': len(o),
         'final_speed_m_s': float(v[-1]),
         'max_speed_m_s': float(v.max()),
@@ -173,13 +186,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--out', type=Path, default=Path('demo_output'))
     ap.add_argument('--params', type=Path, default=config_path('model_car.yaml'))
     ap.add_argument('--no-record', action='store_true', help='skip the bag and the report')
+    ap.add_argument('--drive', type=Path, help='another driver script to play (e.g. '
+                    'config/identification_drive.yaml): to its last input plus 1 s')
     args = ap.parse_args(argv)
     try:
-        s = run(args.out, args.params, record=not args.no_record)
+        s = run(args.out, args.params, record=not args.no_record, drive=args.drive)
+    except FourWDError as exc:
+        print(f'demo: error: {exc}', file=sys.stderr)
+        return 2
     except RuntimeError as exc:
         print(f'demo: error: {exc}', file=sys.stderr)
         return 1
-    print('closed-loop demo (lockstep): accelerate to 3 m/s, then a 0.1 rad step steer')
+    if args.drive is None:
+        print('closed-loop demo (lockstep): accelerate to 3 m/s, then a 0.1 rad step steer')
+    else:
+        print(f"closed-loop drive (lockstep): {args.drive}, {s['duration_s']:g} s")
     print(f"  odometry messages     {s['odometry_messages']}")
     print(f"  final speed           {s['final_speed_m_s']:.3f} m/s (max {s['max_speed_m_s']:.3f})")
     print(f"  final yaw rate        {s['final_yaw_rate_rad_s']:.3f} rad/s")

@@ -12,13 +12,24 @@ from ros_harness import next_domain, require_loopback_namespace
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
-def _demo(out, *extra: str) -> dict:
+def _run_demo(out, *extra: str) -> tuple[dict, str]:
     env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
     res = subprocess.run([sys.executable, '-m', 'fourwd_sim.demo', '--out', str(out), *extra],
                          capture_output=True, text=True, timeout=300, env=env)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-3000:]
-    assert 'closed-loop demo (lockstep)' in res.stdout
-    return json.loads((out / 'summary.json').read_text())
+    return json.loads((out / 'summary.json').read_text()), res.stdout
+
+
+def _demo(out, *extra: str) -> dict:
+    summary, stdout = _run_demo(out, *extra)
+    assert 'closed-loop demo (lockstep)' in stdout
+    return summary
+
+
+def _drive(out, drive) -> dict:
+    summary, stdout = _run_demo(out, '--drive', str(drive))
+    assert f'closed-loop drive (lockstep): {drive}' in stdout
+    return summary
 
 
 def test_the_demo_gives_the_same_result_every_run_with_bag_and_report(tmp_path) -> None:
@@ -61,3 +72,40 @@ def test_the_demo_gives_the_same_result_every_run_with_bag_and_report(tmp_path) 
         e = fit.estimates[f'actuators.steering.{name}']
         assert abs(e.value) <= e.ci95, (name, e)
     assert 'never reached' in fit.reasons['actuators.steering.rate_limit']
+
+
+def test_the_identification_drive_recorded_identifies_the_car(tmp_path) -> None:
+    """README: record config/identification_drive.yaml through the loop, identify the bag."""
+    require_loopback_namespace()
+    from fourwd_sim import config_path
+    from fourwd_sim.params.files import default_params
+
+    summary = _drive(tmp_path / 'run', config_path('identification_drive.yaml'))
+    assert summary['duration_s'] == 31.0
+    assert summary['max_speed_m_s'] == pytest.approx(3.0, abs=0.02)
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify',
+                          str(tmp_path / 'run' / 'bag'), '--out', str(tmp_path / 'car.yaml'),
+                          '--json', str(tmp_path / 'car.json')],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    est = json.loads((tmp_path / 'car.json').read_text())
+    car = default_params()
+    for key, true in (('front_axle_cornering_stiffness', car.front_axle_cornering_stiffness),
+                      ('rear_axle_cornering_stiffness', car.rear_axle_cornering_stiffness),
+                      ('friction_slope', car.tyre.initial_slope)):
+        e = est[key]
+        assert abs(e['value'] - true) <= e['ci95'] <= 0.06 * true, (key, e, true)
+    # the servo of the default car is ideal: every interval holds 0
+    for name in ('dead_time', 'bias', 'dead_band'):
+        e = est[f'actuators.steering.{name}']
+        assert abs(e['value']) <= e['ci95'], (name, e)
+
+
+def test_a_bad_drive_is_one_line_and_exit_2(tmp_path) -> None:
+    bad = tmp_path / 'drive.yaml'
+    bad.write_text('inputs:\n  - {t: 0.0, steering: 9.0}\n')
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.demo', '--drive', str(bad),
+                          '--out', str(tmp_path / 'o')], capture_output=True, text=True,
+                         timeout=60)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and len(lines) == 1 and 'steering' in lines[0], res.stderr

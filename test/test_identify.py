@@ -225,3 +225,63 @@ def test_data_that_cannot_identify_anything_is_refused_in_one_line(chapter2_car,
     assert 'nothing to identify' in lines[0] and 'no steady cornering' in lines[0]
     assert 'no straight acceleration' in lines[0]
     assert not (tmp_path / 'p.yaml').exists()
+
+
+REALISTIC = ROOT_CONFIG / 'model_car_realistic.yaml'
+
+
+def test_steady_corners_survive_speed_noise_and_their_intervals_widen(tmp_path) -> None:
+    """1 mm/s RMS white noise on the measured speed left no steady segment at all."""
+    import dataclasses
+
+    import numpy as np
+
+    from fourwd_sim.analysis.report import steady_segments
+
+    car = load_params(REALISTIC)
+    write_csv(simulate(car, _steady_corners(car, INTENSITY['gentle'])), tmp_path / 'run.csv')
+    clean = series_from_csv(tmp_path / 'run.csv')
+    rng = np.random.default_rng(3)
+    noisy = dataclasses.replace(clean, vx=clean.vx + 1e-3 * rng.standard_normal(clean.vx.size),
+                                vy=clean.vy + 1e-3 * rng.standard_normal(clean.vy.size))
+    corners = [[r for r in steady_segments(s) if abs(r['delta_deg']) > 0.05]
+               for s in (clean, noisy)]
+    assert len(corners[1]) == len(corners[0]) >= 3
+    widths = []
+    for series in (clean, noisy):
+        est = identify_series(series, car)
+        for key in ('front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness'):
+            true, e = getattr(car, key), est[key]
+            print(f'{key}: {e.value:.1f} +- {e.ci95:.1f} (true {true:.1f})')
+            assert abs(e.value - true) <= e.ci95, key
+            widths.append(e.ci95 / true)
+    assert max(widths[2:]) < 0.1 and min(widths[2:]) > max(widths[:2])   # noise shows
+
+
+def test_the_friction_slope_of_a_car_whose_servo_is_off_centre(tmp_path) -> None:
+    """The realistic car's 0.003 rad servo bias once meant "no straight acceleration"."""
+    car = load_params(REALISTIC)
+    assert car.steering_servo.bias == 0.003
+    write_csv(simulate(car, parse_scenario(STRAIGHT)), tmp_path / 'run.csv')
+    series = series_from_csv(tmp_path / 'run.csv')
+    assert abs(series.steering).min() > 0.0029          # never straight, a gentle curve
+    e = identify_series(series, car)['tyre_initial_slope']
+    true = car.tyre.initial_slope
+    print(f'friction slope {e.value:.3f} +- {e.ci95:.3f} (true {true:.3f})')
+    assert abs(e.value - true) <= e.ci95 <= 0.05 * true
+
+
+def test_the_noise_level_is_measured_from_the_signal_itself(rng) -> None:
+    import numpy as np
+
+    from fourwd_sim.analysis.report import local_slope, white_noise_sd
+
+    t = np.arange(0.0, 20.0, 0.01)
+    smooth = 3.0 + 0.2 * np.sin(0.5 * t) + np.where(t > 10.0, 0.5, 0.0)   # a step too
+    noisy = smooth + 0.002 * rng.standard_normal(t.size)
+    assert white_noise_sd(noisy) == pytest.approx(0.002, rel=0.1)
+    assert white_noise_sd(smooth) < 1e-4
+    slope, sd = local_slope(t, noisy)
+    quiet = (t > 1.0) & (np.abs(t - 10.0) > 0.5) & (t < 19.0)
+    err = slope[quiet] - 0.1 * np.cos(0.5 * t[quiet])
+    assert np.std(err) == pytest.approx(sd, rel=0.2)                 # the slope's own noise

@@ -159,23 +159,28 @@ def fit_initial_slope(s: np.ndarray, force: np.ndarray, what: str) -> Estimate:
 WHEEL_MODEL_ERROR = 0.01
 
 
-def fit_friction_slope(slip: np.ndarray, force_over_load: np.ndarray) -> Estimate:
+def fit_friction_slope(slip: np.ndarray, force_over_load: np.ndarray,
+                       resultant: np.ndarray | None = None) -> Estimate:
     """
-    Fit c = dmu/ds at 0 from Fx/Fz = c s + k s|s| + q s^3 (small slips).
+    Fit c = dmu/ds at 0 from Fx/Fz = s_x (c + k s + q s^2) (small slips).
 
-    The curvature terms absorb the fall-off of mu(s) (-c1 c2^2 s^2 / 2 + c1 c2^3
-    s^3 / 6 for Burckhardt), so c is the initial slope, not a secant. Of the
+    ``slip`` is the longitudinal slip s_x, ``resultant`` the resultant slip s (default
+    |s_x|: going straight); the combined-slip law Fx/Fz = mu(s) s_x / s (Eq. 2.24)
+    with mu(s) / s expanded at 0. The curvature terms absorb the fall-off of mu(s)
+    (-c1 c2^2 s / 2 + c1 c2^3 s^2 / 6 for Burckhardt), so c is the initial slope, not
+    a secant; in a gentle curve the lateral slip lowers the wheels' F_x as it does. Of the
     fits with and without the cubic term, the one with the smaller bound is
     taken; the 95 % half-width adds the statistical interval, the change of c
     when its highest term is dropped and :data:`WHEEL_MODEL_ERROR`.
     """
     s = np.asarray(slip, dtype=float)
     y = np.asarray(force_over_load, dtype=float)
+    res = np.abs(s) if resultant is None else np.asarray(resultant, dtype=float)
     if s.size < 4 or np.ptp(s) == 0:
         raise FourWDError('identify: no straight-line acceleration samples with wheel slip')
 
     def fit(n_terms: int) -> tuple[float, float]:
-        x = np.column_stack([s, s * np.abs(s), s ** 3][:n_terms])
+        x = np.column_stack([s, s * res, s * res ** 2][:n_terms])
         coef, *_ = np.linalg.lstsq(x, y, rcond=None)
         resid = y - x @ coef
         s2 = float(np.dot(resid, resid)) / max(s.size - n_terms, 1)
@@ -222,9 +227,9 @@ def identify_series(series, params: ModelParams, fit_arms: bool = False,
         out[corners[1]] = fit_initial_slope(s_r, f_r, 'rear axle')
     else:
         notes.update({k: NO_CORNERS for k in corners})
-    s_all, y_all = _straight_slip_samples(series, params)
+    s_all, y_all, res_all = _straight_slip_samples(series, params)
     if s_all.size >= 4 and np.ptp(s_all) > 0:
-        out['tyre_initial_slope'] = fit_friction_slope(s_all, y_all)
+        out['tyre_initial_slope'] = fit_friction_slope(s_all, y_all, res_all)
     else:
         notes['tyre_initial_slope'] = NO_STRAIGHT
     for key, e in list(out.items()):
@@ -241,22 +246,48 @@ def identify_series(series, params: ModelParams, fit_arms: bool = False,
     return out
 
 
-def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.ndarray]:
-    """(slip, Fx/Fz) of driven wheels while going straight with small slip."""
+#: "Straight" for the friction slope: lateral acceleration and steering this small (a
+#: servo's bias keeps a real car from 0 exactly: 0.003 rad in model_car_realistic.yaml).
+STRAIGHT_AY_M_S2 = 0.2
+STRAIGHT_STEERING_RAD = 0.02
+
+
+def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.ndarray,
+                                                                 np.ndarray]:
+    """
+    (slip s_x, Fx/Fz, resultant slip s) of driven wheels going straight or nearly so.
+
+    Each wheel's slip is formed with its own centre's speed along its heading (Eq.
+    2.7-2.14): in a gentle curve the wheels roll at speeds that differ by r times the
+    half track, as much as the slips measured here.
+    """
     if series.t_joint.size < 3:
-        return np.zeros(0), np.zeros(0)
+        return np.zeros(0), np.zeros(0), np.zeros(0)
     omega = series.omega
     tq = series.torque
     t = series.t_joint
     vx = np.interp(t, series.t_odom, series.vx)
+    vy = np.interp(t, series.t_odom, series.vy)
     r = np.interp(t, series.t_odom, series.yaw_rate)
+    delta = series.steering
+    veh = params.vehicle
     radius = np.array(params.static_radii)
     fz = np.array(params.wheel_loads)
-    jw = params.vehicle.wheel_inertia
-    v_roll = omega * radius
-    # the model's slip: the patch's sliding speed over the wheel-centre speed (Eq. 2.17)
-    slip = (v_roll - vx[:, None]) / np.maximum(np.abs(vx[:, None]),
-                                               params.vehicle.low_speed_regularisation)
+    jw = veh.wheel_inertia
+    px = np.array([veh.cog_to_front_axle] * 2 + [-veh.cog_to_rear_axle] * 2)
+    py = 0.5 * veh.track_width * np.array([1.0, -1.0, 1.0, -1.0])
+    vbx = vx[:, None] - r[:, None] * py[None, :]
+    vby = vy[:, None] + r[:, None] * px[None, :]
+    steered = np.array([1.0, 1.0, 0.0, 0.0])[None, :] * delta[:, None]
+    vxw = vbx * np.cos(steered) + vby * np.sin(steered)
+    vyw = -vbx * np.sin(steered) + vby * np.cos(steered)
+    # the model's slips (Eq. 2.17-2.21, Table 1): the patch's sliding velocity over
+    # max(|v_w|, v_R cos(alpha)); longitudinal s_x, resultant s
+    v_r = omega * radius
+    vw = np.maximum(np.hypot(vxw, vyw), veh.low_speed_regularisation)
+    den = np.maximum(vw * vw, v_r * vxw) / vw
+    slip = (v_r - vxw) / den
+    slip_res = np.hypot(slip, vyw / den)
     # Per interval [t_k-1, t_k] with the torque that acted over it (RunSeries
     # convention: torque[k]): omega-dot by the difference, the slip at the middle.
     dt = np.diff(t)
@@ -264,17 +295,20 @@ def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.
     domega = np.diff(omega, axis=0)[ok] / dt[ok, None]
     tau = tq[1:][ok]
     s_mid = 0.5 * (slip[1:] + slip[:-1])[ok]
+    s_res = 0.5 * (slip_res[1:] + slip_res[:-1])[ok]
     # Eq. 2.29 solved for Fx, with the rolling-resistance torque f_r Fz r of the
     # driven wheel (it is part of the wheel equation, not of the tyre force)
-    fx = (tau - jw * domega) / radius - params.vehicle.rolling_resistance * fz \
-        * np.sign(omega[1:][ok])
-    straight = (np.abs(r) < 1e-3) & (np.abs(series.steering) < 1e-6)
+    fx = (tau - jw * domega) / radius - veh.rolling_resistance * fz * np.sign(omega[1:][ok])
+    straight = (np.abs(r * vx) < STRAIGHT_AY_M_S2) & (np.abs(delta) < STRAIGHT_STEERING_RAD)
     straight = (straight[1:] & straight[:-1])[ok][:, None]
     v_mid = 0.5 * (vx[1:] + vx[:-1])[ok][:, None]
     # small slips only (a tenth of the assumed peak): the initial slope
-    keep = straight & (np.abs(s_mid) > 1e-5) \
-        & (np.abs(s_mid) < 0.1 * params.tyre.peak_slip) & (v_mid > 0.5)
-    return s_mid[keep], (fx / fz)[keep]
+    # the lateral slip of a gentle curve no larger than the longitudinal one: where it
+    # dominates, F_x is a small remainder of the wheel equation, and noise
+    longitudinal = s_res * s_res < 2.0 * s_mid * s_mid
+    keep = straight & longitudinal & (np.abs(s_mid) > 1e-5) \
+        & (s_res < 0.1 * params.tyre.peak_slip) & (v_mid > 0.5)
+    return s_mid[keep], (fx / fz)[keep], s_res[keep]
 
 
 def write_params(est: dict[str, Estimate], params: ModelParams, path: Path) -> None:

@@ -11,24 +11,64 @@ from ..core.model.vehicle import D_ALPHA, D_FX, D_FY, D_FZ, D_SLIP
 from ..params.surfaces import SURFACES
 
 
+#: Steadiness: the slope of a local straight-line fit over STEADY_WINDOW_S (s) below a
+#: base tolerance, or below STEADY_NOISE_FACTOR times the slope the measured noise alone
+#: gives, whichever is larger (m/s^2 for speed, rad/s^2 for yaw rate, rad/s for steering).
+STEADY_WINDOW_S = 0.25
+STEADY_BASE = {'v': 0.05, 'r': 0.05, 'delta': 1e-3}
+STEADY_NOISE_FACTOR = 4.0
+
+
+def white_noise_sd(y: np.ndarray) -> float:
+    """
+    Return the standard deviation of the white noise on a sampled signal.
+
+    From its second differences (a smooth signal's cancel, white noise's have 6 sigma^2),
+    robustly (the median absolute deviation): a step or two in the signal does not count.
+    """
+    d2 = np.diff(np.asarray(y, dtype=float), 2)
+    if d2.size < 3:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
+
+
+def local_slope(t: np.ndarray, y: np.ndarray, window_s: float = STEADY_WINDOW_S) -> \
+        tuple[np.ndarray, float]:
+    """
+    Return the slope of a straight line fitted over ``window_s`` around each sample.
+
+    And the slope's standard deviation that white noise of the measured level gives
+    (samples taken as evenly spaced at the median interval, as the bags' are).
+    """
+    from scipy.signal import savgol_filter
+
+    dt = float(np.median(np.diff(t)))
+    k = max(5, int(round(window_s / dt)) | 1)
+    if y.size < k:
+        return np.full(y.size, np.inf), 0.0
+    slope = savgol_filter(y, k, 1, deriv=1, delta=dt, mode='interp')
+    # a least-squares line through k points spaced dt: var(slope) = sigma^2 / sum (t - t_mean)^2
+    spread = dt * math.sqrt(k * (k * k - 1) / 12.0)
+    return slope, white_noise_sd(y) / spread
+
+
 def steady_segments(s: RunSeries, min_duration_s: float = 1.0) -> list[dict]:
     """
     Segments with (nearly) constant speed, yaw rate and steering.
 
-    Returns one row per segment in the form of the report's Tables 3-5:
-    v (m/s), delta, beta (deg), r (rad/s), alpha_f, alpha_r (deg).
+    Steadiness is judged on the slopes of local straight-line fits (see
+    :data:`STEADY_BASE`), against the noise each signal carries, so sensor noise or a
+    dithered torque do not break a steady corner into nothing. Returns one row per
+    segment in the form of the report's Tables 3-5: v (m/s), delta, beta (deg), r
+    (rad/s), alpha_f, alpha_r (deg).
     """
     if s.t_odom.size < 10 or s.t_joint.size < 10:
         return []
     steer = np.interp(s.t_odom, s.t_joint, s.steering)
-    dt = np.gradient(s.t_odom)
-    dv = np.abs(np.gradient(s.v) / np.maximum(dt, 1e-6))
-    dr = np.abs(np.gradient(s.yaw_rate) / np.maximum(dt, 1e-6))
-    dd = np.abs(np.gradient(steer) / np.maximum(dt, 1e-6))
-    k = 25   # smooth over 0.25 s at 100 Hz
-    kern = np.ones(k) / k
-    calm = ((np.convolve(dv, kern, 'same') < 0.05) & (np.convolve(dr, kern, 'same') < 0.05)
-            & (np.convolve(dd, kern, 'same') < 1e-3) & (s.v > 0.3))
+    calm = s.v > 0.3
+    for name, y in (('v', s.v), ('r', s.yaw_rate), ('delta', steer)):
+        slope, noise = local_slope(s.t_odom, y)
+        calm &= np.abs(slope) < max(STEADY_BASE[name], STEADY_NOISE_FACTOR * noise)
     rows = []
     i = 0
     n = calm.size

@@ -138,18 +138,17 @@ JSON_NAMES = {'tyre_initial_slope': 'friction_slope'}
 
 
 def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, str]]:
-    """Run the steady-state fits (a bag with odom, or a CSV) and, on a bag, the plant's."""
+    """
+    Run the plant's fits (on a bag) and then the steady-state ones (a bag with odom, a CSV).
+
+    The steady-state fits take the plant's estimates that differ from the assumed car
+    (the rolling resistance enters the friction slope's wheel equation).
+    """
     from .analysis.identify import identify_series
     from .analysis.series import BagError
 
     notes: dict[str, str] = {}
-    est: dict = {}
-    steady_error = None
-    try:
-        est = identify_series(_load_run(args.data), params, fit_arms=args.lever_arms,
-                              notes=notes)
-    except (BagError, FourWDError) as exc:
-        steady_error = exc
+    plant: dict = {}
     if args.data.suffix.lower() != '.csv':
         from .analysis.identify_plant import identify_plant
         from .analysis.validate import (load_topic_map, read_recording, topic_map,
@@ -159,13 +158,20 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
         try:
             rec = read_recording(args.data, sources, args.namespace)
         except ValidationError as exc:
-            if steady_error is not None:
-                raise steady_error from None
             notes['actuators.steering'] = f'no plant fit: {exc}'
         else:
             plant, reasons = identify_plant(rec, params)
-            est.update(plant)
             notes.update(reasons)
+    est: dict = {}
+    steady_error = None
+    try:
+        from .analysis.identify_plant import with_estimates
+
+        est = identify_series(_load_run(args.data), with_estimates(params, plant),
+                              fit_arms=args.lever_arms, notes=notes)
+    except (BagError, FourWDError) as exc:
+        steady_error = exc
+    est.update(plant)
     if steady_error is not None:
         if not est:
             raise steady_error

@@ -49,11 +49,10 @@ def test_the_demo_gives_the_same_result_every_run_with_bag_and_report(tmp_path) 
     # the driver's topics are one source: no switch to log (it logged 1793 lines here)
     log = (tmp_path / 'a' / 'logs' / 'reference_model.log').read_text()
     assert log.count('now following') <= 1, log.count('now following')
-    # the recorder's bag replays through the model it was recorded with. Its log times on
-    # sim time are a period or more late and out of order: the commands are placed by the
-    # states they answer, and some still land a period off, the more the busier the
-    # machine (over 7 runs: v_x 84-99 %, yaw rate 94-100 %, steering 95-100 %); exact
-    # placement is open (docs/validation.md)
+    # the recorder's bag replays through the model it was recorded with, exactly: its log
+    # times on sim time are late and out of order, but each command is placed at the state
+    # it answered, the stamp of the tracking_error published with it (docs/validation.md;
+    # by the log times v_x fitted 84-99 % over 7 runs)
     from fourwd_sim.analysis.validate import validate
     from fourwd_sim.analysis.series import bag_params
 
@@ -61,7 +60,8 @@ def test_the_demo_gives_the_same_result_every_run_with_bag_and_report(tmp_path) 
                    tmp_path / 'validation', log=lambda line: None)
     assert {'v_x', 'yaw_rate', 'steering', 'x'} <= set(doc['signals'])
     fits = {k: v['fit_percent'] for k, v in doc['signals'].items() if v['fit_percent']}
-    assert min(fits.values()) >= 80.0, fits
+    assert min(fits.values()) >= 99.99, fits
+    assert doc['signals']['v_x']['rms'] < 1e-9 and doc['signals']['yaw_rate']['rms'] < 1e-9
     # and identify finds the demo car's ideal servo in it: every interval holds 0
     from fourwd_sim.analysis.identify_plant import fit_servo
     from fourwd_sim.analysis.validate import read_recording, topic_map
@@ -95,10 +95,13 @@ def test_the_identification_drive_recorded_identifies_the_car(tmp_path) -> None:
                       ('friction_slope', car.tyre.initial_slope)):
         e = est[key]
         assert abs(e['value'] - true) <= e['ci95'] <= 0.06 * true, (key, e, true)
-    # the servo of the default car is ideal: every interval holds 0
+    # the servo of the default car is ideal: every interval holds 0; and J_z from its steps
     for name in ('dead_time', 'bias', 'dead_band'):
         e = est[f'actuators.steering.{name}']
         assert abs(e['value']) <= e['ci95'], (name, e)
+    e = est['vehicle.yaw_inertia']
+    assert abs(e['value'] - car.vehicle.yaw_inertia) <= e['ci95'] <= 0.05 * \
+        car.vehicle.yaw_inertia, e
 
 
 def test_a_bad_drive_is_one_line_and_exit_2(tmp_path) -> None:

@@ -103,7 +103,10 @@ def test_identify_writes_a_car_that_validate_takes_and_that_fits_better(runs,
     assert 'front_axle_cornering_stiffness not identified: ' in r.stderr   # no odom: said
     assert 'actuators.motor.time_constant not identified' in r.stderr
     doc = json.loads(js.read_text())
-    assert {'actuators.steering.dead_time', 'vehicle.rolling_resistance'} <= set(doc)
+    assert {'actuators.steering.dead_time', 'vehicle.rolling_resistance',
+            'vehicle.yaw_inertia'} <= set(doc)
+    e = doc['vehicle.yaw_inertia']                         # the realistic car's own J_z
+    assert abs(e['value'] - load_params(assumed).vehicle.yaw_inertia) <= e['ci95']
     assert all(set(v) == {'value', 'ci95'} for v in doc.values())
     car = load_params(out)
     assert car.steering_servo.dead_time == pytest.approx(0.033, abs=5e-4)
@@ -121,3 +124,31 @@ def test_identify_writes_a_car_that_validate_takes_and_that_fits_better(runs,
 def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', *args], capture_output=True,
                           text=True, timeout=300)
+
+
+@pytest.mark.parametrize('odom', [True, False], ids=['odom', 'sensors only'])
+@pytest.mark.parametrize('config', ['model_car.yaml', 'model_car_realistic.yaml'])
+def test_the_yaw_inertia_from_steering_steps_covers_the_truth(tmp_path, config, odom) -> None:
+    """J_z 0.065 hidden against the file's 0.047; with odom the side slip is known."""
+    from fourwd_sim.analysis.identify_plant import fit_yaw_inertia
+
+    assumed = load_params(ROOT / 'config' / config)
+    flat = to_flat(assumed)
+    flat['vehicle.yaw_inertia'] = 0.065
+    truth = from_flat(flat)
+    bag = write_sensor_bag(truth, SUITE, excitation(truth, 2.0, 0.1), 12.0, tmp_path / 'bag',
+                           Recorded('/car', odom))
+    est, why = fit_yaw_inertia(read_recording(bag, topic_map()), assumed)
+    assert est is not None, why
+    print(f'{config} odom={odom}: J_z {est.value:.5f} +- {est.ci95:.5f} (true 0.065)')
+    assert abs(est.value - 0.065) <= est.ci95 <= (0.05 if odom else 0.25) * 0.065
+
+
+def test_no_steering_step_is_a_reason_for_the_yaw_inertia(tmp_path) -> None:
+    from fourwd_sim.analysis.identify_plant import fit_yaw_inertia
+
+    car = load_params(ROOT / 'config' / 'model_car.yaml')
+    bag = write_sensor_bag(car, SUITE, excitation(car, 2.0, 0.005), 12.0, tmp_path / 'bag',
+                           Recorded('/car', True))
+    est, why = fit_yaw_inertia(read_recording(bag, topic_map()), car)
+    assert est is None and 'no steering step (>= 0.02 rad' in why

@@ -250,6 +250,7 @@ def identify_series(series, params: ModelParams, fit_arms: bool = False,
 #: servo's bias keeps a real car from 0 exactly: 0.003 rad in model_car_realistic.yaml).
 STRAIGHT_AY_M_S2 = 0.2
 STRAIGHT_STEERING_RAD = 0.02
+STRAIGHT_STEERING_RATE_RAD_S = 0.01
 
 
 def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.ndarray,
@@ -300,7 +301,10 @@ def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.
     # driven wheel (it is part of the wheel equation, not of the tyre force)
     fx = (tau - jw * domega) / radius - veh.rolling_resistance * fz * np.sign(omega[1:][ok])
     straight = (np.abs(r * vx) < STRAIGHT_AY_M_S2) & (np.abs(delta) < STRAIGHT_STEERING_RAD)
-    straight = (straight[1:] & straight[:-1])[ok][:, None]
+    # and the steering held: a sine through zero is no straight line (its transient's
+    # lateral slip is what the wheels' forces are busy with)
+    held = np.abs(np.diff(delta)) <= STRAIGHT_STEERING_RATE_RAD_S * np.maximum(dt, 1e-9)
+    straight = (straight[1:] & straight[:-1] & held)[ok][:, None]
     v_mid = 0.5 * (vx[1:] + vx[:-1])[ok][:, None]
     # small slips only (a tenth of the assumed peak): the initial slope
     # the lateral slip of a gentle curve no larger than the longitudinal one: where it
@@ -327,7 +331,8 @@ def write_params(est: dict[str, Estimate], params: ModelParams, path: Path) -> N
             flat[k] = float(e.value)
     v = params.vehicle
     lf, lr = flat['vehicle.cog_to_front_axle'], flat['vehicle.cog_to_rear_axle']
-    if (lf, lr) != (v.cog_to_front_axle, v.cog_to_rear_axle):
+    if (lf, lr) != (v.cog_to_front_axle, v.cog_to_rear_axle) and \
+            'vehicle.yaw_inertia' not in est:
         # steady states do not identify J_z: keep the car's J_z / (m l_f l_r)
         flat['vehicle.yaw_inertia'] = v.yaw_inertia * lf * lr / (
             v.cog_to_front_axle * v.cog_to_rear_axle)

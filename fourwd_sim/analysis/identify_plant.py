@@ -12,7 +12,12 @@ replays:
   (the dead time's: the steps whose residual is within the F-test bound, at least half
   a step);
 * ``vehicle.rolling_resistance`` from coasting (zero torque, straight, rolling): the
-  measured deceleration against the model's at the same speed, which is linear in f_r.
+  measured deceleration against the model's at the same speed, which is linear in f_r;
+* ``vehicle.yaw_inertia`` from steering steps: the model replays each step's commands
+  from the state measured just before it, and J_z is the value whose yaw-rate
+  responses (their change from before the step: a gyro's bias drops out) fit the
+  measured ones best; the rest of the car (the tyre curve) is the assumed one, so J_z
+  takes up what it gets wrong in the transient.
 
 Each estimate has a 95 % interval or a one-line reason; what this version does not
 identify says so.
@@ -44,9 +49,19 @@ NOT_IDENTIFIED = {
                                      'the summed torque from an IMU faster than the lag)',
     'tyre.c1': 'not identified by this version (needs runs past the friction peak and a '
                'ground-speed measurement)',
-    'vehicle.yaw_inertia': 'not identified by this version (needs step steers and the '
-                           'tyre curve)',
 }
+#: Steering steps for J_z: a commanded jump of at least this (rad) within one command, at
+#: least this speed (m/s); the yaw rate compared from STEP_BEFORE_S before the step to
+#: STEP_AFTER_S after it, the model started from the measured state there.
+STEP_MIN_RAD = 0.02
+STEP_MIN_SPEED_M_S = 1.0
+STEP_BEFORE_S, STEP_AFTER_S = 0.05, 0.6
+#: J_z searched within this factor of the assumed one either way.
+YAW_INERTIA_RANGE = 4.0
+#: Relative error J_z takes from what the replay does not know at a step's start (the
+#: side slip without odom, encoder-quantised wheel speeds): measured -0.5 % to +0.3 %
+#: with odom, -1.2 % without, on two cars (test_identify_plant.py).
+YAW_INERTIA_MODEL_ERROR = 0.02
 
 
 @dataclass(frozen=True)
@@ -127,11 +142,22 @@ def fit_servo(rec: Recording, params: ModelParams) -> ServoFit:
     first = min(fits, key=lambda d: fits[d].cost)
     for delay in range(first - coarse + 1, first + coarse):
         fit_at(delay)
+
+    def polish(delay: int):
+        return least_squares(residual, fits[delay].x, bounds=(lo, hi), args=(delay,),
+                             x_scale=[0.01, 0.001, 0.001, 0.1], method='trf', ftol=1e-14,
+                             xtol=1e-14, gtol=1e-14)
+
     rss = {d: float(2.0 * r.cost) for d, r in fits.items()}
+    # the dead times within reach of the best polished too: the F-test below compares
+    # converged fits, not the tolerances of unfinished ones
+    near_best = min(rss.values()) * 10.0 + ym.size * 1e-12
+    polished = {d: polish(d) for d, v in rss.items() if v <= near_best}
+    rss.update({d: float(2.0 * r_d.cost) for d, r_d in polished.items()})
     best = min(rss, key=rss.get)
-    r = least_squares(residual, fits[best].x, bounds=(lo, hi), args=(best,),
-                      x_scale=[0.01, 0.001, 0.001, 0.1], method='trf', ftol=1e-14,
-                      xtol=1e-14, gtol=1e-14)     # polished at the best dead time
+    if best not in polished:
+        polished[best] = polish(best)
+    r = polished[best]
     rss[best] = float(2.0 * r.cost)
     # residuals of a fit are correlated (a model error is smooth, not white): the
     # intervals count the independent samples, n (1 - rho) / (1 + rho) at lag-1
@@ -142,13 +168,33 @@ def fit_servo(rec: Recording, params: ModelParams) -> ServoFit:
     n_eff = max(ym.size * (1.0 - rho) / (1.0 + rho), 6.0)
     dof = max(n_eff - 5.0, 1.0)
     s2 = max(rss[best] / ym.size * ym.size / dof, 1e-30)
-    bound = rss[best] * (1.0 + 3.84 / dof) + 1e-24
+    # (residuals below 1 nrad RMS are exact: between them round-off decides, not the data;
+    # an ideal servo sampled every 10 ms fitted a 1 ms dead time +- 0.5 ms without this)
+    bound = rss[best] * (1.0 + 3.84 / dof) + ym.size * 1e-18
     near = [d for d, v in rss.items() if v <= bound]
-    # and no better than the commands' times are known (a sim-time bag: to a state
-    # period either way; the demo's ideal servo fitted 4-9 ms on it)
+    # the region of dead times the data allow, followed to its ends (an ideal servo
+    # sampled every 10 ms fits every dead time from 0 to 9 ms exactly)
+    grown = True
+    while grown:
+        grown = False
+        for d in (min(near) - 1, max(near) + 1):
+            if d not in rss and 0 <= d <= int(MAX_DEAD_TIME_S / h):
+                fit_at(d)
+                polished[d] = polish(d)
+                rss[d] = float(2.0 * polished[d].cost)
+                if rss[d] <= bound:
+                    near.append(d)
+                    grown = True
+    # the shortest of them, and an interval over all: what the data cannot tell apart is
+    # not resolved (the demo's ideal servo fitted 8 +- 4 ms, then 1 +- 0.5 ms, without)
+    chosen = min(near)
+    r = polished[chosen] if chosen in polished else polish(chosen)
+    # and no better than the commands' times are known (a sim-time bag placed by the
+    # states' log order: to a state period either way)
     timing = rec.command_time_resolution_s
-    dead_ci = max(0.5 * h, 0.5 * (max(near) - min(near)) * h, timing)
-    est = {names[0]: Estimate(best * h, dead_ci)}
+    dead_ci = max(0.5 * h, (max(near) - min(near)) * h, timing)
+    est = {names[0]: Estimate(chosen * h, dead_ci)}
+    best = chosen
     reasons: dict[str, str] = {}
     jac = r.jac
     try:
@@ -156,7 +202,8 @@ def fit_servo(rec: Recording, params: ModelParams) -> ServoFit:
     except np.linalg.LinAlgError:
         cov = np.full((4, 4), np.inf)
     half = 1.96 * np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    half = np.maximum(half, 1e-9 + 1e-6 * np.abs(r.x))     # round-off of a noise-free fit
+    # round-off of a noise-free fit: 1e-7 rad, far below what a servo resolves
+    half = np.maximum(half, 1e-7 + 1e-6 * np.abs(r.x))
     tau, bias, band, inv_rate = r.x
     # fitted on 1 ms steps against commands placed to a step: a lag below half a step is
     # not resolved (the demo's ideal servo fitted 0.2 ms +- 1e-9 without this floor)
@@ -272,6 +319,122 @@ def fit_rolling_resistance(rec: Recording, params: ModelParams) -> tuple[Estimat
     return Estimate(value, ci), ''
 
 
+def _step_windows(rec: Recording, radius_m: float) -> list[tuple[float, float, float]]:
+    """Return (t0, step time, t1) of each steering step the yaw rate can be compared over."""
+    s = rec.series
+    steer = s['steering']
+    gyro = s['imu'] if 'imu' in s else s.get('odom')
+    speed_src = s.get('odom')
+    if gyro is None:
+        return []
+    out: list[tuple[float, float, float]] = []
+    jumps = np.nonzero(np.abs(np.diff(steer.y[:, 0])) >= STEP_MIN_RAD)[0] + 1
+    end = min(float(gyro.t[-1]), float(steer.t[-1]) + 1.0)
+    for k in jumps:
+        ts = float(steer.t[k])
+        t0, t1 = ts - STEP_BEFORE_S, ts + STEP_AFTER_S
+        if t0 < float(gyro.t[0]) or t1 > end or (out and t0 < out[-1][2]):
+            continue
+        if speed_src is not None:
+            v = float(np.hypot(np.interp(t0, speed_src.t, speed_src.y[:, 3]),
+                               np.interp(t0, speed_src.t, speed_src.y[:, 4])))
+        elif 'wheel_encoders' in s:
+            enc = s['wheel_encoders']
+            v = float(np.mean([np.interp(t0, enc.t, enc.y[:, j]) for j in range(4)])) * radius_m
+        else:
+            v = 0.0
+        if v >= STEP_MIN_SPEED_M_S:
+            out.append((t0, ts, t1))
+    return out
+
+
+def fit_yaw_inertia(rec: Recording, params: ModelParams,
+                    command_timeout_s: float = 0.5) -> tuple[Estimate | None, str]:
+    """
+    J_z (kg m^2) from the yaw-rate responses to steering steps, with a 95 % interval.
+
+    Least squares in log J_z (bounded search, :data:`YAW_INERTIA_RANGE`); the interval
+    from the residuals' curvature, the sample count cut to the independent samples the
+    residuals' lag-1 correlation leaves. None and the reason where there is no step or
+    the data cannot tell.
+    """
+    from dataclasses import replace as dc_replace
+
+    from scipy.optimize import minimize_scalar
+
+    from .validate import replay
+    from ..core.model.vehicle import YAW_RATE
+
+    windows = _step_windows(rec, params.front_static_radius)
+    if not windows:
+        return None, (f'no steering step (>= {STEP_MIN_RAD:g} rad at >= '
+                      f'{STEP_MIN_SPEED_M_S:g} m/s, with a yaw-rate measurement after it)')
+    s = rec.series
+    gyro = s['imu'] if 'imu' in s else s['odom']
+    col = 0 if 'imu' in s else 5
+    j0 = params.vehicle.yaw_inertia
+    measured = []
+    for t0, ts, t1 in windows:
+        m = (gyro.t >= t0) & (gyro.t <= t1)
+        base = gyro.t[m] < ts
+        if np.count_nonzero(base) < 1 or np.count_nonzero(~base) < 5:
+            continue
+        r = gyro.y[m, col]
+        measured.append((t0, ts, t1, gyro.t[m], r - float(np.mean(r[base])), base))
+    if not measured:
+        return None, 'no steering step with yaw-rate samples before and after it'
+
+    def residual(log_j: float) -> np.ndarray:
+        p = dc_replace(params, vehicle=dc_replace(params.vehicle, yaw_inertia=j0 * math.exp(
+            log_j)))
+        out = []
+        for t0, ts, t1, tm, dr, base in measured:
+            rp = replay(p, rec, t0, t1, math.inf, command_timeout_s, settled=True)
+            r_sim = np.interp(tm, rp.t, rp.x[:, YAW_RATE])
+            out.append(r_sim - float(np.mean(r_sim[base])) - dr)
+        return np.concatenate(out)
+
+    from ..params.validation import DYNAMIC_INDEX_RANGE
+
+    veh = params.vehicle
+    index = j0 / (veh.mass * veh.cog_to_front_axle * veh.cog_to_rear_axle)
+    # within the factor, and within what the model takes (J_z / (m l_f l_r))
+    lo = max(-math.log(YAW_INERTIA_RANGE), math.log(DYNAMIC_INDEX_RANGE[0] / index) + 1e-6)
+    hi = min(math.log(YAW_INERTIA_RANGE), math.log(DYNAMIC_INDEX_RANGE[1] / index) - 1e-6)
+    sol = minimize_scalar(lambda q: float(np.sum(residual(q) ** 2)), bounds=(lo, hi),
+                          method='bounded', options={'xatol': 1e-4})
+    q = float(sol.x)
+    e = residual(q)
+    if q < lo + 0.02 * (hi - lo) or q > hi - 0.02 * (hi - lo):
+        return None, (f'the steps cannot tell: the best J_z is at the edge of the search '
+                      f'({j0 * math.exp(q):.4g} kg m^2; the tyre curve assumed may be off)')
+    h = 1e-3
+    jac = (residual(q + h) - residual(q - h)) / (2 * h)     # d residual / d log J_z
+    n = e.size
+    rho = float(np.corrcoef(e[:-1], e[1:])[0, 1]) if n > 3 else 0.0
+    rho = min(max(rho, 0.0), 0.99)
+    n_eff = max(n * (1 - rho) / (1 + rho), 2.0)
+    s2 = float(e @ e) / max(n - 1, 1)
+    ci_log = 1.959963984540054 * math.sqrt(s2 / max(float(jac @ jac), 1e-300) * n / n_eff)
+    value = j0 * math.exp(q)
+    return Estimate(value, value * (math.expm1(ci_log) + YAW_INERTIA_MODEL_ERROR)), ''
+
+
+def with_estimates(params: ModelParams, est: dict[str, Estimate]) -> ModelParams:
+    """
+    Return the car with the estimates that differ from it (J_z is fitted on that servo).
+
+    An estimate whose interval holds the assumed value leaves it: the data do not say it
+    differs (a 1 ms dead time +- 4.5 ms against an ideal servo's 0 is no news).
+    """
+    from ..params.flat_keys import from_flat, to_flat
+
+    flat = to_flat(params)
+    flat.update({k: float(e.value) for k, e in est.items()
+                 if k in flat and abs(float(e.value) - float(flat[k])) > e.ci95})
+    return from_flat(flat)
+
+
 def identify_plant(rec: Recording, params: ModelParams) -> tuple[dict[str, Estimate],
                                                                  dict[str, str]]:
     """Return every plant estimate this version makes, and a reason for each it could not."""
@@ -283,5 +446,10 @@ def identify_plant(rec: Recording, params: ModelParams) -> tuple[dict[str, Estim
         est['vehicle.rolling_resistance'] = f_r
     else:
         reasons['vehicle.rolling_resistance'] = why
+    j_z, why = fit_yaw_inertia(rec, with_estimates(params, est))
+    if j_z is not None:
+        est['vehicle.yaw_inertia'] = j_z
+    else:
+        reasons['vehicle.yaw_inertia'] = why
     reasons.update(NOT_IDENTIFIED)
     return est, reasons

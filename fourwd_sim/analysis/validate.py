@@ -300,6 +300,14 @@ def read_recording(bag: str | Path, sources: dict[str, Source], namespace: str |
                                for lg, s, _, i in rows], dtype=np.int64)
         if hasattr(offset, 'state_stamps') and all(s is None for _, s, _, _ in rows):
             times[key] = _one_per_state(times[key], offset.state_stamps)
+    answered = _answered_stamps(data, raw, sources, namespace) \
+        if hasattr(offset, 'state_stamps') else None
+    if answered is not None:
+        # our controller's commands on sim time: each at the state it answered, exactly
+        times['steering'] = times['torques'] = answered
+        notes.append('commands placed at the states they answered (the tracking_error '
+                     'stamps published with them)')
+        offset.resolution_s = 0.0
     origin = min(int(t.min()) for t in times.values())
     series = {}
     for key, rows in raw.items():
@@ -312,6 +320,27 @@ def read_recording(bag: str | Path, sources: dict[str, Source], namespace: str |
             notes.append(f'{present[key]}: {int((~keep).sum())} repeated stamp(s) dropped')
         series[key] = Series(t[keep], y[keep], present[key])
     return Recording(series, origin, notes, float(getattr(offset, 'resolution_s', 0.0)))
+
+
+def _answered_stamps(data: dict, raw: dict, sources: dict[str, Source],
+                     namespace: str) -> np.ndarray | None:
+    """
+    Return the stamp of the state each command answered, where the bag tells it; else None.
+
+    This package's controller publishes ``cmd/steering``, ``cmd/wheel_torques`` and
+    ``tracking_error`` (stamped with the state it answered) together, one of each per
+    answer: with the default command topics, every command usable and as many of each,
+    the k-th command answered the k-th error's state.
+    """
+    if (sources['steering'].topic, sources['torques'].topic) != (topics.CMD_STEERING,
+                                                                 topics.CMD_TORQUES):
+        return None
+    errors = data.get(resolve(topics.TRACKING_ERROR, namespace), [])
+    counts = {len(data.get(resolve(sources[k].topic, namespace), [])) for k in
+              ('steering', 'torques')} | {len(raw['steering']), len(raw['torques'])}
+    if not errors or counts != {len(errors)}:
+        return None
+    return np.array([_stamp_ns(m) for _, m, _ in errors], dtype=np.int64)
 
 
 def _listing(names: list[str]) -> str:
@@ -437,8 +466,15 @@ def initial_state(params: ModelParams, rec: Recording, t0: float) -> np.ndarray:
 
 
 def replay(params: ModelParams, rec: Recording, t0: float, t1: float, window_s: float,
-           command_timeout_s: float, physics_dt_s: float = 1e-3) -> Replay:
-    """Run the model on the recorded commands from t0 to t1 (s), pose re-anchored per window."""
+           command_timeout_s: float, physics_dt_s: float = 1e-3,
+           settled: bool = False) -> Replay:
+    """
+    Run the model on the recorded commands from t0 to t1 (s), pose re-anchored per window.
+
+    ``settled``: the actuators start settled on the commands that hold at t0, the servo
+    at the measured angle (else the command plus its bias), as for a window taken from
+    the middle of a run; else at rest, as the car starts.
+    """
     from .maneuver import body_accelerations
     from ..core.loop.stepping import SteppingSession
     from ..core.model.vehicle import X, YAW
@@ -454,6 +490,11 @@ def replay(params: ModelParams, rec: Recording, t0: float, t1: float, window_s: 
     if k >= 0:
         events.append((steer.t[k], 0, float(steer.y[k, 0])))
     events += [(t, 0, float(v)) for t, v in zip(steer.t[k + 1:], steer.y[k + 1:, 0]) if t <= t1]
+    if settled and k >= 0:
+        kt = int(np.searchsorted(tq.t, t0, side='right')) - 1
+        angle = _at(s.get('steering_measured'), t0, 0)
+        session.hold_commands(0, float(steer.y[k, 0]), tq.y[kt] if kt >= 0 else np.zeros(4),
+                              angle)
     k = int(np.searchsorted(tq.t, t0, side='right')) - 1
     events += [(t, 1, v) for t, v in zip(tq.t[max(k, 0):], tq.y[max(k, 0):]) if t <= t1]
     events.sort(key=lambda e: (e[0], e[1]))

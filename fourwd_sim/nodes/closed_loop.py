@@ -35,9 +35,9 @@ from sensor_msgs.msg import Imu as ImuMsg, JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 from tf2_msgs.msg import TFMessage
 
-from .common import (CLOCK_QOS, cmd_vel_mode, CmdVelSubscriber, COMMAND_QOS, DIAGNOSTICS_QOS,
-                     LATCHED_QOS, model_from_values, RejectionLog, spin_node, STATE_QOS,
-                     TF_QOS, ValidatedParameters, warn_throttled, watched)
+from .common import (CLOCK_QOS, cmd_vel_mode, CmdVelSubscriber, COMMAND_OUT_QOS, COMMAND_QOS,
+                     DIAGNOSTICS_QOS, LATCHED_QOS, model_from_values, RejectionLog, spin_node,
+                     STATE_QOS, TF_QOS, ValidatedParameters, warn_throttled, watched)
 from .controller import config_from_values
 from .. import topics
 from ..core.loop.driver_inputs import (acceleration_problem, demand_problem,
@@ -88,8 +88,8 @@ class _CarLoop:
             'tyres': pub(Float64MultiArray, name(topics.TYRE_STATES), STATE_QOS),
             'ref': pub(TwistStamped, name(topics.REFERENCE), STATE_QOS),
             'err': pub(Vector3Stamped, name(topics.TRACKING_ERROR), STATE_QOS),
-            'steer': pub(Float64, name(topics.CMD_STEERING), COMMAND_QOS),
-            'torques': pub(Float64MultiArray, name(topics.CMD_TORQUES), COMMAND_QOS),
+            'steer': pub(Float64, name(topics.CMD_STEERING), COMMAND_OUT_QOS),
+            'torques': pub(Float64MultiArray, name(topics.CMD_TORQUES), COMMAND_OUT_QOS),
         }
         self.sensors: CarSensors | None = None
         if sensed:

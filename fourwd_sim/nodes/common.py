@@ -34,6 +34,12 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
+#: Commands as the controller publishes them: COMMAND_QOS with a deeper history, so that
+#: a recorder falling behind a lockstep loop that runs as fast as it can loses none (it
+#: lost 26 of 3101 with 10; a reader keeps its own depth, the simulator's stays 10).
+COMMAND_OUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
 #: The driver's stamped input: as STATE_QOS, with a 1 s AUTOMATIC liveliness lease, so
 #: that a killed driver is known gone within a second (not the 20 s DDS lease) and a
 #: lockstep reference model steps on under its driver timeout.

@@ -31,7 +31,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from .common import (COMMAND_QOS, model_from_values, RejectionLog, spin_node, STATE_QOS,
+from .common import (COMMAND_OUT_QOS, model_from_values, RejectionLog, spin_node, STATE_QOS,
                      ValidatedParameters, watched)
 from .. import topics
 from ..core.control.observer import SideSlipObserver
@@ -67,9 +67,9 @@ class ControllerNode(Node):
         self._rejections = RejectionLog(self)
         self._steering = 0.0
         self._ref_topic = self.resolve_topic_name(topics.REFERENCE)
-        self._pub_steer = self.create_publisher(Float64, topics.CMD_STEERING, COMMAND_QOS)
+        self._pub_steer = self.create_publisher(Float64, topics.CMD_STEERING, COMMAND_OUT_QOS)
         self._pub_torque = self.create_publisher(Float64MultiArray, topics.CMD_TORQUES,
-                                                 COMMAND_QOS)
+                                                 COMMAND_OUT_QOS)
         self._pub_err = self.create_publisher(Vector3Stamped, topics.TRACKING_ERROR, STATE_QOS)
         # raw: the callbacks read the few fields they use from the bytes (messages.py)
         self.create_subscription(TwistStamped, topics.REFERENCE, self._on_reference, STATE_QOS,

@@ -202,6 +202,26 @@ class SteppingSession:
         self.last_torque_time[car] = now_s
         return self.torques[car]
 
+    def hold_commands(self, car: int, steering: float, torques: Sequence[float] | np.ndarray,
+                      steering_angle: float | None = None) -> None:
+        """
+        Give a car commands as if they had held long: its actuators settled on them.
+
+        ``steering`` (rad) and ``torques`` (N m) as :meth:`set_steering` and
+        :meth:`set_torques` take them, at the session's time; the servo stands at
+        ``steering_angle`` (rad; None: the command plus the servo's bias), the motors at
+        the torques. A replay started mid-run from a measured state starts so.
+        """
+        self.set_steering(car, steering)
+        self.set_torques(car, torques, self.time_s)
+        u = self.applied_input(car, self.time_s).copy()
+        angle = float(u[STEERING]) + self.params.steering_servo.bias \
+            if steering_angle is None else float(steering_angle)
+        if not self._ideal:
+            self.actuators.hold(car, u, angle)
+            u[STEERING] = angle
+        self._u[car] = u
+
     def timed_out(self, car: int, now_s: float) -> bool:
         """Tell whether a car's torque command is stale at now_s (zero torque then)."""
         return bool(now_s - self.last_torque_time[car] > self._command_timeout_s)

@@ -163,6 +163,19 @@ class Actuators:
         self.act[car, A_STEER] = self.settings[C_STEER_BIAS]
         self.buf[car] = 0.0
 
+    def hold(self, car: int, command: np.ndarray, angle_rad: float) -> None:
+        """
+        Settle a car's actuators on a command (NU,) held long: its queue full of it.
+
+        The servo stands at ``angle_rad`` (its play around it), the motors deliver the
+        command's torques. A replay that starts mid-run from a measured state starts so.
+        """
+        self.act[car] = 0.0
+        self.buf[car] = command
+        self.act[car, A_STEER] = angle_rad
+        self.act[car, A_PLAY] = angle_rad - self.settings[C_STEER_BIAS]
+        self.act[car, A_TAU:A_TAU + 4] = command[TAU_FL:TAU_FL + 4]
+
     def reconfigure(self, params: ModelParams, dt_s: float) -> None:
         """Take new settings, keeping the states (the buffer grows or shrinks as needed)."""
         self.settings = actuator_settings(params, dt_s)

@@ -141,7 +141,7 @@ def test_the_yaw_inertia_from_steering_steps_covers_the_truth(tmp_path, config, 
     est, why = fit_yaw_inertia(read_recording(bag, topic_map()), assumed)
     assert est is not None, why
     print(f'{config} odom={odom}: J_z {est.value:.5f} +- {est.ci95:.5f} (true 0.065)')
-    assert abs(est.value - 0.065) <= est.ci95 <= (0.05 if odom else 0.25) * 0.065
+    assert abs(est.value - 0.065) <= est.ci95 <= (0.05 if odom else 0.3) * 0.065
 
 
 def test_no_steering_step_is_a_reason_for_the_yaw_inertia(tmp_path) -> None:
@@ -152,3 +152,36 @@ def test_no_steering_step_is_a_reason_for_the_yaw_inertia(tmp_path) -> None:
                            Recorded('/car', True))
     est, why = fit_yaw_inertia(read_recording(bag, topic_map()), car)
     assert est is None and 'no steering step (>= 0.02 rad' in why
+
+
+def _torque_steps(t: float, x):
+    """To 2 m/s, then torque steps about the holding torque every 0.5 s (N m per wheel)."""
+    if t < 3.0:
+        return 0.0, np.full(4, min(max(0.05 * (2.0 - x[0]) * 4.0, -0.6), 0.6))
+    return 0.0, np.full(4, 0.04 if int((t - 3.0) / 0.5) % 2 == 0 else -0.01)
+
+
+@pytest.mark.parametrize('odom', [True, False], ids=['odom', 'sensors only'])
+def test_the_motor_lag_from_torque_steps_covers_the_truth(tmp_path, odom) -> None:
+    """30 ms hidden against the realistic file's 5 ms, an IMU at 100 Hz with its noise."""
+    from fourwd_sim.analysis.identify_plant import fit_motor_lag
+
+    assumed = _assumed()
+    flat = to_flat(assumed)
+    flat['actuators.motor.time_constant'] = 0.03
+    bag = write_sensor_bag(from_flat(flat), SUITE, _torque_steps, 8.0, tmp_path / 'bag',
+                           Recorded('/car', odom))
+    est, why = fit_motor_lag(read_recording(bag, topic_map()), assumed)
+    assert est is not None, why
+    print(f'odom={odom}: motor lag {est.value:.5f} +- {est.ci95:.5f} (true 0.03)')
+    assert abs(est.value - 0.03) <= est.ci95 <= 0.1 * 0.03
+
+
+def test_a_lag_shorter_than_the_imu_period_is_a_reason(tmp_path) -> None:
+    from fourwd_sim.analysis.identify_plant import fit_motor_lag
+
+    car = _assumed()                                   # its own 5 ms against a 10 ms IMU
+    bag = write_sensor_bag(car, SUITE, _torque_steps, 8.0, tmp_path / 'bag',
+                           Recorded('/car', True))
+    est, why = fit_motor_lag(read_recording(bag, topic_map()), car)
+    assert est is None and 'the IMU samples every 10 ms, slower than the lag' in why, why

@@ -13,6 +13,8 @@ replays:
   a step);
 * ``vehicle.rolling_resistance`` from coasting (zero torque, straight, rolling): the
   measured deceleration against the model's at the same speed, which is linear in f_r;
+* ``actuators.motor.time_constant`` from torque steps: as J_z below, the IMU's a_x
+  against the model's (needs an IMU sampling faster than the lag, else the reason);
 * ``vehicle.yaw_inertia`` from steering steps: the model replays each step's commands
   from the state measured just before it, and J_z is the value whose yaw-rate
   responses (their change from before the step: a gyro's bias drops out) fit the
@@ -31,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from .identify import Estimate
-from .validate import Recording, STAMP_TOLERANCE_S
+from .validate import Recording, Series, STAMP_TOLERANCE_S
 from ..params.model_params import ModelParams
 
 #: Physics step the servo is fitted at, s (the simulator's default).
@@ -45,8 +47,6 @@ COAST_MAX_STEERING_RAD = 0.01
 COAST_MIN_SPEED_M_S = 0.3
 #: What this version does not identify, and why (one line each).
 NOT_IDENTIFIED = {
-    'actuators.motor.time_constant': 'not identified by this version (needs a_x against '
-                                     'the summed torque from an IMU faster than the lag)',
     'tyre.c1': 'not identified by this version (needs runs past the friction peak and a '
                'ground-speed measurement)',
 }
@@ -56,11 +56,21 @@ NOT_IDENTIFIED = {
 STEP_MIN_RAD = 0.02
 STEP_MIN_SPEED_M_S = 1.0
 STEP_BEFORE_S, STEP_AFTER_S = 0.05, 0.6
+#: Torque steps for the motor lag: the summed command jumps by at least this (N m) at
+#: at least this speed (m/s); a_x compared from TORQUE_BEFORE_S before to TORQUE_AFTER_S
+#: after; lags searched up to MAX_MOTOR_LAG_S.
+TORQUE_STEP_MIN_NM = 0.04
+TORQUE_BEFORE_S, TORQUE_AFTER_S = 0.05, 0.15
+#: A replay from a measured state settles this long before it is compared (s): the
+#: encoders' quantised wheel speeds start it with a wrong slip (a_x off by 1.5 m/s^2 for
+#: the first 5 ms of the realistic car).
+REPLAY_SETTLE_S = 0.02
+MAX_MOTOR_LAG_S = 0.2
 #: J_z searched within this factor of the assumed one either way.
 YAW_INERTIA_RANGE = 4.0
 #: Relative error J_z takes from what the replay does not know at a step's start (the
-#: side slip without odom, encoder-quantised wheel speeds): measured -0.5 % to +0.3 %
-#: with odom, -1.2 % without, on two cars (test_identify_plant.py).
+#: side slip without odom, encoder-quantised wheel speeds): measured -0.3 % to +0.02 %
+#: with odom, -1.3 % to +0.4 % without, on two cars (test_identify_plant.py).
 YAW_INERTIA_MODEL_ERROR = 0.02
 
 
@@ -353,71 +363,157 @@ def fit_yaw_inertia(rec: Recording, params: ModelParams,
     """
     J_z (kg m^2) from the yaw-rate responses to steering steps, with a 95 % interval.
 
-    Least squares in log J_z (bounded search, :data:`YAW_INERTIA_RANGE`); the interval
-    from the residuals' curvature, the sample count cut to the independent samples the
-    residuals' lag-1 correlation leaves. None and the reason where there is no step or
-    the data cannot tell.
+    :func:`_windowed_fit` in log J_z (within :data:`YAW_INERTIA_RANGE` and what the
+    model takes), the yaw rate from the IMU, else odom. None and the reason where there
+    is no step or the data cannot tell.
     """
     from dataclasses import replace as dc_replace
 
-    from scipy.optimize import minimize_scalar
-
-    from .validate import replay
     from ..core.model.vehicle import YAW_RATE
+    from ..params.validation import DYNAMIC_INDEX_RANGE
 
     windows = _step_windows(rec, params.front_static_radius)
     if not windows:
         return None, (f'no steering step (>= {STEP_MIN_RAD:g} rad at >= '
                       f'{STEP_MIN_SPEED_M_S:g} m/s, with a yaw-rate measurement after it)')
     s = rec.series
-    gyro = s['imu'] if 'imu' in s else s['odom']
-    col = 0 if 'imu' in s else 5
-    j0 = params.vehicle.yaw_inertia
-    measured = []
-    for t0, ts, t1 in windows:
-        m = (gyro.t >= t0) & (gyro.t <= t1)
-        base = gyro.t[m] < ts
-        if np.count_nonzero(base) < 1 or np.count_nonzero(~base) < 5:
-            continue
-        r = gyro.y[m, col]
-        measured.append((t0, ts, t1, gyro.t[m], r - float(np.mean(r[base])), base))
-    if not measured:
-        return None, 'no steering step with yaw-rate samples before and after it'
-
-    def residual(log_j: float) -> np.ndarray:
-        p = dc_replace(params, vehicle=dc_replace(params.vehicle, yaw_inertia=j0 * math.exp(
-            log_j)))
-        out = []
-        for t0, ts, t1, tm, dr, base in measured:
-            rp = replay(p, rec, t0, t1, math.inf, command_timeout_s, settled=True)
-            r_sim = np.interp(tm, rp.t, rp.x[:, YAW_RATE])
-            out.append(r_sim - float(np.mean(r_sim[base])) - dr)
-        return np.concatenate(out)
-
-    from ..params.validation import DYNAMIC_INDEX_RANGE
-
+    gyro, col = (s['imu'], 0) if 'imu' in s else (s['odom'], 5)
     veh = params.vehicle
+    j0 = veh.yaw_inertia
     index = j0 / (veh.mass * veh.cog_to_front_axle * veh.cog_to_rear_axle)
     # within the factor, and within what the model takes (J_z / (m l_f l_r))
     lo = max(-math.log(YAW_INERTIA_RANGE), math.log(DYNAMIC_INDEX_RANGE[0] / index) + 1e-6)
     hi = min(math.log(YAW_INERTIA_RANGE), math.log(DYNAMIC_INDEX_RANGE[1] / index) - 1e-6)
-    sol = minimize_scalar(lambda q: float(np.sum(residual(q) ** 2)), bounds=(lo, hi),
-                          method='bounded', options={'xatol': 1e-4})
-    q = float(sol.x)
-    e = residual(q)
-    if q < lo + 0.02 * (hi - lo) or q > hi - 0.02 * (hi - lo):
+
+    def with_j(p: ModelParams, q: float) -> ModelParams:
+        return dc_replace(p, vehicle=dc_replace(p.vehicle, yaw_inertia=j0 * math.exp(q)))
+
+    fit = _windowed_fit(rec, params, windows, gyro, col, lambda rp: rp.x[:, YAW_RATE],
+                        with_j, lo, hi, command_timeout_s)
+    if fit is None:
+        return None, 'no steering step with yaw-rate samples before and after it'
+    q, ci_log, edge = fit
+    value = j0 * math.exp(q)
+    if edge:
         return None, (f'the steps cannot tell: the best J_z is at the edge of the search '
-                      f'({j0 * math.exp(q):.4g} kg m^2; the tyre curve assumed may be off)')
-    h = 1e-3
-    jac = (residual(q + h) - residual(q - h)) / (2 * h)     # d residual / d log J_z
+                      f'({value:.4g} kg m^2; the tyre curve assumed may be off)')
+    return Estimate(value, value * (math.expm1(ci_log) + YAW_INERTIA_MODEL_ERROR)), ''
+
+
+def _speed_at(rec: Recording, t: float, radius_m: float) -> float:
+    """Return the measured speed at t (odom, else the encoders' mean times the radius)."""
+    s = rec.series
+    if 'odom' in s:
+        od = s['odom']
+        return float(np.hypot(np.interp(t, od.t, od.y[:, 3]), np.interp(t, od.t, od.y[:, 4])))
+    if 'wheel_encoders' in s:
+        enc = s['wheel_encoders']
+        return float(np.mean([np.interp(t, enc.t, enc.y[:, j]) for j in range(4)])) * radius_m
+    return 0.0
+
+
+def _windowed_fit(rec: Recording, params: ModelParams, windows, sensor: Series,
+                  measured_col: int, model_signal, set_value, lo: float, hi: float,
+                  command_timeout_s: float) -> tuple[float, float, bool] | None:
+    """
+    Fit one parameter by replaying windows of a recording from their measured states.
+
+    ``windows`` (t0, t_step, t1): each replayed from the state measured at t0, the
+    actuators settled on the commands then (:func:`~.validate.replay`); the sensor's
+    column ``measured_col`` against ``model_signal(replay)``, both as their change from
+    before the step (a bias drops out), from :data:`REPLAY_SETTLE_S` after t0;
+    ``set_value(params, q)`` is the car at q in [lo, hi]. Least squares by a bounded
+    search; the 95 % half-width from the residuals' curvature, the sample count cut to
+    the independent samples their lag-1 correlation leaves. Returns (q, half-width, at
+    an edge of the search), or None without a usable window.
+    """
+    from scipy.optimize import minimize_scalar
+
+    from .validate import replay
+
+    imu = sensor
+    measured = []
+    for t0, ts, t1 in windows:
+        m = (imu.t >= t0 + REPLAY_SETTLE_S) & (imu.t <= t1)
+        base = imu.t[m] < ts
+        if np.count_nonzero(base) < 1 or np.count_nonzero(~base) < 5:
+            continue
+        y = imu.y[m, measured_col]
+        measured.append((t0, t1, imu.t[m], y - float(np.mean(y[base])), base))
+    if not measured:
+        return None
+
+    def residual(q: float) -> np.ndarray:
+        p = set_value(params, q)
+        out = []
+        for t0, t1, tm, dy, base in measured:
+            rp = replay(p, rec, t0, t1, math.inf, command_timeout_s, settled=True)
+            y_sim = np.interp(tm, rp.t, model_signal(rp))
+            out.append(y_sim - float(np.mean(y_sim[base])) - dy)
+        return np.concatenate(out)
+
+    sol = minimize_scalar(lambda q: float(np.sum(residual(q) ** 2)), bounds=(lo, hi),
+                          method='bounded', options={'xatol': 1e-6 * max(hi - lo, 1e-9)})
+    q = float(sol.x)
+    edge = q < lo + 0.02 * (hi - lo) or q > hi - 0.02 * (hi - lo)
+    e = residual(q)
+    h = 1e-3 * (hi - lo)
+    qa, qb = max(q - h, lo), min(q + h, hi)
+    jac = (residual(qb) - residual(qa)) / (qb - qa)
     n = e.size
-    rho = float(np.corrcoef(e[:-1], e[1:])[0, 1]) if n > 3 else 0.0
+    rho = float(np.corrcoef(e[:-1], e[1:])[0, 1]) if n > 3 and np.std(e) > 0 else 0.0
     rho = min(max(rho, 0.0), 0.99)
     n_eff = max(n * (1 - rho) / (1 + rho), 2.0)
     s2 = float(e @ e) / max(n - 1, 1)
-    ci_log = 1.959963984540054 * math.sqrt(s2 / max(float(jac @ jac), 1e-300) * n / n_eff)
-    value = j0 * math.exp(q)
-    return Estimate(value, value * (math.expm1(ci_log) + YAW_INERTIA_MODEL_ERROR)), ''
+    ci = 1.959963984540054 * math.sqrt(s2 / max(float(jac @ jac), 1e-300) * n / n_eff)
+    return q, ci, edge
+
+
+def fit_motor_lag(rec: Recording, params: ModelParams,
+                  command_timeout_s: float = 0.5) -> tuple[Estimate | None, str]:
+    """
+    The motors' lag ``actuators.motor.time_constant`` (s) from a_x after torque steps.
+
+    The IMU's a_x against the model's, each torque step replayed from the state measured
+    before it; needs an IMU whose samples come faster than the lag (else the reason).
+    """
+    from dataclasses import replace as dc_replace
+
+    s = rec.series
+    if 'imu' not in s:
+        return None, 'no IMU: the lag is seen in a_x'
+    tq = s['torques']
+    total = tq.y.sum(axis=1)
+    jumps = np.nonzero(np.abs(np.diff(total)) >= TORQUE_STEP_MIN_NM)[0] + 1
+    imu = s['imu']
+    windows: list[tuple[float, float, float]] = []
+    for k in jumps:
+        ts = float(tq.t[k])
+        t0, t1 = ts - TORQUE_BEFORE_S, ts + TORQUE_AFTER_S
+        if t0 < float(imu.t[0]) or t1 > float(imu.t[-1]) or (windows and t0 < windows[-1][2]):
+            continue
+        if _speed_at(rec, t0, params.front_static_radius) >= STEP_MIN_SPEED_M_S:
+            windows.append((t0, ts, t1))
+    if not windows:
+        return None, (f'no torque step (>= {TORQUE_STEP_MIN_NM:g} N m summed at >= '
+                      f'{STEP_MIN_SPEED_M_S:g} m/s, with IMU samples after it)')
+
+    def with_lag(p: ModelParams, q: float) -> ModelParams:
+        return dc_replace(p, motor=dc_replace(p.motor, time_constant=q))
+
+    fit = _windowed_fit(rec, params, windows, imu, 1, lambda rp: rp.ax, with_lag, 0.0,
+                        MAX_MOTOR_LAG_S, command_timeout_s)
+    if fit is None:
+        return None, 'no torque step with IMU samples before and after it'
+    value, ci, edge = fit
+    period = float(np.median(np.diff(imu.t)))
+    if edge and value > 0.5 * MAX_MOTOR_LAG_S:
+        return None, (f'the steps cannot tell: the best lag is at the edge of the search '
+                      f'({value:.3g} s)')
+    if value + ci < period:
+        return None, (f'the IMU samples every {1e3 * period:.3g} ms, slower than the lag '
+                      f'(below {1e3 * (value + ci):.3g} ms): it cannot be resolved')
+    return Estimate(value, ci), ''
 
 
 def with_estimates(params: ModelParams, est: dict[str, Estimate]) -> ModelParams:
@@ -446,6 +542,11 @@ def identify_plant(rec: Recording, params: ModelParams) -> tuple[dict[str, Estim
         est['vehicle.rolling_resistance'] = f_r
     else:
         reasons['vehicle.rolling_resistance'] = why
+    lag, why = fit_motor_lag(rec, with_estimates(params, est))
+    if lag is not None:
+        est['actuators.motor.time_constant'] = lag
+    else:
+        reasons['actuators.motor.time_constant'] = why
     j_z, why = fit_yaw_inertia(rec, with_estimates(params, est))
     if j_z is not None:
         est['vehicle.yaw_inertia'] = j_z

@@ -472,7 +472,7 @@ def _windowed_fit(rec: Recording, params: ModelParams, windows, sensor: Series,
 def fit_motor_lag(rec: Recording, params: ModelParams,
                   command_timeout_s: float = 0.5) -> tuple[Estimate | None, str]:
     """
-    The motors' lag ``actuators.motor.time_constant`` (s) from a_x after torque steps.
+    Fit the motors' lag ``actuators.motor.time_constant`` (s) to a_x after torque steps.
 
     The IMU's a_x against the model's, each torque step replayed from the state measured
     before it; needs an IMU whose samples come faster than the lag (else the reason).

@@ -162,15 +162,18 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
         else:
             plant, reasons = identify_plant(rec, params)
             notes.update(reasons)
+    from .analysis.identify_plant import with_estimates
+
     est: dict = {}
     steady_error = None
+    # its own notes: "nothing to identify" names the steady-state fits' reasons only
+    steady_notes: dict[str, str] = {}
     try:
-        from .analysis.identify_plant import with_estimates
-
         est = identify_series(_load_run(args.data), with_estimates(params, plant),
-                              fit_arms=args.lever_arms, notes=notes)
+                              fit_arms=args.lever_arms, notes=steady_notes)
     except (BagError, FourWDError) as exc:
         steady_error = exc
+    notes.update(steady_notes)
     est.update(plant)
     if steady_error is not None:
         if not est:

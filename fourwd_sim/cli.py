@@ -515,7 +515,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser('maneuver', help='a standard procedure (ISO 7401 step steer, ...): '
                        'trajectory.csv, metrics.json, report.md')
     s.add_argument('name', help='slowly-increasing-steer | step-steer | swept-sine | '
-                   'sine-with-dwell | double-lane-change (this version: step-steer)')
+                   'sine-with-dwell | double-lane-change')
     s.add_argument('--out', type=Path, required=True)
     s.add_argument('--params', default=default)
     s.add_argument('--speed', type=float, help='m/s (default: 80 km/h, scaled)')

@@ -32,7 +32,6 @@ from ..params.model_params import ModelParams
 FULL_SIZE_WHEELBASE_M = 2.7
 NAMES = ('slowly-increasing-steer', 'step-steer', 'swept-sine', 'sine-with-dwell',
          'double-lane-change')
-BUILT = NAMES
 FULL_SIZE_SPEED_M_S = 80.0 / 3.6
 #: ISO 7401 step: the steady lateral acceleration aimed at (full size and model alike:
 #: accelerations do not scale), and the steering's rise time at full size.
@@ -995,25 +994,16 @@ def run_closed(params: ModelParams, plan: ClosedPlan,
     return Run(plan.name, table, CLOSED_HEADER, closed_metrics(params, plan, rows))
 
 
-#: The procedures with ``--loop closed`` in this version.
-CLOSED_BUILT = NAMES
-
-
 def check_options(params: ModelParams, name: str, speed: float | None, loop: str,
                   ros: bool, amplitude: float | None, factor: float | None,
                   scale: Scale) -> float:
-    """Refuse what this version cannot run or the car cannot do; return the speed (m/s)."""
+    """Refuse what the options or the car cannot do; return the speed (m/s)."""
     if name not in NAMES:
         raise ManeuverError(f"unknown maneuver {name!r}; known: {', '.join(NAMES)}")
-    if name not in BUILT:
-        raise ManeuverError(f'{name}: not in this version yet (it has: {", ".join(BUILT)})')
     if amplitude is not None and factor is not None:
         raise ManeuverError('--amplitude and --amplitude-factor: give one of them')
     if ros and loop == 'open':
         raise ManeuverError('--ros runs the loop through the nodes: it needs --loop closed')
-    if loop == 'closed' and name not in CLOSED_BUILT:
-        raise ManeuverError(f'--loop closed: not in this version yet for {name} (it has: '
-                            f"{', '.join(CLOSED_BUILT)})")
     v = FULL_SIZE_SPEED_M_S * scale.speed if speed is None else speed
     if not (math.isfinite(v) and 0.0 < v <= params.reference.max_speed):
         raise ManeuverError(f'--speed: {v:g} m/s is outside (0, reference.max_speed = '

@@ -19,13 +19,12 @@ import math
 import os
 from pathlib import Path
 import sys
-import time
 
 import numpy as np
 
 from . import config_path, topics
 from .errors import FourWDError
-from .processes import NodeProcess
+from .processes import NodeProcess, wait_for
 
 #: (t s, steering rad, acceleration m/s^2) held from t on: to 3 m/s, cruise, step steer.
 MANOEUVRE = ((0.0, 0.0, 1.5), (2.0, 0.0, 0.0), (4.0, 0.1, 0.0))
@@ -113,14 +112,8 @@ def run(out: Path, params: Path, record: bool = True, drive: Path | None = None)
             return recording.get(f'/{topic}', (0, 0))[1]
 
     def wait(pred, timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not pred():
-            if time.monotonic() >= deadline:
-                raise RuntimeError(f'{what} within {timeout:g} s; see {logs}')
-            rclpy.spin_once(node, timeout_sec=0.05)
-            dead = [p.name for p in procs if not p.alive() and p.name != 'driver']
-            if dead:
-                raise RuntimeError(f'node(s) exited early: {dead}; see {logs}')
+        wait_for(pred, timeout, what, lambda: rclpy.spin_once(node, timeout_sec=0.05), procs,
+                 logs, RuntimeError, may_exit='driver')
 
     try:
         # up and connected before the drive starts: lockstep runs as fast as it

@@ -21,14 +21,13 @@ import os
 from pathlib import Path
 import shutil
 import sys
-import time
 
 from . import topics
 from .analysis.maneuver import ClosedPlan, LOOP_PERIOD_S, ManeuverError, Run
 from .analysis.maneuver_bag import analyze_maneuver_bag
 from .params.flat_keys import ros_params_yaml, to_flat
 from .params.model_params import ModelParams
-from .processes import NodeProcess
+from .processes import NodeProcess, wait_for
 
 #: Bounded waits (wall seconds): nodes up and connected; the run, per simulated second.
 START_TIMEOUT_S = 60.0
@@ -52,6 +51,7 @@ def run(params: ModelParams, plan: ClosedPlan, out: Path, options: dict,
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from .bringup import unmatched
+    from .messages import stamp_to_seconds
     from .nodes.recorder import watch_status
 
     out.mkdir(parents=True, exist_ok=True)
@@ -89,14 +89,8 @@ def run(params: ModelParams, plan: ClosedPlan, out: Path, options: dict,
     recording = watch_status(node, '/recorder')
 
     def wait(pred, timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not pred():
-            if time.monotonic() >= deadline:
-                raise ManeuverError(f'{what} within {timeout:g} s; see {logs}')
-            rclpy.spin_once(node, timeout_sec=0.05)
-            dead = [p.name for p in procs if not p.alive() and p.name != 'path_driver']
-            if dead:
-                raise ManeuverError(f'node(s) exited early: {dead}; see {logs}')
+        wait_for(pred, timeout, what, lambda: rclpy.spin_once(node, timeout_sec=0.05), procs,
+                 logs, ManeuverError, may_exit='path_driver')
 
     def recorder_matched() -> bool:
         matched = {t: n for t, (n, _) in recording.items()}
@@ -130,9 +124,10 @@ def run(params: ModelParams, plan: ClosedPlan, out: Path, options: dict,
         # the car has left the course, before the plan's length); the recorder reports
         # once a second
         wait(lambda: got[topics.DRIVER_INPUT], 30.0, 'no driver input came')
-        last = max(_stamp(m) for m in got[topics.DRIVER_INPUT])
-        wait(lambda: got[topics.TRACKING_ERROR] and _stamp(got[topics.TRACKING_ERROR][-1])
-             >= last - 1e-9, 30.0, 'the controller did not answer the last state')
+        last = max(stamp_to_seconds(m.header.stamp) for m in got[topics.DRIVER_INPUT])
+        wait(lambda: got[topics.TRACKING_ERROR] and stamp_to_seconds(
+             got[topics.TRACKING_ERROR][-1].header.stamp) >= last - 1e-9, 30.0,
+             'the controller did not answer the last state')
         wait(all_recorded, 30.0, 'the recorder did not record the whole run')
     finally:
         node.destroy_node()
@@ -143,10 +138,6 @@ def run(params: ModelParams, plan: ClosedPlan, out: Path, options: dict,
         raise ManeuverError(f'nodes exited uncleanly: {bad}; see {logs}')
     progress(f'{plan.name}: values from the bag {bag}')
     return analyze_maneuver_bag(bag, out)
-
-
-def _stamp(m) -> float:
-    return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
 
 
 if __name__ == '__main__':       # pragma: no cover - the CLI is the entry point

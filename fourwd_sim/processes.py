@@ -54,6 +54,25 @@ class NodeProcess:
         return self.proc.returncode
 
 
+def wait_for(pred: Callable[[], Any], timeout: float, what: str, spin: Callable[[], Any],
+             procs: Sequence[NodeProcess], logs: Path, error: type[Exception],
+             may_exit: str = '') -> None:
+    """
+    Spin until pred() holds; ``error`` after ``timeout`` s or when a node process exits.
+
+    ``spin`` runs one turn of the caller's executor; ``may_exit`` names the one process
+    that is meant to end by itself (the driver). Messages name ``what`` and the logs.
+    """
+    deadline = time.monotonic() + timeout
+    while not pred():
+        if time.monotonic() >= deadline:
+            raise error(f'{what} within {timeout:g} s; see {logs}')
+        spin()
+        dead = [p.name for p in procs if not p.alive() and p.name != may_exit]
+        if dead:
+            raise error(f'node(s) exited early: {dead}; see {logs}')
+
+
 class Probe:
     """
     An rclpy node in this process, on its own context and ROS domain.

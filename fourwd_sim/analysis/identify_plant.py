@@ -334,7 +334,6 @@ def _step_windows(rec: Recording, radius_m: float) -> list[tuple[float, float, f
     s = rec.series
     steer = s['steering']
     gyro = s['imu'] if 'imu' in s else s.get('odom')
-    speed_src = s.get('odom')
     if gyro is None:
         return []
     out: list[tuple[float, float, float]] = []
@@ -345,15 +344,7 @@ def _step_windows(rec: Recording, radius_m: float) -> list[tuple[float, float, f
         t0, t1 = ts - STEP_BEFORE_S, ts + STEP_AFTER_S
         if t0 < float(gyro.t[0]) or t1 > end or (out and t0 < out[-1][2]):
             continue
-        if speed_src is not None:
-            v = float(np.hypot(np.interp(t0, speed_src.t, speed_src.y[:, 3]),
-                               np.interp(t0, speed_src.t, speed_src.y[:, 4])))
-        elif 'wheel_encoders' in s:
-            enc = s['wheel_encoders']
-            v = float(np.mean([np.interp(t0, enc.t, enc.y[:, j]) for j in range(4)])) * radius_m
-        else:
-            v = 0.0
-        if v >= STEP_MIN_SPEED_M_S:
+        if _speed_at(rec, t0, radius_m) >= STEP_MIN_SPEED_M_S:
             out.append((t0, ts, t1))
     return out
 

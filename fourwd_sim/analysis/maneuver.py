@@ -345,14 +345,12 @@ def slowly_increasing_steer(params: ModelParams, speed: float, scale: Scale,
     if loop == 'closed':
         return run_closed(params, closed_plan(params, 'slowly-increasing-steer', speed, scale,
                                               max_side_slip_rad=max_side_slip_rad))
-    veh = params.vehicle
     rate = RAMP_RATE_RAD_S / scale.time
     d_max = _steering_limit(params)
     duration = d_max / rate + 0.5
     t, x, u, c, xd = _speed_held(params, speed, lambda tt: min(rate * tt, d_max),
                                  duration, ramp_stop(params, max_side_slip_rad))
-    table, ax, ay = _trajectory_with_accel(params, t, x, u, c, xd)
-    del veh, ax
+    table, _, ay = _trajectory_with_accel(params, t, x, u, c, xd)
     return Run('slowly-increasing-steer', table, CSV_HEADER + ',ax,ay',
                _ramp_metrics(params, x, ay, u[:, 0]))
 

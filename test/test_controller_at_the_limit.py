@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 import math
+import re
 
 from fourwd_sim.analysis.acceptance import metric_surface_jump
 from fourwd_sim.core.loop.manoeuvres import constant_input, lane_change, Manoeuvre, run, step_input
@@ -217,19 +218,37 @@ def test_torque_only_cornering_reaches_most_of_what_limits_says_the_car_can(real
 
 
 @pytest.mark.ros
-def test_a_torque_only_reference_publishes_as_soon_as_a_steering_one(ros) -> None:
-    """The nonlinear limit costs the node no start-up time (stored by the set-up)."""
+def test_a_torque_only_reference_reads_the_limit_the_set_up_stored(ros, tmp_path) -> None:
+    """The nonlinear limit costs a node no start-up time: the set-up stored it."""
     from geometry_msgs.msg import TwistStamped
 
+    from fourwd_sim.core.model.jit import CACHE_DIR
+
+    # a first arrival can lag by one 3 s DDS announcement period, so the start is judged
+    # by what the node says it did, not by when its first message arrived
     ref = ros.collect(TwistStamped, 'steer/reference')
     tv = ros.collect(TwistStamped, 'tv/reference')
     ros.start('reference_model', '-r', '__ns:=/steer', key='steer')
     ros.start('reference_model', '-r', '__ns:=/tv', '-p', 'reference.steering_mode:=torque_only',
               key='tv')
     assert ros.spin_until(lambda: ref and tv, 60), ros.log('tv')
-    gap = tv[0][0] - ref[0][0]
-    print(f'torque-only reference first published {gap:+.3f} s after the steering one')
-    assert gap < 1.0
+    assert ros.spin_until(lambda: 'torque-only limit map' in ros.log('tv'), 10), ros.log('tv')
+    assert 'torque-only limit map read from' in ros.log('tv'), ros.log('tv')
+    assert 'torque-only' not in ros.log('steer'), ros.log('steer')
+
+    # a car the set-up never saw: computed once, said so, stored; the next start reads it
+    home = {'HOME': str(tmp_path), 'NUMBA_CACHE_DIR': CACHE_DIR}
+    for key in ('cold', 'warm'):
+        box = ros.collect(TwistStamped, f'{key}/reference')
+        ros.start('reference_model', '-r', f'__ns:=/{key}', '-p',
+                  'reference.steering_mode:=torque_only', '-p', 'vehicle.mass:=2.1', key=key,
+                  env=home)
+        assert ros.spin_until(lambda: bool(box), 60), ros.log(key)
+        ros.stop(key)
+    assert re.search(r'torque-only limit map computed in [0-9.]+ s, stored in '
+                     + re.escape(str(tmp_path)), ros.log('cold')), ros.log('cold')
+    assert 'torque-only limit map read from ' + str(tmp_path) in ros.log('warm'), ros.log('warm')
+    assert len(list(tmp_path.glob('.cache/fourwd_sim/torque_only/*.json'))) == 1
 
 
 @pytest.mark.parametrize('fraction', [0.6, 0.8])

@@ -17,6 +17,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
 
+from ..core.control.torque_only import TorqueOnlyMap
 from ..core.loop.timekeeping import clock_conflict, Throttle
 from ..errors import FourWDError, ParameterError
 from ..params.flat_keys import from_flat, MODEL_PREFIXES, TYRE_CURVE_KEYS, tyre_rule
@@ -94,6 +95,15 @@ def descriptor(spec: Spec) -> ParameterDescriptor:
 def model_from_values(values: dict[str, Any]) -> ModelParams:
     """Build ModelParams from node parameter values (None: unset, the schema default)."""
     return from_flat({k: v for k, v in values.items() if k.startswith(MODEL_PREFIXES)})
+
+
+def note_torque_only_map(node: Node, new: TorqueOnlyMap | None,
+                         old: TorqueOnlyMap | None = None) -> TorqueOnlyMap | None:
+    """Log where a torque-only limit map came from, once per map; return it."""
+    if new is not None and new is not old:
+        # a start that computes one takes seconds: say so, and where it is stored
+        node.get_logger().info(f'torque-only limit map {new.origin}')
+    return new
 
 
 #: Parameters rclpy declares itself on every node.

@@ -31,8 +31,8 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from .common import (COMMAND_OUT_QOS, model_from_values, RejectionLog, spin_node, STATE_QOS,
-                     ValidatedParameters, watched)
+from .common import (COMMAND_OUT_QOS, model_from_values, note_torque_only_map, RejectionLog,
+                     spin_node, STATE_QOS, ValidatedParameters, watched)
 from .. import topics
 from ..core.control.observer import SideSlipObserver
 from ..core.control.tracking import TrackingController
@@ -62,6 +62,7 @@ class ControllerNode(Node):
                                            self._on_params)
         v = self._params.values
         self._law = TrackingController(model_from_values(v), config_from_values(v))
+        self._map = note_torque_only_map(self, self._law.torque_only_map)
         self._sim = bool(self.get_parameter('use_sim_time').value)
         self._sched = ControlScheduler(self._sim, v['control_rate_hz'], v['reference_timeout_s'])
         self._rejections = RejectionLog(self)
@@ -111,6 +112,7 @@ class ControllerNode(Node):
         params = model_from_values(values)
         if params != self._law.params:
             self._law.set_params(params)
+            self._map = note_torque_only_map(self, self._law.torque_only_map, self._map)
             if self._feed is not None:
                 self._feed.observer.set_params(params)
         config = config_from_values(values)

@@ -35,8 +35,9 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from .common import (CLOCK_QOS, cmd_vel_mode, CmdVelSubscriber, COMMAND_QOS, DIAGNOSTICS_QOS,
-                     DRIVER_INPUT_QOS, DRIVER_LEASE_S, model_from_values, RejectionLog,
-                     spin_node, STATE_QOS, TopicWatch, ValidatedParameters, warn_throttled)
+                     DRIVER_INPUT_QOS, DRIVER_LEASE_S, model_from_values, note_torque_only_map,
+                     RejectionLog, spin_node, STATE_QOS, TopicWatch, ValidatedParameters,
+                     warn_throttled)
 from .. import topics
 from ..core.control.reference import ReferenceGenerator
 from ..core.loop.driver_inputs import (acceleration_problem, demand_problem, steering_problem,
@@ -68,6 +69,7 @@ class ReferenceModelNode(Node):
             1.0 / v['publish_rate_hz'], v['driver_timeout_s'], v['driver_timeout_deceleration'],
             v['max_acceleration'], wait_for_first_demand=self._sim and v['wait_for_driver'])
         self._gen = self._runner.gen
+        self._map = note_torque_only_map(self, self._gen.torque_only_map)
         self._rejections = RejectionLog(self)
         self._target = None                  # newest node-clock time to advance to (s)
         self._was_stale = False
@@ -123,6 +125,7 @@ class ReferenceModelNode(Node):
     def _on_params(self, values: dict[str, Any]) -> None:
         r = self._runner
         self._gen.set_params(model_from_values(values))
+        self._map = note_torque_only_map(self, self._gen.torque_only_map, self._map)
         self._gen.initial_speed_m_s = values['initial_speed']     # from the next reset on
         r.configure(values['driver_timeout_s'], values['driver_timeout_deceleration'],
                     values['max_acceleration'])

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .torque_only import torque_only_map
+from .torque_only import torque_only_map, TorqueOnlyMap
 from ...errors import InputError
 from ...params.model_params import ModelParams
 
@@ -243,6 +243,11 @@ class ReferenceGenerator:
         self._torque_only_map = torque_only_map(params) if self.torque_only else None
         self.torque_only_margin = params.reference.torque_only_margin
         self._rear_axle_load = 2.0 * params.rear_wheel_load      # N
+
+    @property
+    def torque_only_map(self) -> TorqueOnlyMap | None:
+        """Return the nonlinear torque-only limit in use (None: steering mode)."""
+        return self._torque_only_map
 
     def steady(self, speed_m_s: float, steering_rad: float) -> tuple[float, float]:
         """Return the bounded steady state (beta_r, r_r) at a speed and steering."""

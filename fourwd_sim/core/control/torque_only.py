@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import functools
 import hashlib
 import json
 import math
 import os
 from pathlib import Path
+import time
 
 from ...params.groups import ReferenceParams
 from ...params.model_params import ModelParams
@@ -48,12 +49,15 @@ class TorqueOnlyMap:
     the wheels' longitudinal forces, half track times sum of side F) are the steady states
     at ``speeds[i]`` (m/s) up to where the branch ends (fold, instability, side slip, torque
     limit); ``limits[i]`` is the largest of those yaw rates (0: none admissible).
+    ``origin`` says where the numbers came from (read from the store or computed, how
+    long it took), for the nodes' start-up log; it takes no part in equality.
     """
 
     speeds: tuple[float, ...]
     limits: tuple[float, ...]
     yaw_rates: tuple[tuple[float, ...], ...]
     moments: tuple[tuple[float, ...], ...]
+    origin: str = field(default='computed', compare=False)
 
     def limit(self, speed_m_s: float) -> float:
         """Return the largest steady |r| at delta = 0 (rad/s) at a speed (m/s); 0 at rest."""
@@ -101,18 +105,22 @@ def torque_only_map(params: ModelParams) -> TorqueOnlyMap:
         d = json.loads(path.read_text())
         return TorqueOnlyMap(tuple(d['speeds']), tuple(d['limits']),
                              tuple(tuple(r) for r in d['yaw_rates']),
-                             tuple(tuple(m) for m in d['moments']))
+                             tuple(tuple(m) for m in d['moments']), origin=f'read from {path}')
     except (OSError, ValueError, KeyError, TypeError):
         pass                      # none yet, or unreadable: compute it
+    t0 = time.monotonic()
     table = compute_torque_only_map(params)
+    took = f'computed in {time.monotonic() - t0:.2f} s'
+    d = dataclasses.asdict(table)
+    del d['origin']
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f'.{os.getpid()}.tmp')
-        tmp.write_text(json.dumps(dataclasses.asdict(table)))
+        tmp.write_text(json.dumps(d))
         os.replace(tmp, path)     # whole or not at all: nodes start side by side
-    except OSError:
-        pass                      # a read-only home: compute it each time
-    return table
+    except OSError as exc:        # a read-only home: compute it each time
+        return dataclasses.replace(table, origin=f'{took}, not stored ({exc.strerror})')
+    return dataclasses.replace(table, origin=f'{took}, stored in {path}')
 
 
 def compute_torque_only_map(params: ModelParams) -> TorqueOnlyMap:

@@ -47,7 +47,7 @@ from .allocation import TractionAllocator
 from .gain_schedule import GainSchedule, MIN_LATERAL_SPEED
 from .leads import ActuatorLeads
 from .reference import LinearModel
-from .torque_only import torque_only_map
+from .torque_only import torque_only_map, TorqueOnlyMap
 from ..model.vehicle import speed_and_side_slip
 from ...errors import InputError
 from ...params.controller_gains import ControllerConfig
@@ -118,6 +118,11 @@ class TrackingController:
         self._schedule()
         if mode_changed:
             self.reset()     # the lateral integrators differ between the modes
+
+    @property
+    def torque_only_map(self) -> TorqueOnlyMap | None:
+        """Return the nonlinear torque-only map of the feed-forward (None: steering mode)."""
+        return self._torque_only_map
 
     def set_config(self, config: ControllerConfig) -> None:
         """Set new gains/modes (rebuilds the schedule)."""

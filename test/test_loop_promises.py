@@ -214,6 +214,48 @@ def test_lockstep_on_sensors_without_a_dead_time_runs_too(tmp_path) -> None:
     assert np.hypot(got[150, 4], got[150, 5]) > 1.8 and got[-1, 6] > 0.3
 
 
+def test_a_controller_matched_late_gets_the_references_sent_before_it(ros) -> None:
+    # discovery between two new processes can take one 3 s announcement period: a
+    # controller matched after the reference model's first lockstep samples went out never
+    # had them, and answered its first state with a later reference
+    from builtin_interfaces.msg import Time
+    from sensor_msgs.msg import JointState
+
+    ref = ros.collect(TwistStamped, 'reference')
+    ros.start('reference_model', *SIM_TIME, '-p', 'initial_speed:=1.0')
+    ros.wait_for_publishers('reference')
+    clock, accel = ros.publisher(Clock, '/clock'), ros.publisher(Float64, 'driver/acceleration')
+    stamps = lambda box: {t_of(m) for _, m in box}          # noqa: E731
+    for k in (0, 1):
+        # until the reference model has the tick (its two /clock readers may match apart)
+        tick = Clock(clock=Time(nanosec=10_000_000 * k))
+        for _ in range(60):
+            accel.publish(Float64(data=1.0))
+            clock.publish(tick)
+            if ros.spin_until(lambda: 0.01 * k in stamps(ref), 0.5):
+                break
+        assert 0.01 * k in stamps(ref), ros.log('reference_model')
+    v0, v1 = (next(m.twist.linear.x for _, m in ref if t_of(m) == t) for t in (0.0, 0.01))
+    assert v1 - v0 == pytest.approx(0.01, rel=1e-9)   # the two references differ
+
+    err = ros.collect(Vector3Stamped, 'tracking_error')
+    ros.start('controller', *SIM_TIME)
+    ros.wait_for_publishers('tracking_error')
+    odom, joints = ros.publisher(Odometry, 'odom'), ros.publisher(JointState, 'joint_states')
+    js = JointState(velocity=[1.0 / 0.05] * 4)
+    state = Odometry()
+    state.twist.twist.linear.x = v0
+    for _ in range(60):                               # the same state of t = 0 until answered
+        joints.publish(js)
+        odom.publish(state)
+        if ros.spin_until(lambda: bool(err), 0.5):
+            break
+    assert err, ros.log('controller')
+    (_, e), = err
+    assert t_of(e) == 0.0
+    assert e.vector.x == 0.0           # the state of t = 0 with the reference of t = 0
+
+
 def _accelerating_lockstep(ros, tmp_path: Path, pace: tuple[str, ...] = LOCKSTEP
                            ) -> tuple[list, list]:
     odom = ros.collect(Odometry, 'odom')

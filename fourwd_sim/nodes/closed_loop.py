@@ -36,8 +36,9 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 from tf2_msgs.msg import TFMessage
 
 from .common import (CLOCK_QOS, cmd_vel_mode, CmdVelSubscriber, COMMAND_OUT_QOS, COMMAND_QOS,
-                     DIAGNOSTICS_QOS, LATCHED_QOS, model_from_values, RejectionLog, spin_node,
-                     STATE_QOS, TF_QOS, ValidatedParameters, warn_throttled, watched)
+                     DIAGNOSTICS_QOS, LATCHED_QOS, model_from_values, REFERENCE_QOS,
+                     RejectionLog, spin_node, STATE_QOS, TF_QOS, ValidatedParameters,
+                     warn_throttled, watched)
 from .controller import config_from_values
 from .. import topics
 from ..core.loop.driver_inputs import (acceleration_problem, demand_problem,
@@ -86,7 +87,7 @@ class _CarLoop:
             'odom': pub(Odometry, name(topics.ODOM), STATE_QOS),
             'joints': pub(JointState, name(topics.JOINT_STATES), STATE_QOS),
             'tyres': pub(Float64MultiArray, name(topics.TYRE_STATES), STATE_QOS),
-            'ref': pub(TwistStamped, name(topics.REFERENCE), STATE_QOS),
+            'ref': pub(TwistStamped, name(topics.REFERENCE), REFERENCE_QOS),
             'err': pub(Vector3Stamped, name(topics.TRACKING_ERROR), STATE_QOS),
             'steer': pub(Float64, name(topics.CMD_STEERING), COMMAND_OUT_QOS),
             'torques': pub(Float64MultiArray, name(topics.CMD_TORQUES), COMMAND_OUT_QOS),

@@ -31,6 +31,15 @@ from ..params.schema import by_key, DOUBLE, DOUBLE_ARRAY, INTEGER, Spec
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+#: The reference as its publishers offer it, and as the controller on sim time takes it:
+#: STATE_QOS, TRANSIENT_LOCAL. Discovery between two new processes can take one 3 s
+#: announcement period; a controller matched after the lockstep loop's first samples went
+#: out gets them from the history, in order. VOLATILE readers (a recorder, a viewer, the
+#: controller on the wall clock, where a reference's age is its arrival and a history
+#: delivered late would look fresh) match it as before.
+REFERENCE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Commands and driver inputs: reliable, latest matters.
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
@@ -309,8 +318,12 @@ class TopicWatch:
         self._expected[resolved] = type_name(msg_class)
         self._also[resolved] = set(also)
 
-    def events(self, topic: str) -> Any:
-        """Return subscription event callbacks that report incompatible QoS on ``topic``."""
+    def events(self, topic: str, offer: str = 'reliable, volatile') -> Any:
+        """
+        Return subscription event callbacks that report incompatible QoS on ``topic``.
+
+        ``offer``: what a publisher must offer, for the warning.
+        """
         from rclpy.event_handler import SubscriptionEventCallbacks
 
         resolved = self._node.resolve_topic_name(topic)
@@ -323,7 +336,7 @@ class TopicWatch:
                 f"a publisher on '{resolved}' offers a QoS incompatible with this subscription "
                 f'(policy: {policy}; {event.total_count} incompatible so far): its messages '
                 f'are not received; publish {policy} as this node subscribes '
-                f'(e.g. reliable, volatile)')
+                f'(e.g. {offer})')
         return SubscriptionEventCallbacks(incompatible_qos=incompatible)
 
     def check(self) -> None:

@@ -31,8 +31,9 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from .common import (COMMAND_OUT_QOS, model_from_values, note_torque_only_map, RejectionLog,
-                     spin_node, STATE_QOS, ValidatedParameters, watched)
+from .common import (COMMAND_OUT_QOS, model_from_values, note_torque_only_map, REFERENCE_QOS,
+                     RejectionLog, spin_node, STATE_QOS, TopicWatch, ValidatedParameters,
+                     watched)
 from .. import topics
 from ..core.control.observer import SideSlipObserver
 from ..core.control.tracking import TrackingController
@@ -73,8 +74,13 @@ class ControllerNode(Node):
                                                  COMMAND_OUT_QOS)
         self._pub_err = self.create_publisher(Vector3Stamped, topics.TRACKING_ERROR, STATE_QOS)
         # raw: the callbacks read the few fields they use from the bytes (messages.py)
-        self.create_subscription(TwistStamped, topics.REFERENCE, self._on_reference, STATE_QOS,
-                                 raw=True)
+        self.topic_watch = watch = TopicWatch(self)
+        watch.expect(topics.REFERENCE, TwistStamped)
+        self.create_subscription(
+            TwistStamped, topics.REFERENCE, self._on_reference,
+            REFERENCE_QOS if self._sim else STATE_QOS, raw=True,
+            event_callbacks=watch.events(topics.REFERENCE, offer='reliable, transient local'
+                                         if self._sim else 'reliable, volatile'))
         self._feed: ObserverFeed | None = None
         if v['feedback'] == 'sensors':
             self._feed = ObserverFeed(SideSlipObserver(self._law.params), self._sim)

@@ -36,8 +36,8 @@ from std_srvs.srv import Trigger
 
 from .common import (CLOCK_QOS, cmd_vel_mode, CmdVelSubscriber, COMMAND_QOS, DIAGNOSTICS_QOS,
                      DRIVER_INPUT_QOS, DRIVER_LEASE_S, model_from_values, note_torque_only_map,
-                     RejectionLog, spin_node, STATE_QOS, TopicWatch, ValidatedParameters,
-                     warn_throttled)
+                     REFERENCE_QOS, RejectionLog, spin_node, STATE_QOS, TopicWatch,
+                     ValidatedParameters, warn_throttled)
 from .. import topics
 from ..core.control.reference import ReferenceGenerator
 from ..core.loop.driver_inputs import (acceleration_problem, demand_problem, steering_problem,
@@ -75,7 +75,7 @@ class ReferenceModelNode(Node):
         self._was_stale = False
         self._msg = TwistStamped()
         self._msg.header.frame_id = topics.BASE_FRAME   # the reference is in the car frame
-        self._pub = self.create_publisher(TwistStamped, topics.REFERENCE, STATE_QOS)
+        self._pub = self.create_publisher(TwistStamped, topics.REFERENCE, REFERENCE_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                DIAGNOSTICS_QOS)
         self._input_topic = self.resolve_topic_name(topics.DRIVER_INPUT)

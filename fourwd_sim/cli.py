@@ -144,7 +144,7 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
     The steady-state fits take the plant's estimates that differ from the assumed car
     (the rolling resistance enters the friction slope's wheel equation).
     """
-    from .analysis.identify import identify_series
+    from .analysis.identify import CURVE_NOTE, identify_series
     from .analysis.series import BagError
 
     notes: dict[str, str] = {}
@@ -178,8 +178,10 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
     if steady_error is not None:
         if not est:
             raise steady_error
+        why = str(steady_error).split(': ', 1)[-1]
         for key in ('front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness'):
-            notes[key] = str(steady_error).split(': ', 1)[-1]
+            notes[key] = why
+        notes[CURVE_NOTE] = f'needs the ground speed (odom or motion capture): {why}'
     return est, notes
 
 

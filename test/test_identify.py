@@ -285,3 +285,69 @@ def test_the_noise_level_is_measured_from_the_signal_itself(rng) -> None:
     quiet = (t > 1.0) & (np.abs(t - 10.0) > 0.5) & (t < 19.0)
     err = slope[quiet] - 0.1 * np.cos(0.5 * t[quiet])
     assert np.std(err) == pytest.approx(sd, rel=0.2)                 # the slope's own noise
+
+
+def _wheelspin(car, hold_s: float = 1.0) -> dict:
+    """Straight, torque in steps from 0.3 to 1.5 of the peak's and back, braking too."""
+    peak = car.tyre.peak_mu * car.wheel_loads[0] * car.static_radii[0]
+    steps = (0.3, 0.6, 0.9, 1.05, 1.2, 1.5, 0.5, -0.5, -1.2, 0.3)
+    return {'initial_speed': 2.0, 'duration': hold_s * len(steps) + 1.0, 'output_rate': 100,
+            'inputs': [{'t': hold_s * k, 'steering': 0.0, 'torques': [f * peak] * 4}
+                       for k, f in enumerate(steps)]}
+
+
+@pytest.mark.parametrize('name, surface', [('default', 'snow'), ('default', 'wet_asphalt'),
+                                           ('default', 'ice'), ('light', 'snow'),
+                                           ('realistic', 'snow')])
+def test_the_whole_tyre_curve_from_a_wheelspin_run_covers_the_truth(name, surface,
+                                                                    tmp_path) -> None:
+    from fourwd_sim.params.flat_keys import from_flat
+
+    car = (load_params(ROOT_CONFIG / 'model_car_realistic.yaml') if name == 'realistic'
+           else from_flat(CARS[name])).with_surface(surface)
+    write_csv(simulate(car, parse_scenario(_wheelspin(car))), tmp_path / 'run.csv')
+    notes: dict = {}
+    est = identify_series(series_from_csv(tmp_path / 'run.csv'), car, notes=notes)
+    t = car.tyre
+    for key, true, scale in (('tyre.c1', t.c1, t.c1), ('tyre.c2', t.c2, t.c2),
+                             ('tyre.c3', t.c3, t.c1),
+                             ('tyre_initial_slope', t.initial_slope, t.initial_slope)):
+        e = est[key]
+        print(f'{name} {surface} {key} {e.value:.5g} +- {e.ci95:.3g} (true {true:.5g})')
+        assert abs(e.value - true) <= e.ci95, key
+        assert e.ci95 <= 0.05 * scale, key               # and says something
+    assert 'tyre.c1..c3' not in notes
+
+
+def test_a_run_that_never_passes_the_peak_is_a_reason_for_the_curve(car, tmp_path) -> None:
+    write_csv(simulate(car, parse_scenario(STRAIGHT)), tmp_path / 'run.csv')
+    notes: dict = {}
+    est = identify_series(series_from_csv(tmp_path / 'run.csv'), car, notes=notes)
+    assert not {'tyre.c1', 'tyre.c2', 'tyre.c3'} & set(est)
+    assert 'tyre_initial_slope' in est                       # the slope still is
+    assert notes['tyre.c1..c3'].startswith('no wheel slip past the friction peak (largest')
+
+
+def test_identify_writes_the_curve_that_validate_and_the_nodes_take(tmp_path) -> None:
+    import json
+
+    from fourwd_sim.params.files import default_params
+
+    car = default_params().with_surface('snow')
+    write_csv(simulate(car, parse_scenario(_wheelspin(car))), tmp_path / 'run.csv')
+    assumed = tmp_path / 'assumed.yaml'                      # the right car on dry asphalt
+    assumed.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'tyre.surface': 'dry_asphalt'}}}))
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify',
+                          str(tmp_path / 'run.csv'), '--params', str(assumed), '--out',
+                          str(tmp_path / 'p.yaml'), '--json', str(tmp_path / 'e.json')],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((tmp_path / 'e.json').read_text())
+    assert {'tyre.c1', 'tyre.c2', 'tyre.c3', 'friction_slope'} <= set(doc)
+    # the slope is the curve's own: c1 c2 - c3
+    c1, c2, c3 = (doc[f'tyre.c{i}']['value'] for i in (1, 2, 3))
+    assert doc['friction_slope']['value'] == pytest.approx(c1 * c2 - c3, rel=1e-12)
+    got = load_params(tmp_path / 'p.yaml').tyre
+    assert (got.c1, got.c2, got.c3) == (c1, c2, c3)
+    assert got.peak_mu == pytest.approx(car.tyre.peak_mu, rel=0.01)   # snow's, not dry's

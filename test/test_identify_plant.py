@@ -102,6 +102,7 @@ def test_identify_writes_a_car_that_validate_takes_and_that_fits_better(runs,
     assert r.returncode == 0, r.stderr
     assert 'front_axle_cornering_stiffness not identified: ' in r.stderr   # no odom: said
     assert 'actuators.motor.time_constant not identified' in r.stderr
+    assert 'tyre.c1..c3 not identified: needs the ground speed (odom' in r.stderr
     doc = json.loads(js.read_text())
     assert {'actuators.steering.dead_time', 'vehicle.rolling_resistance',
             'vehicle.yaw_inertia'} <= set(doc)

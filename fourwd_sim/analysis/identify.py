@@ -1,9 +1,10 @@
 """
-``fourwd-sim identify``: fit the linear model and the friction slope.
+``fourwd-sim identify``: fit the linear model, the friction slope and the tyre curve.
 
 The axle cornering stiffnesses (and lever arms) come from steady-state
 cornering, the friction curve's initial slope c from straight acceleration,
-each with a 95 % confidence interval.
+the whole curve (c1, c2, c3) from straight runs whose wheels slip past the
+friction peak, each with a 95 % confidence interval.
 """
 from __future__ import annotations
 
@@ -200,6 +201,8 @@ def fit_friction_slope(slip: np.ndarray, force_over_load: np.ndarray,
 UNINFORMATIVE = 0.2
 NO_CORNERS = 'no steady cornering (need >= 2 steady segments with steering)'
 NO_STRAIGHT = 'no straight acceleration with small wheel slip'
+#: The notes' key for the tyre curve (one reason for its three coefficients).
+CURVE_NOTE = 'tyre.c1..c3'
 
 
 def identify_series(series, params: ModelParams, fit_arms: bool = False,
@@ -232,8 +235,14 @@ def identify_series(series, params: ModelParams, fit_arms: bool = False,
         out['tyre_initial_slope'] = fit_friction_slope(s_all, y_all, res_all)
     else:
         notes['tyre_initial_slope'] = NO_STRAIGHT
+    curve, why = fit_tyre_curve(series, params)
+    if curve:
+        out.update(curve)            # the initial slope then derived from c1..c3
+        notes.pop('tyre_initial_slope', None)
+    else:
+        notes[CURVE_NOTE] = why
     for key, e in list(out.items()):
-        if key.startswith('_'):
+        if key.startswith('_') or key in TYRE_CURVE:
             continue
         if not (math.isfinite(e.value) and math.isfinite(e.ci95)) or \
                 e.ci95 > UNINFORMATIVE * abs(e.value):
@@ -253,14 +262,17 @@ STRAIGHT_STEERING_RAD = 0.02
 STRAIGHT_STEERING_RATE_RAD_S = 0.01
 
 
-def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.ndarray,
-                                                                 np.ndarray]:
+def _straight_slip_samples(series, params: ModelParams, max_slip: float | None = None
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     (slip s_x, Fx/Fz, resultant slip s) of driven wheels going straight or nearly so.
 
     Each wheel's slip is formed with its own centre's speed along its heading (Eq.
     2.7-2.14): in a gentle curve the wheels roll at speeds that differ by r times the
-    half track, as much as the slips measured here.
+    half track, as much as the slips measured here. Resultant slips up to ``max_slip``
+    (default: a tenth of the assumed peak's, the initial slope's range). With a CoG
+    height the loads carry the quasi-static longitudinal transfer m a_x h / L of the
+    measured a_x, as the model's (a wheelspin run's a_x moves 10 % of an axle's load).
     """
     if series.t_joint.size < 3:
         return np.zeros(0), np.zeros(0), np.zeros(0)
@@ -273,7 +285,7 @@ def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.
     delta = series.steering
     veh = params.vehicle
     radius = np.array(params.static_radii)
-    fz = np.array(params.wheel_loads)
+    fz_static = np.array(params.wheel_loads)
     jw = veh.wheel_inertia
     px = np.array([veh.cog_to_front_axle] * 2 + [-veh.cog_to_rear_axle] * 2)
     py = 0.5 * veh.track_width * np.array([1.0, -1.0, 1.0, -1.0])
@@ -299,6 +311,9 @@ def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.
     s_res = 0.5 * (slip_res[1:] + slip_res[:-1])[ok]
     # Eq. 2.29 solved for Fx, with the rolling-resistance torque f_r Fz r of the
     # driven wheel (it is part of the wheel equation, not of the tyre force)
+    ax = np.diff(vx)[ok] / dt[ok] - 0.5 * (r[1:] * vy[1:] + r[:-1] * vy[:-1])[ok]
+    shift = veh.mass * ax * veh.cog_height / (veh.cog_to_front_axle + veh.cog_to_rear_axle)
+    fz = fz_static[None, :] + 0.5 * shift[:, None] * np.array([-1.0, -1.0, 1.0, 1.0])[None, :]
     fx = (tau - jw * domega) / radius - veh.rolling_resistance * fz * np.sign(omega[1:][ok])
     straight = (np.abs(r * vx) < STRAIGHT_AY_M_S2) & (np.abs(delta) < STRAIGHT_STEERING_RAD)
     # and the steering held: a sine through zero is no straight line (its transient's
@@ -310,9 +325,73 @@ def _straight_slip_samples(series, params: ModelParams) -> tuple[np.ndarray, np.
     # the lateral slip of a gentle curve no larger than the longitudinal one: where it
     # dominates, F_x is a small remainder of the wheel equation, and noise
     longitudinal = s_res * s_res < 2.0 * s_mid * s_mid
-    keep = straight & longitudinal & (np.abs(s_mid) > 1e-5) \
-        & (s_res < 0.1 * params.tyre.peak_slip) & (v_mid > 0.5)
+    bound = 0.1 * params.tyre.peak_slip if max_slip is None else max_slip
+    keep = straight & longitudinal & (np.abs(s_mid) > 1e-5) & (s_res < bound) & (v_mid > 0.5) \
+        & (fz > 0.0)
     return s_mid[keep], (fx / fz)[keep], s_res[keep]
+
+
+#: The tyre curve needs this many wheel samples past the fitted peak's slip, reaching
+#: this multiple of it: the fall-off beyond the peak is what tells c3 from c1 and c2.
+CURVE_MIN_PAST_PEAK = 20
+CURVE_MIN_REACH = 1.5
+#: Resultant slips the curve is fitted up to (the model bounds s to [0, 1]).
+CURVE_MAX_SLIP = 1.0
+TYRE_CURVE = ('tyre.c1', 'tyre.c2', 'tyre.c3')
+
+
+def fit_tyre_curve(series, params: ModelParams) -> tuple[dict[str, Estimate], str]:
+    """
+    Fit the whole Burckhardt curve (Eq. 2.23) to wheel slips up to and past the peak.
+
+    The straight-line samples of :func:`_straight_slip_samples` at every slip, the
+    combined-slip law Fx/Fz = mu(s) s_x / s (Eq. 2.24), by bounded least squares from
+    the assumed curve. The 95 % half-widths from the Jacobian, the sample count cut to
+    the independent samples the residuals' lag-1 correlation leaves, plus
+    :data:`WHEEL_MODEL_ERROR` of each value. Returns ``{tyre.c1, tyre.c2, tyre.c3}``, or
+    nothing and the reason: no slip past the peak (a run must spin or lock the wheels),
+    or a curve the samples leave undetermined.
+    """
+    sx, y, sres = _straight_slip_samples(series, params, CURVE_MAX_SLIP)
+    if sx.size < 2 * CURVE_MIN_PAST_PEAK:
+        return {}, 'no straight-line wheel slip samples (a run that spins or locks the wheels)'
+    t = params.tyre
+
+    def residual(q: np.ndarray) -> np.ndarray:
+        c1, c2, c3 = q
+        return (c1 * (1.0 - np.exp(-c2 * sres)) - c3 * sres) * sx / sres - y
+
+    sol = least_squares(residual, x0=[t.c1, t.c2, t.c3], x_scale='jac',
+                        bounds=([1e-3, 0.1, 0.0], [5.0, 2000.0, 5.0]))
+    c1, c2, c3 = (float(q) for q in sol.x)
+    peak = math.log(c1 * c2 / c3) / c2 if c3 > 0.0 and c1 * c2 > c3 else CURVE_MAX_SLIP
+    past = int(np.count_nonzero(sres > peak))
+    if past < CURVE_MIN_PAST_PEAK or float(np.max(sres)) < CURVE_MIN_REACH * peak:
+        seen = (f'{past} samples beyond the fitted peak near {peak:.3g}'
+                if peak < CURVE_MAX_SLIP else 'no peak within them')
+        return {}, (f'no wheel slip past the friction peak (largest slip {np.max(sres):.3g}, '
+                    f'{seen}): a run that spins or locks the wheels, e.g. full torque on a '
+                    'low-grip road')
+    e, jac = sol.fun, sol.jac
+    n = e.size
+    rho = float(np.corrcoef(e[:-1], e[1:])[0, 1]) if n > 3 and np.std(e) > 0 else 0.0
+    rho = min(max(rho, 0.0), 0.99)
+    s2 = float(e @ e) / max(n - 3, 1) * (1 + rho) / (1 - rho)
+    cov = np.linalg.pinv(jac.T @ jac) * s2
+    out = {k: Estimate(v, Z95 * math.sqrt(max(float(cov[i, i]), 0.0))
+                       + WHEEL_MODEL_ERROR * abs(v))
+           for i, (k, v) in enumerate(zip(TYRE_CURVE, (c1, c2, c3)))}
+    # c3 may be 0 (ice): its interval is judged on the scale of c1 (c3 s against c1 at s = 1)
+    wide = [k for k, scale in zip(TYRE_CURVE, (c1, c2, c1))
+            if out[k].ci95 > UNINFORMATIVE * scale]
+    if wide:
+        return {}, (f"the samples leave the curve undetermined ({', '.join(wide)}: "
+                    + ', '.join(f'{out[k].value:.4g} +- {out[k].ci95:.3g}' for k in wide) + ')')
+    grad = np.array([c2, c1, -1.0])                # c = c1 c2 - c3
+    slope_ci = Z95 * math.sqrt(max(float(grad @ cov @ grad), 0.0))
+    out['tyre_initial_slope'] = Estimate(c1 * c2 - c3, slope_ci
+                                         + WHEEL_MODEL_ERROR * abs(c1 * c2 - c3))
+    return out, ''
 
 
 def write_params(est: dict[str, Estimate], params: ModelParams, path: Path) -> None:
@@ -327,6 +406,8 @@ def write_params(est: dict[str, Estimate], params: ModelParams, path: Path) -> N
             flat[f'vehicle.{k}'] = float(e.value)
         elif k.endswith('cornering_stiffness'):
             flat[f'reference.{k}'] = float(e.value)
+        elif k in TYRE_CURVE:           # the three together: a custom curve
+            flat[k] = float(e.value)
         elif k in flat:                 # a parameter by its name (the plant's fits)
             flat[k] = float(e.value)
     v = params.vehicle

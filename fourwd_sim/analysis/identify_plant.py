@@ -21,8 +21,9 @@ replays:
   measured ones best; the rest of the car (the tyre curve) is the assumed one, so J_z
   takes up what it gets wrong in the transient.
 
-Each estimate has a 95 % interval or a one-line reason; what this version does not
-identify says so.
+Each estimate has a 95 % interval or a one-line reason. The tyre curve is fitted with
+the steady-state fits (:func:`~fourwd_sim.analysis.identify.fit_tyre_curve`): it needs
+the ground speed.
 """
 from __future__ import annotations
 
@@ -45,11 +46,6 @@ COAST_SETTLE_S = 0.15
 COAST_MIN_S = 0.5
 COAST_MAX_STEERING_RAD = 0.01
 COAST_MIN_SPEED_M_S = 0.3
-#: What this version does not identify, and why (one line each).
-NOT_IDENTIFIED = {
-    'tyre.c1': 'not identified by this version (needs runs past the friction peak and a '
-               'ground-speed measurement)',
-}
 #: Steering steps for J_z: a commanded jump of at least this (rad) within one command, at
 #: least this speed (m/s); the yaw rate compared from STEP_BEFORE_S before the step to
 #: STEP_AFTER_S after it, the model started from the measured state there.
@@ -543,5 +539,4 @@ def identify_plant(rec: Recording, params: ModelParams) -> tuple[dict[str, Estim
         est['vehicle.yaw_inertia'] = j_z
     else:
         reasons['vehicle.yaw_inertia'] = why
-    reasons.update(NOT_IDENTIFIED)
     return est, reasons

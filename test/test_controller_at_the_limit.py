@@ -153,10 +153,12 @@ def test_ice_under_the_simulator_alone_over_dds(config_dir) -> None:
     from geometry_msgs.msg import TwistStamped
     from nav_msgs.msg import Odometry
     from ros_harness import Harness
+    from std_msgs.msg import Float64MultiArray
 
     h = Harness()
     try:
         odom = h.collect(Odometry, 'odom')
+        torques = h.collect(Float64MultiArray, 'cmd/wheel_torques')
         path = config_dir / 'model_car_realistic.yaml'
         # already at 2 m/s: what is tested is the surface change (the start from rest on
         # sensors on the wall clock: test_a_start_from_rest_on_sensors_on_the_wall_clock)
@@ -167,15 +169,25 @@ def test_ice_under_the_simulator_alone_over_dds(config_dir) -> None:
         h.wait_for_subscribers(pub)
         assert h.spin_until(lambda: odom, 30)
 
-        def drive(seconds: float) -> None:
+        def drive(seconds: float, until=lambda: False) -> None:
             t0 = time.monotonic()
-            while time.monotonic() - t0 < seconds:
+            while time.monotonic() - t0 < seconds and not until():
                 m = TwistStamped()
                 m.header.stamp = h.node.get_clock().now().to_msg()
                 m.twist.linear.x, m.twist.angular.z = 2.0, 0.6
                 pub.publish(m)
                 h.spin_for(0.05)
-        drive(3.0)
+        # steady on dry before the switch: on the wall clock two new processes can take one
+        # 3 s DDS announcement period to discover each other, the controller sends no
+        # torque without its reference, and the car coasted that long
+        def steady() -> bool:
+            now = time.monotonic()
+            last = [m.twist.twist for t, m in odom if t > now - 1.0]
+            return any(np.any(m.data) for _, m in torques) and len(last) > 50 and \
+                np.ptp([w.angular.z for w in last]) < 0.02 and \
+                abs(math.hypot(last[-1].linear.x, last[-1].linear.y) - 2.0) < 0.1
+        drive(60.0, until=steady)
+        assert steady(), h.log('controller')
         assert [r.successful for r in h.set_params('simulator', **{'tyre.surface': 'ice'})] \
             == [True]
         switched = time.monotonic()

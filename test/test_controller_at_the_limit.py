@@ -180,6 +180,7 @@ def test_ice_under_the_simulator_alone_over_dds(config_dir) -> None:
         # steady on dry before the switch: on the wall clock two new processes can take one
         # 3 s DDS announcement period to discover each other, the controller sends no
         # torque without its reference, and the car coasted that long
+
         def steady() -> bool:
             now = time.monotonic()
             last = [m.twist.twist for t, m in odom if t > now - 1.0]

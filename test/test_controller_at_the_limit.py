@@ -177,10 +177,10 @@ def test_ice_under_the_simulator_alone_over_dds(config_dir) -> None:
                 m.twist.linear.x, m.twist.angular.z = 2.0, 0.6
                 pub.publish(m)
                 h.spin_for(0.05)
+
         # steady on dry before the switch: on the wall clock two new processes can take one
         # 3 s DDS announcement period to discover each other, the controller sends no
         # torque without its reference, and the car coasted that long
-
         def steady() -> bool:
             now = time.monotonic()
             last = [m.twist.twist for t, m in odom if t > now - 1.0]

@@ -351,3 +351,85 @@ def test_identify_writes_the_curve_that_validate_and_the_nodes_take(tmp_path) ->
     got = load_params(tmp_path / 'p.yaml').tyre
     assert (got.c1, got.c2, got.c3) == (c1, c2, c3)
     assert got.peak_mu == pytest.approx(car.tyre.peak_mu, rel=0.01)   # snow's, not dry's
+
+
+def _shifted_arms(car, lf: float):
+    """Return the car with its CoG moved to l_f (the wheelbase kept), for --lever-arms."""
+    from dataclasses import replace
+
+    wheelbase = car.vehicle.cog_to_front_axle + car.vehicle.cog_to_rear_axle
+    return replace(car, vehicle=replace(car.vehicle, cog_to_front_axle=lf,
+                                        cog_to_rear_axle=wheelbase - lf))
+
+
+def _arms_truth(car) -> dict:
+    return {'cog_to_front_axle': car.vehicle.cog_to_front_axle,
+            'cog_to_rear_axle': car.vehicle.cog_to_rear_axle,
+            'front_axle_cornering_stiffness': car.front_axle_cornering_stiffness,
+            'rear_axle_cornering_stiffness': car.rear_axle_cornering_stiffness}
+
+
+def test_lever_arms_and_stiffnesses_of_a_run_have_intervals_that_cover_them(
+        chapter2_car, run) -> None:
+    # the linear model's steady states gave -2.3 % +- 1.0 % and -3.3 % +- 0.7 % for the
+    # stiffnesses, -0.5 % +- 0.4 % for l_f: the curve's curvature, not in the intervals
+    _, csv = run
+    est = identify_series(series_from_csv(csv), _shifted_arms(chapter2_car, 0.13),
+                          fit_arms=True)
+    for key, true in _arms_truth(chapter2_car).items():
+        e = est[key]
+        print(f'{key}: {e.value:.5g} +- {e.ci95:.3g} (true {true:.5g})')
+        assert abs(e.value - true) <= e.ci95, key
+        assert e.ci95 <= 0.05 * true, key
+
+
+def _corners_at(car, speeds, deltas, path) -> None:
+    """Steady corners at each speed in one CSV (time running on; the pose is not read)."""
+    import numpy as np
+
+    blocks, t0, header = [], 0.0, ''
+    for v0 in speeds:
+        tr = simulate(car, _steady_corners(car, tuple(np.array(deltas) * (3.0 / v0) ** 2),
+                                           v0=v0))
+        write_csv(tr, path)
+        header = path.read_text().splitlines()[0]
+        data = np.loadtxt(path, delimiter=',', skiprows=1)
+        data[:, 0] += t0
+        t0 = data[-1, 0] + 0.01
+        blocks.append(data)
+    np.savetxt(path, np.vstack(blocks), delimiter=',', header=header, comments='')
+
+
+@pytest.mark.parametrize('intensity', sorted(INTENSITY))
+@pytest.mark.parametrize('name', sorted(CARS))
+def test_lever_arms_from_corners_at_two_speeds_cover_the_truth(name, intensity,
+                                                               tmp_path) -> None:
+    from fourwd_sim.params.flat_keys import from_flat
+
+    car = from_flat(CARS[name])
+    _corners_at(car, (2.0, 4.0), INTENSITY[intensity], tmp_path / 'run.csv')
+    notes: dict = {}
+    wrong = _shifted_arms(car, 0.4 * (car.vehicle.cog_to_front_axle
+                                      + car.vehicle.cog_to_rear_axle))
+    est = identify_series(series_from_csv(tmp_path / 'run.csv'), wrong, fit_arms=True,
+                          notes=notes)
+    for key, true in _arms_truth(car).items():
+        if key not in est:               # with the arms free a stiffness may be refused
+            assert key.endswith('stiffness') and 'lever arms fitted too' in notes[key], key
+            continue
+        e = est[key]
+        print(f'{name} {intensity} {key}: {e.value:.5g} +- {e.ci95:.3g} (true {true:.5g})')
+        assert abs(e.value - true) <= e.ci95, key
+    for key in ('cog_to_front_axle', 'cog_to_rear_axle'):
+        assert est[key].ci95 <= 0.05 * _arms_truth(car)[key], key
+
+
+def test_lever_arms_from_corners_at_one_speed_are_a_reason(car, tmp_path) -> None:
+    _corners_at(car, (3.0, 3.0), INTENSITY['moderate'], tmp_path / 'run.csv')
+    notes: dict = {}
+    est = identify_series(series_from_csv(tmp_path / 'run.csv'), car, fit_arms=True,
+                          notes=notes)
+    assert 'cog_to_front_axle' not in est
+    assert 'at one speed the steady states do not tell l_f from l_r' in notes[
+        'cog_to_front_axle']
+    assert 'front_axle_cornering_stiffness' in est         # on the file's arms

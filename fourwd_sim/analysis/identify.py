@@ -8,6 +8,7 @@ friction peak, each with a 95 % confidence interval.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 import math
 from pathlib import Path
@@ -154,6 +155,97 @@ def fit_initial_slope(s: np.ndarray, force: np.ndarray, what: str) -> Estimate:
     return Estimate(c, ci + trunc + AXLE_MODEL_ERROR * abs(c))
 
 
+#: ``--lever-arms``: corners at speeds at least this ratio apart (at one speed the steady
+#: states do not tell l_f from l_r), and at least this many of them (the fit with curved
+#: axle laws and the one with a term less, each with residual degrees of freedom).
+ARMS_SPEED_RATIO = 1.2
+ARMS_MIN_CORNERS = 4
+
+
+def fit_lever_arms(rows: list[dict], params: ModelParams) -> tuple[dict[str, Estimate], str]:
+    """
+    Fit l_f and l_r, then the axle stiffnesses on them, from steady corners.
+
+    Both balances of each corner (lateral m r v_x = F_yf cos(delta) + F_yr, yaw
+    l_f F_yf cos(delta) = l_r F_yr) with odd axle laws F = C s + k s|s| (+ q s^3 where
+    the corners allow) of the slip angles the kinematics give at (l_f, l_r): equation
+    errors scaled by m a_y, least squares. A linear law (the linear model's steady
+    states) biases them by the curve's curvature (-2.3 % and -3.3 % on C_f and C_r with
+    intervals of 1 % at a_y 0.44 m/s^2). The lever arms' 95 % half-width adds the change
+    from the fit with a term less; the stiffnesses come from :func:`axle_forces` on the
+    fitted arms, their half-width adding how far they move across the arms' interval
+    (steady corners tell the stiffnesses poorly once the arms are free). Returns the four
+    estimates, or nothing and the reason.
+    """
+    from scipy.optimize import least_squares as lsq
+
+    if len(rows) < ARMS_MIN_CORNERS:
+        return {}, (f'the lever arms need >= {ARMS_MIN_CORNERS} steady corners '
+                    f'({len(rows)} found)')
+    v = np.array([r['v'] for r in rows])
+    if float(np.max(v)) < ARMS_SPEED_RATIO * float(np.min(v)):
+        return {}, (f'the lever arms need steady corners at speeds >= {ARMS_SPEED_RATIO:g} '
+                    f'times apart (all at {np.min(v):.2f}-{np.max(v):.2f} m/s): at one '
+                    'speed the steady states do not tell l_f from l_r')
+    veh = params.vehicle
+    delta = np.radians([r['delta_deg'] for r in rows])
+    beta = np.radians([r['beta_deg'] for r in rows])
+    yaw_rate = np.array([r['r'] for r in rows])
+    vx, vy = v * np.cos(beta), v * np.sin(beta)
+    scale = np.maximum(veh.mass * np.abs(yaw_rate * vx), 1e-6)
+    wheelbase = veh.cog_to_front_axle + veh.cog_to_rear_axle
+
+    def law(s_: np.ndarray, coef: np.ndarray) -> np.ndarray:
+        return sum(c * t for c, t in zip(coef, (s_, s_ * np.abs(s_), s_ ** 3)))
+
+    def fit(terms: int) -> tuple[np.ndarray, np.ndarray]:
+        def residual(q: np.ndarray) -> np.ndarray:
+            lf, lr = q[0], q[1]
+            s_f = np.sin(delta - np.arctan2(vy + lf * yaw_rate, vx))
+            s_r = np.sin(-np.arctan2(vy - lr * yaw_rate, vx))
+            f_f, f_r = law(s_f, q[2:2 + terms]), law(s_r, q[2 + terms:])
+            lateral = (veh.mass * yaw_rate * vx - f_f * np.cos(delta) - f_r) / scale
+            yaw = (lf * f_f * np.cos(delta) - lr * f_r) / (0.5 * wheelbase * scale)
+            return np.concatenate([lateral, yaw])
+
+        stiff = [params.front_axle_cornering_stiffness] + [0.0] * (terms - 1)
+        rear = [params.rear_axle_cornering_stiffness] + [0.0] * (terms - 1)
+        lo = [1e-3, 1e-3] + ([1e-3] + [-np.inf] * (terms - 1)) * 2
+        best = None
+        for share in (0.3, 0.5, 0.7):
+            sol = lsq(residual, [share * wheelbase, (1 - share) * wheelbase] + stiff + rear,
+                      x_scale='jac', bounds=(lo, np.inf))
+            if best is None or sol.cost < best.cost:
+                best = sol
+        assert best is not None
+        e = best.fun
+        s2 = float(e @ e) / max(e.size - best.x.size, 1)
+        cov = np.linalg.pinv(best.jac.T @ best.jac) * s2
+        return best.x[:2], Z95 * np.sqrt(np.maximum(np.diag(cov)[:2], 0.0))
+
+    terms = min(3, (2 * len(rows) - 3) // 2)
+    arms, ci = fit(terms)
+    fewer, _ = fit(terms - 1)
+    ci = ci + np.abs(arms - fewer) + AXLE_MODEL_ERROR * arms
+    lf, lr = (float(q) for q in arms)
+
+    def stiffnesses(a: float, b: float) -> tuple[Estimate, Estimate]:
+        car = dataclasses.replace(params, vehicle=dataclasses.replace(
+            veh, cog_to_front_axle=a, cog_to_rear_axle=b))
+        s_f, f_f, s_r, f_r = axle_forces(rows, car)
+        return fit_initial_slope(s_f, f_f, 'front axle'), fit_initial_slope(s_r, f_r, 'rear axle')
+
+    c_f, c_r = stiffnesses(lf, lr)
+    corners = [stiffnesses(max(lf + i * ci[0], 1e-3), max(lr + j * ci[1], 1e-3))
+               for i in (-1, 1) for j in (-1, 1)]
+    moved_f = max(abs(c[0].value - c_f.value) for c in corners)
+    moved_r = max(abs(c[1].value - c_r.value) for c in corners)
+    return {'cog_to_front_axle': Estimate(lf, float(ci[0])),
+            'cog_to_rear_axle': Estimate(lr, float(ci[1])),
+            'front_axle_cornering_stiffness': Estimate(c_f.value, c_f.ci95 + moved_f),
+            'rear_axle_cornering_stiffness': Estimate(c_r.value, c_r.ci95 + moved_r)}, ''
+
+
 #: Relative error of the friction slope from what the wheel equation leaves out
 #: (omega-dot by finite differences, rolling resistance as a constant force):
 #: errors measured +0.6 to +1.4 % on three cars and three surfaces (test_identify.py).
@@ -217,18 +309,18 @@ def identify_series(series, params: ModelParams, fit_arms: bool = False,
     notes = {} if notes is None else notes
     out: dict[str, Estimate] = {}
     rows = [r for r in steady_segments(series) if abs(r['delta_deg']) > 0.05]
-    veh = params.vehicle
     corners = ['front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness']
+    arms: dict[str, Estimate] = {}
     if len(rows) >= 2 and fit_arms:
-        out.update(fit_cornering([r['v'] for r in rows], [math.radians(r['delta_deg'])
-                                                          for r in rows],
-                                 [math.radians(r['beta_deg']) for r in rows],
-                                 [r['r'] for r in rows], veh.mass))
-    elif len(rows) >= 2:
+        arms, why = fit_lever_arms(rows, params)
+        out.update(arms)
+        if not arms:            # the stiffnesses then on the file's arms, said
+            notes.update({'cog_to_front_axle': why, 'cog_to_rear_axle': why})
+    if len(rows) >= 2 and not arms:
         s_f, f_f, s_r, f_r = axle_forces(rows, params)
         out[corners[0]] = fit_initial_slope(s_f, f_f, 'front axle')
         out[corners[1]] = fit_initial_slope(s_r, f_r, 'rear axle')
-    else:
+    elif not arms:
         notes.update({k: NO_CORNERS for k in corners})
     s_all, y_all, res_all = _straight_slip_samples(series, params)
     if s_all.size >= 4 and np.ptp(s_all) > 0:
@@ -247,6 +339,11 @@ def identify_series(series, params: ModelParams, fit_arms: bool = False,
         if not (math.isfinite(e.value) and math.isfinite(e.ci95)) or \
                 e.ci95 > UNINFORMATIVE * abs(e.value):
             del out[key]
+            if arms and key in corners:
+                notes[key] = (f'with the lever arms fitted too the corners cannot tell it '
+                              f'(estimate {e.value:.4g} +- {e.ci95:.3g}); without '
+                              "--lever-arms it is fitted on the file's arms")
+                continue
             notes[key] = (f'the data cannot identify it (estimate {e.value:.4g} +- '
                           f'{e.ci95:.3g}: e.g. all slips in one narrow band)')
     if not [k for k in out if not k.startswith('_')]:

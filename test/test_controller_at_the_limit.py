@@ -178,14 +178,15 @@ def test_ice_under_the_simulator_alone_over_dds(config_dir) -> None:
                 pub.publish(m)
                 h.spin_for(0.05)
 
-        # steady on dry before the switch: on the wall clock two new processes can take one
-        # 3 s DDS announcement period to discover each other, the controller sends no
-        # torque without its reference, and the car coasted that long
+        # in the corner, steady, on dry before the switch: on the wall clock two new
+        # processes can take one 3 s DDS announcement period to discover each other, the
+        # controller sends no torque without its reference, and the car coasted that long
         def steady() -> bool:
             now = time.monotonic()
             last = [m.twist.twist for t, m in odom if t > now - 1.0]
+            r = [w.angular.z for w in last]
             return any(np.any(m.data) for _, m in torques) and len(last) > 50 and \
-                np.ptp([w.angular.z for w in last]) < 0.02 and \
+                abs(np.mean(r) - 0.6) < 0.05 and np.ptp(r) < 0.02 and \
                 abs(math.hypot(last[-1].linear.x, last[-1].linear.y) - 2.0) < 0.1
         drive(60.0, until=steady)
         assert steady(), h.log('controller')

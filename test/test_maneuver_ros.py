@@ -105,7 +105,9 @@ def _dropping(topic: str, nth: int):
 
 
 def _nudged(t_topic: str, t: int, m):
-    if t_topic == '/cmd/wheel_torques' and 1_200_000_000 <= t < 1_210_000_000:
+    # 0.2 s of commands: a recorder on sim time logs a command at the tick it received it
+    # on, which can be the one before (two at 1.19 s, none at 1.20 s in one run)
+    if t_topic == '/cmd/wheel_torques' and 1_100_000_000 <= t < 1_300_000_000:
         m.data = m.data + 1e-3
     return m, m.__msgtype__
 

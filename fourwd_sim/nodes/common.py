@@ -40,6 +40,13 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 REFERENCE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                            reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: State as the simulator publishes it (odom, joint_states, tyre_states, the sensors):
+#: STATE_QOS with the writer's history as deep as COMMAND_OUT_QOS. A lockstep loop runs
+#: as fast as it can and does not wait for a recorder: one the CPU starved for 0.7 s lost
+#: 2 odom messages with 100 (make demo, 2 cores, six processes).
+STATE_OUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
 #: Commands and driver inputs: reliable, latest matters.
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
@@ -62,6 +69,10 @@ DRIVER_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 #: /clock as rclpy's time source subscribes to it (best effort is compatible).
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE)
+#: /clock as the simulator publishes it: a recorder that fell behind the lockstep loop
+#: lost 59 ticks with 10 (the same run as STATE_OUT_QOS's).
+CLOCK_OUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                           reliability=ReliabilityPolicy.RELIABLE)
 #: Latched state (the model parameters): the last one reaches late subscribers.
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,

@@ -32,9 +32,10 @@ from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
-from .common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, MARKER_QOS,
+from .common import (CLOCK_OUT_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, MARKER_QOS,
                      model_from_values, refuse_second_clock, RejectionLog, spin_node,
-                     STATE_QOS, TF_QOS, TopicWatch, ValidatedParameters, watched)
+                     STATE_OUT_QOS, STATE_QOS, TF_QOS, TopicWatch, ValidatedParameters,
+                     watched)
 from .. import topics
 from ..core.loop.health import ERROR, HealthMonitor, OK, WARN
 from ..core.loop.resets import PendingReset, PendingResets
@@ -85,10 +86,11 @@ class CarPort:
                         if v['publish_markers'] else None)
         self.reference_xy: tuple[float, float] | None = None
         self._sensor_setup(node, name, frame, v)
-        self.pub_odom = node.create_publisher(Odometry, name(topics.ODOM), STATE_QOS)
-        self.pub_joints = node.create_publisher(JointState, name(topics.JOINT_STATES), STATE_QOS)
+        self.pub_odom = node.create_publisher(Odometry, name(topics.ODOM), STATE_OUT_QOS)
+        self.pub_joints = node.create_publisher(JointState, name(topics.JOINT_STATES),
+                                                STATE_OUT_QOS)
         self.pub_tyres = node.create_publisher(Float64MultiArray, name(topics.TYRE_STATES),
-                                               STATE_QOS)
+                                               STATE_OUT_QOS)
         watch = node.topic_watch
         for topic, kind, callback in (
                 (topics.CMD_STEERING, Float64, lambda m: node.on_steering(index, m)),
@@ -131,20 +133,20 @@ class CarPort:
             self.imu_msg = ImuMsg()
             self.imu_msg.header.frame_id = frame(IMU_LINK)
             self.imu_msgs = [self.imu_msg]
-            self.pub_imu = node.create_publisher(ImuMsg, name(topics.IMU), STATE_QOS)
+            self.pub_imu = node.create_publisher(ImuMsg, name(topics.IMU), STATE_OUT_QOS)
         if v['sensors.encoder.rate_hz'] > 0.0:
             self.encoders = Encoders(v['sensors.encoder.ticks_per_rev'])
             encoder_every = every_nth(v['sensors.encoder.rate_hz'], rate,
                                       'sensors.encoder.rate_hz')
             self.enc_msg = JointState(name=list(WHEEL_JOINTS))
             self.pub_enc = node.create_publisher(JointState, name(topics.WHEEL_ENCODERS),
-                                                 STATE_QOS)
+                                                 STATE_OUT_QOS)
         if self.imu is not None and self.encoders is not None:
             self.est_msg = Odometry()
             self.est_msg.header.frame_id = frame(topics.ESTIMATED_FRAME)
             self.est_msg.child_frame_id = self.odom.child_frame_id
             self.pub_est = node.create_publisher(Odometry, name(topics.ODOM_ESTIMATED),
-                                                 STATE_QOS)
+                                                 STATE_OUT_QOS)
         self._sensor_pubs = [pub for pub in (getattr(self, 'pub_imu', None),
                                              getattr(self, 'pub_enc', None)) if pub is not None]
         self.sensors_heard = False      #: every subscriber had the current state's samples
@@ -295,7 +297,7 @@ class SimulatorNode(Node):
         self._pub_clock = None
         if self._sim_mode:
             refuse_second_clock(self, topics.CLOCK, CLOCK_DISCOVERY_S, own_publisher=False)
-            self._pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, CLOCK_QOS)
+            self._pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, CLOCK_OUT_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                DIAGNOSTICS_QOS)
         self.topic_watch = TopicWatch(self)

@@ -40,13 +40,6 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 REFERENCE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                            reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: State as the simulator publishes it (odom, joint_states, tyre_states, the sensors):
-#: STATE_QOS with the writer's history as deep as COMMAND_OUT_QOS. A lockstep loop runs
-#: as fast as it can and does not wait for a recorder: one the CPU starved for 0.7 s lost
-#: 2 odom messages with 100 (make demo, 2 cores, six processes).
-STATE_OUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                           reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.VOLATILE)
 #: Commands and driver inputs: reliable, latest matters.
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
@@ -57,6 +50,10 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 COMMAND_OUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
+#: State as the simulator publishes it (odom, joint_states, tyre_states, the sensors): the
+#: same deep writer history, for the same reason (a recorder the CPU starved for 0.7 s
+#: lost 2 odom messages with STATE_QOS's 100: make demo, 2 cores, six processes).
+STATE_OUT_QOS = COMMAND_OUT_QOS
 #: The driver's stamped input: as STATE_QOS, with a 1 s AUTOMATIC liveliness lease, so
 #: that a killed driver is known gone within a second (not the 20 s DDS lease) and a
 #: lockstep reference model steps on under its driver timeout.

@@ -258,6 +258,40 @@ def test_steady_corners_survive_speed_noise_and_their_intervals_widen(tmp_path) 
     assert max(widths[2:]) < 0.1 and min(widths[2:]) > max(widths[:2])   # noise shows
 
 
+def _dithered(scenario, amplitude_n_m: float, rng) -> dict:
+    """Return the scenario's inputs every 10 ms, each torque plus uniform +-amplitude."""
+    import numpy as np
+
+    times, inputs = np.asarray(scenario.times), np.asarray(scenario.inputs)
+    t = np.arange(0.0, scenario.duration, 0.01)
+    u = inputs[np.searchsorted(times, t, side='right') - 1].copy()
+    u[:, 1:5] += rng.uniform(-amplitude_n_m, amplitude_n_m, (t.size, 4))
+    return {'initial_speed': scenario.initial_speed, 'duration': scenario.duration,
+            'output_rate': 100,
+            'inputs': [{'t': float(tk), 'steering': float(uk[0]),
+                        'torques': [float(q) for q in uk[1:5]]} for tk, uk in zip(t, u)]}
+
+
+@pytest.mark.parametrize('seed', [2, 4, 5])
+@pytest.mark.parametrize('name', ['default', 'realistic'])
+def test_a_dithered_torque_leaves_corners_whose_intervals_cover_the_truth(
+        name, seed, tmp_path) -> None:
+    """+-0.004 N m per wheel every 10 ms: segment means differ per wheel, a yaw moment."""
+    import numpy as np
+
+    car = load_params(REALISTIC) if name == 'realistic' else load_params(
+        ROOT_CONFIG / 'model_car.yaml')
+    sc = _dithered(_steady_corners(car, INTENSITY['gentle']), 0.004,
+                   np.random.default_rng(seed))
+    write_csv(simulate(car, parse_scenario(sc)), tmp_path / 'run.csv')
+    est = identify_series(series_from_csv(tmp_path / 'run.csv'), car)
+    for key in ('front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness'):
+        true, e = getattr(car, key), est[key]
+        print(f'{name} seed {seed} {key}: {e.value:.2f} +- {e.ci95:.2f} (true {true:.2f})')
+        assert abs(e.value - true) <= e.ci95, key        # missed by 2.5 % without the moment
+        assert e.ci95 <= 0.01 * true, key
+
+
 def test_the_friction_slope_of_a_car_whose_servo_is_off_centre(tmp_path) -> None:
     """The realistic car's 0.003 rad servo bias once meant "no straight acceleration"."""
     car = load_params(REALISTIC)

@@ -22,9 +22,9 @@ from ..params.model_params import ModelParams
 
 Z95 = 1.959963984540054
 #: Relative error the steady axle balance of :func:`axle_forces` leaves in a
-#: cornering stiffness: it neglects the driven wheels' F_x sin(delta) and the
-#: spread of slip angles across the track (measured: <= 0.45 % on three cars,
-#: two surfaces, a_y up to 3.8 m/s^2; test_identify.py).
+#: cornering stiffness: it takes one slip angle per axle (the wheels' differ across
+#: the track) and the left and right wheels' lateral forces as equal (measured:
+#: <= 0.45 % on three cars, two surfaces, a_y up to 3.8 m/s^2; test_identify.py).
 AXLE_MODEL_ERROR = 0.005
 
 
@@ -96,15 +96,50 @@ def fit_cornering(v, delta, beta, r, mass: float, lf: float | None = None,
     return out
 
 
+def _drive_forces(rows: list[dict], params: ModelParams) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Per steady segment: the front wheels' drive force S_f (N) and the yaw balance's known side.
+
+    The known side is J_z r_dot + w/2 (dF_f cos(delta) + dF_r) (N m), dF an axle's left
+    minus right drive force, the forces from the segment's mean torques over the static
+    radii less the rolling resistance; zero where a row has no torques.
+    """
+    veh = params.vehicle
+    v = np.array([r['v'] for r in rows])
+    delta = np.radians([r['delta_deg'] for r in rows])
+    yaw_rate = np.array([r['r'] for r in rows])
+    r_dot = np.array([r.get('r_dot', 0.0) for r in rows])
+    radius = np.array(params.static_radii)
+    # the wheels' loads with the quasi-static lateral transfer m a_y h / w (split by the
+    # roll stiffness, as the model's): the outer wheels' larger rolling resistance is a
+    # yaw moment (-0.44 % and +0.47 % on C_f and C_r of the realistic car without it)
+    shift = veh.mass * yaw_rate * v * veh.cog_height / veh.track_width
+    share = veh.roll_stiffness_front_share
+    loads = np.array(params.wheel_loads)[None, :] + shift[:, None] * np.array(
+        [-share, share, share - 1.0, 1.0 - share])[None, :]
+    rolling = veh.rolling_resistance * np.maximum(loads, 0.0)
+    fx = np.array([np.asarray(r['torque']) / radius - q if 'torque' in r else np.zeros(4)
+                   for r, q in zip(rows, rolling)]).reshape(-1, 4)
+    s_front = fx[:, 0] + fx[:, 1]
+    moment = 0.5 * veh.track_width * ((fx[:, 0] - fx[:, 1]) * np.cos(delta)
+                                      + fx[:, 2] - fx[:, 3])
+    return s_front, veh.yaw_inertia * r_dot + moment
+
+
 def axle_forces(rows: list[dict], params: ModelParams) -> tuple[np.ndarray, ...]:
     """
     Steady segments -> (sin alpha_f, F_yf, sin alpha_r, F_yr) per segment (N, axle).
 
     In a steady corner the body's lateral balance m r v_x = F_yf cos(delta) +
-    F_yr and its yaw balance l_f F_yf cos(delta) = l_r F_yr give the axle
-    forces (equal wheel torques: no yaw moment from them); the slip angles
-    follow from the kinematics. Mass and lever arms are the assumed ones; the
-    wheel loads cancel.
+    S_f sin(delta) + F_yr and its yaw balance l_f (F_yf cos(delta) + S_f sin(delta)) -
+    l_r F_yr = J_z r_dot + w/2 (dF_f cos(delta) + dF_r) give the axle forces (Eq.
+    2.1-2.3 summed per axle), S_f the front wheels' drive force and dF the left minus
+    right one of an axle, from the segment's mean torques over the static radii where
+    the row has them (a dithered torque leaves segment means that differ per wheel:
+    their yaw moment moved C_f and C_r by -2.5 % and +2.4 % against each other, the
+    intervals missing). The slip angles follow from the kinematics. Mass and lever arms
+    are the assumed ones; the wheel loads cancel, but for the drive force's rolling
+    resistance.
     """
     veh = params.vehicle
     lf, lr = veh.cog_to_front_axle, veh.cog_to_rear_axle
@@ -113,11 +148,15 @@ def axle_forces(rows: list[dict], params: ModelParams) -> tuple[np.ndarray, ...]
     delta = np.radians([r['delta_deg'] for r in rows])
     beta = np.radians([r['beta_deg'] for r in rows])
     yaw_rate = np.array([r['r'] for r in rows])
+    s_front, yaw = _drive_forces(rows, params)
     vx, vy = v * np.cos(beta), v * np.sin(beta)
     alpha_f = delta - np.arctan2(vy + lf * yaw_rate, vx)
     alpha_r = -np.arctan2(vy - lr * yaw_rate, vx)
-    fy = veh.mass * yaw_rate * vx
-    return (np.sin(alpha_f), fy * lr / wb / np.cos(delta), np.sin(alpha_r), fy * lf / wb)
+    lateral = veh.mass * yaw_rate * vx
+    front = (lr * lateral + yaw) / wb                 # F_yf cos(delta) + S_f sin(delta)
+    rear = (lf * lateral - yaw) / wb
+    return (np.sin(alpha_f), (front - s_front * np.sin(delta)) / np.cos(delta),
+            np.sin(alpha_r), rear)
 
 
 def fit_initial_slope(s: np.ndarray, force: np.ndarray, what: str) -> Estimate:
@@ -166,16 +205,16 @@ def fit_lever_arms(rows: list[dict], params: ModelParams) -> tuple[dict[str, Est
     """
     Fit l_f and l_r, then the axle stiffnesses on them, from steady corners.
 
-    Both balances of each corner (lateral m r v_x = F_yf cos(delta) + F_yr, yaw
-    l_f F_yf cos(delta) = l_r F_yr) with odd axle laws F = C s + k s|s| (+ q s^3 where
-    the corners allow) of the slip angles the kinematics give at (l_f, l_r): equation
-    errors scaled by m a_y, least squares. A linear law (the linear model's steady
-    states) biases them by the curve's curvature (-2.3 % and -3.3 % on C_f and C_r with
-    intervals of 1 % at a_y 0.44 m/s^2). The lever arms' 95 % half-width adds the change
-    from the fit with a term less; the stiffnesses come from :func:`axle_forces` on the
-    fitted arms, their half-width adding how far they move across the arms' interval
-    (steady corners tell the stiffnesses poorly once the arms are free). Returns the four
-    estimates, or nothing and the reason.
+    Both balances of each corner (those of :func:`axle_forces`) with odd axle laws
+    F = C s + k s|s| (+ q s^3 where the corners allow) of the slip angles the
+    kinematics give at (l_f, l_r): equation errors scaled by m a_y, least squares. A
+    linear law (the linear model's steady states) biases them by the curve's curvature
+    (-2.3 % and -3.3 % on C_f and C_r with intervals of 1 % at a_y 0.44 m/s^2). The
+    lever arms' 95 % half-width adds the change from the fit with a term less; the
+    stiffnesses come from :func:`axle_forces` on the fitted arms, their half-width adding
+    how far they move across the arms' interval (steady corners tell the stiffnesses
+    poorly once the arms are free). Returns the four estimates, or nothing and the
+    reason.
     """
     from scipy.optimize import least_squares as lsq
 
@@ -193,6 +232,7 @@ def fit_lever_arms(rows: list[dict], params: ModelParams) -> tuple[dict[str, Est
     yaw_rate = np.array([r['r'] for r in rows])
     vx, vy = v * np.cos(beta), v * np.sin(beta)
     scale = np.maximum(veh.mass * np.abs(yaw_rate * vx), 1e-6)
+    s_front, known = _drive_forces(rows, params)
     wheelbase = veh.cog_to_front_axle + veh.cog_to_rear_axle
 
     def law(s_: np.ndarray, coef: np.ndarray) -> np.ndarray:
@@ -204,8 +244,9 @@ def fit_lever_arms(rows: list[dict], params: ModelParams) -> tuple[dict[str, Est
             s_f = np.sin(delta - np.arctan2(vy + lf * yaw_rate, vx))
             s_r = np.sin(-np.arctan2(vy - lr * yaw_rate, vx))
             f_f, f_r = law(s_f, q[2:2 + terms]), law(s_r, q[2 + terms:])
-            lateral = (veh.mass * yaw_rate * vx - f_f * np.cos(delta) - f_r) / scale
-            yaw = (lf * f_f * np.cos(delta) - lr * f_r) / (0.5 * wheelbase * scale)
+            body_f = f_f * np.cos(delta) + s_front * np.sin(delta)
+            lateral = (veh.mass * yaw_rate * vx - body_f - f_r) / scale
+            yaw = (lf * body_f - lr * f_r - known) / (0.5 * wheelbase * scale)
             return np.concatenate([lateral, yaw])
 
         stiff = [params.front_axle_cornering_stiffness] + [0.0] * (terms - 1)

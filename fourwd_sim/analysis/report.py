@@ -60,7 +60,9 @@ def steady_segments(s: RunSeries, min_duration_s: float = 1.0) -> list[dict]:
     :data:`STEADY_BASE`), against the noise each signal carries, so sensor noise or a
     dithered torque do not break a steady corner into nothing. Returns one row per
     segment in the form of the report's Tables 3-5: v (m/s), delta, beta (deg), r
-    (rad/s), alpha_f, alpha_r (deg).
+    (rad/s), alpha_f, alpha_r (deg); where the run has them, also the mean yaw
+    acceleration ``r_dot`` (rad/s^2) and the mean wheel torques ``torque`` ([FL, FR,
+    RL, RR] N m).
     """
     if s.t_odom.size < 10 or s.t_joint.size < 10:
         return []
@@ -86,6 +88,13 @@ def steady_segments(s: RunSeries, min_duration_s: float = 1.0) -> list[dict]:
                    'beta_deg': math.degrees(float(np.mean(s.beta[sel]))),
                    'r': float(np.mean(s.yaw_rate[sel])),
                    't0': float(s.t_odom[i]), 't1': float(s.t_odom[j - 1])}
+            t_a, t_b = float(s.t_odom[sel][0]), float(s.t_odom[sel][-1])
+            if t_b > t_a:
+                row['r_dot'] = float(np.polyfit(s.t_odom[sel], s.yaw_rate[sel], 1)[0])
+            # torque[k] acts over [t_joint[k-1], t_joint[k]]: the intervals inside
+            m = (s.t_joint > t_a) & (s.t_joint <= t_b)
+            if m.any() and s.torque.shape[0] == s.t_joint.size:
+                row['torque'] = [float(q) for q in np.mean(s.torque[m], axis=0)]
             if s.t_tyre.size:
                 m = (s.t_tyre >= s.t_odom[sel][0]) & (s.t_tyre <= s.t_odom[sel][-1])
                 if m.any():

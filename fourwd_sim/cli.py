@@ -149,8 +149,10 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
 
     notes: dict[str, str] = {}
     plant: dict = {}
+    command_logged = ideal_servo_note = ''
     if args.data.suffix.lower() != '.csv':
-        from .analysis.identify_plant import identify_plant
+        from .analysis.identify_plant import (COMMAND_LOGGED_SHARE, command_logged_share,
+                                              identify_plant, steering_is_command)
         from .analysis.validate import (load_topic_map, read_recording, topic_map,
                                         ValidationError)
 
@@ -162,6 +164,15 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
         else:
             plant, reasons = identify_plant(rec, params)
             notes.update(reasons)
+            command_logged = steering_is_command(rec, params)
+            if command_logged:
+                print(f'identify: {command_logged}', file=sys.stderr)
+            elif command_logged_share(rec) >= COMMAND_LOGGED_SHARE:
+                ideal_servo_note = (
+                    '; the measured steering equals the command (the command logged as '
+                    "the angle?) and the assumed servo is ideal: a real servo's bias or "
+                    "dead band moves every front slip angle (give --params with the car's "
+                    'servo, or log the achieved angle)')
     from .analysis.identify_plant import with_estimates
 
     est: dict = {}
@@ -170,9 +181,14 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
     steady_notes: dict[str, str] = {}
     try:
         est = identify_series(_load_run(args.data), with_estimates(params, plant),
-                              fit_arms=args.lever_arms, notes=steady_notes)
+                              fit_arms=args.lever_arms, notes=steady_notes,
+                              steering_is_command=bool(command_logged))
     except (BagError, FourWDError) as exc:
         steady_error = exc
+    # a refused C_f (not a missing corner) on an angle that is the command: say why
+    if ideal_servo_note and steady_notes.get('front_axle_cornering_stiffness', '').startswith(
+            'the data cannot identify it'):
+        steady_notes['front_axle_cornering_stiffness'] += ideal_servo_note
     notes.update(steady_notes)
     est.update(plant)
     if steady_error is not None:

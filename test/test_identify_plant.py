@@ -186,3 +186,56 @@ def test_a_lag_shorter_than_the_imu_period_is_a_reason(tmp_path) -> None:
                            Recorded('/car', True))
     est, why = fit_motor_lag(read_recording(bag, topic_map()), car)
     assert est is None and 'the IMU samples every 10 ms, slower than the lag' in why, why
+
+
+def _command_as_angle(src: Path, dst: Path) -> Path:
+    """Copy a bag, the measured angle replaced by the command logged at the same time."""
+    from fourwd_sim.bag.reader import read_bag
+
+    cmd = {t: m.data for topic, msgs in read_bag(src).items()
+           if topic.endswith('cmd/steering') for t, m in msgs}
+
+    def logged(topic: str, t: int, m):
+        if topic.endswith('joint_states') and t in cmd:
+            m.position = m.position.copy()
+            m.position[4] = cmd[t]
+        return m, m.__msgtype__
+
+    return rewrite_bag(src, dst, convert=logged)
+
+
+def test_a_bag_logging_the_steering_command_as_the_angle(tmp_path) -> None:
+    """The servo's bias and dead band moved every front slip angle: C_f was refused."""
+    from test_identify import _steady_corners, INTENSITY
+
+    realistic = ROOT / 'config' / 'model_car_realistic.yaml'
+    car = load_params(realistic)
+    sc = _steady_corners(car, INTENSITY['gentle'])
+    times, inputs = np.asarray(sc.times), np.asarray(sc.inputs)
+
+    def command(t: float, x) -> tuple[float, np.ndarray]:
+        u = inputs[np.searchsorted(times, t + 1e-9, side='right') - 1]
+        return float(u[0]), u[1:5].copy()
+
+    bag = write_sensor_bag(car, SUITE, command, sc.duration, tmp_path / 'achieved',
+                           Recorded('/car', True), initial_speed_m_s=sc.initial_speed)
+    logged = _command_as_angle(bag, tmp_path / 'logged')
+    key = 'front_axle_cornering_stiffness'
+    for src, assumed in ((bag, realistic), (logged, realistic),
+                         (logged, ROOT / 'config' / 'model_car.yaml')):
+        js = tmp_path / f'{src.name}_{assumed.stem}.json'
+        r = _cli('identify', str(src), '--params', str(assumed), '--out',
+                 str(tmp_path / 'car.yaml'), '--json', str(js))
+        assert r.returncode == 0, r.stderr
+        doc = json.loads(js.read_text())
+        said = 'the measured steering equals the command' in r.stderr
+        assert said == (src == logged), r.stderr
+        if assumed == realistic:          # the servo of the file turns it into the angle
+            e = doc[key]
+            print(f'{src.name}: C_f {e["value"]:.2f} +- {e["ci95"]:.2f} '
+                  f'(true {getattr(car, key):.2f})')
+            assert abs(e['value'] - getattr(car, key)) <= e['ci95'] <= 0.01 * getattr(car, key)
+            assert (src == logged) == ('actuators.steering.bias' not in doc)
+        else:                             # an ideal servo assumed: refused, and why
+            assert key not in doc
+            assert 'the assumed servo is ideal' in r.stderr

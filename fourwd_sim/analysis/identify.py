@@ -338,16 +338,43 @@ NO_STRAIGHT = 'no straight acceleration with small wheel slip'
 CURVE_NOTE = 'tyre.c1..c3'
 
 
+def achieved_steering(t: np.ndarray, command: np.ndarray, params: ModelParams) -> np.ndarray:
+    """
+    Return the angle (rad) the car's servo reaches from a command held from each sample.
+
+    ``t`` (n,) s and ``command`` (n,) rad; the simulator's own servo kernel on 1 ms steps,
+    starting where the first command (plus the bias) puts it.
+    """
+    from ..core.solver.actuators import actuator_settings, servo_response
+
+    h = 1e-3
+    n = int((t[-1] - t[0]) / h) + 1
+    grid = t[0] + h * np.arange(n + 1)
+    held = command[np.clip(np.searchsorted(t, grid[:-1] + 1e-9, side='right') - 1, 0,
+                           t.size - 1)]
+    out = np.empty(n + 1)
+    servo_response(held, actuator_settings(params, h), h,
+                   float(command[0]) + params.steering_servo.bias, out)
+    return np.interp(t, grid, out)
+
+
 def identify_series(series, params: ModelParams, fit_arms: bool = False,
-                    notes: dict[str, str] | None = None) -> dict:
+                    notes: dict[str, str] | None = None,
+                    steering_is_command: bool = False) -> dict:
     """
     Both fits from a run (bag series); parts the data cannot identify are left out.
 
-    ``notes`` (if given) receives, per estimate left out, the reason.
+    ``notes`` (if given) receives, per estimate left out, the reason. With
+    ``steering_is_command`` the series' steering is the command, not the angle: the
+    assumed car's servo turns it into the angle first (a servo's bias and dead band
+    otherwise move every front slip angle: C_f was refused at -2496 +- 2050 N/rad).
     """
     from .report import steady_segments
 
     notes = {} if notes is None else notes
+    if steering_is_command and not params.steering_servo.ideal and series.t_joint.size > 1:
+        series = dataclasses.replace(series, steering=achieved_steering(
+            series.t_joint, series.steering, params))
     out: dict[str, Estimate] = {}
     rows = [r for r in steady_segments(series) if abs(r['delta_deg']) > 0.05]
     corners = ['front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness']

@@ -84,6 +84,38 @@ def _held(series_t: np.ndarray, series_y: np.ndarray, t: np.ndarray) -> np.ndarr
     return series_y[np.clip(k, 0, series_t.size - 1)]
 
 
+#: A measured angle equal to the held command at this share of its samples is taken for
+#: the command logged as the angle, where the assumed car has a servo (no real servo
+#: matches its command to the last bit while the command moves).
+COMMAND_LOGGED_SHARE = 0.95
+
+
+def command_logged_share(rec: Recording) -> float:
+    """Share of the measured steering's samples that equal the held command (0: none)."""
+    cmd_s, meas = rec.series.get('steering'), rec.series.get('steering_measured')
+    if cmd_s is None or meas is None or meas.t.size < 20 or np.ptp(cmd_s.y[:, 0]) < 1e-3:
+        return 0.0
+    held = _held(cmd_s.t, cmd_s.y[:, 0], meas.t)
+    return float(np.mean(np.abs(meas.y[:, 0] - held) < 1e-9))
+
+
+def steering_is_command(rec: Recording, params: ModelParams) -> str:
+    """
+    Say whether the bag's measured steering is the command logged as the angle ('' if not).
+
+    Only where the assumed car has a servo that would show: an ideal servo's angle is its
+    command, and the servo fit then finds it.
+    """
+    share = command_logged_share(rec)
+    if share < COMMAND_LOGGED_SHARE or params.steering_servo.ideal:
+        return ''
+    s = params.steering_servo
+    return (f'the measured steering equals the command at {100 * share:.0f} % of its '
+            f'samples (the command logged as the angle?): the front slip angles take the '
+            f"assumed car's servo (dead time {s.dead_time:g} s, lag {s.time_constant:g} s, "
+            f'bias {s.bias:g} rad, dead band {s.dead_band:g} rad), not fitted')
+
+
 def fit_servo(rec: Recording, params: ModelParams) -> ServoFit:
     """Fit the steering servo to the commanded and measured angle of a recording."""
     from scipy.optimize import least_squares
@@ -98,6 +130,8 @@ def fit_servo(rec: Recording, params: ModelParams) -> ServoFit:
     if meas is None or meas.t.size < 20:
         return ServoFit({}, dict.fromkeys(names, 'no measured steering angle '
                                           '(steering_measured)'), math.nan)
+    if why := steering_is_command(rec, params):
+        return ServoFit({}, dict.fromkeys(names, why), math.nan)
     h = SERVO_STEP_S
     t0 = max(cmd_s.t[0], meas.t[0])
     t1 = meas.t[-1]

@@ -150,6 +150,7 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
     notes: dict[str, str] = {}
     plant: dict = {}
     command_logged = ideal_servo_note = ''
+    run = None          # the steady fits' run as the car measured it (a bag with encoders)
     if args.data.suffix.lower() != '.csv':
         from .analysis.identify_plant import (COMMAND_LOGGED_SHARE, command_logged_share,
                                               identify_plant, steering_is_command)
@@ -173,6 +174,8 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
                     "the angle?) and the assumed servo is ideal: a real servo's bias or "
                     "dead band moves every front slip angle (give --params with the car's "
                     'servo, or log the achieved angle)')
+            run, no_angle = _measured_run(rec, params)
+            command_logged = command_logged or no_angle
     from .analysis.identify_plant import with_estimates
 
     est: dict = {}
@@ -180,7 +183,8 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
     # its own notes: "nothing to identify" names the steady-state fits' reasons only
     steady_notes: dict[str, str] = {}
     try:
-        est = identify_series(_load_run(args.data), with_estimates(params, plant),
+        steady_run = run if run is not None else _load_run(args.data)
+        est = identify_series(steady_run, with_estimates(params, plant),
                               fit_arms=args.lever_arms, notes=steady_notes,
                               steering_is_command=bool(command_logged))
     except (BagError, FourWDError) as exc:
@@ -199,6 +203,28 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
             notes[key] = why
         notes[CURVE_NOTE] = f'needs the ground speed (odom or motion capture): {why}'
     return est, notes
+
+
+def _measured_run(rec, params) -> tuple[object | None, str]:
+    """
+    Return the steady fits' run from the car's encoders, odom and commands, where it has them.
+
+    And '' or why its steering is the command (no measured angle, a servo assumed). A
+    bag without encoders is read as the simulator writes it (``joint_states``' wheels).
+    """
+    from .analysis.measured import measured_series
+    from .params.node_settings import NODE_SPECS
+
+    if 'wheel_encoders' not in rec.series or 'odom' not in rec.series:
+        return None, ''
+    timeout = {sp.key: sp.default for sp in NODE_SPECS['simulator']}['command_timeout_s']
+    run, no_angle = measured_series(rec, timeout)
+    angle = ('the steering command through the assumed servo (no measured angle)'
+             if no_angle else 'the measured steering')
+    print(f'identify: the steady fits read what the car measured: odom, wheel_encoders, '
+          f'the torque commands and {angle}', file=sys.stderr)
+    servo = 'no measured steering angle' if no_angle and not params.steering_servo.ideal else ''
+    return run, servo
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:

@@ -125,6 +125,23 @@ def test_the_rosbags_storage_internals_the_writer_uses_are_there(tmp_path, stora
     assert [m.data for _, m in read_bag(tmp_path / 'bag')[TOPIC]] == [1.0]
 
 
+def test_a_joint_state_of_positions_alone_as_rclpy_serializes_it_is_read(tmp_path) -> None:
+    # a car's measured steering angle: one position, no velocities, no efforts; rclpy's
+    # CDR is 8 bytes longer than its content
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    raw = serialize_message(JointState(name=['steering_joint'], position=[0.1]))
+    with pytest.raises(Exception, match='size mismatch'):
+        TYPESTORE.deserialize_cdr(raw[:-4], 'sensor_msgs/msg/JointState')
+    bag = BagWriter(tmp_path / 'steer')
+    bag.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+    bag.write('/joint_states', 1, raw)
+    bag.close()
+    (_, got), = read_bag(tmp_path / 'steer')['/joint_states']
+    assert list(got.position) == [0.1] and list(got.velocity) == list(got.effort) == []
+
+
 def test_a_joint_state_without_efforts_as_rclpy_serializes_it_is_read(tmp_path) -> None:
     # wheel_encoders: positions and velocities, no efforts; rclpy's CDR is 4 bytes longer
     # than its content and rosbags refused the size ("CDR message size mismatch")

@@ -37,7 +37,7 @@ def _with_steering_noise(src: Path, dst: Path, sigma: float) -> Path:
     def noisy(topic: str, t: int, m):
         if topic.endswith('joint_states'):
             m.position = m.position.copy()
-            m.position[4] += sigma * rng.normal()
+            m.position[list(m.name).index('steering_joint')] += sigma * rng.normal()
         return m, m.__msgtype__
 
     return rewrite_bag(src, dst, convert=noisy)
@@ -198,7 +198,7 @@ def _command_as_angle(src: Path, dst: Path) -> Path:
     def logged(topic: str, t: int, m):
         if topic.endswith('joint_states') and t in cmd:
             m.position = m.position.copy()
-            m.position[4] = cmd[t]
+            m.position[list(m.name).index('steering_joint')] = cmd[t]
         return m, m.__msgtype__
 
     return rewrite_bag(src, dst, convert=logged)
@@ -239,3 +239,43 @@ def test_a_bag_logging_the_steering_command_as_the_angle(tmp_path) -> None:
         else:                             # an ideal servo assumed: refused, and why
             assert key not in doc
             assert 'the assumed servo is ideal' in r.stderr
+
+
+def _straight(scale: float):
+    """Straight, torque held 2 s at each of 0.01, 0.02, -0.02, 0.015 N m times ``scale``."""
+    steps = [(0.0, 0.01), (2.0, 0.02), (4.0, -0.02), (6.0, 0.015)]
+
+    def command(t: float, x) -> tuple[float, np.ndarray]:
+        tau = [q for t0, q in steps if t + 1e-9 >= t0][-1]
+        return 0.0, np.full(4, tau * scale)
+    return command
+
+
+@pytest.mark.parametrize('scale', [3.0])
+def test_the_friction_slope_from_encoder_ticks_covers_the_truth(scale, tmp_path) -> None:
+    """512 ticks/rev at 100 Hz: a sample's slip error is 10x the slips (was 41 % low)."""
+    car = load_params(ROOT / 'config' / 'model_car_realistic.yaml')
+    bag = write_sensor_bag(car, SUITE, _straight(scale), 8.0, tmp_path / 'bag',
+                           Recorded('/car', True), initial_speed_m_s=1.0)
+    js = tmp_path / 'e.json'
+    r = _cli('identify', str(bag), '--params',
+             str(ROOT / 'config' / 'model_car_realistic.yaml'),
+             '--out', str(tmp_path / 'car.yaml'), '--json', str(js))
+    assert r.returncode == 0, r.stderr
+    assert 'the steady fits read what the car measured: odom, wheel_encoders' in r.stderr
+    e, true = json.loads(js.read_text())['friction_slope'], car.tyre.initial_slope
+    print(f'x{scale}: friction slope {e["value"]:.2f} +- {e["ci95"]:.2f} (true {true:.2f})')
+    assert abs(e['value'] - true) <= e['ci95'] <= 0.2 * true         # and says something
+
+
+def test_slips_too_small_for_the_encoder_ticks_are_a_reason(tmp_path) -> None:
+    car = load_params(ROOT / 'config' / 'model_car_realistic.yaml')
+    bag = write_sensor_bag(car, SUITE, _straight(1.0), 8.0, tmp_path / 'bag',
+                           Recorded('/car', True), initial_speed_m_s=1.0)
+    r = _cli('identify', str(bag), '--params',
+             str(ROOT / 'config' / 'model_car_realistic.yaml'),
+             '--out', str(tmp_path / 'car.yaml'))
+    line, = r.stderr.strip().splitlines()[1:]           # after the line on what it read
+    assert r.returncode == 2 and 'nothing to identify' in line, r.stderr
+    assert 'the wheel speeds are quantised in 1.23 rad/s steps (encoder ticks): over 1 s ' \
+        'windows the estimate is' in line

@@ -191,7 +191,7 @@ def test_a_bag_cut_short_gives_a_result_or_one_line(bags, tmp_path) -> None:
     (dst / 'metadata.yaml').unlink()                         # killed: no metadata either
     mcap = next(dst.glob('*.mcap'))
     data = mcap.read_bytes()
-    mcap.write_bytes(data[:len(data) // 2])
+    mcap.write_bytes(data[:3 * len(data) // 4])              # past its first chunk
     r = _cli('validate', str(dst), '--out', str(tmp_path / 'v'))
     assert 'Traceback' not in r.stderr
     assert r.returncode == 0, r.stderr

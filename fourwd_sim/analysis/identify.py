@@ -390,7 +390,9 @@ def identify_series(series, params: ModelParams, fit_arms: bool = False,
         out[corners[1]] = fit_initial_slope(s_r, f_r, 'rear axle')
     elif not arms:
         notes.update({k: NO_CORNERS for k in corners})
-    s_all, y_all, res_all = _straight_slip_samples(series, params)
+    quantum = wheel_speed_quantum(series.omega) if series.omega.size else 0.0
+    s_all, y_all, res_all = _straight_slip_samples(
+        series, params, window_s=ENCODER_WINDOW_S if quantum else None)
     if s_all.size >= 4 and np.ptp(s_all) > 0:
         out['tyre_initial_slope'] = fit_friction_slope(s_all, y_all, res_all)
     else:
@@ -412,6 +414,12 @@ def identify_series(series, params: ModelParams, fit_arms: bool = False,
                               f'(estimate {e.value:.4g} +- {e.ci95:.3g}); without '
                               "--lever-arms it is fitted on the file's arms")
                 continue
+            if key == 'tyre_initial_slope' and quantum:
+                notes[key] = (f'the wheel speeds are quantised in {quantum:.3g} rad/s steps '
+                              f'(encoder ticks): over {ENCODER_WINDOW_S:g} s windows the '
+                              f'estimate is {e.value:.4g} +- {e.ci95:.3g} (longer '
+                              'accelerations at a held torque narrow it)')
+                continue
             notes[key] = (f'the data cannot identify it (estimate {e.value:.4g} +- '
                           f'{e.ci95:.3g}: e.g. all slips in one narrow band)')
     if not [k for k in out if not k.startswith('_')]:
@@ -427,7 +435,8 @@ STRAIGHT_STEERING_RAD = 0.02
 STRAIGHT_STEERING_RATE_RAD_S = 0.01
 
 
-def _straight_slip_samples(series, params: ModelParams, max_slip: float | None = None
+def _straight_slip_samples(series, params: ModelParams, max_slip: float | None = None,
+                           window_s: float | None = None
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     (slip s_x, Fx/Fz, resultant slip s) of driven wheels going straight or nearly so.
@@ -489,11 +498,84 @@ def _straight_slip_samples(series, params: ModelParams, max_slip: float | None =
     # small slips only (a tenth of the assumed peak): the initial slope
     # the lateral slip of a gentle curve no larger than the longitudinal one: where it
     # dominates, F_x is a small remainder of the wheel equation, and noise
-    longitudinal = s_res * s_res < 2.0 * s_mid * s_mid
     bound = 0.1 * params.tyre.peak_slip if max_slip is None else max_slip
+    y = fx / fz
+    if window_s is not None:
+        # per window: the slip of the travels (a tick's error over the whole window, not
+        # per sample), F_x / F_z averaged; omega[k] is the mean over [t_k-1, t_k] of an
+        # encoder's speed
+        usable = np.broadcast_to(straight & (v_mid > 0.5), fz.shape) & (fz > 0.0)
+        s_mid, y, s_res = _windows(t[1:][ok], dt[ok], usable, v_r[1:][ok],
+                                   0.5 * (vxw[1:] + vxw[:-1])[ok],
+                                   0.5 * (vyw[1:] + vyw[:-1])[ok], y, window_s)
+        straight = np.ones_like(s_mid, dtype=bool)
+        v_mid = np.ones_like(s_mid)
+        fz = np.ones_like(s_mid)
+    longitudinal = s_res * s_res < 2.0 * s_mid * s_mid
     keep = straight & longitudinal & (np.abs(s_mid) > 1e-5) & (s_res < bound) & (v_mid > 0.5) \
         & (fz > 0.0)
-    return s_mid[keep], (fx / fz)[keep], s_res[keep]
+    return s_mid[keep], y[keep], s_res[keep]
+
+
+def _windows(t: np.ndarray, dt: np.ndarray, usable: np.ndarray, v_roll: np.ndarray,
+             v_x: np.ndarray, v_y: np.ndarray, y: np.ndarray, window_s: float
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Per wheel, runs of usable intervals cut into windows of ``window_s``: (s_x, y, s).
+
+    s_x = (rolled - travelled) / travelled distance, s = hypot(s_x, lateral / travelled),
+    y the window's mean; flattened over wheels and windows.
+    """
+    sx, ys, sr = [], [], []
+    for w in range(usable.shape[1]):
+        good = usable[:, w]
+        k = 0
+        n = good.size
+        while k < n:
+            if not good[k]:
+                k += 1
+                continue
+            j, span = k, 0.0
+            while j < n and good[j] and span < window_s:
+                span += dt[j]
+                j += 1
+            if span >= 0.999 * window_s:
+                travel = float(np.dot(v_x[k:j, w], dt[k:j]))
+                rolled = float(np.dot(v_roll[k:j, w], dt[k:j]))
+                side = float(np.dot(v_y[k:j, w], dt[k:j]))
+                if travel > 0.0:
+                    sx.append((rolled - travel) / travel)
+                    sr.append(math.hypot(sx[-1], side / travel))
+                    ys.append(float(np.dot(y[k:j, w], dt[k:j])) / span)
+            k = j
+    return np.array(sx), np.array(ys), np.array(sr)
+
+
+#: Wheel speeds on a lattice (an encoder's ticks over its sample period) are averaged
+#: over windows this long for the friction slope: one sample's slip error is a tick
+#: over 10 ms (about 3 % of the speed at 2 m/s for 512 ticks/rev), ten times the slips
+#: the initial slope is fitted on; a window's is a tick over its travel.
+ENCODER_WINDOW_S = 1.0
+
+
+def wheel_speed_quantum(omega: np.ndarray) -> float:
+    """
+    Return the step (rad/s) the wheel speeds are quantised in, 0 when they are not.
+
+    An encoder's speeds are tick counts over the sample period: every change between
+    samples is a whole number of one step.
+    """
+    d = np.abs(np.diff(np.asarray(omega, dtype=float), axis=0)).ravel()
+    nz = d[d > 1e-9]
+    if nz.size < 20:
+        return 0.0
+    # the smallest step that nearly every change is a multiple of (a change from a
+    # first sample taken otherwise, or a dropped one, may be off the lattice)
+    for q in np.unique(np.round(nz, 9))[:10]:
+        ratio = nz / q
+        if q >= 1e-3 and float(np.mean(np.abs(ratio - np.round(ratio)) < 0.01)) > 0.99:
+            return float(q)
+    return 0.0
 
 
 #: The tyre curve needs this many wheel samples past the fitted peak's slip, reaching

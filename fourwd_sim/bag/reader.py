@@ -103,15 +103,21 @@ def deserialize(raw: bytes, msgtype: str):
     Deserialize one CDR message; tolerate the 4 bytes of padding rclpy and Fast DDS add.
 
     A message that ends in an empty sequence (a JointState without efforts, as
-    ``wheel_encoders``) is serialized 4 bytes longer than its content; rosbags (0.11)
-    refuses the size. Only whole padding is dropped: any other mismatch still raises.
+    ``wheel_encoders``) is serialized 4 bytes longer than its content, one that ends in
+    two after a double (a JointState of positions alone) 8 bytes; rosbags (0.11) refuses
+    the size. Only whole padding words are dropped: any other mismatch still raises.
     """
     try:
         return TYPESTORE.deserialize_cdr(raw, msgtype)
     except Exception as exc:  # noqa: BLE001 - rosbags' SerdeError has no stable import
-        if 'size mismatch' not in str(exc) or len(raw) < 8:
+        if 'size mismatch' not in str(exc) or len(raw) < 12:
             raise
-        return TYPESTORE.deserialize_cdr(raw[:-4], msgtype)
+        try:
+            return TYPESTORE.deserialize_cdr(raw[:-4], msgtype)
+        except Exception as again:  # noqa: BLE001 - as above
+            if 'size mismatch' not in str(again):
+                raise
+            return TYPESTORE.deserialize_cdr(raw[:-8], msgtype)
 
 
 def read_bag_sequence(path: str | Path, topics: Iterable[str] | None = None) -> list[tuple]:

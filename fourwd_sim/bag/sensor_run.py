@@ -5,7 +5,8 @@ What a bag from the car holds: the commands it was given (``cmd/steering``,
 ``cmd/wheel_torques``, no header, at their log time), its IMU and wheel
 encoders (through the simulator's one sensor pipeline,
 :class:`~fourwd_sim.core.loop.sensors.CarSensors`), the measured steering
-angle (``joint_states``) and, optionally, ``odom`` as from motion capture.
+angle (``joint_states``, the steering joint alone: no wheel state, no delivered
+torque) and, optionally, ``odom`` as from motion capture.
 ``fourwd-sim validate`` and ``identify`` are tested on such bags, whose true
 parameters are known.
 """
@@ -52,8 +53,8 @@ def write_sensor_bag(params: ModelParams, suite: SensorSuite, command: Command,
     from sensor_msgs.msg import Imu, JointState
     from std_msgs.msg import Float64, Float64MultiArray
 
-    from ..description import JOINT_STATE_NAMES, WHEEL_JOINTS
-    from ..messages import fill_imu, fill_joint_state, fill_odometry
+    from ..description import STEERING_JOINT, WHEEL_JOINTS
+    from ..messages import fill_imu, fill_odometry
 
     period = 1.0 / rec.publish_rate_hz
     session = SteppingSession(params, 1e-3, initial_speed_m_s, command_timeout_s)
@@ -70,7 +71,8 @@ def write_sensor_bag(params: ModelParams, suite: SensorSuite, command: Command,
             bag.add_topic(n, topics.TOPIC_TYPES[t])
     imu_msg, enc = Imu(), JointState(name=list(WHEEL_JOINTS))
     imu_msg.header.frame_id = 'imu_link'
-    js = JointState(name=list(JOINT_STATE_NAMES))
+    # the car measures its steering angle only: no wheel state, no delivered torque
+    js = JointState(name=[STEERING_JOINT])
     odom = Odometry()
     odom.header.frame_id, odom.child_frame_id = topics.ODOM_FRAME, topics.BASE_FRAME
 
@@ -103,8 +105,7 @@ def write_sensor_bag(params: ModelParams, suite: SensorSuite, command: Command,
             bag.write(name[topics.WHEEL_ENCODERS], log(t), serialize_message(enc))
         x = session.state(0)
         js.header.stamp = stamp(t)
-        fill_joint_state(js, x, session.wheel_travel[0], session.achieved_torques(0),
-                         float(session.achieved_input(0)[STEERING]))
+        js.position = [float(session.achieved_input(0)[STEERING])]
         bag.write(name[topics.JOINT_STATES], log(t), serialize_message(js))
         if rec.odom:
             odom.header.stamp = stamp(t)

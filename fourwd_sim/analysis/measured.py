@@ -1,0 +1,62 @@
+"""
+The steady-state fits' run from what a car measures: odom, encoders, commands.
+
+A bag from the car holds no ground-truth wheel state: its wheel speeds are the
+encoders' (ticks over a sample period), its torques the commands it was given, its
+steering the measured angle (or only the command). :func:`measured_series` builds the
+:class:`~fourwd_sim.analysis.series.RunSeries` of ``identify``'s steady fits from a
+:class:`~fourwd_sim.analysis.validate.Recording` read through the topic map, so
+``--topics`` and ``--namespace`` reach them as they reach the plant's fits.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .series import BagError, RunSeries
+from .validate import Recording, STAMP_TOLERANCE_S
+
+
+def _held(t_src: np.ndarray, y_src: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Values held from each source sample at ``t`` (first sample before it), and their age."""
+    k = np.searchsorted(t_src, t + STAMP_TOLERANCE_S, side='right') - 1
+    before = k < 0
+    k = np.clip(k, 0, t_src.size - 1)
+    age = np.where(before, np.inf, t - t_src[k])
+    return y_src[k], age
+
+
+def measured_series(rec: Recording, command_timeout_s: float) -> tuple[RunSeries, bool]:
+    """
+    Return the run as the car measured it, and whether its steering is the command.
+
+    Times are the recording's (s). ``omega`` (n, 4) rad/s are the encoders' speeds at
+    their samples; ``torque[k]`` (N m) the command that held over [t_k-1, t_k], zero
+    once older than ``command_timeout_s`` (as the simulator holds it; the motor's lag
+    and envelope are not applied); ``steering`` (rad) the measured angle interpolated
+    at the encoder samples, else the command held (then the flag is True). Raises
+    :class:`~fourwd_sim.analysis.series.BagError` without odom or encoders.
+    """
+    odom, enc = rec.series.get('odom'), rec.series.get('wheel_encoders')
+    if odom is None or odom.t.size < 2:
+        raise BagError('bag has no odom messages (the steady fits need the ground speed)')
+    if enc is None or enc.t.size < 2:
+        raise BagError('bag has no wheel_encoders messages')
+    t = enc.t
+    cmd = rec.series['torques']
+    torque, age = _held(cmd.t, cmd.y, np.concatenate([t[:1], t[:-1]]))
+    torque = np.where((age <= command_timeout_s)[:, None], torque, 0.0)
+    meas = rec.series.get('steering_measured')
+    if meas is not None and meas.t.size >= 2:
+        steering = np.interp(t, meas.t, meas.y[:, 0])
+        is_command = False
+    else:
+        steer = rec.series['steering']
+        steering, _ = _held(steer.t, steer.y[:, 0], t)
+        is_command = True
+    o = odom.y
+    series = RunSeries(t_odom=odom.t, x=o[:, 0], y=o[:, 1], yaw=np.unwrap(o[:, 2]),
+                       vx=o[:, 3], vy=o[:, 4], yaw_rate=o[:, 5], t_joint=t,
+                       omega=np.asarray(enc.y, dtype=float).reshape(-1, 4),
+                       torque=np.asarray(torque, dtype=float).reshape(-1, 4),
+                       steering=np.asarray(steering, dtype=float))
+    return series, is_command

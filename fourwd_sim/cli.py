@@ -144,10 +144,11 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
     The steady-state fits take the plant's estimates that differ from the assumed car
     (the rolling resistance enters the friction slope's wheel equation).
     """
-    from .analysis.identify import CURVE_NOTE, identify_series
+    from .analysis.identify import CURVE_NOTE, identify_series, TYRE_CURVE
     from .analysis.series import BagError
 
     notes: dict[str, str] = {}
+    rec = None
     plant: dict = {}
     command_logged = ideal_servo_note = ''
     run = None          # the steady fits' run as the car measured it (a bag with encoders)
@@ -194,6 +195,10 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
             'the data cannot identify it'):
         steady_notes['front_axle_cornering_stiffness'] += ideal_servo_note
     notes.update(steady_notes)
+    if rec is not None and all(k in est for k in TYRE_CURVE):
+        from .analysis.identify_plant import refit_on_curve
+
+        plant = refit_on_curve(rec, params, plant, {k: est[k] for k in TYRE_CURVE})
     est.update(plant)
     if steady_error is not None:
         if not est:
@@ -218,7 +223,7 @@ def _measured_run(rec, params) -> tuple[object | None, str]:
     if 'wheel_encoders' not in rec.series or 'odom' not in rec.series:
         return None, ''
     timeout = {sp.key: sp.default for sp in NODE_SPECS['simulator']}['command_timeout_s']
-    run, no_angle = measured_series(rec, timeout)
+    run, no_angle = measured_series(rec, timeout, params)
     angle = ('the steering command through the assumed servo (no measured angle)'
              if no_angle else 'the measured steering')
     print(f'identify: the steady fits read what the car measured: odom, wheel_encoders, '

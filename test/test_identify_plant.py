@@ -279,3 +279,58 @@ def test_slips_too_small_for_the_encoder_ticks_are_a_reason(tmp_path) -> None:
     assert r.returncode == 2 and 'nothing to identify' in line, r.stderr
     assert 'the wheel speeds are quantised in 1.23 rad/s steps (encoder ticks): over 1 s ' \
         'windows the estimate is' in line
+
+
+def test_with_estimates_takes_a_fitted_tyre_curve_over_a_surface() -> None:
+    """A file's surface has no c1..c3 keys: the fitted curve was dropped, J_z fitted on dry."""
+    from fourwd_sim.analysis.identify import Estimate
+    from fourwd_sim.analysis.identify_plant import with_estimates
+
+    car = load_params(ROOT / 'config' / 'model_car.yaml')
+    curve = {'tyre.c1': Estimate(0.857, 0.05), 'tyre.c2': Estimate(33.822, 4.0),
+             'tyre.c3': Estimate(0.347, 0.1)}
+    got = with_estimates(car, curve).tyre
+    assert (got.c1, got.c2, got.c3) == (0.857, 33.822, 0.347)
+    same = {k: Estimate(v, 0.1) for k, v in zip(curve, (car.tyre.c1, car.tyre.c2,
+                                                        car.tyre.c3))}
+    assert with_estimates(car, same).tyre == car.tyre          # within its interval: kept
+
+
+def test_the_docs_car_is_identified_from_its_identification_run(tmp_path) -> None:
+    """docs/validation.md section 3: a car the package never saw, what its user knows."""
+    truth_file = ROOT / 'docs' / 'validation' / 'real_car.yaml'
+    known = ROOT / 'docs' / 'validation' / 'known_car.yaml'
+    r = subprocess.run([sys.executable, str(ROOT / 'tools' / 'real_car_bags.py'),
+                        str(truth_file), str(tmp_path / 'rc')], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    js = tmp_path / 'id.json'
+    r = _cli('identify', str(tmp_path / 'rc' / 'run1_mocap'), '--params', str(known),
+             '--out', str(tmp_path / 'car.yaml'), '--json', str(js))
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(js.read_text())
+    car = load_params(truth_file)
+    truth = to_flat(car)
+    truth.update({'front_axle_cornering_stiffness': car.front_axle_cornering_stiffness,
+                  'rear_axle_cornering_stiffness': car.rear_axle_cornering_stiffness,
+                  'friction_slope': car.tyre.initial_slope, 'tyre.c1': car.tyre.c1,
+                  'tyre.c2': car.tyre.c2, 'tyre.c3': car.tyre.c3})
+    assert set(doc) == {'front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness',
+                        'friction_slope', 'tyre.c1', 'tyre.c2', 'tyre.c3',
+                        'vehicle.rolling_resistance', 'vehicle.yaw_inertia',
+                        'actuators.motor.time_constant'} | {
+        f'actuators.steering.{k}' for k in ('dead_time', 'time_constant', 'rate_limit',
+                                            'bias', 'dead_band')}
+    for key, e in doc.items():
+        print(f'{key}: {e["value"]:.5g} +- {e["ci95"]:.3g} (true {truth[key]:.5g})')
+        assert abs(e['value'] - truth[key]) <= e['ci95'], key
+    fits = {}
+    for name, params in (('known', known), ('identified', tmp_path / 'car.yaml')):
+        r = _cli('validate', str(tmp_path / 'rc' / 'run2'), '--out', str(tmp_path / name),
+                 '--params', str(params))
+        assert r.returncode == 0, r.stderr
+        fits[name] = json.loads((tmp_path / name / 'validation.json').read_text())['signals']
+    for signal, before, after in (('yaw_rate', 50.0, 90.0), ('a_y', 30.0, 80.0),
+                                  ('steering', 60.0, 99.9)):
+        assert fits['known'][signal]['fit_percent'] < before < after < \
+            fits['identified'][signal]['fit_percent'], signal

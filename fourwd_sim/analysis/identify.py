@@ -436,7 +436,7 @@ STRAIGHT_STEERING_RATE_RAD_S = 0.01
 
 
 def _straight_slip_samples(series, params: ModelParams, max_slip: float | None = None,
-                           window_s: float | None = None
+                           window_s: float | None = None, quantum: float = 0.0
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     (slip s_x, Fx/Fz, resultant slip s) of driven wheels going straight or nearly so.
@@ -514,6 +514,11 @@ def _straight_slip_samples(series, params: ModelParams, max_slip: float | None =
     longitudinal = s_res * s_res < 2.0 * s_mid * s_mid
     keep = straight & longitudinal & (np.abs(s_mid) > 1e-5) & (s_res < bound) & (v_mid > 0.5) \
         & (fz > 0.0)
+    if quantum > 0.0 and window_s is None:
+        # a sample's slip from an encoder's speed is off by up to a step over the speed:
+        # only slips three times that are resolved (the rest is noise in the abscissa,
+        # which pulled the curve's c3 from 0.35 to 1.7)
+        keep &= s_res > 3.0 * quantum * radius[None, :] / (math.sqrt(6.0) * v_mid)
     return s_mid[keep], y[keep], s_res[keep]
 
 
@@ -599,7 +604,8 @@ def fit_tyre_curve(series, params: ModelParams) -> tuple[dict[str, Estimate], st
     nothing and the reason: no slip past the peak (a run must spin or lock the wheels),
     or a curve the samples leave undetermined.
     """
-    sx, y, sres = _straight_slip_samples(series, params, CURVE_MAX_SLIP)
+    quantum = wheel_speed_quantum(series.omega) if series.omega.size else 0.0
+    sx, y, sres = _straight_slip_samples(series, params, CURVE_MAX_SLIP, quantum=quantum)
     if sx.size < 2 * CURVE_MIN_PAST_PEAK:
         return {}, 'no straight-line wheel slip samples (a run that spins or locks the wheels)'
     t = params.tyre

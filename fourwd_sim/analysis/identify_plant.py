@@ -496,7 +496,10 @@ def fit_motor_lag(rec: Recording, params: ModelParams,
     Fit the motors' lag ``actuators.motor.time_constant`` (s) to a_x after torque steps.
 
     The IMU's a_x against the model's, each torque step replayed from the state measured
-    before it; needs an IMU whose samples come faster than the lag (else the reason).
+    before it; needs an IMU whose samples come faster than the lag (else the reason). The
+    motors' dead time is the assumed car's; where it gives none, the interval adds how far
+    the lag moves with one an IMU period long (the IMU cannot tell a delay that short
+    from a lag).
     """
     from dataclasses import replace as dc_replace
 
@@ -528,6 +531,15 @@ def fit_motor_lag(rec: Recording, params: ModelParams,
         return None, 'no torque step with IMU samples before and after it'
     value, ci, edge = fit
     period = float(np.median(np.diff(imu.t)))
+    # a dead time within an IMU period looks like lag: where the file gives none, the
+    # interval adds the change with one a period long (the docs' car: a 10 ms lag behind
+    # 5 ms the file does not know fitted 10.8 +- 0.2 ms without this)
+    if params.motor.dead_time == 0.0:
+        later = dc_replace(params, motor=dc_replace(params.motor, dead_time=period))
+        other = _windowed_fit(rec, later, windows, imu, 1, lambda rp: rp.ax, with_lag, 0.0,
+                              MAX_MOTOR_LAG_S, command_timeout_s)
+        if other is not None:
+            ci += abs(other[0] - value)
     if edge and value > 0.5 * MAX_MOTOR_LAG_S:
         return None, (f'the steps cannot tell: the best lag is at the edge of the search '
                       f'({value:.3g} s)')
@@ -548,7 +560,14 @@ def with_estimates(params: ModelParams, est: dict[str, Estimate]) -> ModelParams
 
     flat = to_flat(params)
     flat.update({k: float(e.value) for k, e in est.items()
-                 if k in flat and abs(float(e.value) - float(flat[k])) > e.ci95})
+                 if k in flat and flat[k] is not None and not k.startswith('tyre.c')
+                 and abs(float(e.value) - float(flat[k])) > e.ci95})
+    # the tyre curve as one: its three coefficients together (a file's surface has none)
+    curve = ('tyre.c1', 'tyre.c2', 'tyre.c3')
+    if all(k in est for k in curve):
+        t = params.tyre
+        if any(abs(est[k].value - v) > est[k].ci95 for k, v in zip(curve, (t.c1, t.c2, t.c3))):
+            flat.update({k: float(est[k].value) for k in curve})
     return from_flat(flat)
 
 
@@ -574,3 +593,35 @@ def identify_plant(rec: Recording, params: ModelParams) -> tuple[dict[str, Estim
     else:
         reasons['vehicle.yaw_inertia'] = why
     return est, reasons
+
+
+def refit_on_curve(rec: Recording, params: ModelParams, est: dict[str, Estimate],
+                   curve: dict[str, Estimate]) -> dict[str, Estimate]:
+    """
+    Return the plant's estimates with the motor lag and J_z fitted again on a tyre curve.
+
+    Both replays run on the tyre the car is assumed to have, and both take up what it
+    gets wrong: on the docs' car (wet, the default file's dry curve assumed) the lag came
+    out 26 ms (10 ms) and J_z 0.0696 +- 0.0021 (0.062). On the fitted curve, each
+    interval adds how far the value moves with c2 at its interval's ends (the initial
+    slope c1 c2 - c3 the transients feel).
+    """
+    out = dict(est)
+    fits = (('actuators.motor.time_constant', fit_motor_lag),
+            ('vehicle.yaw_inertia', fit_yaw_inertia))
+    for key, fit in fits:
+        if key not in out:
+            continue
+        others = {k: e for k, e in out.items() if k != key}
+        value, _ = fit(rec, with_estimates(params, {**others, **curve}))
+        if value is None:
+            continue
+        moved = 0.0
+        c2 = curve['tyre.c2']
+        for sign in (-1.0, 1.0):
+            ends = {**curve, 'tyre.c2': Estimate(c2.value + sign * c2.ci95, 0.0)}
+            other, _ = fit(rec, with_estimates(params, {**others, **ends}))
+            if other is not None:
+                moved = max(moved, abs(other.value - value.value))
+        out[key] = Estimate(value.value, value.ci95 + moved)
+    return out

@@ -14,6 +14,8 @@ import numpy as np
 
 from .series import BagError, RunSeries
 from .validate import Recording, STAMP_TOLERANCE_S
+from ..core.model.vehicle import motor_limit
+from ..params.model_params import ModelParams
 
 
 def _held(t_src: np.ndarray, y_src: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -25,14 +27,16 @@ def _held(t_src: np.ndarray, y_src: np.ndarray, t: np.ndarray) -> tuple[np.ndarr
     return y_src[k], age
 
 
-def measured_series(rec: Recording, command_timeout_s: float) -> tuple[RunSeries, bool]:
+def measured_series(rec: Recording, command_timeout_s: float, params: ModelParams | None = None
+                    ) -> tuple[RunSeries, bool]:
     """
     Return the run as the car measured it, and whether its steering is the command.
 
     Times are the recording's (s). ``omega`` (n, 4) rad/s are the encoders' speeds at
     their samples; ``torque[k]`` (N m) the command that held over [t_k-1, t_k], zero
-    once older than ``command_timeout_s`` (as the simulator holds it; the motor's lag
-    and envelope are not applied); ``steering`` (rad) the measured angle interpolated
+    once older than ``command_timeout_s`` (as the simulator holds it), within the
+    motors' envelope of ``params`` at the encoders' speed (their lag not applied);
+    ``steering`` (rad) the measured angle interpolated
     at the encoder samples, else the command held (then the flag is True). Raises
     :class:`~fourwd_sim.analysis.series.BagError` without odom or encoders.
     """
@@ -45,6 +49,14 @@ def measured_series(rec: Recording, command_timeout_s: float) -> tuple[RunSeries
     cmd = rec.series['torques']
     torque, age = _held(cmd.t, cmd.y, np.concatenate([t[:1], t[:-1]]))
     torque = np.where((age <= command_timeout_s)[:, None], torque, 0.0)
+    omega = np.asarray(enc.y, dtype=float).reshape(-1, 4)
+    if params is not None:
+        # the motors' envelope at the wheel speed (a spinning wheel gets less than its
+        # command: at 100 rad/s 0.3 of 0.58 N m for the docs' car)
+        m = params.motor
+        torque = np.array([[motor_limit(float(q), float(w), m.stall_torque, m.no_load_speed,
+                                        m.max_power) for q, w in zip(row, speeds)]
+                           for row, speeds in zip(torque, omega)]).reshape(-1, 4)
     meas = rec.series.get('steering_measured')
     if meas is not None and meas.t.size >= 2:
         steering = np.interp(t, meas.t, meas.y[:, 0])
@@ -56,7 +68,7 @@ def measured_series(rec: Recording, command_timeout_s: float) -> tuple[RunSeries
     o = odom.y
     series = RunSeries(t_odom=odom.t, x=o[:, 0], y=o[:, 1], yaw=np.unwrap(o[:, 2]),
                        vx=o[:, 3], vy=o[:, 4], yaw_rate=o[:, 5], t_joint=t,
-                       omega=np.asarray(enc.y, dtype=float).reshape(-1, 4),
+                       omega=omega,
                        torque=np.asarray(torque, dtype=float).reshape(-1, 4),
                        steering=np.asarray(steering, dtype=float))
     return series, is_command

@@ -153,3 +153,49 @@ def excitation(params: ModelParams, speed_m_s: float = 2.0, steering_rad: float 
         tau = min(max(gain * (speed_m_s - float(x[0])) * 4.0, -limit), limit)
         return steer, np.full(4, tau)
     return command
+
+
+#: Spin-and-lock cycles of :func:`identification_drive` (3 s each): the tyre curve's
+#: fall-off past the peak needs them; encoders' quantised speeds need many.
+SPIN_CYCLES = 4
+
+
+def identification_drive(params: ModelParams, speed_m_s: float = 2.5, gain: float = 0.05
+                         ) -> tuple[Command, float]:
+    """
+    Return a driver made for ``identify`` on a car, and its duration (s).
+
+    Each phase gives one fit its data: torque steps going straight (the motor lag, the
+    friction slope), steady corners at ``speed_m_s`` left and right (the axle
+    stiffnesses), steering steps (the servo, J_z), a coast (rolling resistance), then
+    wheels spun and locked past the friction peak (the tyre curve): :data:`SPIN_CYCLES`
+    times torque 1.3, 1.6 and 1.1 times the peak's (mu_peak F_z r of ``params``, the
+    car the driver is designed on) for 0.5 s, each followed by a brake as hard for
+    0.5 s. Between phases a P law holds the speed (torque = gain (v_target - v_x) per
+    wheel); torques within the car's bound.
+    """
+    limit = params.vehicle.max_wheel_torque
+    peak = params.tyre.peak_mu * min(params.wheel_loads) * min(params.static_radii)
+    # (start s, steering rad, torque N m per wheel or None for the P law, speed target)
+    phases = [(0.0, 0.0, None, 2.0),
+              (3.0, 0.0, 0.02, 0.0), (3.5, 0.0, 0.08, 0.0), (4.0, 0.0, 0.02, 0.0),
+              (4.5, 0.0, -0.04, 0.0), (5.0, 0.0, 0.06, 0.0), (5.5, 0.0, 0.0, 0.0),
+              (6.0, 0.0, None, speed_m_s),
+              (8.0, 0.03, None, speed_m_s), (11.0, -0.06, None, speed_m_s),
+              (14.0, 0.09, None, speed_m_s), (17.0, 0.0, None, speed_m_s),
+              (18.0, 0.1, None, speed_m_s), (19.0, -0.1, None, speed_m_s),
+              (20.0, 0.0, None, speed_m_s),
+              (21.0, 0.0, 0.0, 0.0),                              # coast
+              (23.0, 0.0, None, 2.0)]
+    spins = (1.3, -1.3, 1.6, -1.6, 1.1, -1.1)
+    phases += [(25.0 + 3.0 * k + 0.5 * j, 0.0, f * peak, 0.0) for k in range(SPIN_CYCLES)
+               for j, f in enumerate(spins)]
+    phases.append((25.0 + 3.0 * SPIN_CYCLES, 0.0, None, 0.0))         # stop
+    starts = np.array([p[0] for p in phases])
+
+    def command(t: float, x: np.ndarray) -> tuple[float, np.ndarray]:
+        _, steer, tau, target = phases[int(np.searchsorted(starts, t + 1e-9, side='right')) - 1]
+        if tau is None:
+            tau = gain * (target - float(x[0])) * 4.0
+        return steer, np.full(4, min(max(tau, -limit), limit))
+    return command, 28.0 + 3.0 * SPIN_CYCLES

@@ -435,7 +435,8 @@ def _speed_at(rec: Recording, t: float, radius_m: float) -> float:
 
 def _windowed_fit(rec: Recording, params: ModelParams, windows, sensor: Series,
                   measured_col: int, model_signal, set_value, lo: float, hi: float,
-                  command_timeout_s: float) -> tuple[float, float, bool] | None:
+                  command_timeout_s: float, free_gain: bool = False
+                  ) -> tuple[float, float, bool] | None:
     """
     Fit one parameter by replaying windows of a recording from their measured states.
 
@@ -445,8 +446,10 @@ def _windowed_fit(rec: Recording, params: ModelParams, windows, sensor: Series,
     before the step (a bias drops out), from :data:`REPLAY_SETTLE_S` after t0;
     ``set_value(params, q)`` is the car at q in [lo, hi]. Least squares by a bounded
     search; the 95 % half-width from the residuals' curvature, the sample count cut to
-    the independent samples their lag-1 correlation leaves. Returns (q, half-width, at
-    an edge of the search), or None without a usable window.
+    the independent samples their lag-1 correlation leaves. With ``free_gain`` the
+    model's responses are scaled by the gain that fits them best: the timing alone is
+    fitted, not the amplitude. Returns (q, half-width, at an edge of the search), or
+    None without a usable window.
     """
     from scipy.optimize import minimize_scalar
 
@@ -466,12 +469,16 @@ def _windowed_fit(rec: Recording, params: ModelParams, windows, sensor: Series,
 
     def residual(q: float) -> np.ndarray:
         p = set_value(params, q)
-        out = []
+        sim, meas = [], []
         for t0, t1, tm, dy, base in measured:
             rp = replay(p, rec, t0, t1, math.inf, command_timeout_s, settled=True)
             y_sim = np.interp(tm, rp.t, model_signal(rp))
-            out.append(y_sim - float(np.mean(y_sim[base])) - dy)
-        return np.concatenate(out)
+            sim.append(y_sim - float(np.mean(y_sim[base])))
+            meas.append(dy)
+        ys, ym = np.concatenate(sim), np.concatenate(meas)
+        if free_gain:
+            ys = ys * (float(ys @ ym) / max(float(ys @ ys), 1e-300))
+        return ys - ym
 
     sol = minimize_scalar(lambda q: float(np.sum(residual(q) ** 2)), bounds=(lo, hi),
                           method='bounded', options={'xatol': 1e-6 * max(hi - lo, 1e-9)})
@@ -525,8 +532,10 @@ def fit_motor_lag(rec: Recording, params: ModelParams,
     def with_lag(p: ModelParams, q: float) -> ModelParams:
         return dc_replace(p, motor=dc_replace(p.motor, time_constant=q))
 
+    # the timing alone: an amplitude the assumed car gets wrong (a mass, a motor envelope
+    # the file does not have: 74 +- 12 ms for a 10 ms lag) is no lag
     fit = _windowed_fit(rec, params, windows, imu, 1, lambda rp: rp.ax, with_lag, 0.0,
-                        MAX_MOTOR_LAG_S, command_timeout_s)
+                        MAX_MOTOR_LAG_S, command_timeout_s, free_gain=True)
     if fit is None:
         return None, 'no torque step with IMU samples before and after it'
     value, ci, edge = fit
@@ -537,7 +546,7 @@ def fit_motor_lag(rec: Recording, params: ModelParams,
     if params.motor.dead_time == 0.0:
         later = dc_replace(params, motor=dc_replace(params.motor, dead_time=period))
         other = _windowed_fit(rec, later, windows, imu, 1, lambda rp: rp.ax, with_lag, 0.0,
-                              MAX_MOTOR_LAG_S, command_timeout_s)
+                              MAX_MOTOR_LAG_S, command_timeout_s, free_gain=True)
         if other is not None:
             ci += abs(other[0] - value)
     if edge and value > 0.5 * MAX_MOTOR_LAG_S:

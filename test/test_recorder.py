@@ -285,3 +285,57 @@ def test_identify_on_a_bag_recorded_over_dds(tmp_path) -> None:
     true = default_params().tyre.initial_slope
     print(f"DDS bag: friction slope {e['value']:.3f} +- {e['ci95']:.3f} (true {true:.3f})")
     assert abs(e['value'] - true) <= e['ci95'] <= 0.08 * true
+
+
+@pytest.mark.ros
+def test_identify_on_a_wall_clock_bag_of_the_loop(tmp_path) -> None:
+    """
+    The identification drive on the wall clock through the controller, recorded, identified.
+
+    Commands placed at the state they answered, as on sim time, gave the ideal servo an
+    8 +- 0.5 ms dead time (the simulator applies a command at its first tick after it
+    arrived); C_f once came out 539.7 +- 3.1 (534.0) on such a bag.
+    """
+    import json
+    import subprocess
+    import sys
+
+    from fourwd_sim import config_path
+    from fourwd_sim.params.files import default_params
+
+    drive = config_path('identification_drive.yaml')
+    bag = tmp_path / 'bag'
+    h = Harness()
+    try:
+        diag = h.collect(DiagnosticArray, '/diagnostics')
+        h.start('simulator')
+        h.start('reference_model')
+        h.start('controller')
+        h.start('recorder', '-p', f'output:={bag}')
+
+        def recorder_matched() -> bool:
+            matched = {t: n for t, (n, _) in recorder_status(diag).items()}
+            return bool(matched) and not unmatched(matched, h.node.count_publishers)
+        loop = ('/odom', '/reference', '/cmd/wheel_torques')
+        assert h.spin_until(lambda: all(h.node.count_publishers(t) for t in loop)
+                            and recorder_matched(), 60), recorder_status(diag)
+        driver = h.start('driver', '-p', f'scenario:={drive}')
+        assert h.spin_until(lambda: driver.poll() is not None, 120), h.log('driver')
+        assert driver.returncode == 0, h.log('driver')
+        assert h.stop('recorder', signal.SIGINT) == 0
+    finally:
+        h.close()
+    out = tmp_path / 'e.json'
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify', str(bag), '--out',
+                          str(tmp_path / 'p.yaml'), '--json', str(out)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(out.read_text())
+    car = default_params()
+    for key in ('front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness'):
+        e, true = doc[key], getattr(car, key)
+        print(f"wall clock: {key} {e['value']:.2f} +- {e['ci95']:.2f} (true {true:.2f})")
+        assert abs(e['value'] - true) <= e['ci95'] <= 0.02 * true, key
+    for name in ('dead_time', 'time_constant'):            # the ideal servo: 0 inside
+        e = doc[f'actuators.steering.{name}']
+        assert abs(e['value']) <= e['ci95'], (name, e)

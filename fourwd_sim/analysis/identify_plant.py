@@ -256,6 +256,10 @@ def fit_servo(rec: Recording, params: ModelParams) -> ServoFit:
     if inv_rate <= 1e-6 or unlimited <= 1.02 / inv_rate or np.linalg.norm(jac[:, 3]) < 1e-9:
         reasons[names[2]] = (f'the servo never reached its rate limit (fastest measured '
                              f'{fastest:.3g} rad/s)')
+    elif timing > 0.0 and float(np.max(np.abs(np.diff(cmd)))) * inv_rate <= timing:
+        reasons[names[2]] = (f'the command times are known to {1e3 * timing:.3g} ms only: '
+                             f'a rate limit of {1.0 / inv_rate:.3g} rad/s moves the largest '
+                             'step within that')
     else:
         rate = 1.0 / inv_rate
         # the interval of 1/rate mapped through 1/x (the upper end can be infinite)

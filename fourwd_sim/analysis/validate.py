@@ -294,14 +294,30 @@ def read_recording(bag: str | Path, sources: dict[str, Source], namespace: str |
         if key not in raw:
             raise ValidationError(f'{bag}: {present[key]} holds no usable {key} command')
     offset = _log_to_stamp(raw, notes)
+    # a bag with /clock was recorded on sim time (lockstep: a command answering state t
+    # acts from t on); without it on a wall clock, where the simulator applies a command
+    # at its first tick after it arrived
+    sim_time = any(n == '/clock' or n.endswith('/clock') for n in names)
+    wall_ticks = hasattr(offset, 'state_stamps') and not sim_time
     times: dict[str, np.ndarray] = {}
     for key, rows in raw.items():
-        times[key] = np.array([s if s is not None and s > 0 else offset(lg, i)
-                               for lg, s, _, i in rows], dtype=np.int64)
-        if hasattr(offset, 'state_stamps') and all(s is None for _, s, _, _ in rows):
+        unstamped = all(s is None for _, s, _, _ in rows)
+        if wall_ticks and unstamped:
+            stamps = offset.state_stamps
+            k = np.searchsorted(stamps, np.array([lg for lg, _, _, _ in rows]), side='left')
+            times[key] = stamps[np.clip(k, 0, stamps.size - 1)]
+        else:
+            times[key] = np.array([s if s is not None and s > 0 else offset(lg, i)
+                                   for lg, s, _, i in rows], dtype=np.int64)
+        if hasattr(offset, 'state_stamps') and unstamped:
             times[key] = _one_per_state(times[key], offset.state_stamps)
+    if wall_ticks:
+        notes[:] = [('log times follow the stamps to within a state period only (a wall '
+                     'clock with jitter): each command placed at the first state after it '
+                     'was logged') if n.startswith('log times do not follow') else n
+                    for n in notes]
     answered = _answered_stamps(data, raw, sources, namespace) \
-        if hasattr(offset, 'state_stamps') else None
+        if hasattr(offset, 'state_stamps') and sim_time else None
     if answered is not None:
         # our controller's commands on sim time: each at the state it answered, exactly
         times['steering'] = times['torques'] = answered
@@ -319,7 +335,16 @@ def read_recording(bag: str | Path, sources: dict[str, Source], namespace: str |
         if not keep.all():
             notes.append(f'{present[key]}: {int((~keep).sum())} repeated stamp(s) dropped')
         series[key] = Series(t[keep], y[keep], present[key])
-    return Recording(series, origin, notes, float(getattr(offset, 'resolution_s', 0.0)))
+    resolution = float(getattr(offset, 'resolution_s', 0.0))
+    ticks = series.get('steering_measured') or series.get('odom')
+    if not hasattr(offset, 'state_stamps') and ticks is not None and ticks.t.size > 1 \
+            and any(n == topics.MODEL_PARAMETERS or n.endswith('/' + topics.MODEL_PARAMETERS)
+                    for n in names):
+        # this package's simulator applies a command at its next tick: on its wall clock
+        # a command logged between two states acts up to a state period later (its servo,
+        # ideal, fitted an 8 +- 0.5 ms dead time and a 45.6 rad/s rate limit without this)
+        resolution = max(resolution, float(np.median(np.diff(ticks.t))))
+    return Recording(series, origin, notes, resolution)
 
 
 def _answered_stamps(data: dict, raw: dict, sources: dict[str, Source],

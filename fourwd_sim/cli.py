@@ -203,10 +203,11 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
     if steady_error is not None:
         if not est:
             raise steady_error
-        why = str(steady_error).split(': ', 1)[-1]
-        for key in ('front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness'):
-            notes[key] = why
-        notes[CURVE_NOTE] = f'needs the ground speed (odom or motion capture): {why}'
+        if isinstance(steady_error, BagError):      # no ground speed; else each is said
+            why = str(steady_error).split(': ', 1)[-1]
+            for key in ('front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness'):
+                notes[key] = why
+            notes[CURVE_NOTE] = f'needs the ground speed (odom or motion capture): {why}'
     return est, notes
 
 

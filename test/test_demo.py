@@ -72,6 +72,15 @@ def test_the_demo_gives_the_same_result_every_run_with_bag_and_report(tmp_path) 
         e = fit.estimates[f'actuators.steering.{name}']
         assert abs(e.value) <= e.ci95, (name, e)
     assert 'never reached' in fit.reasons['actuators.steering.rate_limit']
+    # the README's `fourwd-sim identify demo_output/bag` (exit 2 once: "no steady
+    # cornering"), each reason its own (not "needs the ground speed": the bag has odom)
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify',
+                          str(tmp_path / 'a' / 'bag'), '--out', str(tmp_path / 'fitted.yaml')],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert 'vehicle.yaw_inertia' in res.stdout
+    assert 'front_axle_cornering_stiffness not identified: no steady cornering' in res.stderr
+    assert 'needs the ground speed' not in res.stderr
 
 
 def test_the_identification_drive_recorded_identifies_the_car(tmp_path) -> None:

@@ -184,7 +184,12 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
     # its own notes: "nothing to identify" names the steady-state fits' reasons only
     steady_notes: dict[str, str] = {}
     try:
-        steady_run = run if run is not None else _load_run(args.data)
+        steady_run = run if run is not None else _simulator_run(args.data, rec)
+        if steady_run is None:
+            # no wheel state where the simulator writes it (a car's bag without encoders,
+            # or its odom under another name): the corners from what the car measured
+            steady_run, no_angle = _measured_run(rec, params, wheels=False)
+            command_logged = command_logged or no_angle
         est = identify_series(steady_run, with_estimates(params, plant),
                               fit_arms=args.lever_arms, notes=steady_notes,
                               steering_is_command=bool(command_logged))
@@ -211,7 +216,27 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
     return est, notes
 
 
-def _measured_run(rec, params) -> tuple[object | None, str]:
+def _simulator_run(data: Path, rec):
+    """
+    Return the run as the simulator records it (a CSV, or ``joint_states``' wheel state).
+
+    None where a recording read through the topic map has odom but the bag has no wheel
+    state in ``joint_states`` or no odom by its default name.
+    """
+    from .analysis.series import BagError
+
+    try:
+        run = _load_run(data)
+    except BagError:
+        if rec is None or 'odom' not in rec.series:
+            raise
+        return None
+    if rec is not None and 'odom' in rec.series and run.t_joint.size < 10:
+        return None
+    return run
+
+
+def _measured_run(rec, params, wheels: bool = True) -> tuple[object | None, str]:
     """
     Return the steady fits' run from the car's encoders, odom and commands, where it has them.
 
@@ -221,13 +246,14 @@ def _measured_run(rec, params) -> tuple[object | None, str]:
     from .analysis.measured import measured_series
     from .params.node_settings import NODE_SPECS
 
-    if 'wheel_encoders' not in rec.series or 'odom' not in rec.series:
+    if 'odom' not in rec.series or (wheels and 'wheel_encoders' not in rec.series):
         return None, ''
     timeout = {sp.key: sp.default for sp in NODE_SPECS['simulator']}['command_timeout_s']
     run, no_angle = measured_series(rec, timeout, params)
     angle = ('the steering command through the assumed servo (no measured angle)'
              if no_angle else 'the measured steering')
-    print(f'identify: the steady fits read what the car measured: odom, wheel_encoders, '
+    what = 'odom, wheel_encoders' if 'wheel_encoders' in rec.series else 'odom (no wheel speeds)'
+    print(f'identify: the steady fits read what the car measured: {what}, '
           f'the torque commands and {angle}', file=sys.stderr)
     servo = 'no measured steering angle' if no_angle and not params.steering_servo.ideal else ''
     return run, servo

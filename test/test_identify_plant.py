@@ -334,3 +334,39 @@ def test_the_docs_car_is_identified_from_its_identification_run(tmp_path) -> Non
                                   ('steering', 60.0, 99.9)):
         assert fits['known'][signal]['fit_percent'] < before < after < \
             fits['identified'][signal]['fit_percent'], signal
+
+
+def test_the_steady_fits_read_a_car_through_its_topic_map(tmp_path) -> None:
+    """Odom under another name, the angle on another topic, no encoders: the corners."""
+    from test_identify import _steady_corners, INTENSITY
+
+    realistic = ROOT / 'config' / 'model_car_realistic.yaml'
+    car = load_params(realistic)
+    sc = _steady_corners(car, INTENSITY['gentle'])
+    times, inputs = np.asarray(sc.times), np.asarray(sc.inputs)
+
+    def command(t: float, x) -> tuple[float, np.ndarray]:
+        u = inputs[np.searchsorted(times, t + 1e-9, side='right') - 1]
+        return float(u[0]), u[1:5].copy()
+
+    bag = write_sensor_bag(car, SUITE, command, sc.duration, tmp_path / 'bag',
+                           Recorded('/car', True), initial_speed_m_s=sc.initial_speed)
+    renamed = rewrite_bag(bag, tmp_path / 'renamed', names={
+        '/car/odom': '/car/mocap/rigid_body', '/car/joint_states': '/car/servo/state',
+        '/car/wheel_encoders': None})
+    topic_map_file = tmp_path / 'map.yaml'
+    topic_map_file.write_text('odom: mocap/rigid_body\n'
+                              'steering_measured: {topic: servo/state, joint: steering_joint}\n')
+    js = tmp_path / 'e.json'
+    r = _cli('identify', str(renamed), '--params', str(realistic), '--topics',
+             str(topic_map_file), '--namespace', '/car', '--out', str(tmp_path / 'car.yaml'),
+             '--json', str(js))
+    assert r.returncode == 0, r.stderr
+    assert 'the steady fits read what the car measured: odom (no wheel speeds)' in r.stderr
+    doc = json.loads(js.read_text())
+    for key in ('front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness'):
+        e, true = doc[key], getattr(car, key)
+        print(f'{key}: {e["value"]:.2f} +- {e["ci95"]:.2f} (true {true:.2f})')
+        assert abs(e['value'] - true) <= e['ci95'] <= 0.01 * true, key
+    assert 'friction_slope' not in doc                   # no wheel speeds: said
+    assert 'tyre_initial_slope not identified' in r.stderr

@@ -448,8 +448,8 @@ def _straight_slip_samples(series, params: ModelParams, max_slip: float | None =
     height the loads carry the quasi-static longitudinal transfer m a_x h / L of the
     measured a_x, as the model's (a wheelspin run's a_x moves 10 % of an axle's load).
     """
-    if series.t_joint.size < 3:
-        return np.zeros(0), np.zeros(0), np.zeros(0)
+    if series.t_joint.size < 3 or series.omega.shape[0] != series.t_joint.size:
+        return np.zeros(0), np.zeros(0), np.zeros(0)       # no wheel speeds measured
     omega = series.omega
     tq = series.torque
     t = series.t_joint

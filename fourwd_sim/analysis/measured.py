@@ -37,20 +37,21 @@ def measured_series(rec: Recording, command_timeout_s: float, params: ModelParam
     once older than ``command_timeout_s`` (as the simulator holds it), within the
     motors' envelope of ``params`` at the encoders' speed (their lag not applied);
     ``steering`` (rad) the measured angle interpolated
-    at the encoder samples, else the command held (then the flag is True). Raises
-    :class:`~fourwd_sim.analysis.series.BagError` without odom or encoders.
+    at the encoder samples, else the command held (then the flag is True). Without
+    encoders the samples are odom's and ``omega`` is empty (the corners only). Raises
+    :class:`~fourwd_sim.analysis.series.BagError` without odom.
     """
     odom, enc = rec.series.get('odom'), rec.series.get('wheel_encoders')
     if odom is None or odom.t.size < 2:
         raise BagError('bag has no odom messages (the steady fits need the ground speed)')
-    if enc is None or enc.t.size < 2:
-        raise BagError('bag has no wheel_encoders messages')
-    t = enc.t
+    wheels = enc is not None and enc.t.size >= 2
+    # without encoders the corners still are (odom, steering, torques); no wheel speeds
+    t = enc.t if wheels else odom.t
     cmd = rec.series['torques']
     torque, age = _held(cmd.t, cmd.y, np.concatenate([t[:1], t[:-1]]))
     torque = np.where((age <= command_timeout_s)[:, None], torque, 0.0)
-    omega = np.asarray(enc.y, dtype=float).reshape(-1, 4)
-    if params is not None:
+    omega = np.asarray(enc.y, dtype=float).reshape(-1, 4) if wheels else np.zeros((0, 4))
+    if params is not None and wheels:
         # the motors' envelope at the wheel speed (a spinning wheel gets less than its
         # command: at 100 rad/s 0.3 of 0.58 N m for the docs' car)
         m = params.motor

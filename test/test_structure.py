@@ -2,8 +2,9 @@
 The package's structure as its imports draw it: one-way layers, no cycle, an exact cache key.
 
 The import graph is built here from the sources with :mod:`ast`, independently of
-:mod:`fourwd_sim.core.model.cache_key`, counting imports inside functions too (only
-``if TYPE_CHECKING:`` imports, which run nothing, are left out).
+:mod:`fourwd_sim.core.model.cache_key`, counting imports inside functions and under
+``if TYPE_CHECKING:`` too (a type a module needs is a dependency: params/validation.py
+took ModelParams that way from the module that imports it).
 """
 from __future__ import annotations
 
@@ -37,10 +38,6 @@ def _imports(name: str, path: Path) -> set[str]:
     out: set[str] = set()
 
     def visit(node: ast.AST) -> None:
-        if isinstance(node, ast.If) and ast.unparse(node.test).endswith('TYPE_CHECKING'):
-            for child in node.orelse:
-                visit(child)
-            return
         if isinstance(node, ast.Import):
             out.update(a.name for a in node.names if a.name in MODULES)
         elif isinstance(node, ast.ImportFrom):

@@ -1,13 +1,32 @@
 """Checks of a whole car across keys: what no single key's range can say."""
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
-from .groups import group_specs, GROUPS, TYRE_SPECS
+from .groups import (group_specs, GROUPS, MotorParams, ReferenceParams, SteeringServoParams,
+                     TYRE_SPECS, VehicleParams)
+from .surfaces import TyreParams
 from ..errors import ParameterError
 
-if TYPE_CHECKING:
-    from .model_params import ModelParams
+
+class CarGroups(Protocol):
+    """What the checks read of a car: its groups (``ModelParams`` is one, and imports this)."""
+
+    @property
+    def vehicle(self) -> VehicleParams: ...
+
+    @property
+    def tyre(self) -> TyreParams: ...
+
+    @property
+    def reference(self) -> ReferenceParams: ...
+
+    @property
+    def steering_servo(self) -> SteeringServoParams: ...
+
+    @property
+    def motor(self) -> MotorParams: ...
+
 
 #: Valid J_z / (m l_f l_r) (the tested envelope; checked across keys).
 DYNAMIC_INDEX_RANGE = (0.1, 10.0)
@@ -19,7 +38,7 @@ MAX_COG_HEIGHT_RATIO = 0.25
 MIN_WHEEL_INERTIA_RATIO = 2e-3
 
 
-def validate(p: ModelParams) -> None:
+def validate(p: CarGroups) -> None:
     """Raise :class:`ParameterError` naming the first invalid key (ranges: the schema)."""
     for name, _, prefix in GROUPS:
         group = getattr(p, name)

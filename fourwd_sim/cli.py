@@ -260,7 +260,7 @@ def _measured_run(rec, params, wheels: bool = True) -> tuple[object | None, str]
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
-    from .analysis.identify import fit_cornering, write_params
+    from .analysis.identify import fit_cornering, MODEL_LIMIT_NOTE, write_params
 
     params, source = _params_for(args)
     notes: dict[str, str] = {}
@@ -283,7 +283,10 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         if not k.startswith('_'):
             print(f'{k:34s} {e.value:12.6g} +- {e.ci95:.3g} (95 %)')
     for k, why in notes.items():
-        print(f'identify: {k} not identified: {why}', file=sys.stderr)
+        if k == MODEL_LIMIT_NOTE:
+            print(f'identify: model limit: {why}', file=sys.stderr)
+        else:
+            print(f'identify: {k} not identified: {why}', file=sys.stderr)
     if args.json is not None:
         doc = {JSON_NAMES.get(k, k): {'value': e.value, 'ci95': e.ci95}
                for k, e in est.items() if not k.startswith('_')}

@@ -467,3 +467,20 @@ def test_lever_arms_from_corners_at_one_speed_are_a_reason(car, tmp_path) -> Non
     assert 'at one speed the steady states do not tell l_f from l_r' in notes[
         'cog_to_front_axle']
     assert 'front_axle_cornering_stiffness' in est         # on the file's arms
+
+
+def test_axles_whose_slopes_per_load_differ_are_a_model_limit(car) -> None:
+    """One tyre curve for four wheels: a car with other tyres at the rear is said, not fitted."""
+    from fourwd_sim.analysis.identify import axle_slopes_limit, Estimate
+
+    c = car.tyre.initial_slope
+    front, rear = 2 * car.front_wheel_load, 2 * car.rear_wheel_load
+    same = {'front_axle_cornering_stiffness': Estimate(c * front, 0.01 * c * front),
+            'rear_axle_cornering_stiffness': Estimate(c * rear, 0.01 * c * rear)}
+    assert axle_slopes_limit(same, car) == ''
+    other = dict(same, rear_axle_cornering_stiffness=Estimate(1.3 * c * rear, 0.01 * c * rear))
+    said = axle_slopes_limit(other, car)
+    assert said.startswith('the front and rear axles have different slopes per load')
+    assert f'{c:.4g} +- ' in said and f'{1.3 * c:.4g} +- ' in said
+    assert axle_slopes_limit({'front_axle_cornering_stiffness': same[
+        'front_axle_cornering_stiffness']}, car) == ''          # one axle: nothing to say

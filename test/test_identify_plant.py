@@ -308,6 +308,7 @@ def test_the_docs_car_is_identified_from_its_identification_run(tmp_path) -> Non
     r = _cli('identify', str(tmp_path / 'rc' / 'run1_mocap'), '--params', str(known),
              '--out', str(tmp_path / 'car.yaml'), '--json', str(js))
     assert r.returncode == 0, r.stderr
+    assert 'model limit' not in r.stderr                  # one tyre all round: no limit
     doc = json.loads(js.read_text())
     car = load_params(truth_file)
     truth = to_flat(car)

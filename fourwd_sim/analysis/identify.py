@@ -338,6 +338,39 @@ NO_STRAIGHT = 'no straight acceleration with small wheel slip'
 CURVE_NOTE = 'tyre.c1..c3'
 
 
+#: The notes' key for what the model cannot represent (said, not a failed fit).
+MODEL_LIMIT_NOTE = 'model_limit'
+
+
+def axle_slopes_limit(est: dict[str, Estimate], params: ModelParams) -> str:
+    """
+    Say where the axles' slopes per load differ: the model has one tyre curve ('' if not).
+
+    C_f / (2 F_zf) and C_r / (2 F_zr) are one initial slope c for the plant's single curve
+    (Eq. 2.23 for four wheels); a car whose front and rear tyres differ gives two, each
+    interval apart. The reference model takes both stiffnesses as fitted; the plant's
+    curve cannot follow both.
+    """
+    keys = ('front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness')
+    if not all(k in est for k in keys):
+        return ''
+    if 'cog_to_front_axle' in est and 'cog_to_rear_axle' in est:     # on the fitted arms
+        veh = params.vehicle
+        lf, lr = est['cog_to_front_axle'].value, est['cog_to_rear_axle'].value
+        weight = veh.mass * veh.gravity
+        loads = (weight * lr / (lf + lr), weight * lf / (lf + lr))
+    else:
+        loads = (2.0 * params.front_wheel_load, 2.0 * params.rear_wheel_load)
+    (cf, ef), (cr, er) = ((est[k].value / f, est[k].ci95 / f) for k, f in zip(keys, loads))
+    if abs(cf - cr) <= ef + er:
+        return ''
+    return (f'the front and rear axles have different slopes per load ({cf:.4g} +- '
+            f'{ef:.3g} and {cr:.4g} +- {er:.3g}): different tyres front and rear, which the '
+            'model (one tyre curve for four wheels) does not represent, or lever arms other '
+            'than the assumed (--lever-arms tells); the reference model takes both '
+            'stiffnesses, the plant one curve')
+
+
 def achieved_steering(t: np.ndarray, command: np.ndarray, params: ModelParams) -> np.ndarray:
     """
     Return the angle (rad) the car's servo reaches from a command held from each sample.
@@ -422,6 +455,8 @@ def identify_series(series, params: ModelParams, fit_arms: bool = False,
                 continue
             notes[key] = (f'the data cannot identify it (estimate {e.value:.4g} +- '
                           f'{e.ci95:.3g}: e.g. all slips in one narrow band)')
+    if limit := axle_slopes_limit(out, params):
+        notes[MODEL_LIMIT_NOTE] = limit
     if not [k for k in out if not k.startswith('_')]:
         reasons = '; '.join(sorted(set(notes.values())))
         raise FourWDError(f'identify: nothing to identify in this data: {reasons}')

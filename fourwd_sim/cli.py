@@ -150,11 +150,11 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
     notes: dict[str, str] = {}
     rec = None
     plant: dict = {}
-    command_logged = ideal_servo_note = ''
+    command_logged = refused_why = ''
     run = None          # the steady fits' run as the car measured it (a bag with encoders)
     if args.data.suffix.lower() != '.csv':
-        from .analysis.identify_plant import (COMMAND_LOGGED_SHARE, command_logged_share,
-                                              identify_plant, steering_is_command)
+        from .analysis.identify_plant import (identify_plant, ideal_servo_note,
+                                              steering_is_command)
         from .analysis.validate import (load_topic_map, read_recording, topic_map,
                                         ValidationError)
 
@@ -169,12 +169,7 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
             command_logged = steering_is_command(rec, params)
             if command_logged:
                 print(f'identify: {command_logged}', file=sys.stderr)
-            elif command_logged_share(rec) >= COMMAND_LOGGED_SHARE:
-                ideal_servo_note = (
-                    '; the measured steering equals the command (the command logged as '
-                    "the angle?) and the assumed servo is ideal: a real servo's bias or "
-                    "dead band moves every front slip angle (give --params with the car's "
-                    'servo, or log the achieved angle)')
+            refused_why = ideal_servo_note(rec, params)
             run, no_angle = _measured_run(rec, params)
             command_logged = command_logged or no_angle
     from .analysis.identify_plant import with_estimates
@@ -196,9 +191,9 @@ def _identify_data(args: argparse.Namespace, params) -> tuple[dict, dict[str, st
     except (BagError, FourWDError) as exc:
         steady_error = exc
     # a refused C_f (not a missing corner) on an angle that is the command: say why
-    if ideal_servo_note and steady_notes.get('front_axle_cornering_stiffness', '').startswith(
+    if refused_why and steady_notes.get('front_axle_cornering_stiffness', '').startswith(
             'the data cannot identify it'):
-        steady_notes['front_axle_cornering_stiffness'] += ideal_servo_note
+        steady_notes['front_axle_cornering_stiffness'] += refused_why
     notes.update(steady_notes)
     if rec is not None and all(k in est for k in TYRE_CURVE):
         from .analysis.identify_plant import refit_on_curve
@@ -244,12 +239,11 @@ def _measured_run(rec, params, wheels: bool = True) -> tuple[object | None, str]
     bag without encoders is read as the simulator writes it (``joint_states``' wheels).
     """
     from .analysis.measured import measured_series
-    from .params.node_settings import NODE_SPECS
+    from .analysis.validate import default_command_timeout_s
 
     if 'odom' not in rec.series or (wheels and 'wheel_encoders' not in rec.series):
         return None, ''
-    timeout = {sp.key: sp.default for sp in NODE_SPECS['simulator']}['command_timeout_s']
-    run, no_angle = measured_series(rec, timeout, params)
+    run, no_angle = measured_series(rec, default_command_timeout_s(), params)
     angle = ('the steering command through the assumed servo (no measured angle)'
              if no_angle else 'the measured steering')
     what = 'odom, wheel_encoders' if 'wheel_encoders' in rec.series else 'odom (no wheel speeds)'

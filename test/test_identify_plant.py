@@ -204,12 +204,10 @@ def _command_as_angle(src: Path, dst: Path) -> Path:
     return rewrite_bag(src, dst, convert=logged)
 
 
-def test_a_bag_logging_the_steering_command_as_the_angle(tmp_path) -> None:
-    """The servo's bias and dead band moved every front slip angle: C_f was refused."""
+def _gentle_corners_bag(car, path: Path) -> Path:
+    """Write a car's bag (odom, IMU, encoders, angle; under /car) of gentle steady corners."""
     from test_identify import _steady_corners, INTENSITY
 
-    realistic = ROOT / 'config' / 'model_car_realistic.yaml'
-    car = load_params(realistic)
     sc = _steady_corners(car, INTENSITY['gentle'])
     times, inputs = np.asarray(sc.times), np.asarray(sc.inputs)
 
@@ -217,8 +215,15 @@ def test_a_bag_logging_the_steering_command_as_the_angle(tmp_path) -> None:
         u = inputs[np.searchsorted(times, t + 1e-9, side='right') - 1]
         return float(u[0]), u[1:5].copy()
 
-    bag = write_sensor_bag(car, SUITE, command, sc.duration, tmp_path / 'achieved',
-                           Recorded('/car', True), initial_speed_m_s=sc.initial_speed)
+    return write_sensor_bag(car, SUITE, command, sc.duration, path, Recorded('/car', True),
+                            initial_speed_m_s=sc.initial_speed)
+
+
+def test_a_bag_logging_the_steering_command_as_the_angle(tmp_path) -> None:
+    """The servo's bias and dead band moved every front slip angle: C_f was refused."""
+    realistic = ROOT / 'config' / 'model_car_realistic.yaml'
+    car = load_params(realistic)
+    bag = _gentle_corners_bag(car, tmp_path / 'achieved')
     logged = _command_as_angle(bag, tmp_path / 'logged')
     key = 'front_axle_cornering_stiffness'
     for src, assumed in ((bag, realistic), (logged, realistic),
@@ -339,19 +344,9 @@ def test_the_docs_car_is_identified_from_its_identification_run(tmp_path) -> Non
 
 def test_the_steady_fits_read_a_car_through_its_topic_map(tmp_path) -> None:
     """Odom under another name, the angle on another topic, no encoders: the corners."""
-    from test_identify import _steady_corners, INTENSITY
-
     realistic = ROOT / 'config' / 'model_car_realistic.yaml'
     car = load_params(realistic)
-    sc = _steady_corners(car, INTENSITY['gentle'])
-    times, inputs = np.asarray(sc.times), np.asarray(sc.inputs)
-
-    def command(t: float, x) -> tuple[float, np.ndarray]:
-        u = inputs[np.searchsorted(times, t + 1e-9, side='right') - 1]
-        return float(u[0]), u[1:5].copy()
-
-    bag = write_sensor_bag(car, SUITE, command, sc.duration, tmp_path / 'bag',
-                           Recorded('/car', True), initial_speed_m_s=sc.initial_speed)
+    bag = _gentle_corners_bag(car, tmp_path / 'bag')
     renamed = rewrite_bag(bag, tmp_path / 'renamed', names={
         '/car/odom': '/car/mocap/rigid_body', '/car/joint_states': '/car/servo/state',
         '/car/wheel_encoders': None})

@@ -231,13 +231,23 @@ def test_the_recorder_reports_the_publishers_it_is_matched_with(tmp_path) -> Non
     assert names == {'other: thing'}
 
 
-@pytest.mark.ros
-def test_identify_on_a_bag_recorded_over_dds(tmp_path) -> None:
-    """Lockstep run driven through cmd/*, recorded, identified: the friction slope's truth."""
+def _identified(bag, tmp_path) -> dict:
+    """Run ``fourwd-sim identify`` on a bag; return its --json (exit 0 asserted)."""
     import json
     import subprocess
     import sys
 
+    out = tmp_path / 'e.json'
+    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify', str(bag), '--out',
+                          str(tmp_path / 'p.yaml'), '--json', str(out)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    return json.loads(out.read_text())
+
+
+@pytest.mark.ros
+def test_identify_on_a_bag_recorded_over_dds(tmp_path) -> None:
+    """Lockstep run driven through cmd/*, recorded, identified: the friction slope's truth."""
     from fourwd_sim.params.files import default_params
     from fourwd_sim.messages import stamp_to_seconds
 
@@ -276,12 +286,7 @@ def test_identify_on_a_bag_recorded_over_dds(tmp_path) -> None:
         assert h.stop('recorder', signal.SIGINT) == 0
     finally:
         h.close()
-    out = tmp_path / 'e.json'
-    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify', str(bag), '--out',
-                          str(tmp_path / 'p.yaml'), '--json', str(out)],
-                         capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
-    e = json.loads(out.read_text())['friction_slope']
+    e = _identified(bag, tmp_path)['friction_slope']
     true = default_params().tyre.initial_slope
     print(f"DDS bag: friction slope {e['value']:.3f} +- {e['ci95']:.3f} (true {true:.3f})")
     assert abs(e['value'] - true) <= e['ci95'] <= 0.08 * true
@@ -296,10 +301,6 @@ def test_identify_on_a_wall_clock_bag_of_the_loop(tmp_path) -> None:
     8 +- 0.5 ms dead time (the simulator applies a command at its first tick after it
     arrived); C_f once came out 539.7 +- 3.1 (534.0) on such a bag.
     """
-    import json
-    import subprocess
-    import sys
-
     from fourwd_sim import config_path
     from fourwd_sim.params.files import default_params
 
@@ -325,12 +326,7 @@ def test_identify_on_a_wall_clock_bag_of_the_loop(tmp_path) -> None:
         assert h.stop('recorder', signal.SIGINT) == 0
     finally:
         h.close()
-    out = tmp_path / 'e.json'
-    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify', str(bag), '--out',
-                          str(tmp_path / 'p.yaml'), '--json', str(out)],
-                         capture_output=True, text=True, timeout=300)
-    assert res.returncode == 0, res.stderr
-    doc = json.loads(out.read_text())
+    doc = _identified(bag, tmp_path)
     car = default_params()
     for key in ('front_axle_cornering_stiffness', 'rear_axle_cornering_stiffness'):
         e, true = doc[key], getattr(car, key)

@@ -540,7 +540,7 @@ def _straight_slip_samples(series, params: ModelParams, max_slip: float | None =
         # per sample), F_x / F_z averaged; omega[k] is the mean over [t_k-1, t_k] of an
         # encoder's speed
         usable = np.broadcast_to(straight & (v_mid > 0.5), fz.shape) & (fz > 0.0)
-        s_mid, y, s_res = _windows(t[1:][ok], dt[ok], usable, v_r[1:][ok],
+        s_mid, y, s_res = _windows(dt[ok], usable, v_r[1:][ok],
                                    0.5 * (vxw[1:] + vxw[:-1])[ok],
                                    0.5 * (vyw[1:] + vyw[:-1])[ok], y, window_s)
         straight = np.ones_like(s_mid, dtype=bool)
@@ -557,8 +557,8 @@ def _straight_slip_samples(series, params: ModelParams, max_slip: float | None =
     return s_mid[keep], y[keep], s_res[keep]
 
 
-def _windows(t: np.ndarray, dt: np.ndarray, usable: np.ndarray, v_roll: np.ndarray,
-             v_x: np.ndarray, v_y: np.ndarray, y: np.ndarray, window_s: float
+def _windows(dt: np.ndarray, usable: np.ndarray, v_roll: np.ndarray, v_x: np.ndarray,
+             v_y: np.ndarray, y: np.ndarray, window_s: float
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     Per wheel, runs of usable intervals cut into windows of ``window_s``: (s_x, y, s).
@@ -566,28 +566,26 @@ def _windows(t: np.ndarray, dt: np.ndarray, usable: np.ndarray, v_roll: np.ndarr
     s_x = (rolled - travelled) / travelled distance, s = hypot(s_x, lateral / travelled),
     y the window's mean; flattened over wheels and windows.
     """
+    from .report import true_runs
+
     sx, ys, sr = [], [], []
     for w in range(usable.shape[1]):
-        good = usable[:, w]
-        k = 0
-        n = good.size
-        while k < n:
-            if not good[k]:
-                k += 1
-                continue
-            j, span = k, 0.0
-            while j < n and good[j] and span < window_s:
-                span += dt[j]
-                j += 1
-            if span >= 0.999 * window_s:
-                travel = float(np.dot(v_x[k:j, w], dt[k:j]))
-                rolled = float(np.dot(v_roll[k:j, w], dt[k:j]))
-                side = float(np.dot(v_y[k:j, w], dt[k:j]))
-                if travel > 0.0:
-                    sx.append((rolled - travel) / travel)
-                    sr.append(math.hypot(sx[-1], side / travel))
-                    ys.append(float(np.dot(y[k:j, w], dt[k:j])) / span)
-            k = j
+        for start, end in true_runs(usable[:, w]):
+            k = start
+            while k < end:
+                j, span = k, 0.0
+                while j < end and span < window_s:
+                    span += dt[j]
+                    j += 1
+                if span >= 0.999 * window_s:
+                    travel = float(np.dot(v_x[k:j, w], dt[k:j]))
+                    rolled = float(np.dot(v_roll[k:j, w], dt[k:j]))
+                    side = float(np.dot(v_y[k:j, w], dt[k:j]))
+                    if travel > 0.0:
+                        sx.append((rolled - travel) / travel)
+                        sr.append(math.hypot(sx[-1], side / travel))
+                        ys.append(float(np.dot(y[k:j, w], dt[k:j])) / span)
+                k = j
     return np.array(sx), np.array(ys), np.array(sr)
 
 

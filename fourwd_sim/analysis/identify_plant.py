@@ -79,9 +79,13 @@ class ServoFit:
     rms_rad: float
 
 
-def _held(series_t: np.ndarray, series_y: np.ndarray, t: np.ndarray) -> np.ndarray:
+def held(series_t: np.ndarray, series_y: np.ndarray, t: np.ndarray
+         ) -> tuple[np.ndarray, np.ndarray]:
+    """Return the values held from each sample at ``t`` (s), and their age (inf before one)."""
     k = np.searchsorted(series_t, t + STAMP_TOLERANCE_S, side='right') - 1
-    return series_y[np.clip(k, 0, series_t.size - 1)]
+    before = k < 0
+    k = np.clip(k, 0, series_t.size - 1)
+    return series_y[k], np.where(before, np.inf, t - series_t[k])
 
 
 #: A measured angle equal to the held command at this share of its samples is taken for
@@ -95,8 +99,8 @@ def command_logged_share(rec: Recording) -> float:
     cmd_s, meas = rec.series.get('steering'), rec.series.get('steering_measured')
     if cmd_s is None or meas is None or meas.t.size < 20 or np.ptp(cmd_s.y[:, 0]) < 1e-3:
         return 0.0
-    held = _held(cmd_s.t, cmd_s.y[:, 0], meas.t)
-    return float(np.mean(np.abs(meas.y[:, 0] - held) < 1e-9))
+    held_cmd, _ = held(cmd_s.t, cmd_s.y[:, 0], meas.t)
+    return float(np.mean(np.abs(meas.y[:, 0] - held_cmd) < 1e-9))
 
 
 def steering_is_command(rec: Recording, params: ModelParams) -> str:
@@ -114,6 +118,20 @@ def steering_is_command(rec: Recording, params: ModelParams) -> str:
             f'samples (the command logged as the angle?): the front slip angles take the '
             f"assumed car's servo (dead time {s.dead_time:g} s, lag {s.time_constant:g} s, "
             f'bias {s.bias:g} rad, dead band {s.dead_band:g} rad), not fitted')
+
+
+def ideal_servo_note(rec: Recording, params: ModelParams) -> str:
+    """
+    Return what a refused C_f adds where the angle equals the command and no servo is assumed.
+
+    '' where the angle differs from the command, or the assumed car has a servo (then
+    :func:`steering_is_command` says it).
+    """
+    if not params.steering_servo.ideal or command_logged_share(rec) < COMMAND_LOGGED_SHARE:
+        return ''
+    return ('; the measured steering equals the command (the command logged as the angle?) '
+            "and the assumed servo is ideal: a real servo's bias or dead band moves every "
+            "front slip angle (give --params with the car's servo, or log the achieved angle)")
 
 
 def fit_servo(rec: Recording, params: ModelParams) -> ServoFit:
@@ -136,7 +154,7 @@ def fit_servo(rec: Recording, params: ModelParams) -> ServoFit:
     t0 = max(cmd_s.t[0], meas.t[0])
     t1 = meas.t[-1]
     n = int((t1 - t0) / h)
-    cmd = _held(cmd_s.t, cmd_s.y[:, 0], t0 + h * np.arange(n))
+    cmd, _ = held(cmd_s.t, cmd_s.y[:, 0], t0 + h * np.arange(n))
     inside = (meas.t >= t0) & (meas.t <= t0 + n * h)
     tm, ym = meas.t[inside], meas.y[inside, 0]
     idx = np.clip(np.round((tm - t0) / h).astype(int), 0, n)
@@ -159,7 +177,7 @@ def fit_servo(rec: Recording, params: ModelParams) -> ServoFit:
     lo, hi = np.array([0.0, -0.1, 0.0, 0.0]), np.array([1.0, 0.1, 0.05, 10.0])
     rates = np.abs(np.diff(ym) / np.diff(tm))
     fastest = float(np.max(rates)) if rates.size else 0.0
-    bias0 = float(np.median(ym - _held(cmd_s.t, cmd_s.y[:, 0], tm)))
+    bias0 = float(np.median(ym - held(cmd_s.t, cmd_s.y[:, 0], tm)[0]))
     # two starts at each dead time: rate-limited at the fastest measured rate, and not
     starts = [np.clip([0.02, bias0, 0.0, 1.0 / max(fastest, 0.1)], lo, hi),
               np.clip([0.02, bias0, 0.0, 0.0], lo, hi)]
@@ -312,7 +330,7 @@ def fit_rolling_resistance(rec: Recording, params: ModelParams) -> tuple[Estimat
             continue
         sel_s = (steer.t >= a) & (steer.t <= b)
         if np.any(np.abs(steer.y[sel_s, 0]) > COAST_MAX_STEERING_RAD) or \
-                abs(_held(steer.t, steer.y[:, 0], np.array([a]))[0]) > COAST_MAX_STEERING_RAD:
+                abs(held(steer.t, steer.y[:, 0], np.array([a]))[0][0]) > COAST_MAX_STEERING_RAD:
             continue
         if od is not None:
             sel = (od.t >= a) & (od.t <= b)

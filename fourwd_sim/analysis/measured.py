@@ -12,19 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .identify_plant import held
 from .series import BagError, RunSeries
-from .validate import Recording, STAMP_TOLERANCE_S
+from .validate import Recording
 from ..core.model.vehicle import motor_limit
 from ..params.model_params import ModelParams
-
-
-def _held(t_src: np.ndarray, y_src: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Values held from each source sample at ``t`` (first sample before it), and their age."""
-    k = np.searchsorted(t_src, t + STAMP_TOLERANCE_S, side='right') - 1
-    before = k < 0
-    k = np.clip(k, 0, t_src.size - 1)
-    age = np.where(before, np.inf, t - t_src[k])
-    return y_src[k], age
 
 
 def measured_series(rec: Recording, command_timeout_s: float, params: ModelParams | None = None
@@ -48,7 +40,7 @@ def measured_series(rec: Recording, command_timeout_s: float, params: ModelParam
     # without encoders the corners still are (odom, steering, torques); no wheel speeds
     t = enc.t if wheels else odom.t
     cmd = rec.series['torques']
-    torque, age = _held(cmd.t, cmd.y, np.concatenate([t[:1], t[:-1]]))
+    torque, age = held(cmd.t, cmd.y, np.concatenate([t[:1], t[:-1]]))
     torque = np.where((age <= command_timeout_s)[:, None], torque, 0.0)
     omega = np.asarray(enc.y, dtype=float).reshape(-1, 4) if wheels else np.zeros((0, 4))
     if params is not None and wheels:
@@ -64,7 +56,7 @@ def measured_series(rec: Recording, command_timeout_s: float, params: ModelParam
         is_command = False
     else:
         steer = rec.series['steering']
-        steering, _ = _held(steer.t, steer.y[:, 0], t)
+        steering, _ = held(steer.t, steer.y[:, 0], t)
         is_command = True
     o = odom.y
     series = RunSeries(t_odom=odom.t, x=o[:, 0], y=o[:, 1], yaw=np.unwrap(o[:, 2]),

@@ -52,6 +52,12 @@ def local_slope(t: np.ndarray, y: np.ndarray, window_s: float = STEADY_WINDOW_S)
     return slope, white_noise_sd(y) / spread
 
 
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Return the runs of True in a boolean array as half-open index ranges [i, j)."""
+    edges = np.diff(np.concatenate([[0], np.asarray(mask, dtype=np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
+
+
 def steady_segments(s: RunSeries, min_duration_s: float = 1.0) -> list[dict]:
     """
     Segments with (nearly) constant speed, yaw rate and steering.
@@ -72,15 +78,7 @@ def steady_segments(s: RunSeries, min_duration_s: float = 1.0) -> list[dict]:
         slope, noise = local_slope(s.t_odom, y)
         calm &= np.abs(slope) < max(STEADY_BASE[name], STEADY_NOISE_FACTOR * noise)
     rows = []
-    i = 0
-    n = calm.size
-    while i < n:
-        if not calm[i]:
-            i += 1
-            continue
-        j = i
-        while j < n and calm[j]:
-            j += 1
+    for i, j in true_runs(calm):
         if s.t_odom[j - 1] - s.t_odom[i] >= min_duration_s:
             sel = slice(i + (j - i) // 4, j)        # skip the settling part
             row = {'v': float(np.mean(s.v[sel])),
@@ -101,7 +99,6 @@ def steady_segments(s: RunSeries, min_duration_s: float = 1.0) -> list[dict]:
                     row['alpha_f_deg'] = math.degrees(float(np.mean(s.tyre[m, :2, D_ALPHA])))
                     row['alpha_r_deg'] = math.degrees(float(np.mean(s.tyre[m, 2:, D_ALPHA])))
             rows.append(row)
-        i = j
     return rows
 
 

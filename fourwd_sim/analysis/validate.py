@@ -35,7 +35,7 @@ import warnings
 
 import numpy as np
 
-from .series import _stamp_ns
+from .series import _ns, _stamp_ns
 from .. import topics
 from ..bag.reader import BagCutShortWarning, BagError, read_bag_sequence
 from ..description import STEERING_JOINT, WHEEL_JOINTS
@@ -297,7 +297,7 @@ def read_recording(bag: str | Path, sources: dict[str, Source], namespace: str |
     # a bag with /clock was recorded on sim time (lockstep: a command answering state t
     # acts from t on); without it on a wall clock, where the simulator applies a command
     # at its first tick after it arrived
-    sim_time = any(n == '/clock' or n.endswith('/clock') for n in names)
+    sim_time = _ns('clock', names) is not None
     wall_ticks = hasattr(offset, 'state_stamps') and not sim_time
     times: dict[str, np.ndarray] = {}
     for key, rows in raw.items():
@@ -338,8 +338,7 @@ def read_recording(bag: str | Path, sources: dict[str, Source], namespace: str |
     resolution = float(getattr(offset, 'resolution_s', 0.0))
     ticks = series.get('steering_measured') or series.get('odom')
     if not hasattr(offset, 'state_stamps') and ticks is not None and ticks.t.size > 1 \
-            and any(n == topics.MODEL_PARAMETERS or n.endswith('/' + topics.MODEL_PARAMETERS)
-                    for n in names):
+            and _ns(topics.MODEL_PARAMETERS, names) is not None:
         # this package's simulator applies a command at its next tick: on its wall clock
         # a command logged between two states acts up to a state period later (its servo,
         # ideal, fitted an 8 +- 0.5 ms dead time and a 45.6 rad/s rate limit without this)
@@ -688,19 +687,23 @@ def worst_windows(doc: dict, n: int = WORST_WINDOWS) -> list[int]:
 
 
 # -- the command ----------------------------------------------------------------------------
+def default_command_timeout_s() -> float:
+    """Return the simulator's default ``command_timeout_s`` (s): how replays hold commands."""
+    from ..params.node_settings import NODE_SPECS
+
+    return float({sp.key: sp.default for sp in NODE_SPECS['simulator']}['command_timeout_s'])
+
+
 def validate(bag: str | Path, params: ModelParams, out: str | Path,
              sources: dict[str, Source] | None = None, namespace: str | None = None,
              window_s: float = 2.0, command_timeout_s: float | None = None,
              log=print) -> dict:
     """Replay a bag's commands through the model, compare, write validation.json and report.md."""
-    from ..params.node_settings import NODE_SPECS
-
     if not (math.isfinite(window_s) and window_s > 0.0):
         raise ValidationError(f'--window: must be > 0 s, got {window_s!r}')
     if namespace is not None and namespace and not namespace.startswith('/'):
         raise ValidationError(f'--namespace: must start with /, got {namespace!r}')
-    defaults = {sp.key: sp.default for sp in NODE_SPECS['simulator']}
-    timeout = defaults['command_timeout_s'] if command_timeout_s is None else command_timeout_s
+    timeout = default_command_timeout_s() if command_timeout_s is None else command_timeout_s
     rec = read_recording(bag, sources or topic_map(), namespace)
     measured = [k for k in ('odom', 'imu', 'wheel_encoders', 'steering_measured')
                 if k in rec.series]

@@ -3,10 +3,13 @@ Golden outputs: what the package computes, kept at full precision to catch any c
 
 Each function returns a dict of float64 arrays. ``python test/golden.py`` writes them to
 ``test/data/golden/`` (the offline ones; ``--ros`` adds the node runs, inside
-``tools/loopback-only``). ``test_golden_outputs.py`` compares today's code with them bit
-for bit. They were written from the commit before the core was split into subjects, so
-that the split is shown to move code, not to change what it computes. Rewrite them only
-with a behaviour change that the README states with numbers before and after.
+``tools/loopback-only``). ``test_golden_outputs.py`` compares today's code with them at
+:data:`RTOL` of each column's largest magnitude: they were written on another machine, and
+bits are not portable between processors (glibc's libm picks FMA or plain versions of
+exp, sin, atan2 ... by the CPU it loads on). Bits are compared where they are a promise:
+on one machine, between the offline loop and the nodes, the JIT and the ahead-of-time
+kernel, two start orders. Rewrite the goldens only with a behaviour change that the
+docs state with numbers before and after.
 """
 from __future__ import annotations
 
@@ -28,7 +31,26 @@ SCENARIO = {'duration': 3.0, 'initial_speed': 2.0,
 DRIVER_SCRIPT = ('inputs:\n  - {t: 0.0, acceleration: 2.0}\n  - {t: 1.5, acceleration: 0.0}\n'
                  '  - {t: 2.5, steering: 0.1}\n')
 DRIVER_END_S = 5.0
+#: Goldens of another machine hold to this fraction of each column's largest magnitude.
+#: Hiding FMA from glibc (GLIBC_TUNABLES=glibc.cpu.hwcaps=-FMA, the libm of a CPU without
+#: it) moves the offline closed loop by 6.7e-13 of a column's scale, simulate by 2e-14,
+#: limits by 2e-15 (test_golden_outputs.py, the emulated-CPU test); a change of the
+#: physics moves them by many orders more.
+RTOL = 1e-11
 LIMIT_SPEEDS = (1.0, 3.0, 5.0)
+
+
+#: The Radau references of test_core_integrator (the chapter 2 car): an in-range
+#: manoeuvre (drive torque, a step steer, a counter-steer) and torque vectoring that
+#: spins the car up to 110 rad/s.
+RADAU_SCENARIOS = {
+    'in_range': {'initial_speed': 3.0, 'duration': 5.0, 'output_rate': 100, 'inputs': [
+        {'t': 0.0, 'steering': 0.0, 'torques': [0.03, 0.03, 0.03, 0.03]},
+        {'t': 1.0, 'steering': 0.1, 'torques': [0.02, 0.04, 0.02, 0.04]},
+        {'t': 3.0, 'steering': -0.05, 'torques': [0.0, 0.0, 0.0, 0.0]}]},
+    'spinning': {'initial_speed': 2.0, 'duration': 2.0, 'output_rate': 100, 'inputs': [
+        {'t': 0.0, 'steering': 0.1, 'torques': [-0.5, 0.5, -0.5, 0.5]}]},
+}
 
 
 def _cars() -> dict:
@@ -87,6 +109,55 @@ def limits_outputs() -> dict[str, np.ndarray]:
             lim.lateral_accel_at_max_steering, lim.max_steering_uncertain])
         out[surface + '_limited_by'] = np.array(
             [f'{a}|{b}' for a, b in zip(lim.steering_limited_by, lim.torque_only_limited_by)])
+    return out
+
+
+def radau_reference(params, sc, t_out: np.ndarray) -> np.ndarray:
+    """Integrate the model's right-hand side with scipy's Radau (rtol, atol 1e-10)."""
+    from fourwd_sim.core.model.kernel_layout import param_array
+    from fourwd_sim.core.model.vehicle import dynamics, free_rolling_state, ND, NX
+    from scipy.integrate import solve_ivp
+
+    p = param_array(params)
+    diag = np.empty((4, ND))
+
+    def rhs_for(u):
+        def rhs(t, x):
+            xd = np.empty(NX)
+            dynamics(x, u, p, xd, diag, False)
+            return xd
+        return rhs
+
+    x = free_rolling_state(params, sc.initial_speed)
+    bounds = list(sc.times) + [sc.duration]
+    out = []
+    for k in range(len(sc.times)):
+        t0, t1 = bounds[k], bounds[k + 1]
+        sel = t_out[(t_out >= t0 - 1e-12) & (t_out < t1 - 1e-12)]
+        if k == len(sc.times) - 1:
+            sel = t_out[t_out >= t0 - 1e-12]
+        sol = solve_ivp(rhs_for(sc.inputs[k].copy()), (t0, t1), x, method='Radau',
+                        rtol=1e-10, atol=1e-10, t_eval=sel, dense_output=False)
+        assert sol.success
+        out.append(sol.y.T)
+        x = solve_ivp(rhs_for(sc.inputs[k].copy()), (t0, t1), x, method='Radau',
+                      rtol=1e-10, atol=1e-10).y[:, -1] if sel.size == 0 or sel[-1] != t1 \
+            else sol.y[:, -1]
+    return np.vstack(out)
+
+
+def radau_outputs() -> dict[str, np.ndarray]:
+    """Return the Radau references of :data:`RADAU_SCENARIOS` at their output rate."""
+    from dataclasses import replace
+
+    from fourwd_sim.core.loop.scenario import parse_scenario
+
+    car = _cars()['default']
+    car = replace(car, vehicle=replace(car.vehicle, rolling_resistance=0.0))   # chapter 2
+    out = {}
+    for name, doc in RADAU_SCENARIOS.items():
+        n = int(round(doc['duration'] * doc['output_rate']))
+        out[name] = radau_reference(car, parse_scenario(doc), np.arange(n + 1) * 0.01)
     return out
 
 
@@ -177,6 +248,8 @@ if __name__ == '__main__':
     write('simulate', simulate_outputs())
     write('closed_loop', closed_loop_outputs())
     write('limits', limits_outputs())
+    if '--radau' in sys.argv:       # the independent integration (about 40 s)
+        write('radau', radau_outputs())
     if '--ros' in sys.argv:
         with tempfile.TemporaryDirectory() as d:
             write('nodes', ros_outputs(Path(d)))

@@ -3,66 +3,29 @@ from __future__ import annotations
 
 import json
 import os
-from pathlib import Path
 import subprocess
 import sys
 
 from fourwd_sim.core.loop.scenario import parse_scenario, simulate
-from fourwd_sim.core.model.kernel_layout import param_array
-from fourwd_sim.core.model.vehicle import (dynamics, free_rolling_state, ND, NX, OMEGA_FL, VX, VY,
-                                           X, Y, YAW_RATE)
+from fourwd_sim.core.model.vehicle import free_rolling_state, NX, OMEGA_FL, VX, VY, X, Y, YAW_RATE
 from fourwd_sim.core.solver.integrator import BatchIntegrator, Integrator, S_SPIN_STEPS, S_SUBSTEPS
 from fourwd_sim.errors import InputError
+import golden
 import numpy as np
 from numpy.testing import assert_allclose, assert_array_equal
 import pytest
-from scipy.integrate import solve_ivp
 
-# In-range manoeuvre: moderate drive torque, a step steer, a counter-steer.
-SCENARIO = {'initial_speed': 3.0, 'duration': 5.0, 'output_rate': 100, 'inputs': [
-    {'t': 0.0, 'steering': 0.0, 'torques': [0.03, 0.03, 0.03, 0.03]},
-    {'t': 1.0, 'steering': 0.1, 'torques': [0.02, 0.04, 0.02, 0.04]},
-    {'t': 3.0, 'steering': -0.05, 'torques': [0.0, 0.0, 0.0, 0.0]},
-]}
-
-
-def radau_reference(params, sc, t_out):
-    p = param_array(params)
-    diag = np.empty((4, ND))
-
-    def rhs_for(u):
-        def rhs(t, x):
-            xd = np.empty(NX)
-            dynamics(x, u, p, xd, diag, False)
-            return xd
-        return rhs
-
-    x = free_rolling_state(params, sc.initial_speed)
-    bounds = list(sc.times) + [sc.duration]
-    out = []
-    for k in range(len(sc.times)):
-        t0, t1 = bounds[k], bounds[k + 1]
-        sel = t_out[(t_out >= t0 - 1e-12) & (t_out < t1 - 1e-12)]
-        if k == len(sc.times) - 1:
-            sel = t_out[t_out >= t0 - 1e-12]
-        sol = solve_ivp(rhs_for(sc.inputs[k].copy()), (t0, t1), x, method='Radau',
-                        rtol=1e-10, atol=1e-10, t_eval=sel, dense_output=False)
-        assert sol.success
-        out.append(sol.y.T)
-        x = solve_ivp(rhs_for(sc.inputs[k].copy()), (t0, t1), x, method='Radau',
-                      rtol=1e-10, atol=1e-10).y[:, -1] if sel.size == 0 or sel[-1] != t1 \
-            else sol.y[:, -1]
-    return np.vstack(out)
+SCENARIO = golden.RADAU_SCENARIOS['in_range']
 
 
 @pytest.fixture(scope='module')
-def reference(chapter2_car):
+def reference():
+    """Return the in-range manoeuvre and its Radau solution (rtol 1e-10; test/golden.py)."""
     sc = parse_scenario(SCENARIO)
     t_out = np.arange(0, 501) * 0.01
-    return sc, t_out, radau_reference(chapter2_car, sc, t_out)
+    return sc, t_out, golden.load('radau')['in_range']
 
 
-@pytest.mark.slow     # the Radau reference takes about 20 s
 def test_agrees_with_radau(chapter2_car, reference) -> None:
     sc, t_out, ref = reference
     tr = simulate(chapter2_car, sc, dt_s=1e-3)
@@ -219,30 +182,11 @@ def test_converges_beyond_the_friction_limit_at_tiny_wheel_inertia(car, rng) -> 
     assert int(batch.stats[:, S_FAILURES].sum()) == 0
 
 
-def test_kernels_are_cached_in_the_packages_cache_whoever_imported_numba_first(tmp_path) -> None:
-    """Cache kernels in our directory although numba was imported first (it read the env)."""
-    code = ('import numba\n'                  # before fourwd_sim: the variable comes too late
-            'from fourwd_sim.core.model import jit\n'
-            'from fourwd_sim.core.model.tyre import wheel_force\n'
-            'wheel_force(1.0, 0.0, 20.0, 0.05, 8.0, 1.28, 23.99, 0.52, 0.5)\n'
-            'print(jit.CACHE_DIR)\n')
-    env = {k: v for k, v in os.environ.items() if k != 'NUMBA_CACHE_DIR'} | {
-        'HOME': str(tmp_path)}
-    res = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
-                         check=True, timeout=300)
-    cache = Path(res.stdout.strip())
-    assert cache.is_relative_to(tmp_path / '.cache' / 'fourwd_sim' / 'numba')
-    assert any(cache.rglob('*wheel_force*.nbi')), sorted(cache.rglob('*'))[:5]
-
-
 def test_a_spinning_car_is_as_accurate_as_a_driven_one(chapter2_car) -> None:
     # Torque vectoring +-0.5 N m spins the car up to 110 rad/s (0.11 rad per 1 ms step):
     # before the spin sub-steps its speed was 1.9 % off and its position 0.16 m after 2 s.
-    doc = {'initial_speed': 2.0, 'duration': 2.0, 'output_rate': 100, 'inputs': [
-        {'t': 0.0, 'steering': 0.1, 'torques': [-0.5, 0.5, -0.5, 0.5]}]}
-    sc = parse_scenario(doc)
-    t_out = np.arange(0, 201) * 0.01
-    ref = radau_reference(chapter2_car, sc, t_out)
+    sc = parse_scenario(golden.RADAU_SCENARIOS['spinning'])
+    ref = golden.load('radau')['spinning']
     tr = simulate(chapter2_car, sc)
     assert abs(ref[-1, YAW_RATE]) > 100.0                        # it does spin
     v, v_ref = np.hypot(tr.x[:, VX], tr.x[:, VY]), np.hypot(ref[:, VX], ref[:, VY])

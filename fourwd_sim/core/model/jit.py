@@ -34,14 +34,19 @@ SOURCE_DIGEST = source_digest(graph_cache=CACHE_ROOT / 'import-graph.json')
 CACHE_DIR = os.environ.get('NUMBA_CACHE_DIR') or str(CACHE_ROOT / 'numba' / SOURCE_DIGEST)
 os.environ.setdefault('NUMBA_CACHE_DIR', CACHE_DIR)   # numba imported after this, children
 
-#: The code numba generates is for a generic x86-64 (or the machine's generic) CPU, not
-#: the host's: with fast-math, AVX-512 and FMA reassociate differently, and the same run
-#: differed by up to 9e-15 between two hosts (test_golden_outputs, an EPYC against the
-#: machine the goldens came from). Pinned, every host computes the same bits, as the
-#: ahead-of-time kernel (pycc's generic target) already did; it is no slower
-#: (benchmarks/bench_core.py, batch integrator: 6.7e6 against 4.8e6 vehicle-steps/s for
-#: NUMBA_CPU_NAME=host, one after the other). NUMBA_CPU_NAME set by the user wins.
+#: The target every kernel is compiled for, the JIT's and the ahead-of-time module's alike:
+#: a generic CPU of the architecture with no extra features, not the host's. With
+#: fast-math, AVX-512 and FMA contraction reassociate differently, so a host-tuned build
+#: gives other last bits on another processor. numba only defaults the features to none
+#: when NUMBA_CPU_NAME=generic is in the environment *before* it is first imported; both
+#: are set explicitly in :func:`_import_numba`, so an earlier import of numba cannot leave
+#: the host's features in. NUMBA_CPU_NAME / NUMBA_CPU_FEATURES set by the user win.
+#: What still differs between processors is glibc's libm, which picks FMA or plain
+#: implementations of exp, sin, atan2 ... at load time: the goldens of another machine
+#: are compared at a tolerance (test/golden.py), bits only on one machine.
 CPU_NAME = os.environ.setdefault('NUMBA_CPU_NAME', 'generic')
+CPU_FEATURES = os.environ.get('NUMBA_CPU_FEATURES',
+                              '' if CPU_NAME.lower() == 'generic' else None)
 
 HAVE_NUMBA = importlib.util.find_spec('numba') is not None
 JIT_ENABLED = HAVE_NUMBA and os.environ.get('NUMBA_DISABLE_JIT', '0') in ('', '0')
@@ -62,6 +67,7 @@ def _import_numba() -> Any:
         # reads the config when a kernel is made, so setting it here works either way.
         numba.config.CACHE_DIR = CACHE_DIR  # type: ignore[attr-defined]
         numba.config.CPU_NAME = CPU_NAME    # type: ignore[attr-defined]
+        numba.config.CPU_FEATURES = CPU_FEATURES    # type: ignore[attr-defined]
         _numba = numba
     return _numba
 

@@ -25,7 +25,7 @@ from types import ModuleType
 from typing import Any, Iterator
 
 from .simulate_kernel import simulate_kernel
-from ..model.jit import CACHE_ROOT, JIT_ENABLED, SOURCE_DIGEST
+from ..model.jit import CACHE_ROOT, CPU_FEATURES, CPU_NAME, JIT_ENABLED, SOURCE_DIGEST
 
 MODULE_NAME = '_fourwd_aot'
 #: The exported simulate kernel's signature (C-contiguous arrays, as ``simulate`` makes them).
@@ -41,8 +41,9 @@ def _cpu_key() -> str:
     """
     Return a short digest of this CPU as the JIT sees it (without importing numba).
 
-    The module is compiled for this CPU's features: a home directory shared by machines
-    with other CPUs must not load it (an illegal instruction, or other last bits).
+    The module is compiled for the JIT's target (:func:`jit_target`), the host's own CPU
+    when the user asks for it (``NUMBA_CPU_NAME=host``): a home directory shared by
+    machines with other CPUs must then not load it (an illegal instruction).
     """
     import hashlib
     import platform
@@ -90,14 +91,27 @@ def load() -> ModuleType | None:
     return module
 
 
+def jit_target() -> tuple[str, str]:
+    """
+    Return the (CPU name, feature list) the JIT compiles for; pycc gets the same.
+
+    The host's, resolved as numba's JIT resolves them, when the user named no generic CPU.
+    """
+    from numba.core import codegen
+
+    if CPU_FEATURES is not None:
+        return CPU_NAME, CPU_FEATURES
+    return CPU_NAME, codegen.get_host_cpu_features()
+
+
 @contextlib.contextmanager
-def _host_features() -> Iterator[None]:
+def _jit_features(features: str) -> Iterator[None]:
     """Give pycc's code generator the JIT's CPU features while it compiles."""
     from numba.core import codegen
 
     cls: Any = codegen.AOTCPUCodegen
     saved = cls._customize_tm_features
-    cls._customize_tm_features = lambda self: self._get_host_cpu_features()
+    cls._customize_tm_features = lambda self: features
     try:
         yield
     finally:
@@ -118,14 +132,14 @@ def build() -> Path:
     cc = CC(MODULE_NAME)
     cc.output_dir = str(out)
     cc.verbose = False
-    # The JIT compiles for this CPU's name *and* its feature list (FMA contraction and
-    # all); pycc takes the name only and the name's default features, which differ from the
-    # host's on virtual machines (a CI runner gave 1-ulp differences). Same name, same
-    # features here, so that the ahead-of-time kernel gives the JIT's numbers bit for bit.
-    cc.target_cpu = 'host'
+    # pycc takes a CPU name and that name's default features; the JIT takes the name and
+    # an explicit feature list. Both get the JIT's pair (core/model/jit.py: generic, no
+    # features), so that the two give the same numbers bit for bit on any host.
+    cpu_name, features = jit_target()
+    cc.target_cpu = cpu_name
     kernel: Any = simulate_kernel
     cc.export('simulate_kernel', SIMULATE_SIGNATURE)(kernel.py_func)
-    with _host_features():
+    with _jit_features(features):
         cc.compile()
     _loaded.clear()
     return next(out.glob(f'{MODULE_NAME}*.so'))

@@ -10,7 +10,6 @@ from fourwd_sim.core.loop.scenario import parse_scenario, simulate
 from fourwd_sim.core.solver import aot
 import numpy as np
 from numpy.testing import assert_array_equal
-import pytest
 
 
 def test_the_ahead_of_time_kernel_gives_the_jits_numbers_bit_for_bit(car, rng) -> None:
@@ -39,40 +38,6 @@ def test_simulate_as_a_command_never_imports_numba(tmp_path) -> None:
                          timeout=300, check=True)
     assert res.stdout.split() == ['0', 'False']
     assert (tmp_path / 'o.csv').read_text().count('\n') == 2 * 100 + 2
-
-
-_OTHER_CPU_CHECK = """
-import numpy as np
-from fourwd_sim.core.solver import aot
-from fourwd_sim.params.files import default_params
-from fourwd_sim.core.loop.scenario import parse_scenario, simulate
-assert aot.load() is not None, 'set-up did not build the module'
-rng = np.random.default_rng(3)
-inputs = [{'t': 0.05 * k, 'steering': float(rng.uniform(-0.3, 0.3)),
-           'torques': [float(v) for v in rng.uniform(-0.6, 0.6, 4)]} for k in range(20)]
-sc = parse_scenario({'duration': 1.0, 'initial_speed': 2.0, 'inputs': inputs})
-car = default_params()
-fast, jit = simulate(car, sc), simulate(car, sc, use_aot=False)
-print(np.array_equal(fast.x, jit.x), np.array_equal(fast.diag, jit.diag))
-"""
-
-
-@pytest.mark.slow     # compiles the kernel ahead of time again, about 40 s
-def test_the_ahead_of_time_kernel_matches_the_jit_when_the_cpu_name_hides_its_features(
-        tmp_path) -> None:
-    # A CI runner's CPU name had default features other than its own (no FMA contraction
-    # in pycc's build, FMA in the JIT's): 1-ulp differences. NUMBA_CPU_NAME=x86-64 (a
-    # name without FMA, the JIT still using the host's features) makes that case here.
-    # set-up as `make kernels` runs it, then a user's process: separate processes (a JIT
-    # compile in the process that ran pycc can reuse pycc's compiled callees)
-    env = dict(os.environ, HOME=str(tmp_path), NUMBA_CPU_NAME='x86-64')
-    env.pop('NUMBA_CACHE_DIR', None)
-    subprocess.run([sys.executable, '-m', 'fourwd_sim.core.kernels'], capture_output=True,
-                   timeout=600, env=env, check=True)
-    res = subprocess.run([sys.executable, '-c', _OTHER_CPU_CHECK], capture_output=True,
-                         text=True, timeout=600, env=env)
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert res.stdout.split() == ['True', 'True']
 
 
 def test_the_ahead_of_time_module_is_kept_per_cpu(monkeypatch) -> None:

@@ -238,23 +238,55 @@ def test_a_comment_outside_the_kernels_keeps_the_key_a_constant_they_read_change
     assert _digest(tree) != with_lazy
 
 
-@pytest.mark.slow
+_AOT_EQUALS_JIT = """
+import numpy as np
+from fourwd_sim.core.solver import aot
+from fourwd_sim.params.files import default_params
+from fourwd_sim.core.loop.scenario import parse_scenario, simulate
+assert aot.load() is not None, 'set-up did not build the module'
+rng = np.random.default_rng(3)
+inputs = [{'t': 0.05 * k, 'steering': float(rng.uniform(-0.3, 0.3)),
+           'torques': [float(v) for v in rng.uniform(-0.6, 0.6, 4)]} for k in range(20)]
+sc = parse_scenario({'duration': 1.0, 'initial_speed': 2.0, 'inputs': inputs})
+car = default_params()
+fast, jit = simulate(car, sc), simulate(car, sc, use_aot=False)
+print(np.array_equal(fast.x, jit.x), np.array_equal(fast.diag, jit.diag))
+"""
+
+
+@pytest.mark.slow       # the suite's one cold compile: every kernel, about 80 s
 def test_set_up_compiles_once_then_nothing_after_a_comment_outside_the_kernels(
         tmp_path) -> None:
     import os
 
     tree = _copy_tree(tmp_path)
+    # NUMBA_CPU_NAME=x86-64, a name without FMA whose JIT takes the host's features: a CI
+    # runner's CPU name had default features other than its own, and pycc's build gave
+    # 1-ulp differences from the JIT's. The ahead-of-time module must follow the JIT there.
     env = {k: v for k, v in os.environ.items() if k != 'NUMBA_CACHE_DIR'} | {
-        'HOME': str(tmp_path / 'home'), 'PYTHONPATH': str(tree)}
+        'HOME': str(tmp_path / 'home'), 'PYTHONPATH': str(tree), 'NUMBA_CPU_NAME': 'x86-64'}
 
-    def set_up() -> str:
-        res = subprocess.run([sys.executable, '-m', 'fourwd_sim.core.kernels'], cwd=tmp_path,
-                             capture_output=True, text=True, timeout=900, env=env)
+    def set_up(numba_first: bool = False) -> str:
+        # numba imported before the package (a user's script, a notebook) reads the
+        # environment before jit.py sets the cache directory: the cache must still be ours
+        cmd = ['-c', 'import numba, runpy; runpy.run_module("fourwd_sim.core.kernels", '
+               'run_name="__main__")'] if numba_first else ['-m', 'fourwd_sim.core.kernels']
+        res = subprocess.run([sys.executable, *cmd], cwd=tmp_path, capture_output=True,
+                             text=True, timeout=900, env=env)
         assert res.returncode == 0, res.stdout + res.stderr
         return res.stdout
 
-    first = set_up()
+    first = set_up(numba_first=True)
     assert 'kernels: 0 compiled' not in first and ' compiled, 0 loaded' in first, first
+    assert 'compiled ahead of time' in first, first
+    cache = tmp_path / 'home' / '.cache' / 'fourwd_sim' / 'numba'
+    assert any(cache.rglob('*wheel_force*.nbi')), sorted(cache.rglob('*'))[:5]
+    # a user's process after the set-up (a JIT compile in the process that ran pycc can
+    # reuse pycc's compiled callees, so it is not the place to compare)
+    res = subprocess.run([sys.executable, '-c', _AOT_EQUALS_JIT], capture_output=True,
+                         text=True, timeout=600, env=env, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.split() == ['True', 'True']
     rcl = tree / 'fourwd_sim' / 'params' / 'rcl_yaml.py'
     rcl.write_text(rcl.read_text() + '\n# a comment\n')
     assert 'kernels: 0 compiled' in set_up()

@@ -280,7 +280,7 @@ def test_set_up_compiles_once_then_nothing_after_a_comment_outside_the_kernels(
     assert 'kernels: 0 compiled' not in first and ' compiled, 0 loaded' in first, first
     assert 'compiled ahead of time' in first, first
     cache = tmp_path / 'home' / '.cache' / 'fourwd_sim' / 'numba'
-    assert any(cache.rglob('*wheel_force*.nbi')), sorted(cache.rglob('*'))[:5]
+    assert any(cache.rglob('*dynamics*.nbi')), sorted(cache.rglob('*'))[:5]
     # a user's process after the set-up (a JIT compile in the process that ran pycc can
     # reuse pycc's compiled callees, so it is not the place to compare)
     res = subprocess.run([sys.executable, '-c', _AOT_EQUALS_JIT], capture_output=True,

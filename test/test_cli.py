@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 from fourwd_sim.entry import NODE_MODULES
+from cli_run import run_cli
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest
@@ -14,9 +15,9 @@ import pytest
 HEADER = 't,x,y,yaw,v,beta,yaw_rate,omega_fl,omega_fr,omega_rl,omega_rr'
 
 
-def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', *args],
-                          capture_output=True, text=True, timeout=120)
+def cli(*args: str, process: bool = False) -> subprocess.CompletedProcess:
+    """Run ``fourwd-sim ARGS`` in this process (``process``: through the entry point)."""
+    return run_cli(*args, process=process, timeout=120)
 
 
 def test_simulate_yaml_and_json(tmp_path) -> None:
@@ -29,7 +30,7 @@ def test_simulate_yaml_and_json(tmp_path) -> None:
     outs = []
     for name in ('s.json', 's.yaml'):
         res = cli('simulate', '--scenario', str(tmp_path / name), '--out',
-                  str(tmp_path / f'{name}.csv'))
+                  str(tmp_path / f'{name}.csv'), process=True)
         assert res.returncode == 0, res.stderr
         text = (tmp_path / f'{name}.csv').read_text()
         assert text.startswith(HEADER + ',vx,vy,steering,')
@@ -91,7 +92,7 @@ def test_linear_steady_state_bounds_the_speed(config_dir) -> None:
 
 def test_linear_steady_state_json(config_dir) -> None:
     res = cli('linear-steady-state', '--params', str(config_dir / 'seed_tables.yaml'),
-              '--speed', '10', '--steering-deg', '10', '--json')
+              '--speed', '10', '--steering-deg', '10', '--json', process=True)
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert set(out) == {'beta_deg', 'yaw_rate', 'alpha_front_deg', 'alpha_rear_deg'}

@@ -15,6 +15,7 @@ from fourwd_sim.params.groups import MODEL_SPECS
 from fourwd_sim.params.node_settings import ALL_SPECS, NODE_SPECS
 from fourwd_sim.params.rcl_yaml import MAX_DEPTH, rcl_scalar
 from fourwd_sim.params.surfaces import SURFACES
+from cli_run import run_cli
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest
@@ -23,8 +24,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', *args],
-                          capture_output=True, text=True, timeout=timeout)
+    """Run ``fourwd-sim ARGS`` in this process (test_cli.py runs the entry point)."""
+    return run_cli(*args, timeout=timeout)
 
 
 def one_line_error(res: subprocess.CompletedProcess, code: int, needle: str) -> None:

@@ -14,6 +14,12 @@ from pathlib import Path
 import subprocess
 import sys
 from typing import Any
+import warnings
+
+
+def _show_on_stderr(message: Any, category: Any, filename: str, lineno: int,
+                    file: Any = None, line: str | None = None) -> None:
+    sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
 
 
 def run_cli(*args: Any, process: bool = False, timeout: float = 300.0,
@@ -36,7 +42,12 @@ def run_cli(*args: Any, process: bool = False, timeout: float = 300.0,
     try:
         if cwd is not None:
             os.chdir(cwd)
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        # warnings as a process shows them (printed to stderr once), not pytest's errors
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
+                warnings.catch_warnings():
+            warnings.resetwarnings()
+            warnings.simplefilter('default')
+            warnings.showwarning = _show_on_stderr
             try:
                 code = cli.main(argv)
             except SystemExit as exc:       # argparse's usage errors

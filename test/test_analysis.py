@@ -2,9 +2,8 @@
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
+from cli_run import run_cli
 from fourwd_sim.analysis.report import steady_segments, write_report
 from fourwd_sim.analysis.series import load_series
 from fourwd_sim.bag.from_trajectory import write_trajectory_bag
@@ -38,9 +37,9 @@ def test_report_has_plots_metrics_and_steady_table(cornering_bag, tmp_path) -> N
     assert c['alpha_f_deg'] > 0 and '| v (m/s) | delta (deg) |' in text
 
 
-def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', *args],
-                          capture_output=True, text=True, timeout=120)
+def cli(*args: str):
+    """Run ``fourwd-sim ARGS`` in this process (test_cli.py runs the entry point)."""
+    return run_cli(*args, timeout=120)
 
 
 def test_analyze_cli_and_bad_input(cornering_bag, tmp_path) -> None:

@@ -1,9 +1,8 @@
 """Identification: recovers known parameters from the nonlinear simulator and Tables 3-5."""
 from __future__ import annotations
 
-import subprocess
-import sys
 
+from cli_run import run_cli
 from fourwd_sim.analysis.identify import identify_series
 from fourwd_sim.analysis.series import load_series, series_from_csv
 from fourwd_sim.bag.from_trajectory import write_trajectory_bag
@@ -50,8 +49,7 @@ def test_recovers_nonlinear_simulator_parameters_within_5_percent(chapter2_car, 
 
 def test_identify_cli_on_report_tables_finds_seed_set(config_dir, tmp_path) -> None:
     out = tmp_path / 'p.yaml'
-    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify', '--report-tables',
-                          '--out', str(out)], capture_output=True, text=True, timeout=120)
+    res = run_cli('identify', '--report-tables', '--out', str(out), timeout=120, process=True)
     assert res.returncode == 0, res.stderr
     got = load_params(out)
     seed = load_params(config_dir / 'seed_tables.yaml')
@@ -68,9 +66,8 @@ def test_identify_cli_on_report_tables_finds_seed_set(config_dir, tmp_path) -> N
 
 def test_identify_cli_bad_input(tmp_path) -> None:
     (tmp_path / 'x.csv').write_text('a,b\n1,2\n')
-    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify',
-                          str(tmp_path / 'x.csv'), '--out', str(tmp_path / 'o.yaml')],
-                         capture_output=True, text=True, timeout=120)
+    res = run_cli('identify', str(tmp_path / 'x.csv'), '--out', str(tmp_path / 'o.yaml'),
+                  timeout=120)
     assert res.returncode == 2 and 'not a simulate CSV' in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
 
@@ -92,10 +89,8 @@ def test_the_friction_slope_accounts_for_rolling_resistance(car, tmp_path) -> No
     write_csv(tr, tmp_path / 'run.csv')
     est = identify_series(series_from_csv(tmp_path / 'run.csv'), car)
     assert est['tyre_initial_slope'].value == pytest.approx(car.tyre.initial_slope, rel=0.015)
-    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify',
-                          str(tmp_path / 'run.csv'), '--out', str(tmp_path / 'p.yaml'),
-                          '--json', str(tmp_path / 'e.json')],
-                         capture_output=True, text=True, timeout=120)
+    res = run_cli('identify', str(tmp_path / 'run.csv'), '--out', str(tmp_path / 'p.yaml'),
+                  '--json', str(tmp_path / 'e.json'), timeout=120)
     assert res.returncode == 0, res.stderr
     doc = json.loads((tmp_path / 'e.json').read_text())
     assert set(doc) == {'friction_slope'} and set(doc['friction_slope']) == {'value', 'ci95'}
@@ -178,9 +173,8 @@ def test_identify_uses_the_car_recorded_in_the_bag(tmp_path) -> None:
 
     def identify(*extra: str) -> tuple[dict, str]:
         out = tmp_path / f'e{len(extra)}.json'
-        res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify', str(bag),
-                              '--out', str(tmp_path / 'p.yaml'), '--json', str(out), *extra],
-                             capture_output=True, text=True, timeout=120)
+        res = run_cli('identify', str(bag), '--out', str(tmp_path / 'p.yaml'), '--json', str(out),
+                      *extra, timeout=120)
         assert res.returncode == 0, res.stderr
         return json.loads(out.read_text()), res.stderr
 
@@ -217,9 +211,8 @@ def test_data_that_cannot_identify_anything_is_refused_in_one_line(chapter2_car,
     sc = {'initial_speed': 2.0, 'duration': 4.0, 'output_rate': 100,
           'inputs': [{'t': 0.0, 'steering': 0.0, 'torques': [0.0] * 4}]}
     write_csv(simulate(chapter2_car, parse_scenario(sc)), tmp_path / 'run.csv')
-    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify',
-                          str(tmp_path / 'run.csv'), '--out', str(tmp_path / 'p.yaml')],
-                         capture_output=True, text=True, timeout=120)
+    res = run_cli('identify', str(tmp_path / 'run.csv'), '--out', str(tmp_path / 'p.yaml'),
+                  timeout=120)
     lines = res.stderr.strip().splitlines()
     assert res.returncode == 2 and len(lines) == 1, res.stderr
     assert 'nothing to identify' in lines[0] and 'no steady cornering' in lines[0]
@@ -372,10 +365,8 @@ def test_identify_writes_the_curve_that_validate_and_the_nodes_take(tmp_path) ->
     assumed = tmp_path / 'assumed.yaml'                      # the right car on dry asphalt
     assumed.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
         'tyre.surface': 'dry_asphalt'}}}))
-    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'identify',
-                          str(tmp_path / 'run.csv'), '--params', str(assumed), '--out',
-                          str(tmp_path / 'p.yaml'), '--json', str(tmp_path / 'e.json')],
-                         capture_output=True, text=True, timeout=120)
+    res = run_cli('identify', str(tmp_path / 'run.csv'), '--params', str(assumed), '--out',
+                  str(tmp_path / 'p.yaml'), '--json', str(tmp_path / 'e.json'), timeout=120)
     assert res.returncode == 0, res.stderr
     doc = json.loads((tmp_path / 'e.json').read_text())
     assert {'tyre.c1', 'tyre.c2', 'tyre.c3', 'friction_slope'} <= set(doc)

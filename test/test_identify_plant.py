@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 from bag_tools import rewrite_bag
+from cli_run import run_cli
 from fourwd_sim.analysis.identify_plant import fit_rolling_resistance, fit_servo
 from fourwd_sim.analysis.validate import read_recording, topic_map
 from fourwd_sim.bag.sensor_run import excitation, Recorded, write_sensor_bag
@@ -122,9 +123,9 @@ def test_identify_writes_a_car_that_validate_takes_and_that_fits_better(runs,
     assert fits['after']['yaw_rate']['rms'] < 0.5 * fits['before']['yaw_rate']['rms']
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', *args], capture_output=True,
-                          text=True, timeout=300)
+def _cli(*args: str, process: bool = False):
+    """Run ``fourwd-sim ARGS`` in this process (``process``: through the entry point)."""
+    return run_cli(*args, timeout=300, process=process)
 
 
 @pytest.mark.parametrize('odom', [True, False], ids=['odom', 'sensors only'])

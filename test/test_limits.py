@@ -10,9 +10,8 @@ must agree on where the main branch ends, to its stated resolution.
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
+from cli_run import run_cli
 from fourwd_sim.analysis.limits import compute_limits, longitudinal_limits
 from fourwd_sim.core.model.vehicle import f, free_rolling_state, VX, VY
 import numpy as np
@@ -303,9 +302,8 @@ def test_a_plateau_of_lateral_acceleration_marks_the_steering_uncertain(car) -> 
 
 
 def test_limits_cli(tmp_path) -> None:
-    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'limits', '--surface', 'ice',
-                          '--speeds', '3', '--max-speed', '4', '--out', str(tmp_path)],
-                         capture_output=True, text=True, timeout=300)
+    res = run_cli('limits', '--surface', 'ice', '--speeds', '3', '--max-speed', '4', '--out',
+                  str(tmp_path), timeout=300, process=True)
     assert res.returncode == 0, res.stderr
     lines = (tmp_path / 'limits_ice.csv').read_text().splitlines()
     header = lines[0].split(',')
@@ -323,8 +321,7 @@ def test_limits_cli(tmp_path) -> None:
     assert all(math.isfinite(float(r['max_steering_rad'])) for r in rows)
     assert (tmp_path / 'limits_ice.png').stat().st_size > 5000
     assert '100%' in res.stderr
-    bad = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'limits', '--surface', 'lava',
-                          '--out', str(tmp_path)], capture_output=True, text=True, timeout=60)
+    bad = run_cli('limits', '--surface', 'lava', '--out', str(tmp_path), timeout=60)
     assert bad.returncode == 2 and 'unknown surface' in bad.stderr
 
 
@@ -335,9 +332,8 @@ def test_limits_of_a_custom_tyre_is_that_tyre_only(tmp_path, config_dir) -> None
     car = tmp_path / 'car.yaml'
     car.write_text(text.replace('surface: dry_asphalt', 'c1: 1.0\n      c2: 20.0\n'
                                 '      c3: 0.4', 1))
-    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'limits', '--params', str(car),
-                          '--speeds', '2', '--max-speed', '3', '--out', str(tmp_path / 'o')],
-                         capture_output=True, text=True, timeout=300)
+    res = run_cli('limits', '--params', str(car), '--speeds', '2', '--max-speed', '3', '--out',
+                  str(tmp_path / 'o'), timeout=300)
     assert res.returncode == 0, res.stderr
     written = sorted(p.name for p in (tmp_path / 'o').iterdir())
     assert written == ['limits_custom.csv', 'limits_custom.png']

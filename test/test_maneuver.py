@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 
+from cli_run import run_cli
 from fourwd_sim.analysis.maneuver import FULL_SIZE_WHEELBASE_M, run_maneuver
 from fourwd_sim.core.model.vehicle import f, free_rolling_state, YAW_RATE
 from fourwd_sim.core.solver.steady import SteadySolver
@@ -91,8 +90,7 @@ def test_the_steady_gain_is_the_steady_state_solvers(car, tmp_path) -> None:
     (['step-steer', '--find-max-speed'], 'double-lane-change only'),
 ])
 def test_refused_options_name_themselves(tmp_path, args, words) -> None:
-    res = subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', 'maneuver', *args, '--out',
-                          str(tmp_path / 'o')], capture_output=True, text=True, timeout=120)
+    res = run_cli('maneuver', *args, '--out', str(tmp_path / 'o'), timeout=120)
     assert res.returncode == 2 and words in res.stderr, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
 

@@ -9,10 +9,9 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-import subprocess
-import sys
 
 from bag_tools import rewrite_bag
+from cli_run import run_cli
 from fourwd_sim.analysis.validate import SIGNAL_UNITS, validate
 from fourwd_sim.bag.sensor_run import excitation, Recorded, write_sensor_bag
 from fourwd_sim.bag.writer import TYPESTORE
@@ -146,7 +145,8 @@ def test_other_topic_names_and_types_under_a_namespace(bags, tmp_path) -> None:
         'imu: imu/data\n')
     r = _cli('validate', str(dst), '--out', str(tmp_path / 'v'), '--namespace', '/realcar',
              '--topics', str(tmp_path / 'map.yaml'), '--params',
-             str(ROOT / 'config' / 'model_car.yaml'), '--json', str(tmp_path / 'copy.json'))
+             str(ROOT / 'config' / 'model_car.yaml'), '--json', str(tmp_path / 'copy.json'),
+             process=True)
     assert r.returncode == 0, r.stderr
     doc = json.loads((tmp_path / 'copy.json').read_text())
     assert doc == json.loads((tmp_path / 'v' / 'validation.json').read_text())
@@ -231,6 +231,6 @@ def test_what_cannot_be_validated_is_one_line_and_exit_2(bags, tmp_path, case, n
     assert len([ln for ln in r.stderr.splitlines() if 'error' in ln]) == 1
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-m', 'fourwd_sim.cli', *args], capture_output=True,
-                          text=True, timeout=300)
+def _cli(*args: str, process: bool = False):
+    """Run ``fourwd-sim ARGS`` in this process (``process``: through the entry point)."""
+    return run_cli(*args, timeout=300, process=process)

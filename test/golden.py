@@ -161,6 +161,42 @@ def radau_outputs() -> dict[str, np.ndarray]:
     return out
 
 
+#: The commands of the step steer's trajectory (steering, then the wheels' torques).
+STEP_STEER_COMMANDS = ('steering_cmd', 'tau_cmd_fl', 'tau_cmd_fr', 'tau_cmd_rl', 'tau_cmd_rr')
+
+
+def step_steer_radau(tmp: Path) -> dict[str, np.ndarray]:
+    """
+    Return the default car's step steer and its Radau solution on the same commands.
+
+    scipy's Radau on the public model contract ``f(t, x, u, params)`` (rtol 1e-8, steps
+    of at most 1 ms, each command held from its step on); test_maneuver.py computes the
+    step-steer values from it with its own code.
+    """
+    from fourwd_sim.analysis.maneuver import run_maneuver
+    from fourwd_sim.core.model.vehicle import f, free_rolling_state, YAW_RATE
+    from scipy.integrate import solve_ivp
+
+    car = _cars()['default']
+    run = run_maneuver(car, 'step-steer', tmp)
+    cols = run.header.split(',')
+    t = run.table[:, 0]
+    u_cmd = run.table[:, [cols.index(n) for n in STEP_STEER_COMMANDS]]
+    v = run.metrics['speed_m_s']
+
+    def u_at(time: float) -> np.ndarray:
+        # the command in force: the newest at or before the step that starts at `time`
+        k = min(int(math.floor(time * 1000.0 + 1e-9)), len(t) - 1)
+        return u_cmd[k]
+
+    sol = solve_ivp(lambda time, x: f(time, x, u_at(time), car), (0.0, t[-1]),
+                    free_rolling_state(car, v), method='Radau', t_eval=t, rtol=1e-8,
+                    atol=1e-10, max_step=1e-3)
+    assert sol.success
+    return {'step_steer_t': t, 'step_steer_u': u_cmd, 'step_steer_speed': np.array([v]),
+            'step_steer_yaw_rate': sol.y[YAW_RATE]}
+
+
 def _odometry_array(msgs) -> np.ndarray:
     from fourwd_sim.messages import stamp_to_seconds
 
@@ -248,8 +284,9 @@ if __name__ == '__main__':
     write('simulate', simulate_outputs())
     write('closed_loop', closed_loop_outputs())
     write('limits', limits_outputs())
-    if '--radau' in sys.argv:       # the independent integration (about 40 s)
-        write('radau', radau_outputs())
+    if '--radau' in sys.argv:       # the independent integrations (about 80 s)
+        with tempfile.TemporaryDirectory() as d:
+            write('radau', radau_outputs() | step_steer_radau(Path(d)))
     if '--ros' in sys.argv:
         with tempfile.TemporaryDirectory() as d:
             write('nodes', ros_outputs(Path(d)))

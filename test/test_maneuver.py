@@ -3,7 +3,9 @@
 
 The reference here: scipy's Radau on the public model contract ``f(t, x, u, params)``
 with the trajectory's own commands (the ideal car: what is commanded is what it gets),
-and the step-steer values computed by this file's own code from that solution.
+and the step-steer values computed by this file's own code from that solution. The
+solution is golden data (``python test/golden.py --radau``, ``golden.step_steer_radau``,
+about 40 s): the test holds the run's commands to the ones it was integrated with.
 """
 from __future__ import annotations
 
@@ -12,8 +14,8 @@ import math
 
 from cli_run import run_cli
 from fourwd_sim.analysis.maneuver import FULL_SIZE_WHEELBASE_M, run_maneuver
-from fourwd_sim.core.model.vehicle import f, free_rolling_state, YAW_RATE
 from fourwd_sim.core.solver.steady import SteadySolver
+import golden
 import numpy as np
 import pytest
 
@@ -27,26 +29,18 @@ def _own_values(t, steer, r, t_steady):
 
 
 def test_step_steer_matches_an_independent_integration(car, tmp_path) -> None:
-    from scipy.integrate import solve_ivp
-
     run = run_maneuver(car, 'step-steer', tmp_path)
     cols = run.header.split(',')
     t = run.table[:, 0]
-    u_cmd = run.table[:, [cols.index(n) for n in ('steering_cmd', 'tau_cmd_fl', 'tau_cmd_fr',
-                                                  'tau_cmd_rl', 'tau_cmd_rr')]]
-    v = run.metrics['speed_m_s']
-
-    def u_at(time: float) -> np.ndarray:
-        # the command in force: the newest at or before the step that starts at `time`
-        k = min(int(math.floor(time * 1000.0 + 1e-9)), len(t) - 1)
-        return u_cmd[k]
-
-    sol = solve_ivp(lambda time, x: f(time, x, u_at(time), car), (0.0, t[-1]),
-                    free_rolling_state(car, v), method='Radau', t_eval=t, rtol=1e-8,
-                    atol=1e-10, max_step=1e-3)
-    assert sol.success
+    u_cmd = run.table[:, [cols.index(n) for n in golden.STEP_STEER_COMMANDS]]
+    ref = golden.load('radau')
+    # the reference was integrated from these commands and this start
+    np.testing.assert_array_equal(t, ref['step_steer_t'])
+    np.testing.assert_allclose(u_cmd, ref['step_steer_u'], rtol=1e-12, atol=1e-15)
+    assert run.metrics['speed_m_s'] == pytest.approx(ref['step_steer_speed'][0], rel=1e-12)
+    r_ref = ref['step_steer_yaw_rate']
     t_steady = t[-1] - run.metrics['scale']['time']
-    gain, t_resp, t_peak, overshoot = _own_values(t, u_cmd[:, 0], sol.y[YAW_RATE], t_steady)
+    gain, t_resp, t_peak, overshoot = _own_values(t, u_cmd[:, 0], r_ref, t_steady)
     m = run.metrics
     assert m['yaw_rate_steady_gain_1_s'] == pytest.approx(gain, rel=2e-3)
     assert m['yaw_rate_response_time_s'] == pytest.approx(t_resp, abs=2e-3)
@@ -60,8 +54,7 @@ def test_step_steer_matches_an_independent_integration(car, tmp_path) -> None:
     assert len(t) == int(round(t[-1] * 1000)) + 1 and cols[-2:] == ['ax', 'ay']   # 1 ms
     # a_y as the IMU measures it: at steady state v r
     ay = run.table[:, cols.index('ay')]
-    np.testing.assert_allclose(ay[-1], run.table[-1, cols.index('v')] * sol.y[YAW_RATE][-1],
-                               rtol=1e-2)
+    np.testing.assert_allclose(ay[-1], run.table[-1, cols.index('v')] * r_ref[-1], rtol=1e-2)
     assert np.all(u_cmd[:, 1:] == u_cmd[0, 1:])      # torques held at the pre-steer value
     assert (tmp_path / 'report.md').is_file() and (tmp_path / 'step_steer.png').is_file()
     assert json.loads((tmp_path / 'metrics.json').read_text())['maneuver'] == 'step-steer'

@@ -8,8 +8,11 @@ DEMO_OUT ?= demo_output
 PY       := $(VENV)/bin/python
 LOOPBACK := tools/loopback-only
 STAMP    := $(VENV)/.fourwd_installed
+# the exact versions of the last green run (tools/freeze_constraints.py writes it)
+CONSTRAINTS ?= constraints.txt
+PIP      := $(PY) -m pip install -c $(CONSTRAINTS)
 
-.PHONY: venv kernels test test-fast demo bench clean
+.PHONY: venv kernels test test-fast test-long test-oldest demo bench constraints clean
 
 # node tests refuse to run outside the loopback namespace (colcon test does not set this)
 export FOURWD_REQUIRE_LOOPBACK := 1
@@ -20,16 +23,17 @@ venv: $(STAMP)
 
 # With a ROS distro sourced, the venv sees its rclpy (system site packages);
 # without one, the Jazzy wheels come from PyPI (requirements-ros.txt).
-$(STAMP): setup.py setup.cfg requirements-ros.txt requirements-test.txt tools/build_interfaces.py \
+$(STAMP): setup.py setup.cfg requirements-ros.txt requirements-test.txt $(CONSTRAINTS) \
+		tools/build_interfaces.py \
 		$(wildcard fourwd_sim/interfaces/*/* fourwd_sim/interfaces/*/msg/*)
 	@if [ ! -x $(PY) ]; then \
 	  if [ -n "$$ROS_DISTRO" ]; then $(PYTHON) -m venv --system-site-packages $(VENV); \
 	  else $(PYTHON) -m venv $(VENV); fi; fi
-	$(PY) -m pip install --upgrade pip
-	@if [ -z "$$ROS_DISTRO" ]; then $(PY) -m pip install -r requirements-ros.txt && \
+	$(PIP) --upgrade pip
+	@if [ -z "$$ROS_DISTRO" ]; then $(PIP) -r requirements-ros.txt && \
 	  $(PY) tools/build_interfaces.py; fi
-	$(PY) -m pip install -r requirements-test.txt
-	$(PY) -m pip install -e '.[test,study]'
+	$(PIP) -r requirements-test.txt
+	$(PIP) -e '.[test,study]'
 	touch $(STAMP)
 
 # Compile the kernels once per version of the core sources (about 20 s): ahead of time for
@@ -37,11 +41,33 @@ $(STAMP): setup.py setup.cfg requirements-ros.txt requirements-test.txt tools/bu
 kernels: venv
 	$(PY) -m fourwd_sim.core.kernels
 
+# One pytest-xdist worker per core (test/ros_harness.py gives each its own ROS domains);
+# TEST_WORKERS=0 runs in one process. --durations: every run, CI's included, ends with
+# its slowest tests.
+TEST_WORKERS ?= 2
+XDIST := $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist worksteal)
+
 test: kernels
-	$(LOOPBACK) $(PY) -m pytest $(PYTEST_ARGS)
+	$(LOOPBACK) $(PY) -m pytest $(XDIST) --durations=25 $(PYTEST_ARGS)
 
 test-fast: kernels
-	$(LOOPBACK) $(PY) -m pytest -q -m "$(FAST_MARKERS)" $(PYTEST_ARGS)
+	$(LOOPBACK) $(PY) -m pytest -q $(XDIST) -m "$(FAST_MARKERS)" --durations=10 $(PYTEST_ARGS)
+
+# The wall-clock windows make test shortens (the soak, the recorder's no-loss run) at their
+# full length, with the same assertions: minutes, not part of CI
+test-long: kernels
+	$(LOOPBACK) env FOURWD_TEST_LONG=1 $(PY) -m pytest -m window --durations=0 $(PYTEST_ARGS)
+
+# The lowest versions setup.py supports (tools/lower_bounds.py), in their own venv, on
+# the inner loop: what a user with an older numpy or dask gets.
+test-oldest:
+	$(PYTHON) tools/lower_bounds.py > .lower-bounds.tmp
+	cmp -s .lower-bounds.tmp .lower-bounds.txt || mv .lower-bounds.tmp .lower-bounds.txt
+	$(MAKE) test-fast VENV=.venv-oldest CONSTRAINTS=.lower-bounds.txt
+
+# After a green `make test`: pin what this venv has, for every later install
+constraints: venv
+	$(PY) tools/freeze_constraints.py
 
 demo: kernels
 	$(LOOPBACK) $(PY) -m fourwd_sim.demo --out $(DEMO_OUT)
@@ -50,4 +76,4 @@ bench: kernels
 	$(LOOPBACK) $(PY) benchmarks/bench_core.py
 
 clean:
-	rm -rf build install log *.egg-info $(DEMO_OUT)
+	rm -rf build install log *.egg-info $(DEMO_OUT) .lower-bounds.*

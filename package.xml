@@ -37,6 +37,8 @@
   <!-- rosbags is on PyPI (pip install rosbags); if your rosdep database has
        no key for it, install it with pip before running the recorder. -->
   <exec_depend>python3-rosbags</exec_depend>
+  <!-- mcap reads the MCAP bags (pip install mcap where rosdep has no key for it) -->
+  <exec_depend>python3-mcap</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>ament_flake8</test_depend>

@@ -26,15 +26,19 @@ setup(
     # package reaches into numba's cache/pycc and rosbags' storage (test_bag_files.py)
     install_requires=['numpy>=1.24', 'scipy>=1.10', 'PyYAML>=6', 'numba>=0.58,<0.69',
                       'matplotlib>=3.6', 'rosbags>=0.10,<0.12', 'mcap>=1.2,<1.7'],
-    # study: fourwd-sim study (parameter studies on Dask, Sobol indices, Parquet results)
-    extras_require={'test': ['pytest>=7', 'mypy>=1.5', 'flake8>=6'],
-                    'study': ['dask[distributed]>=2024.1', 'SALib>=1.4', 'pyarrow>=14']},
+    # study: fourwd-sim study (parameter studies on Dask, Sobol indices, Parquet results).
+    # Upper bounds on what the study reaches into (distributed's scheduler API, SALib's
+    # samplers, pyarrow's Parquet writer): the calendar year or minor after the one tested.
+    # The exact set that last passed is constraints.txt; `make test-oldest` tries the
+    # lower bounds.
+    extras_require={'test': ['pytest>=7', 'mypy>=1.5', 'flake8>=6,<8'],
+                    'study': ['dask[distributed]>=2024.1,<2027', 'distributed>=2024.1,<2027',
+                              'SALib>=1.4,<1.7', 'pyarrow>=14,<28']},
     zip_safe=True,
     maintainer='fourwd_sim developers',
     maintainer_email='fourwd-sim@example.com',
     description='Real-time 1:10 4WD model car simulator for ROS 2 Jazzy',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'fourwd-sim = fourwd_sim.cli:main',

@@ -55,6 +55,7 @@ class SoakResult:
         out += [f'{n} RSS grew {g:+.2f} MB > 5 MB' for n, g in self.rss_growth_mb.items()
                 if not g <= 5.0]
         out += [f'{n} died' for n, ok in self.alive.items() if not ok]
+        out += [f'{n} exited with {c}' for n, c in self.exit_codes.items() if c != 0]
         if self.warnings:
             out.append(f'{len(self.warnings)} unexpected warnings, e.g. {self.warnings[0]}')
         if self.gaps_ms.size <= 0.9 * 100 * (self.seconds - self.warmup_s):

@@ -54,6 +54,27 @@ class NodeProcess:
         return self.proc.returncode
 
 
+def stop_all(nodes: Sequence[NodeProcess], sig: int = signal.SIGINT,
+             timeout: float = 10.0) -> dict[str, int]:
+    """
+    Signal every node at once, then wait for each (killing what outlives ``timeout``).
+
+    One after the other, each node's shutdown (rclpy's, the recorder closing its bag)
+    added to the next's; at once they overlap. Returns name -> exit code.
+    """
+    for node in nodes:
+        if node.alive():
+            node.proc.send_signal(sig)
+    deadline = time.monotonic() + timeout
+    for node in nodes:
+        try:
+            node.proc.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            node.proc.kill()        # never a second ``sig``: it would interrupt the first
+            node.proc.wait(5)
+    return {node.name: node.stop() for node in nodes}
+
+
 def wait_for(pred: Callable[[], Any], timeout: float, what: str, spin: Callable[[], Any],
              procs: Sequence[NodeProcess], logs: Path, error: type[Exception],
              may_exit: str = '') -> None:

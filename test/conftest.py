@@ -1,6 +1,7 @@
 """Shared fixtures: the default car, a seeded RNG, the config directory, a DDS harness."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 import sys
 
@@ -12,6 +13,12 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 # the DDS test harness (test/ros_harness.py) is imported by the node tests
 sys.path.insert(0, str(ROOT / 'test'))
+# Every participant of the run (this process, the node processes it starts) announces
+# itself more often, so that two processes started together meet within about 1 s rather
+# than a 3 s announcement period (benchmarks/discovery.py, docs/benchmarks.md). Only
+# discovery's timing changes; a profile file the environment names wins.
+os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE',
+                      str(ROOT / 'test' / 'fastdds_test_profile.xml'))
 
 
 @pytest.fixture(scope='session')
@@ -48,6 +55,18 @@ def ros():
     h = Harness()
     yield h
     h.close()
+
+
+@pytest.fixture
+def probe():
+    """Return an rclpy node in this process on its own ROS domain (no node processes)."""
+    from fourwd_sim.processes import Probe
+    from ros_harness import next_domain, require_loopback_namespace
+
+    require_loopback_namespace()
+    p = Probe(next_domain())
+    yield p
+    p.close()
 
 
 @pytest.fixture(autouse=True)

@@ -15,14 +15,28 @@ import sys
 import time
 from typing import Any
 
-from fourwd_sim.processes import NodeProcess, Probe
+from fourwd_sim.processes import NodeProcess, Probe, stop_all
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 ROOT = Path(__file__).resolve().parent.parent
 PARAMS = ROOT / 'config' / 'model_car.yaml'
 BIN = Path(sys.executable).parent
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-_domains = itertools.count(int(os.environ.get('FOURWD_TEST_DOMAIN_BASE', '1')))
+#: pytest-xdist's workers (gw0, gw1 ...) each take their own band of domains
+_WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0)
+_WORKERS = int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1'))
+_BAND = 100 // max(1, _WORKERS)
+_domains = itertools.count(int(os.environ.get('FOURWD_TEST_DOMAIN_BASE', '0')))
+
+
+#: ``make test-long`` (FOURWD_TEST_LONG=1, the tests marked ``window``): the wall-clock
+#: windows that ``make test`` shortens, at their full length, with the same assertions.
+LONG = os.environ.get('FOURWD_TEST_LONG') == '1'
+
+
+def window_s(short: float, full: float) -> float:
+    """Return a wall-clock window's length (s): ``short`` in ``make test``, else ``full``."""
+    return full if LONG else short
 
 
 def require_loopback_namespace() -> None:
@@ -38,8 +52,8 @@ def require_loopback_namespace() -> None:
 
 
 def next_domain() -> int:
-    """Return a ROS_DOMAIN_ID no other test of this run uses."""
-    return next(_domains) % 100 + 1
+    """Return a ROS_DOMAIN_ID that no other test running now uses (1 .. 100)."""
+    return _WORKER * _BAND + next(_domains) % _BAND + 1
 
 
 class Harness:
@@ -142,8 +156,5 @@ class Harness:
             self.node.destroy_client(client)
 
     def close(self) -> None:
-        for key in list(self.procs):
-            self.stop(key)
-        for node in self._nodes:
-            node.stop()
+        stop_all(self._nodes)
         self.probe.close()

@@ -6,8 +6,8 @@ from pathlib import Path
 import subprocess
 import sys
 
-from fourwd_sim.entry import NODE_MODULES
 from cli_run import run_cli
+from fourwd_sim.entry import NODE_MODULES
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest

@@ -9,8 +9,6 @@ import sys
 import pytest
 from ros_harness import next_domain, require_loopback_namespace
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
-
 
 def _run_demo(out, *extra: str) -> tuple[dict, str]:
     env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
@@ -32,6 +30,8 @@ def _drive(out, drive) -> dict:
     return summary
 
 
+@pytest.mark.ros
+@pytest.mark.slow
 def test_the_demo_gives_the_same_result_every_run_with_bag_and_report(tmp_path) -> None:
     require_loopback_namespace()
     first = _demo(tmp_path / 'a')
@@ -83,6 +83,8 @@ def test_the_demo_gives_the_same_result_every_run_with_bag_and_report(tmp_path) 
     assert 'needs the ground speed' not in res.stderr
 
 
+@pytest.mark.ros
+@pytest.mark.slow
 def test_the_identification_drive_recorded_identifies_the_car(tmp_path) -> None:
     """README: record config/identification_drive.yaml through the loop, identify the bag."""
     require_loopback_namespace()

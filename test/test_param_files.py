@@ -5,8 +5,8 @@ import json
 import math
 from pathlib import Path
 import subprocess
-import sys
 
+from cli_run import run_cli
 from fourwd_sim.core.loop.scenario import MAX_SCENARIO_BYTES
 from fourwd_sim.errors import ParameterError
 from fourwd_sim.params.files import default_params, load_params, read_params_file
@@ -15,7 +15,6 @@ from fourwd_sim.params.groups import MODEL_SPECS
 from fourwd_sim.params.node_settings import ALL_SPECS, NODE_SPECS
 from fourwd_sim.params.rcl_yaml import MAX_DEPTH, rcl_scalar
 from fourwd_sim.params.surfaces import SURFACES
-from cli_run import run_cli
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest

@@ -1,4 +1,4 @@
-"""Recorder: nothing lost at 6 x 100 Hz for 60 s, clean on SIGINT/SIGTERM, SIGKILL readable."""
+"""Recorder: nothing lost at 6 x 100 Hz (10 s; 60 s in make test-long), clean on SIGINT/SIGTERM."""
 from __future__ import annotations
 
 import signal
@@ -11,7 +11,7 @@ from fourwd_sim.nodes.recorder import topic_status, watch_status
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 import pytest
-from ros_harness import Harness
+from ros_harness import Harness, window_s
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
@@ -85,8 +85,9 @@ def record(tmp_path, seconds: float, stop_signal: int, storage: str = 'mcap'):
 
 
 @pytest.mark.ros
-def test_no_message_lost_over_60_s_and_sigint_closes(tmp_path) -> None:
-    bag, n, code = record(tmp_path, 60.0, signal.SIGINT)
+@pytest.mark.window
+def test_no_message_lost_and_sigint_closes(tmp_path) -> None:
+    bag, n, code = record(tmp_path, window_s(10.0, 60.0), signal.SIGINT)
     assert code == 0
     assert (bag / 'metadata.yaml').is_file()
     data = read_bag(bag)

@@ -1,8 +1,10 @@
 """
-The soak (CI length: 60 s) and the fault injection, judged on their structured results.
+The soak and the fault injection, judged on their structured results.
 
-The soak's odometry-gap figure is printed, not asserted: an absolute timing
-threshold on a shared machine is not a test (the local 10-minute run gates it).
+The soak runs 30 s in ``make test`` (15 s of it warm-up) and 600 s in ``make test-long``,
+with the same assertions as ``benchmarks/soak.py`` (``SoakResult.failures``). Its
+odometry-gap figure is printed, not asserted: an absolute timing threshold on a shared
+machine is not a test (the benchmark's 10-minute run gates it).
 """
 from __future__ import annotations
 
@@ -10,24 +12,22 @@ from pathlib import Path
 import sys
 
 import pytest
-from ros_harness import next_domain, require_loopback_namespace
+from ros_harness import next_domain, require_loopback_namespace, window_s
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'benchmarks'))
 
 
-def test_soak_60_s() -> None:
+@pytest.mark.window
+def test_soak() -> None:
     from soak import report, run_soak
 
     require_loopback_namespace()
-    r = run_soak(60.0, seed=5, domain=next_domain())
+    r = run_soak(window_s(30.0, 600.0), seed=5, domain=next_domain())
     report(r, 5)
-    assert all(r.alive.values()), r.alive
-    assert all(code == 0 for code in r.exit_codes.values()), r.exit_codes
-    assert all(g <= 5.0 for g in r.rss_growth_mb.values()), r.rss_growth_mb
-    assert not r.warnings, r.warnings[:5]
-    assert r.gaps_ms.size > 0.9 * 100 * (r.seconds - r.warmup_s)
+    # alive, exit codes, RSS growth <= 5 MB after the warm-up, no warnings, >= 90 % of
+    # the 100 Hz odometry: the benchmark's own list
     assert r.failures(timing_gate=False) == []
 
 

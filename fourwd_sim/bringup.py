@@ -79,7 +79,7 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
        record: Path | None = None, log_dir: Path | None = None,
        start_timeout_s: float = START_TIMEOUT_S, run_for_s: float | None = None) -> int:
     """Start the stack, wait until it is connected, run until Ctrl-C; returns an exit code."""
-    from .processes import NodeProcess, Probe
+    from .processes import NodeProcess, Probe, stop_all
 
     from .params.files import check_params_file
 
@@ -174,11 +174,16 @@ def up(params_file: Path, namespace: str = '', use_sim_time: bool = False,
         say()
         return 0
     finally:
-        for p in reversed(procs):
-            p.stop()
+        # all at once: each node's shutdown (the recorder closing its bag) overlaps the
+        # others'; a node that got the terminal's Ctrl-C already ignores this one
+        codes = stop_all(procs)
         probe.close()
         for s, handler in old.items():
             signal.signal(s, handler)
+        unclean = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
+        if unclean:
+            print(f'fourwd-sim up: warning: nodes exited uncleanly: {unclean}; logs in '
+                  f'{log_dir}', file=sys.stderr)
 
 
 class LogTail:

@@ -58,14 +58,13 @@ def speed(m: Odometry) -> float:
     return math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y)
 
 
-@pytest.mark.ros
-def test_interface_packages_have_jazzys_type_hashes(ros) -> None:
+def test_interface_packages_have_jazzys_type_hashes(probe) -> None:
     for msg_type, topic in ((TFMessage, '/hash_tf'), (AckermannDriveStamped, 'hash_drive')):
-        ros.publisher(msg_type, topic)
+        probe.node.create_publisher(msg_type, topic, 10)
     got = {}
-    assert ros.spin_until(lambda: got.update({
+    assert probe.spin_until(lambda: got.update({
         i.topic_type: str(i.topic_type_hash) for t in ('/hash_tf', '/hash_drive')
-        for i in ros.node.get_publishers_info_by_topic(t)}) or len(got) == 2, 10)
+        for i in probe.node.get_publishers_info_by_topic(t)}) or len(got) == 2, 10)
     assert got == JAZZY_HASHES
 
 
@@ -611,6 +610,51 @@ def test_fourwd_sim_up_starts_a_connected_stack_that_drives(ros, tmp_path) -> No
     assert schemas['/tf'][0] == 'ros2msg'
     assert 'geometry_msgs/TransformStamped[] transforms' in schemas['/tf'][1]
     assert 'float32 steering_angle' in schemas['/car3/drive'][1]
+
+
+def _up_until_connected(ros, *args: str, env: dict | None = None) -> subprocess.Popen:
+    """Start ``fourwd-sim up ARGS`` in a process group of its own; return once connected."""
+    proc = subprocess.Popen([str(BIN / 'fourwd-sim'), 'up', '--params', str(PARAMS), *args],
+                            env=ros.env | (env or {}), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True)     # a terminal's group
+    out, fd, end = '', proc.stdout.fileno(), time.monotonic() + 120
+    while 'connected' not in out and time.monotonic() < end and proc.poll() is None:
+        if select.select([fd], [], [], 0.1)[0]:
+            out += proc.stdout.readline()
+    assert 'recorder connected' in out, out
+    return proc
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('how', ['ctrl-c at the terminal', 'sigint to up', 'sigterm to up'])
+def test_every_way_of_stopping_up_leaves_a_complete_bag_and_no_traceback(
+        ros, tmp_path, how) -> None:
+    import signal
+
+    bag, logs = tmp_path / 'bag', tmp_path / 'logs'
+    logs.mkdir()
+    # `up` keeps its nodes' logs under TMPDIR
+    proc = _up_until_connected(ros, '--namespace', 'car4', '--record', str(bag),
+                               env={'TMPDIR': str(logs)})
+    odom = ros.collect(Odometry, '/car4/odom')
+    assert ros.spin_until(lambda: len(odom) >= 50, 30)      # half a second recorded
+    if how == 'ctrl-c at the terminal':
+        os.killpg(proc.pid, signal.SIGINT)      # the group: up and every node at once
+    else:
+        proc.send_signal(signal.SIGINT if how == 'sigint to up' else signal.SIGTERM)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out
+    assert 'uncleanly' not in out, out
+    assert (bag / 'metadata.yaml').is_file(), sorted(p.name for p in bag.iterdir())
+    info = subprocess.run([str(BIN / 'fourwd-sim'), 'bag', 'info', str(bag)],
+                          capture_output=True, text=True, timeout=120)
+    assert info.returncode == 0 and 'cut short' not in info.stdout + info.stderr, info
+    assert len(read_bag(bag, ['/car4/odom'])['/car4/odom']) >= 50
+    node_logs = list(logs.rglob('*.log'))
+    assert len(node_logs) == 5, node_logs
+    for log in node_logs:
+        assert 'Traceback' not in log.read_text(), (log.name, log.read_text()[-3000:])
 
 
 @pytest.mark.ros

@@ -566,6 +566,23 @@ def _note_stop_signals() -> None:
         signal.signal(sig, stop)
 
 
+def _hold_stop_signals() -> None:
+    """
+    From here on a SIGINT/SIGTERM is noted, never raised: the node is shutting down.
+
+    Ctrl-C at a terminal signals the whole process group, so a node started by
+    ``fourwd-sim up`` (or ``ros2 launch``) gets the terminal's SIGINT and then its
+    parent's: the second one raised KeyboardInterrupt inside the recorder's
+    ``BagWriter.close()``, and the bag lost its summary and metadata.yaml.
+    """
+    def note(signum: int, frame: Any) -> None:
+        global STOP_ASKED
+        STOP_ASKED = True
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, note)
+
+
 def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
               executor_kind: str | None = None) -> None:
     """Init rclpy, spin the node until Ctrl-C or shutdown, clean up (see make_executor)."""
@@ -615,6 +632,9 @@ def spin_node(node_factory: Callable[[], Node], args: Sequence[str] | None = Non
         if node is None or (node.context.ok() and not STOP_ASKED):
             raise
     finally:
+        # before rclpy's handlers go: their uninstall puts Python's trampoline back, which
+        # then calls the handler set here
+        _hold_stop_signals()
         # rclpy's signal thread triggers the executors' SIGINT guard conditions from a
         # lock-free list: destroying one while it does crashed the recorder (SIGSEGV in
         # rcl_trigger_guard_condition, 2 exits in ~360 here). Uninstalling joins the thread.

@@ -364,7 +364,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
         return 2
     import json
 
-    from .analysis.study.engine import assemble, prepare, run_tasks
+    from .analysis.study.engine import assemble, connect, prepare, run_tasks
     from .analysis.study.plots import write_report
     from .analysis.study.sensitivity import sobol_indices
     from .analysis.study.spec import load_study, StudyError
@@ -372,8 +372,16 @@ def _cmd_study(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise StudyError(f'--workers: must be >= 1, got {args.workers}')
     study = load_study(args.spec)
-    todo = prepare(study, args.out, args.force)
-    run_tasks(study, args.out, todo, args.workers or os.cpu_count() or 1, args.scheduler)
+    # the scheduler answers before anything is written: a wrong address leaves no DIR
+    timeout = () if args.connect_timeout is None else (args.connect_timeout,)
+    client = connect(args.scheduler, *timeout) if args.scheduler else None
+    try:
+        todo = prepare(study, args.out, args.force)
+        run_tasks(study, args.out, todo, args.workers or os.cpu_count() or 1, args.scheduler,
+                  client=client)
+    finally:
+        if client is not None:
+            client.close()
     table = assemble(study, args.out)
     indices = None
     if study.sobol is not None:
@@ -611,6 +619,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--out', type=Path, required=True)
     s.add_argument('--workers', type=int, help='local worker processes (default: the cores)')
     s.add_argument('--scheduler', help='tcp://HOST:PORT of a running dask scheduler')
+    s.add_argument('--connect-timeout', type=float, metavar='S',
+                   help='with --scheduler: give up (one line, exit 2) when the scheduler '
+                        'has not answered within S seconds (default: engine.CONNECT_TIMEOUT_S, '
+                        '5)')
     s.add_argument('--force', action='store_true', help='start over in a DIR of another spec')
     s.set_defaults(func=_cmd_study)
     r = bag_sub.add_parser('info', help='what `ros2 bag info` prints: duration, counts, types, '

@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 
+from cli_run import run_cli
 from fourwd_sim.analysis.study.measures import ishigami_indices
 from fourwd_sim.analysis.study.spec import load_study, StudyError
 import numpy as np
@@ -326,3 +327,39 @@ def test_without_the_study_extra_it_says_how_to_install_it(tmp_path) -> None:
                          timeout=120)
     assert res.returncode == 2
     assert "pip install -e '.[study]'" in res.stderr and not (tmp_path / 'out').exists()
+
+
+def test_a_scheduler_where_none_listens_is_one_line_exit_2_and_nothing_written(
+        tmp_path) -> None:
+    import socket
+
+    path = spec(tmp_path, GRID)
+    with socket.socket() as bound:         # bound, never listening: connection refused
+        bound.bind(('127.0.0.1', 0))
+        address = f'tcp://127.0.0.1:{bound.getsockname()[1]}'
+        t0 = time.monotonic()
+        res = run_cli('study', path, '--out', tmp_path / 'out', '--scheduler', address)
+    assert time.monotonic() - t0 < 5.0
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and len(lines) == 1, res.stderr
+    assert address in lines[0] and 'connection refused' in lines[0], lines
+    assert not (tmp_path / 'out').exists()
+
+
+def test_a_silent_scheduler_address_gives_up_after_the_connect_timeout(tmp_path) -> None:
+    import socket
+
+    path = spec(tmp_path, GRID)
+    with socket.socket() as silent:        # accepts, never answers dask's handshake
+        silent.bind(('127.0.0.1', 0))
+        silent.listen()
+        address = f'tcp://127.0.0.1:{silent.getsockname()[1]}'
+        t0 = time.monotonic()
+        res = run_cli('study', path, '--out', tmp_path / 'out', '--scheduler', address,
+                      '--connect-timeout', '1')
+        took = time.monotonic() - t0
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and len(lines) == 1, res.stderr
+    assert f'{address}: no dask scheduler answered within 1 s' in lines[0], lines
+    assert 1.0 <= took < 10.0, took
+    assert not (tmp_path / 'out').exists()

@@ -24,6 +24,8 @@ from .spec import Study, StudyError
 
 #: How long (s) a worker outlives its scheduler or nanny before it exits.
 WORKER_DEATH_TIMEOUT_S = 10.0
+#: How long (s) ``--scheduler ADDRESS`` waits for the scheduler to answer, by default.
+CONNECT_TIMEOUT_S = 5.0
 TEXT_COLUMNS = ('surface', 'steering_limited_by', 'torque_only_limited_by')
 
 
@@ -118,11 +120,76 @@ def prepare(study: Study, out: Path, force: bool) -> list[int]:
     return [t for t in range(study.n_tasks) if not _part(out, t).is_file()]
 
 
+def _reachable(scheduler: str, timeout_s: float) -> None:
+    """Refuse at once a tcp:// address where nothing listens (distributed retries for long)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(scheduler if '://' in scheduler else f'tcp://{scheduler}')
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        raise StudyError(f'--scheduler {scheduler}: not an address (tcp://HOST:PORT)') from None
+    if parts.scheme != 'tcp' or not host or port is None:
+        return      # another transport (tls://, inproc://): distributed checks it
+    try:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise StudyError(f'--scheduler {scheduler}: {why.lower()} (no dask scheduler '
+                         'listens there)') from None
+
+
+def connect(scheduler: str, timeout_s: float = CONNECT_TIMEOUT_S) -> Any:
+    """
+    Return a :class:`distributed.Client` of the scheduler at ``scheduler``.
+
+    Raises :class:`.StudyError` naming the address when nothing answers within
+    ``timeout_s``: one line, before the output directory is touched. distributed's own
+    retries log a traceback per attempt (kept off the terminal here), and a peer that
+    accepts but never speaks dask made ``Client`` wait for good: it is made in a thread
+    given ``timeout_s`` and left behind if it does not return.
+    """
+    import logging
+    import threading
+
+    from distributed import Client
+
+    if not timeout_s > 0:
+        raise StudyError(f'--connect-timeout: must be > 0 s, got {timeout_s}')
+    _reachable(scheduler, timeout_s)
+    quiet = [logging.getLogger(n) for n in ('distributed', 'tornado')]
+    levels = [lg.level for lg in quiet]
+    for lg in quiet:
+        lg.setLevel(logging.CRITICAL + 1)
+    box: dict[str, Any] = {}
+
+    def make() -> None:
+        try:
+            box['client'] = Client(scheduler, timeout=timeout_s)
+        except Exception as exc:  # noqa: BLE001 - reported below, as one line
+            box['error'] = exc
+
+    worker = threading.Thread(target=make, name='fourwd-study-connect', daemon=True)
+    worker.start()
+    worker.join(timeout_s + 1.0)
+    if worker.is_alive():       # still waiting: its late log lines stay off the terminal
+        raise StudyError(f'--scheduler {scheduler}: no dask scheduler answered within '
+                         f'{timeout_s:g} s (something accepts connections there)')
+    for lg, level in zip(quiet, levels):
+        lg.setLevel(level)
+    if 'client' in box:
+        return box['client']
+    why = ' '.join(str(box['error']).split()) or type(box['error']).__name__
+    raise StudyError(f'--scheduler {scheduler}: no dask scheduler answered within '
+                     f'{timeout_s:g} s ({why[:160]})')
+
+
 def _client(workers: int, scheduler: str | None):
     from distributed import Client, LocalCluster
 
     if scheduler:
-        return Client(scheduler, timeout=30), None
+        return connect(scheduler), None
     os.environ['NUMBA_NUM_THREADS'] = '1'        # inherited by the worker processes
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            host='127.0.0.1', dashboard_address=None,

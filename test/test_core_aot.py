@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 import subprocess
 import sys
 
@@ -109,3 +110,21 @@ def test_the_integrator_does_not_depend_on_what_the_process_ran_first(
     a, b = (np.load(p) for p in out.values())
     assert np.array_equal(a, b)
     assert np.all(np.isfinite(a)) and a[0] > 0.5            # it drove (vx, m/s)
+
+
+def test_a_set_up_is_kept_per_toolchain(monkeypatch) -> None:
+    # make test-oldest's venv (another numba) shares the home with make test's: its set-up
+    # must not find this one's kernels "up to date"
+    from importlib import metadata
+
+    from fourwd_sim.core.model import jit
+
+    here = jit._toolchain_tag()
+    real = metadata.version
+    monkeypatch.setattr(metadata, 'version',
+                        lambda dist: '0.58.1' if dist == 'numba' else real(dist))
+    other = jit._toolchain_tag()
+    assert other != here
+    assert jit.BUILD_KEY.startswith(jit.SOURCE_DIGEST) and jit.BUILD_KEY.endswith(here)
+    assert aot.aot_dir().name.startswith(jit.BUILD_KEY)
+    assert Path(jit.CACHE_DIR).name == jit.BUILD_KEY

@@ -92,8 +92,8 @@ def main() -> int:
 
     numba_root = CACHE_ROOT / 'numba'
     if Path(CACHE_DIR).parent == numba_root:        # our own cache: drop other sources'
-        for old in numba_root.glob('*'):
-            if old.is_dir() and old != Path(CACHE_DIR):
+        for old in numba_root.glob('*'):            # (another venv's toolchain stays)
+            if old.is_dir() and not old.name.startswith(SOURCE_DIGEST):
                 shutil.rmtree(old, ignore_errors=True)
     t0 = time.monotonic()
     warm_jit_cache()

@@ -31,7 +31,31 @@ from .cache_key import source_digest
 #: NUMBA_CACHE_DIR set by the user wins.
 CACHE_ROOT = Path(os.path.expanduser('~')) / '.cache' / 'fourwd_sim'
 SOURCE_DIGEST = source_digest(graph_cache=CACHE_ROOT / 'import-graph.json')
-CACHE_DIR = os.environ.get('NUMBA_CACHE_DIR') or str(CACHE_ROOT / 'numba' / SOURCE_DIGEST)
+
+
+def _toolchain_tag() -> str:
+    """
+    Return a short digest of the Python, numba and llvmlite that compile the kernels.
+
+    Two venvs share one home (``make test-oldest`` beside ``make test``): the set-up of
+    one must not pass for the other's, whose numba cannot load what this one compiled.
+    Read from the installed metadata, so that numba is not imported for it.
+    """
+    import hashlib
+    from importlib import metadata
+
+    parts = [sys.version.split()[0]]
+    for dist in ('numba', 'llvmlite'):
+        try:
+            parts.append(f'{dist}-{metadata.version(dist)}')
+        except metadata.PackageNotFoundError:
+            parts.append(f'{dist}-none')
+    return hashlib.sha256(' '.join(parts).encode()).hexdigest()[:8]
+
+
+#: What a compiled kernel is valid for: these sources, built by this toolchain.
+BUILD_KEY = f'{SOURCE_DIGEST}-{_toolchain_tag()}'
+CACHE_DIR = os.environ.get('NUMBA_CACHE_DIR') or str(CACHE_ROOT / 'numba' / BUILD_KEY)
 os.environ.setdefault('NUMBA_CACHE_DIR', CACHE_DIR)   # numba imported after this, children
 
 #: The target every kernel is compiled for, the JIT's and the ahead-of-time module's alike:

@@ -25,7 +25,8 @@ from types import ModuleType
 from typing import Any, Iterator
 
 from .simulate_kernel import simulate_kernel
-from ..model.jit import CACHE_ROOT, CPU_FEATURES, CPU_NAME, JIT_ENABLED, SOURCE_DIGEST
+from ..model.jit import (BUILD_KEY, CACHE_ROOT, CPU_FEATURES, CPU_NAME, JIT_ENABLED,
+                         SOURCE_DIGEST)
 
 MODULE_NAME = '_fourwd_aot'
 #: The exported simulate kernel's signature (C-contiguous arrays, as ``simulate`` makes them).
@@ -65,7 +66,7 @@ def _cpu_key() -> str:
 
 def aot_dir() -> Path:
     """Return the directory of the ahead-of-time module for these sources and this CPU."""
-    return CACHE_ROOT / 'aot' / f'{SOURCE_DIGEST}-{_cpu_key()}'
+    return CACHE_ROOT / 'aot' / f'{BUILD_KEY}-{_cpu_key()}'
 
 
 def load() -> ModuleType | None:

@@ -21,6 +21,19 @@ os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE',
                       str(ROOT / 'test' / 'fastdds_test_profile.xml'))
 
 
+def pytest_collection_modifyitems(config, items) -> None:
+    """
+    Run the long tests first: slow ones, then node tests, then the rest (stable within).
+
+    With two workers taking tests one by one (``--dist load``), a long test started last
+    is the run's tail; started first, the short ones fill in around it.
+    """
+    def rank(item) -> int:
+        return (0 if item.get_closest_marker('slow') else
+                1 if item.get_closest_marker('ros') else 2)
+    items.sort(key=rank)
+
+
 @pytest.fixture(scope='session')
 def car() -> ModelParams:
     """Load the default car of config/model_car.yaml."""

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import topics
-from ..bag.reader import BagError, read_bag
+from ..bag.reader import bag_topics, BagError, read_bag
 from ..core.model.vehicle import speed_and_side_slip
 
 
@@ -101,7 +101,14 @@ def bag_params(bag: str | Path):
     from ..params.flat_keys import params_from_yaml
     from ..topics import MODEL_PARAMETERS
 
-    data = read_bag(bag)
+    declared = bag_topics(bag)
+    matching = [t for t in declared or [] if _ns(MODEL_PARAMETERS, [t]) is not None]
+    # one parameters topic: read it alone (the whole bag took 5 s of a 31 s drive's
+    # identify); none or several (which comes first is the bag's order): read it all
+    try:
+        data = read_bag(bag, matching) if len(matching) == 1 else read_bag(bag)
+    except BagError:            # declared, never published: as before, from the whole bag
+        data = read_bag(bag)
     topic = _ns(MODEL_PARAMETERS, list(data))
     if topic is None or not data[topic]:
         return None

@@ -19,7 +19,7 @@ from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
-from ros_harness import Harness, PARAMS
+from ros_harness import Harness, PARAMS, window_s
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, Float64MultiArray
 
@@ -481,15 +481,17 @@ def test_a_second_clock_and_sim_time_without_a_clock_are_refused(ros) -> None:
 
 
 # -- 5. the controller at full rate ---------------------------------------------------------
+@pytest.mark.window
 def test_the_controller_answers_every_odometry_message_on_the_wall_clock(ros, tmp_path) -> None:
     drive = script(tmp_path, 'inputs:\n  - {t: 0.0, acceleration: 0.3}\n'
                              '  - {t: 4.0, acceleration: 0.0, steering: 0.05}\n')
+    hold_s = window_s(4.0, 18.0)        # the drive lasts 4 s + hold_s
     odom = ros.collect(Odometry, 'odom')
     err = ros.collect(Vector3Stamped, 'tracking_error')
     for exe in ('simulator', 'reference_model', 'controller'):
         ros.start(exe)
     assert ros.spin_until(lambda: odom and err, 30)
-    ros.start('driver', '-p', f'scenario:={drive}', '-p', 'hold_s:=18.0', params=None)
+    ros.start('driver', '-p', f'scenario:={drive}', '-p', f'hold_s:={hold_s}', params=None)
     assert ros.spin_until(lambda: ros.procs['driver'].poll() is not None, 60)
     ros.spin_for(0.5)
     answered = {(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in err}
@@ -498,7 +500,8 @@ def test_the_controller_answers_every_odometry_message_on_the_wall_clock(ros, tm
     # from when the controller is up (its first answer) to the end of the drive
     t_up = min(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in err)
     window = [s for s, tt in zip(states, t) if t_up + 0.5 <= tt <= t[-1] - 1.0]
-    assert len(window) > 1500                                # about 20 s at 100 Hz
+    # about 20 s at 100 Hz in the full window (1500 of them), in proportion when shorter
+    assert len(window) > 1500 * (4.0 + hold_s) / 22.0
     share = sum(s in answered for s in window) / len(window)
     print(f'controller answered {100 * share:.2f} % of {len(window)} odometry messages')
     assert share >= 0.99

@@ -191,8 +191,10 @@ def _client(workers: int, scheduler: str | None):
     if scheduler:
         return connect(scheduler), None
     os.environ['NUMBA_NUM_THREADS'] = '1'        # inherited by the worker processes
+    # dashboard_address=None still serves the scheduler's HTTP routes, on 0.0.0.0:8787:
+    # every interface, and a second cluster on the machine warned of the port in use
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           host='127.0.0.1', dashboard_address=None,
+                           host='127.0.0.1', dashboard_address='127.0.0.1:0',
                            death_timeout=WORKER_DEATH_TIMEOUT_S, silence_logs=40)
     return Client(cluster), cluster
 

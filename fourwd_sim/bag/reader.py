@@ -120,19 +120,6 @@ def deserialize(raw: bytes, msgtype: str):
             return TYPESTORE.deserialize_cdr(raw[:-8], msgtype)
 
 
-#: The last complete bag read (key: :func:`_read_key`). identify and validate read one
-#: bag three to five times (the recording, the run, the plant's fits); deserializing a
-#: 31 s drive's 110,000 messages took 3-5 s each time.
-_READ: dict[tuple, list[tuple]] = {}
-
-
-def _read_key(path: Path, wanted: set[str] | None) -> tuple:
-    """Return what a complete bag's read depends on: its files as they are now, the topics."""
-    files = tuple((f.name, st.st_size, st.st_mtime_ns) for f in sorted(path.iterdir())
-                  if f.is_file() for st in (f.stat(),))
-    return (str(path.resolve()), files, None if wanted is None else tuple(sorted(wanted)))
-
-
 def read_bag_sequence(path: str | Path, topics: Iterable[str] | None = None) -> list[tuple]:
     """
     Every message as (topic, receive time ns, message), in the order the bag holds them.
@@ -151,9 +138,6 @@ def read_bag_sequence(path: str | Path, topics: Iterable[str] | None = None) -> 
         raise BagError(f'{path}: not a bag directory')
     out: list[tuple] = []
     if (path / 'metadata.yaml').is_file():
-        key = _read_key(path, wanted)
-        if key in _READ:
-            return list(_READ[key])
         from rosbags.rosbag2 import Reader
         try:
             with Reader(path) as reader:
@@ -164,10 +148,6 @@ def read_bag_sequence(path: str | Path, topics: Iterable[str] | None = None) -> 
             raise
         except Exception as exc:  # noqa: BLE001 - any reader failure: one line
             raise BagError(f'{path}: cannot read bag ({type(exc).__name__}: {exc})') from None
-        if out:
-            _READ.clear()           # the last bag read only: a process may read many
-            _READ[key] = out
-            return list(out)
     else:
         files = sorted(path.glob('*.mcap'))
         if not files:

@@ -239,9 +239,13 @@ class ReferenceModelNode(Node):
             self._drivers_alive != 0
         if r.t is None and self._odom_wanted and r.can_start(stamped):
             # the first step starts from the car's speed (a restart mid-run); on sim time
-            # from the car's state of that very tick, so the start is deterministic
-            if self._sim and self._odom_t < self._target - STAMP_EPS_S and \
-                    self.count_publishers(self._odom_topic) > 0:
+            # from the car's state of that very tick, so the start is deterministic. An
+            # odom received proves its publisher: the graph can list it only later, and
+            # meanwhile the states sent before the match (transient local) are old ones
+            # (a restart took over 0.045 m/s off the coasting car's speed)
+            if self._sim and self._odom_t < self._target - STAMP_EPS_S and (
+                    self._odom_speed is not None
+                    or self.count_publishers(self._odom_topic) > 0):
                 return                  # its odom is on its way (this tick's)
             if self._odom_speed is not None:
                 r.gen.reset(self._odom_speed)

@@ -45,7 +45,7 @@ kernels: venv
 # TEST_WORKERS=0 runs in one process. --durations: every run, CI's included, ends with
 # its slowest tests.
 TEST_WORKERS ?= 2
-XDIST := $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist load)
+XDIST := $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist worksteal)
 
 test: kernels
 	$(LOOPBACK) $(PY) -m pytest $(XDIST) --durations=25 $(PYTEST_ARGS)

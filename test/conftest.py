@@ -25,8 +25,9 @@ def pytest_collection_modifyitems(config, items) -> None:
     """
     Run the long tests first: slow ones, then node tests, then the rest (stable within).
 
-    With two workers taking tests one by one (``--dist load``), a long test started last
-    is the run's tail; started first, the short ones fill in around it.
+    With two workers (``--dist worksteal``: an idle worker takes half of the other's
+    queue from its end), a long test started last is the run's tail; started first, the
+    short ones fill in around it.
     """
     def rank(item) -> int:
         return (0 if item.get_closest_marker('slow') else

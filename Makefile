@@ -41,10 +41,11 @@ $(STAMP): setup.py setup.cfg requirements-ros.txt requirements-test.txt $(CONSTR
 kernels: venv
 	$(PY) -m fourwd_sim.core.kernels
 
-# One pytest-xdist worker per core (test/ros_harness.py gives each its own ROS domains);
-# TEST_WORKERS=0 runs in one process. --durations: every run, CI's included, ends with
-# its slowest tests.
-TEST_WORKERS ?= 2
+# TEST_WORKERS=2: one pytest-xdist worker per core (test/ros_harness.py gives each its
+# own ROS domains), 699-776 s here instead of about 20 min; under that load two node tests
+# still fail now and then (docs/testing.md), so make test and CI run in one process until
+# they are fixed. --durations: every run, CI's included, ends with its slowest tests.
+TEST_WORKERS ?= 0
 XDIST := $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist worksteal)
 
 test: kernels

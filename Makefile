@@ -46,13 +46,16 @@ kernels: venv
 # still fail now and then (docs/testing.md), so make test and CI run in one process until
 # they are fixed. --durations: every run, CI's included, ends with its slowest tests.
 TEST_WORKERS ?= 0
-XDIST := $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist worksteal)
+XDIST = $(if $(filter 0,$(1)),,-n $(1) --dist worksteal)
+# the inner loop starts no node process: both cores
+FAST_WORKERS ?= 2
 
 test: kernels
-	$(LOOPBACK) $(PY) -m pytest $(XDIST) --durations=25 $(PYTEST_ARGS)
+	$(LOOPBACK) $(PY) -m pytest $(call XDIST,$(TEST_WORKERS)) --durations=25 $(PYTEST_ARGS)
 
 test-fast: kernels
-	$(LOOPBACK) $(PY) -m pytest -q $(XDIST) -m "$(FAST_MARKERS)" --durations=10 $(PYTEST_ARGS)
+	$(LOOPBACK) $(PY) -m pytest -q $(call XDIST,$(FAST_WORKERS)) -m "$(FAST_MARKERS)" \
+	  --durations=10 $(PYTEST_ARGS)
 
 # The wall-clock windows make test shortens (the soak, the recorder's no-loss run) at their
 # full length, with the same assertions: minutes, not part of CI

@@ -58,6 +58,8 @@ from ..params.sensor_settings import SensorSuite
 
 #: Wall seconds of stepping between two turns of the executor (services, parameters, Ctrl-C).
 SLICE_S = 0.02
+#: How long (wall s) a scripted run's end waits for its reliable readers to have it all.
+FLUSH_TIMEOUT_S = 5.0
 
 
 class _CarLoop:
@@ -325,9 +327,29 @@ class ClosedLoopNode(Node):
                                    f'{t / max(time.monotonic() - self._wall0, 1e-9):.1f}x '
                                    'real time')
             if self._script is not None:
+                self._flush()
                 self.context.try_shutdown()     # a scripted run ends: exit code 0
             return
         loop.advance()
+
+    def _flush(self) -> None:
+        """
+        Wait (at most FLUSH_TIMEOUT_S) until every reader has acknowledged what was sent.
+
+        A process that exits takes its unacknowledged samples with it: an observer
+        (a recorder, a test's probe) of a run at 35x real time missed the last states.
+        """
+        from rclpy.duration import Duration
+
+        deadline = time.monotonic() + FLUSH_TIMEOUT_S
+        pubs = [self._pub['clock'], *(p for car in self._cars for p in car.pub.values())]
+        for pub in pubs:
+            left = deadline - time.monotonic()
+            if left <= 0.0 or not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                self.get_logger().warning(
+                    f'{pub.topic_name}: not every reader had the last messages '
+                    f'{FLUSH_TIMEOUT_S:g} s after the end')
+                return
 
     def _publish_diagnostics(self) -> None:
         s = self.session

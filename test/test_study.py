@@ -44,25 +44,6 @@ def spec(tmp_path: Path, text: str, name: str = 'spec.yaml') -> Path:
     return path
 
 
-@pytest.fixture(scope='module')
-def cluster() -> str:
-    """
-    Return the address of one real cluster for this module's studies (2 workers).
-
-    The engine's own LocalCluster (processes on 127.0.0.1, one thread each), started once:
-    a study through ``--scheduler`` then costs its tasks, not a cluster's start and two
-    workers' imports. The kill, resume and external-scheduler tests start their own.
-    """
-    from fourwd_sim.analysis.study.engine import _client
-
-    client, local = _client(2, None)
-    try:
-        yield local.scheduler_address
-    finally:
-        client.close()
-        local.close()
-
-
 def study_cli(*args: str, timeout: float = 600, **kw) -> subprocess.CompletedProcess:
     return subprocess.run([str(BIN / 'fourwd-sim'), 'study', *args], capture_output=True,
                           text=True, timeout=timeout, **kw)
@@ -121,7 +102,7 @@ measures: [limits]
 
 
 @pytest.mark.slow
-def test_a_grid_equals_limits_row_for_row(tmp_path, cluster) -> None:
+def test_a_grid_equals_limits_row_for_row(tmp_path) -> None:
     car = tmp_path / 'car.yaml'
     base = (CONFIG / 'model_car.yaml').read_text()
     assert 'cog_height' not in base
@@ -132,8 +113,7 @@ def test_a_grid_equals_limits_row_for_row(tmp_path, cluster) -> None:
     assert lim.returncode == 0, lim.stderr
     lines = (tmp_path / 'lim' / 'limits_dry_asphalt.csv').read_text().splitlines()
     header = lines[0].split(',')
-    res = study_cli(str(spec(tmp_path, GRID)), '--out', str(tmp_path / 'out'), '--scheduler',
-                    cluster)
+    res = study_cli(str(spec(tmp_path, GRID)), '--out', str(tmp_path / 'out'), '--workers', '2')
     assert res.returncode == 0, res.stderr
     table = read_results(tmp_path / 'out' / 'results.parquet')
     rows = [i for i in range(len(table['car'])) if table['car'][i] == 0]
@@ -153,11 +133,11 @@ def test_a_grid_equals_limits_row_for_row(tmp_path, cluster) -> None:
 
 
 @pytest.mark.slow
-def test_one_and_two_workers_give_the_same_bytes(tmp_path, cluster) -> None:
+def test_one_and_two_workers_give_the_same_bytes(tmp_path) -> None:
     path = spec(tmp_path, GRID.replace('speeds: [0.5, 2.25, 4.0]', 'speeds: [3.0]'))
     out = {}
-    for n, how in (('1', ('--workers', '1')), ('2', ('--scheduler', cluster))):
-        res = study_cli(str(path), '--out', str(tmp_path / n), *how)
+    for n in ('1', '2'):
+        res = study_cli(str(path), '--out', str(tmp_path / n), '--workers', n)
         assert res.returncode == 0, res.stderr
         out[n] = (tmp_path / n / 'results.parquet').read_bytes()
     assert out['1'] == out['2']
@@ -250,7 +230,7 @@ def test_killed_and_started_again_it_finishes_as_if_never_killed(tmp_path) -> No
 
 
 @pytest.mark.slow
-def test_sobol_indices_of_the_ishigami_function_are_the_analytic_ones(tmp_path, cluster) -> None:
+def test_sobol_indices_of_the_ishigami_function_are_the_analytic_ones(tmp_path) -> None:
     path = spec(tmp_path, f"""params: {CONFIG / 'model_car.yaml'}
 vary:
   vehicle.cog_height: {{from: 0.0, to: 0.05}}
@@ -261,7 +241,7 @@ surfaces: [dry_asphalt]
 speeds: [3.0]
 measures: [test-ishigami]
 """)
-    res = study_cli(str(path), '--out', str(tmp_path / 'out'), '--scheduler', cluster)
+    res = study_cli(str(path), '--out', str(tmp_path / 'out'), '--workers', '2')
     assert res.returncode == 0, res.stderr
     got = json.loads((tmp_path / 'out' / 'sensitivity.json').read_text())['test-ishigami.y']
     for key, (s1, st) in zip(('vehicle.cog_height', 'vehicle.rolling_resistance',
@@ -311,7 +291,7 @@ def test_a_worker_killed_mid_task_is_retried_with_the_same_result(tmp_path) -> N
 
 
 @pytest.mark.slow
-def test_a_maneuver_measure_is_the_maneuvers_own_values(tmp_path, cluster) -> None:
+def test_a_maneuver_measure_is_the_maneuvers_own_values(tmp_path) -> None:
     from fourwd_sim.analysis.maneuver import Scale, step_steer
     from fourwd_sim.analysis.study.spec import build_car
 
@@ -322,7 +302,7 @@ surfaces: [dry_asphalt]
 speeds: [4.0]
 measures: [step-steer, limits]
 """)
-    res = study_cli(str(path), '--out', str(tmp_path / 'out'), '--scheduler', cluster)
+    res = study_cli(str(path), '--out', str(tmp_path / 'out'), '--workers', '2')
     assert res.returncode == 0, res.stderr
     table = read_results(tmp_path / 'out' / 'results.parquet')
     study = load_study(path)
